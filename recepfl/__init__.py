@@ -1,0 +1,17 @@
+"""recepfl — receptance-based input–output partial feedback linearisation.
+
+A library first, a thin CLI on top. One module per pipeline stage:
+
+- :mod:`recepfl.io` — import of hammer-test data (UFF58, CSV, time histories) and ``synth``
+- :mod:`recepfl.modal` — modal model of eq (2): synthesis, exact modal data of an M, C, K model
+- :mod:`recepfl.rfp` — rational-fraction-polynomial fitting and the stabilisation diagram
+- :mod:`recepfl.nonlinear` — describing functions (eqs 5–12) and Sherman–Morrison (eq 13)
+- :mod:`recepfl.zerodyn` — normal form and zero dynamics (eqs 14–20, 26)
+- :mod:`recepfl.control` — the control law (eqs 22–25)
+- :mod:`recepfl.simulation` — time-domain model of the gap rig in closed loop
+- :mod:`recepfl.report` — figures and tables
+- :mod:`recepfl.store` — the HDF5 contract files
+- :mod:`recepfl.rig` — the reference rig (TOML) as M, C, K and its exact receptance
+"""
+
+__version__ = "0.1.0"

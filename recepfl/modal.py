@@ -1,0 +1,138 @@
+"""The modal model of eq (2): poles, residues, synthesis.
+
+Conventions (DESIGN.md, contract): poles λ_j in rad/s with Im λ_j > 0, residue matrices R_j
+(n, n) complex, and
+
+    H(s) = Σ_j R_j / (s − λ_j) + R_j* / (s − λ_j*),     R_j = ψ_j ψ_jᵀ / a_j      (eq 2)
+
+with λ_j = −ζ_j ω_j + i ω_j √(1 − ζ_j²).
+
+Fitting measured FRFs (rational fraction polynomials, stabilisation) lives in
+:mod:`recepfl.rfp`; this module holds what every stage needs of a modal model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class ModalModel:
+    """Poles and residues of eq (2) on a set of DOFs.
+
+    Attributes
+    ----------
+    poles : (P,) complex, rad/s, Im > 0
+    residues : (P, n, n) complex, m/N·rad/s
+    dofs : (n,) int, DOF numbers from 1
+    lower, upper : (n, n) complex or None, residual terms: ``lower/s²`` (mass line) and
+        ``upper`` (constant, stiffness line) added to eq (2) when the band does not contain
+        every mode.
+    """
+
+    poles: np.ndarray
+    residues: np.ndarray
+    dofs: np.ndarray
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def fn(self) -> np.ndarray:
+        return natural_frequency_damping(self.poles)[0]
+
+    @property
+    def zeta(self) -> np.ndarray:
+        return natural_frequency_damping(self.poles)[1]
+
+    def receptance(self, freq) -> np.ndarray:
+        """Synthesised receptance (F, n, n) on ``freq`` (Hz), eq (2)."""
+        return synthesise(self.poles, self.residues, freq=freq, lower=self.lower, upper=self.upper)
+
+    def receptance_s(self, s) -> np.ndarray:
+        """Eq (2) at arbitrary Laplace points ``s`` (F,): (F, n, n)."""
+        return synthesise(self.poles, self.residues, s=s, lower=self.lower, upper=self.upper)
+
+
+def natural_frequency_damping(poles) -> tuple[np.ndarray, np.ndarray]:
+    """f_n (Hz) and ζ of poles λ = −ζω + iω√(1−ζ²)."""
+    poles = np.asarray(poles, dtype=complex)
+    omega = np.abs(poles)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        zeta = -poles.real / omega
+    return omega / (2 * np.pi), zeta
+
+
+def poles_from_fn_zeta(fn, zeta) -> np.ndarray:
+    """λ = −ζω_n + iω_n√(1−ζ²), ω_n = 2π f_n."""
+    omega = 2 * np.pi * np.asarray(fn, dtype=float)
+    zeta = np.asarray(zeta, dtype=float)
+    return -zeta * omega + 1j * omega * np.sqrt(1 - zeta**2)
+
+
+def synthesise(poles, residues, *, freq=None, s=None, lower=None, upper=None) -> np.ndarray:
+    """Modal synthesis of eq (2), vectorised over frequency lines.
+
+    Parameters
+    ----------
+    poles : (P,) complex, rad/s
+    residues : (P, n, n) complex
+    freq : (F,) Hz — evaluates at s = i2πf; or
+    s : (F,) complex Laplace points
+    lower : (n, n), lower residual: adds ``lower / s²`` (``−lower/ω²`` on the iω axis)
+    upper : (n, n), upper residual: adds a constant
+
+    Returns
+    -------
+    H : (F, n, n) complex, receptance in m/N
+    """
+    if (freq is None) == (s is None):
+        raise ValueError("give exactly one of freq and s")
+    if s is None:
+        s = 2j * np.pi * np.asarray(freq, dtype=float)
+    s = np.atleast_1d(np.asarray(s, dtype=complex))
+    poles = np.asarray(poles, dtype=complex)
+    residues = np.asarray(residues, dtype=complex)
+    # (F, P) partial fractions, then one contraction over P for both conjugate halves
+    direct = 1.0 / (s[:, None] - poles[None, :])
+    mirror = 1.0 / (s[:, None] - poles.conj()[None, :])
+    H = np.einsum("fp,pij->fij", direct, residues) + np.einsum("fp,pij->fij", mirror, residues.conj())
+    if lower is not None:
+        H = H + np.asarray(lower)[None] / s[:, None, None] ** 2
+    if upper is not None:
+        H = H + np.asarray(upper)[None]
+    return H
+
+
+def modal_from_mck(M, C, K, dofs=None) -> ModalModel:
+    """Exact modal model of M q̈ + C q̇ + K q = f (any damping, not only proportional).
+
+    State-space form x = [q; q̇], A = [[0, I], [−M⁻¹K, −M⁻¹C]], B = [0; M⁻¹], output [I 0]:
+    with A = V Λ V⁻¹ the receptance is Σ_k (C v_k)(w_k B)/(s − λ_k), so R_k = (C v_k)(w_k B),
+    the eq (2) residues. The poles with Im > 0 are kept (an underdamped model is assumed).
+
+    Returns
+    -------
+    ModalModel with poles sorted by natural frequency.
+    """
+    M = np.asarray(M, dtype=float)
+    C = np.asarray(C, dtype=float)
+    K = np.asarray(K, dtype=float)
+    n = M.shape[0]
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ C]])
+    lam, V = np.linalg.eig(A)
+    W = np.linalg.inv(V)
+    keep = lam.imag > 0
+    if keep.sum() != n:
+        raise ValueError("modal_from_mck expects an underdamped model (n complex pole pairs)")
+    lam, V, W = lam[keep], V[:, keep], W[keep, :]
+    order = np.argsort(np.abs(lam))
+    lam, V, W = lam[order], V[:, order], W[order, :]
+    out = V[:n, :]                # (n, P): C v_k
+    inp = W[:, n:] @ Minv         # (P, n): w_k B
+    residues = np.einsum("ip,pj->pij", out, inp)
+    dofs = np.arange(1, n + 1) if dofs is None else np.asarray(dofs)
+    return ModalModel(poles=lam, residues=residues, dofs=dofs)

@@ -1,0 +1,479 @@
+"""The HDF5 contract files between stages (DESIGN.md, "The contract between stages").
+
+Every file carries the root attributes ``schema = "recepfl/1"``, ``recepfl_version``,
+``created`` (ISO 8601), ``command`` and ``inputs`` (JSON list of ``{"path", "sha256"}``) and is
+written atomically: a temporary file in the same folder, renamed over the target only when
+complete, so that a failed run leaves no partial output.
+
+Reading validates: a file of another schema, a missing dataset or a wrong shape raises one
+:class:`~recepfl.errors.ContractError` naming the file and the problem.
+
+Usage::
+
+    store.write("frf.h5", "frf", {"frf/freq": f, "frf/H": H, ...}, inputs=[...], command=...)
+    data = store.read("frf.h5", "frf")
+    data["frf/H"], data.attrs["created"], data.group_attrs("frf")
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import os
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from . import __version__
+from .errors import ContractError, InputFileError
+
+SCHEMA = "recepfl/1"
+
+#: Root attributes that every contract file carries.
+PROVENANCE_ATTRS = ("schema", "recepfl_version", "created", "command", "inputs")
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """One dataset of a contract file.
+
+    ``dims`` names each axis with a symbol (``"F"``, ``"n"``…); a symbol that occurs in several
+    datasets of one file must have the same length everywhere. ``kind`` is ``"real"``,
+    ``"complex"``, ``"int"``, ``"any"``.
+    """
+
+    path: str
+    dims: tuple[str, ...]
+    kind: str = "real"
+    required: bool = True
+
+
+@dataclass(frozen=True)
+class FileSpec:
+    kind: str
+    datasets: tuple[DatasetSpec, ...]
+    group_attrs: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    #: groups that must exist with free content (checked loosely)
+    groups: tuple[str, ...] = ()
+
+
+def _ds(path, dims, kind="real", required=True):
+    return DatasetSpec(path, tuple(dims), kind, required)
+
+
+_MODAL_DATASETS = (
+    _ds("modal/poles", ["P"], "complex"),
+    _ds("modal/residues", ["P", "n", "n"], "complex"),
+    _ds("modal/fn", ["P"]),
+    _ds("modal/zeta", ["P"]),
+    _ds("modal/dofs", ["n"], "int"),
+    _ds("modal/freq", ["Fm"]),
+    _ds("modal/dynamic_stiffness/m", ["n", "n"], required=False),
+    _ds("modal/dynamic_stiffness/c", ["n", "n"], required=False),
+    _ds("modal/dynamic_stiffness/k", ["n", "n"], required=False),
+)
+
+SPECS: dict[str, FileSpec] = {
+    "frf": FileSpec(
+        "frf",
+        (
+            _ds("frf/freq", ["F"]),
+            _ds("frf/H", ["F", "n_out", "n_in"], "complex"),
+            _ds("frf/out_dofs", ["n_out"], "int"),
+            _ds("frf/in_dofs", ["n_in"], "int"),
+            _ds("frf/coherence", ["F", "n_out", "n_in"], required=False),
+        ),
+    ),
+    "modal": FileSpec("modal", _MODAL_DATASETS),
+    "sweep": FileSpec(
+        "sweep",
+        (
+            _ds("sweep/amplitude", ["A"]),
+            _ds("sweep/freq", ["F"]),
+            _ds("sweep/H", ["A", "F", "n", "n"], "complex"),
+        )
+        + _MODAL_DATASETS,
+        group_attrs={"sweep": ("nl_dof", "k2", "eps", "gap")},
+    ),
+    "zerodyn": FileSpec(
+        "zerodyn",
+        (
+            _ds("zerodyn/amplitude", ["A"]),
+            _ds("zerodyn/poles", ["A", "P"], "complex"),
+            _ds("zerodyn/freq", ["F"]),
+            _ds("zerodyn/H", ["A", "F", "p", "p"], "complex"),
+        ),
+        group_attrs={"zerodyn": ("stable", "max_real_part", "worst_amplitude", "actuated_dofs")},
+    ),
+    "sim": FileSpec(
+        "sim",
+        (
+            _ds("sim/summary/fn_assigned", ["C"]),
+            _ds("sim/summary/zeta_assigned", ["C"]),
+            _ds("sim/summary/fn_identified", ["C"]),
+            _ds("sim/summary/zeta_identified", ["C"]),
+            _ds("sim/summary/saturated", ["C"], "any"),
+            _ds("sim/summary/max_abs_u", ["C"]),
+        ),
+        groups=("sim/cases",),
+    ),
+}
+
+
+def sha256_of(path: str | os.PathLike) -> str:
+    """SHA-256 of a file's bytes, read in chunks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for chunk in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def provenance(inputs: Iterable[str | os.PathLike] = (), command: str | None = None) -> dict:
+    """The root attributes of a contract file (schema, version, time, command, inputs)."""
+    if command is None:
+        command = " ".join(["recepfl", *sys.argv[1:]])
+    records = []
+    for path in inputs:
+        path = Path(path)
+        records.append({"path": str(path), "sha256": sha256_of(path) if path.is_file() else None})
+    return {
+        "schema": SCHEMA,
+        "recepfl_version": __version__,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "command": command,
+        "inputs": json.dumps(records),
+    }
+
+
+def _attr_value(value: Any):
+    """Convert a Python value into something h5py stores as an attribute."""
+    if value is None:
+        return "null"
+    if isinstance(value, (dict, list, tuple)) and not isinstance(value, np.ndarray):
+        if isinstance(value, (list, tuple)) and all(
+            isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in value
+        ) and len(value) > 0:
+            return np.asarray(value)
+        return json.dumps(value)
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def _decode(value: Any):
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.ndarray) and value.dtype.kind in "SO":
+        return [v.decode() if isinstance(v, bytes) else v for v in value.tolist()]
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def check(kind: str, datasets: Mapping[str, np.ndarray], group_attrs: Mapping[str, Mapping] | None = None,
+          where: str = "<memory>") -> dict[str, int]:
+    """Validate datasets (and group attributes) against the spec of ``kind``.
+
+    Returns the size of every dimension symbol. Raises :class:`ContractError`.
+    """
+    spec = _spec(kind)
+    sizes: dict[str, int] = {}
+    origin: dict[str, str] = {}
+    for ds in spec.datasets:
+        if ds.path not in datasets:
+            if ds.required:
+                raise ContractError(f"{where}: not a valid {kind} file: dataset /{ds.path} is missing")
+            continue
+        arr = np.asarray(datasets[ds.path])
+        if arr.ndim != len(ds.dims):
+            raise ContractError(
+                f"{where}: dataset /{ds.path} has {arr.ndim} dimension(s), expected {len(ds.dims)} "
+                f"({', '.join(ds.dims)})"
+            )
+        if ds.kind == "complex" and not np.iscomplexobj(arr) and arr.dtype.kind not in "fi":
+            raise ContractError(f"{where}: dataset /{ds.path} must be complex, not {arr.dtype}")
+        if ds.kind in ("real", "int") and np.iscomplexobj(arr):
+            raise ContractError(f"{where}: dataset /{ds.path} must be real, not complex")
+        for axis, (symbol, length) in enumerate(zip(ds.dims, arr.shape)):
+            if symbol in sizes and sizes[symbol] != length:
+                raise ContractError(
+                    f"{where}: dataset /{ds.path} axis {axis} has length {length}, but /{origin[symbol]} "
+                    f"gives {symbol} = {sizes[symbol]}"
+                )
+            sizes.setdefault(symbol, length)
+            origin.setdefault(symbol, ds.path)
+    for group, names in spec.group_attrs.items():
+        attrs = (group_attrs or {}).get(group, {})
+        missing = [name for name in names if name not in attrs]
+        if missing:
+            raise ContractError(
+                f"{where}: group /{group} lacks the attribute(s) {', '.join(missing)}"
+            )
+    return sizes
+
+
+def _spec(kind: str) -> FileSpec:
+    try:
+        return SPECS[kind]
+    except KeyError:
+        raise ValueError(f"unknown contract file kind {kind!r}; known: {', '.join(SPECS)}") from None
+
+
+def write(
+    path: str | os.PathLike,
+    kind: str,
+    datasets: Mapping[str, Any],
+    *,
+    group_attrs: Mapping[str, Mapping[str, Any]] | None = None,
+    inputs: Iterable[str | os.PathLike] = (),
+    command: str | None = None,
+    validate: bool = True,
+) -> Path:
+    """Write a contract file atomically.
+
+    Parameters
+    ----------
+    path : output file.
+    kind : ``"frf"``, ``"modal"``, ``"sweep"``, ``"zerodyn"`` or ``"sim"``.
+    datasets : mapping of dataset path (``"frf/H"``, no leading slash) to array. Extra
+        datasets beyond the contract are allowed and stored as given.
+    group_attrs : mapping of group path to its attributes (``{"sweep": {"gap": 3.5e-5}}``);
+        ``""`` or ``"/"`` addresses the root.
+    inputs : files this one was computed from (their SHA-256 is recorded).
+    command : the command line; default ``recepfl`` plus ``sys.argv[1:]``.
+    """
+    import h5py
+
+    path = Path(path)
+    datasets = {k.strip("/"): v for k, v in datasets.items()}
+    group_attrs = {k.strip("/"): v for k, v in (group_attrs or {}).items()}
+    if validate:
+        check(kind, datasets, group_attrs, where=str(path))
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise InputFileError(f"{path}: the output folder {folder} does not exist")
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    os.close(fd)
+    try:
+        with h5py.File(tmp_name, "w") as h5:
+            for key, value in provenance(inputs, command).items():
+                h5.attrs[key] = value
+            h5.attrs["kind"] = kind
+            for name, value in datasets.items():
+                arr = np.asarray(value)
+                if arr.dtype.kind == "U":
+                    arr = arr.astype(h5py.string_dtype())
+                if arr.dtype == bool:
+                    arr = arr.astype(np.uint8)
+                compression = "gzip" if arr.size > 4096 and arr.dtype.kind in "fciu" else None
+                h5.create_dataset(name, data=arr, compression=compression,
+                                  compression_opts=1 if compression else None)
+            for group, attrs in group_attrs.items():
+                target = h5 if group in ("", "/") else h5.require_group(group)
+                for key, value in attrs.items():
+                    target.attrs[key] = _attr_value(value)
+        os.replace(tmp_name, path)
+    except BaseException:
+        if os.path.exists(tmp_name):
+            os.unlink(tmp_name)
+        raise
+    return path
+
+
+class StoredFile:
+    """A contract file read into memory: ``f["frf/H"]``, ``f.attrs``, ``f.group_attrs("sweep")``."""
+
+    def __init__(self, path: Path, kind: str, datasets: dict, attrs: dict, groups: dict, sizes: dict):
+        self.path = path
+        self.kind = kind
+        self.datasets = datasets
+        self.attrs = attrs
+        self._groups = groups
+        self.sizes = sizes
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        key = key.strip("/")
+        try:
+            return self.datasets[key]
+        except KeyError:
+            raise ContractError(f"{self.path}: dataset /{key} is missing") from None
+
+    def __contains__(self, key: str) -> bool:
+        return key.strip("/") in self.datasets
+
+    def get(self, key: str, default=None):
+        return self.datasets.get(key.strip("/"), default)
+
+    def group_attrs(self, group: str) -> dict:
+        return dict(self._groups.get(group.strip("/"), {}))
+
+    def keys(self):
+        return self.datasets.keys()
+
+    @property
+    def inputs(self) -> list[dict]:
+        try:
+            return json.loads(self.attrs.get("inputs", "[]"))
+        except (TypeError, ValueError):
+            return []
+
+    def __repr__(self) -> str:
+        return f"StoredFile({str(self.path)!r}, kind={self.kind!r}, {len(self.datasets)} datasets)"
+
+
+def read(path: str | os.PathLike, kind: str | None = None, *, load: Iterable[str] | None = None) -> StoredFile:
+    """Read and validate a contract file.
+
+    Parameters
+    ----------
+    path : the file.
+    kind : the expected kind; ``None`` accepts any kind named in the file's ``kind`` attribute.
+    load : dataset path prefixes to read (default all). Validation still sees every shape.
+    """
+    import h5py
+
+    path = Path(path)
+    if not path.exists():
+        raise InputFileError(f"{path}: no such file")
+    if path.is_dir():
+        raise InputFileError(f"{path}: is a folder, not an HDF5 file")
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError as exc:
+        raise InputFileError(f"{path}: not an HDF5 file or unreadable ({exc})") from None
+    prefixes = tuple(p.strip("/") for p in load) if load is not None else None
+    with h5:
+        attrs = {key: _decode(value) for key, value in h5.attrs.items()}
+        schema = attrs.get("schema")
+        if schema != SCHEMA:
+            raise ContractError(f"{path}: not a recepfl file (schema {schema!r}, expected {SCHEMA!r})")
+        file_kind = attrs.get("kind")
+        if kind is not None and file_kind is not None and file_kind != kind:
+            raise ContractError(f"{path}: is a {file_kind} file, expected a {kind} file")
+        kind = kind or file_kind
+        datasets: dict[str, np.ndarray] = {}
+        shapes: dict[str, tuple] = {}
+        groups: dict[str, dict] = {"": attrs}
+
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                if prefixes is None or name.startswith(prefixes):
+                    value = obj[()]
+                    if obj.dtype.kind in "SO":
+                        value = _decode(np.asarray(value))
+                    datasets[name] = np.asarray(value)
+                shapes[name] = (obj.shape, obj.dtype)
+            elif isinstance(obj, h5py.Group):
+                groups[name] = {key: _decode(value) for key, value in obj.attrs.items()}
+
+        h5.visititems(visit)
+    sizes = check(kind, _ShapeView(shapes, datasets), groups, where=str(path)) if kind in SPECS else {}
+    return StoredFile(path, kind, datasets, attrs, groups, sizes)
+
+
+class _ShapeView(Mapping):
+    """Mapping used by :func:`check` on read: dataset path → object with ``shape`` and ``dtype``."""
+
+    def __init__(self, shapes, loaded):
+        self._shapes = shapes
+        self._loaded = loaded
+
+    def __getitem__(self, key):
+        if key in self._loaded:
+            return self._loaded[key]
+        shape, dtype = self._shapes[key]
+        return np.broadcast_to(np.zeros((), dtype=dtype), shape)
+
+    def __iter__(self):
+        return iter(self._shapes)
+
+    def __len__(self):
+        return len(self._shapes)
+
+    def __contains__(self, key):
+        return key in self._shapes
+
+
+def describe(path: str | os.PathLike) -> list[str]:
+    """A few readable lines on what a contract file holds (``recepfl inspect``)."""
+    data = read(path)
+    lines = [f"{data.path}: recepfl {data.kind} file (schema {data.attrs.get('schema')}, "
+             f"recepfl {data.attrs.get('recepfl_version')}, created {data.attrs.get('created')})"]
+    lines.append(f"  command: {data.attrs.get('command')}")
+    for record in data.inputs:
+        digest = (record.get("sha256") or "")[:12]
+        lines.append(f"  input:   {record.get('path')}" + (f" (sha256 {digest}…)" if digest else ""))
+    summary = _SUMMARIES.get(data.kind)
+    if summary is not None:
+        lines.extend("  " + line for line in summary(data))
+    lines.append("  datasets:")
+    for name in sorted(data.keys()):
+        arr = data[name]
+        shape = "×".join(str(s) for s in arr.shape) or "scalar"
+        lines.append(f"    /{name}  {shape}  {arr.dtype}")
+    for group, attrs in sorted(data._groups.items()):
+        if group and attrs:
+            text = ", ".join(f"{k}={_short(v)}" for k, v in attrs.items())
+            lines.append(f"  /{group} attributes: {text}")
+    return lines
+
+
+def _short(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, np.ndarray):
+        return np.array2string(value, precision=4, separator=",", threshold=8)
+    text = str(value)
+    return text if len(text) < 60 else text[:57] + "…"
+
+
+def _summary_frf(data: StoredFile) -> list[str]:
+    freq = data["frf/freq"]
+    out, inp = data["frf/out_dofs"], data["frf/in_dofs"]
+    return [f"receptance H: {freq.size} lines, {freq.min():.4g}–{freq.max():.4g} Hz; "
+            f"outputs DOF {list(map(int, out))} × inputs DOF {list(map(int, inp))}"]
+
+
+def _summary_modal(data: StoredFile) -> list[str]:
+    lines = [f"{data['modal/poles'].size} modes on DOFs {list(map(int, data['modal/dofs']))}:"]
+    for j, (fn, zeta) in enumerate(zip(data["modal/fn"], data["modal/zeta"]), 1):
+        lines.append(f"  mode {j}: f_n = {fn:.4f} Hz, zeta = {100 * zeta:.3f} %")
+    return lines
+
+
+def _summary_sweep(data: StoredFile) -> list[str]:
+    amp = data["sweep/amplitude"]
+    attrs = data.group_attrs("sweep")
+    return [f"{amp.size} amplitudes {amp.min():.3g}–{amp.max():.3g} m × {data['sweep/freq'].size} lines; "
+            f"nonlinearity at DOF {attrs.get('nl_dof')}, gap {attrs.get('gap')} m, k2 {attrs.get('k2')} N/m, "
+            f"eps {attrs.get('eps')}"]
+
+
+def _summary_zerodyn(data: StoredFile) -> list[str]:
+    attrs = data.group_attrs("zerodyn")
+    verdict = "STABLE for all amplitudes" if attrs.get("stable") else "UNSTABLE"
+    return [f"zero dynamics (actuated DOFs {_short(attrs.get('actuated_dofs'))}): {verdict}; "
+            f"max Re(pole) = {_short(attrs.get('max_real_part'))} rad/s at X = {_short(attrs.get('worst_amplitude'))} m"]
+
+
+def _summary_sim(data: StoredFile) -> list[str]:
+    lines = [f"{data['sim/summary/fn_assigned'].size} closed-loop cases:"]
+    rows = zip(data["sim/summary/fn_assigned"], data["sim/summary/zeta_assigned"],
+               data["sim/summary/fn_identified"], data["sim/summary/zeta_identified"],
+               data["sim/summary/saturated"])
+    for fa, za, fi, zi, sat in rows:
+        lines.append(f"  assigned {fa:6.2f} Hz {100 * za:5.1f} %  →  identified {fi:7.3f} Hz {100 * zi:6.2f} %"
+                     + ("  (saturated)" if sat else ""))
+    return lines
+
+
+_SUMMARIES = {"frf": _summary_frf, "modal": _summary_modal, "sweep": _summary_sweep,
+              "zerodyn": _summary_zerodyn, "sim": _summary_sim}

@@ -1,0 +1,110 @@
+"""The HDF5 contract: provenance, atomic writes, validation on read."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from recepfl import store
+from recepfl.errors import ContractError, InputFileError
+
+
+def _frf(F=5, n_out=3, n_in=1):
+    rng = np.random.default_rng(0)
+    return {
+        "frf/freq": np.linspace(1, 5, F),
+        "frf/H": rng.normal(size=(F, n_out, n_in)) + 1j * rng.normal(size=(F, n_out, n_in)),
+        "frf/out_dofs": np.arange(1, n_out + 1),
+        "frf/in_dofs": np.arange(1, n_in + 1),
+    }
+
+
+def test_round_trip_with_provenance(tmp_path):
+    src = tmp_path / "in.txt"
+    src.write_text("hello")
+    data = _frf()
+    path = store.write(tmp_path / "frf.h5", "frf", data, inputs=[src], command="recepfl import in.txt -o frf.h5")
+    back = store.read(path, "frf")
+    np.testing.assert_array_equal(back["frf/H"], data["frf/H"])
+    assert back["frf/H"].dtype == np.complex128
+    assert back.attrs["schema"] == "recepfl/1"
+    assert back.attrs["command"] == "recepfl import in.txt -o frf.h5"
+    inputs = json.loads(back.attrs["inputs"])
+    # sha256("hello")
+    assert inputs == [{"path": str(src), "sha256": "2cf24dba5fb0a30e26e83b2ac5b9e29e1b161e5c1fa7425e73043362938b9824"}]
+    assert back.sizes == {"F": 5, "n_out": 3, "n_in": 1}
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_failed_write_leaves_nothing(tmp_path):
+    data = _frf()
+    data["frf/H"] = data["frf/H"][:, :, 0]  # wrong rank
+    with pytest.raises(ContractError, match="dimension"):
+        store.write(tmp_path / "frf.h5", "frf", data)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_exception_during_write_removes_temporary(tmp_path, monkeypatch):
+    def boom(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(store, "_attr_value", boom)
+    with pytest.raises(RuntimeError):
+        store.write(tmp_path / "sweep.h5", "frf", _frf(), group_attrs={"frf": {"x": 1}})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_inconsistent_dimension_is_named(tmp_path):
+    data = _frf()
+    data["frf/freq"] = np.linspace(1, 5, 6)
+    with pytest.raises(ContractError, match=r"/frf/H axis 0 has length 5"):
+        store.write(tmp_path / "frf.h5", "frf", data)
+
+
+def test_read_rejects_foreign_and_incomplete_files(tmp_path):
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as h5:
+        h5["x"] = 1
+    with pytest.raises(ContractError, match="not a recepfl file"):
+        store.read(foreign, "frf")
+    path = store.write(tmp_path / "frf.h5", "frf", _frf())
+    with h5py.File(path, "a") as h5:
+        del h5["frf/in_dofs"]
+    with pytest.raises(ContractError, match="/frf/in_dofs is missing"):
+        store.read(path, "frf")
+    with pytest.raises(ContractError, match="is a frf file, expected a modal file"):
+        store.read(store.write(tmp_path / "b.h5", "frf", _frf()), "modal")
+
+
+def test_read_missing_and_non_hdf5(tmp_path):
+    with pytest.raises(InputFileError, match="no such file"):
+        store.read(tmp_path / "nope.h5")
+    bad = tmp_path / "bad.h5"
+    bad.write_text("not hdf5")
+    with pytest.raises(InputFileError, match="not an HDF5 file"):
+        store.read(bad)
+
+
+def test_group_attributes_required(tmp_path):
+    sweep = {
+        "sweep/amplitude": np.array([1e-5, 2e-5]),
+        "sweep/freq": np.linspace(1, 2, 4),
+        "sweep/H": np.zeros((2, 4, 3, 3), complex),
+        "modal/poles": np.array([1j]), "modal/residues": np.zeros((1, 3, 3), complex),
+        "modal/fn": np.array([1.0]), "modal/zeta": np.array([0.01]), "modal/dofs": np.array([1, 2, 3]),
+        "modal/freq": np.linspace(1, 2, 4),
+    }
+    with pytest.raises(ContractError, match="lacks the attribute"):
+        store.write(tmp_path / "s.h5", "sweep", sweep, group_attrs={"sweep": {"nl_dof": 3}})
+    store.write(tmp_path / "s.h5", "sweep", sweep,
+                group_attrs={"sweep": {"nl_dof": 3, "k2": 1.0, "eps": 0.1, "gap": 1e-5}})
+    back = store.read(tmp_path / "s.h5", "sweep", load=["sweep/amplitude"])
+    assert back.group_attrs("sweep")["nl_dof"] == 3
+    assert "sweep/H" not in back and "sweep/amplitude" in back
+
+
+def test_describe(tmp_path):
+    path = store.write(tmp_path / "frf.h5", "frf", _frf())
+    text = "\n".join(store.describe(path))
+    assert "frf file" in text and "5 lines" in text and "/frf/H  5×3×1" in text
