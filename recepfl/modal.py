@@ -136,3 +136,85 @@ def modal_from_mck(M, C, K, dofs=None) -> ModalModel:
     residues = np.einsum("ip,pj->pij", out, inp)
     dofs = np.arange(1, n + 1) if dofs is None else np.asarray(dofs)
     return ModalModel(poles=lam, residues=residues, dofs=dofs)
+
+
+def fit_dynamic_stiffness(freq, H, band=None, rows=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least-squares fit of each inverse-receptance entry as m s² + c s + k (DESIGN.md point 7, Fig. 6).
+
+    The dynamic stiffness Z(iω) = H(iω)⁻¹ is formed on every line (one batched inverse), and
+    for each entry Re Z = k − ω² m and Im Z = ω c are fitted over the band. For an exact
+    receptance of M, C, K this returns M, C, K.
+
+    Parameters
+    ----------
+    freq : (F,) Hz
+    H : (F, n, n) complex receptance, m/N
+    band : (fmin, fmax) Hz, default the whole grid
+    rows : DOF indices (from 0) whose rows are fitted; default all
+
+    Returns
+    -------
+    m, c, k : (n, n) each (rows not fitted are NaN)
+    """
+    freq = np.asarray(freq, dtype=float)
+    H = np.asarray(H, dtype=complex)
+    if band is not None:
+        sel = (freq >= band[0]) & (freq <= band[1])
+        freq, H = freq[sel], H[sel]
+    sel = freq > 0
+    freq, H = freq[sel], H[sel]
+    if freq.size < 3:
+        from .errors import FitError
+
+        raise FitError("the dynamic-stiffness fit needs at least 3 frequency lines above 0 Hz in the band")
+    n = H.shape[1]
+    Z = np.linalg.inv(H)
+    omega = 2 * np.pi * freq
+    # Re Z = k·1 + m·(−ω²): one real least-squares problem for all entries at once
+    design = np.column_stack([np.ones_like(omega), -omega**2])
+    coef, *_ = np.linalg.lstsq(design, Z.real.reshape(freq.size, -1), rcond=None)
+    k = coef[0].reshape(n, n)
+    m = coef[1].reshape(n, n)
+    c = (omega @ Z.imag.reshape(freq.size, -1) / (omega @ omega)).reshape(n, n)
+    if rows is not None:
+        mask = np.ones(n, bool)
+        mask[list(rows)] = False
+        for a in (m, c, k):
+            a[mask] = np.nan
+    return m, c, k
+
+
+def to_datasets(model: ModalModel, freq, dynamic_stiffness=None) -> dict[str, np.ndarray]:
+    """The ``/modal`` datasets of the contract for ``store.write(path, "modal", …)``.
+
+    ``dynamic_stiffness`` is ``(m, c, k)`` (n, n) each, or None; its band goes in the group
+    attributes (``{"modal/dynamic_stiffness": {"band": [fmin, fmax]}}``) written by the caller.
+    """
+    fn, zeta = natural_frequency_damping(model.poles)
+    data = {
+        "modal/poles": np.asarray(model.poles, complex),
+        "modal/residues": np.asarray(model.residues, complex),
+        "modal/fn": fn,
+        "modal/zeta": zeta,
+        "modal/dofs": np.asarray(model.dofs, dtype=np.int64),
+        "modal/freq": np.asarray(freq, dtype=float),
+    }
+    if model.lower is not None:
+        data["modal/lower_residual"] = np.asarray(model.lower, complex)
+    if model.upper is not None:
+        data["modal/upper_residual"] = np.asarray(model.upper, complex)
+    if dynamic_stiffness is not None:
+        for name, value in zip("mck", dynamic_stiffness):
+            data[f"modal/dynamic_stiffness/{name}"] = np.asarray(value, dtype=float)
+    return data
+
+
+def from_stored(stored) -> ModalModel:
+    """A :class:`ModalModel` from a read ``modal`` (or ``sweep``) contract file."""
+    return ModalModel(
+        poles=np.asarray(stored["modal/poles"], complex),
+        residues=np.asarray(stored["modal/residues"], complex),
+        dofs=np.asarray(stored["modal/dofs"]).astype(int),
+        lower=stored.get("modal/lower_residual"),
+        upper=stored.get("modal/upper_residual"),
+    )

@@ -46,3 +46,27 @@ def test_residual_terms():
     H = synthesise(poles, residues, freq=[1.0, 2.0], lower=np.array([[2.0]]), upper=np.array([[3.0]]))
     w = 2 * np.pi * np.array([1.0, 2.0])
     np.testing.assert_allclose(H[:, 0, 0], -2.0 / w**2 + 3.0)
+
+
+def test_dynamic_stiffness_fit_returns_mck(rig):
+    from recepfl.modal import fit_dynamic_stiffness
+
+    freq = np.linspace(2, 40, 300)
+    m, c, k = fit_dynamic_stiffness(freq, rig.receptance(freq), band=(2, 40))
+    np.testing.assert_allclose(m, rig.M, atol=1e-9)
+    np.testing.assert_allclose(k, rig.K, rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(c, rig.C, rtol=1e-9, atol=1e-9)
+    m1, _, _ = fit_dynamic_stiffness(freq, rig.receptance(freq), rows=[0])
+    assert np.isnan(m1[1:]).all() and np.isfinite(m1[0]).all()
+
+
+def test_modal_datasets_round_trip(tmp_path, exact_modal):
+    from recepfl import store
+    from recepfl.modal import from_stored, to_datasets
+
+    freq = np.linspace(1, 40, 20)
+    path = store.write(tmp_path / "modal.h5", "modal", to_datasets(exact_modal, freq, (np.eye(3),) * 3),
+                       group_attrs={"modal/dynamic_stiffness": {"band": [2.0, 40.0]}})
+    back = from_stored(store.read(path, "modal"))
+    np.testing.assert_array_equal(back.poles, exact_modal.poles)
+    np.testing.assert_allclose(back.receptance(freq), exact_modal.receptance(freq))
