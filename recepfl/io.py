@@ -676,7 +676,7 @@ def assemble(entries: list[Entry], options: ImportOptions, warnings: list) -> Fr
 # ---------------------------------------------------------------------------------------------
 # CSV
 # ---------------------------------------------------------------------------------------------
-_CSV_COLUMN = re.compile(r"(re|im|coh)\((\d+):([+-]?\d+),(\d+):([+-]?\d+)\)")
+_CSV_COLUMN = re.compile(r"(re|im|coh)\((\d+):([+-]?\d+)/(\d+):([+-]?\d+)\)")
 _CSV_QUANTITY = {"receptance": DISPLACEMENT, "displacement": DISPLACEMENT, "mobility": VELOCITY,
                  "velocity": VELOCITY, "accelerance": ACCELERATION, "acceleration": ACCELERATION}
 
@@ -691,7 +691,7 @@ def write_csv(path, freq, frfs: dict, coherence: dict | None = None, quantity: s
     columns = ["freq_hz"]
     values = [np.asarray(freq, float)]
     for key, data in frfs.items():
-        tag = f"{key[0]}:{key[1]:+d},{key[2]}:{key[3]:+d}"
+        tag = f"{key[0]}:{key[1]:+d}/{key[2]}:{key[3]:+d}"
         columns += [f"re({tag})", f"im({tag})"]
         values += [np.real(data), np.imag(data)]
         if coherence and key in coherence:
@@ -746,7 +746,7 @@ def read_csv(path) -> list[Record]:
     for k, name in enumerate(columns[1:], start=1):
         match = _CSV_COLUMN.fullmatch(name.replace(" ", ""))
         if not match:
-            raise InputFileError(f"{path}: column {name!r} is not re(N:D,N:D), im(...) or coh(...)")
+            raise InputFileError(f"{path}: column {name!r} is not re(NODE:DIR/NODE:DIR), im(...) or coh(...)")
         key = tuple(int(match[j]) for j in range(2, 6))
         parts.setdefault(key, {})[match[1]] = table[:, k]
     freq = table[:, 0]
