@@ -1,0 +1,82 @@
+"""``recepfl fit frf.h5 -o modal.h5``."""
+
+import click
+
+from .. import store
+from ..errors import FitError
+from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
+
+
+def _frequencies(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        freqs = [float(v) for v in value.split(",") if v.strip()]
+    except ValueError:
+        raise click.BadParameter(f"expected F1,F2,... in Hz, got {value!r}") from None
+    if not freqs or any(f <= 0 for f in freqs):
+        raise click.BadParameter("give positive frequencies in Hz, comma-separated")
+    return freqs
+
+
+@click.command(name="fit")
+@click.argument("path", type=click.Path(dir_okay=False))
+@output_option
+@click.option("--band", nargs=2, type=float, metavar="FMIN FMAX", help="Fitted band in Hz (default: all lines).")
+@click.option("--max-order", type=click.IntRange(min=1), metavar="N",
+              help="Highest model order, in modes (denominator degree 2N); default min(15, what the lines support).")
+@click.option("--modes", type=click.IntRange(min=1), metavar="N", help="Keep the N most stable modes.")
+@click.option("--near", callback=_frequencies, metavar="F1,F2,...",
+              help="Pick the stable poles nearest to these frequencies (Hz); overrides the automatic choice.")
+@click.option("--tol-freq", type=float, default=0.01, show_default=True,
+              help="Stabilisation: relative change of f_n between orders.")
+@click.option("--tol-damping", type=float, default=0.05, show_default=True,
+              help="Stabilisation: relative change of ζ between orders.")
+@click.option("--tol-residue", type=float, default=0.05, show_default=True,
+              help="Stabilisation: relative change of the residue vector between orders.")
+@click.option("--min-stable", type=click.IntRange(min=1), default=3, show_default=True,
+              help="A mode must be stable in this many orders.")
+@click.option("--residuals/--no-residuals", default=False, show_default=True,
+              help="Lower and upper residual terms (for bands that do not hold every mode).")
+@click.option("--dynamic-stiffness-band", nargs=2, type=float, metavar="FMIN FMAX",
+              help="Band of the m s² + c s + k fit of the inverse receptance (default: the fit band).")
+@click.option("--refine/--no-refine", default=True, show_default=True,
+              help="Refine the chosen poles by nonlinear least squares of eq (2).")
+@click.option("--max-error", type=float, default=0.1, show_default=True,
+              help="Warn when an FRF's normalised fit error exceeds this.")
+@json_option
+@stage
+def command(path, output, band, max_order, modes, near, tol_freq, tol_damping, tol_residue, min_stable,
+            residuals, dynamic_stiffness_band, refine, max_error, as_json):
+    """Global rational-fraction-polynomial modal fit of FRF.h5: poles, residues (eq 2), dynamic stiffness."""
+    from ..fit import fit_frf
+    from ..stabilisation import Tolerances
+
+    for name, value in (("--tol-freq", tol_freq), ("--tol-damping", tol_damping), ("--tol-residue", tol_residue),
+                        ("--max-error", max_error)):
+        if not value > 0:
+            raise click.BadParameter(f"{name} must be positive, got {value}")
+    frf = store.read(path, "frf")
+    window_decay = frf.group_attrs("frf").get("window_decay", 0.0)
+    try:
+        window_decay = float(window_decay)
+    except (TypeError, ValueError):
+        raise FitError(f"{path}: /frf attribute window_decay is not a number ({window_decay!r})") from None
+    progress(f"fit: {path}: {frf['frf/freq'].size} lines, outputs {list(map(int, frf['frf/out_dofs']))} × "
+             f"inputs {list(map(int, frf['frf/in_dofs']))}")
+    result = fit_frf(frf["frf/freq"], frf["frf/H"], frf["frf/out_dofs"], frf["frf/in_dofs"], band=band,
+                     max_order=max_order, modes=modes, near=near,
+                     tolerances=Tolerances(tol_freq, tol_damping, tol_residue, min_stable), residuals=residuals,
+                     dynamic_stiffness_band=dynamic_stiffness_band, window_decay=window_decay, refine=refine,
+                     max_error=max_error, where=f"{path}: ")
+    for message in result.warnings:
+        warn(message)
+    datasets, attrs = result.datasets()
+    store.write(output, "modal", datasets, group_attrs=attrs, inputs=[path], command=command_line())
+    if as_json:
+        emit_json(result.summary())
+        return
+    click.echo(f"{output}: {result.fn.size} modes in {result.band[0]:g}–{result.band[1]:g} Hz"
+               + (f" (window σ_w = {result.window_decay:g} 1/s corrected)" if result.window_decay else ""))
+    for j, (fn, zeta, err) in enumerate(zip(result.fn, result.zeta, result.mode_error), 1):
+        click.echo(f"  mode {j}: f_n = {fn:.4f} Hz, zeta = {100 * zeta:.3f} %, fit error {err:.2e}")

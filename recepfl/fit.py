@@ -1,0 +1,327 @@
+"""``recepfl fit``: measured receptances → the modal model of eq (2) and the dynamic stiffness.
+
+Steps (issue 3):
+
+1. global RFP with a common denominator over all FRFs, model orders 1 … N_max (:mod:`.rfp`);
+2. stabilisation diagram and choice of the physical poles (:mod:`.stabilisation`);
+3. optional refinement of the chosen poles: nonlinear least squares of eq (2) against the data
+   with the residues projected out (variable projection), started from the RFP poles;
+4. modal constants (LSFD, optional residuals), full symmetric R_j = r rᵀ / r_q, mode shapes
+   (:mod:`.lsfd`);
+5. window correction of the poles, Re λ → Re λ + σ_w (DESIGN.md point 1): an exponential
+   window e^(−σ_w t) on the response shifts every pole by −σ_w and leaves the residues;
+6. the synthesised full receptance matrix (eq 2) and its inverse fitted as m s² + c s + k per
+   entry (DESIGN.md point 7, Figure 6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import FitError
+from .lsfd import (Layout, full_matrix, lsfd_design, measured_layout, modal_constants, mode_shapes,
+                   normalised_error, residue_matrices)
+from .modal import ModalModel, fit_dynamic_stiffness, natural_frequency_damping, to_datasets
+from .rfp import check_supported, global_rfp
+from .stabilisation import Diagram, Tolerances, build_diagram, choose_poles
+
+DEFAULT_MAX_ORDER = 15
+DEFAULT_MAX_ERROR = 0.1
+
+
+@dataclass
+class FitResult:
+    """Everything ``recepfl fit`` writes to modal.h5.
+
+    Attributes
+    ----------
+    model : ModalModel, window-corrected poles, full symmetric residues (P, n, n)
+    freq : (Fb,) Hz, the fitted lines (the band)
+    H : (Fb, n_out, n_in) measured receptance on the band
+    H_fit : (Fb, n_out, n_in) eq (2) with the fitted (window-affected) poles, as compared to the data
+    fit_error : (n_out, n_in) normalised error per FRF over the band
+    mode_error : (P,) normalised error of all FRFs within ±3 half-power bandwidths of each mode
+    dynamic_stiffness : (m, c, k) (n, n) each, fitted to the inverse of the synthesised matrix
+    """
+
+    model: ModalModel
+    freq: np.ndarray
+    H: np.ndarray
+    H_fit: np.ndarray
+    out_dofs: np.ndarray
+    in_dofs: np.ndarray
+    layout: Layout
+    diagram: Diagram
+    chosen: np.ndarray
+    fit_error: np.ndarray
+    mode_error: np.ndarray
+    mode_shapes: np.ndarray
+    dynamic_stiffness: tuple
+    band: tuple
+    dynamic_stiffness_band: tuple
+    window_decay: float
+    tolerances: Tolerances
+    residuals: bool
+    warnings: list = field(default_factory=list)
+
+    @property
+    def fn(self):
+        return self.model.fn
+
+    @property
+    def zeta(self):
+        return self.model.zeta
+
+    def summary(self) -> dict:
+        """The ``--json`` summary: f_n, ζ and fit error per mode, plus per-FRF errors."""
+        return {
+            "modes": [{"fn": float(f), "zeta": float(z), "fit_error": float(e)}
+                      for f, z, e in zip(self.fn, self.zeta, self.mode_error)],
+            "fit_error": self.fit_error,
+            "band": list(self.band),
+            "window_decay": self.window_decay,
+            "warnings": list(self.warnings),
+        }
+
+    def datasets(self) -> tuple[dict, dict]:
+        """(datasets, group_attrs) for ``store.write(path, "modal", …)``."""
+        import json
+
+        data = to_datasets(self.model, self.freq, self.dynamic_stiffness)
+        data.update({
+            "modal/stabilisation/orders": self.diagram.orders.astype(np.int64),
+            "modal/stabilisation/poles": self.diagram.poles,
+            "modal/stabilisation/status": self.diagram.status.astype(np.int8),
+            "modal/stabilisation/chosen": self.chosen.astype(np.int64),
+            "modal/fit_error": self.fit_error,
+            "modal/mode_fit_error": self.mode_error,
+            "modal/mode_shapes": self.mode_shapes,
+            "modal/out_dofs": self.out_dofs.astype(np.int64),
+            "modal/in_dofs": self.in_dofs.astype(np.int64),
+            "modal/H_fit": self.H_fit,
+        })
+        attrs = {
+            "modal": {
+                "band": [float(b) for b in self.band],
+                "window_decay": float(self.window_decay),
+                "warnings": json.dumps(list(self.warnings)),
+                "layout": self.layout.kind,
+                "reference_dof": int(self.layout.dofs[self.layout.reference]),
+                "residuals": bool(self.residuals),
+                "tolerances": json.dumps({"freq": self.tolerances.freq, "damping": self.tolerances.damping,
+                                          "residue": self.tolerances.residue,
+                                          "min_stable": self.tolerances.min_stable}),
+                "H_fit": "eq (2) with the fitted poles before the window correction (compare with /frf/H)",
+            },
+            "modal/dynamic_stiffness": {"band": [float(b) for b in self.dynamic_stiffness_band]},
+        }
+        return data, attrs
+
+
+def select_band(freq, band, where: str = "") -> np.ndarray:
+    """Boolean mask of the lines in ``band`` (Hz); a band outside the data is a :class:`FitError`."""
+    fmin, fmax = float(band[0]), float(band[1])
+    if not fmin < fmax:
+        raise FitError(f"{where}band {fmin:g}–{fmax:g} Hz is empty: FMIN must be below FMAX")
+    if fmax < freq[0] or fmin > freq[-1]:
+        raise FitError(f"{where}band {fmin:g}–{fmax:g} Hz lies outside the data ({freq[0]:g}–{freq[-1]:g} Hz)")
+    return (freq >= fmin) & (freq <= fmax)
+
+
+def check_frf(freq, H, out_dofs, in_dofs, where: str = "") -> None:
+    """Reject NaN/inf, all-zero FRFs and a non-increasing frequency axis (one :class:`FitError`)."""
+    if freq.ndim != 1 or freq.size < 2 or not np.all(np.diff(freq) > 0):
+        raise FitError(f"{where}/frf/freq must be strictly increasing")
+    if not np.isfinite(freq).all():
+        raise FitError(f"{where}/frf/freq holds NaN or inf")
+    bad = ~np.isfinite(H).all(axis=0)
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        raise FitError(f"{where}the FRF H{int(out_dofs[i])},{int(in_dofs[j])} holds NaN or inf values")
+    zero = ~(np.abs(H) > 0).any(axis=0)
+    if zero.any():
+        i, j = np.argwhere(zero)[0]
+        raise FitError(f"{where}the FRF H{int(out_dofs[i])},{int(in_dofs[j])} is zero on every line")
+
+
+def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 0.05):
+    """Nonlinear least-squares refinement of the poles of eq (2), residues projected out.
+
+    Minimises Σ_k ‖H_k − A(λ) A(λ)⁺ H_k‖² (FRFs scaled to unit RMS) over Re λ_j, Im λ_j,
+    starting from the RFP poles. A pole that moves by more than ``max_shift`` |λ| (a sign that
+    the optimum is another mode or noise) keeps its RFP value.
+
+    Returns
+    -------
+    poles : (P,) complex;  moved : (P,) bool, True where the refined value was rejected
+    """
+    from scipy.optimize import least_squares
+
+    poles = np.asarray(poles, dtype=complex)
+    H = np.asarray(H, dtype=complex)
+    Hn = H / np.sqrt(np.mean(np.abs(H) ** 2, axis=0))[None, :]
+    rhs = np.vstack([Hn.real, Hn.imag])
+    scale = np.abs(poles)
+
+    def unpack(x):
+        return (x[0::2] + 1j * x[1::2]) * scale
+
+    def residual(x):
+        A = lsfd_design(freq, unpack(x), residuals=residuals)
+        coef, *_ = np.linalg.lstsq(A, rhs, rcond=None)
+        return (rhs - A @ coef).ravel()
+
+    x0 = np.column_stack([poles.real / scale, poles.imag / scale]).ravel()
+    sol = least_squares(residual, x0, method="lm", x_scale=np.maximum(np.abs(x0), 1e-3), xtol=1e-12, ftol=1e-12)
+    refined = unpack(sol.x)
+    rejected = (np.abs(refined - poles) > max_shift * scale) | (refined.imag <= 0) | (refined.real >= 0)
+    return np.where(rejected, poles, refined), rejected
+
+
+def _mode_errors(freq, H, H_fit, poles) -> np.ndarray:
+    """Normalised error of all FRFs together within ±3 half-power bandwidths (≥ 2 lines) of each mode."""
+    fn, zeta = natural_frequency_damping(poles)
+    df = np.median(np.diff(freq)) if freq.size > 1 else 0.0
+    half = np.maximum(3 * np.abs(zeta) * fn, 2 * df)
+    window = np.abs(freq[None, :] - fn[:, None]) <= half[:, None]  # (P, F)
+    diff = np.abs(H - H_fit).reshape(freq.size, -1) ** 2
+    ref = np.abs(H).reshape(freq.size, -1) ** 2
+    num = window @ diff.sum(axis=1)
+    den = window @ ref.sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(den > 0, np.sqrt(num / den), np.nan)
+
+
+def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = None, modes: int | None = None,
+            near=None, tolerances: Tolerances | None = None, residuals: bool = False,
+            dynamic_stiffness_band=None, window_decay: float = 0.0, refine: bool = True,
+            max_error: float = DEFAULT_MAX_ERROR, where: str = "") -> FitResult:
+    """Fit the modal model of eq (2) to measured receptances.
+
+    Parameters
+    ----------
+    freq : (F,) Hz
+    H : (F, n_out, n_in) complex, receptance in m/N (a column, a row or the square matrix)
+    out_dofs, in_dofs : DOF numbers from 1
+    band : (fmin, fmax) Hz, default all lines
+    max_order : highest model order, in modes (denominator degree 2N); default
+        min(15, the highest order the lines support)
+    modes : keep this many modes (the most stable clusters)
+    near : frequencies (Hz): pick the stable poles nearest to them (overrides ``modes``)
+    tolerances : stabilisation tolerances
+    residuals : fit lower and upper residuals (bands that do not contain every mode)
+    dynamic_stiffness_band : (fmin, fmax) Hz of the m s² + c s + k fit; default ``band``
+    window_decay : σ_w (1/s) of an exponential window on the response; added to Re λ
+    refine : refine the RFP poles by nonlinear least squares of eq (2)
+    max_error : normalised fit error above which a warning is issued
+    where : prefix of error messages (the input file)
+    """
+    tolerances = tolerances or Tolerances()
+    freq = np.asarray(freq, dtype=float)
+    H = np.asarray(H, dtype=complex)
+    out_dofs = np.asarray(out_dofs).astype(int).ravel()
+    in_dofs = np.asarray(in_dofs).astype(int).ravel()
+    if H.ndim != 3 or H.shape != (freq.size, out_dofs.size, in_dofs.size):
+        raise FitError(f"{where}/frf/H has shape {H.shape}, expected ({freq.size}, {out_dofs.size}, {in_dofs.size})")
+    check_frf(freq, H, out_dofs, in_dofs, where)
+    if not np.isfinite(window_decay) or window_decay < 0:
+        raise FitError(f"{where}window_decay must be a finite σ_w ≥ 0 (1/s), got {window_decay}")
+    layout = measured_layout(out_dofs, in_dofs, where)
+    if layout.kind == "matrix" and not np.array_equal(out_dofs, in_dofs):
+        perm = [list(in_dofs).index(d) for d in out_dofs]
+        H, in_dofs = H[:, :, perm], in_dofs[perm]
+
+    band = (float(freq[0]), float(freq[-1])) if band is None else (float(band[0]), float(band[1]))
+    sel = select_band(freq, band, where)
+    fb, Hb = freq[sel], H[sel]
+    n_frf = out_dofs.size * in_dofs.size
+    Hk = Hb.reshape(fb.size, n_frf)
+    if not (np.abs(Hk) > 0).any(axis=0).all():
+        raise FitError(f"{where}an FRF is zero on every line of the band {band[0]:g}–{band[1]:g} Hz")
+    check_supported(fb.size, n_frf, 1, residuals, where=f"{where}band {band[0]:g}–{band[1]:g} Hz: ")
+    if max_order is None:
+        max_order = DEFAULT_MAX_ORDER
+        while max_order > 1:
+            try:
+                check_supported(fb.size, n_frf, max_order, residuals)
+                break
+            except FitError:
+                max_order -= 1
+    else:
+        if max_order < 1:
+            raise FitError(f"{where}--max-order must be at least 1, got {max_order}")
+        check_supported(fb.size, n_frf, max_order, residuals,
+                        where=f"{where}--max-order {max_order} in band {band[0]:g}–{band[1]:g} Hz: ")
+    if modes is not None and modes > max_order:
+        raise FitError(f"{where}--modes {modes} exceeds the highest model order {max_order}")
+
+    orders = global_rfp(fb, Hk, range(1, max_order + 1), residuals=residuals)
+    diagram = build_diagram(fb, Hk, orders, band, tolerances, residuals=residuals)
+    poles, chosen, notes = choose_poles(diagram, tolerances, modes=modes, near=near, where=where)
+    warnings = list(notes)
+    if refine:
+        poles, rejected = refine_poles(fb, Hk, poles, residuals=residuals)
+        for lam in poles[rejected]:
+            warnings.append(f"the refinement of the pole at {abs(lam) / (2 * np.pi):.4g} Hz wandered off; "
+                            "kept the RFP value")
+    constants = modal_constants(fb, Hk, poles, residuals=residuals)
+    H_fit = constants.synthesised.reshape(Hb.shape)
+    residue_measured = constants.residues.reshape(poles.size, out_dofs.size, in_dofs.size)
+    R = residue_matrices(residue_measured, layout)
+    shapes = mode_shapes(R, layout.reference)
+    lower = upper = None
+    if residuals:
+        lower = _residual_matrix(constants.lower.reshape(out_dofs.size, in_dofs.size), layout)
+        upper = _residual_matrix(constants.upper.reshape(out_dofs.size, in_dofs.size), layout)
+
+    corrected = poles + window_decay  # DESIGN.md point 1: Re λ → Re λ + σ_w, residues unchanged
+    fn_c, zeta_c = natural_frequency_damping(corrected)
+    if np.any(zeta_c <= 0):
+        raise FitError(f"{where}the window correction σ_w = {window_decay:g} 1/s leaves a mode at "
+                       f"{fn_c[zeta_c <= 0][0]:.4g} Hz with no damping: check the window_decay attribute")
+    model = ModalModel(poles=corrected, residues=R, dofs=layout.dofs, lower=lower, upper=upper,
+                       meta={"window_decay": window_decay})
+
+    fit_error = normalised_error(Hb, H_fit, axis=0)
+    mode_error = _mode_errors(fb, Hb, H_fit, poles)
+    for (i, j) in np.argwhere(fit_error > max_error):
+        warnings.append(f"poor fit of H{out_dofs[i]},{in_dofs[j]}: normalised error {fit_error[i, j]:.3g} "
+                        f"above {max_error:g}")
+
+    ds_band = band if dynamic_stiffness_band is None else (float(dynamic_stiffness_band[0]),
+                                                           float(dynamic_stiffness_band[1]))
+    ds_sel = select_band(freq, ds_band, where) & (freq > 0)
+    if ds_sel.sum() < 3:
+        raise FitError(f"{where}the dynamic-stiffness band {ds_band[0]:g}–{ds_band[1]:g} Hz holds fewer than 3 lines")
+    H_synth = model.receptance(freq[ds_sel])
+    dynamic_stiffness = fit_dynamic_stiffness(freq[ds_sel], H_synth)
+    return FitResult(model=model, freq=fb, H=Hb, H_fit=H_fit, out_dofs=out_dofs, in_dofs=in_dofs, layout=layout,
+                     diagram=diagram, chosen=chosen, fit_error=fit_error, mode_error=mode_error, mode_shapes=shapes,
+                     dynamic_stiffness=dynamic_stiffness, band=band, dynamic_stiffness_band=ds_band,
+                     window_decay=float(window_decay), tolerances=tolerances, residuals=residuals, warnings=warnings)
+
+
+def _residual_matrix(values, layout: Layout) -> np.ndarray:
+    """(n, n) residual term: measured entries and their reciprocal, zero elsewhere."""
+    n = layout.dofs.size
+    q = layout.reference
+    if layout.kind == "matrix":
+        return 0.5 * (values + values.T)
+    full = np.zeros((n, n))
+    vector = values[:, 0] if layout.kind == "column" else values[0, :]
+    full[:, q] = vector
+    full[q, :] = vector
+    return full
+
+
+def inverse_receptances(frf_H, modal_model: ModalModel, freq, layout: Layout):
+    """Figure 6: inverse of the measured (completed by eq 2 where not measured) and of the synthesised matrix.
+
+    Returns
+    -------
+    Z_measured, Z_synthesised : (F, n, n) complex dynamic stiffness, N/m
+    """
+    H_synth = modal_model.receptance(freq)
+    return np.linalg.inv(full_matrix(frf_H, layout, H_synth)), np.linalg.inv(H_synth)

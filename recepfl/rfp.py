@@ -1,0 +1,180 @@
+"""Global rational-fraction-polynomial (RFP) fit of a set of FRFs: poles over model orders.
+
+Richardson & Formenti (IMAC 1, 1982; global form IMAC 3, 1985). Every FRF of the matrix is
+written as a ratio of polynomials in s = iω with **one common denominator**,
+
+    H_k(s) ≈ N_k(s) / D(s),      D(s) = Σ_{i=0}^{2N} d_i φ_i(s)        (k = 1 … K FRFs)
+
+whose 2N roots are the poles λ_j, λ_j* of eq (2). The linearised residual
+e_k = N_k − H_k D is minimised in least squares over the band.
+
+Conditioning (Forsythe orthogonal polynomials). With x = ω/ω_max the basis is
+φ_i(s) = iⁱ p_i(x), where p_i are real polynomials orthonormal on the band lines, of the
+parity of i (Forsythe's recurrence for the point set {±x_f}, i.e. the FRF extended to
+negative frequencies by H(−iω) = H(iω)*). Stacking real and imaginary parts, the columns of
+[Re Φ; Im Φ] are then orthonormal, and real coefficients d_i give a real-coefficient D(s)
+(poles in conjugate pairs). Because the numerator basis is orthonormal, each FRF's numerator
+is eliminated exactly (a_k = Φᵀ H_k Φ d), leaving one small real least-squares problem for
+the common denominator; its roots are the eigenvalues of the comrade matrix of the
+recurrence — no monomial coefficients are ever formed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import FitError
+
+
+@dataclass
+class ForsytheBasis:
+    """Orthogonal polynomials φ_i(s) = iⁱ p_i(ω/ω_max) on a set of frequency lines.
+
+    Attributes
+    ----------
+    phi : (F, L) complex, φ_i at s = iω_f, i = 0 … L−1
+    recurrence : (L, L−1) real, s/ω_max · φ_i = Σ_j recurrence[j, i] φ_j  (upper Hessenberg)
+    omega_max : rad/s, the frequency scale
+    """
+
+    phi: np.ndarray
+    recurrence: np.ndarray
+    omega_max: float
+
+    @property
+    def stacked(self) -> np.ndarray:
+        """(2F, L) real [Re φ; Im φ], orthonormal columns."""
+        return np.vstack([self.phi.real, self.phi.imag])
+
+
+def forsythe_basis(omega, degree: int) -> ForsytheBasis:
+    """Forsythe orthogonal polynomials up to ``degree`` on the lines ``omega`` (rad/s).
+
+    p_{i+1} is x p_i orthogonalised (twice, for round-off) against the earlier p_j of its
+    parity and normalised so that Σ_f p_i(x_f)² = 1 (positive lines only; even/odd products
+    vanish on the mirrored set, so this is the Forsythe orthonormality). The loop runs over
+    polynomial degrees, each step vectorised over all lines.
+    """
+    omega = np.asarray(omega, dtype=float)
+    omega_max = float(np.max(np.abs(omega)))
+    x = omega / omega_max
+    F = x.size
+    L = degree + 1
+    p = np.zeros((F, L))
+    hx = np.zeros((L + 1, L))  # x p_i = Σ_j hx[j, i] p_j
+    p[:, 0] = 1.0 / np.sqrt(F)
+    for i in range(L - 1):
+        v = x * p[:, i]
+        same = np.arange((i + 1) % 2, i + 1, 2)  # earlier polynomials of the parity of i + 1
+        for _ in range(2):
+            c = p[:, same].T @ v
+            v = v - p[:, same] @ c
+            hx[same, i] += c
+        beta = np.linalg.norm(v)
+        if not np.isfinite(beta) or beta <= 1e-13 * np.sqrt(F):
+            raise FitError(f"the band holds too few distinct lines ({F}) for a polynomial of degree {degree}")
+        hx[i + 1, i] = beta
+        p[:, i + 1] = v / beta
+    powers = 1j ** np.arange(L)
+    phi = p * powers[None, :]
+    # s/ω_max φ_i = i x iⁱ p_i = Σ_j i^(i+1−j) hx[j, i] φ_j; the exponent is even wherever hx ≠ 0
+    j, i = np.indices((L, L - 1))
+    recurrence = np.real(1j ** ((i + 1 - j) % 4)) * hx[:L, : L - 1]
+    return ForsytheBasis(phi=phi, recurrence=recurrence, omega_max=omega_max)
+
+
+def denominator_roots(basis: ForsytheBasis, d) -> np.ndarray:
+    """Roots in s (rad/s) of D(s) = Σ_i d_i φ_i(s), from the comrade matrix of the recurrence.
+
+    With row vector p = [φ_0 … φ_{n−1}], s/ω_max p = p A at a root of D, where A is the leading
+    n×n block of the recurrence with its last column corrected by φ_n = −Σ_{i<n} d_i φ_i / d_n.
+    """
+    d = np.asarray(d, dtype=float)
+    n = d.size - 1
+    A = basis.recurrence[:n, :n].copy()
+    A[:, n - 1] -= basis.recurrence[n, n - 1] * d[:n] / d[n]
+    return np.linalg.eigvals(A) * basis.omega_max
+
+
+def numerator_degree(n_modes: int, residuals: bool) -> int:
+    """Numerator degree for a 2N-pole denominator: 2N − 1 (strictly proper), + 2 with residuals."""
+    return 2 * n_modes - 1 + (2 if residuals else 0)
+
+
+def check_supported(n_lines: int, n_frf: int, n_modes: int, residuals: bool, where: str = "") -> None:
+    """Raise :class:`FitError` unless ``n_lines`` lines of ``n_frf`` FRFs over-determine the order.
+
+    Unknowns: the 2N denominator coefficients plus (m + 1) numerator coefficients per FRF;
+    equations: 2 real ones per line per FRF.
+    """
+    m = numerator_degree(n_modes, residuals)
+    equations = 2 * n_lines * n_frf
+    unknowns = 2 * n_modes + (m + 1) * n_frf
+    if equations <= unknowns or max(m, 2 * n_modes) + 1 > 2 * n_lines:
+        raise FitError(
+            f"{where}{n_lines} frequency lines × {n_frf} FRF(s) give {equations} equations, but a "
+            f"{n_modes}-mode RFP fit has {unknowns} unknowns: widen the band or lower the order"
+        )
+
+
+@dataclass
+class OrderPoles:
+    """The poles of every model order of one global RFP run.
+
+    Attributes
+    ----------
+    orders : (O,) int, number of modes (complex pole pairs) N of the denominator
+    poles : list of (≤ N,) complex arrays, roots with Im > 0 sorted by frequency, rad/s
+    """
+
+    orders: np.ndarray
+    poles: list
+
+
+def global_rfp(freq, H, orders, *, residuals: bool = False) -> OrderPoles:
+    """Global RFP (Richardson & Formenti) with a common denominator, for each model order.
+
+    Parameters
+    ----------
+    freq : (F,) Hz, the lines of the band
+    H : (F, K) complex, the K FRFs (receptance, m/N; any consistent unit)
+    orders : iterable of int, numbers of modes N (denominator degree 2N)
+    residuals : allow two extra numerator terms (out-of-band modes)
+
+    Returns
+    -------
+    OrderPoles, roots with Im > 0 of each order (the caller keeps those in the band).
+    """
+    freq = np.asarray(freq, dtype=float)
+    H = np.asarray(H, dtype=complex)
+    orders = np.asarray(sorted(set(int(o) for o in orders)), dtype=int)
+    if orders.size == 0 or orders[0] < 1:
+        raise FitError("the model orders must be at least 1")
+    F, K = H.shape
+    n_top = int(orders[-1])
+    degree = max(2 * n_top, numerator_degree(n_top, residuals))
+    basis = forsythe_basis(2 * np.pi * freq, degree)
+    # each FRF scaled to unit RMS, so that every FRF weighs the same in the common denominator
+    scale = np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
+    Hn = H / scale[None, :]
+    # G[k] = stacked(H_k ⊙ φ_i): (K, 2F, L)
+    prod = Hn.T[:, :, None] * basis.phi[None, :, :]
+    G = np.concatenate([prod.real, prod.imag], axis=1)
+    Q = basis.stacked
+    poles = []
+    for n_modes in orders:
+        n = 2 * int(n_modes)
+        m = numerator_degree(int(n_modes), residuals)
+        Qm = Q[:, : m + 1]
+        Gk = G[:, :, : n + 1]
+        # numerator eliminated: W_k = (I − Q Qᵀ) G_k, stacked over FRFs
+        W = (Gk - np.einsum("ra,kab->krb", Qm, np.einsum("ra,krb->kab", Qm, Gk))).reshape(-1, n + 1)
+        # d_n = 1 in the orthogonal basis; column scaling helps lstsq
+        coef, *_ = np.linalg.lstsq(W[:, :n], -W[:, n], rcond=None)
+        d = np.append(coef, 1.0)
+        roots = denominator_roots(basis, d)
+        roots = roots[roots.imag > 0]
+        poles.append(roots[np.argsort(roots.imag)])
+    return OrderPoles(orders=orders, poles=poles)
