@@ -54,13 +54,9 @@ class Diagram:
     status: np.ndarray
     residues: np.ndarray = field(repr=False)
 
-    @property
-    def fn(self) -> np.ndarray:
-        return natural_frequency_damping(self.poles)[0]
-
-    @property
-    def zeta(self) -> np.ndarray:
-        return natural_frequency_damping(self.poles)[1]
+    def fn_zeta(self) -> tuple[np.ndarray, np.ndarray]:
+        """(O, Pmax) natural frequencies (Hz) and damping ratios of the diagram's poles (NaN padding)."""
+        return natural_frequency_damping(self.poles)
 
 
 def build_diagram(freq, H, order_poles, band, tolerances: Tolerances, *, residuals: bool = False) -> Diagram:
@@ -123,7 +119,7 @@ class Cluster:
 
 def physical_clusters(diagram: Diagram, tolerances: Tolerances) -> list[Cluster]:
     """Clusters in frequency of the status-3 poles with 0 < ζ < 1, sorted by frequency."""
-    fn, zeta = diagram.fn, diagram.zeta
+    fn, zeta = diagram.fn_zeta()
     with np.errstate(invalid="ignore"):
         candidate = (diagram.status == RESIDUE) & (zeta > 0) & (zeta < 1)
     idx = np.argwhere(candidate)
@@ -145,7 +141,7 @@ def physical_clusters(diagram: Diagram, tolerances: Tolerances) -> list[Cluster]
 def representative(diagram: Diagram, cluster: Cluster) -> tuple[int, int]:
     """The member of a cluster from the highest order (ties: the nearest to the cluster's median f_n)."""
     top = cluster.members[cluster.members[:, 0] == cluster.members[:, 0].max()]
-    f = diagram.fn[top[:, 0], top[:, 1]]
+    f = diagram.fn_zeta()[0][top[:, 0], top[:, 1]]
     o, p = top[np.argmin(np.abs(f - cluster.fn))]
     return int(o), int(p)
 
@@ -166,7 +162,7 @@ def choose_poles(diagram: Diagram, tolerances: Tolerances, *, modes: int | None 
         near = [float(f) for f in near]
         chosen = []
         stable = [c for c in clusters if c.count >= 2]
-        fn, zeta = diagram.fn, diagram.zeta
+        fn, zeta = diagram.fn_zeta()
         for target in near:
             if stable:
                 best = min(stable, key=lambda c: abs(c.fn - target))
