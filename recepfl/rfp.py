@@ -133,8 +133,14 @@ class OrderPoles:
     poles: list
 
 
-def global_rfp(freq, H, orders, *, residuals: bool = False) -> OrderPoles:
+def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 3) -> OrderPoles:
     """Global RFP (Richardson & Formenti) with a common denominator, for each model order.
+
+    The linearised residual N_k − H_k D weighs each line by |D(iω)| ≈ 1/|H|, i.e. it fits a
+    relative error and lets noise at the antiresonances and off-resonance lines steer the
+    poles. ``iterations`` > 1 re-weights the lines by 1/|D_prev(iω)| (Sanathanan–Koerner), so
+    that the minimised quantity tends to the output error Σ_k ‖N_k/D − H_k‖²: robust to
+    additive (H1-type) noise.
 
     Parameters
     ----------
@@ -142,6 +148,7 @@ def global_rfp(freq, H, orders, *, residuals: bool = False) -> OrderPoles:
     H : (F, K) complex, the K FRFs (receptance, m/N; any consistent unit)
     orders : iterable of int, numbers of modes N (denominator degree 2N)
     residuals : allow two extra numerator terms (out-of-band modes)
+    iterations : linear solves per order (1: plain RFP; ≥ 2: Sanathanan–Koerner re-weighting)
 
     Returns
     -------
@@ -164,16 +171,29 @@ def global_rfp(freq, H, orders, *, residuals: bool = False) -> OrderPoles:
     G = np.concatenate([prod.real, prod.imag], axis=1)
     Q = basis.stacked
     poles = []
-    for n_modes in orders:
+    for n_modes in orders:  # loop over model orders and re-weightings, each step vectorised over lines
         n = 2 * int(n_modes)
         m = numerator_degree(int(n_modes), residuals)
-        Qm = Q[:, : m + 1]
         Gk = G[:, :, : n + 1]
-        # numerator eliminated: W_k = (I − Q Qᵀ) G_k, stacked over FRFs
-        W = (Gk - np.einsum("ra,kab->krb", Qm, np.einsum("ra,krb->kab", Qm, Gk))).reshape(-1, n + 1)
-        # d_n = 1 in the orthogonal basis; column scaling helps lstsq
-        coef, *_ = np.linalg.lstsq(W[:, :n], -W[:, n], rcond=None)
-        d = np.append(coef, 1.0)
+        weight = np.ones(F)
+        for it in range(max(1, int(iterations))):
+            w2 = np.concatenate([weight, weight])
+            if it == 0:
+                Qm = Q[:, : m + 1]  # orthonormal already (Forsythe)
+            else:
+                Qm, _ = np.linalg.qr(w2[:, None] * Q[:, : m + 1])
+            Gw = w2[None, :, None] * Gk
+            # numerator eliminated: W_k = (I − Q Qᵀ) G_k, stacked over FRFs
+            W = (Gw - np.einsum("ra,kab->krb", Qm, np.einsum("ra,krb->kab", Qm, Gw))).reshape(-1, n + 1)
+            # d_n = 1 in the orthogonal basis
+            coef, *_ = np.linalg.lstsq(W[:, :n], -W[:, n], rcond=None)
+            d = np.append(coef, 1.0)
+            D = basis.phi[:, : n + 1] @ d
+            absD = np.abs(D)
+            if not np.all(absD > 0):
+                break
+            weight = 1.0 / absD
+            weight /= np.sqrt(np.mean(weight**2))
         roots = denominator_roots(basis, d)
         roots = roots[roots.imag > 0]
         poles.append(roots[np.argsort(roots.imag)])
