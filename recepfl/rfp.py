@@ -133,7 +133,7 @@ class OrderPoles:
     poles: list
 
 
-def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 3) -> OrderPoles:
+def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 2) -> OrderPoles:
     """Global RFP (Richardson & Formenti) with a common denominator, for each model order.
 
     The linearised residual N_k − H_k D weighs each line by |D(iω)| ≈ 1/|H|, i.e. it fits a
@@ -166,27 +166,31 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 3)
     # each FRF scaled to unit RMS, so that every FRF weighs the same in the common denominator
     scale = np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
     Hn = H / scale[None, :]
-    # G[k] = stacked(H_k ⊙ φ_i): (K, 2F, L)
-    prod = Hn.T[:, :, None] * basis.phi[None, :, :]
-    G = np.concatenate([prod.real, prod.imag], axis=1)
+    # G[i, k] = stacked(H_k ⊙ φ_i): (L, K, 2F), polynomial index first so that order prefixes are contiguous
+    prod = basis.phi.T[:, None, :] * Hn.T[None, :, :]
+    G = np.ascontiguousarray(np.concatenate([prod.real, prod.imag], axis=2))
     Q = basis.stacked
     poles = []
     for n_modes in orders:  # loop over model orders and re-weightings, each step vectorised over lines
         n = 2 * int(n_modes)
         m = numerator_degree(int(n_modes), residuals)
-        Gk = G[:, :, : n + 1]
         weight = np.ones(F)
         for it in range(max(1, int(iterations))):
             w2 = np.concatenate([weight, weight])
             if it == 0:
-                Qm = Q[:, : m + 1]  # orthonormal already (Forsythe)
+                Qm, Gw = Q[:, : m + 1], G[: n + 1]  # orthonormal already (Forsythe)
             else:
                 Qm, _ = np.linalg.qr(w2[:, None] * Q[:, : m + 1])
-            Gw = w2[None, :, None] * Gk
-            # numerator eliminated: W_k = (I − Q Qᵀ) G_k, stacked over FRFs
-            W = (Gw - np.einsum("ra,kab->krb", Qm, np.einsum("ra,krb->kab", Qm, Gw))).reshape(-1, n + 1)
-            # d_n = 1 in the orthogonal basis
-            coef, *_ = np.linalg.lstsq(W[:, :n], -W[:, n], rcond=None)
+                Gw = G[: n + 1] * w2
+            # numerator eliminated: Σ_k ‖(I − Q Qᵀ) G_k d‖² = dᵀ (Σ_k G_kᵀG_k − S_kᵀS_k) d, S_k = Qᵀ G_k
+            S = (Gw @ Qm).reshape(n + 1, -1)
+            flat = Gw.reshape(n + 1, -1)
+            normal = flat @ flat.T - S @ S.T
+            # d_n = 1 in the orthogonal basis; rows and columns equilibrated before the small solve
+            diag = np.sqrt(np.abs(np.diag(normal)))
+            diag[diag == 0] = 1.0
+            scaled = normal / np.outer(diag, diag)
+            coef = np.linalg.lstsq(scaled[:n, :n], -scaled[:n, n], rcond=None)[0] * diag[n] / diag[:n]
             d = np.append(coef, 1.0)
             D = basis.phi[:, : n + 1] @ d
             absD = np.abs(D)
