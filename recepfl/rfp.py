@@ -133,7 +133,7 @@ class OrderPoles:
     poles: list
 
 
-def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 2) -> OrderPoles:
+def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 3) -> OrderPoles:
     """Global RFP (Richardson & Formenti) with a common denominator, for each model order.
 
     The linearised residual N_k − H_k D weighs each line by |D(iω)| ≈ 1/|H|, i.e. it fits a
