@@ -43,7 +43,8 @@ class FitResult:
     H_fit : (Fb, n_out, n_in) eq (2) with the fitted (window-affected) poles, as compared to the data
     fit_error : (n_out, n_in) normalised error per FRF over the band
     mode_error : (P,) normalised error of all FRFs within ±3 half-power bandwidths of each mode
-    dynamic_stiffness : (m, c, k) (n, n) each, fitted to the inverse of the synthesised matrix
+    dynamic_stiffness : (m, c, k) (n, n) each, fitted to the inverse of the synthesised matrix, or None
+        when that matrix is singular (fewer modes than DOFs)
     """
 
     model: ModalModel
@@ -115,8 +116,9 @@ class FitResult:
                                           "min_stable": self.tolerances.min_stable}),
                 "H_fit": "eq (2) with the fitted poles before the window correction (compare with /frf/H)",
             },
-            "modal/dynamic_stiffness": {"band": [float(b) for b in self.dynamic_stiffness_band]},
         }
+        if self.dynamic_stiffness is not None:
+            attrs["modal/dynamic_stiffness"] = {"band": [float(b) for b in self.dynamic_stiffness_band]}
         return data, attrs
 
 
@@ -296,7 +298,13 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
     if ds_sel.sum() < 3:
         raise FitError(f"{where}the dynamic-stiffness band {ds_band[0]:g}–{ds_band[1]:g} Hz holds fewer than 3 lines")
     H_synth = model.receptance(freq[ds_sel])
-    dynamic_stiffness = fit_dynamic_stiffness(freq[ds_sel], H_synth)
+    condition = np.linalg.cond(H_synth)
+    if np.all(np.isfinite(condition)) and condition.max() < 1e10:
+        dynamic_stiffness = fit_dynamic_stiffness(freq[ds_sel], H_synth)
+    else:
+        dynamic_stiffness = None
+        warnings.append(f"no dynamic stiffness: the synthesised {layout.dofs.size}×{layout.dofs.size} receptance of "
+                        f"{poles.size} mode(s) is singular (fit more modes, or --residuals)")
     return FitResult(model=model, freq=fb, H=Hb, H_fit=H_fit, out_dofs=out_dofs, in_dofs=in_dofs, layout=layout,
                      diagram=diagram, chosen=chosen, fit_error=fit_error, mode_error=mode_error, mode_shapes=shapes,
                      dynamic_stiffness=dynamic_stiffness, band=band, dynamic_stiffness_band=ds_band,

@@ -1,0 +1,240 @@
+"""Global RFP, stabilisation, modal constants and the dynamic-stiffness fit (issue 3).
+
+References: the reference rig's exact modal model (``exact_modal``: eigen-solution of M, C, K,
+independent of the fit), its M, C, K matrices (``rig``), and the peer library sdypy-EMA
+(LSCF poles + LSFD constants) on the same noisy data.
+"""
+
+import contextlib
+import io
+import warnings
+
+import numpy as np
+import pytest
+
+from recepfl.errors import FitError
+from recepfl.fit import fit_frf, inverse_receptances
+from recepfl.lsfd import measured_layout, modal_constants, residue_matrices
+from recepfl.modal import synthesise
+from recepfl.rfp import denominator_roots, forsythe_basis, global_rfp
+from recepfl.stabilisation import RESIDUE, Tolerances
+
+from conftest import assert_poles_close
+
+FREQ = np.linspace(0.0, 30.0, 1201)  # 0.025 Hz lines, as a 40 s record
+BAND = (1.0, 30.0)
+DOFS = np.array([1, 2, 3])
+
+
+def column(rig, freq=FREQ, q=0):
+    return rig.receptance(freq)[:, :, q : q + 1]
+
+
+def noisy(H, seed, kind):
+    """Relative complex noise of 2 % per line, or additive (H1-type) noise of 1 % of each FRF's peak."""
+    rng = np.random.default_rng(seed)
+    w = (rng.normal(size=H.shape) + 1j * rng.normal(size=H.shape)) / np.sqrt(2)
+    if kind == "relative":
+        return H * (1 + 0.02 * w)
+    return H + 0.01 * np.abs(H).max(axis=0, keepdims=True) * w
+
+
+# ---------------------------------------------------------------- building blocks
+
+
+def test_forsythe_basis_is_orthonormal_and_recurrence_holds():
+    omega = 2 * np.pi * np.linspace(1, 30, 400)
+    basis = forsythe_basis(omega, 20)
+    Q = basis.stacked
+    np.testing.assert_allclose(Q.T @ Q, np.eye(21), atol=1e-12)
+    # s/ω_max φ_i = Σ_j recurrence[j, i] φ_j, real coefficients
+    s = 1j * omega / basis.omega_max
+    lhs = s[:, None] * basis.phi[:, :20]
+    np.testing.assert_allclose(lhs, basis.phi @ basis.recurrence, atol=1e-10)
+    assert basis.recurrence.dtype.kind == "f"
+
+
+def test_denominator_roots_of_a_known_polynomial():
+    # D(s) = (s − λ)(s − λ*)(s − μ)(s − μ*) expanded in the basis by least squares: its roots back
+    omega = 2 * np.pi * np.linspace(1, 30, 300)
+    basis = forsythe_basis(omega, 4)
+    lam, mu = -1 + 50j, -3 + 120j
+    s = 1j * omega
+    D = (s - lam) * (s - lam.conjugate()) * (s - mu) * (s - mu.conjugate())
+    d = np.linalg.lstsq(basis.stacked, np.concatenate([D.real, D.imag]), rcond=None)[0]
+    roots = denominator_roots(basis, d)
+    assert_poles_close(roots[roots.imag > 0], [lam, mu], rtol=1e-10)
+
+
+def test_global_rfp_exact_order_recovers_poles(rig, exact_modal):
+    sel = (FREQ >= BAND[0]) & (FREQ <= BAND[1])
+    orders = global_rfp(FREQ[sel], column(rig)[sel, :, 0], [3])
+    # the reduced normal equations limit the raw RFP poles to ~1e-9 on exact data (refined later)
+    assert_poles_close(orders.poles[0], exact_modal.poles, rtol=1e-8)
+
+
+def test_lsfd_constants_with_exact_poles(rig, exact_modal):
+    H = column(rig)[:, :, 0]
+    constants = modal_constants(FREQ[1:], H[1:], exact_modal.poles)
+    np.testing.assert_allclose(constants.residues, exact_modal.residues[:, :, 0], rtol=1e-9)
+    # rank-one expansion R_j = r rᵀ / r_q is the exact symmetric R_j (eq 2, reciprocity)
+    layout = measured_layout(DOFS, [1])
+    R = residue_matrices(constants.residues[:, :, None], layout)
+    np.testing.assert_allclose(R, exact_modal.residues, rtol=1e-8, atol=1e-12 * np.abs(R).max())
+
+
+# ---------------------------------------------------------------- noise-free rig
+
+
+@pytest.mark.parametrize("q", [0, 2])
+def test_noise_free_column(rig, exact_modal, q):
+    result = fit_frf(FREQ, column(rig, q=q), DOFS, [q + 1], band=BAND)
+    np.testing.assert_allclose(result.fn, exact_modal.fn, rtol=1e-6)
+    np.testing.assert_allclose(result.zeta, exact_modal.zeta, rtol=1e-6)
+    scale = np.abs(exact_modal.residues).max(axis=(1, 2), keepdims=True)
+    assert np.all(np.abs(result.model.residues - exact_modal.residues) <= 1e-5 * scale)
+    # dynamic stiffness of the synthesised matrix: row 1 of M, C, K (DESIGN.md point 7)
+    m, c, k = result.dynamic_stiffness
+    np.testing.assert_allclose(m[0], rig.M[0], atol=1e-4 * rig.M[0, 0])
+    np.testing.assert_allclose(c[0], rig.C[0], atol=1e-4 * rig.C[0, 0])
+    np.testing.assert_allclose(k[0], rig.K[0], atol=1e-4 * rig.K[0, 0])
+    assert result.fit_error.max() < 1e-8 and not result.warnings
+    assert np.all(result.diagram.status[result.chosen[:, 0], result.chosen[:, 1]] == RESIDUE)
+
+
+def test_noise_free_row_and_matrix(rig, exact_modal):
+    H = rig.receptance(FREQ)
+    row = fit_frf(FREQ, H[:, :1, :], [1], DOFS, band=BAND)
+    np.testing.assert_allclose(row.model.poles, exact_modal.poles, rtol=1e-8)
+    np.testing.assert_allclose(row.model.residues, exact_modal.residues, rtol=1e-6, atol=1e-9 * np.abs(
+        exact_modal.residues).max())
+    # the full matrix with its inputs listed in another order
+    full = fit_frf(FREQ, H[:, :, [2, 0, 1]], DOFS, [3, 1, 2], band=BAND)
+    np.testing.assert_allclose(full.model.residues, exact_modal.residues, rtol=1e-6, atol=1e-9 * np.abs(
+        exact_modal.residues).max())
+    # mode shapes normalised from the driving point: ψ ψᵀ = R_j
+    psi = full.mode_shapes
+    np.testing.assert_allclose(psi[:, :, None] * psi[:, None, :], full.model.residues, atol=1e-12)
+
+
+def test_window_decay_is_corrected(rig, exact_modal):
+    # an exponential window e^(−σ_w t) on the response: H_w(s) = H(s + σ_w), every pole moved by −σ_w
+    sigma_w = 0.8
+    H_w = synthesise(exact_modal.poles - sigma_w, exact_modal.residues, freq=FREQ)[:, :, :1]
+    plain = fit_frf(FREQ, H_w, DOFS, [1], band=BAND)
+    assert np.all(plain.zeta > 1.5 * exact_modal.zeta)  # the window makes the rig look more damped
+    corrected = fit_frf(FREQ, H_w, DOFS, [1], band=BAND, window_decay=sigma_w)
+    np.testing.assert_allclose(corrected.model.poles, exact_modal.poles, rtol=1e-9)
+    assert corrected.window_decay == sigma_w
+
+
+def test_residuals_for_a_band_without_mode_3(rig, exact_modal):
+    band = (4.0, 14.0)
+    result = fit_frf(FREQ, column(rig), DOFS, [1], band=band, residuals=True, modes=2)
+    np.testing.assert_allclose(result.fn, exact_modal.fn[:2], rtol=1e-5)
+    np.testing.assert_allclose(result.zeta, exact_modal.zeta[:2], rtol=1e-3)
+    assert result.model.lower is not None and result.model.upper is not None
+    without = fit_frf(FREQ, column(rig), DOFS, [1], band=band, residuals=False, modes=2)
+    assert result.fit_error.max() < without.fit_error.max()
+
+
+def test_modes_and_near_choices(rig, exact_modal):
+    result = fit_frf(FREQ, column(rig), DOFS, [1], band=BAND, near=[7.0, 11.5, 18.0])
+    np.testing.assert_allclose(result.fn, exact_modal.fn, rtol=1e-8)
+    # one mode in a narrow band with residuals for the others
+    result = fit_frf(FREQ, column(rig), DOFS, [1], band=(9.5, 13.0), near=[11.0], residuals=True)
+    np.testing.assert_allclose(result.fn, exact_modal.fn[1:2], rtol=1e-4)  # residuals only approximate mode 1
+    # one mode cannot give an invertible 3×3 receptance: no dynamic stiffness, and a warning says so
+    assert result.dynamic_stiffness is None
+    assert any("dynamic stiffness" in w for w in result.warnings)
+    result = fit_frf(FREQ, column(rig), DOFS, [1], band=BAND, modes=2)
+    assert result.fn.size == 2
+    with pytest.raises(FitError, match="only 3 stable mode"):
+        fit_frf(FREQ, column(rig), DOFS, [1], band=BAND, modes=4, max_order=6)
+
+
+def test_inverse_receptances_of_figure_6(rig):
+    result = fit_frf(FREQ, column(rig), DOFS, [1], band=BAND)
+    Z_measured, Z_synth = inverse_receptances(column(rig)[40:], result.model, FREQ[40:], result.layout)
+    omega = 2 * np.pi * FREQ[40:]
+    Z_exact = rig.K[None] - omega[:, None, None] ** 2 * rig.M[None] + 1j * omega[:, None, None] * rig.C[None]
+    np.testing.assert_allclose(Z_synth, Z_exact, rtol=1e-6, atol=1e-6 * np.abs(Z_exact).max())
+    np.testing.assert_allclose(Z_measured, Z_exact, rtol=1e-6, atol=1e-6 * np.abs(Z_exact).max())
+
+
+# ---------------------------------------------------------------- noisy data
+
+
+@pytest.mark.parametrize("kind", ["relative", "additive"])
+@pytest.mark.parametrize("seed", [1, 2])
+def test_noisy_accuracy(rig, exact_modal, kind, seed):
+    H = column(rig)
+    Hn = noisy(H, seed, kind)
+    result = fit_frf(FREQ, Hn, DOFS, [1], band=BAND)
+    # issue 3: f_n within 0.2 %, ζ within 10 % of the rig's true values
+    np.testing.assert_allclose(result.fn, exact_modal.fn, rtol=2e-3)
+    np.testing.assert_allclose(result.zeta, exact_modal.zeta, rtol=0.10)
+    # synthesised FRFs within 5 % of the measured ones at the resonances (lines nearest to f_n), on the
+    # FRFs where the mode is visible (|H| at f_n at least 10 % of that FRF's peak)
+    lines = np.searchsorted(result.freq, exact_modal.fn)
+    measured = result.H[lines, :, 0]
+    fitted = result.H_fit[lines, :, 0]
+    visible = np.abs(measured) >= 0.1 * np.abs(result.H[:, :, 0]).max(axis=0)
+    rel = np.abs(fitted - measured) / np.abs(measured)
+    assert rel[visible].max() < 0.05, rel
+
+
+def _sdypy_lscf(freq, H_column, approx):
+    """sdypy-EMA LSCF poles + LSFD constants, driven non-interactively (no GUI, no progress bars)."""
+    from sdypy import EMA
+
+    with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
+        warnings.simplefilter("ignore")
+        model = EMA.Model(frf=H_column.T, freq=freq, lower=BAND[0], upper=BAND[1], pol_order_high=30,
+                          frf_form="receptance")
+        model.get_poles("lscf", show_progress=False)
+        model.select_closest_poles(list(approx), f_window=5)
+        model.get_constants(upper_r=False, lower_r=False)
+    return np.asarray(model.nat_freq), np.asarray(model.nat_xi)
+
+
+@pytest.mark.parametrize("kind", ["relative", "additive"])
+def test_no_worse_than_sdypy_ema(rig, exact_modal, kind):
+    pytest.importorskip("sdypy.EMA")
+    ours, theirs = [], []
+    for seed in range(4):
+        Hn = noisy(column(rig), seed, kind)
+        result = fit_frf(FREQ, Hn, DOFS, [1], band=BAND)
+        ours.append(np.r_[result.fn / exact_modal.fn - 1, result.zeta / exact_modal.zeta - 1])
+        fn, zeta = _sdypy_lscf(FREQ, Hn[:, :, 0], np.round(exact_modal.fn, 1))
+        theirs.append(np.r_[fn / exact_modal.fn - 1, zeta / exact_modal.zeta - 1])
+    ours, theirs = np.abs(ours), np.abs(theirs)
+    # RMS error over seeds and modes, f_n and ζ separately
+    rms = lambda e: np.sqrt(np.mean(e**2))  # noqa: E731
+    assert rms(ours[:, :3]) <= rms(theirs[:, :3])
+    assert rms(ours[:, 3:]) <= rms(theirs[:, 3:])
+
+
+# ---------------------------------------------------------------- bad input (library level)
+
+
+def test_bad_inputs_raise_fit_error(rig):
+    H = column(rig)
+    with pytest.raises(FitError, match="outside the data"):
+        fit_frf(FREQ, H, DOFS, [1], band=(40, 50))
+    with pytest.raises(FitError, match="equations"):
+        fit_frf(FREQ, H, DOFS, [1], band=(7.5, 7.51))
+    with pytest.raises(FitError, match="--max-order 200"):
+        fit_frf(FREQ, H, DOFS, [1], band=(5, 10), max_order=200)
+    Hz = H.copy()
+    Hz[:, 1] = 0
+    with pytest.raises(FitError, match="H2,1 is zero"):
+        fit_frf(FREQ, Hz, DOFS, [1])
+    Hnan = H.copy()
+    Hnan[10, 2] = np.nan
+    with pytest.raises(FitError, match="H3,1 holds NaN"):
+        fit_frf(FREQ, Hnan, DOFS, [1])
+    with pytest.raises(FitError, match="no stable pole"):
+        fit_frf(FREQ, H, DOFS, [1], max_order=4, tolerances=Tolerances(min_stable=10))
+    with pytest.raises(FitError, match="neither a row nor a column"):
+        fit_frf(FREQ, H[:, :2], [2, 3], [1])
