@@ -144,7 +144,8 @@ def test_modes_and_near_choices(rig, exact_modal):
     # one mode in a narrow band with residuals for the others
     result = fit_frf(FREQ, column(rig), DOFS, [1], band=(9.5, 13.0), near=[11.0], residuals=True)
     np.testing.assert_allclose(result.fn, exact_modal.fn[1:2], rtol=1e-4)  # residuals only approximate mode 1
-    # one mode cannot give an invertible 3×3 receptance: no dynamic stiffness, and a warning says so
+    # one mode alone cannot give an invertible 3×3 receptance: no dynamic stiffness, and a warning says so
+    result = fit_frf(FREQ, column(rig), DOFS, [1], band=BAND, near=[11.0])
     assert result.dynamic_stiffness is None
     assert any("dynamic stiffness" in w for w in result.warnings)
     result = fit_frf(FREQ, column(rig), DOFS, [1], band=BAND, modes=2)
