@@ -1,0 +1,450 @@
+"""Normal form, zero dynamics and their stability over amplitude (eqs 14–20, 26).
+
+The actuated DOFs are the measured outputs (collocated, eqs 14–16), so the normal-form
+transformation z = T x of eqs (17)–(18) reduces to a permutation that puts the actuated DOFs
+first (the paper's T = I for DOF 1 actuated). With H̃ = T H Tᵀ (eq 20, T orthogonal) the
+zero-dynamics receptance of eq (26) is the Schur complement
+
+    H̃22 − H̃21 H̃11⁻¹ H̃12 = ((H̃⁻¹)22)⁻¹,
+
+the receptance of the un-actuated DOFs with the actuated DOFs clamped. Its poles, the
+transmission zeros of H̃11, are found two ways that must agree:
+
+* the paper's: a rational-fraction-polynomial fit of the zero-dynamics FRF at every amplitude
+  (:func:`rational_fraction_fit`, a small common-denominator SISO/MIMO fit of our own);
+* exactly: the invariant zeros of a state-space realisation of the modal model (eq 2) with the
+  describing function N(X, s) = N_K + s c_eq (eq 12, dissipative sign) fed back at the
+  nonlinear DOF (:func:`invariant_zeros`). The friction term is hysteretic, c_eq = h(X)/|ω|,
+  so each pole is solved self-consistently with c_eq taken at its own frequency Im λ and
+  tracked along its branch over amplitude (:func:`exact_zero_dynamics_poles`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from .errors import DataError, FitError
+from .nonlinear import GapDescribingFunction, check_amplitudes
+
+__all__ = [
+    "check_actuated",
+    "normal_form_order",
+    "normal_form",
+    "zero_dynamics_receptance",
+    "state_space",
+    "invariant_zeros",
+    "exact_zero_dynamics_poles",
+    "RationalFit",
+    "rational_fraction_fit",
+    "rfp_zero_dynamics_poles",
+    "match_poles",
+    "stability_verdict",
+]
+
+
+def check_actuated(actuated_dofs, n: int, dofs=None) -> np.ndarray:
+    """Indices (from 0) of the actuated DOFs given as DOF numbers; a DataError when outside."""
+    dofs = np.arange(1, n + 1) if dofs is None else np.asarray(dofs, dtype=int)
+    numbers = [int(d) for d in np.atleast_1d(actuated_dofs)]
+    if not numbers:
+        raise DataError("need at least one actuated DOF")
+    if len(set(numbers)) != len(numbers):
+        raise DataError(f"actuated DOFs {numbers} repeat a DOF")
+    index = []
+    for number in numbers:
+        hits = np.flatnonzero(dofs == number)
+        if hits.size == 0:
+            raise DataError(f"actuated DOF {number} is outside the model's DOFs {list(map(int, dofs))}")
+        index.append(int(hits[0]))
+    if len(index) >= n:
+        raise DataError(f"actuating all {n} DOFs leaves no zero dynamics")
+    return np.asarray(index)
+
+
+def normal_form_order(n: int, actuated) -> np.ndarray:
+    """The permutation of eqs (17)–(18) for collocated inputs: actuated DOFs first, then the rest."""
+    actuated = list(actuated)
+    return np.asarray(actuated + [i for i in range(n) if i not in actuated])
+
+
+def normal_form(H, actuated):
+    """H̃ = T H Tᵀ of eq (20) with T the permutation of :func:`normal_form_order`.
+
+    Parameters
+    ----------
+    H : (…, n, n) complex receptance
+    actuated : indices (from 0) of the actuated DOFs (m of them)
+
+    Returns
+    -------
+    H_tilde : (…, n, n), the first m rows/columns the actuated DOFs (block 11)
+    """
+    order = normal_form_order(np.shape(H)[-1], actuated)
+    return np.asarray(H)[..., order[:, None], order[None, :]]
+
+
+def zero_dynamics_receptance(H, actuated):
+    """The zero-dynamics receptance of eq (26): H̃22 − H̃21 H̃11⁻¹ H̃12, vectorised.
+
+    Parameters
+    ----------
+    H : (…, n, n) complex receptance (e.g. (A, F, n, n) from the sweep)
+    actuated : indices (from 0) of the m actuated DOFs
+
+    Returns
+    -------
+    H_zd : (…, p, p) complex, p = n − m, ordered as the un-actuated DOFs ascending
+    """
+    m = len(actuated)
+    Ht = normal_form(H, actuated)
+    H11, H12 = Ht[..., :m, :m], Ht[..., :m, m:]
+    H21, H22 = Ht[..., m:, :m], Ht[..., m:, m:]
+    if m == 1:
+        return H22 - H21 * (H12 / H11)
+    return H22 - H21 @ np.linalg.solve(H11, H12)
+
+
+# ------------------------------------------------------------------ exact: invariant zeros
+
+
+def _rank_factor(R, rtol=1e-9):
+    """R ≈ c b with c (n, r), b (r, n) from the SVD, r the numerical rank."""
+    U, S, Vh = np.linalg.svd(R)
+    r = int(np.sum(S > rtol * max(S[0], np.finfo(float).tiny))) if S.size else 0
+    root = np.sqrt(S[:r])
+    return U[:, :r] * root, root[:, None] * Vh[:r]
+
+
+def state_space(model):
+    """A complex state-space realisation (A, B, C, D) of the modal model of eq (2).
+
+    Each residue R_j = c_j b_j (rank factor, one column for a rank-one R_j = ψψᵀ/a_j) gives the
+    states ξ̇ = λ_j ξ + b_j f and its conjugate; the upper residual is D, the lower residual
+    L/s² a double integrator. Input: the n forces; output: the n displacements.
+
+    Returns
+    -------
+    A : (N, N) complex, B : (N, n), C : (n, N), D : (n, n)
+    """
+    blocks_a, blocks_b, blocks_c = [], [], []
+    n = model.residues.shape[1]
+    for lam, R in zip(model.poles, model.residues):
+        for value, residue in ((lam, R), (np.conj(lam), np.conj(R))):
+            c, b = _rank_factor(residue)
+            blocks_a.append(value * np.eye(c.shape[1]))
+            blocks_b.append(b)
+            blocks_c.append(c)
+    if model.lower is not None and np.any(model.lower):
+        c, b = _rank_factor(np.asarray(model.lower, complex))
+        r = c.shape[1]
+        blocks_a.append(np.block([[np.zeros((r, r)), np.eye(r)], [np.zeros((r, r)), np.zeros((r, r))]]))
+        blocks_b.append(np.vstack([np.zeros((r, n)), b]))
+        blocks_c.append(np.hstack([c, np.zeros((n, r))]))
+    A = scipy.linalg.block_diag(*blocks_a).astype(complex)
+    B = np.vstack(blocks_b).astype(complex)
+    C = np.hstack(blocks_c).astype(complex)
+    D = np.zeros((n, n), complex) if model.upper is None else np.asarray(model.upper, complex)
+    return A, B, C, D
+
+
+def invariant_zeros(realisation, actuated, nl_dof=None, stiffness=0.0, damping=0.0):
+    """Invariant zeros of the actuated channels with N(s) = k + s c fed back at ``nl_dof``.
+
+    With f = E_a u_a − (k + s c) e_d y_d (the describing function as a spring and damper at the
+    nonlinear DOF, H_nl⁻¹ = H⁻¹ + N e eᵀ) the zeros are the finite generalised eigenvalues of
+    the Rosenbrock pencil in (ξ, u_a, y_d):
+
+        (A − s I) ξ + B E_a u_a − (k + s c) B e_d y_d = 0
+        C_d ξ + D_d E_a u_a − ((k + s c) D_dd + 1) y_d = 0
+        C_a ξ + D_a E_a u_a − (k + s c) D_ad y_d   = 0      (outputs y_a = 0)
+
+    Returns
+    -------
+    zeros : (Z,) complex, rad/s, all finite zeros (both halves of the plane)
+    """
+    A, B, C, D = realisation
+    N, n = A.shape[0], B.shape[1]
+    actuated = np.asarray(actuated)
+    m = actuated.size
+    Ea = np.eye(n)[:, actuated]
+    d = 0 if nl_dof is None else int(nl_dof)
+    if nl_dof is None:
+        stiffness = damping = 0.0
+    ed = np.eye(n)[:, d]
+    Bd, Dd = B @ ed, D @ ed
+    size = N + m + 1
+    M0 = np.zeros((size, size), complex)
+    M1 = np.zeros((size, size), complex)
+    M0[:N, :N] = A
+    M0[:N, N:N + m] = B @ Ea
+    M0[:N, -1] = -stiffness * Bd
+    M0[N, :N] = C[d]
+    M0[N, N:N + m] = D[d] @ Ea
+    M0[N, -1] = -stiffness * Dd[d] - 1.0
+    M0[N + 1:, :N] = C[actuated]
+    M0[N + 1:, N:N + m] = D[actuated] @ Ea
+    M0[N + 1:, -1] = -stiffness * Dd[actuated]
+    M1[:N, :N] = -np.eye(N)
+    M1[:N, -1] = -damping * Bd
+    M1[N, -1] = -damping * Dd[d]
+    M1[N + 1:, -1] = -damping * Dd[actuated]
+    # balance the columns of u_a and y_d against the state columns (residues are ~1e-3)
+    scale = np.ones(size)
+    for j in range(N, size):
+        column = np.abs(np.concatenate([M0[:, j], M1[:, j]])).max()
+        scale[j] = 1.0 / column if column > 0 else 1.0
+    M0, M1 = M0 * scale, M1 * scale
+    alpha, beta = scipy.linalg.eig(M0, -M1, right=False, homogeneous_eigvals=True)
+    finite = np.abs(beta) > 1e-9 * np.hypot(np.abs(alpha), np.abs(beta))
+    zeros = alpha[finite] / beta[finite]
+    bound = 1e3 * max(np.abs(np.diag(A)).max(), 1.0)
+    return zeros[np.abs(zeros) < bound]
+
+
+def _upper_zeros(zeros):
+    return np.sort_complex(zeros[zeros.imag > 0])[np.argsort(np.abs(zeros[zeros.imag > 0]))]
+
+
+def exact_zero_dynamics_poles(model, nonlinearity: GapDescribingFunction, amplitudes, actuated,
+                              tol: float = 1e-11, max_iter: int = 60):
+    """Zero-dynamics poles over amplitude from the invariant zeros, each branch self-consistent.
+
+    For every amplitude X the static part N_K(X) and the hysteretic friction h(X) of eqs
+    (11)–(12) are fed back at the nonlinear DOF; for a pole near λ the friction acts as the
+    damper c_eq = h(X)/|Im λ|, so each pole solves λ = zero(N_K, h/|Im λ|) by fixed-point
+    iteration on Im λ (the damping moves the frequency only at second order: it converges in
+    a few steps). Branches are tracked from the smallest amplitude up: each starts from its
+    pole at the previous amplitude.
+
+    Parameters
+    ----------
+    model : ModalModel
+    nonlinearity : GapDescribingFunction (``dof`` from 0), or None for the linear model
+    amplitudes : (A,) m
+    actuated : indices (from 0) of the actuated DOFs
+
+    Returns
+    -------
+    poles : (A, P) complex, rad/s, Im > 0, column k one branch; NaN where a branch was lost
+    """
+    X = check_amplitudes(amplitudes)
+    realisation = state_space(model)
+    order = np.argsort(X, kind="stable")
+    dof = None if nonlinearity is None else nonlinearity.dof
+
+    def solve(x, omega):
+        if nonlinearity is None:
+            return invariant_zeros(realisation, actuated)
+        k = float(nonlinearity.stiffness.describing_function(x))
+        c = float(nonlinearity.friction.equivalent_damping(x, omega)) if omega else 0.0
+        return invariant_zeros(realisation, actuated, dof, k, c)
+
+    start = _upper_zeros(solve(X[order[0]], 0.0))
+    if start.size == 0:
+        raise DataError("the actuated channels have no zeros: the zero dynamics are empty")
+    branches = start.copy()
+    poles = np.full((X.size, start.size), np.nan + 0j)
+    for a in order:
+        for k, guess in enumerate(branches):
+            if not np.isfinite(guess):
+                continue
+            lam = guess
+            for _ in range(max_iter):
+                zeros = solve(X[a], abs(lam.imag))
+                zeros = zeros[zeros.imag > 0]
+                if zeros.size == 0:
+                    lam = np.nan
+                    break
+                new = zeros[np.argmin(np.abs(zeros - lam))]
+                converged = abs(new - lam) <= tol * abs(lam)
+                lam = new
+                if converged or (nonlinearity is None or nonlinearity.eps == 0):
+                    break
+            poles[a, k] = lam
+            branches[k] = lam
+    return poles
+
+
+# ------------------------------------------------------------------ the paper's: RFP fit
+
+
+@dataclass
+class RationalFit:
+    """H(s) ≈ Nᵢⱼ(s) / D(s), one common monic denominator (poles) for every entry.
+
+    Attributes
+    ----------
+    poles : (P,) complex, rad/s, Im > 0, sorted by frequency
+    all_roots : (2P,) complex, all roots of D
+    numerator : (p, q, nb + 1) real coefficients in s/ω₀ ascending
+    denominator : (2P + 1,) real coefficients in s/ω₀ ascending (monic)
+    omega0 : float, the frequency normalisation, rad/s
+    error : float, normalised residual ‖H − N/D‖ / ‖H‖ over the fitted lines
+    """
+
+    poles: np.ndarray
+    all_roots: np.ndarray
+    numerator: np.ndarray
+    denominator: np.ndarray
+    omega0: float
+    error: float = field(default=np.nan)
+
+    def __call__(self, s):
+        """The fitted H at Laplace points ``s`` (F,): (F, p, q)."""
+        x = np.atleast_1d(np.asarray(s, complex)) / self.omega0
+        den = np.polynomial.polynomial.polyval(x, self.denominator)
+        powers = x[:, None] ** np.arange(self.numerator.shape[-1])
+        return np.einsum("fk,pqk->fpq", powers, self.numerator) / den[:, None, None]
+
+
+def rational_fraction_fit(freq, H, n_modes: int, numerator_order: int | None = None,
+                          iterations: int = 30, tol: float = 1e-10) -> RationalFit:
+    """Common-denominator rational fraction fit of FRFs (SISO or MIMO), Sanathanan–Koerner.
+
+    Fits Hᵢⱼ(iω) ≈ Nᵢⱼ(iω)/D(iω) with D monic of degree 2·``n_modes`` and real coefficients
+    (so that the poles come in conjugate pairs), by iterating the linearised least-squares
+    problem Σ |Nᵢⱼ − Hᵢⱼ D|² / |D_prev|² (the Levy problem weighted by the previous
+    denominator). s is normalised by the highest fitted frequency.
+
+    Parameters
+    ----------
+    freq : (F,) Hz
+    H : (F,) or (F, p, q) complex FRFs
+    n_modes : number of pole pairs
+    numerator_order : default 2·n_modes − 1
+
+    Returns
+    -------
+    RationalFit
+    """
+    freq = np.asarray(freq, dtype=float)
+    H = np.asarray(H, dtype=complex)
+    if H.ndim == 1:
+        H = H[:, None, None]
+    keep = np.isfinite(H).all(axis=(1, 2)) & np.isfinite(freq)
+    freq, H = freq[keep], H[keep]
+    order = 2 * int(n_modes)
+    nb = order - 1 if numerator_order is None else int(numerator_order)
+    F, p, q = H.shape
+    if n_modes < 1 or F < order + nb + 2:
+        raise FitError(f"a rational fraction fit of {n_modes} modes needs more than {order + nb + 1} lines, got {F}")
+    omega0 = 2 * np.pi * np.abs(freq).max()
+    x = 2j * np.pi * freq / omega0
+    powers_b = x[:, None] ** np.arange(nb + 1)          # (F, nb+1)
+    powers_a = x[:, None] ** np.arange(order)           # (F, order)
+    h = H.reshape(F, p * q).T                           # (E, F)
+    E = p * q
+    weight = np.ones(F)
+    den = previous = None
+
+    def stack(a):                                       # complex (…, F, k) → real (…, 2F, k)
+        return np.concatenate([a.real, a.imag], axis=-2)
+
+    # The numerator of each entry is eliminated by projecting on the orthogonal complement of
+    # the (common, weighted) numerator basis: only the 2P denominator unknowns stay coupled.
+    for _ in range(iterations):
+        Q, R = np.linalg.qr(stack(weight[:, None] * powers_b))            # (2F, nb+1)
+        lhs = stack(-(weight * h)[:, :, None] * powers_a[None])         # (E, 2F, order)
+        rhs = stack(((weight * x**order) * h)[:, :, None])[..., 0]       # (E, 2F)
+        lhs_perp = lhs - Q @ np.einsum("fk,efj->ekj", Q, lhs)
+        rhs_perp = rhs - np.einsum("fk,ek->ef", Q, np.einsum("fk,ef->ek", Q, rhs))
+        d, *_ = np.linalg.lstsq(lhs_perp.reshape(-1, order), rhs_perp.reshape(-1), rcond=None)
+        den = np.concatenate([d, [1.0]])
+        numerator = np.linalg.solve(R, np.einsum("fk,ef->ke", Q, rhs - lhs @ d)).T   # (E, nb+1)
+        weight = 1.0 / np.abs(np.polynomial.polynomial.polyval(x, den))
+        weight /= weight.max()
+        if previous is not None and np.linalg.norm(den - previous) <= tol * np.linalg.norm(den):
+            break
+        previous = den
+    roots = np.polynomial.polynomial.polyroots(den) * omega0
+    upper = roots[roots.imag > 0]
+    upper = upper[np.argsort(np.abs(upper))]
+    fit = RationalFit(upper, roots, numerator.reshape(p, q, nb + 1), den, omega0)
+    fitted = fit(2j * np.pi * freq).reshape(F, E).T
+    fit.error = float(np.linalg.norm(fitted - h) / np.linalg.norm(h))
+    return fit
+
+
+def rfp_zero_dynamics_poles(freq, H_zd, n_modes: int, band=None):
+    """Poles of the zero-dynamics FRFs (A, F, p, p) by :func:`rational_fraction_fit`, per amplitude.
+
+    Returns
+    -------
+    poles : (A, n_modes) complex, rad/s, Im > 0 sorted by frequency (NaN-padded)
+    errors : (A,) normalised fit residuals
+    """
+    freq = np.asarray(freq, dtype=float)
+    H_zd = np.asarray(H_zd, complex)
+    if band is not None:
+        sel = (freq >= band[0]) & (freq <= band[1])
+        freq, H_zd = freq[sel], H_zd[:, sel]
+    poles = np.full((H_zd.shape[0], n_modes), np.nan + 0j)
+    errors = np.full(H_zd.shape[0], np.nan)
+    for a in range(H_zd.shape[0]):
+        fit = rational_fraction_fit(freq, H_zd[a], n_modes)
+        found = fit.poles[:n_modes]
+        poles[a, :found.size] = found
+        errors[a] = fit.error
+    return poles, errors
+
+
+def match_poles(reference, candidates):
+    """Reorder ``candidates`` (A, Q) to the columns of ``reference`` (A, P) by nearest assignment.
+
+    Returns (A, P) complex, NaN where no candidate was matched.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    reference = np.asarray(reference, complex)
+    candidates = np.asarray(candidates, complex)
+    out = np.full(reference.shape, np.nan + 0j)
+    for a in range(reference.shape[0]):
+        ref_ok = np.flatnonzero(np.isfinite(reference[a]))
+        cand_ok = np.flatnonzero(np.isfinite(candidates[a]))
+        if ref_ok.size == 0 or cand_ok.size == 0:
+            continue
+        cost = np.abs(reference[a, ref_ok][:, None] - candidates[a, cand_ok][None, :])
+        rows, cols = linear_sum_assignment(cost)
+        out[a, ref_ok[rows]] = candidates[a, cand_ok[cols]]
+    return out
+
+
+# ------------------------------------------------------------------ verdict
+
+
+def stability_verdict(amplitudes, poles) -> dict:
+    """Stable for all amplitudes when max Re(pole) < 0 over the grid (DESIGN.md point 6).
+
+    Parameters
+    ----------
+    amplitudes : (A,) m
+    poles : (A, P) complex, Im > 0, NaN where not found
+
+    Returns
+    -------
+    dict with ``stable`` (bool), ``max_real_part`` (rad/s), ``worst_amplitude`` (m),
+    ``min_damping_ratio``, ``min_damping_amplitude`` (m), ``poles_found`` (count)
+    """
+    X = np.asarray(amplitudes, dtype=float)
+    poles = np.asarray(poles, complex)
+    found = np.isfinite(poles)
+    if not found.any():
+        raise DataError("no zero-dynamics pole was found at any amplitude")
+    real = np.where(found, poles.real, -np.inf)
+    worst = np.unravel_index(np.argmax(real), real.shape)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        zeta = np.where(found, -poles.real / np.abs(poles), np.inf)
+    least = np.unravel_index(np.argmin(zeta), zeta.shape)
+    max_real = float(real[worst])
+    return {
+        "stable": bool(max_real < 0),
+        "max_real_part": max_real,
+        "worst_amplitude": float(X[worst[0]]),
+        "worst_pole": complex(poles[worst]),
+        "min_damping_ratio": float(zeta[least]),
+        "min_damping_amplitude": float(X[least[0]]),
+        "poles_found": int(found.sum()),
+    }
