@@ -50,6 +50,7 @@ __all__ = [
     "default_amplitudes",
     "check_amplitudes",
     "nonlinear_receptance",
+    "nonlinearity_from_settings",
 ]
 
 
@@ -281,3 +282,41 @@ def nonlinear_receptance(model, freq, nonlinearity: GapDescribingFunction, ampli
         raise DataError(f"the nonlinear DOF {nonlinearity.dof + 1} is outside the model's DOFs 1..{H.shape[1]}")
     N = nonlinearity.describing_function(X[:, None], 2 * np.pi * freq[None, :])
     return sherman_morrison_update(H, N, nonlinearity.dof)
+
+
+def nonlinearity_from_settings(table=None, *, dof=None, gap=None, k2=None, eps=None, n=None,
+                               where="the nonlinearity") -> GapDescribingFunction:
+    """The describing function from a ``[nonlinearity]`` TOML table and explicit overrides.
+
+    ``table`` holds ``dof`` (from 1), ``gap`` (or equal ``gap_left``/``gap_right``), ``k2``,
+    ``eps`` as in ``pipelines/gap_rig.toml``; a keyword that is not None replaces the table's
+    value. ``n`` is the number of DOFs of the model the DOF must lie in.
+    """
+    table = dict(table or {})
+    if gap is None and "gap" not in table and ("gap_left" in table or "gap_right" in table):
+        left, right = table.get("gap_left"), table.get("gap_right")
+        if left is None or right is None or not np.isclose(float(left), float(right), rtol=1e-12):
+            raise ConfigError(f"{where}: the describing function needs a symmetric gap "
+                              f"(gap_left = {left}, gap_right = {right})")
+        table["gap"] = left
+    values = {"dof": dof, "gap": gap, "k2": k2, "eps": eps}
+    for key in values:
+        if values[key] is None:
+            values[key] = table.get(key)
+    if values["eps"] is None:
+        values["eps"] = 0.0
+    missing = [key for key in ("dof", "gap", "k2") if values[key] is None]
+    if missing:
+        raise ConfigError(f"{where}: no {', '.join(missing)} for the nonlinearity "
+                          f"(give --config FILE with a [nonlinearity] table, or --nl-dof, --gap, --k2)")
+    try:
+        number = int(values["dof"])
+        gap_value, k2_value, eps_value = (float(values[k]) for k in ("gap", "k2", "eps"))
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: dof, gap, k2 and eps must be numbers") from None
+    if n is not None and not 1 <= number <= n:
+        raise ConfigError(f"{where}: nonlinear DOF {number} is outside the model's DOFs 1..{n}")
+    try:
+        return GapDescribingFunction(gap_value, k2_value, eps_value, number - 1)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None

@@ -42,6 +42,8 @@ __all__ = [
     "rfp_zero_dynamics_poles",
     "match_poles",
     "stability_verdict",
+    "ZeroDynamics",
+    "analyse_zero_dynamics",
 ]
 
 
@@ -368,7 +370,7 @@ def rational_fraction_fit(freq, H, n_modes: int, numerator_order: int | None = N
     return fit
 
 
-def rfp_zero_dynamics_poles(freq, H_zd, n_modes: int, band=None):
+def rfp_zero_dynamics_poles(freq, H_zd, n_modes: int, band=None, progress=None):
     """Poles of the zero-dynamics FRFs (A, F, p, p) by :func:`rational_fraction_fit`, per amplitude.
 
     Returns
@@ -380,10 +382,14 @@ def rfp_zero_dynamics_poles(freq, H_zd, n_modes: int, band=None):
     H_zd = np.asarray(H_zd, complex)
     if band is not None:
         sel = (freq >= band[0]) & (freq <= band[1])
+        if not sel.any():
+            raise FitError(f"the fit band {band[0]:g}–{band[1]:g} Hz holds no frequency line")
         freq, H_zd = freq[sel], H_zd[:, sel]
     poles = np.full((H_zd.shape[0], n_modes), np.nan + 0j)
     errors = np.full(H_zd.shape[0], np.nan)
     for a in range(H_zd.shape[0]):
+        if progress and a and a % 50 == 0:
+            progress(f"zerodyn: fit {a}/{H_zd.shape[0]}")
         fit = rational_fraction_fit(freq, H_zd[a], n_modes)
         found = fit.poles[:n_modes]
         poles[a, :found.size] = found
@@ -448,3 +454,125 @@ def stability_verdict(amplitudes, poles) -> dict:
         "min_damping_amplitude": float(X[least[0]]),
         "poles_found": int(found.sum()),
     }
+
+
+# ------------------------------------------------------------------ the whole stage
+
+METHODS = ("exact", "rfp", "both")
+
+
+@dataclass
+class ZeroDynamics:
+    """The zero dynamics over amplitude: FRFs (eq 26), poles, verdict.
+
+    Attributes
+    ----------
+    amplitudes : (A,) m
+    freq : (F,) Hz
+    H : (A, F, p, p) complex, zero-dynamics receptance of eq (26), m/N
+    dofs : (p,) int, the un-actuated DOF numbers (from 1), the axes of ``H``
+    actuated_dofs : (m,) int, from 1
+    poles : (A, P) complex, the verdict's poles (exact, or the fit's for ``method="rfp"``)
+    poles_rfp : (A, P) complex or None, the fit's poles matched to the columns of ``poles``
+    fit_error : (A,) normalised residual of the rational fraction fits, or None
+    verdict : dict of :func:`stability_verdict`
+    method : "exact", "rfp" or "both"
+    rfp_frequency_difference : max |Δf|/f between fit and exact poles (``both``), else NaN
+    rfp_damping_difference : max |Δζ| between fit and exact poles (``both``), else NaN
+    """
+
+    amplitudes: np.ndarray
+    freq: np.ndarray
+    H: np.ndarray
+    dofs: np.ndarray
+    actuated_dofs: np.ndarray
+    poles: np.ndarray
+    poles_rfp: np.ndarray | None
+    fit_error: np.ndarray | None
+    verdict: dict
+    method: str
+    rfp_frequency_difference: float = np.nan
+    rfp_damping_difference: float = np.nan
+
+    def to_datasets(self) -> dict[str, np.ndarray]:
+        """The ``/zerodyn`` datasets of the contract (plus ``dofs``, ``poles_rfp``, ``fit_error``)."""
+        data = {
+            "zerodyn/amplitude": self.amplitudes,
+            "zerodyn/poles": self.poles,
+            "zerodyn/freq": self.freq,
+            "zerodyn/H": self.H,
+            "zerodyn/dofs": self.dofs.astype(np.int64),
+        }
+        if self.poles_rfp is not None:
+            data["zerodyn/poles_rfp"] = self.poles_rfp
+            data["zerodyn/fit_error"] = self.fit_error
+        return data
+
+    def attributes(self) -> dict:
+        """The ``/zerodyn`` group attributes: the verdict and how it was reached."""
+        v = self.verdict
+        return {
+            "stable": v["stable"],
+            "max_real_part": v["max_real_part"],
+            "worst_amplitude": v["worst_amplitude"],
+            "min_damping_ratio": v["min_damping_ratio"],
+            "min_damping_amplitude": v["min_damping_amplitude"],
+            "actuated_dofs": [int(d) for d in self.actuated_dofs],
+            "method": self.method,
+            "rfp_frequency_difference": self.rfp_frequency_difference,
+            "rfp_damping_difference": self.rfp_damping_difference,
+        }
+
+
+def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_dofs,
+                          method: str = "both", n_modes: int | None = None, band=None,
+                          progress=None) -> ZeroDynamics:
+    """Zero-dynamics FRFs (eq 26), their poles over amplitude and the stability verdict.
+
+    Parameters
+    ----------
+    model : ModalModel of the underlying linear rig (eq 2)
+    nonlinearity : GapDescribingFunction (``dof`` from 0) used for H_nl
+    freq : (F,) Hz
+    H_nl : (A, F, n, n) complex, receptances over amplitude (eq 13)
+    amplitudes : (A,) m
+    actuated_dofs : DOF numbers (from 1) of the actuated = measured DOFs
+    method : "exact" (invariant zeros), "rfp" (rational fraction fit of eq 26) or "both"
+    n_modes : pole pairs of the fit; default the number of exact branches (or P − m)
+    band : (fmin, fmax) Hz of the fit, default the whole grid
+    progress : callable(str) for progress lines, or None
+    """
+    if method not in METHODS:
+        raise DataError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    X = check_amplitudes(amplitudes)
+    n = H_nl.shape[-1]
+    actuated = check_actuated(actuated_dofs, n, model.dofs)
+    if not 0 <= nonlinearity.dof < n:
+        raise DataError(f"the nonlinear DOF {nonlinearity.dof + 1} is outside the model's DOFs 1..{n}")
+    H_zd = zero_dynamics_receptance(H_nl, actuated)
+    free = normal_form_order(n, actuated)[len(actuated):]
+    exact = None
+    if method in ("exact", "both"):
+        if progress:
+            progress(f"zerodyn: invariant zeros at {X.size} amplitudes")
+        exact = exact_zero_dynamics_poles(model, nonlinearity, X, actuated)
+    fitted = errors = None
+    if method in ("rfp", "both"):
+        if n_modes is None:
+            n_modes = exact.shape[1] if exact is not None else max(model.poles.size - len(actuated), 1)
+        if progress:
+            progress(f"zerodyn: rational fraction fits of {n_modes} modes at {X.size} amplitudes")
+        fitted, errors = rfp_zero_dynamics_poles(freq, H_zd, n_modes, band, progress)
+    freq_diff = damp_diff = np.nan
+    if exact is not None and fitted is not None:
+        fitted = match_poles(exact, fitted)
+        with np.errstate(invalid="ignore"):
+            freq_diff = float(np.nanmax(np.abs(np.abs(fitted) / np.abs(exact) - 1)))
+            damp_diff = float(np.nanmax(np.abs(fitted.real / np.abs(fitted) - exact.real / np.abs(exact))))
+    poles = exact if exact is not None else fitted
+    return ZeroDynamics(
+        amplitudes=X, freq=np.asarray(freq, float), H=H_zd, dofs=np.asarray(model.dofs)[free],
+        actuated_dofs=np.asarray(model.dofs)[actuated], poles=poles, poles_rfp=fitted, fit_error=errors,
+        verdict=stability_verdict(X, poles), method=method,
+        rfp_frequency_difference=freq_diff, rfp_damping_difference=damp_diff,
+    )

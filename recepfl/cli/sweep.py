@@ -1,0 +1,112 @@
+"""``recepfl sweep modal.h5 -o sweep.h5``: describing-function receptances over amplitude (eqs 5–13)."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+import numpy as np
+
+from .. import modal, store
+from ..errors import ConfigError, DataError, InputFileError
+from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance, nonlinearity_from_settings
+from .options import command_line, emit_json, json_option, output_option, progress, stage
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+def parse_grid(text: str, what: str) -> np.ndarray:
+    """``X1,X2,...`` or ``START:STOP:N`` (N points, linear) as an array."""
+    try:
+        if ":" in text:
+            start, stop, count = text.split(":")
+            count = int(count)
+            if count < 1:
+                raise ValueError
+            return np.linspace(float(start), float(stop), count)
+        return np.array([float(v) for v in text.split(",") if v.strip()])
+    except ValueError:
+        raise DataError(f"{what} {text!r}: give X1,X2,... or START:STOP:N") from None
+
+
+def parse_freq(text: str) -> np.ndarray:
+    """``FMIN:FMAX:N`` in Hz, 0 ≤ FMIN < FMAX, N ≥ 2."""
+    parts = text.split(":")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        fmin, fmax, count = float(parts[0]), float(parts[1]), int(parts[2])
+    except ValueError:
+        raise DataError(f"--freq {text!r}: give FMIN:FMAX:N") from None
+    if not (np.isfinite(fmin) and np.isfinite(fmax) and 0 <= fmin < fmax and count >= 2):
+        raise DataError(f"--freq {text!r}: need 0 ≤ FMIN < FMAX and N ≥ 2")
+    return np.linspace(fmin, fmax, count)
+
+
+def read_nonlinearity_table(path) -> dict:
+    """The ``[nonlinearity]`` table of a TOML file (``pipelines/gap_rig.toml``)."""
+    try:
+        with open(path, "rb") as handle:
+            config = tomllib.load(handle)
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: no such config file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    table = config.get("nonlinearity")
+    if not isinstance(table, dict) or not table:
+        raise ConfigError(f"{path}: no [nonlinearity] table")
+    return table
+
+
+@click.command(name="sweep")
+@click.argument("modal_file", metavar="MODAL.h5", type=click.Path(dir_okay=False))
+@output_option
+@click.option("--config", "config", type=click.Path(dir_okay=False),
+              help="TOML file with a [nonlinearity] table (dof, gap, k2, eps), e.g. pipelines/gap_rig.toml.")
+@click.option("--nl-dof", type=int, help="DOF (from 1) of the gap nonlinearity [config].")
+@click.option("--gap", type=float, help="Gap g in m [config].")
+@click.option("--k2", type=float, help="Setting-spring stiffness in N/m [config].")
+@click.option("--eps", type=float, help="Friction coefficient ε of eq (7), in [0, 1) [config, else 0].")
+@click.option("--amplitudes", help="X1,X2,... or START:STOP:N in m; default 200 points 0.2 g–20 g, dense above g.")
+@click.option("--freq", "freq_text", help="FMIN:FMAX:N in Hz; default the modal file's grid.")
+@json_option
+@stage
+def command(modal_file, output, config, nl_dof, gap, k2, eps, amplitudes, freq_text, as_json):
+    """Amplitude-dependent receptances H_nl(X, iω) of eqs (5)–(13) from a modal model.
+
+    The describing function of the gap spring and its friction (dissipative sign, see
+    docs/nonlinear.md) is added at the nonlinear DOF by the Sherman–Morrison update (eq 13).
+    """
+    data = store.read(modal_file, "modal")
+    model = modal.from_stored(data)
+    n = model.residues.shape[1]
+    table = read_nonlinearity_table(config) if config else None
+    nl = nonlinearity_from_settings(table, dof=nl_dof, gap=gap, k2=k2, eps=eps, n=n,
+                                    where=str(config) if config else "sweep")
+    X = (check_amplitudes(parse_grid(amplitudes, "--amplitudes"), "--amplitudes") if amplitudes
+         else default_amplitudes(nl.gap))
+    freq = parse_freq(freq_text) if freq_text else np.asarray(data["modal/freq"], float)
+    progress(f"sweep: {X.size} amplitudes × {freq.size} lines, nonlinearity at DOF {nl.dof + 1}")
+    H_nl = nonlinear_receptance(model, freq, nl, X)
+    N = nl.describing_function(X, 1.0)
+    datasets = {k: v for k, v in data.datasets.items() if k.startswith("modal/")}
+    datasets.update({"sweep/amplitude": X, "sweep/freq": freq, "sweep/H": H_nl, "sweep/describing_function": N})
+    attrs = {"sweep": {"nl_dof": nl.dof + 1, "k2": nl.k2, "eps": nl.eps, "gap": nl.gap,
+                       "friction_sign": "dissipative: N = N_K + i (2 eps k2 / pi)(1 - g/X)^2 (paper eqs 9, 12: -i)"}}
+    for group in ("modal", "modal/dynamic_stiffness"):
+        if data.group_attrs(group):
+            attrs[group] = data.group_attrs(group)
+    store.write(output, "sweep", datasets, group_attrs=attrs, inputs=[modal_file] + ([config] if config else []),
+                command=command_line())
+    summary = {"output": str(output), "amplitudes": int(X.size), "amplitude_range": [float(X.min()), float(X.max())],
+               "lines": int(freq.size), "freq_range": [float(freq.min()), float(freq.max())],
+               "nl_dof": nl.dof + 1, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps}
+    if as_json:
+        emit_json(summary)
+        return
+    click.echo(f"sweep: {X.size} amplitudes {X.min():.3g}–{X.max():.3g} m × {freq.size} lines "
+               f"{freq.min():.4g}–{freq.max():.4g} Hz; gap {nl.gap:.4g} m at DOF {nl.dof + 1}, "
+               f"k2 {nl.k2:.5g} N/m, eps {nl.eps:.4g} → {output}")
