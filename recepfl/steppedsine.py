@@ -1,0 +1,255 @@
+"""Time-domain check of the describing-function model: amplitude-controlled stepped sine.
+
+The paper's alternative to the analytical describing function (Introduction: "a series of
+slow-sweep amplitude-controlled sine-excitation tests") done on the simulated open-loop rig
+
+    M ẍ + C ẋ + K x + e_d (f_K(x_d) + f_C(x_d, ẋ_d)) = e_j F sin ωt          (eqs 7–8)
+
+At each frequency the force amplitude F is adjusted, period by period, until the first
+harmonic of the displacement at the nonlinear DOF has the target amplitude X; the measured
+receptance column is then P_k / F, P_k = a_k + i b_k the first harmonic x_k ≈ a_k sin ωt +
+b_k cos ωt (the phasor convention of :mod:`recepfl.nonlinear`), to be compared with
+H_nl(X, iω)[:, j] of eq (13).
+
+Between gap events the rig is linear (gap open, or closed on the left or right with the
+friction sign of ẋ_d), so the simulation integrates region by region with ``solve_ivp`` and
+terminal events at x_d = ±g and, in contact, ẋ_d = 0. The Fourier integrals ∫x sin ωt and
+∫x cos ωt over each period are carried as extra states, so they are as accurate as the
+integration. Sticking (Filippov sliding at a velocity reversal in contact) is detected and
+counted, not modelled: the describing function assumes it does not happen.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import minimize_scalar
+
+from .errors import DataError, UnstableError
+from .nonlinear import GapDescribingFunction, sherman_morrison_update
+from .rig import receptance_mck
+
+__all__ = ["SteppedSineResult", "GapRigSine", "df_receptance", "df_resonance", "stepped_sine"]
+
+_OPEN, _RIGHT, _LEFT = 0, 1, 2
+
+
+@dataclass
+class SteppedSineResult:
+    """Amplitude-controlled stepped-sine receptances.
+
+    Attributes
+    ----------
+    amplitude : (A,) target first-harmonic amplitude at the nonlinear DOF, m
+    freq : (A,) excitation frequency, Hz
+    force : (A,) force amplitude reached by the amplitude control, N
+    H : (A, n) complex, measured receptance column of the driven DOF, m/N
+    achieved : (A,) first-harmonic amplitude reached at the nonlinear DOF, m
+    settling : (A,) relative change of that amplitude over the measuring periods
+    sticks : (A,) number of velocity reversals in contact where friction would stick
+    force_dof : driven DOF (from 0)
+    """
+
+    amplitude: np.ndarray
+    freq: np.ndarray
+    force: np.ndarray
+    H: np.ndarray
+    achieved: np.ndarray
+    settling: np.ndarray
+    sticks: np.ndarray
+    force_dof: int
+
+
+class GapRigSine:
+    """The open-loop gap rig under a sine force at one DOF, integrated region by region.
+
+    Parameters
+    ----------
+    M, C, K : (n, n) the underlying linear rig
+    nonlinearity : GapDescribingFunction (its ``dof`` from 0, its force laws eqs 7–8)
+    force_dof : driven DOF, from 0
+    rtol, atol : ``solve_ivp`` tolerances (atol relative to the gap)
+    """
+
+    def __init__(self, M, C, K, nonlinearity: GapDescribingFunction, force_dof: int,
+                 rtol: float = 1e-9, atol: float = 1e-7):
+        self.M, self.C, self.K = (np.asarray(a, dtype=float) for a in (M, C, K))
+        self.n = self.M.shape[0]
+        self.nl = nonlinearity
+        self.d = nonlinearity.dof
+        self.j = int(force_dof)
+        if not (0 <= self.d < self.n and 0 <= self.j < self.n):
+            raise DataError(f"the nonlinear DOF {self.d + 1} and the driven DOF {self.j + 1} must lie in 1..{self.n}")
+        self.Minv = np.linalg.inv(self.M)
+        self.rtol = rtol
+        self.atol = atol * nonlinearity.gap
+        self.sticks = 0
+
+    def _system(self, region: int, sign: float):
+        """Linear RHS of one region: f_nl = k_eff x_d + offset at DOF d."""
+        k2, eps, g = self.nl.k2, self.nl.eps, self.nl.gap
+        if region == _OPEN:
+            k_eff, offset = 0.0, 0.0
+        elif region == _RIGHT:                  # f_K = k2 (x − g) ≥ 0, f_C = ε f_K sign(v)
+            k_eff, offset = k2 * (1 + eps * sign), -k2 * g * (1 + eps * sign)
+        else:                                   # f_K = k2 (x + g) ≤ 0, f_C = −ε f_K sign(v)
+            k_eff, offset = k2 * (1 - eps * sign), k2 * g * (1 - eps * sign)
+        K = self.K.copy()
+        K[self.d, self.d] += k_eff
+        stiff = self.Minv @ K
+        damp = self.Minv @ self.C
+        push = self.Minv[:, self.d] * offset
+        load = self.Minv[:, self.j]
+        return stiff, damp, push, load
+
+    def _acceleration(self, x, v, t, omega, force, region, sign):
+        stiff, damp, push, load = self._system(region, sign)
+        return -stiff @ x - damp @ v - push + load * force * np.sin(omega * t)
+
+    def _next_sign(self, x, v, t, omega, force, region):
+        """Friction sign after a velocity reversal in contact (counts a stick when none is consistent)."""
+        for sign in (1.0, -1.0):
+            if np.sign(self._acceleration(x, v, t, omega, force, region, sign)[self.d]) == sign:
+                return sign
+        self.sticks += 1
+        return -1.0 if region == _RIGHT else 1.0
+
+    def period(self, y, t0, omega, force, max_segments: int = 200):
+        """Integrate one period from state y = [x, v] at t0.
+
+        Returns
+        -------
+        y : (2n,) state at t0 + 2π/ω
+        phasor : (n,) complex first harmonic a + i b of x over the period
+        """
+        n, d, g = self.n, self.d, self.nl.gap
+        T = 2 * np.pi / omega
+        t_end = t0 + T
+        state = np.concatenate([y, np.zeros(2 * n)])
+        t = t0
+        x, v = y[:n], y[n:]
+        region = _RIGHT if x[d] > g else _LEFT if x[d] < -g else _OPEN
+        sign = np.sign(v[d]) or 1.0
+        for _ in range(max_segments):
+            stiff, damp, push, load = self._system(region, sign)
+
+            def rhs(time, s):
+                xs, vs = s[:n], s[n:2 * n]
+                acc = -stiff @ xs - damp @ vs - push + load * (force * np.sin(omega * time))
+                return np.concatenate([vs, acc, xs * np.sin(omega * time), xs * np.cos(omega * time)])
+
+            events = []
+            if region == _OPEN:
+                events = [_event(lambda time, s: s[d] - g, +1), _event(lambda time, s: s[d] + g, -1)]
+            elif region == _RIGHT:
+                events = [_event(lambda time, s: s[d] - g, -1), _event(lambda time, s: s[n + d], -sign)]
+            else:
+                events = [_event(lambda time, s: s[d] + g, +1), _event(lambda time, s: s[n + d], -sign)]
+            sol = solve_ivp(rhs, (t, t_end), state, method="DOP853", rtol=self.rtol,
+                            atol=np.concatenate([np.full(n, self.atol), np.full(n, self.atol * omega),
+                                                 np.full(2 * n, self.atol * T)]), events=events)
+            if not sol.success:
+                raise UnstableError(f"stepped-sine integration failed: {sol.message}")
+            state, t = sol.y[:, -1], sol.t[-1]
+            if sol.status == 0:
+                break
+            fired = next(k for k, times in enumerate(sol.t_events) if times.size)
+            xs, vs = state[:n], state[n:2 * n]
+            if region == _OPEN:
+                region = _RIGHT if fired == 0 else _LEFT
+                sign = 1.0 if region == _RIGHT else -1.0
+            elif fired == 0:
+                region = _OPEN
+            else:
+                sign = self._next_sign(xs, vs, t, omega, force, region)
+        else:
+            raise UnstableError("stepped-sine integration: too many gap events in one period (chattering)")
+        phasor = (2 / T) * (state[2 * n:3 * n] + 1j * state[3 * n:])
+        return state[:2 * n], phasor
+
+
+def _event(func, direction):
+    func.terminal = True
+    func.direction = direction
+    return func
+
+
+def df_receptance(M, C, K, nonlinearity: GapDescribingFunction, amplitude, freq):
+    """H_nl(X, iω) of eq (13) from the exact rig receptance: (F, n, n)."""
+    freq = np.atleast_1d(np.asarray(freq, dtype=float))
+    H = receptance_mck(M, C, K, 2j * np.pi * freq)
+    N = nonlinearity.describing_function(np.asarray(amplitude, dtype=float), 2 * np.pi * freq)
+    return sherman_morrison_update(H, np.atleast_1d(N)[None, :], nonlinearity.dof)[0]
+
+
+def df_resonance(M, C, K, nonlinearity: GapDescribingFunction, amplitude, band, samples: int = 2001) -> float:
+    """Frequency (Hz) of the peak of |H_nl(X, iω)_dd| in ``band`` (the nonlinear mode at amplitude X)."""
+    grid = np.linspace(band[0], band[1], samples)
+    mag = np.abs(df_receptance(M, C, K, nonlinearity, amplitude, grid)[:, nonlinearity.dof, nonlinearity.dof])
+    k = int(np.argmax(mag))
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, samples - 1)]
+    best = minimize_scalar(
+        lambda f: -abs(df_receptance(M, C, K, nonlinearity, amplitude, [f])[0, nonlinearity.dof, nonlinearity.dof]),
+        bounds=(lo, hi), method="bounded", options={"xatol": 1e-9})
+    return float(best.x)
+
+
+def stepped_sine(M, C, K, nonlinearity: GapDescribingFunction, amplitudes, freqs, force_dof: int | None = None,
+                 settle_periods: int = 200, measure_periods: int = 10, gain: float = 0.1,
+                 progress=None) -> SteppedSineResult:
+    """Amplitude-controlled stepped-sine test of the open-loop gap rig (the paper's alternative).
+
+    For each (X, f) pair the run starts from the describing-function steady state, and after
+    every period the force amplitude is corrected, F ← F (X / |P_d|)^gain, for
+    ``settle_periods``; F is then frozen and the phasors are averaged over ``measure_periods``.
+
+    Parameters
+    ----------
+    M, C, K : (n, n) the underlying linear rig
+    nonlinearity : GapDescribingFunction
+    amplitudes : (A,) target amplitudes at the nonlinear DOF, m
+    freqs : (A,) Hz, one frequency per amplitude
+    force_dof : driven DOF (from 0), default the nonlinear DOF
+
+    Returns
+    -------
+    SteppedSineResult
+    """
+    amplitudes = np.atleast_1d(np.asarray(amplitudes, dtype=float))
+    freqs = np.broadcast_to(np.asarray(freqs, dtype=float), amplitudes.shape)
+    j = nonlinearity.dof if force_dof is None else int(force_dof)
+    rig = GapRigSine(M, C, K, nonlinearity, j)
+    n, d = rig.n, nonlinearity.dof
+    A = amplitudes.size
+    out = {k: np.zeros(A) for k in ("force", "achieved", "settling", "sticks")}
+    H = np.zeros((A, n), complex)
+    for a, (X, f) in enumerate(zip(amplitudes, freqs)):
+        omega = 2 * np.pi * f
+        column = df_receptance(M, C, K, nonlinearity, X, [f])[0, :, j]
+        force = X / abs(column[d])
+        phasor0 = column * force                      # x = Im(P e^{iωt}): x(0) = Im P, ẋ(0) = ω Re P
+        y = np.concatenate([phasor0.imag, omega * phasor0.real])
+        rig.sticks = 0
+        t = 0.0
+        for _ in range(settle_periods):
+            y, phasor = rig.period(y, t, omega, force)
+            t += 2 * np.pi / omega
+            force *= (X / abs(phasor[d])) ** gain
+        phasors = []
+        for _ in range(measure_periods):
+            y, phasor = rig.period(y, t, omega, force)
+            t += 2 * np.pi / omega
+            phasors.append(phasor)
+        phasors = np.array(phasors)
+        mean = phasors.mean(axis=0)
+        H[a] = mean / force
+        out["force"][a] = force
+        out["achieved"][a] = abs(mean[d])
+        out["settling"][a] = float(np.ptp(np.abs(phasors[:, d])) / abs(mean[d]))
+        out["sticks"][a] = rig.sticks
+        if progress:
+            progress(f"stepped sine: X = {X:.3g} m at {f:.4f} Hz, F = {force:.4g} N, |H_dd| = {abs(H[a, d]):.4g} m/N")
+    return SteppedSineResult(amplitudes, np.asarray(freqs, float), out["force"], H, out["achieved"],
+                             out["settling"], out["sticks"].astype(int), j)
