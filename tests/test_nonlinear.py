@@ -1,0 +1,260 @@
+"""Describing functions (eqs 5–12), the Sherman–Morrison update (eq 13) and `recepfl sweep`."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from scipy.integrate import quad
+
+from recepfl import modal, store
+from recepfl.cli import main
+from recepfl.errors import ConfigError, DataError
+from recepfl.nonlinear import (
+    GapDescribingFunction,
+    GapFriction,
+    GapStiffness,
+    check_amplitudes,
+    default_amplitudes,
+    describing_function_gap,
+    nonlinear_receptance,
+    nonlinearity_from_settings,
+    sherman_morrison_update,
+)
+
+from conftest import PIPELINES
+
+# reference rig, DESIGN.md "The reference rig (assumed)"
+GAP, K2, EPS = 3.5e-5, 1722.6, 0.3954
+RATIOS = [1.0 + 1e-6, 1.001, 1.05, 1.5, 2.0, 3.7, 10.0, 20.0, 1e4]
+
+
+def fourier_coefficient(force, X, omega=2 * np.pi * 12.0):
+    """(1/(πX)) ∫₀^{2π} f(X sin ψ, ωX cos ψ)(sin ψ + i cos ψ) dψ by adaptive quadrature split at the
+    switching angles (gap closes at ψ₁, velocity reverses at π/2, gap opens at π − ψ₁, …)."""
+    psi1 = np.arcsin(min(GAP / X, 1.0))
+    breaks = np.array([0, psi1, np.pi / 2, np.pi - psi1, np.pi + psi1, 1.5 * np.pi, 2 * np.pi - psi1, 2 * np.pi])
+
+    def part(weight):
+        total = 0.0
+        for a, b in zip(breaks[:-1], breaks[1:]):
+            if b > a:
+                total += quad(lambda p: force(X * np.sin(p), omega * X * np.cos(p)) * weight(p), a, b,
+                              epsabs=1e-15 * K2 * X, epsrel=1e-12, limit=200)[0]
+        return total
+
+    return (part(np.sin) + 1j * part(np.cos)) / (np.pi * X)
+
+
+@pytest.mark.parametrize("ratio", RATIOS)
+def test_stiffness_df_is_first_fourier_coefficient(ratio):
+    spring = GapStiffness(GAP, K2)
+    X = ratio * GAP
+    reference = fourier_coefficient(lambda x, v: spring(x), X)
+    assert abs(reference.imag) <= 1e-12 * K2
+    assert spring.describing_function(X) == pytest.approx(reference.real, rel=1e-6, abs=1e-9 * K2)
+
+
+@pytest.mark.parametrize("ratio", RATIOS)
+def test_friction_df_is_first_fourier_coefficient_with_dissipative_sign(ratio):
+    friction = GapFriction(GAP, K2, EPS)
+    X = ratio * GAP
+    reference = fourier_coefficient(friction, X)
+    value = friction.describing_function(X, omega=1.0)
+    assert abs(reference.real) <= 1e-10 * K2          # eq (34): no in-phase part
+    assert value.real == 0.0
+    assert value.imag == pytest.approx(reference.imag, rel=1e-6, abs=1e-12 * K2)
+    # the dissipative sign: +i (2 eps k2/pi)(1 - g/X)^2, not the paper's -i (eqs 9, 38)
+    assert value.imag == pytest.approx(2 * EPS * K2 / np.pi * (1 - 1 / ratio) ** 2, rel=1e-12)
+    assert reference.imag >= 0
+
+
+@pytest.mark.parametrize("ratio", [1.2, 3.0, 15.0])
+def test_friction_dissipates_the_energy_the_df_predicts(ratio):
+    """Energy dissipated per cycle, ∮ f dx = ∫ f ẋ dt, equals π X² Im N (> 0: positive damping)."""
+    friction = GapFriction(GAP, K2, EPS)
+    X, omega = ratio * GAP, 2 * np.pi * 11.0
+    psi1 = np.arcsin(GAP / X)
+    breaks = [psi1, np.pi / 2, np.pi - psi1, np.pi + psi1, 1.5 * np.pi, 2 * np.pi - psi1]
+    work = sum(quad(lambda p: friction(X * np.sin(p), omega * X * np.cos(p)) * X * np.cos(p), a, b,
+                    epsrel=1e-12)[0] for a, b in zip(breaks[:-1], breaks[1:]))
+    assert work > 0
+    assert work == pytest.approx(np.pi * X**2 * friction.describing_function(X, omega).imag, rel=1e-9)
+
+
+@pytest.mark.parametrize("ratio", [1.01, 1.3, 2.0, 5.0, 20.0])
+def test_stiffness_df_matches_python_control(ratio):
+    control = pytest.importorskip("control")
+    spring = GapStiffness(GAP, K2)
+    X = ratio * GAP
+    # python-control integrates numerically (rectangle rule); 1e5 points reach 1e-6 here
+    reference = control.describing_function(spring, X, num_points=100_000, try_method=False)
+    assert spring.describing_function(X) == pytest.approx(reference.real, rel=1e-6)
+
+
+def test_df_vanishes_below_the_gap_and_tends_to_k2():
+    nl = GapDescribingFunction(GAP, K2, EPS)
+    X = np.array([0.0, 0.3 * GAP, GAP])
+    np.testing.assert_array_equal(nl.describing_function(X, 1.0), 0)
+    big = nl.describing_function(1e6 * GAP, 1.0)
+    assert big.real == pytest.approx(K2, rel=1e-5)
+    assert big.imag == pytest.approx(2 * EPS * K2 / np.pi, rel=1e-5)
+
+
+def test_laplace_form_equals_the_df_on_the_imaginary_axis():
+    """Eq (12): N_K + s c_eq with c_eq = h/|ω| equals eq (11) at s = iω (both signs of ω)."""
+    nl = GapDescribingFunction(GAP, K2, EPS)
+    X = 2.5 * GAP
+    for omega in (70.0, -70.0):
+        assert nl.laplace(X, 1j * omega, omega) == pytest.approx(nl.describing_function(X, omega), rel=1e-14)
+    assert describing_function_gap(X, GAP, K2, EPS) == pytest.approx(nl.describing_function(X))
+
+
+def test_sherman_morrison_equals_brute_force_inverse_on_every_line(exact_modal):
+    freq = np.linspace(1, 30, 600)
+    H = exact_modal.receptance(freq)
+    X = default_amplitudes(GAP, 40)
+    nl = GapDescribingFunction(GAP, K2, EPS)
+    N = nl.describing_function(X[:, None], 2 * np.pi * freq[None, :])
+    for dof in range(3):
+        fast = sherman_morrison_update(H, N, dof)
+        e = np.eye(3)[:, dof]
+        brute = np.linalg.inv(np.linalg.inv(H)[None] + N[:, :, None, None] * np.outer(e, e))
+        error = np.linalg.norm(fast - brute, axis=(2, 3)) / np.linalg.norm(brute, axis=(2, 3))
+        assert error.max() < 1e-9, (dof, error.max())
+
+
+def test_sweep_equals_the_exact_receptance_with_the_spring_added(rig, exact_modal):
+    """Far above the gap (N → k2 + i 2εk2/π) H_nl is the rig with k2 and a hysteretic damper at DOF 3."""
+    freq = np.linspace(5, 20, 50)
+    nl = GapDescribingFunction.from_rig(rig.nonlinearity)
+    X = 1e7 * GAP
+    H_nl = nonlinear_receptance(exact_modal, freq, nl, [X])[0]
+    N = nl.describing_function(X, 1.0)
+    omega = 2 * np.pi * freq
+    Z = rig.K[None] - omega[:, None, None] ** 2 * rig.M[None] + 1j * omega[:, None, None] * rig.C[None]
+    Z[:, 2, 2] += N
+    np.testing.assert_allclose(H_nl, np.linalg.inv(Z), rtol=1e-8, atol=1e-14)
+
+
+def test_default_amplitude_grid_resolves_the_gap():
+    X = default_amplitudes(GAP)
+    assert X.size == 200
+    assert np.all(np.diff(X) > 0)
+    assert X.min() < GAP and X.max() == pytest.approx(20 * GAP)
+    assert np.any(np.isclose(X, GAP))
+    assert np.sum((X > GAP) & (X < 1.1 * GAP)) >= 20       # dense just above the gap
+    assert np.sum((X > 4 * GAP)) >= 50                       # and out to 20 g
+
+
+@pytest.mark.parametrize("bad", [[1e-5, -1e-5], [np.nan], [], [np.inf]])
+def test_bad_amplitudes_are_data_errors(bad):
+    with pytest.raises(DataError):
+        check_amplitudes(bad)
+
+
+def test_settings_from_table_and_overrides():
+    table = {"dof": 3, "gap": GAP, "k2": K2, "eps": EPS}
+    nl = nonlinearity_from_settings(table, n=3)
+    assert (nl.dof, nl.gap, nl.k2, nl.eps) == (2, GAP, K2, EPS)
+    nl = nonlinearity_from_settings(table, dof=2, eps=0.0, n=3)
+    assert (nl.dof, nl.eps) == (1, 0.0)
+    with pytest.raises(ConfigError, match="outside"):
+        nonlinearity_from_settings(table, dof=4, n=3)
+    with pytest.raises(ConfigError, match="gap"):
+        nonlinearity_from_settings(table, gap=0.0, n=3)
+    with pytest.raises(ConfigError, match="eps"):
+        nonlinearity_from_settings(table, eps=1.0, n=3)
+    with pytest.raises(ConfigError, match="symmetric"):
+        nonlinearity_from_settings({"dof": 3, "gap_left": 1e-5, "gap_right": 2e-5, "k2": 1.0}, n=3)
+    with pytest.raises(ConfigError, match="k2"):
+        nonlinearity_from_settings({"dof": 3, "gap": GAP}, n=3)
+
+
+# ---------------------------------------------------------------- CLI
+
+
+@pytest.fixture()
+def modal_file(tmp_path, exact_modal):
+    path = tmp_path / "modal.h5"
+    store.write(path, "modal", modal.to_datasets(exact_modal, np.linspace(2, 30, 300)))
+    return path
+
+
+def test_cli_sweep_writes_the_contract_file(tmp_path, modal_file, exact_modal):
+    out = tmp_path / "sweep.h5"
+    result = CliRunner().invoke(main, ["sweep", str(modal_file), "-o", str(out), "--config",
+                                       str(PIPELINES / "gap_rig.toml"), "--amplitudes", "1e-5,3.5e-5,7e-5,7e-4",
+                                       "--freq", "5:20:151", "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["amplitudes"] == 4 and summary["lines"] == 151 and summary["nl_dof"] == 3
+    data = store.read(out, "sweep")
+    assert data["sweep/H"].shape == (4, 151, 3, 3)
+    attrs = data.group_attrs("sweep")
+    assert (attrs["nl_dof"], attrs["gap"], attrs["k2"], attrs["eps"]) == (3, GAP, K2, EPS)
+    np.testing.assert_array_equal(data["modal/residues"], exact_modal.residues)   # the /modal copy
+    freq = np.linspace(5, 20, 151)
+    linear = exact_modal.receptance(freq)
+    np.testing.assert_allclose(data["sweep/H"][0], linear, rtol=1e-12)     # X < g
+    np.testing.assert_allclose(data["sweep/H"][1], linear, rtol=1e-12)     # X = g
+    assert not np.allclose(data["sweep/H"][3], linear)
+
+
+def test_cli_sweep_defaults_to_the_modal_grid_and_amplitudes(tmp_path, modal_file):
+    out = tmp_path / "sweep.h5"
+    result = CliRunner().invoke(main, ["sweep", str(modal_file), "-o", str(out),
+                                       "--nl-dof", "3", "--gap", str(GAP), "--k2", str(K2)])
+    assert result.exit_code == 0, result.output
+    data = store.read(out, "sweep")
+    assert data["sweep/amplitude"].size == 200 and data["sweep/freq"].size == 300
+    assert data.group_attrs("sweep")["eps"] == 0.0
+
+
+def _modal_without_residues(tmp_path, exact_modal):
+    path = tmp_path / "nores.h5"
+    data = modal.to_datasets(exact_modal, np.linspace(2, 30, 30))
+    del data["modal/residues"]
+    store.write(path, "modal", data, validate=False)
+    return path
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--amplitudes", "1e-5,-2e-5"], "negative"),
+    (["--amplitudes", "1e-5,nan"], "NaN"),
+    (["--nl-dof", "4"], "outside"),
+    (["--nl-dof", "0"], "outside"),
+    (["--gap", "0"], "gap"),
+    (["--gap", "-1e-5"], "gap"),
+    (["--eps", "1"], "eps"),
+    (["--eps", "-0.1"], "eps"),
+    (["--freq", "20:5:10"], "FMIN"),
+])
+def test_cli_sweep_bad_input_is_one_line_error(tmp_path, modal_file, extra, message):
+    out = tmp_path / "sweep.h5"
+    result = CliRunner().invoke(main, ["sweep", str(modal_file), "-o", str(out), "--config",
+                                       str(PIPELINES / "gap_rig.toml"), *extra])
+    assert result.exit_code == 1, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
+    assert not out.exists()
+    assert not list(tmp_path.glob(".sweep.h5.*"))
+
+
+def test_cli_sweep_modal_without_residues_is_an_error(tmp_path, exact_modal):
+    path = _modal_without_residues(tmp_path, exact_modal)
+    with h5py.File(path) as h5:
+        assert "modal/residues" not in h5
+    out = tmp_path / "sweep.h5"
+    result = CliRunner().invoke(main, ["sweep", str(path), "-o", str(out), "--config", str(PIPELINES / "gap_rig.toml")])
+    assert result.exit_code == 1
+    assert result.stderr.strip().splitlines() == [f"error: {path}: not a valid modal file: dataset /modal/residues is missing"]
+    assert not out.exists()
+
+
+def test_cli_sweep_without_nonlinearity_is_an_error(tmp_path, modal_file):
+    out = tmp_path / "sweep.h5"
+    result = CliRunner().invoke(main, ["sweep", str(modal_file), "-o", str(out)])
+    assert result.exit_code == 1
+    assert "--config" in result.stderr and not out.exists()
