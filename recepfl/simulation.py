@@ -1,0 +1,618 @@
+"""Time-domain model of the gap rig, advanced exactly between events (DESIGN.md point 8).
+
+The plant is
+
+    M q̈ + C q̇ + K q + f_nl(x, ẋ) = f_ext + u,        x = q_d (the nonlinear DOF d)
+
+with the gap spring of eq (8) and its Coulomb friction of eq (7) at DOF d:
+
+    f_K = k2 (x − g2) for x ≥ g2,  k2 (x + g1) for x ≤ −g1,  0 in between        (eq 8)
+    f_C = ε |f_K| sign(ẋ)                                                       (eq 7)
+
+Between events the rig is affine, ẏ = A_r y + B_r f + c_r with y = [q (n), q̇ (n)], in one
+of seven regions (``REGION_NAMES``):
+
+====  ===============  =====================================================================
+code  name             force at DOF d
+====  ===============  =====================================================================
+0     open             0 (−g1 < x < g2)
+1     right, ẋ > 0     k2 (1 + ε) (x − g2)      (f_K ≥ 0, friction adds)
+2     right, ẋ < 0     k2 (1 − ε) (x − g2)
+3     left, ẋ > 0      k2 (1 − ε) (x + g1)      (f_K ≤ 0, |f_K| = −f_K)
+4     left, ẋ < 0      k2 (1 + ε) (x + g1)
+5     stuck right      x frozen at x ≥ g2, ẋ = 0; friction λ holds it while |λ| ≤ ε |f_K|
+6     stuck left       x frozen at x ≤ −g1, ẋ = 0
+====  ===============  =====================================================================
+
+Sticking is the Filippov sliding mode of the friction law: with ẋ = 0 the friction force is
+whatever keeps ẍ = 0,
+
+    λ = wᵀ (f − K q − C q̇) − f_K,    w = M⁻¹ e_d / (e_dᵀ M⁻¹ e_d),
+
+as long as |λ| ≤ ε |f_K|; the other DOFs move with DOF d clamped,
+M q̈ = (I − e_d wᵀ)(f − K q − C q̇). When λ leaves the band the mass slides off in the
+direction of sign(λ).
+
+How the model is advanced
+-------------------------
+For every region :func:`build_plant` precomputes
+
+* the transition matrices of the step, Φ = e^{A dt} and Γ = ∫₀^dt e^{Aτ} dτ (applied to B and c),
+  from one matrix exponential of an augmented matrix (scipy ``expm``) — a step without an event
+  is y ← Φ y + Γ (B f + c);
+* an eigendecomposition A = V Λ V⁻¹, so that inside a step the exact solution for a constant
+  force (zero-order hold) is available at any t in compiled code:
+  y(t) = y₀ + Re Σ_j V_j φ_j(t) γ_j,  γ = V⁻¹ ẏ₀,  φ_j(t) = (e^{λ_j t} − 1)/λ_j.
+
+Each region has two event functions h(y, f) ≥ 0 (gap closures and openings, velocity reversals,
+the friction band of the stuck state), all affine in y and f, so h(t) and its derivatives are
+closed-form sums of exponentials. A step checks them at both ends (and a sign change of ḣ for a
+crossing and return inside the step); a crossing is located by bracketed, safeguarded Newton
+iteration on the analytic h(t) to a bracket of a few ulp in t, the state is advanced exactly to
+it, the switched quantity is set exactly (x = g, ẋ = 0), the new region is decided and the rest
+of the step is advanced the same way.
+
+:func:`plant_step` is a numba function meant to be called from other compiled loops (the
+sampled controller of :mod:`recepfl.control`); :func:`simulate_open_loop` is a compiled loop for
+the controller-off runs; :func:`simulate_solve_ivp` is the slow, independent reference
+(scipy ``solve_ivp`` with event detection) the tests and the benchmark compare against.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numba
+import numpy as np
+import scipy.linalg
+
+from .errors import ConfigError, DataError
+
+OPEN, RIGHT_POS, RIGHT_NEG, LEFT_POS, LEFT_NEG, STUCK_RIGHT, STUCK_LEFT = range(7)
+REGION_NAMES = ("open", "right, moving +", "right, moving −", "left, moving +", "left, moving −",
+                "stuck right", "stuck left")
+N_REGIONS = 7
+MAX_EVENTS_PER_STEP = 64
+
+Plant = namedtuple("Plant", [
+    "n",          # int, number of DOFs
+    "dof",        # int, 0-based nonlinear DOF
+    "nonlinear",  # int, 1 when a gap nonlinearity is present
+    "dt",         # float, step of the precomputed transition matrices (s)
+    "gap_left",   # float, g1 (m)
+    "gap_right",  # float, g2 (m)
+    "k2",         # float, N/m
+    "eps",        # float, friction coefficient of eq (7)
+    "A",          # (R, N, N) system matrix per region, N = 2n
+    "B",          # (R, N, n) force input matrix per region
+    "c",          # (R, N) constant term per region
+    "Phi",        # (R, N, N) e^{A dt}
+    "GB",         # (R, N, n) Γ B
+    "Gc",         # (R, N) Γ c
+    "lam",        # (R, N) complex eigenvalues of A
+    "V",          # (R, N, N) complex eigenvectors (columns)
+    "W",          # (R, N, N) complex V⁻¹
+    "ev_c",       # (R, 2, N) event functions h = ev_c·y + ev_cf·f + ev_c0, valid while ≥ 0
+    "ev_cf",      # (R, 2, n)
+    "ev_c0",      # (R, 2)
+    "ev_dc",      # (R, 2, N) their time derivatives ḣ = ev_dc·y + ev_dcf·f + ev_dc0
+    "ev_dcf",     # (R, 2, n)
+    "ev_dc0",     # (R, 2)
+    "ev_cV",      # (R, 2, N) complex ev_c V (modal weights of the event functions)
+])
+
+
+# ---------------------------------------------------------------------------------------------
+# building the regions
+
+
+def _region_matrices(M, C, K, dof, k2, eps, g1, g2, Gx, Gv):
+    """A (R, N, N), B (R, N, n), c (R, N) of the seven regions, feedback folded in."""
+    n = M.shape[0]
+    N = 2 * n
+    Minv = np.linalg.inv(M)
+    e = np.zeros(n)
+    e[dof] = 1.0
+    Kf = K - Gx          # effective stiffness with u = Gx q + Gv q̇ moved to the left
+    Cf = C - Gv
+    A = np.zeros((N_REGIONS, N, N))
+    B = np.zeros((N_REGIONS, N, n))
+    c = np.zeros((N_REGIONS, N))
+    # sliding regions: f_nl = kk (x − x0)
+    sliding = {OPEN: (0.0, 0.0),
+               RIGHT_POS: (k2 * (1 + eps), g2), RIGHT_NEG: (k2 * (1 - eps), g2),
+               LEFT_POS: (k2 * (1 - eps), -g1), LEFT_NEG: (k2 * (1 + eps), -g1)}
+    for r, (kk, x0) in sliding.items():
+        Kr = Kf + kk * np.outer(e, e)
+        A[r, :n, n:] = np.eye(n)
+        A[r, n:, :n] = -Minv @ Kr
+        A[r, n:, n:] = -Minv @ Cf
+        B[r, n:, :] = Minv
+        c[r, n:] = Minv @ e * (kk * x0)
+    # stuck regions: DOF d clamped, M q̈ = (I − e wᵀ)(f − Kf q − Cf q̇); f_K drops out
+    w = Minv @ e / (e @ Minv @ e)
+    P = Minv @ (np.eye(n) - np.outer(e, w))
+    for r in (STUCK_RIGHT, STUCK_LEFT):
+        A[r, :n, n:] = np.eye(n)
+        A[r, dof, n + dof] = 0.0
+        A[r, n:, :n] = -P @ Kf
+        A[r, n:, n:] = -P @ Cf
+        A[r, n + dof, :] = 0.0
+        B[r, n:, :] = P
+        B[r, n + dof, :] = 0.0
+    return A, B, c, w, Kf, Cf
+
+
+def _event_rows(n, dof, k2, eps, g1, g2, w, Kf, Cf):
+    """Event functions h = ev_c·y + ev_cf·f + ev_c0 (valid while h ≥ 0), two per region."""
+    N = 2 * n
+    ev_c = np.zeros((N_REGIONS, 2, N))
+    ev_cf = np.zeros((N_REGIONS, 2, n))
+    ev_c0 = np.zeros((N_REGIONS, 2))
+    x, v = dof, n + dof
+
+    def put(r, k, cx=0.0, cv=0.0, c0=0.0):
+        ev_c[r, k, x] = cx
+        ev_c[r, k, v] = cv
+        ev_c0[r, k] = c0
+
+    put(OPEN, 0, cx=-1.0, c0=g2)          # g2 − x: right gap closes
+    put(OPEN, 1, cx=1.0, c0=g1)           # x + g1: left gap closes
+    put(RIGHT_POS, 0, cv=1.0)             # ẋ: reversal
+    put(RIGHT_POS, 1, cx=1.0, c0=-g2)     # x − g2 (cannot happen while ẋ > 0; kept as a guard)
+    put(RIGHT_NEG, 0, cv=-1.0)            # −ẋ
+    put(RIGHT_NEG, 1, cx=1.0, c0=-g2)     # x − g2: gap opens
+    put(LEFT_POS, 0, cv=1.0)
+    put(LEFT_POS, 1, cx=-1.0, c0=-g1)     # −g1 − x: gap opens
+    put(LEFT_NEG, 0, cv=-1.0)
+    put(LEFT_NEG, 1, cx=-1.0, c0=-g1)     # guard
+    # friction needed to hold DOF d: λ = wᵀ(f − Kf q − Cf q̇) − f_K
+    lam_q = -(w @ Kf)
+    lam_v = -(w @ Cf)
+    for r, sign_fk, x0 in ((STUCK_RIGHT, 1.0, g2), (STUCK_LEFT, -1.0, -g1)):
+        lam = np.concatenate([lam_q, lam_v])
+        lam[x] -= k2
+        lam0 = k2 * x0
+        # |f_K| = sign_fk k2 (x − x0):   h0 = ε|f_K| − λ (exit moving +),  h1 = λ + ε|f_K| (exit moving −)
+        fk_abs = np.zeros(N)
+        fk_abs[x] = sign_fk * eps * k2
+        fk0 = -sign_fk * eps * k2 * x0
+        ev_c[r, 0] = fk_abs - lam
+        ev_cf[r, 0] = -w
+        ev_c0[r, 0] = fk0 - lam0
+        ev_c[r, 1] = lam + fk_abs
+        ev_cf[r, 1] = w
+        ev_c0[r, 1] = lam0 + fk0
+    return ev_c, ev_cf, ev_c0
+
+
+def build_plant(rig, dt, feedback=None) -> Plant:
+    """Precompute the exact per-region propagators of the rig for steps of ``dt``.
+
+    Parameters
+    ----------
+    rig : :class:`recepfl.rig.Rig` (M, C, K and the gap nonlinearity of eqs 7–8, any DOF)
+    dt : float, s, the zero-order-hold step (the controller period)
+    feedback : optional (Gx (n, n), Gv (n, n)): a continuous linear state feedback
+        u = Gx q + Gv q̇ folded into every region (the ``--continuous`` controller).
+
+    Returns
+    -------
+    Plant : a namedtuple of numbers and numpy arrays, accepted by numba functions.
+    """
+    dt = float(dt)
+    if not dt > 0 or not math.isfinite(dt):
+        raise ConfigError(f"the plant step must be positive, got dt = {dt}")
+    M = np.asarray(rig.M, dtype=float)
+    C = np.asarray(rig.C, dtype=float)
+    K = np.asarray(rig.K, dtype=float)
+    n = M.shape[0]
+    N = 2 * n
+    if feedback is None:
+        Gx = np.zeros((n, n))
+        Gv = np.zeros((n, n))
+    else:
+        Gx, Gv = (np.asarray(G, dtype=float) for G in feedback)
+        if Gx.shape != (n, n) or Gv.shape != (n, n):
+            raise ConfigError(f"feedback gains must be ({n}, {n}) matrices, got {Gx.shape} and {Gv.shape}")
+    nl = rig.nonlinearity
+    if nl is None:
+        dof, k2, eps, g1, g2, nonlinear = 0, 0.0, 0.0, math.inf, math.inf, 0
+    else:
+        dof, k2, eps, g1, g2, nonlinear = nl.dof - 1, nl.k2, nl.eps, nl.gap_left, nl.gap_right, 1
+    g1f = g1 if math.isfinite(g1) else 0.0
+    g2f = g2 if math.isfinite(g2) else 0.0
+    A, B, c, w, Kf, Cf = _region_matrices(M, C, K, dof, k2, eps, g1f, g2f, Gx, Gv)
+    ev_c, ev_cf, ev_c0 = _event_rows(n, dof, k2, eps, g1f, g2f, w, Kf, Cf)
+    if not nonlinear:
+        ev_c[:] = 0.0
+        ev_cf[:] = 0.0
+        ev_c0[:] = 1.0          # always valid: no events
+
+    Phi = np.empty_like(A)
+    GB = np.empty_like(B)
+    Gc = np.empty_like(c)
+    lam = np.empty((N_REGIONS, N), dtype=complex)
+    V = np.empty((N_REGIONS, N, N), dtype=complex)
+    W = np.empty((N_REGIONS, N, N), dtype=complex)
+    for r in range(N_REGIONS):
+        # e^{[[A, B, c], [0, 0, 0]] dt} = [[Φ, Γ B, Γ c], [0, I, 0], [0, 0, 1]]
+        aug = np.zeros((N + n + 1, N + n + 1))
+        aug[:N, :N] = A[r]
+        aug[:N, N:N + n] = B[r]
+        aug[:N, N + n] = c[r]
+        E = scipy.linalg.expm(aug * dt)
+        Phi[r] = E[:N, :N]
+        GB[r] = E[:N, N:N + n]
+        Gc[r] = E[:N, N + n]
+        if r in (STUCK_RIGHT, STUCK_LEFT):     # DOF d frozen exactly
+            for i in (dof, n + dof):
+                Phi[r, i, :] = 0.0
+                Phi[r, i, i] = 1.0
+                GB[r, i, :] = 0.0
+                Gc[r, i] = 0.0
+        lam_r, V_r = np.linalg.eig(A[r])
+        cond = np.linalg.cond(V_r)
+        if not np.isfinite(cond) or cond > 1e10:
+            if nonlinear or r == OPEN:
+                raise ConfigError(
+                    f"region {REGION_NAMES[r]!r} of the plant has a defective system matrix "
+                    f"(eigenvector condition {cond:.2g}); a free-floating or critically damped rig "
+                    "cannot be advanced by eigendecomposition"
+                )
+        lam[r] = lam_r
+        V[r] = V_r
+        W[r] = np.linalg.inv(V_r)
+    ev_dc = np.einsum("rkj,rji->rki", ev_c, A)
+    ev_dcf = np.einsum("rkj,rji->rki", ev_c, B)
+    ev_dc0 = np.einsum("rkj,rj->rk", ev_c, c)
+    ev_cV = np.einsum("rkj,rji->rki", ev_c.astype(complex), V)
+    return Plant(int(n), int(dof), int(nonlinear), dt, float(g1f), float(g2f), float(k2), float(eps),
+                 A, B, c, Phi, GB, Gc, lam, V, W, ev_c, ev_cf, ev_c0, ev_dc, ev_dcf, ev_dc0, ev_cV)
+
+
+# ---------------------------------------------------------------------------------------------
+# compiled kernel
+
+
+@numba.njit(cache=True)
+def _phi(lam, t):
+    """(e^{λt} − 1)/λ, accurate for small |λt| (t when λ = 0)."""
+    if lam == 0:
+        return complex(t)
+    x = lam.real * t
+    y = lam.imag * t
+    s = math.sin(0.5 * y)
+    em1 = complex(math.expm1(x) * math.cos(y) - 2.0 * s * s, math.exp(x) * math.sin(y))
+    return em1 / lam
+
+
+@numba.njit(cache=True)
+def _event_value(p, r, k, y, f):
+    h = p.ev_c0[r, k]
+    for i in range(y.shape[0]):
+        h += p.ev_c[r, k, i] * y[i]
+    for i in range(f.shape[0]):
+        h += p.ev_cf[r, k, i] * f[i]
+    return h
+
+
+@numba.njit(cache=True)
+def _event_rate(p, r, k, y, f):
+    h = p.ev_dc0[r, k]
+    for i in range(y.shape[0]):
+        h += p.ev_dc[r, k, i] * y[i]
+    for i in range(f.shape[0]):
+        h += p.ev_dcf[r, k, i] * f[i]
+    return h
+
+
+@numba.njit(cache=True)
+def _h_analytic(lam, beta, h0, t, order):
+    """h(t) (order 0), ḣ(t) (1) or ḧ(t) (2) of h(t) = h0 + Re Σ β_j φ_j(t)."""
+    s = 0.0
+    if order == 0:
+        for j in range(lam.shape[0]):
+            s += (beta[j] * _phi(lam[j], t)).real
+        return h0 + s
+    for j in range(lam.shape[0]):
+        term = beta[j] * np.exp(lam[j] * t)
+        if order == 2:
+            term = term * lam[j]
+        s += term.real
+    return s
+
+
+@numba.njit(cache=True)
+def _root(lam, beta, h0, a, b, order, sign):
+    """Bracketed root of g = sign·h^(order)(t), g(a) ≥ 0 > g(b) (Illinois regula falsi).
+
+    Returns the end of the final bracket on the g < 0 side (the event has happened there),
+    the bracket being a few ulp of t wide.
+    """
+    ga = sign * _h_analytic(lam, beta, h0, a, order)
+    gb = sign * _h_analytic(lam, beta, h0, b, order)
+    if ga < 0:
+        return a
+    tol_abs = 1e-8 * (b - a)
+    side = 0
+    for _ in range(300):
+        t = (a * gb - b * ga) / (gb - ga)
+        if not (a < t < b):
+            t = 0.5 * (a + b)
+        g = sign * _h_analytic(lam, beta, h0, t, order)
+        if g >= 0:
+            if g == 0:
+                return t
+            if side == 1:
+                gb *= 0.5
+            a = t
+            ga = g
+            side = 1
+        else:
+            if side == -1:
+                ga *= 0.5
+            b = t
+            gb = g
+            side = -1
+        if b - a <= 4e-16 * max(abs(b), tol_abs):
+            break
+    return b
+
+
+@numba.njit(cache=True)
+def _decide(p, y, f, stuck, pos, neg):
+    """At ẋ = 0 with the gap closed: stuck while the friction band holds, else slide off."""
+    h0 = _event_value(p, stuck, 0, y, f)   # ε|f_K| − λ
+    h1 = _event_value(p, stuck, 1, y, f)   # λ + ε|f_K|
+    if h0 >= 0 and h1 >= 0:
+        return stuck
+    if h0 < 0:
+        return pos
+    return neg
+
+
+@numba.njit(cache=True)
+def _switch(p, y, r, k, f):
+    """New region after event k of region r; sets the switched quantity exactly."""
+    xi = p.dof
+    vi = p.n + p.dof
+    if r == OPEN:
+        if k == 0:
+            y[xi] = p.gap_right
+            if y[vi] > 0:
+                return RIGHT_POS
+            y[vi] = 0.0
+            return _decide(p, y, f, STUCK_RIGHT, RIGHT_POS, RIGHT_NEG)
+        y[xi] = -p.gap_left
+        if y[vi] < 0:
+            return LEFT_NEG
+        y[vi] = 0.0
+        return _decide(p, y, f, STUCK_LEFT, LEFT_POS, LEFT_NEG)
+    if r == RIGHT_POS or r == RIGHT_NEG:
+        if k == 0:
+            y[vi] = 0.0
+            return _decide(p, y, f, STUCK_RIGHT, RIGHT_POS, RIGHT_NEG)
+        y[xi] = p.gap_right
+        return OPEN
+    if r == LEFT_POS or r == LEFT_NEG:
+        if k == 0:
+            y[vi] = 0.0
+            return _decide(p, y, f, STUCK_LEFT, LEFT_POS, LEFT_NEG)
+        y[xi] = -p.gap_left
+        return OPEN
+    if r == STUCK_RIGHT:
+        return RIGHT_POS if k == 0 else RIGHT_NEG
+    return LEFT_POS if k == 0 else LEFT_NEG
+
+
+@numba.njit(cache=True)
+def _region_of(p, y, f):
+    if p.nonlinear == 0:
+        return OPEN
+    x = y[p.dof]
+    v = y[p.n + p.dof]
+    if x > p.gap_right or (x == p.gap_right and v > 0):
+        if v > 0:
+            return RIGHT_POS
+        if v < 0:
+            return RIGHT_NEG
+        return _decide(p, y, f, STUCK_RIGHT, RIGHT_POS, RIGHT_NEG)
+    if x < -p.gap_left or (x == -p.gap_left and v < 0):
+        if v > 0:
+            return LEFT_POS
+        if v < 0:
+            return LEFT_NEG
+        return _decide(p, y, f, STUCK_LEFT, LEFT_POS, LEFT_NEG)
+    return OPEN
+
+
+@numba.njit(cache=True)
+def _advance(p, y, r, f, T):
+    """Advance y in place over T with constant f, locating every event; returns the region."""
+    N = y.shape[0]
+    n = p.n
+    ydot = np.empty(N)
+    gamma = np.empty(N, dtype=np.complex128)
+    beta = np.empty(N, dtype=np.complex128)
+    t_left = T
+    for count in range(MAX_EVENTS_PER_STEP + 1):
+        lam = p.lam[r]
+        for i in range(N):
+            s = p.c[r, i]
+            for j in range(N):
+                s += p.A[r, i, j] * y[j]
+            for j in range(n):
+                s += p.B[r, i, j] * f[j]
+            ydot[i] = s
+        for i in range(N):
+            g = 0j
+            for j in range(N):
+                g += p.W[r, i, j] * ydot[j]
+            gamma[i] = g
+        t_ev = math.inf
+        k_ev = -1
+        if p.nonlinear and count < MAX_EVENTS_PER_STEP:
+            for k in range(2):
+                h0 = _event_value(p, r, k, y, f)
+                d0 = _event_rate(p, r, k, y, f)
+                for j in range(N):
+                    beta[j] = p.ev_cV[r, k, j] * gamma[j]
+                t_hit = math.inf
+                if h0 < 0 and d0 <= 0:
+                    t_hit = 0.0
+                else:
+                    h1 = _h_analytic(lam, beta, h0, t_left, 0)
+                    if h1 < 0:
+                        t_hit = _root(lam, beta, h0, 0.0, t_left, 0, 1.0)
+                    elif d0 < 0:
+                        d1 = _h_analytic(lam, beta, h0, t_left, 1)
+                        if d1 > 0:
+                            # h dips and recovers: find its minimum, see whether it crosses
+                            tm = _root(lam, beta, h0, 0.0, t_left, 1, -1.0)
+                            hm = _h_analytic(lam, beta, h0, tm, 0)
+                            tol = 1e-10 * max(abs(h0), abs(h1), abs(d0) * t_left)
+                            if hm < -tol:
+                                t_hit = _root(lam, beta, h0, 0.0, tm, 0, 1.0)
+                if t_hit < t_ev:
+                    t_ev = t_hit
+                    k_ev = k
+        t_go = t_left if k_ev < 0 else min(t_ev, t_left)
+        if t_go > 0:
+            xd = y[p.dof]
+            vd = y[n + p.dof]
+            for i in range(N):
+                s = 0.0
+                for j in range(N):
+                    s += (p.V[r, i, j] * (_phi(lam[j], t_go) * gamma[j])).real
+                y[i] += s
+            if r == STUCK_RIGHT or r == STUCK_LEFT:
+                y[p.dof] = xd
+                y[n + p.dof] = vd
+        if k_ev < 0:
+            return r
+        r = _switch(p, y, r, k_ev, f)
+        t_left -= t_go
+        if t_left <= 0:
+            return r
+    return r
+
+
+@numba.njit(cache=True)
+def plant_step(plant, y, region, force, dt):
+    """Advance y = [q (n), q̇ (n)] in place over ``dt`` with the constant ``force`` (n,).
+
+    ``force`` is everything on the right-hand side, f_ext + u, held over the step (zero-order
+    hold). Every gap closure or opening, velocity reversal, sticking and release inside the step
+    is located and handled. Returns the region code at the end of the step (``REGION_NAMES``).
+    When ``dt`` equals the plant's own step the precomputed transition matrices are used.
+    """
+    p = plant
+    r = region
+    if dt != p.dt:
+        return _advance(p, y, r, force, dt)
+    N = y.shape[0]
+    n = p.n
+    y1 = np.empty(N)
+    for i in range(N):
+        s = p.Gc[r, i]
+        for j in range(N):
+            s += p.Phi[r, i, j] * y[j]
+        for j in range(n):
+            s += p.GB[r, i, j] * force[j]
+        y1[i] = s
+    if p.nonlinear:
+        for k in range(2):
+            h0 = _event_value(p, r, k, y, force)
+            h1 = _event_value(p, r, k, y1, force)
+            d0 = _event_rate(p, r, k, y, force)
+            if h1 < 0 or (h0 < 0 and d0 <= 0):
+                return _advance(p, y, r, force, dt)
+            if d0 < 0 and _event_rate(p, r, k, y1, force) > 0:
+                return _advance(p, y, r, force, dt)
+    for i in range(N):
+        y[i] = y1[i]
+    return r
+
+
+def region_of(plant, y, force=None) -> int:
+    """Region code of the state ``y`` (2n,) (``force`` (n,), default 0, decides sticking at ẋ = 0)."""
+    y = np.ascontiguousarray(y, dtype=float)
+    f = np.zeros(plant.n) if force is None else np.ascontiguousarray(force, dtype=float)
+    return int(_region_of(plant, y, f))
+
+
+region_of_compiled = _region_of
+"""``region_of`` for compiled callers: ``region_of_compiled(plant, y, force)``."""
+
+
+@numba.njit(cache=True)
+def _run(p, y0, r0, F, dt):
+    T = F.shape[0]
+    Y = np.empty((T + 1, y0.shape[0]))
+    R = np.empty(T + 1, dtype=np.int64)
+    y = y0.copy()
+    r = r0
+    Y[0] = y
+    R[0] = r
+    for k in range(T):
+        r = plant_step(p, y, r, F[k], dt)
+        Y[k + 1] = y
+        R[k + 1] = r
+    return Y, R
+
+
+def _force_samples(force, t, n):
+    """The force held over each step, (T, n), from an array or a callable of time."""
+    T = t.size
+    if force is None:
+        return np.zeros((T, n))
+    if callable(force):
+        try:
+            F = np.asarray(force(t), dtype=float)
+        except Exception:  # a scalar-only callable: evaluate per sample
+            F = None
+        if F is None or F.shape != (T, n):
+            F = np.array([np.broadcast_to(np.asarray(force(tk), dtype=float), (n,)) for tk in t])
+    else:
+        F = np.asarray(force, dtype=float)
+    if F.shape != (T, n):
+        raise DataError(f"the force must be (T, n) = ({T}, {n}) or a callable of t, got shape {F.shape}")
+    if not np.all(np.isfinite(F)):
+        raise DataError("the force holds NaN or infinite values")
+    return np.ascontiguousarray(F)
+
+
+def simulate_open_loop(rig, t_end, dt, force=None, y0=None, plant=None) -> dict:
+    """Controller-off run of the rig from ``y0`` over [0, t_end] in steps of ``dt``.
+
+    Parameters
+    ----------
+    rig : :class:`recepfl.rig.Rig`
+    t_end, dt : float, s; T = round(t_end / dt) steps
+    force : None, an array (T, n) in N held over each step, or a callable ``force(t)`` returning
+        (T, n) for an array of step start times (or (n,) for one time), sampled at the start of
+        each step and held (zero-order hold).
+    y0 : (2n,) initial [q, q̇], default rest.
+    plant : a prebuilt :class:`Plant` for this ``dt`` (optional).
+
+    Returns
+    -------
+    dict with ``t`` (T+1,) s, ``y`` (T+1, 2n) [q m, q̇ m/s], ``region`` (T+1,) int,
+    ``force`` (T, n) N.
+    """
+    n = rig.M.shape[0]
+    steps = int(round(t_end / dt))
+    if steps < 1:
+        raise DataError(f"t_end = {t_end} s is shorter than one step of {dt} s")
+    if plant is None:
+        plant = build_plant(rig, dt)
+    t = np.arange(steps + 1) * dt
+    F = _force_samples(force, t[:-1], n)
+    y = np.zeros(2 * n) if y0 is None else np.array(y0, dtype=float)
+    if y.shape != (2 * n,):
+        raise DataError(f"y0 must have 2n = {2 * n} entries, got shape {y.shape}")
+    r0 = region_of(plant, y, F[0])
+    Y, R = _run(plant, y, r0, F, float(dt))
+    return {"t": t, "y": Y, "region": R, "force": F}
