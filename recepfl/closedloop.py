@@ -1,0 +1,617 @@
+"""Closed-loop virtual hammer tests of the gap rig (paper section 6, DESIGN.md points 8–9).
+
+The non-smooth rig is advanced exactly between events by :mod:`recepfl.simulation`
+(``plant_step``); this module closes the loop around it at the controller rate, compiled with
+numba (a numpy call per step costs ~10 µs, a compiled step well under a µs):
+
+    sample x_k ─▶ pre (differentiation, filter) ─▶ law [Kx Kv] (+ f_nl cancellation)
+               ─▶ post (command filter, delay) ─▶ saturator ─▶ actuator (ideal | PD + shaker)
+               ─▶ mean force over the sample, held constant ─▶ plant_step over dt
+
+The linear blocks are those of :func:`recepfl.control.loop_blocks`, so that the prediction of
+:func:`recepfl.control.predict` and the simulation describe the same loop. ``continuous`` folds
+u = Gx q + Gv q̇ into the plant instead (no sampling), t, x, u still stored at the controller
+rate.
+
+A virtual test (:func:`run_case`) is five hits at DOF 1 of different strengths (half-sine
+pulses from the rig file's [hammer] table, strong enough to close the gaps), 10 s records, an
+H1 estimate of the closed-loop receptances H11 and H13 (:func:`h1_estimate`), a fit of H11 that
+allows for the internal modes that leak into it (:func:`identify_assigned_mode`) and a
+logarithmic decrement of z1 (:func:`log_decrement_damping`). Divergence (a state beyond
+:data:`DIVERGENCE_BOUND` or a response that grows) is detected in the kernel: the run stops,
+the case is flagged, no NaN trace is stored.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numba
+import numpy as np
+
+from . import control
+from .errors import ConfigError, FitError
+from .modal import natural_frequency_damping
+
+#: |q| beyond this (m) means the loop diverged (the rig's gaps are tens of µm, a hit moves it ≲ 1 mm)
+DIVERGENCE_BOUND = 0.05
+
+
+# ---------------------------------------------------------------------------------------------
+# configuration: [hammer], [sensors]
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class HammerConfig:
+    """Virtual impact hammer ([hammer] table).
+
+    dof : hit DOF, from 0 (files and TOML: from 1)
+    peak_forces : (hits,) N, peak of each half-sine hit (the five averages)
+    duration : s, pulse duration
+    record : s, record length from the moment of impact
+    fmax : Hz, highest stored frequency line of the H1 estimates
+    band : (fmin, fmax) Hz, band of the identification fit of H11
+    """
+
+    dof: int = 0
+    peak_forces: tuple = (30.0, 40.0, 50.0, 60.0, 70.0)
+    duration: float = 2.0e-3
+    record: float = 10.0
+    fmax: float = 50.0
+    band: tuple = (2.0, 40.0)
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Displacement sensors ([sensors] table): white noise of ``noise_rms`` m on every DOF."""
+
+    noise_rms: float = 0.0
+    seed: int = 0
+
+
+def hammer_from_table(table: dict, n: int, where: str = "[hammer]") -> HammerConfig:
+    """:class:`HammerConfig` from the rig file's [hammer] table (defaults close the gaps)."""
+    known = {"dof", "peak_forces", "duration", "record", "fmax", "band"}
+    unknown = set(table) - known
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+    try:
+        dof = int(table.get("dof", 1))
+        peaks = tuple(float(p) for p in table.get("peak_forces", HammerConfig.peak_forces))
+        duration = float(table.get("duration", HammerConfig.duration))
+        record = float(table.get("record", HammerConfig.record))
+        fmax = float(table.get("fmax", HammerConfig.fmax))
+        band = tuple(float(b) for b in table.get("band", HammerConfig.band))
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: dof, peak_forces, duration, record, fmax, band must be numbers") from None
+    if not 1 <= dof <= n:
+        raise ConfigError(f"{where}: dof = {dof} is outside the rig's DOFs 1..{n}")
+    if not peaks or any(p <= 0 for p in peaks):
+        raise ConfigError(f"{where}: peak_forces must be a non-empty list of positive forces (N)")
+    if duration <= 0 or record <= duration or fmax <= 0:
+        raise ConfigError(f"{where}: need duration > 0, record > duration and fmax > 0")
+    if len(band) != 2 or not 0 <= band[0] < band[1] <= fmax:
+        raise ConfigError(f"{where}: band must be [fmin, fmax] inside 0..fmax")
+    return HammerConfig(dof - 1, peaks, duration, record, fmax, band)
+
+
+def sensors_from_table(table: dict, where: str = "[sensors]") -> SensorConfig:
+    """:class:`SensorConfig` from the rig file's [sensors] table."""
+    unknown = set(table) - {"noise_rms", "seed"}
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+    try:
+        cfg = SensorConfig(float(table.get("noise_rms", 0.0)), int(table.get("seed", 0)))
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: noise_rms and seed must be numbers") from None
+    if cfg.noise_rms < 0:
+        raise ConfigError(f"{where}: noise_rms must be ≥ 0")
+    return cfg
+
+
+def half_sine_force(peak: float, duration: float, dt: float, samples: int) -> np.ndarray:
+    """A half-sine hit as held samples: the exact mean of F sin(πt/τ) over each sample.
+
+    Returns
+    -------
+    f : (samples,) N; its sum times dt is the pulse impulse 2Fτ/π exactly.
+    """
+    t0 = np.arange(samples) * dt
+    a = np.minimum(t0, duration)
+    b = np.minimum(t0 + dt, duration)
+    return peak * duration / (math.pi * dt) * (np.cos(math.pi * a / duration) - np.cos(math.pi * b / duration))
+
+
+# ---------------------------------------------------------------------------------------------
+# compiled kernels
+# ---------------------------------------------------------------------------------------------
+def _kernels():
+    from .simulation import plant_step
+
+    @numba.njit(cache=True)
+    def ss_step(A, B, C, D, state, inp, out, scratch):
+        """out = C state + D inp; state ← A state + B inp (scratch: len(state))."""
+        for i in range(out.shape[0]):
+            acc = 0.0
+            for j in range(state.shape[0]):
+                acc += C[i, j] * state[j]
+            for j in range(inp.shape[0]):
+                acc += D[i, j] * inp[j]
+            out[i] = acc
+        for i in range(state.shape[0]):
+            acc = 0.0
+            for j in range(state.shape[0]):
+                acc += A[i, j] * state[j]
+            for j in range(inp.shape[0]):
+                acc += B[i, j] * inp[j]
+            scratch[i] = acc
+        for i in range(state.shape[0]):
+            state[i] = scratch[i]
+
+    @numba.njit(cache=True)
+    def gap_force(x, v, gap_left, gap_right, k2, eps):
+        """f_K + f_C of eqs (7)–(8)."""
+        if x >= gap_right:
+            fk = k2 * (x - gap_right)
+        elif x <= -gap_left:
+            fk = k2 * (x + gap_left)
+        else:
+            return 0.0
+        sv = 1.0 if v > 0 else (-1.0 if v < 0 else 0.0)
+        return fk + eps * abs(fk) * sv
+
+    @numba.njit(cache=True)
+    def sampled(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, law, Aq, Bq, Cq, Dq,
+                As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out):
+        """One hit of the sampled loop; returns (steps done, saturated, max |demand|)."""
+        n = x_out.shape[1]
+        na = actuated.shape[0]
+        y = np.zeros(2 * n)
+        meas = np.zeros(n)
+        sig = np.zeros(2 * n)
+        w = np.zeros(na)
+        ucmd = np.zeros(na)
+        usat = np.zeros(na)
+        fact = np.zeros(na)
+        force = np.zeros(n)
+        p = np.zeros(Ap.shape[0])
+        q = np.zeros(Aq.shape[0])
+        a = np.zeros(As.shape[0])
+        sp = np.zeros(Ap.shape[0])
+        sq = np.zeros(Aq.shape[0])
+        sa = np.zeros(As.shape[0])
+        noisy = noise.shape[0] == x_out.shape[0]
+        saturated = False
+        demand = 0.0
+        steps = x_out.shape[0]
+        for k in range(steps):
+            for i in range(n):
+                x_out[k, i] = y[i]
+                meas[i] = y[i] + (noise[k, i] if noisy else 0.0)
+            ss_step(Ap, Bp, Cp, Dp, p, meas, sig, sp)
+            for r in range(na):
+                acc = 0.0
+                for j in range(2 * n):
+                    acc += law[r, j] * sig[j]
+                w[r] = acc
+            if cancel_row >= 0:
+                d = int(nl[0])
+                w[cancel_row] += gap_force(sig[d], sig[n + d], nl[1], nl[2], nl[3], nl[4])
+            ss_step(Aq, Bq, Cq, Dq, q, w, ucmd, sq)
+            for r in range(na):
+                demand = max(demand, abs(ucmd[r]))
+                usat[r] = ucmd[r]
+                if force_limit > 0 and abs(ucmd[r]) > force_limit:
+                    saturated = True
+                    usat[r] = force_limit if ucmd[r] > 0 else -force_limit
+            ss_step(As, Bs, Cs, Ds, a, usat, fact, sa)
+            u_out[k] = fact[0]
+            for i in range(n):
+                force[i] = 0.0
+            force[hammer_dof] += f_ext[k]
+            for r in range(na):
+                force[actuated[r]] += fact[r]
+            region = plant_step(plant, y, region, force, dt)
+            for i in range(n):
+                if not (abs(y[i]) < bound):  # also catches NaN
+                    return k + 1, saturated, demand
+        return steps, saturated, demand
+
+    @numba.njit(cache=True)
+    def continuous(plant, region, f_ext, hammer_dof, dt, bound, y_out):
+        """One hit of a plant with the feedback folded in; returns the steps done."""
+        n = y_out.shape[1] // 2
+        y = np.zeros(2 * n)
+        force = np.zeros(n)
+        steps = y_out.shape[0]
+        for k in range(steps):
+            for i in range(2 * n):
+                y_out[k, i] = y[i]
+            force[hammer_dof] = f_ext[k]
+            region = plant_step(plant, y, region, force, dt)
+            for i in range(n):
+                if not (abs(y[i]) < bound):
+                    return k + 1
+        return steps
+
+    return sampled, continuous
+
+
+_KERNELS = None
+
+
+def kernels():
+    """The compiled (cached) loop kernels: (sampled, continuous)."""
+    global _KERNELS
+    if _KERNELS is None:
+        _KERNELS = _kernels()
+    return _KERNELS
+
+
+# ---------------------------------------------------------------------------------------------
+# frequency domain: H1 and identification
+# ---------------------------------------------------------------------------------------------
+def h1_estimate(x, f, dt, fmax):
+    """H1 estimate of the receptances from the hits, vectorised over hits and lines.
+
+    H1_j(ω) = Σ_h F_h* X_hj / Σ_h |F_h|²,  γ²_j = |Σ F* X_j|² / (Σ|F|² Σ|X_j|²).
+
+    Parameters
+    ----------
+    x : (hits, T, n) m, responses
+    f : (hits, T) N, the hammer force
+    dt : s; fmax : Hz, highest kept line
+
+    Returns
+    -------
+    freq : (F,) Hz, H : (F, n) complex m/N, coherence : (F, n)
+    """
+    T = x.shape[1]
+    X = np.fft.rfft(x, axis=1)
+    Fk = np.fft.rfft(f, axis=1)
+    freq = np.fft.rfftfreq(T, dt)
+    keep = freq <= fmax
+    X, Fk, freq = X[:, keep], Fk[:, keep], freq[keep]
+    Sfx = np.einsum("hf,hfj->fj", Fk.conj(), X)
+    Sff = np.sum(np.abs(Fk) ** 2, axis=0)
+    Sxx = np.sum(np.abs(X) ** 2, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        H = Sfx / Sff[:, None]
+        coherence = np.abs(Sfx) ** 2 / (Sff[:, None] * Sxx)
+    # the force is held over each sample and x sampled at its start: a half-sample advance
+    H = H * np.exp(1j * np.pi * freq * dt)[:, None]
+    return freq, H, np.nan_to_num(coherence)
+
+
+def fit_common_poles(freq, H, order: int, iterations: int = 30) -> np.ndarray:
+    """Poles of a common-denominator rational fit of several FRFs (Sanathanan–Koerner).
+
+    H_r(s) ≈ b_r(s)/a(s), deg a = ``order`` (monic), deg b_r = order − 1, in the scaled
+    variable s/ω_max; each iteration solves one real linear least-squares problem weighted by
+    1/|a_prev|, the columns of every FRF scaled to unit rms.
+
+    Parameters
+    ----------
+    freq : (F,) Hz; H : (F, r) complex; order : even number of poles
+
+    Returns
+    -------
+    poles : (order,) complex, rad/s
+    """
+    freq = np.asarray(freq, dtype=float)
+    H = np.asarray(H, dtype=complex).reshape(freq.size, -1)
+    H = H / np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
+    w0 = 2 * np.pi * freq.max()
+    s = 2j * np.pi * freq / w0
+    F, r = H.shape
+    powers = s[:, None] ** np.arange(order + 1)[None, :]        # (F, order+1)
+    weight = np.ones(F)
+    a = None
+    for _ in range(iterations):
+        rows = []
+        rhs = []
+        nb = order
+        for col in range(r):
+            block = np.zeros((F, order + r * nb), dtype=complex)
+            block[:, :order] = -H[:, col, None] * powers[:, :order]
+            block[:, order + col * nb: order + (col + 1) * nb] = powers[:, :nb]
+            rows.append(block * weight[:, None])
+            rhs.append(H[:, col] * powers[:, order] * weight)
+        A = np.vstack(rows)
+        b = np.concatenate(rhs)
+        A = np.vstack([A.real, A.imag])
+        b = np.concatenate([b.real, b.imag])
+        sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+        a_new = np.concatenate([sol[:order], [1.0]])
+        denom = powers @ a_new
+        weight = 1.0 / np.maximum(np.abs(denom), 1e-300)
+        if a is not None and np.allclose(a_new, a, rtol=1e-10, atol=1e-12):
+            a = a_new
+            break
+        a = a_new
+    return np.roots(a[::-1]) * w0
+
+
+def identify_assigned_mode(freq, H11, fn_assigned, n_internal: int, band, H13=None) -> dict:
+    """Identified f_n, ζ of the assigned mode from the closed-loop H11 (section 6, Fig. 13).
+
+    Sampled, the cancellation of eq (22) is inexact and the ``n_internal`` internal modes leak
+    into H11: the fit allows for them, a common-denominator fit of order 2(1 + n_internal)
+    (:func:`fit_common_poles`) of H11 (and H13, where the internal modes dominate, when given)
+    over ``band``; the assigned mode is the fitted pole nearest the assigned f_n. A plain
+    one-mode fit of H11 over the same band is returned beside it (``fn_onemode``,
+    ``zeta_onemode``) to show the bias the leak causes.
+
+    Returns
+    -------
+    dict with fn, zeta (Hz, –), fn_onemode, zeta_onemode, poles (complex rad/s, Im > 0)
+    """
+    freq = np.asarray(freq)
+    sel = (freq >= band[0]) & (freq <= band[1])
+    if sel.sum() < 4 * (1 + n_internal) + 4:
+        raise FitError(f"too few frequency lines in the band {band} Hz to identify the closed loop")
+    data = H11[sel, None] if H13 is None else np.column_stack([H11[sel], H13[sel]])
+    out = {"fn": np.nan, "zeta": np.nan, "fn_onemode": np.nan, "zeta_onemode": np.nan,
+           "poles": np.zeros(0, complex)}
+    if not np.all(np.isfinite(data)):
+        return out
+    target = 2 * np.pi * fn_assigned
+    for key, order, frf in (("", 2 * (1 + n_internal), data), ("_onemode", 2, H11[sel, None])):
+        poles = fit_common_poles(freq[sel], frf, order)
+        poles = poles[(poles.imag > 0) & (poles.real < 0)]
+        if poles.size == 0:
+            continue
+        best = poles[np.argmin(np.abs(np.abs(poles) - target))]
+        fn, zeta = natural_frequency_damping(best)
+        out["fn" + key], out["zeta" + key] = float(fn), float(zeta)
+        if not key:
+            out["poles"] = np.sort_complex(poles)
+    return out
+
+
+def log_decrement_damping(x1, dt, start: int = 0, cycles: int = 8, floor: float = 0.05) -> float:
+    """ζ from the logarithmic decrement of the free decay of z1.
+
+    Successive positive peaks p_0, p_1, … after ``start`` (down to ``floor`` × p_0, at most
+    ``cycles``); δ is the least-squares slope of −ln p_i over i and ζ = δ/√(4π² + δ²).
+    NaN when fewer than two peaks stand out (heavily damped cases).
+    """
+    z = np.asarray(x1[start:], dtype=float)
+    if z.size < 3:
+        return np.nan
+    interior = (z[1:-1] > z[:-2]) & (z[1:-1] >= z[2:]) & (z[1:-1] > 0)
+    idx = np.flatnonzero(interior) + 1
+    if idx.size < 2:
+        return np.nan
+    peaks = z[idx]
+    first = int(np.argmax(peaks))
+    peaks = peaks[first:]
+    peaks = peaks[: np.argmax(peaks < floor * peaks[0]) or peaks.size][: cycles + 1]
+    if peaks.size < 2:
+        return np.nan
+    i = np.arange(peaks.size)
+    delta = -np.polyfit(i, np.log(peaks), 1)[0]
+    return float(delta / math.sqrt(4 * math.pi**2 + delta**2))
+
+
+# ---------------------------------------------------------------------------------------------
+# one case, the matrix
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class SimSetup:
+    """Everything a case needs that does not depend on the assigned f_n, ζ."""
+
+    rig: object
+    dyn_stiffness: tuple
+    loop: control.LoopConfig
+    hammer: HammerConfig = field(default_factory=HammerConfig)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    actuated: np.ndarray = field(default_factory=lambda: np.array([0]))
+    plant: object = None
+
+    @property
+    def samples(self) -> int:
+        return int(round(self.hammer.record * self.loop.rate))
+
+    def forces(self) -> np.ndarray:
+        """(hits, T) N, the held hammer force of every hit."""
+        T = self.samples
+        return np.stack([half_sine_force(p, self.hammer.duration, self.loop.dt, T) for p in self.hammer.peak_forces])
+
+
+def _build_plant(rig, dt, feedback=None):
+    from .simulation import build_plant
+
+    return build_plant(rig, dt, feedback=feedback)
+
+
+def _region(plant, y):
+    from .simulation import region_of
+
+    return region_of(plant, y)
+
+
+def prepare(setup: SimSetup) -> SimSetup:
+    """Build the gap-open plant of a sampled loop once and compile the kernels."""
+    if not setup.loop.continuous and setup.plant is None:
+        setup.plant = _build_plant(setup.rig, setup.loop.dt)
+    kernels()
+    return setup
+
+
+def _grows(x, T) -> bool:
+    """A response that ends larger than it started: the loop is unstable even if bounded."""
+    tenth = max(T // 10, 1)
+    return bool(np.max(np.abs(x[-tenth:])) > np.max(np.abs(x[:tenth])))
+
+
+def simulate_hits(setup: SimSetup, controller: control.Controller | None) -> dict:
+    """Five (``peak_forces``) hits of the loop (or the open rig with ``controller=None``).
+
+    Returns
+    -------
+    dict with x (hits, T, n) m, u (hits, T) N (applied actuator force), f_ext (hits, T) N,
+    saturated (bool), max_abs_u (N, peak applied force), max_demand (N, peak commanded force
+    before the saturator), diverged (bool), steps (hits,) steps completed
+    """
+    loop = setup.loop
+    n = setup.rig.n
+    T = setup.samples
+    forces = setup.forces()
+    hits = forces.shape[0]
+    sampled_kernel, continuous_kernel = kernels()
+    x = np.zeros((hits, T, n))
+    u = np.zeros((hits, T))
+    steps = np.zeros(hits, dtype=int)
+    saturated = False
+    demand = 0.0
+    if controller is None or loop.continuous:
+        if controller is None:
+            plant = setup.plant if setup.plant is not None and not loop.continuous else _build_plant(setup.rig, loop.dt)
+            gains = None
+        else:
+            rig = control.continuous_rig(setup.rig) if controller.cancel_row >= 0 else setup.rig
+            plant = _build_plant(rig, loop.dt, feedback=controller.feedback_matrices())
+            gains = controller
+        for h in range(hits):
+            y = np.zeros((T, 2 * n))
+            region = _region(plant, np.zeros(2 * n))
+            steps[h] = continuous_kernel(plant, region, forces[h], setup.hammer.dof, loop.dt, DIVERGENCE_BOUND, y)
+            x[h] = y[:, :n]
+            if gains is not None:
+                uu = y @ np.hstack([gains.Kx, gains.Kv]).T
+                if gains.cancel_row >= 0:
+                    nl = gains.nonlinearity
+                    d = nl.dof - 1
+                    uu[:, gains.cancel_row] += nl.stiffness_force(y[:, d]) + nl.friction_force(y[:, d], y[:, n + d])
+                u[h] = uu[:, 0]
+                demand = max(demand, float(np.max(np.abs(uu))))
+        if gains is not None and loop.force_limit is not None:
+            saturated = demand > loop.force_limit   # flagged only: a continuous loop has no saturator
+    else:
+        blocks = control.loop_blocks(controller, loop)
+        nl = setup.rig.nonlinearity
+        nl_params = (np.array([nl.dof - 1, nl.gap_left, nl.gap_right, nl.k2, nl.eps], dtype=float)
+                     if nl is not None else np.zeros(5))
+        limit = loop.force_limit if loop.force_limit is not None else -1.0
+        rng = np.random.default_rng(setup.sensors.seed)
+        for h in range(hits):
+            noise = (rng.normal(0.0, setup.sensors.noise_rms, (T, n)) if setup.sensors.noise_rms > 0
+                     else np.zeros((1, n)))
+            region = _region(setup.plant, np.zeros(2 * n))
+            steps[h], sat, dem = sampled_kernel(
+                setup.plant, region, forces[h], setup.hammer.dof, controller.actuated.astype(np.int64),
+                *blocks, controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h])
+            saturated |= bool(sat)
+            demand = max(demand, float(dem))
+    diverged = bool(np.any(steps < T)) or any(_grows(x[h, :, setup.hammer.dof], T) for h in range(hits))
+    return {"x": x, "u": u, "f_ext": forces, "saturated": bool(saturated),
+            "max_abs_u": float(np.max(np.abs(u))) if controller is not None else 0.0,
+            "max_demand": demand, "diverged": diverged, "steps": steps}
+
+
+def run_case(setup: SimSetup, fn: float, zeta: float) -> dict:
+    """A virtual closed-loop hammer test for one assigned (f_n, ζ): gains, prediction, hits, H1, fit.
+
+    Returns a dict of the per-case datasets (t, x, u, f_ext of the strongest hit; freq, H11,
+    H13, coherence11) and the summary row (fn/zeta assigned, predicted, identified, one-mode,
+    log-decrement, saturated, max_abs_u, diverged, stable_predicted).
+    """
+    m, c, k = setup.dyn_stiffness
+    controller = control.design_controller(m, c, k, setup.actuated, fn, zeta, setup.rig.nonlinearity)
+    pred = control.predict(setup.rig.M, setup.rig.C, setup.rig.K, controller, setup.loop)
+    run = simulate_hits(setup, controller)
+    return _analyse(setup, run, fn, zeta, pred)
+
+
+def _analyse(setup, run, fn, zeta, pred=None) -> dict:
+    hammer = setup.hammer
+    dt = setup.loop.dt
+    d = hammer.dof
+    strongest = int(np.argmax(hammer.peak_forces))
+    T = setup.samples
+    x = run["x"]
+    result = {
+        "t": np.arange(T) * dt, "x": x[strongest], "u": run["u"][strongest], "f_ext": run["f_ext"][strongest],
+        "saturated": run["saturated"], "max_abs_u": run["max_abs_u"], "max_demand": run["max_demand"],
+        "diverged": run["diverged"], "fn_assigned": fn, "zeta_assigned": zeta,
+    }
+    if run["diverged"]:
+        last = int(np.min(run["steps"]))
+        for key in ("t", "u", "f_ext"):
+            result[key] = result[key][:last]
+        result["x"] = result["x"][:last]
+    n = setup.rig.n
+    third = min(2, n - 1)
+    if run["diverged"]:
+        freq = np.zeros(0)
+        H = np.zeros((0, n), complex)
+        coh = np.zeros((0, n))
+    else:
+        freq, H, coh = h1_estimate(x, run["f_ext"], dt, hammer.fmax)
+    result.update(freq=freq, H11=H[:, d], H13=H[:, third], coherence11=coh[:, d])
+    ident = {"fn": np.nan, "zeta": np.nan, "fn_onemode": np.nan, "zeta_onemode": np.nan}
+    logdec = np.nan
+    if fn is not None and not run["diverged"]:
+        n_internal = n - setup.actuated.size
+        try:
+            ident = identify_assigned_mode(freq, H[:, d], fn, n_internal, hammer.band, H13=H[:, third])
+        except FitError:
+            pass
+        pulse_end = int(math.ceil(hammer.duration / dt))
+        logdec = log_decrement_damping(x[strongest, :, d], dt, start=pulse_end)
+    result.update(fn_identified=ident["fn"], zeta_identified=ident["zeta"],
+                  fn_onemode=ident["fn_onemode"], zeta_onemode=ident["zeta_onemode"], zeta_logdec=logdec)
+    if pred is not None:
+        result.update(fn_predicted=float(pred.fn[0]), zeta_predicted=float(pred.zeta[0]),
+                      stable_predicted=pred.stable, poles_predicted=pred.poles)
+    return result
+
+
+def run_open_loop(setup: SimSetup) -> dict:
+    """The same five hits on the rig with the controller off (t, x, f_ext, freq, H11, H13)."""
+    return _analyse(setup, simulate_hits(setup, None), None, None)
+
+
+_WORKER_SETUP: SimSetup | None = None
+
+
+def _worker(case):
+    return case[0], run_case(_WORKER_SETUP, case[1], case[2])
+
+
+def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: int = 1,
+               on_done: Callable[[int, int], None] | None = None) -> list[dict]:
+    """Every (f_n, ζ) case, in parallel on ``workers`` processes (fork: the compiled kernels and
+    the plant are inherited), results in the order of ``cases``; ``on_done(done, total)``
+    reports progress."""
+    global _WORKER_SETUP
+    prepare(setup)
+    for fn, zeta in cases:  # bad input fails before any work starts
+        control.pole_assignment_gains(fn, zeta)
+    results: list[dict | None] = [None] * len(cases)
+    jobs = [(i, fn, zeta) for i, (fn, zeta) in enumerate(cases)]
+    workers = max(1, min(int(workers), len(cases)))
+    if workers == 1 or "fork" not in mp.get_all_start_methods():
+        for done, job in enumerate(jobs, 1):
+            results[job[0]] = run_case(setup, job[1], job[2])
+            if on_done:
+                on_done(done, len(jobs))
+        return results
+    _WORKER_SETUP = setup
+    try:
+        with mp.get_context("fork").Pool(workers) as pool:
+            for done, (i, res) in enumerate(pool.imap_unordered(_worker, jobs), 1):
+                results[i] = res
+                if on_done:
+                    on_done(done, len(jobs))
+    finally:
+        _WORKER_SETUP = None
+    return results
+
+
+def default_workers() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
