@@ -36,6 +36,7 @@ import numpy as np
 from . import control
 from .errors import ConfigError, FitError
 from .modal import natural_frequency_damping
+from .simulation import build_plant, plant_step, region_of
 
 #: |q| beyond this (m) means the loop diverged (the rig's gaps are tens of µm, a hit moves it ≲ 1 mm)
 DIVERGENCE_BOUND = 0.05
@@ -57,7 +58,7 @@ class HammerConfig:
     """
 
     dof: int = 0
-    peak_forces: tuple = (30.0, 40.0, 50.0, 60.0, 70.0)
+    peak_forces: tuple = (10.0, 12.5, 15.0, 17.5, 20.0)
     duration: float = 2.0e-3
     record: float = 10.0
     fmax: float = 50.0
@@ -128,127 +129,117 @@ def half_sine_force(peak: float, duration: float, dt: float, samples: int) -> np
 # ---------------------------------------------------------------------------------------------
 # compiled kernels
 # ---------------------------------------------------------------------------------------------
-def _kernels():
-    from .simulation import plant_step
+@numba.njit(cache=True)
+def _ss_step(A, B, C, D, state, inp, out, scratch):
+    """out = C state + D inp; state ← A state + B inp (scratch: len(state))."""
+    for i in range(out.shape[0]):
+        acc = 0.0
+        for j in range(state.shape[0]):
+            acc += C[i, j] * state[j]
+        for j in range(inp.shape[0]):
+            acc += D[i, j] * inp[j]
+        out[i] = acc
+    for i in range(state.shape[0]):
+        acc = 0.0
+        for j in range(state.shape[0]):
+            acc += A[i, j] * state[j]
+        for j in range(inp.shape[0]):
+            acc += B[i, j] * inp[j]
+        scratch[i] = acc
+    for i in range(state.shape[0]):
+        state[i] = scratch[i]
 
-    @numba.njit(cache=True)
-    def ss_step(A, B, C, D, state, inp, out, scratch):
-        """out = C state + D inp; state ← A state + B inp (scratch: len(state))."""
-        for i in range(out.shape[0]):
+@numba.njit(cache=True)
+def _gap_force(x, v, gap_left, gap_right, k2, eps):
+    """f_K + f_C of eqs (7)–(8)."""
+    if x >= gap_right:
+        fk = k2 * (x - gap_right)
+    elif x <= -gap_left:
+        fk = k2 * (x + gap_left)
+    else:
+        return 0.0
+    sv = 1.0 if v > 0 else (-1.0 if v < 0 else 0.0)
+    return fk + eps * abs(fk) * sv
+
+@numba.njit(cache=True)
+def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, law, Aq, Bq, Cq, Dq,
+            As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out):
+    """One hit of the sampled loop; returns (steps done, saturated, max |demand|)."""
+    n = x_out.shape[1]
+    na = actuated.shape[0]
+    y = np.zeros(2 * n)
+    meas = np.zeros(n)
+    sig = np.zeros(2 * n)
+    w = np.zeros(na)
+    ucmd = np.zeros(na)
+    usat = np.zeros(na)
+    fact = np.zeros(na)
+    force = np.zeros(n)
+    p = np.zeros(Ap.shape[0])
+    q = np.zeros(Aq.shape[0])
+    a = np.zeros(As.shape[0])
+    sp = np.zeros(Ap.shape[0])
+    sq = np.zeros(Aq.shape[0])
+    sa = np.zeros(As.shape[0])
+    noisy = noise.shape[0] == x_out.shape[0]
+    saturated = False
+    demand = 0.0
+    steps = x_out.shape[0]
+    for k in range(steps):
+        for i in range(n):
+            x_out[k, i] = y[i]
+            meas[i] = y[i] + (noise[k, i] if noisy else 0.0)
+        _ss_step(Ap, Bp, Cp, Dp, p, meas, sig, sp)
+        for r in range(na):
             acc = 0.0
-            for j in range(state.shape[0]):
-                acc += C[i, j] * state[j]
-            for j in range(inp.shape[0]):
-                acc += D[i, j] * inp[j]
-            out[i] = acc
-        for i in range(state.shape[0]):
-            acc = 0.0
-            for j in range(state.shape[0]):
-                acc += A[i, j] * state[j]
-            for j in range(inp.shape[0]):
-                acc += B[i, j] * inp[j]
-            scratch[i] = acc
-        for i in range(state.shape[0]):
-            state[i] = scratch[i]
+            for j in range(2 * n):
+                acc += law[r, j] * sig[j]
+            w[r] = acc
+        if cancel_row >= 0:
+            d = int(nl[0])
+            w[cancel_row] += _gap_force(sig[d], sig[n + d], nl[1], nl[2], nl[3], nl[4])
+        _ss_step(Aq, Bq, Cq, Dq, q, w, ucmd, sq)
+        for r in range(na):
+            demand = max(demand, abs(ucmd[r]))
+            usat[r] = ucmd[r]
+            if force_limit > 0 and abs(ucmd[r]) > force_limit:
+                saturated = True
+                usat[r] = force_limit if ucmd[r] > 0 else -force_limit
+        _ss_step(As, Bs, Cs, Ds, a, usat, fact, sa)
+        u_out[k] = fact[0]
+        for i in range(n):
+            force[i] = 0.0
+        force[hammer_dof] += f_ext[k]
+        for r in range(na):
+            force[actuated[r]] += fact[r]
+        region = plant_step(plant, y, region, force, dt)
+        for i in range(n):
+            if not (abs(y[i]) < bound):  # also catches NaN
+                return k + 1, saturated, demand
+    return steps, saturated, demand
 
-    @numba.njit(cache=True)
-    def gap_force(x, v, gap_left, gap_right, k2, eps):
-        """f_K + f_C of eqs (7)–(8)."""
-        if x >= gap_right:
-            fk = k2 * (x - gap_right)
-        elif x <= -gap_left:
-            fk = k2 * (x + gap_left)
-        else:
-            return 0.0
-        sv = 1.0 if v > 0 else (-1.0 if v < 0 else 0.0)
-        return fk + eps * abs(fk) * sv
+@numba.njit(cache=True)
+def _continuous_kernel(plant, region, f_ext, hammer_dof, dt, bound, y_out):
+    """One hit of a plant with the feedback folded in; returns the steps done."""
+    n = y_out.shape[1] // 2
+    y = np.zeros(2 * n)
+    force = np.zeros(n)
+    steps = y_out.shape[0]
+    for k in range(steps):
+        for i in range(2 * n):
+            y_out[k, i] = y[i]
+        force[hammer_dof] = f_ext[k]
+        region = plant_step(plant, y, region, force, dt)
+        for i in range(n):
+            if not (abs(y[i]) < bound):
+                return k + 1
+    return steps
 
-    @numba.njit(cache=True)
-    def sampled(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, law, Aq, Bq, Cq, Dq,
-                As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out):
-        """One hit of the sampled loop; returns (steps done, saturated, max |demand|)."""
-        n = x_out.shape[1]
-        na = actuated.shape[0]
-        y = np.zeros(2 * n)
-        meas = np.zeros(n)
-        sig = np.zeros(2 * n)
-        w = np.zeros(na)
-        ucmd = np.zeros(na)
-        usat = np.zeros(na)
-        fact = np.zeros(na)
-        force = np.zeros(n)
-        p = np.zeros(Ap.shape[0])
-        q = np.zeros(Aq.shape[0])
-        a = np.zeros(As.shape[0])
-        sp = np.zeros(Ap.shape[0])
-        sq = np.zeros(Aq.shape[0])
-        sa = np.zeros(As.shape[0])
-        noisy = noise.shape[0] == x_out.shape[0]
-        saturated = False
-        demand = 0.0
-        steps = x_out.shape[0]
-        for k in range(steps):
-            for i in range(n):
-                x_out[k, i] = y[i]
-                meas[i] = y[i] + (noise[k, i] if noisy else 0.0)
-            ss_step(Ap, Bp, Cp, Dp, p, meas, sig, sp)
-            for r in range(na):
-                acc = 0.0
-                for j in range(2 * n):
-                    acc += law[r, j] * sig[j]
-                w[r] = acc
-            if cancel_row >= 0:
-                d = int(nl[0])
-                w[cancel_row] += gap_force(sig[d], sig[n + d], nl[1], nl[2], nl[3], nl[4])
-            ss_step(Aq, Bq, Cq, Dq, q, w, ucmd, sq)
-            for r in range(na):
-                demand = max(demand, abs(ucmd[r]))
-                usat[r] = ucmd[r]
-                if force_limit > 0 and abs(ucmd[r]) > force_limit:
-                    saturated = True
-                    usat[r] = force_limit if ucmd[r] > 0 else -force_limit
-            ss_step(As, Bs, Cs, Ds, a, usat, fact, sa)
-            u_out[k] = fact[0]
-            for i in range(n):
-                force[i] = 0.0
-            force[hammer_dof] += f_ext[k]
-            for r in range(na):
-                force[actuated[r]] += fact[r]
-            region = plant_step(plant, y, region, force, dt)
-            for i in range(n):
-                if not (abs(y[i]) < bound):  # also catches NaN
-                    return k + 1, saturated, demand
-        return steps, saturated, demand
-
-    @numba.njit(cache=True)
-    def continuous(plant, region, f_ext, hammer_dof, dt, bound, y_out):
-        """One hit of a plant with the feedback folded in; returns the steps done."""
-        n = y_out.shape[1] // 2
-        y = np.zeros(2 * n)
-        force = np.zeros(n)
-        steps = y_out.shape[0]
-        for k in range(steps):
-            for i in range(2 * n):
-                y_out[k, i] = y[i]
-            force[hammer_dof] = f_ext[k]
-            region = plant_step(plant, y, region, force, dt)
-            for i in range(n):
-                if not (abs(y[i]) < bound):
-                    return k + 1
-        return steps
-
-    return sampled, continuous
-
-
-_KERNELS = None
 
 
 def kernels():
     """The compiled (cached) loop kernels: (sampled, continuous)."""
-    global _KERNELS
-    if _KERNELS is None:
-        _KERNELS = _kernels()
-    return _KERNELS
+    return _sampled_kernel, _continuous_kernel
 
 
 # ---------------------------------------------------------------------------------------------
@@ -286,7 +277,7 @@ def h1_estimate(x, f, dt, fmax):
     return freq, H, np.nan_to_num(coherence)
 
 
-def fit_common_poles(freq, H, order: int, iterations: int = 30) -> np.ndarray:
+def fit_common_poles(freq, H, order: int, iterations: int = 20) -> np.ndarray:
     """Poles of a common-denominator rational fit of several FRFs (Sanathanan–Koerner).
 
     H_r(s) ≈ b_r(s)/a(s), deg a = ``order`` (monic), deg b_r = order − 1, in the scaled
@@ -328,22 +319,22 @@ def fit_common_poles(freq, H, order: int, iterations: int = 30) -> np.ndarray:
         a_new = np.concatenate([sol[:order], [1.0]])
         denom = powers @ a_new
         weight = 1.0 / np.maximum(np.abs(denom), 1e-300)
-        if a is not None and np.allclose(a_new, a, rtol=1e-10, atol=1e-12):
-            a = a_new
+        roots = np.sort_complex(np.roots(a_new[::-1]))
+        if a is not None and np.max(np.abs(roots - previous)) <= 1e-9 * np.max(np.abs(roots)):
             break
-        a = a_new
-    return np.roots(a[::-1]) * w0
+        a, previous = a_new, roots
+    return roots * w0
 
 
-def identify_assigned_mode(freq, H11, fn_assigned, n_internal: int, band, H13=None) -> dict:
+def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band) -> dict:
     """Identified f_n, ζ of the assigned mode from the closed-loop H11 (section 6, Fig. 13).
 
     Sampled, the cancellation of eq (22) is inexact and the ``n_internal`` internal modes leak
-    into H11: the fit allows for them, a common-denominator fit of order 2(1 + n_internal)
-    (:func:`fit_common_poles`) of H11 (and H13, where the internal modes dominate, when given)
-    over ``band``; the assigned mode is the fitted pole nearest the assigned f_n. A plain
-    one-mode fit of H11 over the same band is returned beside it (``fn_onemode``,
-    ``zeta_onemode``) to show the bias the leak causes.
+    into H11 (about 15.3 Hz on the reference rig): the fit allows for them, a rational fit of
+    order 2(1 + n_internal) (:func:`fit_common_poles`) of H11 over ``band``; the assigned mode
+    is the fitted pole nearest the assigned one in the s-plane (the leaked modes sit close to
+    pole–zero pairs and are lightly damped). A plain one-mode fit over the same band is
+    returned beside it (``fn_onemode``, ``zeta_onemode``): the bias that the leak causes.
 
     Returns
     -------
@@ -351,20 +342,22 @@ def identify_assigned_mode(freq, H11, fn_assigned, n_internal: int, band, H13=No
     """
     freq = np.asarray(freq)
     sel = (freq >= band[0]) & (freq <= band[1])
-    if sel.sum() < 4 * (1 + n_internal) + 4:
-        raise FitError(f"too few frequency lines in the band {band} Hz to identify the closed loop")
-    data = H11[sel, None] if H13 is None else np.column_stack([H11[sel], H13[sel]])
     out = {"fn": np.nan, "zeta": np.nan, "fn_onemode": np.nan, "zeta_onemode": np.nan,
            "poles": np.zeros(0, complex)}
+    if sel.sum() < 4 * (1 + n_internal) + 4:
+        raise FitError(f"too few frequency lines in the band {band} Hz to identify the closed loop")
+    data = np.asarray(H11)[sel, None]
     if not np.all(np.isfinite(data)):
         return out
-    target = 2 * np.pi * fn_assigned
-    for key, order, frf in (("", 2 * (1 + n_internal), data), ("_onemode", 2, H11[sel, None])):
-        poles = fit_common_poles(freq[sel], frf, order)
+    from .control import assigned_poles
+
+    target = assigned_poles(fn_assigned, zeta_assigned)[0]
+    for key, order in (("", 2 * (1 + n_internal)), ("_onemode", 2)):
+        poles = fit_common_poles(freq[sel], data, order)
         poles = poles[(poles.imag > 0) & (poles.real < 0)]
         if poles.size == 0:
             continue
-        best = poles[np.argmin(np.abs(np.abs(poles) - target))]
+        best = poles[np.argmin(np.abs(poles - target))]
         fn, zeta = natural_frequency_damping(best)
         out["fn" + key], out["zeta" + key] = float(fn), float(zeta)
         if not key:
@@ -423,14 +416,10 @@ class SimSetup:
 
 
 def _build_plant(rig, dt, feedback=None):
-    from .simulation import build_plant
-
     return build_plant(rig, dt, feedback=feedback)
 
 
 def _region(plant, y):
-    from .simulation import region_of
-
     return region_of(plant, y)
 
 
@@ -558,7 +547,7 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
     if fn is not None and not run["diverged"]:
         n_internal = n - setup.actuated.size
         try:
-            ident = identify_assigned_mode(freq, H[:, d], fn, n_internal, hammer.band, H13=H[:, third])
+            ident = identify_assigned_mode(freq, H[:, d], fn, zeta, n_internal, hammer.band)
         except FitError:
             pass
         pulse_end = int(math.ceil(hammer.duration / dt))
@@ -592,6 +581,8 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
     prepare(setup)
     for fn, zeta in cases:  # bad input fails before any work starts
         control.pole_assignment_gains(fn, zeta)
+    if cases:
+        control.check_rate(setup.loop, rig_modes_hz(setup.rig), max(fn for fn, _ in cases))
     results: list[dict | None] = [None] * len(cases)
     jobs = [(i, fn, zeta) for i, (fn, zeta) in enumerate(cases)]
     workers = max(1, min(int(workers), len(cases)))
@@ -615,3 +606,119 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
 
 def default_workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
+# ---------------------------------------------------------------------------------------------
+# sim.h5
+# ---------------------------------------------------------------------------------------------
+#: summary columns of sim.h5 (contract first, then the agreed extras, then this module's own)
+SUMMARY_COLUMNS = ("fn_assigned", "zeta_assigned", "fn_identified", "zeta_identified", "saturated", "max_abs_u",
+                   "fn_predicted", "zeta_predicted", "zeta_logdec", "diverged",
+                   "fn_onemode", "zeta_onemode", "stable_predicted", "max_demand")
+CASE_DATASETS = ("t", "x", "u", "f_ext", "freq", "H11", "H13", "coherence11")
+
+
+def summary_table(results: Sequence[dict]) -> dict[str, np.ndarray]:
+    """The summary columns (C,) of a list of :func:`run_case` results."""
+    table = {}
+    for name in SUMMARY_COLUMNS:
+        values = [r[name] for r in results]
+        dtype = bool if name in ("saturated", "diverged", "stable_predicted") else float
+        table[name] = np.asarray(values, dtype=dtype)
+    return table
+
+
+def loop_attrs(setup: SimSetup) -> dict:
+    """Group attributes of /sim: how the loop was built."""
+    loop = setup.loop
+    return {"rate": loop.rate, "continuous": loop.continuous, "actuator": loop.actuator,
+            "filter": loop.filter if loop.filter == "none" else f"{loop.filter}{loop.filter_order}@{loop.filter_cutoff:g}Hz",
+            "filter_order": loop.filter_order, "filter_cutoff": loop.filter_cutoff,
+            "filter_place": loop.filter_place, "delay_samples": loop.delay_samples,
+            "force_limit": loop.force_limit if loop.force_limit is not None else 0.0,
+            "actuated_dofs": (setup.actuated + 1).tolist(), "hammer_dof": setup.hammer.dof + 1,
+            "peak_forces": list(setup.hammer.peak_forces), "pulse_duration": setup.hammer.duration,
+            "record": setup.hammer.record, "noise_rms": setup.sensors.noise_rms}
+
+
+def sim_datasets(results: Sequence[dict], open_loop: dict | None = None) -> tuple[dict, dict]:
+    """(datasets, group_attrs) of sim.h5 for ``store.write(path, "sim", …)`` (DESIGN.md contract)."""
+    data = {f"sim/summary/{k}": v for k, v in summary_table(results).items()}
+    attrs: dict[str, dict] = {}
+    for k, r in enumerate(results):
+        for name in CASE_DATASETS:
+            data[f"sim/cases/{k}/{name}"] = np.asarray(r[name])
+        if "poles_predicted" in r:
+            data[f"sim/cases/{k}/poles_predicted"] = np.asarray(r["poles_predicted"], complex)
+        attrs[f"sim/cases/{k}"] = {"fn_assigned": float(r["fn_assigned"]), "zeta_assigned": float(r["zeta_assigned"])}
+    if not results:
+        attrs["sim/cases"] = {}
+    if open_loop is not None:
+        for name in ("t", "x", "f_ext", "freq", "H11", "H13", "coherence11"):
+            data[f"sim/open_loop/{name}"] = np.asarray(open_loop[name])
+    return data, attrs
+
+
+# ---------------------------------------------------------------------------------------------
+# inputs
+# ---------------------------------------------------------------------------------------------
+def load_matrix(path) -> list[tuple[float, float]]:
+    """The (f_n, ζ) cases of a test-matrix TOML file ([matrix] fn = [...] Hz, zeta = [...]):
+    every f_n with every ζ, f_n-major (``pipelines/test_matrix.toml``)."""
+    import tomllib
+    from pathlib import Path
+
+    from .errors import InputFileError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(f"{path}: no such test-matrix file")
+    try:
+        table = tomllib.loads(path.read_text()).get("matrix")
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    if not isinstance(table, dict) or "fn" not in table or "zeta" not in table:
+        raise ConfigError(f"{path}: needs a [matrix] table with lists fn (Hz) and zeta")
+    try:
+        fns = [float(v) for v in np.atleast_1d(table["fn"])]
+        zetas = [float(v) for v in np.atleast_1d(table["zeta"])]
+    except (TypeError, ValueError):
+        raise ConfigError(f"{path}: [matrix] fn and zeta must be lists of numbers") from None
+    cases = [(fn, z) for fn in fns for z in zetas]
+    for fn, z in cases:
+        try:
+            control.pole_assignment_gains(fn, z)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
+    return cases
+
+
+def setup_from_rig(rig, modal_stored, **loop_overrides) -> SimSetup:
+    """A :class:`SimSetup` from the rig (its [hammer], [sensors], [loop] tables) and a read modal.h5.
+
+    ``loop_overrides`` (rate, continuous, filter, force_limit, actuator, …; None = keep the
+    rig file's value) win over [loop]. Raises a clear error when the controller file has no
+    dynamic-stiffness fit or the rate is below the rig's Nyquist rate.
+    """
+    where = str(rig.path) if rig.path else "rig"
+    table = rig.section("loop")
+    actuated = np.atleast_1d(np.asarray(table.pop("actuated_dofs", [1]), dtype=int)) - 1
+    if np.any(actuated < 0) or np.any(actuated >= rig.n) or np.unique(actuated).size != actuated.size:
+        raise ConfigError(f"{where}: [loop] actuated_dofs must be distinct DOFs in 1..{rig.n}")
+    loop = control.loop_from_table(table, where=f"{where} [loop]", **loop_overrides)
+    dyn = control.dynamic_stiffness_from_stored(modal_stored, rig.n)
+    hammer = hammer_from_table(rig.section("hammer"), rig.n, where=f"{where} [hammer]")
+    sensors = sensors_from_table(rig.section("sensors"), where=f"{where} [sensors]")
+    if hammer.fmax >= loop.rate / 2:
+        raise ConfigError(f"{where} [hammer]: fmax {hammer.fmax:g} Hz must lie below half the controller rate")
+    return SimSetup(rig, dyn, loop, hammer, sensors, actuated)
+
+
+def rig_modes_hz(rig) -> np.ndarray:
+    """Natural frequencies (Hz) of the rig with the gaps open and closed (for the Nyquist check)."""
+    from .modal import modal_from_mck
+
+    out = [modal_from_mck(rig.M, rig.C, rig.K).fn]
+    if rig.nonlinearity is not None:
+        out.append(modal_from_mck(rig.M, rig.C, rig.closed_stiffness()).fn)
+    return np.concatenate(out)

@@ -1,0 +1,111 @@
+"""``recepfl simulate RIG.toml --controller modal.h5 -o sim.h5``: closed-loop virtual hammer tests."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from .options import emit_json, json_option, output_option, progress, stage, warn
+
+
+def _bar(done: int, total: int) -> None:
+    width = 30
+    filled = int(width * done / max(total, 1))
+    line = f"simulate [{'#' * filled}{'.' * (width - filled)}] {done}/{total} cases"
+    if sys.stderr.isatty():
+        click.echo("\r" + line, err=True, nl=done == total)
+    elif done == total or done % max(total // 10, 1) == 0:
+        progress(line)
+
+
+@click.command(name="simulate")
+@click.argument("rig_path", metavar="RIG.toml", type=click.Path(dir_okay=False))
+@click.option("--controller", "controller_path", required=True, type=click.Path(dir_okay=False),
+              help="modal.h5 with the dynamic-stiffness fit (/modal/dynamic_stiffness) the gains come from.")
+@output_option
+@click.option("--fn", type=float, help="Assigned natural frequency of the actuated DOF, Hz (one case; with --zeta).")
+@click.option("--zeta", type=float, help="Assigned damping ratio (one case; with --fn).")
+@click.option("--matrix", "matrix_path", type=click.Path(dir_okay=False),
+              help="Test-matrix TOML ([matrix] fn, zeta lists), e.g. pipelines/test_matrix.toml.")
+@click.option("--rate", type=float, help="Controller sampling rate, Hz (default [loop] rate, 10 kHz).")
+@click.option("--continuous", is_flag=True, help="Continuous controller folded into the plant (no sampling).")
+@click.option("--actuator", type=click.Choice(["ideal", "shaker"]), help="Ideal force or PD-controlled shaker.")
+@click.option("--filter", "filter_kind", type=click.Choice(["none", "butter"]), help="Low-pass in the loop.")
+@click.option("--filter-order", type=int, help="Butterworth order (default [loop], 1).")
+@click.option("--filter-cutoff", type=float, help="Butterworth cut-off, Hz (default 21).")
+@click.option("--filter-place", type=click.Choice(["velocity", "sensors", "command"]),
+              help="Where the filter sits: differentiated velocities, all sensor signals, or the command.")
+@click.option("--delay", "delay_samples", type=int, help="Computation delay of the command, samples (default 0).")
+@click.option("--force-limit", type=float, help="Actuator force limit, N (saturation; 0 = none).")
+@click.option("--workers", type=int, default=None, help="Cases in parallel (default: the available cores).")
+@click.option("--zerodyn", "zerodyn_path", type=click.Path(dir_okay=False),
+              help="zerodyn.h5: show its stability verdict beside the results (stored as zerodyn_stable).")
+@click.option("--open-loop/--no-open-loop", default=True, show_default=True,
+              help="Also run the same hits with the controller off (/sim/open_loop).")
+@json_option
+@stage
+def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, continuous, actuator, filter_kind,
+            filter_order, filter_cutoff, filter_place, delay_samples, force_limit, workers, zerodyn_path,
+            open_loop, as_json):
+    """Closed-loop virtual hammer tests of the gap rig with the receptance-based controller.
+
+    Gains of eqs (22)–(25) from the controller file's dynamic-stiffness fit; five hits at DOF 1
+    per case, H1 of the closed loop, identified f_n and ζ against the assigned and the
+    sampled-data prediction. Writes sim.h5.
+    """
+    from .. import closedloop, store
+    from ..rig import load_rig
+
+    if (fn is None) != (zeta is None):
+        raise click.UsageError("--fn and --zeta go together")
+    if (fn is None) == (matrix_path is None):
+        raise click.UsageError("give one case (--fn HZ --zeta Z) or a test matrix (--matrix FILE)")
+    if continuous and rate is not None:
+        raise click.UsageError("--rate and --continuous exclude each other")
+    if workers is not None and workers < 1:
+        raise click.UsageError("--workers must be at least 1")
+    rig = load_rig(rig_path)
+    modal = store.read(controller_path, "modal")
+    zerodyn_stable = None
+    if zerodyn_path is not None:
+        zerodyn_stable = bool(store.read(zerodyn_path, "zerodyn").group_attrs("zerodyn")["stable"])
+    cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
+    setup = closedloop.setup_from_rig(
+        rig, modal, rate=rate, continuous=continuous or None, actuator=actuator, filter=filter_kind,
+        filter_order=filter_order, filter_cutoff=filter_cutoff, filter_place=filter_place,
+        delay_samples=delay_samples, force_limit=force_limit)
+    workers = workers or closedloop.default_workers()
+    results = closedloop.run_matrix(setup, cases, workers=workers, on_done=_bar)
+    open_run = closedloop.run_open_loop(setup) if open_loop else None
+    datasets, attrs = closedloop.sim_datasets(results, open_run)
+    attrs["sim"] = closedloop.loop_attrs(setup)
+    if zerodyn_stable is not None:
+        attrs["sim"]["zerodyn_stable"] = zerodyn_stable
+    inputs = [rig_path, controller_path] + [p for p in (matrix_path, zerodyn_path) if p]
+    store.write(output, "sim", datasets, group_attrs=attrs, inputs=inputs)
+
+    table = closedloop.summary_table(results)
+    n_div = int(table["diverged"].sum())
+    n_sat = int(table["saturated"].sum())
+    n_unstable = int((~table["stable_predicted"]).sum())
+    if n_div:
+        warn(f"{n_div} of {len(results)} case(s) diverged (flagged in /sim/summary/diverged)")
+    if n_unstable:
+        warn(f"{n_unstable} case(s) are predicted unstable by the sampled-data analysis (gaps open)")
+    if as_json:
+        rows = [{k: table[k][i] for k in table} for i in range(len(results))]
+        emit_json({"output": output, "cases": len(results), "saturated": n_sat, "diverged": n_div,
+                   "zerodyn_stable": zerodyn_stable, "loop": attrs["sim"], "summary": rows})
+        return
+    click.echo(f"{output}: {len(results)} case(s), {setup.loop.rate:g} Hz"
+               f"{' continuous' if setup.loop.continuous else ''}, actuator {setup.loop.actuator}, "
+               f"filter {attrs['sim']['filter']}, saturated {n_sat}, diverged {n_div}"
+               + ("" if zerodyn_stable is None else f", zero dynamics {'stable' if zerodyn_stable else 'UNSTABLE'}"))
+    click.echo("  fn_ass  zeta_ass |  fn_pred zeta_pred |   fn_id  zeta_id  zeta_logdec | sat  max|u| N")
+    for i in range(len(results)):
+        row = {k: table[k][i] for k in table}
+        flag = " DIVERGED" if row["diverged"] else ""
+        click.echo(f"  {row['fn_assigned']:6.2f}  {row['zeta_assigned']:8.4f} | {row['fn_predicted']:8.3f} "
+                   f"{row['zeta_predicted']:9.4f} | {row['fn_identified']:7.3f} {row['zeta_identified']:8.4f} "
+                   f"{row['zeta_logdec']:12.4f} | {'yes' if row['saturated'] else ' no'} {row['max_abs_u']:8.2f}{flag}")
