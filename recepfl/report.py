@@ -1,0 +1,1000 @@
+"""Figures, tables and the index of a study: the analogues of the paper's Figures 5–17.
+
+Three layers, kept apart (STYLE.md):
+
+1. **compute** — ``figure_*`` functions read the stage files (:class:`Study`) and return a
+   :class:`FigureSpec`: panels of named series (plain arrays) with axis labels and units;
+   ``table_*`` functions return :class:`pandas.DataFrame`; :func:`verdicts` the headline.
+2. **plot** — :func:`plot` turns a :class:`FigureSpec` into a matplotlib figure (Agg backend,
+   imported lazily). Every line carries the series ``key`` as its ``gid``, so a test can
+   compare what was drawn with the HDF5 arrays.
+3. **store** — :func:`write_report` saves PNG + PDF per figure, CSV per table and
+   ``index.html``; the output folder is replaced atomically.
+
+A study folder holds any of ``frf.h5``, ``modal.h5``, ``sweep.h5``, ``zerodyn.h5``, ``sim.h5``;
+a missing file drops the figures that need it, with a note in the index.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import store
+from .errors import InputFileError
+from .modal import from_stored, natural_frequency_damping
+
+#: the stage files of a study folder, in pipeline order
+KINDS = ("frf", "modal", "sweep", "zerodyn", "sim")
+
+#: most curves drawn per panel for families over amplitude (the data keep every amplitude)
+MAX_AMPLITUDE_CURVES = 10
+#: most points drawn per time history (decimated by a whole step)
+MAX_TIME_POINTS = 4000
+
+
+# ---------------------------------------------------------------------------------------------
+# data of a study
+
+
+@dataclass
+class Study:
+    """The stage files found in a study folder (``None`` for the missing ones)."""
+
+    folder: Path
+    files: dict = field(default_factory=dict)
+
+    def __getattr__(self, kind):
+        if kind in KINDS:
+            return self.files.get(kind)
+        raise AttributeError(kind)
+
+    def has(self, *kinds) -> bool:
+        return all(self.files.get(k) is not None for k in kinds)
+
+    def missing(self) -> list[str]:
+        return [k for k in KINDS if self.files.get(k) is None]
+
+
+def load_study(folder: str | os.PathLike) -> Study:
+    """Read the stage files of ``folder`` (``frf.h5`` … ``sim.h5``); missing ones stay ``None``.
+
+    A file that exists but breaks the contract raises :class:`~recepfl.errors.ContractError`.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputFileError(f"{folder}: no such study folder")
+    study = Study(folder)
+    for kind in KINDS:
+        path = folder / f"{kind}.h5"
+        if not path.exists():
+            study.files[kind] = None
+        elif kind == "sim":
+            study.files[kind] = _read_sim(path)
+        else:
+            study.files[kind] = store.read(path, kind)
+    if all(v is None for v in study.files.values()):
+        raise InputFileError(f"{folder}: holds none of {', '.join(k + '.h5' for k in KINDS)}")
+    return study
+
+
+def _read_sim(path: Path):
+    """sim.h5, loading the time histories (``t``, ``x``…) only of the cases Figure 15 draws.
+
+    A full test matrix at 10 kHz holds a few hundred MB of time data; the frequency-domain
+    datasets and the summary are small and always loaded.
+    """
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as h5:
+            group = h5.get("sim/cases")
+            names = list(group.keys()) if isinstance(group, h5py.Group) else []
+            attrs = {name: (float(group[name].attrs.get("fn_assigned", np.nan)),
+                            float(group[name].attrs.get("zeta_assigned", np.nan))) for name in names}
+    except OSError as exc:
+        raise InputFileError(f"{path}: not an HDF5 file or unreadable ({exc})") from None
+    load = ["sim/summary", "sim/open_loop/freq", "sim/open_loop/H1"]
+    for name in names:
+        load += [f"sim/cases/{name}/freq", f"sim/cases/{name}/H1", f"sim/cases/{name}/coherence"]
+    if names:
+        cases = _group_cases(names, np.array([attrs[n][0] for n in names]), np.array([attrs[n][1] for n in names]))
+        load += [f"sim/cases/{cases.names[i]}/" for i in _time_group(cases)[1]]
+    return store.read(path, "sim", load=load)
+
+
+# ---------------------------------------------------------------------------------------------
+# figure descriptions (compute output, plot input)
+
+
+@dataclass
+class Series:
+    """One curve or marker set. ``key`` is unique in its figure and becomes the Line2D ``gid``."""
+
+    key: str
+    x: np.ndarray
+    y: np.ndarray
+    label: str | None = None
+    style: dict = field(default_factory=dict)
+    right: bool = False  # drawn against the twin (right) y axis
+
+
+@dataclass
+class Panel:
+    title: str
+    xlabel: str
+    ylabel: str
+    series: list[Series] = field(default_factory=list)
+    xscale: str = "linear"
+    yscale: str = "linear"
+    ylabel_right: str | None = None
+    yscale_right: str = "linear"
+    xlim: tuple | None = None
+    ylim: tuple | None = None
+    vlines: list[tuple[float, str]] = field(default_factory=list)
+    hlines: list[tuple[float, str]] = field(default_factory=list)
+    legend: bool = True
+
+
+@dataclass
+class FigureSpec:
+    """A figure: its file stem, the paper figure it answers, caption, panels on a grid."""
+
+    name: str
+    paper: str
+    title: str
+    caption: str
+    panels: list[Panel]
+    ncols: int = 1
+    colorbar: dict | None = None  # {"label", "vmin", "vmax", "log"} for families over amplitude
+
+    def series(self, key: str) -> Series:
+        for panel in self.panels:
+            for s in panel.series:
+                if s.key == key:
+                    return s
+        raise KeyError(key)
+
+
+def _family_colour(value: float) -> dict:
+    """Style of one member of a family (amplitude, damping): a viridis position in [0, 1]."""
+    return {"cmap": float(np.clip(value, 0.0, 1.0)), "lw": 1.0}
+
+
+def _subset(n_total: int, n_max: int) -> np.ndarray:
+    """Evenly spread indices (first and last kept) to draw at most ``n_max`` of ``n_total`` curves."""
+    if n_total <= n_max:
+        return np.arange(n_total)
+    return np.unique(np.round(np.linspace(0, n_total - 1, n_max)).astype(int))
+
+
+def _log_position(values: np.ndarray) -> np.ndarray:
+    values = np.asarray(values, float)
+    lo, hi = np.log10(values.min()), np.log10(values.max())
+    return np.zeros_like(values) if hi == lo else (np.log10(values) - lo) / (hi - lo)
+
+
+def _dof_index(dofs, dof) -> int:
+    return int(np.flatnonzero(np.asarray(dofs).astype(int) == int(dof))[0])
+
+
+def _synthesised_on(modal, freq) -> np.ndarray:
+    """Eq (2) synthesis of the fitted model on ``freq``: (F, n, n)."""
+    return from_stored(modal).receptance(freq)
+
+
+def _hz(poles) -> np.ndarray:
+    return natural_frequency_damping(poles)[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# compute: one function per figure
+
+
+def figure_frf_fit(study: Study) -> FigureSpec:
+    """Fig 5 analogue: measured receptances against the eq (2) synthesis from the fitted modes."""
+    frf, modal = study.frf, study.modal
+    freq = frf["frf/freq"]
+    H = frf["frf/H"]
+    syn = _synthesised_on(modal, freq)
+    mdofs = modal["modal/dofs"]
+    panels = []
+    for a, out in enumerate(frf["frf/out_dofs"]):
+        for b, inp in enumerate(frf["frf/in_dofs"]):
+            i, j = _dof_index(mdofs, out), _dof_index(mdofs, inp)
+            panels.append(Panel(
+                title=f"H{int(out)}{int(inp)}", xlabel="frequency (Hz)", ylabel="|H| (m/N)", yscale="log",
+                series=[
+                    Series(f"measured_{out}_{inp}", freq, np.abs(H[:, a, b]), "measured", {"color": "k", "lw": 1.2}),
+                    Series(f"synthesised_{out}_{inp}", freq, np.abs(syn[:, i, j]), "synthesised, eq (2)",
+                           {"color": "C3", "ls": "--", "lw": 1.2}),
+                ]))
+    return FigureSpec("fig05_frf_measured_vs_synthesised", "Figure 5", "Measured and synthesised FRFs",
+                      "Receptances of the hammer test (frf.h5) and the modal synthesis of eq (2) from the "
+                      "fitted poles and residues (modal.h5).", panels, ncols=min(3, len(panels)))
+
+
+def figure_dynamic_stiffness(study: Study) -> FigureSpec:
+    """Fig 6 analogue: inverse receptance (dynamic stiffness) of the actuated rows.
+
+    Drawn: the inverse of the synthesised matrix, the inverse of the measured one when frf.h5
+    holds a full square matrix, and the fitted m s² + c s + k of ``/modal/dynamic_stiffness``.
+    """
+    frf, modal = study.frf, study.modal
+    freq = modal["modal/freq"] if frf is None else frf["frf/freq"]
+    freq = freq[freq > 0]
+    mdofs = modal["modal/dofs"].astype(int)
+    Z_syn = np.linalg.inv(_synthesised_on(modal, freq))
+    Z_meas = None
+    note = ""
+    if frf is not None:
+        out, inp = frf["frf/out_dofs"].astype(int), frf["frf/in_dofs"].astype(int)
+        if sorted(out) == sorted(inp) == sorted(mdofs):
+            order_o = [_dof_index(out, d) for d in mdofs]
+            order_i = [_dof_index(inp, d) for d in mdofs]
+            Hm = frf["frf/H"][frf["frf/freq"] > 0][:, order_o][:, :, order_i]
+            Z_meas = np.linalg.inv(Hm)
+        else:
+            note = (" frf.h5 holds part of the matrix (outputs "
+                    f"{list(out)} × inputs {list(inp)}), so only the synthesised matrix can be inverted.")
+    mck = [modal.get(f"modal/dynamic_stiffness/{x}") for x in "mck"]
+    rows = [0]
+    if mck[0] is not None:
+        fitted = np.flatnonzero(np.all(np.isfinite(mck[0]), axis=1))
+        rows = list(fitted) if fitted.size else [0]
+    omega = 2 * np.pi * freq
+    panels = []
+    for part, label in ((np.real, "Re Z"), (np.imag, "Im Z")):
+        for i in rows:
+            for j in range(len(mdofs)):
+                key = f"{mdofs[i]}_{mdofs[j]}"
+                series = [Series(f"{label[:2].lower()}_synthesised_{key}", freq, part(Z_syn[:, i, j]),
+                                 "inverse of synthesised H", {"color": "C3", "lw": 1.2})]
+                if Z_meas is not None:
+                    series.insert(0, Series(f"{label[:2].lower()}_measured_{key}", freq, part(Z_meas[:, i, j]),
+                                            "inverse of measured H", {"color": "k", "lw": 1.0}))
+                if mck[0] is not None:
+                    m, c, k = (a[i, j] for a in mck)
+                    fit = (k - omega**2 * m) + 1j * omega * c
+                    series.append(Series(f"{label[:2].lower()}_fit_{key}", freq, part(fit), "m s² + c s + k fit",
+                                         {"color": "C0", "ls": ":", "lw": 1.5}))
+                panels.append(Panel(f"{label}{mdofs[i]}{mdofs[j]}", "frequency (Hz)", f"{label} (N/m)",
+                                    series, legend=(i == rows[0] and j == 0)))
+    return FigureSpec("fig06_dynamic_stiffness", "Figure 6", "Inverse receptances (dynamic stiffness)",
+                      "Real and imaginary parts of Z = H⁻¹ on the actuated row(s), with the least-squares "
+                      "fit m s² + c s + k used by the control law (eq 22)." + note,
+                      panels, ncols=len(mdofs))
+
+
+def _family_over_amplitude(name, paper, title, caption, freq, amplitude, H, dofs, symbol):
+    """|H| (A, F, p, p) as p×p panels, one curve per drawn amplitude, coloured by log X."""
+    chosen = _subset(amplitude.size, MAX_AMPLITUDE_CURVES)
+    position = _log_position(amplitude)
+    panels = []
+    for i, di in enumerate(dofs):
+        for j, dj in enumerate(dofs):
+            series = [Series(f"{symbol}_{int(di)}{int(dj)}_X{a}", freq, np.abs(H[a, :, i, j]),
+                             f"X = {1e3 * amplitude[a]:.3g} mm", _family_colour(position[a])) for a in chosen]
+            panels.append(Panel(f"{symbol}{int(di)}{int(dj)}", "frequency (Hz)", f"|{symbol}| (m/N)", series,
+                                yscale="log", legend=False))
+    return FigureSpec(name, paper, title, caption, panels, ncols=len(dofs),
+                      colorbar={"label": "amplitude X (mm)", "vmin": 1e3 * amplitude.min(),
+                                "vmax": 1e3 * amplitude.max(), "log": True})
+
+
+def figure_sweep(study: Study) -> FigureSpec:
+    """Fig 7 analogue: the amplitude-dependent receptance matrix of eq (13)."""
+    sw = study.sweep
+    attrs = sw.group_attrs("sweep")
+    return _family_over_amplitude(
+        "fig07_frf_matrix_over_amplitude", "Figure 7", "FRF matrix of the nonlinear system, changing amplitude",
+        f"|H_nl(X, iω)| from the describing function (eqs 5–12) and Sherman–Morrison (eq 13); "
+        f"nonlinearity at DOF {attrs.get('nl_dof')}, gap {1e3 * float(attrs.get('gap')):.3g} mm, "
+        f"k2 = {float(attrs.get('k2')):.5g} N/m, ε = {float(attrs.get('eps')):.4g}.",
+        sw["sweep/freq"], sw["sweep/amplitude"], sw["sweep/H"], sw["modal/dofs"], "H")
+
+
+def _zerodyn_dofs(zd) -> np.ndarray:
+    p = zd["zerodyn/H"].shape[-1]
+    dofs = zd.get("zerodyn/dofs")
+    return np.arange(1, p + 1) if dofs is None else np.asarray(dofs).astype(int)
+
+
+def figure_zero_dynamics_frf(study: Study) -> FigureSpec:
+    """Fig 8 analogue: the zero-dynamics receptance (eq 26) over amplitude."""
+    zd = study.zerodyn
+    return _family_over_amplitude(
+        "fig08_zero_dynamics_frf", "Figure 8", "Zero-dynamics FRFs, changing amplitude X",
+        "H̃22 − H̃21 H̃11⁻¹ H̃12 (eq 26): the receptance of the un-actuated DOFs with the actuated "
+        f"DOFs {_attr_list(zd.group_attrs('zerodyn').get('actuated_dofs'))} clamped.",
+        zd["zerodyn/freq"], zd["zerodyn/amplitude"], zd["zerodyn/H"], _zerodyn_dofs(zd), "Hzd")
+
+
+def _attr_list(value) -> list:
+    if value is None:
+        return []
+    if isinstance(value, str):
+        try:
+            value = json.loads(value)
+        except ValueError:
+            return [value]
+    return [int(v) for v in np.atleast_1d(value)]
+
+
+def _study_gap(study: Study) -> float | None:
+    for f, group in ((study.sweep, "sweep"), (study.zerodyn, "zerodyn")):
+        if f is not None and f.group_attrs(group).get("gap") is not None:
+            return float(f.group_attrs(group)["gap"])
+    return None
+
+
+def figure_zero_dynamics_poles(study: Study, zoom: bool = False) -> FigureSpec:
+    """Figs 9–10 analogue: zero-dynamics poles, real and imaginary parts against X.
+
+    ``zoom`` keeps the amplitudes between 0.8 g and 4 g (Fig. 10, "close to the gap").
+    """
+    zd = study.zerodyn
+    amplitude = zd["zerodyn/amplitude"]
+    sets = [("exact", zd["zerodyn/poles"], {"marker": ".", "lw": 1.2})]
+    if "zerodyn/poles_rfp" in zd:
+        sets.append(("rfp", zd["zerodyn/poles_rfp"], {"marker": "o", "ls": "none", "mfc": "none", "ms": 4}))
+    gap = _study_gap(study)
+    keep = np.ones(amplitude.size, bool)
+    if zoom:
+        if gap is None:
+            raise ValueError("the zoom near the gap needs the gap (sweep.h5)")
+        keep = (amplitude >= 0.8 * gap) & (amplitude <= 4 * gap)
+        if keep.sum() < 2:
+            keep = np.argsort(np.abs(np.log(amplitude / gap)))[:5]
+            keep = np.isin(np.arange(amplitude.size), keep)
+    X = 1e3 * amplitude[keep]
+    re_series, im_series = [], []
+    for tag, poles, style in sets:
+        poles = poles[keep]
+        for p in range(poles.shape[1]):
+            colour = {"color": f"C{p}"}
+            re_series.append(Series(f"re_{tag}_{p}", X, poles[:, p].real, f"pole {p + 1} ({tag})", {**style, **colour}))
+            im_series.append(Series(f"im_{tag}_{p}", X, poles[:, p].imag / (2 * np.pi), f"pole {p + 1} ({tag})",
+                                    {**style, **colour}))
+    vlines = [(1e3 * gap, "gap g")] if gap is not None else []
+    panels = [
+        Panel("real part", "amplitude X (mm)", "Re λ (rad/s)", re_series, xscale="log", vlines=vlines,
+              hlines=[(0.0, "")]),
+        Panel("imaginary part", "amplitude X (mm)", "Im λ / 2π (Hz)", im_series, xscale="log", vlines=vlines,
+              legend=False),
+    ]
+    if zoom:
+        return FigureSpec("fig10_zero_dynamics_poles_zoom", "Figure 10", "Zero-dynamics poles near the gap",
+                          "Figure 9 for 0.8 g ≤ X ≤ 4 g, where the gap starts to close.", panels, ncols=2)
+    attrs = zd.group_attrs("zerodyn")
+    return FigureSpec("fig09_zero_dynamics_poles", "Figure 9", "Poles of the zero dynamics",
+                      f"Real (left) and imaginary (right) parts of the zero-dynamics poles against X; method "
+                      f"{attrs.get('method', 'exact')}; stable when every Re λ < 0.", panels, ncols=2)
+
+
+def figure_stabilisation(study: Study) -> FigureSpec:
+    """Stabilisation diagram of the modal fit: pole frequency against model order, by status."""
+    modal = study.modal
+    orders = modal["modal/stabilisation/orders"]
+    poles = modal["modal/stabilisation/poles"]
+    status = modal["modal/stabilisation/status"]
+    labels = {0: ("new", {"marker": "o", "mfc": "none", "color": "0.6"}),
+              1: ("stable in f", {"marker": "x", "color": "C1"}),
+              2: ("stable in f, ζ", {"marker": "d", "color": "C0"}),
+              3: ("stable in f, ζ, residue", {"marker": "s", "color": "C2"})}
+    series = []
+    finite = np.isfinite(poles)
+    band = modal.group_attrs("modal").get("band")
+    for code, (label, style) in labels.items():
+        sel = finite & (status == code)
+        if band is not None:
+            sel &= (_hz(np.where(finite, poles, 0)) >= band[0]) & (_hz(np.where(finite, poles, 0)) <= band[1])
+        rows = np.broadcast_to(orders[:, None], poles.shape)[sel]
+        series.append(Series(f"status_{code}", _hz(poles[sel]), rows.astype(float), label,
+                             {**style, "ls": "none", "ms": 5}))
+    vlines = [(float(fn), "") for fn in modal["modal/fn"]]
+    ylabel_right = None
+    if study.frf is not None:
+        freq, H = study.frf["frf/freq"], study.frf["frf/H"]
+        indicator = np.abs(H).reshape(freq.size, -1).sum(axis=1)
+        if band is not None:
+            sel = (freq >= band[0]) & (freq <= band[1])
+            freq, indicator = freq[sel], indicator[sel]
+        series.append(Series("mode_indicator", freq, indicator, "Σ|H|", {"color": "k", "lw": 0.8}, right=True))
+        ylabel_right = "Σ |H_ij| (m/N)"
+    panel = Panel("", "frequency (Hz)", "model order", series, ylabel_right=ylabel_right, yscale_right="log",
+                  vlines=vlines)
+    return FigureSpec("stabilisation_diagram", "stabilisation", "Stabilisation diagram of the modal fit",
+                      "Poles of the rational-fraction-polynomial fit at increasing order, marked by what stayed "
+                      "stable from the previous order; vertical lines are the selected modes.", [panel])
+
+
+# ---- closed loop (sim.h5)
+
+
+@dataclass
+class ClosedLoop:
+    """The cases of sim.h5, grouped by assigned natural frequency."""
+
+    names: list[str]
+    fn: np.ndarray
+    zeta: np.ndarray
+    groups: list[tuple[float, list[int]]]  # (f_n, case indices sorted by ζ)
+
+
+def closed_loop_cases(sim) -> ClosedLoop:
+    """The cases of a read sim.h5 (names from its datasets, f_n and ζ from the case attributes)."""
+    names = sorted({k.split("/")[2] for k in sim.keys() if k.startswith("sim/cases/") and k.count("/") >= 3})
+    fn, zeta = [], []
+    for name in names:
+        attrs = sim.group_attrs(f"sim/cases/{name}")
+        fn.append(float(attrs.get("fn_assigned", np.nan)))
+        zeta.append(float(attrs.get("zeta_assigned", np.nan)))
+    return _group_cases(names, np.asarray(fn), np.asarray(zeta))
+
+
+def _group_cases(names, fn, zeta) -> ClosedLoop:
+    order = sorted(range(len(names)), key=lambda i: (len(names[i]), names[i]))
+    names, fn, zeta = [names[i] for i in order], fn[order], zeta[order]
+    groups = []
+    for value in np.unique(np.round(fn[np.isfinite(fn)], 6)):
+        members = np.flatnonzero(np.isclose(fn, value))
+        groups.append((float(value), [int(i) for i in members[np.argsort(zeta[members])]]))
+    return ClosedLoop(names, fn, zeta, groups)
+
+
+def _case(sim, name, what):
+    return sim.get(f"sim/cases/{name}/{what}")
+
+
+def _group_panels(sim, cases: ClosedLoop, quantity, ylabel, yscale, open_loop_key=None, phase=False):
+    panels = []
+    for fn, members in cases.groups:
+        series = []
+        zetas = cases.zeta[members]
+        position = (zetas - zetas.min()) / max(np.ptp(zetas), 1e-12)
+        for pos, idx in zip(position, members):
+            name = cases.names[idx]
+            freq, H = _case(sim, name, "freq"), _case(sim, name, quantity)
+            if freq is None or H is None:
+                continue
+            y = np.degrees(np.unwrap(np.angle(H))) if phase else np.abs(H)
+            series.append(Series(f"case_{name}", freq, y, f"ζ = {100 * cases.zeta[idx]:.3g} %",
+                                 _family_colour(pos)))
+        if open_loop_key and "sim/open_loop/freq" in sim and f"sim/open_loop/{open_loop_key}" in sim:
+            H = sim[f"sim/open_loop/{open_loop_key}"]
+            y = np.degrees(np.unwrap(np.angle(H))) if phase else np.abs(H)
+            series.insert(0, Series(f"open_loop_{fn:g}", sim["sim/open_loop/freq"], y, "open loop",
+                                    {"color": "0.5", "ls": "--", "lw": 1.0}))
+        panels.append(Panel(f"assigned f_n = {fn:g} Hz", "frequency (Hz)", ylabel, series, yscale=yscale,
+                            vlines=[(fn, "")], hlines=[(-90.0, "")] if phase else [],
+                            legend=len(series) <= 8))
+    return panels
+
+
+def figure_closed_loop_frf(study: Study) -> FigureSpec:
+    """Fig 11 analogue: the H1 estimates of H11 from the virtual closed-loop hammer tests."""
+    sim = study.sim
+    panels = _group_panels(sim, closed_loop_cases(sim), "H11", "|H11| (m/N)", "log", open_loop_key="H11")
+    return FigureSpec("fig11_closed_loop_frf", "Figure 11", "Closed-loop FRFs of the linearised DOF",
+                      "H1 estimates of the closed-loop receptance H11 (five hammer hits at DOF 1 of the simulated "
+                      "gap rig with the sampled controller), one panel per assigned f_n.",
+                      panels, ncols=len(panels))
+
+
+def _mass_m11(study: Study) -> float:
+    if study.modal is not None and "modal/dynamic_stiffness/m" in study.modal:
+        return float(study.modal["modal/dynamic_stiffness/m"][0, 0])
+    return float("nan")
+
+
+def figure_closed_loop_assigned(study: Study) -> FigureSpec:
+    """Fig 12 analogue: the receptance the controller assigns, 1/(m (s² + f̄ s + ḡ)) (eqs 23–25)."""
+    sim = study.sim
+    cases = closed_loop_cases(sim)
+    m = _mass_m11(study)
+    panels = []
+    for fn, members in cases.groups:
+        series = []
+        zetas = cases.zeta[members]
+        position = (zetas - zetas.min()) / max(np.ptp(zetas), 1e-12)
+        for pos, idx in zip(position, members):
+            freq = _case(sim, cases.names[idx], "freq")
+            if freq is None:
+                continue
+            s = 2j * np.pi * freq
+            omega = 2 * np.pi * fn
+            target = 1.0 / (m * (s**2 + 2 * cases.zeta[idx] * omega * s + omega**2))
+            series.append(Series(f"assigned_{cases.names[idx]}", freq, np.abs(target),
+                                 f"ζ = {100 * cases.zeta[idx]:.3g} %", _family_colour(pos)))
+        panels.append(Panel(f"assigned f_n = {fn:g} Hz", "frequency (Hz)", "|H11| (m/N)", series, yscale="log",
+                            vlines=[(fn, "")], legend=len(series) <= 8))
+    return FigureSpec("fig12_closed_loop_frf_assigned", "Figure 12", "Assigned closed-loop FRFs",
+                      f"The single-mode receptance 1/(m(s² + 2ζω_n s + ω_n²)) that eqs (23)–(25) assign, "
+                      f"m = m11 = {m:.4g} kg of the dynamic-stiffness fit (modal.h5).", panels, ncols=len(panels))
+
+
+def figure_closed_loop_phase(study: Study) -> FigureSpec:
+    """Fig 14 analogue: phase of the closed-loop H11; the assigned f_n sits near −90°."""
+    sim = study.sim
+    panels = _group_panels(sim, closed_loop_cases(sim), "H11", "phase of H11 (deg)", "linear",
+                           open_loop_key="H11", phase=True)
+    return FigureSpec("fig14_closed_loop_phase", "Figure 14", "Closed-loop FRF phases",
+                      "Unwrapped phase of the closed-loop H11; the assigned natural frequency (vertical line) "
+                      "should sit at −90°, and the slope there falls as ζ rises.", panels, ncols=len(panels))
+
+
+def figure_internal_dynamics(study: Study) -> FigureSpec:
+    """Figs 16–17 analogue: closed-loop H13, the internal (un-actuated) dynamics."""
+    sim = study.sim
+    panels = _group_panels(sim, closed_loop_cases(sim), "H13", "|H13| (m/N)", "log", open_loop_key="H13")
+    return FigureSpec("fig16_internal_dynamics_H13", "Figures 16–17", "Closed-loop internal dynamics H13",
+                      "Receptance from the hammer at DOF 1 to DOF 3 with the controller on: two fixed peaks "
+                      "near open-loop modes 1 and 3 and one at the assigned dynamics.", panels, ncols=len(panels))
+
+
+def _summary(sim, name):
+    return sim.get(f"sim/summary/{name}")
+
+
+def figure_assigned_vs_achieved(study: Study) -> FigureSpec:
+    """Fig 13 analogue: assigned, predicted and identified f_n and ζ, per f_n group; saturation marked."""
+    sim = study.sim
+    fa, za = _summary(sim, "fn_assigned"), _summary(sim, "zeta_assigned")
+    fi, zi = _summary(sim, "fn_identified"), _summary(sim, "zeta_identified")
+    fp, zp = _summary(sim, "fn_predicted"), _summary(sim, "zeta_predicted")
+    saturated = np.asarray(_summary(sim, "saturated")).astype(bool)
+    fn_series, zeta_series = [], []
+    for g, value in enumerate(np.unique(np.round(fa, 6))):
+        sel = np.isclose(fa, value)
+        x = 100 * za[sel]
+        colour = f"C{g}"
+        tag = f"{value:g}"
+        fn_series += [
+            Series(f"fn_assigned_{tag}", x, fa[sel], f"{tag} Hz assigned", {"color": colour, "ls": ":", "lw": 1}),
+            Series(f"fn_identified_{tag}", x, fi[sel], f"{tag} Hz identified",
+                   {"color": colour, "marker": "o", "ls": "none"}),
+        ]
+        zeta_series += [
+            Series(f"zeta_assigned_{tag}", x, 100 * za[sel], f"{tag} Hz assigned", {"color": colour, "ls": ":", "lw": 1}),
+            Series(f"zeta_identified_{tag}", x, 100 * zi[sel], f"{tag} Hz identified",
+                   {"color": colour, "marker": "o", "ls": "none"}),
+        ]
+        if fp is not None:
+            fn_series.append(Series(f"fn_predicted_{tag}", x, fp[sel], f"{tag} Hz predicted",
+                                    {"color": colour, "marker": "x", "ls": "none"}))
+        if zp is not None:
+            zeta_series.append(Series(f"zeta_predicted_{tag}", x, 100 * zp[sel], f"{tag} Hz predicted",
+                                      {"color": colour, "marker": "x", "ls": "none"}))
+    if saturated.any():
+        ring = {"color": "r", "marker": "o", "ms": 11, "mfc": "none", "ls": "none", "mew": 1.2}
+        fn_series.append(Series("fn_saturated", 100 * za[saturated], fi[saturated], "actuator saturated", ring))
+        zeta_series.append(Series("zeta_saturated", 100 * za[saturated], 100 * zi[saturated], "actuator saturated",
+                                  ring))
+    panels = [Panel("natural frequency", "assigned ζ (%)", "f_n (Hz)", fn_series, legend=True),
+              Panel("damping ratio", "assigned ζ (%)", "ζ (%)", zeta_series, legend=False)]
+    return FigureSpec("fig13_assigned_vs_achieved", "Figure 13", "Assigned against achieved f_n and ζ",
+                      "Dotted: assigned; ×: predicted (sampled loop, filter and actuator included); ●: identified "
+                      "from the closed-loop H11; red rings: the actuator saturated. NaN (not identified) is not drawn.",
+                      panels, ncols=2)
+
+
+def _time_group(cases: ClosedLoop, near_hz: float = 16.0):
+    fn, members = min(cases.groups, key=lambda g: abs(g[0] - near_hz))
+    return fn, [members[i] for i in _subset(len(members), 6)]
+
+
+def figure_time_responses(study: Study, near_hz: float = 16.0) -> FigureSpec:
+    """Fig 15 analogue: z1, z2, z3 after the strongest hit, the f_n group nearest 16 Hz."""
+    sim = study.sim
+    cases = closed_loop_cases(sim)
+    fn, members = _time_group(cases, near_hz)
+    zetas = cases.zeta[members]
+    position = (zetas - zetas.min()) / max(np.ptp(zetas), 1e-12)
+    n = None
+    panels = []
+    data = []
+    for pos, idx in zip(position, members):
+        name = cases.names[idx]
+        t, x = _case(sim, name, "t"), _case(sim, name, "x")
+        if t is None or x is None:
+            continue
+        step = max(1, int(np.ceil(t.size / MAX_TIME_POINTS)))
+        data.append((name, pos, cases.zeta[idx], t[::step], x[::step]))
+        n = x.shape[1]
+    for d in range(n or 0):
+        series = [Series(f"z{d + 1}_{name}", t, 1e6 * x[:, d], f"ζ = {100 * z:.3g} %", _family_colour(pos))
+                  for name, pos, z, t, x in data]
+        panels.append(Panel(f"z{d + 1}", "time (s)", f"z{d + 1} (µm)", series, legend=(d == 0)))
+    return FigureSpec("fig15_time_responses", "Figure 15", f"Time responses for f_n = {fn:g} Hz",
+                      "Displacements of DOFs 1–3 after the strongest hammer hit at DOF 1 (z = x, T = I); the "
+                      "controlled z1 rings at the assigned mode, z2 and z3 carry the internal dynamics.",
+                      panels, ncols=max(1, len(panels)))
+
+
+#: figure name → (compute function, stage files it needs)
+FIGURES = {
+    "fig05_frf_measured_vs_synthesised": (figure_frf_fit, ("frf", "modal")),
+    "fig06_dynamic_stiffness": (figure_dynamic_stiffness, ("modal",)),
+    "stabilisation_diagram": (figure_stabilisation, ("modal",)),
+    "fig07_frf_matrix_over_amplitude": (figure_sweep, ("sweep",)),
+    "fig08_zero_dynamics_frf": (figure_zero_dynamics_frf, ("zerodyn",)),
+    "fig09_zero_dynamics_poles": (figure_zero_dynamics_poles, ("zerodyn",)),
+    "fig10_zero_dynamics_poles_zoom": (lambda s: figure_zero_dynamics_poles(s, zoom=True), ("zerodyn",)),
+    "fig11_closed_loop_frf": (figure_closed_loop_frf, ("sim",)),
+    "fig12_closed_loop_frf_assigned": (figure_closed_loop_assigned, ("sim", "modal")),
+    "fig13_assigned_vs_achieved": (figure_assigned_vs_achieved, ("sim",)),
+    "fig14_closed_loop_phase": (figure_closed_loop_phase, ("sim",)),
+    "fig15_time_responses": (figure_time_responses, ("sim",)),
+    "fig16_internal_dynamics_H13": (figure_internal_dynamics, ("sim",)),
+}
+
+
+def compute_figures(study: Study) -> tuple[list[FigureSpec], list[str]]:
+    """Every figure whose stage files are present, and a note for each one dropped."""
+    specs, notes = [], []
+    for name, (compute, needs) in FIGURES.items():
+        missing = [k + ".h5" for k in needs if not study.has(k)]
+        if missing:
+            notes.append(f"{name}: not drawn, {', '.join(missing)} missing")
+            continue
+        try:
+            specs.append(compute(study))
+        except (KeyError, ValueError) as exc:
+            notes.append(f"{name}: not drawn ({exc})")
+    return specs, notes
+
+
+# ---------------------------------------------------------------------------------------------
+# compute: tables and verdicts
+
+
+def table_modal(study: Study):
+    """Modal parameters: f_n, ζ, pole, and the synthesis error per mode's band when frf.h5 is given."""
+    import pandas as pd
+
+    modal = study.modal
+    poles = modal["modal/poles"]
+    table = pd.DataFrame({
+        "mode": np.arange(1, poles.size + 1),
+        "fn_Hz": modal["modal/fn"],
+        "zeta_percent": 100 * modal["modal/zeta"],
+        "pole_real_rad_s": poles.real,
+        "pole_imag_rad_s": poles.imag,
+    })
+    if "modal/stabilisation/status" in modal:
+        table["stable_orders"] = _stable_orders(modal, poles)
+    return table
+
+
+def _stable_orders(modal, poles) -> list[int]:
+    """How many orders of the stabilisation diagram hold a fully stable pole within 1 % of each mode."""
+    stab = modal["modal/stabilisation/poles"]
+    status = modal["modal/stabilisation/status"]
+    counts = []
+    for lam in poles:
+        close = np.isfinite(stab) & (np.abs(stab - lam) <= 0.01 * abs(lam)) & (status >= 3)
+        counts.append(int(close.any(axis=1).sum()))
+    return counts
+
+
+def synthesis_error(study: Study):
+    """Normalised error ‖H_meas − H_syn‖ / ‖H_meas‖ per measured entry over the fit band: (n_out, n_in)."""
+    frf, modal = study.frf, study.modal
+    freq = frf["frf/freq"]
+    band = modal.group_attrs("modal").get("band")
+    sel = np.ones(freq.size, bool) if band is None else (freq >= band[0]) & (freq <= band[1])
+    H = frf["frf/H"][sel]
+    syn = _synthesised_on(modal, freq[sel])
+    mdofs = modal["modal/dofs"]
+    rows = [_dof_index(mdofs, d) for d in frf["frf/out_dofs"]]
+    cols = [_dof_index(mdofs, d) for d in frf["frf/in_dofs"]]
+    syn = syn[:, rows][:, :, cols]
+    return np.linalg.norm(H - syn, axis=0) / np.linalg.norm(H, axis=0)
+
+
+def table_zero_dynamics(study: Study):
+    """Zero-dynamics verdict per amplitude: max Re λ, stable, and f_n, ζ of each pole."""
+    import pandas as pd
+
+    zd = study.zerodyn
+    amplitude = zd["zerodyn/amplitude"]
+    poles = zd["zerodyn/poles"]
+    with np.errstate(invalid="ignore"):
+        max_re = np.nanmax(np.where(np.isfinite(poles), poles.real, np.nan), axis=1) if poles.size else np.nan
+    table = pd.DataFrame({"amplitude_m": amplitude, "max_real_part_rad_s": max_re,
+                          "stable": np.asarray(max_re < 0)})
+    fn, zeta = natural_frequency_damping(poles)
+    for p in range(poles.shape[1]):
+        table[f"pole{p + 1}_fn_Hz"] = fn[:, p]
+        table[f"pole{p + 1}_zeta_percent"] = 100 * zeta[:, p]
+    if "zerodyn/poles_rfp" in zd:
+        rfp = zd["zerodyn/poles_rfp"]
+        diff = np.abs(rfp[:, : poles.shape[1]] - poles[:, : rfp.shape[1]]) / np.abs(poles[:, : rfp.shape[1]])
+        with np.errstate(invalid="ignore"):
+            table["rfp_vs_exact_max_rel_diff"] = np.nanmax(diff, axis=1) if diff.size else np.nan
+    return table
+
+
+def table_closed_loop(study: Study):
+    """Assigned, predicted and identified f_n and ζ per case, with saturation (and divergence) flags."""
+    import pandas as pd
+
+    sim = study.sim
+    columns = {"fn_assigned_Hz": "fn_assigned", "zeta_assigned": "zeta_assigned",
+               "fn_predicted_Hz": "fn_predicted", "zeta_predicted": "zeta_predicted",
+               "fn_identified_Hz": "fn_identified", "zeta_identified": "zeta_identified",
+               "zeta_logdec": "zeta_logdec", "max_abs_u_N": "max_abs_u",
+               "saturated": "saturated", "diverged": "diverged"}
+    data = {}
+    for title, name in columns.items():
+        value = _summary(sim, name)
+        if value is None:
+            continue
+        data[title] = np.asarray(value).astype(bool) if name in ("saturated", "diverged") else value
+    table = pd.DataFrame(data)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        table["fn_error_percent"] = 100 * (table["fn_identified_Hz"] / table["fn_assigned_Hz"] - 1)
+        table["zeta_error_percent"] = 100 * (table["zeta_identified"] / table["zeta_assigned"] - 1)
+    return table
+
+
+TABLES = {
+    "modal_parameters": (table_modal, ("modal",)),
+    "zero_dynamics_per_amplitude": (table_zero_dynamics, ("zerodyn",)),
+    "closed_loop_assigned_vs_achieved": (table_closed_loop, ("sim",)),
+}
+
+
+def compute_tables(study: Study):
+    tables, notes = {}, []
+    for name, (compute, needs) in TABLES.items():
+        missing = [k + ".h5" for k in needs if not study.has(k)]
+        if missing:
+            notes.append(f"{name}.csv: not written, {', '.join(missing)} missing")
+        else:
+            tables[name] = compute(study)
+    return tables, notes
+
+
+@dataclass
+class Verdict:
+    topic: str
+    ok: bool | None  # None: no verdict (file missing)
+    text: str
+
+
+def verdicts(study: Study, tables: dict | None = None) -> list[Verdict]:
+    """The headline of the index: fitted modes and fit quality, zero-dynamics stability, closed loop."""
+    tables = tables if tables is not None else compute_tables(study)[0]
+    out = []
+    if study.modal is not None:
+        modal = study.modal
+        modes = ", ".join(f"{fn:.3f} Hz (ζ = {100 * z:.2f} %)" for fn, z in zip(modal["modal/fn"], modal["modal/zeta"]))
+        text = f"{modal['modal/poles'].size} modes fitted: {modes}."
+        ok = True
+        if study.frf is not None:
+            err = synthesis_error(study)
+            ok = bool(np.max(err) < 0.1)
+            text += f" Synthesis error against the measured FRFs: max {100 * np.max(err):.2f} % (normalised, in band)."
+        warnings = _attr_list_text(modal.group_attrs("modal").get("warnings"))
+        if warnings:
+            text += " Fit warnings: " + "; ".join(warnings)
+        out.append(Verdict("modal fit", ok, text))
+    else:
+        out.append(Verdict("modal fit", None, "modal.h5 missing: no modal fit."))
+    if study.zerodyn is not None:
+        attrs = study.zerodyn.group_attrs("zerodyn")
+        stable = bool(attrs.get("stable"))
+        max_re = float(attrs.get("max_real_part"))
+        worst = float(attrs.get("worst_amplitude"))
+        amp = study.zerodyn["zerodyn/amplitude"]
+        text = (f"Zero dynamics {'STABLE' if stable else 'UNSTABLE'} over X = {1e3 * amp.min():.3g}–"
+                f"{1e3 * amp.max():.3g} mm ({amp.size} amplitudes): max Re λ = {max_re:.4g} rad/s at X = "
+                f"{1e3 * worst:.4g} mm, margin {-max_re:.4g} rad/s")
+        if attrs.get("min_damping_ratio") is not None:
+            text += f", least damping ratio {100 * float(attrs['min_damping_ratio']):.3g} %"
+        out.append(Verdict("zero dynamics", stable, text + "."))
+    else:
+        out.append(Verdict("zero dynamics", None, "zerodyn.h5 missing: no stability verdict."))
+    if study.sim is not None and "closed_loop_assigned_vs_achieved" in tables:
+        t = tables["closed_loop_assigned_vs_achieved"]
+        sat = t["saturated"].to_numpy(bool)
+        identified = np.isfinite(t["fn_identified_Hz"].to_numpy(float)) & ~sat
+        fn_err = np.abs(t["fn_error_percent"].to_numpy(float))[identified]
+        z_err = np.abs(t["zeta_error_percent"].to_numpy(float))[identified]
+        text = f"{len(t)} closed-loop cases, {int(sat.sum())} saturated, {int(identified.sum())} identified without saturation"
+        ok = None
+        if identified.any():
+            text += (f": f_n within {np.max(fn_err):.2f} % (median {np.median(fn_err):.2f} %), "
+                     f"ζ within {np.max(z_err):.1f} % (median {np.median(z_err):.1f} %) of the assigned values")
+            ok = bool(np.median(fn_err) < 2)
+        if "diverged" in t and t["diverged"].any():
+            text += f"; {int(t['diverged'].sum())} diverged"
+            ok = False
+        zs = study.sim.group_attrs("sim").get("zerodyn_stable")
+        if zs is not None:
+            text += f"; zero dynamics checked stable by simulate: {bool(zs)}"
+        out.append(Verdict("assigned dynamics", ok, text + "."))
+    else:
+        out.append(Verdict("assigned dynamics", None, "sim.h5 missing: no closed-loop results."))
+    return out
+
+
+def _attr_list_text(value) -> list[str]:
+    if value is None:
+        return []
+    if isinstance(value, str):
+        try:
+            value = json.loads(value)
+        except ValueError:
+            return [value]
+    return [str(v) for v in value]
+
+
+# ---------------------------------------------------------------------------------------------
+# plot
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot(spec: FigureSpec):
+    """Draw a :class:`FigureSpec`; returns the matplotlib Figure (lines carry ``gid = series.key``)."""
+    plt = _pyplot()
+    from matplotlib import colors
+
+    cmap = plt.get_cmap("viridis")
+    n = max(1, len(spec.panels))
+    ncols = max(1, min(spec.ncols, n))
+    nrows = int(np.ceil(n / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.6 * ncols + 0.6, 2.9 * nrows + 0.8), squeeze=False,
+                             layout="constrained")
+    for ax, panel in zip(axes.flat, spec.panels):
+        right = ax.twinx() if any(s.right for s in panel.series) else None
+        for s in panel.series:
+            style = dict(s.style)
+            if "cmap" in style:
+                style["color"] = cmap(style.pop("cmap"))
+            target = right if s.right else ax
+            (line,) = target.plot(s.x, s.y, label=s.label, **style)
+            line.set_gid(s.key)
+        for value, label in panel.vlines:
+            ax.axvline(value, color="0.7", lw=0.8, ls="-.", zorder=0)
+        for value, label in panel.hlines:
+            ax.axhline(value, color="0.7", lw=0.8, ls="-.", zorder=0)
+        ax.set_xscale(panel.xscale)
+        ax.set_yscale(panel.yscale)
+        ax.set_title(panel.title, fontsize=9)
+        ax.set_xlabel(panel.xlabel)
+        ax.set_ylabel(panel.ylabel)
+        if panel.xlim:
+            ax.set_xlim(panel.xlim)
+        if panel.ylim:
+            ax.set_ylim(panel.ylim)
+        if right is not None:
+            right.set_yscale(panel.yscale_right)
+            right.set_ylabel(panel.ylabel_right or "")
+        ax.grid(True, which="major", lw=0.3, alpha=0.6)
+        if panel.legend and any(s.label and not s.right for s in panel.series):
+            ax.legend(fontsize=6, loc="best")
+    for ax in list(axes.flat)[len(spec.panels):]:
+        ax.set_visible(False)
+    if spec.colorbar:
+        cb = spec.colorbar
+        norm = (colors.LogNorm if cb.get("log") else colors.Normalize)(vmin=cb["vmin"], vmax=cb["vmax"])
+        fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, label=cb["label"], shrink=0.8)
+    fig.suptitle(f"{spec.title} ({spec.paper})" if spec.paper.startswith("Fig") else spec.title, fontsize=11)
+    return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# store
+
+
+@dataclass
+class ReportResult:
+    folder: Path
+    figures: list[str]
+    tables: list[str]
+    notes: list[str]
+    verdicts: list[Verdict]
+
+
+def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, progress=None) -> ReportResult:
+    """Compute, plot and store the report of a study folder into ``output`` (replaced atomically)."""
+    study = load_study(study_folder)
+    output = Path(output)
+    parent = output.parent if str(output.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputFileError(f"{output}: the parent folder {parent} does not exist")
+    if output.exists() and not output.is_dir():
+        raise InputFileError(f"{output}: exists and is not a folder")
+    notes = [f"{k}.h5 missing in {study.folder}" for k in study.missing()]
+    tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.", dir=parent))
+    try:
+        tables, table_notes = compute_tables(study)
+        specs, figure_notes = compute_figures(study)
+        notes += table_notes + figure_notes
+        for name, table in tables.items():
+            table.to_csv(tmp / f"{name}.csv", index=False)
+        plt = _pyplot()
+        for spec in specs:
+            if progress:
+                progress(f"report: {spec.name}")
+            fig = plot(spec)
+            fig.savefig(tmp / f"{spec.name}.png", dpi=110)
+            fig.savefig(tmp / f"{spec.name}.pdf")
+            plt.close(fig)
+        found = verdicts(study, tables)
+        (tmp / "index.html").write_text(render_index(study, specs, tables, found, notes))
+        _replace_folder(tmp, output)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return ReportResult(output, [s.name for s in specs], list(tables), notes, found)
+
+
+def _replace_folder(new: Path, target: Path) -> None:
+    if target.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
+        os.replace(target, old / target.name)
+        os.replace(new, target)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(new, target)
+    os.chmod(target, 0o755)
+
+
+def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[str]) -> str:
+    """index.html: verdicts first, then tables and figures (PNG embedded by relative link, PDF linked)."""
+    esc = html.escape
+    mark = {True: ("ok", "✔"), False: ("bad", "✘"), None: ("none", "–")}
+    parts = [
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+        "<title>recepfl report</title><style>",
+        "body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}",
+        ".ok{color:#070}.bad{color:#b00}.none{color:#777}table{border-collapse:collapse;font-size:85%}",
+        "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}img{max-width:100%}",
+        "figure{margin:1.5em 0}figcaption{font-size:90%;color:#333}</style></head><body>",
+        "<h1>recepfl report: receptance-based feedback linearisation</h1>",
+        f"<p>Study folder <code>{esc(str(study.folder))}</code>.</p>",
+        "<h2>Verdicts</h2><ul>",
+    ]
+    for v in found:
+        cls, sym = mark[v.ok]
+        parts.append(f"<li class='{cls}'><b>{sym} {esc(v.topic)}</b>: {esc(v.text)}</li>")
+    parts.append("</ul>")
+    if notes:
+        parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>")
+    parts.append("<h2>Provenance</h2><ul>")
+    for kind in KINDS:
+        f = study.files.get(kind)
+        if f is not None:
+            parts.append(f"<li><code>{kind}.h5</code>: {esc(str(f.attrs.get('command')))} "
+                         f"({esc(str(f.attrs.get('created')))})</li>")
+    parts.append("</ul><h2>Tables</h2>")
+    for name, table in tables.items():
+        parts.append(f"<h3>{esc(name)} (<a href='{name}.csv'>CSV</a>)</h3>")
+        parts.append(table.to_html(index=False, float_format=lambda v: f"{v:.5g}", na_rep="–", border=0))
+    parts.append("<h2>Figures</h2>")
+    for spec in specs:
+        parts.append(
+            f"<figure id='{spec.name}'><a href='{spec.name}.pdf'><img src='{spec.name}.png' alt='{esc(spec.title)}'>"
+            f"</a><figcaption><b>{esc(spec.paper)} — {esc(spec.title)}.</b> {esc(spec.caption)} "
+            f"(<a href='{spec.name}.pdf'>PDF</a>)</figcaption></figure>")
+    parts.append("</body></html>\n")
+    return "\n".join(parts)
