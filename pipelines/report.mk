@@ -1,7 +1,64 @@
-# Rules of `make report`: each stage runs only when its inputs changed.
-# Included by the top-level Makefile (BIN, STAMP are defined there).
+# Rules of `make report`: each stage runs only when one of its inputs changed, so a second
+# `make report` with nothing changed runs no stage. Included by the top-level Makefile
+# (BIN, STAMP and the $(STAMP) rule that creates the venv are defined there).
+#
+#   sample_data/* ─import─▶ build/frf.h5 ─fit─▶ build/modal.h5 ─sweep─▶ build/sweep.h5 ─zerodyn─▶ build/zerodyn.h5
+#   build/modal.h5 (+ build/zerodyn.h5) ─simulate─▶ build/sim.h5;   build/*.h5 ─report─▶ report/index.html
+#
+# The options of every stage come from pipelines/study.toml (python -m recepfl.study). A stage
+# whose command or input is not available yet is skipped with a message, and the report is made
+# from the files that exist (the index notes what is missing).
 RECEPFL := $(BIN)/recepfl
+STUDY   := pipelines/study.toml
+RIG     := pipelines/gap_rig.toml
 BUILD   := build
+REPORT  := report
+OPTIONS  = $(BIN)/python -m recepfl.study $(STUDY)
 
-report: $(STAMP)
-	@echo "make report: the pipeline stages are not implemented yet"
+# real file dependencies: a stage reruns when its input, the settings, the rig, the environment
+# or the library code changes (the report's own code only reruns the report)
+REPORT_SRC := recepfl/report.py recepfl/cli/report.py
+LIB_SRC    := $(filter-out $(REPORT_SRC) recepfl/study.py,$(wildcard recepfl/*.py recepfl/cli/*.py))
+SAMPLE     := $(wildcard sample_data/*.uff sample_data/*.csv sample_data/*.h5)
+MATRIX     := $(wildcard pipelines/*.csv)
+STAGE_DEPS := $(STAMP) $(STUDY) $(LIB_SRC)
+
+have = $(wildcard recepfl/cli/$(1).py)
+HAVE_IMPORT  := $(and $(SAMPLE),$(call have,import_))
+HAVE_FIT     := $(and $(HAVE_IMPORT),$(call have,fit))
+HAVE_SWEEP   := $(and $(HAVE_FIT),$(call have,sweep))
+HAVE_ZERODYN := $(and $(HAVE_SWEEP),$(call have,zerodyn))
+HAVE_SIM     := $(and $(HAVE_FIT),$(call have,simulate))
+
+STAGE_FILES := $(if $(HAVE_IMPORT),$(BUILD)/frf.h5) $(if $(HAVE_FIT),$(BUILD)/modal.h5) \
+               $(if $(HAVE_SWEEP),$(BUILD)/sweep.h5) $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) \
+               $(if $(HAVE_SIM),$(BUILD)/sim.h5)
+SKIPPED := $(if $(HAVE_IMPORT),,import) $(if $(HAVE_FIT),,fit) $(if $(HAVE_SWEEP),,sweep) \
+           $(if $(HAVE_ZERODYN),,zerodyn) $(if $(HAVE_SIM),,simulate)
+# run a stage: its options from study.toml, then the chain's input and output (eval: shell-quoted)
+run_stage = opts=$$($(OPTIONS) $(1)) && eval "$(RECEPFL) $(1) $$opts $(2)"
+
+report: $(REPORT)/index.html
+	$(if $(strip $(SKIPPED)),@echo "make report: skipped (stage or its input not available yet): $(strip $(SKIPPED))")
+	$(if $(strip $(STAGE_FILES)),@echo "make report: wrote $(REPORT)/index.html")
+
+$(REPORT)/index.html: $(STAGE_FILES) $(REPORT_SRC) $(STAMP)
+	$(if $(strip $(STAGE_FILES)),$(RECEPFL) report $(BUILD) -o $(REPORT),@echo "make report: no stage file to report on yet")
+
+$(BUILD):
+	mkdir -p $@
+
+$(BUILD)/frf.h5: $(SAMPLE) $(STAGE_DEPS) | $(BUILD)
+	$(call run_stage,import,-o $@)
+
+$(BUILD)/modal.h5: $(BUILD)/frf.h5 $(STAGE_DEPS)
+	$(call run_stage,fit,$< -o $@)
+
+$(BUILD)/sweep.h5: $(BUILD)/modal.h5 $(RIG) $(STAGE_DEPS)
+	$(call run_stage,sweep,$< -o $@)
+
+$(BUILD)/zerodyn.h5: $(BUILD)/sweep.h5 $(STAGE_DEPS)
+	$(call run_stage,zerodyn,$< -o $@)
+
+$(BUILD)/sim.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS)
+	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@)

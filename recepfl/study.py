@@ -1,0 +1,105 @@
+"""The settings of a study (``pipelines/study.toml``) as command-line options, for the Makefile.
+
+``python -m recepfl.study STUDY.toml STAGE`` prints the options of ``recepfl STAGE`` on one line,
+shell-quoted, e.g. ``--band 3.0 25.0 --max-order 12 --modes 3`` for ``fit``. Rules (also at the
+top of ``pipelines/study.toml``):
+
+- ``key = value`` → ``--key value`` (underscores become dashes);
+- ``key = true`` → ``--key``; ``false`` leaves the option out;
+- ``key = [a, b]`` → ``--key a,b``, except the two-value options in :data:`MULTI_VALUE`
+  (``--band FMIN FMAX``) → ``--key a b``;
+- ``args = [...]`` → positional arguments first; glob patterns are expanded (sorted), and a
+  pattern that matches nothing is an error naming it.
+
+Exit 1 with ``error: …`` on a missing file, invalid TOML or an unknown stage table.
+"""
+
+from __future__ import annotations
+
+import glob
+import shlex
+import sys
+from pathlib import Path
+
+from .errors import ConfigError, InputFileError, RecepflError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+#: options that take several separate values (click ``nargs``)
+MULTI_VALUE = frozenset({"band", "dynamic_stiffness_band"})
+
+STAGES = ("synth", "import", "fit", "sweep", "zerodyn", "simulate", "report")
+
+
+def load_study(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(f"{path}: no such study file")
+    try:
+        return tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
+def _word(value, where: str) -> str:
+    if isinstance(value, bool) or isinstance(value, (dict, list)):
+        raise ConfigError(f"{where}: expected a number or a string, got {value!r}")
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def stage_arguments(study: dict, stage: str, where: str = "study") -> list[str]:
+    """The argument list of ``recepfl STAGE`` from the study's ``[STAGE]`` table (see module doc)."""
+    if stage not in study:
+        known = ", ".join(k for k in study if isinstance(study[k], dict))
+        raise ConfigError(f"{where}: no [{stage}] table (have: {known or 'none'})")
+    table = study[stage]
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: [{stage}] must be a table")
+    words: list[str] = []
+    for pattern in table.get("args", []):
+        pattern = _word(pattern, f"{where}: [{stage}] args")
+        if glob.has_magic(pattern):
+            matches = sorted(glob.glob(pattern))
+            if not matches:
+                raise InputFileError(f"{where}: [{stage}] args: {pattern} matches no file")
+            words += matches
+        else:
+            words.append(pattern)
+    for key, value in table.items():
+        if key == "args":
+            continue
+        option = "--" + key.replace("_", "-")
+        here = f"{where}: [{stage}] {key}"
+        if isinstance(value, bool):
+            if value:
+                words.append(option)
+        elif isinstance(value, list):
+            items = [_word(v, here) for v in value]
+            if key in MULTI_VALUE:
+                words += [option, *items]
+            else:
+                words += [option, ",".join(items)]
+        else:
+            words += [option, _word(value, here)]
+    return words
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 2 or argv[0] in ("-h", "--help"):
+        print("usage: python -m recepfl.study STUDY.toml STAGE", file=sys.stderr)
+        return 2
+    try:
+        study = load_study(argv[0])
+        print(shlex.join(stage_arguments(study, argv[1], where=argv[0])))
+    except RecepflError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
