@@ -406,10 +406,12 @@ def force_window(force: np.ndarray, dt: float, length: float | None = None) -> n
     force : (h, N) real. The pulse is where |f| exceeds 5 % of its peak around the peak; the
     window opens ``max(32, N/200)`` samples before it and closes ``length`` seconds after its
     end (default max(5 % of the record, 32 samples)), with an 8-sample half-cosine taper.
-    Returns (h, N) real.
+    ``length`` ≤ 0 means no force window (all ones). Returns (h, N) real.
     """
     force = np.atleast_2d(force)
     h, N = force.shape
+    if length is not None and length <= 0:
+        return np.ones_like(force, dtype=float)
     k = np.arange(N)
     magnitude = np.abs(force)
     peak_idx = np.argmax(magnitude, axis=1)
@@ -732,12 +734,13 @@ def read_csv(path) -> list[Record]:
     if quantity not in _CSV_QUANTITY:
         raise InputFileError(f"{path}: quantity {quantity!r} is not one of {', '.join(_CSV_QUANTITY)}")
     ordinate = _CSV_QUANTITY[quantity]
+    rows = [line for line in lines[body_start + 1:] if line.strip()]
+    if not rows:
+        raise InputFileError(f"{path}: zero-length record (no data rows)")
     try:
-        table = np.loadtxt(lines[body_start + 1:], delimiter=",", ndmin=2)
+        table = np.loadtxt(rows, delimiter=",", ndmin=2)
     except ValueError as exc:
         raise InputFileError(f"{path}: unreadable CSV values ({exc})") from None
-    if table.shape[0] == 0:
-        raise InputFileError(f"{path}: zero-length record (no data rows)")
     if table.shape[1] != len(columns):
         raise InputFileError(f"{path}: {table.shape[1]} values per row but {len(columns)} column names")
     if not np.all(np.isfinite(table)):
