@@ -354,7 +354,9 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
             continue
         sign = out[1] * inp[1]
         factor = _unit_factor(r, warnings)
-        data = np.asarray(r.data, dtype=complex) * (sign * factor)
+        data = np.asarray(r.data, dtype=complex)
+        if sign * factor != 1.0:
+            data = data * (sign * factor)
         coh = coherence_of.get((r.path, r.rsp_node, abs(r.rsp_dir), r.ref_node, abs(r.ref_dir)))
         coherence = None
         if coh is not None:
@@ -557,21 +559,26 @@ def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) 
 # ---------------------------------------------------------------------------------------------
 # assembly
 # ---------------------------------------------------------------------------------------------
-def to_receptance(freq: np.ndarray, data: np.ndarray, ordinate: int) -> np.ndarray:
-    """Receptance from displacement (8), velocity (11) or acceleration (12) FRFs.
+def receptance_factor(freq: np.ndarray, ordinate: int) -> np.ndarray:
+    """(F,) factor that turns an FRF of the given ordinate type into receptance.
 
-    H = X/F; H = Y/(iω) from mobility Y; H = −A/ω² from accelerance A (DESIGN.md point 1).
-    freq : (F,) Hz without the 0 Hz line when ordinate is 11 or 12; data : (F, ...) complex.
+    H = X/F (8, factor 1); H = Y/(iω) from mobility Y (11); H = −A/ω² from accelerance A (12)
+    (DESIGN.md point 1). ``freq`` in Hz, without the 0 Hz line for 11 and 12.
     """
     omega = 2 * np.pi * np.asarray(freq, dtype=float)
-    omega = omega.reshape(omega.shape + (1,) * (np.ndim(data) - 1))
     if ordinate == DISPLACEMENT:
-        return np.asarray(data, dtype=complex)
+        return np.ones(omega.shape, dtype=complex)
     if ordinate == VELOCITY:
-        return data / (1j * omega)
+        return 1.0 / (1j * omega)
     if ordinate == ACCELERATION:
-        return -data / omega ** 2
+        return (-1.0 / omega ** 2).astype(complex)
     raise DataError(f"ordinate type {ordinate} is not displacement, velocity or acceleration")
+
+
+def to_receptance(freq: np.ndarray, data: np.ndarray, ordinate: int) -> np.ndarray:
+    """Receptance from an FRF ``data`` (F, ...) complex of ordinate type 8, 11 or 12."""
+    factor = receptance_factor(freq, ordinate)
+    return np.asarray(data) * factor.reshape(factor.shape + (1,) * (np.ndim(data) - 1))
 
 
 def _axis_text(entry: Entry) -> str:
@@ -647,19 +654,22 @@ def assemble(entries: list[Entry], options: ImportOptions, warnings: list) -> Fr
         sources = sorted({e.source.split(",")[0].split(" (")[0] for e in entries})
         raise DataError(f"{', '.join(sources)}: the FRF matrix (outputs {out_dofs}, inputs {in_dofs}) lacks "
                         f"{names}{hint}")
-    H = np.empty((freq_out.size, len(out_dofs), len(in_dofs)), dtype=complex)
+    chosen = [table.get((o, i)) or table[(i, o)] for o in out_dofs for i in in_dofs]
     have_coherence = all(e.coherence is not None for e in entries)
-    coherence = np.empty(H.shape) if have_coherence else None
-    quantities = set()
-    averages = 1
-    for a, o in enumerate(out_dofs):
-        for b, i in enumerate(in_dofs):
-            e = table.get((o, i)) or table[(i, o)]
-            H[:, a, b] = to_receptance(freq_out, e.data[keep], e.ordinate)
-            quantities.add(QUANTITY[e.ordinate])
-            averages = max(averages, e.averages)
-            if coherence is not None:
-                coherence[:, a, b] = e.coherence[keep]
+    lines = slice(1, None) if (not keep[0] and keep[1:].all()) else keep     # a slice copies nothing
+    native = np.empty((len(chosen), freq_out.size), dtype=complex)          # (E, F), one copy of the data
+    for k, e in enumerate(chosen):
+        native[k] = e.data[lines]
+    ordinates = np.array([e.ordinate for e in chosen])
+    for ordinate in (ACCELERATION, VELOCITY):      # receptance in place (displacement stays)
+        if np.any(ordinates == ordinate):
+            native[ordinates == ordinate] *= receptance_factor(freq_out, ordinate)
+    H = np.ascontiguousarray(native.T).reshape(freq_out.size, len(out_dofs), len(in_dofs))
+    coherence = None
+    if have_coherence:
+        coherence = np.ascontiguousarray(np.stack([e.coherence[lines] for e in chosen]).T).reshape(H.shape)
+    quantities = {QUANTITY[e.ordinate] for e in chosen}
+    averages = max(e.averages for e in chosen)
     if any(e.coherence is not None for e in entries) and not have_coherence:
         warnings.append("coherence is not stored: some FRFs came without it")
     sigma = entries[0].window_decay

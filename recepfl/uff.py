@@ -112,10 +112,9 @@ def scan(path: str | Path, data: bytes | None = None) -> ScanResult:
         raise _fail(path, "is a folder, not a UFF file")
     if data is None:
         data = path.read_bytes()
-    if not data.strip():
-        raise _fail(path, "empty file")
-    first = data.lstrip(b"\r\n").split(b"\n", 1)[0].rstrip(b"\r ")
-    if first != _DELIMITER:
+    if not _START_RE.match(data):
+        if not data.strip():
+            raise _fail(path, "empty file")
         raise _fail(path, "not a UFF file (the first line is not the set delimiter '    -1')")
     starts = _delimiters(data)
     if len(starts) % 2:
@@ -123,16 +122,32 @@ def scan(path: str | Path, data: bytes | None = None) -> ScanResult:
     blocks = [(int(starts[2 * k]), int(starts[2 * k + 1])) for k in range(len(starts) // 2)]
     set_types = []
     for k, (start, stop) in enumerate(blocks):
-        block = data[start:stop]
-        lines = block.split(b"\n", 2)
+        header = _lines(data, start, stop, 13)
         try:
-            set_type = int(lines[1][:6])
+            set_type = int(header[1][:6])
         except (IndexError, ValueError):
             raise _fail(path, f"set {k + 1} has no valid dataset number") from None
         set_types.append(set_type)
         if set_type == 58:
-            _check_58(path, k, block)
+            _check_58(path, k, data, start, stop, header)
     return ScanResult(path, set_types, blocks)
+
+
+_START_RE = re.compile(rb"[\r\n]*    -1[ \t]*\r?\n")
+
+
+def _lines(data: bytes, start: int, stop: int, count: int) -> list[bytes]:
+    """The first ``count`` lines of data[start:stop] (with their line ends), without copying the rest."""
+    lines = []
+    pos = start
+    for _ in range(count):
+        if pos >= stop:
+            break
+        end = data.find(b"\n", pos, stop)
+        end = stop if end < 0 else end + 1
+        lines.append(data[pos:end])
+        pos = end
+    return lines
 
 
 def _delimiters(data: bytes) -> np.ndarray:
@@ -146,9 +161,8 @@ def _delimiters(data: bytes) -> np.ndarray:
     return np.asarray(found, dtype=np.int64)
 
 
-def _check_58(path, k, block: bytes):
+def _check_58(path, k, data: bytes, start: int, stop: int, lines: list[bytes]):
     """Value count of one dataset 58 block against its header (records 1–11)."""
-    lines = block.splitlines(True)
     if len(lines) < 13:
         raise _fail(path, f"set {k + 1} (dataset 58) is truncated: its header has {len(lines) - 1} of 12 lines")
     try:
@@ -162,20 +176,24 @@ def _check_58(path, k, block: bytes):
     complex_data = ord_type in (5, 6)
     per_point = (2 if complex_data else 1) + (0 if even else 1)
     expected = num_pts * per_point
-    header_bytes = sum(len(line) for line in lines[:13])
-    body = block[header_bytes:]
+    body_start = start + sum(len(line) for line in lines)
     binary = len(lines[1]) > 6 and lines[1][6:7].lower() == b"b"
     if binary:
         width = 4 if ord_type in (2, 5) else 8
-        available = len(body) // width
+        available = (stop - body_start) // width
         if available < expected:
             raise _fail(path, f"truncated record: set {k + 1} (dataset 58b) holds {available} of the "
                               f"{expected} values its header announces")
-    else:
+        return
+    # ascii: every value in E format carries one exponent letter; count them, and only when
+    # that falls short (NaN, Inf or F-format values) count the fields properly
+    body = data[body_start:stop]
+    count = body.count(b"E") + body.count(b"e") + body.count(b"D") + body.count(b"d")
+    if count < expected:
         count = len(body.split())
-        if count < expected:
-            raise _fail(path, f"truncated record: set {k + 1} (dataset 58) holds {count} of the "
-                              f"{expected} values its header announces")
+    if count < expected:
+        raise _fail(path, f"truncated record: set {k + 1} (dataset 58) holds {count} of the "
+                          f"{expected} values its header announces")
 
 
 def read(path: str | Path) -> tuple[list[Record], ScanResult]:
