@@ -33,7 +33,7 @@ def _dof_list(text):
 @click.option("--exp-window", type=float, default=0.0, show_default=True, metavar="SIGMA",
               help="Time records: apply the exponential window exp(-SIGMA t) to force and responses.")
 @click.option("--force-window", type=float, metavar="SECONDS",
-              help="Time records: force window length after the pulse (default: 5 %% of the record; 0 = no force window).")
+              help="Time records: force window length after the pulse (default: 5 % of the record; 0 = no force window).")
 @json_option
 @stage
 def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample, window_decay, exp_window,

@@ -20,8 +20,8 @@ from .options import emit_json, json_option, progress, stage
                    "only when all are complete).")
 @click.option("--seed", type=int, help="Random seed (default: [synth] seed, else 1).")
 @click.option("--hits", type=click.IntRange(1, 100), help="Hits per hammer DOF (default: [synth] hits, else 5).")
-@click.option("--noise", type=click.FloatRange(0.0), help="Sensor noise std as a fraction of each channel's "
-              "peak (default: [synth] noise, else 3e-6).")
+@click.option("--noise", type=click.FloatRange(0.0), help="Noise std of every channel (accelerometers and "
+              "force) as a fraction of its peak (default: [synth] noise and force_noise, else 3e-6).")
 @json_option
 @stage
 def command(rig_file, output, seed, hits, noise, as_json):
@@ -38,7 +38,7 @@ def command(rig_file, output, seed, hits, noise, as_json):
     if hits is not None:
         config.hits = hits
     if noise is not None:
-        config.noise = noise
+        config.noise = config.force_noise = noise
     config.validate(f"{rig_file}: [synth]", n_dofs=rig.n)
     out = Path(output)
     if out.exists() and not out.is_dir():
