@@ -8,8 +8,13 @@ Steps (issue 3):
    with the residues projected out (variable projection), started from the RFP poles;
 4. modal constants (LSFD, optional residuals), full symmetric R_j = r rᵀ / r_q, mode shapes
    (:mod:`.lsfd`);
-5. window correction of the poles, Re λ → Re λ + σ_w (DESIGN.md point 1): an exponential
-   window e^(−σ_w t) on the response shifts every pole by −σ_w and leaves the residues;
+5. window correction of the poles, Re λ → Re λ + σ_w (DESIGN.md point 1). An exponential
+   window e^(−σ_w t) on the measured signals turns the measured quantity Q(s) = s^p H(s)
+   (p = 0 receptance, 1 mobility, 2 accelerance) into Q(s + σ_w); after conversion to
+   receptance the data are H_meas(iω) = ((iω + σ_w)/iω)^p H(iω + σ_w). The factor is divided
+   out first (exact), so that the fit sees H(iω + σ_w): poles moved by −σ_w, residues
+   unchanged. Left in, it would tilt every residue's phase by ≈ −2σ_w/ω_j (accelerance), which
+   the inverse receptance reads as a wrong damping matrix;
 6. the synthesised full receptance matrix (eq 2) and its inverse fitted as m s² + c s + k per
    entry (DESIGN.md point 7, Figure 6).
 """
@@ -40,7 +45,8 @@ class FitResult:
     model : ModalModel, window-corrected poles, full symmetric residues (P, n, n)
     freq : (Fb,) Hz, the fitted lines (the band)
     H : (Fb, n_out, n_in) measured receptance on the band
-    H_fit : (Fb, n_out, n_in) eq (2) with the fitted (window-affected) poles, as compared to the data
+    H_fit : (Fb, n_out, n_in) eq (2) with the fitted (window-affected) poles and the window factor,
+        directly comparable with the measured ``H`` (Figure 5)
     fit_error : (n_out, n_in) normalised error per FRF over the band
     mode_error : (P,) normalised error of all FRFs within ±3 half-power bandwidths of each mode
     dynamic_stiffness : (m, c, k) (n, n) each, fitted to the inverse of the synthesised matrix, or None
@@ -63,6 +69,7 @@ class FitResult:
     band: tuple
     dynamic_stiffness_band: tuple
     window_decay: float
+    window_quantity: str
     tolerances: Tolerances
     residuals: bool
     warnings: list = field(default_factory=list)
@@ -107,6 +114,7 @@ class FitResult:
             "modal": {
                 "band": [float(b) for b in self.band],
                 "window_decay": float(self.window_decay),
+                "window_quantity": self.window_quantity,
                 "warnings": json.dumps(list(self.warnings)),
                 "layout": self.layout.kind,
                 "reference_dof": int(self.layout.dofs[self.layout.reference]),
@@ -114,7 +122,8 @@ class FitResult:
                 "tolerances": json.dumps({"freq": self.tolerances.freq, "damping": self.tolerances.damping,
                                           "residue": self.tolerances.residue,
                                           "min_stable": self.tolerances.min_stable}),
-                "H_fit": "eq (2) with the fitted poles before the window correction (compare with /frf/H)",
+                "H_fit": "eq (2) with the fitted poles before the window correction, window factor applied "
+                         "(compare with /frf/H)",
             },
         }
         if self.dynamic_stiffness is not None:
@@ -198,7 +207,8 @@ def _mode_errors(freq, H, H_fit, poles) -> np.ndarray:
 
 def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = None, modes: int | None = None,
             near=None, tolerances: Tolerances | None = None, residuals: bool = False,
-            dynamic_stiffness_band=None, window_decay: float = 0.0, refine: bool = True,
+            dynamic_stiffness_band=None, window_decay: float = 0.0, window_quantity: str = "receptance",
+            refine: bool = True,
             max_error: float = DEFAULT_MAX_ERROR, where: str = "") -> FitResult:
     """Fit the modal model of eq (2) to measured receptances.
 
@@ -216,6 +226,8 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
     residuals : fit lower and upper residuals (bands that do not contain every mode)
     dynamic_stiffness_band : (fmin, fmax) Hz of the m s² + c s + k fit; default ``band``
     window_decay : σ_w (1/s) of an exponential window on the response; added to Re λ
+    window_quantity : the quantity the window was applied to ("receptance", "mobility",
+        "accelerance"; frf.h5 attribute ``quantity_measured``): its factor is divided out
     refine : refine the RFP poles by nonlinear least squares of eq (2)
     max_error : normalised fit error above which a warning is issued
     where : prefix of error messages (the input file)
@@ -230,6 +242,15 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
     check_frf(freq, H, out_dofs, in_dofs, where)
     if not np.isfinite(window_decay) or window_decay < 0:
         raise FitError(f"{where}window_decay must be a finite σ_w ≥ 0 (1/s), got {window_decay}")
+    powers = {"receptance": 0, "mobility": 1, "accelerance": 2}
+    if window_quantity not in powers:
+        raise FitError(f"{where}unknown measured quantity {window_quantity!r}; expected one of {', '.join(powers)}")
+    window_factor = np.ones(freq.size, complex)
+    if window_decay > 0 and powers[window_quantity] > 0:
+        s = 2j * np.pi * freq
+        window_factor = ((s + window_decay) / s) ** powers[window_quantity]  # H_meas = factor · H(s + σ_w)
+        if freq[0] <= 0:
+            raise FitError(f"{where}a 0 Hz line in a {window_quantity} measurement converted to receptance")
     layout = measured_layout(out_dofs, in_dofs, where)
     if layout.kind == "matrix" and not np.array_equal(out_dofs, in_dofs):
         perm = [list(in_dofs).index(d) for d in out_dofs]
@@ -237,9 +258,9 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
 
     band = (float(freq[0]), float(freq[-1])) if band is None else (float(band[0]), float(band[1]))
     sel = select_band(freq, band, where)
-    fb, Hb = freq[sel], H[sel]
+    fb, Hb, factor_b = freq[sel], H[sel], window_factor[sel]
     n_frf = out_dofs.size * in_dofs.size
-    Hk = Hb.reshape(fb.size, n_frf)
+    Hk = (Hb / factor_b[:, None, None]).reshape(fb.size, n_frf)  # H(iω + σ_w), window factor divided out
     if not (np.abs(Hk) > 0).any(axis=0).all():
         raise FitError(f"{where}an FRF is zero on every line of the band {band[0]:g}–{band[1]:g} Hz")
     check_supported(fb.size, n_frf, 1, residuals, where=f"{where}band {band[0]:g}–{band[1]:g} Hz: ")
@@ -269,7 +290,7 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
             warnings.append(f"the refinement of the pole at {abs(lam) / (2 * np.pi):.4g} Hz wandered off; "
                             "kept the RFP value")
     constants = modal_constants(fb, Hk, poles, residuals=residuals)
-    H_fit = constants.synthesised.reshape(Hb.shape)
+    H_fit = constants.synthesised.reshape(Hb.shape) * factor_b[:, None, None]
     residue_measured = constants.residues.reshape(poles.size, out_dofs.size, in_dofs.size)
     R = residue_matrices(residue_measured, layout)
     shapes = mode_shapes(R, layout.reference)
@@ -308,7 +329,7 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
     return FitResult(model=model, freq=fb, H=Hb, H_fit=H_fit, out_dofs=out_dofs, in_dofs=in_dofs, layout=layout,
                      diagram=diagram, chosen=chosen, fit_error=fit_error, mode_error=mode_error, mode_shapes=shapes,
                      dynamic_stiffness=dynamic_stiffness, band=band, dynamic_stiffness_band=ds_band,
-                     window_decay=float(window_decay), tolerances=tolerances, residuals=residuals, warnings=warnings)
+                     window_decay=float(window_decay), window_quantity=window_quantity, tolerances=tolerances, residuals=residuals, warnings=warnings)
 
 
 def _residual_matrix(values, layout: Layout) -> np.ndarray:

@@ -128,6 +128,25 @@ def test_window_decay_is_corrected(rig, exact_modal):
     assert corrected.window_decay == sigma_w
 
 
+def test_window_on_accelerance_is_divided_out(rig, exact_modal):
+    # the window acts on the measured accelerance: A_w(iω) = A(iω + σ_w), A(s) = s² H(s); the import
+    # then gives H_meas = A_w / (iω)² = ((iω + σ_w)/iω)² H(iω + σ_w) (not H(iω + σ_w) alone)
+    sigma_w = 0.1
+    freq = FREQ[1:]
+    s = 2j * np.pi * freq
+    H_shift = synthesise(exact_modal.poles - sigma_w, exact_modal.residues, s=s)[:, :, :1]
+    H_meas = ((s + sigma_w) / s)[:, None, None] ** 2 * H_shift
+    result = fit_frf(freq, H_meas, DOFS, [1], band=BAND, window_decay=sigma_w, window_quantity="accelerance")
+    np.testing.assert_allclose(result.model.poles, exact_modal.poles, rtol=1e-9)
+    scale = np.abs(exact_modal.residues).max(axis=(1, 2), keepdims=True)
+    assert np.all(np.abs(result.model.residues - exact_modal.residues) <= 1e-6 * scale)
+    np.testing.assert_allclose(result.dynamic_stiffness[1][0], rig.C[0], atol=1e-4 * rig.C[0, 0])
+    assert result.fit_error.max() < 1e-8  # H_fit carries the window factor: comparable with the data
+    # treated as a windowed receptance, the residues tilt by ≈ 2σ_w/ω_j and c11 is far off
+    naive = fit_frf(freq, H_meas, DOFS, [1], band=BAND, window_decay=sigma_w)
+    assert abs(naive.dynamic_stiffness[1][0, 0] - rig.C[0, 0]) > 0.2 * rig.C[0, 0]
+
+
 def test_residuals_for_a_band_without_mode_3(rig, exact_modal):
     band = (4.0, 14.0)
     result = fit_frf(FREQ, column(rig), DOFS, [1], band=band, residuals=True, modes=2)

@@ -62,12 +62,13 @@ def command(path, output, band, max_order, modes, near, tol_freq, tol_damping, t
         window_decay = float(window_decay)
     except (TypeError, ValueError):
         raise FitError(f"{path}: /frf attribute window_decay is not a number ({window_decay!r})") from None
+    quantity = str(frf.group_attrs("frf").get("quantity_measured", "receptance"))
     progress(f"fit: {path}: {frf['frf/freq'].size} lines, outputs {list(map(int, frf['frf/out_dofs']))} × "
              f"inputs {list(map(int, frf['frf/in_dofs']))}")
     result = fit_frf(frf["frf/freq"], frf["frf/H"], frf["frf/out_dofs"], frf["frf/in_dofs"], band=band,
                      max_order=max_order, modes=modes, near=near,
                      tolerances=Tolerances(tol_freq, tol_damping, tol_residue, min_stable), residuals=residuals,
-                     dynamic_stiffness_band=dynamic_stiffness_band, window_decay=window_decay, refine=refine,
+                     dynamic_stiffness_band=dynamic_stiffness_band, window_decay=window_decay, window_quantity=quantity, refine=refine,
                      max_error=max_error, where=f"{path}: ")
     for message in result.warnings:
         warn(message)

@@ -1,0 +1,58 @@
+"""``recepfl import`` + ``recepfl fit`` on the committed noisy virtual hammer test (sample_data/, wt-io).
+
+sample_data/frf_bin.uff: roving hammer over DOFs 1–3, accelerometers on 1–3, exponential window
+σ_w = ln(20)/32 s (sample_data/synth.json). True values: the rig's exact modal model and M, C, K.
+"""
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from conftest import SAMPLE_DATA
+from recepfl import store
+from recepfl.cli import main
+
+pytestmark = pytest.mark.skipif(not (SAMPLE_DATA / "frf_bin.uff").exists(), reason="no sample_data/frf_bin.uff")
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("sample")
+    runner = CliRunner()
+    frf = folder / "frf.h5"
+    result = runner.invoke(main, ["import", str(SAMPLE_DATA / "frf_bin.uff"), "-o", str(frf)])
+    assert result.exit_code == 0, result.output
+    modal = folder / "modal.h5"
+    result = runner.invoke(main, ["fit", str(frf), "-o", str(modal), "--band", "2", "30", "--json"])
+    assert result.exit_code == 0, result.output
+    return store.read(frf, "frf"), store.read(modal, "modal"), json.loads(result.stdout)
+
+
+def test_sample_data_modes(fitted, exact_modal):
+    frf, modal, summary = fitted
+    # issue 3: f_n within 0.2 %, ζ within 10 % of the true values (measured: ~1e-7 and ~2e-5)
+    np.testing.assert_allclose(modal["modal/fn"], exact_modal.fn, rtol=2e-3)
+    np.testing.assert_allclose(modal["modal/zeta"], exact_modal.zeta, rtol=0.10)
+    assert modal.group_attrs("modal")["window_decay"] == pytest.approx(frf.group_attrs("frf")["window_decay"])
+    assert summary["warnings"] == []
+
+
+def test_sample_data_synthesis_at_resonances(fitted, exact_modal):
+    frf, modal, _ = fitted
+    freq, H_fit = modal["modal/freq"], modal["modal/H_fit"]
+    H = frf["frf/H"][np.isin(frf["frf/freq"], freq)]
+    lines = np.searchsorted(freq, modal["modal/fn"])
+    measured, synthesised = H[lines], H_fit[lines]
+    visible = np.abs(measured) >= 0.1 * np.abs(H).max(axis=0)[None]
+    assert np.abs(synthesised - measured)[visible].max() / np.abs(measured)[visible].min() < 0.05
+    assert modal["modal/fit_error"].max() < 0.01
+
+
+def test_sample_data_dynamic_stiffness_row_1(fitted, rig):
+    _, modal, _ = fitted
+    m, c, k = (modal[f"modal/dynamic_stiffness/{x}"][0] for x in "mck")
+    np.testing.assert_allclose(m, rig.M[0], atol=1e-3 * rig.M[0, 0])
+    np.testing.assert_allclose(k, rig.K[0], atol=1e-3 * rig.K[0, 0])
+    np.testing.assert_allclose(c, rig.C[0], atol=0.02 * rig.C[0, 0])
