@@ -119,6 +119,22 @@ def check_supported(n_lines: int, n_frf: int, n_modes: int, residuals: bool, whe
         )
 
 
+def _whitened(Qw, C):
+    """L⁻¹ C_k for B = Qwᵀ Qw = L Lᵀ (Cholesky; QR of Qw if B is numerically not positive definite).
+
+    C : (n+1, K, m+1) → (n+1, K, m+1), so that Σ_k C_kᵀ B⁻¹ C_k = S Sᵀ with S the result flattened.
+    """
+    from scipy.linalg import solve_triangular
+
+    try:
+        lower = np.linalg.cholesky(Qw.T @ Qw)
+    except np.linalg.LinAlgError:
+        lower = np.linalg.qr(Qw, mode="r").T
+    shape = C.shape
+    Y = solve_triangular(lower, C.reshape(-1, shape[-1]).T, lower=True)
+    return Y.T.reshape(shape)
+
+
 @dataclass
 class OrderPoles:
     """The poles of every model order of one global RFP run.
@@ -174,27 +190,27 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 3)
     for n_modes in orders:  # loop over model orders and re-weightings, each step vectorised over lines
         n = 2 * int(n_modes)
         m = numerator_degree(int(n_modes), residuals)
-        weight = np.ones(F)
+        weight = np.ones(F)  # each order starts unweighted (weights of a lower order mislead: spurious poles)
         for it in range(max(1, int(iterations))):
             w2 = np.concatenate([weight, weight])
-            if it == 0:
-                Qm, Gw = Q[:, : m + 1], G[: n + 1]  # orthonormal already (Forsythe)
+            Gw = (G[: n + 1] * w2).reshape(n + 1, -1)  # (n+1, K·2F)
+            Qw = w2[:, None] * Q[:, : m + 1]
+            # numerator eliminated: Σ_k min_a ‖Qw a − Gw_k d‖² = dᵀ (Σ_k Gw_kᵀGw_k − C_kᵀ B⁻¹ C_k) d
+            # with B = Qwᵀ Qw (= I for unit weights: Forsythe) and C_k = Qwᵀ Gw_k
+            C = (Gw.reshape(-1, 2 * F) @ Qw).reshape(n + 1, -1, m + 1)  # (n+1, K, m+1)
+            if np.all(weight == 1.0):
+                S = C.reshape(n + 1, -1)
             else:
-                Qm, _ = np.linalg.qr(w2[:, None] * Q[:, : m + 1])
-                Gw = G[: n + 1] * w2
-            # numerator eliminated: Σ_k ‖(I − Q Qᵀ) G_k d‖² = dᵀ (Σ_k G_kᵀG_k − S_kᵀS_k) d, S_k = Qᵀ G_k
-            S = (Gw @ Qm).reshape(n + 1, -1)
-            flat = Gw.reshape(n + 1, -1)
-            normal = flat @ flat.T - S @ S.T
+                S = _whitened(Qw, C).reshape(n + 1, -1)
+            normal = Gw @ Gw.T - S @ S.T
             # d_n = 1 in the orthogonal basis; rows and columns equilibrated before the small solve
             diag = np.sqrt(np.abs(np.diag(normal)))
             diag[diag == 0] = 1.0
             scaled = normal / np.outer(diag, diag)
             coef = np.linalg.lstsq(scaled[:n, :n], -scaled[:n, n], rcond=None)[0] * diag[n] / diag[:n]
             d = np.append(coef, 1.0)
-            D = basis.phi[:, : n + 1] @ d
-            absD = np.abs(D)
-            if not np.all(absD > 0):
+            absD = np.abs(basis.phi[:, : n + 1] @ d)
+            if not np.all(absD > 0) or not np.all(np.isfinite(absD)):
                 break
             weight = 1.0 / absD
             weight /= np.sqrt(np.mean(weight**2))
