@@ -1,0 +1,275 @@
+"""Normal form, zero dynamics (eqs 14–20, 26), their poles two ways, the verdict, `recepfl zerodyn`."""
+
+import json
+
+import numpy as np
+import pytest
+import scipy.linalg
+from click.testing import CliRunner
+
+from recepfl import modal, store
+from recepfl.cli import main
+from recepfl.errors import DataError
+from recepfl.modal import modal_from_mck, natural_frequency_damping
+from recepfl.nonlinear import GapDescribingFunction, default_amplitudes, nonlinear_receptance
+from recepfl.zerodyn import (
+    analyse_zero_dynamics,
+    check_actuated,
+    exact_zero_dynamics_poles,
+    invariant_zeros,
+    normal_form,
+    normal_form_order,
+    rational_fraction_fit,
+    state_space,
+    stability_verdict,
+    zero_dynamics_receptance,
+)
+
+from conftest import PIPELINES, assert_poles_close
+
+GAP = 3.5e-5
+# DESIGN.md, reference rig: zero dynamics (DOF 1 clamped), gaps open / closed
+OPEN_HZ = np.array([10.45, 15.28])
+CLOSED_HZ = np.array([12.27, 15.51])
+
+
+def dynamic_stiffness(rig, freq, nl=None, X=None):
+    omega = 2 * np.pi * np.asarray(freq)[:, None, None]
+    Z = rig.K[None] - omega**2 * rig.M[None] + 1j * omega * rig.C[None]
+    if nl is not None:
+        Z[:, nl.dof, nl.dof] += nl.describing_function(X, 1.0)
+    return Z
+
+
+def clamped_poles(rig, free, nl=None, X=0.0, iterations=60):
+    """Independent reference from M, C, K: eigenvalues of the clamped subsystem (rows/columns
+    ``free``) with N_K and the damper h/ω at the nonlinear DOF, each pole self-consistent in ω."""
+    free = np.asarray(free)
+    M, C, K = (A[np.ix_(free, free)].copy() for A in (rig.M, rig.C, rig.K))
+    p = free.size
+    local = None if nl is None or nl.dof not in free else int(np.flatnonzero(free == nl.dof)[0])
+
+    def eig(c):
+        Cc, Kc = C.copy(), K.copy()
+        if local is not None:
+            Kc[local, local] += nl.stiffness.describing_function(X)
+            Cc[local, local] += c
+        A = np.block([[np.zeros((p, p)), np.eye(p)], [-np.linalg.solve(M, Kc), -np.linalg.solve(M, Cc)]])
+        lam = np.linalg.eigvals(A)
+        return lam[lam.imag > 0]
+
+    poles = np.sort_complex(eig(0.0))
+    for k in range(poles.size):
+        lam = poles[k]
+        for _ in range(iterations if local is not None else 1):
+            c = nl.friction.equivalent_damping(X, lam.imag) if local is not None else 0.0
+            cand = eig(c)
+            lam = cand[np.argmin(np.abs(cand - lam))]
+        poles[k] = lam
+    return poles
+
+
+@pytest.fixture(scope="module")
+def nl(rig):
+    return GapDescribingFunction.from_rig(rig.nonlinearity)
+
+
+def test_normal_form_is_a_permutation_with_actuated_first():
+    order = normal_form_order(4, [2, 0])
+    np.testing.assert_array_equal(order, [2, 0, 1, 3])
+    H = np.arange(16.0).reshape(4, 4)
+    T = np.eye(4)[order]                       # z = T x, eq (17) for collocated inputs
+    np.testing.assert_array_equal(normal_form(H, [2, 0]), T @ H @ T.T)
+
+
+def test_schur_complement_is_the_clamped_receptance(rig, exact_modal, nl):
+    """Eq (26) = ((H̃⁻¹)22)⁻¹ = receptance of DOFs 2, 3 with DOF 1 clamped, on every line."""
+    freq = np.linspace(3, 25, 400)
+    for X in (0.5 * GAP, 1.7 * GAP, 12 * GAP):
+        H_nl = nonlinear_receptance(exact_modal, freq, nl, [X])[0]
+        H_zd = zero_dynamics_receptance(H_nl, [0])
+        clamped = np.linalg.inv(dynamic_stiffness(rig, freq, nl, X)[:, 1:, 1:])
+        np.testing.assert_allclose(H_zd, clamped, rtol=1e-8)
+        np.testing.assert_allclose(H_zd, np.linalg.inv(np.linalg.inv(H_nl)[:, 1:, 1:]), rtol=1e-8)
+    # MIMO: DOFs 1 and 3 actuated leave DOF 2
+    H_zd = zero_dynamics_receptance(H_nl, [0, 2])
+    np.testing.assert_allclose(H_zd, np.linalg.inv(dynamic_stiffness(rig, freq, nl, X)[:, 1:2, 1:2]), rtol=1e-8)
+
+
+def test_state_space_reproduces_the_modal_receptance(exact_modal):
+    A, B, C, D = state_space(exact_modal)
+    s = 2j * np.pi * np.array([3.0, 11.0, 17.7]) - 0.3
+    H = np.array([C @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B) + D for z in s])
+    np.testing.assert_allclose(H, exact_modal.receptance_s(s), rtol=1e-10)
+
+
+def test_below_the_gap_the_zero_dynamics_are_the_clamped_subsystem(rig, exact_modal, nl):
+    X = np.array([0.2, 0.7, 1.0]) * GAP
+    poles = exact_zero_dynamics_poles(exact_modal, nl, X, [0])
+    fn, _ = natural_frequency_damping(poles)
+    np.testing.assert_allclose(fn, np.broadcast_to(OPEN_HZ, fn.shape), rtol=1e-3)
+    for row in poles:
+        assert_poles_close(row, clamped_poles(rig, [1, 2]), rtol=1e-9)
+
+
+def test_exact_poles_equal_the_self_consistent_clamped_eigenvalues(rig, exact_modal, nl):
+    X = default_amplitudes(GAP, 40)
+    poles = exact_zero_dynamics_poles(exact_modal, nl, X, [0])
+    for x, row in zip(X, poles):
+        assert_poles_close(row, clamped_poles(rig, [1, 2], nl, x), rtol=1e-8)
+
+
+def test_large_amplitudes_approach_the_gap_closed_values_with_friction_damping(rig, exact_modal, nl):
+    X = np.array([0.5, 20.0, 1e5]) * GAP
+    poles = exact_zero_dynamics_poles(exact_modal, nl, X, [0])
+    fn, zeta = natural_frequency_damping(poles)
+    assert np.all(fn[1] > OPEN_HZ) and np.all(fn[1] < CLOSED_HZ * 1.001)
+    # the friction damper (h → 2εk2/π) shifts |λ| by < 0.2 % from the undamped closed values
+    np.testing.assert_allclose(fn[2], CLOSED_HZ, rtol=2e-3)
+    assert np.all(zeta[1:] > zeta[0])          # friction adds damping
+    frictionless = GapDescribingFunction(nl.gap, nl.k2, 0.0, nl.dof)
+    fn0, _ = natural_frequency_damping(exact_zero_dynamics_poles(exact_modal, frictionless, X[2:], [0]))
+    np.testing.assert_allclose(fn0[0], CLOSED_HZ, rtol=1e-3)
+
+
+def test_friction_raises_zero_dynamics_damping(rig, exact_modal, nl):
+    X = np.array([0.5, 1.05, 1.5, 3.0, 10.0]) * GAP
+    frictionless = GapDescribingFunction(nl.gap, nl.k2, 0.0, nl.dof)
+    _, zeta = natural_frequency_damping(exact_zero_dynamics_poles(exact_modal, nl, X, [0]))
+    _, zeta0 = natural_frequency_damping(exact_zero_dynamics_poles(exact_modal, frictionless, X, [0]))
+    np.testing.assert_allclose(zeta[0], zeta0[0], rtol=1e-12)
+    assert np.all(zeta[1:] > zeta0[1:])
+    assert np.all(zeta[1:, 0] > 1.01 * zeta0[1:, 0])
+    assert zeta[3, 0] > 2 * zeta0[3, 0]        # the mode that moves with DOF 3 gains most
+
+
+def test_the_papers_friction_sign_would_destabilise_the_zero_dynamics(exact_modal, nl):
+    """With −i (eqs 9, 12, 38 as printed) the friction is a negative damper: a zero crosses over."""
+    realisation = state_space(exact_modal)
+    X = 3 * GAP
+    k = nl.stiffness.describing_function(X)
+    c = nl.friction.equivalent_damping(X, 2 * np.pi * 11.4)
+    assert invariant_zeros(realisation, [0], nl.dof, k, +c).real.max() < 0
+    assert invariant_zeros(realisation, [0], nl.dof, k, -c).real.max() > 0
+
+
+def test_nonlinearity_on_an_actuated_dof_leaves_linear_zero_dynamics(rig, exact_modal, nl):
+    X = np.array([0.5, 3.0, 20.0]) * GAP
+    poles = exact_zero_dynamics_poles(exact_modal, nl, X, [2])
+    for row in poles:
+        assert_poles_close(row, clamped_poles(rig, [0, 1]), rtol=1e-9)
+
+
+def test_two_actuated_dofs(rig, exact_modal, nl):
+    X = np.array([0.5, 2.0, 8.0]) * GAP
+    poles = exact_zero_dynamics_poles(exact_modal, nl, X, [0, 1])
+    assert poles.shape == (3, 1)
+    for x, row in zip(X, poles):
+        assert_poles_close(row, clamped_poles(rig, [2], nl, x), rtol=1e-8)
+
+
+def test_rational_fraction_fit_recovers_a_mimo_rational_model():
+    M, K = np.diag([1.2, 0.9]), np.array([[4500.0, -1500.0], [-1500.0, 4300.0]])
+    model = modal_from_mck(M, 3e-4 * K + 0.05 * M, K)
+    freq = np.linspace(2, 30, 1500)
+    fit = rational_fraction_fit(freq, model.receptance(freq), 2)
+    assert_poles_close(fit.poles, model.poles, rtol=1e-8)
+    assert fit.error < 1e-8
+    np.testing.assert_allclose(fit(2j * np.pi * freq), model.receptance(freq), rtol=1e-6)
+    siso = rational_fraction_fit(freq, model.receptance(freq)[:, 0, 0], 2)
+    assert_poles_close(siso.poles, model.poles, rtol=1e-8)
+
+
+def test_fit_and_exact_poles_agree_over_amplitude(rig, exact_modal, nl):
+    """The paper's way (RFP fit of eq 26) against the invariant zeros: 0.5 % in frequency (issue 4)."""
+    freq = np.linspace(2, 30, 2000)
+    X = default_amplitudes(GAP, 30)
+    H_nl = nonlinear_receptance(exact_modal, freq, nl, X)
+    result = analyse_zero_dynamics(exact_modal, nl, freq, H_nl, X, [1], method="both")
+    assert result.rfp_frequency_difference < 5e-3
+    assert result.rfp_damping_difference < 1e-3
+    below = X <= GAP
+    np.testing.assert_allclose(result.poles_rfp[below], result.poles[below], rtol=1e-8)   # rational there
+
+
+def test_verdict():
+    X = np.array([1.0, 2.0, 3.0])
+    poles = np.array([[-1 + 60j, -2 + 90j], [-0.5 + 61j, np.nan], [-0.8 + 62j, 0.3 + 91j]])
+    v = stability_verdict(X, poles)
+    assert not v["stable"] and v["max_real_part"] == 0.3 and v["worst_amplitude"] == 3.0
+    v = stability_verdict(X[:2], poles[:2])
+    assert v["stable"] and v["max_real_part"] == -0.5 and v["worst_amplitude"] == 2.0
+    assert v["min_damping_ratio"] == pytest.approx(0.5 / abs(-0.5 + 61j))
+    with pytest.raises(DataError):
+        stability_verdict(X, np.full((3, 2), np.nan + 0j))
+
+
+@pytest.mark.parametrize("dofs", [[4], [0], [1, 1], [1, 2, 3]])
+def test_bad_actuated_dofs(dofs):
+    with pytest.raises(DataError):
+        check_actuated(dofs, 3)
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def _sweep_file(tmp_path, rig, C=None, amplitudes="1e-5,3.5e-5,5e-5,1e-4,3e-4,7e-4"):
+    model = modal_from_mck(rig.M, rig.C if C is None else C, rig.K)
+    modal_path = tmp_path / "modal.h5"
+    store.write(modal_path, "modal", modal.to_datasets(model, np.linspace(2, 30, 1500)))
+    sweep_path = tmp_path / "sweep.h5"
+    result = CliRunner().invoke(main, ["sweep", str(modal_path), "-o", str(sweep_path), "--config",
+                                       str(PIPELINES / "gap_rig.toml"), "--amplitudes", amplitudes])
+    assert result.exit_code == 0, result.output
+    return sweep_path
+
+
+def test_cli_zerodyn_both_methods(tmp_path, rig):
+    sweep = _sweep_file(tmp_path, rig)
+    out = tmp_path / "zerodyn.h5"
+    result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(out), "--actuated-dofs", "1", "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["stable"] is True and summary["max_real_part"] < 0
+    assert summary["rfp_frequency_difference"] < 5e-3
+    data = store.read(out, "zerodyn")
+    attrs = data.group_attrs("zerodyn")
+    assert attrs["stable"] and list(np.atleast_1d(attrs["actuated_dofs"])) == [1] and attrs["method"] == "both"
+    np.testing.assert_array_equal(data["zerodyn/dofs"], [2, 3])
+    assert data["zerodyn/H"].shape == (6, 1500, 2, 2) and data["zerodyn/poles"].shape == (6, 2)
+    assert data["zerodyn/poles_rfp"].shape == (6, 2)
+    fn = np.abs(data["zerodyn/poles"][0]) / (2 * np.pi)
+    np.testing.assert_allclose(fn, OPEN_HZ, rtol=1e-3)
+    text = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(tmp_path / "z2.h5"), "--method", "exact"])
+    assert text.exit_code == 0 and "STABLE for all amplitudes" in text.stdout
+
+
+def test_cli_zerodyn_unstable_is_a_result_and_fail_unstable_exits_3(tmp_path, rig):
+    sweep = _sweep_file(tmp_path, rig, C=-rig.C, amplitudes="1e-5,1e-4")    # negative damping: unstable
+    out = tmp_path / "zerodyn.h5"
+    result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(out), "--method", "exact"])
+    assert result.exit_code == 0, result.output
+    assert "UNSTABLE" in result.stdout
+    assert not store.read(out, "zerodyn").group_attrs("zerodyn")["stable"]
+    result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(out), "--method", "rfp", "--fail-unstable"])
+    assert result.exit_code == 3
+    assert out.exists()
+
+
+@pytest.mark.parametrize("dofs, message", [("4", "outside"), ("0", "outside"), ("1,2,3", "no zero dynamics"),
+                                           ("x", "DOF numbers")])
+def test_cli_zerodyn_bad_actuated_dofs(tmp_path, rig, dofs, message):
+    sweep = _sweep_file(tmp_path, rig, amplitudes="1e-5")
+    out = tmp_path / "zerodyn.h5"
+    result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(out), "--actuated-dofs", dofs])
+    assert result.exit_code == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
+    assert not out.exists()
+
+
+def test_cli_zerodyn_wrong_file_kind(tmp_path, rig):
+    modal_path = tmp_path / "modal.h5"
+    store.write(modal_path, "modal", modal.to_datasets(modal_from_mck(rig.M, rig.C, rig.K), np.linspace(2, 30, 30)))
+    result = CliRunner().invoke(main, ["zerodyn", str(modal_path), "-o", str(tmp_path / "z.h5")])
+    assert result.exit_code == 1 and "expected a sweep file" in result.stderr
