@@ -1,0 +1,61 @@
+"""Amplitude-controlled stepped sine on the simulated gap rig against the describing-function receptance."""
+
+import numpy as np
+import pytest
+
+from recepfl.nonlinear import GapDescribingFunction, nonlinear_receptance, sherman_morrison_update
+from recepfl.steppedsine import GapRigSine, df_receptance, df_resonance, stepped_sine
+
+GAP = 3.5e-5
+
+
+@pytest.fixture(scope="module")
+def nl(rig):
+    return GapDescribingFunction.from_rig(rig.nonlinearity)
+
+
+def test_below_the_gap_the_simulation_is_the_linear_receptance(rig, nl):
+    """X < g: the rig is linear and started on its steady state; one period reproduces H exactly."""
+    f = 11.0
+    omega = 2 * np.pi * f
+    H = rig.receptance([f])[0][:, 2]
+    force = 0.5 * GAP / abs(H[2])
+    phasor = H * force
+    sim = GapRigSine(rig.M, rig.C, rig.K, nl, force_dof=2)
+    y = np.concatenate([phasor.imag, omega * phasor.real])
+    y1, measured = sim.period(y, 0.0, omega, force)
+    np.testing.assert_allclose(measured / force, H, rtol=1e-6)
+    np.testing.assert_allclose(y1, y, rtol=1e-6, atol=1e-9 * GAP)        # periodic
+
+
+def test_amplitude_control_reaches_the_target(rig, nl):
+    X = 2.0 * GAP
+    f = df_resonance(rig.M, rig.C, rig.K, nl, X, (10, 14))
+    result = stepped_sine(rig.M, rig.C, rig.K, nl, [X], [f], settle_periods=60, measure_periods=3)
+    assert result.achieved[0] == pytest.approx(X, rel=5e-3)
+    assert result.sticks[0] == 0
+
+
+def test_df_resonance_is_the_peak(rig, nl):
+    X = 3 * GAP
+    f = df_resonance(rig.M, rig.C, rig.K, nl, X, (10, 14))
+    mags = np.abs(df_receptance(rig.M, rig.C, rig.K, nl, X, [f - 1e-3, f, f + 1e-3])[:, 2, 2])
+    assert mags[1] > mags[0] and mags[1] > mags[2]
+    assert 11.16 < f < 12.97                     # between the open and closed mode 2 (DESIGN.md)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ratio", [1.5, 3.0, 8.0])
+def test_stepped_sine_agrees_with_the_df_receptance_at_the_nonlinear_resonance(rig, exact_modal, nl, ratio):
+    """Issue 4: within 5 % in magnitude at the resonance of the nonlinear mode (mode 2, mass 3)."""
+    X = ratio * GAP
+    f = df_resonance(rig.M, rig.C, rig.K, nl, X, (10, 14))
+    result = stepped_sine(rig.M, rig.C, rig.K, nl, [X], [f], settle_periods=150, measure_periods=5)
+    assert result.sticks[0] == 0 and result.settling[0] < 1e-3
+    H_sweep = nonlinear_receptance(exact_modal, [f], nl, [X])[0, 0, :, 2]      # what `recepfl sweep` stores
+    error = np.abs(np.abs(result.H[0]) / np.abs(H_sweep) - 1)
+    assert error.max() < 0.05, error
+    # the paper's printed sign (−i, negative damping) misses the measurement by far
+    N_paper = np.conj(nl.describing_function(X, 1.0))
+    H_paper = sherman_morrison_update(rig.receptance([f]), np.array([[N_paper]]), 2)[0, 0, :, 2]
+    assert np.abs(np.abs(result.H[0, 2]) / np.abs(H_paper[2]) - 1) > 0.2
