@@ -273,3 +273,19 @@ def test_cli_zerodyn_wrong_file_kind(tmp_path, rig):
     store.write(modal_path, "modal", modal.to_datasets(modal_from_mck(rig.M, rig.C, rig.K), np.linspace(2, 30, 30)))
     result = CliRunner().invoke(main, ["zerodyn", str(modal_path), "-o", str(tmp_path / "z.h5")])
     assert result.exit_code == 1 and "expected a sweep file" in result.stderr
+
+
+def test_invariant_zeros_null_the_actuated_receptance_with_residual_terms(exact_modal, nl):
+    """With upper (D) and lower (L/s²) residuals and N = k + s c fed back, every zero z makes the
+    actuated receptance H_nl,11(z) of eq (13), evaluated directly from eq (2), vanish."""
+    model = modal.ModalModel(exact_modal.poles, exact_modal.residues, exact_modal.dofs,
+                             lower=np.diag([2.0, 1.0, 3.0]) * 1e-2, upper=np.full((3, 3), 2e-6) + np.eye(3) * 1e-6)
+    k, c = 900.0, 1.5
+    zeros = invariant_zeros(state_space(model), [0], nl.dof, k, c)
+    zeros = zeros[zeros.imag > 0]            # (the lower residual adds decoupling zeros at s = 0)
+    assert zeros.size >= 2
+    scale = np.abs(model.receptance_s(2j * np.pi * np.array([9.0]))[0, 0, 0])
+    for z in zeros:
+        H = model.receptance_s(np.array([z]))[0]
+        H_nl = H - (k + z * c) * np.outer(H[:, nl.dof], H[nl.dof, :]) / (1 + (k + z * c) * H[nl.dof, nl.dof])
+        assert abs(H_nl[0, 0]) < 1e-7 * scale, (z, abs(H_nl[0, 0]) / scale)
