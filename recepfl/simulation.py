@@ -69,11 +69,29 @@ import scipy.linalg
 
 from .errors import ConfigError, DataError
 
+# The kernel reads numba.get_thread_id() (one scratch row per thread); a function loaded from
+# the on-disk cache needs the threading layer's symbols to be registered first.
+numba.np.ufunc.parallel._launch_threads()
+
 OPEN, RIGHT_POS, RIGHT_NEG, LEFT_POS, LEFT_NEG, STUCK_RIGHT, STUCK_LEFT = range(7)
 REGION_NAMES = ("open", "right, moving +", "right, moving −", "left, moving +", "left, moving −",
                 "stuck right", "stuck left")
 N_REGIONS = 7
 MAX_EVENTS_PER_STEP = 64
+# reassociation lets LLVM vectorise the short dot products; no NaN/inf assumptions
+FAST = {"reassoc", "contract", "nsz", "arcp"}
+
+# Layout of the packed arrays of a Plant (N = 2n states, n forces). Every affine map of
+# z = [y (N), f (n), 1] is a column m of ``aff`` (stored transposed, aff[r, :, m], so that the
+# fixed step evaluates all its outputs in one vectorisable pass):
+#   m = 0..N−1      y(dt) = Φ y + Γ B f + Γ c      (the fixed step)
+#   m = N+k         h_k(0)   event functions, valid while ≥ 0, k = 0, 1
+#   m = N+2+k       h_k(dt)
+#   m = N+4+k       ḣ_k(0)
+#   m = N+6+k       ḣ_k(dt)
+#   m = N+8..2N+7   ẏ = A y + B f + c                (the rate)
+# modal rows 0..N−1: V (eigenvectors as columns), N..2N−1: V⁻¹, 2N: eigenvalues λ,
+#                   2N+1+k: ev_c_k V (the event functions in modal coordinates)
 
 Plant = namedtuple("Plant", [
     "n",          # int, number of DOFs
@@ -84,23 +102,16 @@ Plant = namedtuple("Plant", [
     "gap_right",  # float, g2 (m)
     "k2",         # float, N/m
     "eps",        # float, friction coefficient of eq (7)
-    "A",          # (R, N, N) system matrix per region, N = 2n
-    "B",          # (R, N, n) force input matrix per region
-    "c",          # (R, N) constant term per region
-    "Phi",        # (R, N, N) e^{A dt}
-    "GB",         # (R, N, n) Γ B
-    "Gc",         # (R, N) Γ c
-    "lam",        # (R, N) complex eigenvalues of A
-    "V",          # (R, N, N) complex eigenvectors (columns)
-    "W",          # (R, N, N) complex V⁻¹
-    "ev_c",       # (R, 2, N) event functions h = ev_c·y + ev_cf·f + ev_c0, valid while ≥ 0
-    "ev_cf",      # (R, 2, n)
-    "ev_c0",      # (R, 2)
-    "ev_dc",      # (R, 2, N) their time derivatives ḣ = ev_dc·y + ev_dcf·f + ev_dc0
-    "ev_dcf",     # (R, 2, n)
-    "ev_dc0",     # (R, 2)
-    "ev_cV",      # (R, 2, N) complex ev_c V (modal weights of the event functions)
+    "aff",        # (R, N + n + 1, 2N + 8) float, affine maps per region, transposed
+    "modal",      # (R, 2N + 3, N) complex, eigendecomposition per region
+    "work",       # (threads, 2, 2N + 8) float scratch, one row per numba thread (no allocation per step)
+    "cwork",      # (threads, 2, N) complex scratch
 ])
+"""The rig prepared for exact stepping; built by :func:`build_plant`, read by the compiled kernel.
+
+It holds four arrays only (numba reference-counts every array passed around, so fewer arrays
+mean a cheaper step); :func:`plant_matrices` unpacks them by name.
+"""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -264,12 +275,49 @@ def build_plant(rig, dt, feedback=None) -> Plant:
         lam[r] = lam_r
         V[r] = V_r
         W[r] = np.linalg.inv(V_r)
-    ev_dc = np.einsum("rkj,rji->rki", ev_c, A)
-    ev_dcf = np.einsum("rkj,rji->rki", ev_c, B)
-    ev_dc0 = np.einsum("rkj,rj->rk", ev_c, c)
-    ev_cV = np.einsum("rkj,rji->rki", ev_c.astype(complex), V)
+    width = N + n + 1
+    step = np.zeros((N_REGIONS, N, width))
+    step[:, :, :N] = Phi
+    step[:, :, N:N + n] = GB
+    step[:, :, N + n] = Gc
+    rate = np.zeros((N_REGIONS, N, width))
+    rate[:, :, :N] = A
+    rate[:, :, N:N + n] = B
+    rate[:, :, N + n] = c
+    ev = np.zeros((N_REGIONS, 2, width))
+    ev[:, :, :N] = ev_c
+    ev[:, :, N:N + n] = ev_cf
+    ev[:, :, N + n] = ev_c0
+    step_hom = np.zeros((N_REGIONS, width, width))     # z → [y(dt), f, 1]
+    step_hom[:, :N, :] = step
+    step_hom[:, N:, N:] = np.eye(n + 1)
+    rate_hom = np.zeros((N_REGIONS, width, width))     # z → [ẏ, 0, 0]
+    rate_hom[:, :N, :] = rate
+    ev_rate = ev @ rate_hom                            # ḣ = ev_c (A y + B f + c)
+    rows = np.concatenate([step, ev, ev @ step_hom, ev_rate, ev_rate @ step_hom, rate], axis=1)
+    aff = np.ascontiguousarray(rows.transpose(0, 2, 1))
+    modal = np.zeros((N_REGIONS, 2 * N + 3, N), dtype=complex)
+    modal[:, :N] = V
+    modal[:, N:2 * N] = W
+    modal[:, 2 * N] = lam
+    modal[:, 2 * N + 1:] = np.einsum("rkj,rji->rki", ev_c.astype(complex), V)
+    threads = max(int(numba.config.NUMBA_NUM_THREADS), 1)
+    work = np.zeros((threads, 2, 2 * N + 8))
+    cwork = np.zeros((threads, 2, N), dtype=complex)
     return Plant(int(n), int(dof), int(nonlinear), dt, float(g1f), float(g2f), float(k2), float(eps),
-                 A, B, c, Phi, GB, Gc, lam, V, W, ev_c, ev_cf, ev_c0, ev_dc, ev_dcf, ev_dc0, ev_cV)
+                 aff, modal, work, cwork)
+
+
+def plant_matrices(plant) -> dict:
+    """The packed arrays of a :class:`Plant` by name: ``A, B, c, Phi, GB, Gc`` (R, …), ``lam, V, W``,
+    and the event rows ``ev`` (R, 2, N + n + 1) (coefficients of [y, f, 1])."""
+    n = plant.n
+    N = 2 * n
+    aff, modal = plant.aff.transpose(0, 2, 1), plant.modal
+    return {"Phi": aff[:, :N, :N], "GB": aff[:, :N, N:N + n], "Gc": aff[:, :N, N + n],
+            "A": aff[:, N + 8:, :N], "B": aff[:, N + 8:, N:N + n], "c": aff[:, N + 8:, N + n],
+            "ev": aff[:, N:N + 2], "V": modal[:, :N], "W": modal[:, N:2 * N],
+            "lam": modal[:, 2 * N]}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -288,24 +336,17 @@ def _phi(lam, t):
     return em1 / lam
 
 
-@numba.njit(cache=True)
-def _event_value(p, r, k, y, f):
-    h = p.ev_c0[r, k]
-    for i in range(y.shape[0]):
-        h += p.ev_c[r, k, i] * y[i]
-    for i in range(f.shape[0]):
-        h += p.ev_cf[r, k, i] * f[i]
-    return h
-
-
-@numba.njit(cache=True)
-def _event_rate(p, r, k, y, f):
-    h = p.ev_dc0[r, k]
-    for i in range(y.shape[0]):
-        h += p.ev_dc[r, k, i] * y[i]
-    for i in range(f.shape[0]):
-        h += p.ev_dcf[r, k, i] * f[i]
-    return h
+@numba.njit(cache=True, inline="always")
+def _affine(p, r, m, y, f):
+    """Affine map m of region r (see the layout above) applied to [y, f, 1]."""
+    N = y.shape[0]
+    n = f.shape[0]
+    s = p.aff[r, N + n, m]
+    for i in range(N):
+        s += p.aff[r, i, m] * y[i]
+    for i in range(n):
+        s += p.aff[r, N + i, m] * f[i]
+    return s
 
 
 @numba.njit(cache=True)
@@ -364,8 +405,9 @@ def _root(lam, beta, h0, a, b, order, sign):
 @numba.njit(cache=True)
 def _decide(p, y, f, stuck, pos, neg):
     """At ẋ = 0 with the gap closed: stuck while the friction band holds, else slide off."""
-    h0 = _event_value(p, stuck, 0, y, f)   # ε|f_K| − λ
-    h1 = _event_value(p, stuck, 1, y, f)   # λ + ε|f_K|
+    N = y.shape[0]
+    h0 = _affine(p, stuck, N, y, f)       # ε|f_K| − λ
+    h1 = _affine(p, stuck, N + 1, y, f)   # λ + ε|f_K|
     if h0 >= 0 and h1 >= 0:
         return stuck
     if h0 < 0:
@@ -433,32 +475,28 @@ def _advance(p, y, r, f, T):
     """Advance y in place over T with constant f, locating every event; returns the region."""
     N = y.shape[0]
     n = p.n
-    ydot = np.empty(N)
-    gamma = np.empty(N, dtype=np.complex128)
-    beta = np.empty(N, dtype=np.complex128)
+    tid = numba.get_thread_id()
+    ydot = p.work[tid, 0]
+    gamma = p.cwork[tid, 0]
+    beta = p.cwork[tid, 1]
     t_left = T
     for count in range(MAX_EVENTS_PER_STEP + 1):
-        lam = p.lam[r]
+        lam = p.modal[r, 2 * N]
         for i in range(N):
-            s = p.c[r, i]
-            for j in range(N):
-                s += p.A[r, i, j] * y[j]
-            for j in range(n):
-                s += p.B[r, i, j] * f[j]
-            ydot[i] = s
+            ydot[i] = _affine(p, r, N + 8 + i, y, f)
         for i in range(N):
             g = 0j
             for j in range(N):
-                g += p.W[r, i, j] * ydot[j]
+                g += p.modal[r, N + i, j] * ydot[j]
             gamma[i] = g
         t_ev = math.inf
         k_ev = -1
         if p.nonlinear and count < MAX_EVENTS_PER_STEP:
             for k in range(2):
-                h0 = _event_value(p, r, k, y, f)
-                d0 = _event_rate(p, r, k, y, f)
+                h0 = _affine(p, r, N + k, y, f)
+                d0 = _affine(p, r, N + 4 + k, y, f)
                 for j in range(N):
-                    beta[j] = p.ev_cV[r, k, j] * gamma[j]
+                    beta[j] = p.modal[r, 2 * N + 1 + k, j] * gamma[j]
                 t_hit = math.inf
                 if h0 < 0 and d0 <= 0:
                     t_hit = 0.0
@@ -485,7 +523,7 @@ def _advance(p, y, r, f, T):
             for i in range(N):
                 s = 0.0
                 for j in range(N):
-                    s += (p.V[r, i, j] * (_phi(lam[j], t_go) * gamma[j])).real
+                    s += (p.modal[r, i, j] * (_phi(lam[j], t_go) * gamma[j])).real
                 y[i] += s
             if r == STUCK_RIGHT or r == STUCK_LEFT:
                 y[p.dof] = xd
@@ -499,7 +537,7 @@ def _advance(p, y, r, f, T):
     return r
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def plant_step(plant, y, region, force, dt):
     """Advance y = [q (n), q̇ (n)] in place over ``dt`` with the constant ``force`` (n,).
 
@@ -507,32 +545,38 @@ def plant_step(plant, y, region, force, dt):
     hold). Every gap closure or opening, velocity reversal, sticking and release inside the step
     is located and handled. Returns the region code at the end of the step (``REGION_NAMES``).
     When ``dt`` equals the plant's own step the precomputed transition matrices are used.
+
+    Compiled callers get it inlined (no call overhead). It allocates nothing: it uses the
+    plant's scratch rows, one per numba thread, so one plant may serve a ``prange`` loop but
+    not several Python threads at once (give each its own :func:`build_plant`).
     """
     p = plant
     r = region
     if dt != p.dt:
         return _advance(p, y, r, force, dt)
     N = y.shape[0]
-    n = p.n
-    y1 = np.empty(N)
+    n = force.shape[0]
+    M = N + 8 if p.nonlinear else N
+    # all outputs of the step at once: y(dt) and the event values h(0), h(dt), ḣ(0), ḣ(dt)
+    out = p.work[numba.get_thread_id(), 0]
+    for m in range(M):
+        out[m] = p.aff[r, N + n, m]
     for i in range(N):
-        s = p.Gc[r, i]
-        for j in range(N):
-            s += p.Phi[r, i, j] * y[j]
-        for j in range(n):
-            s += p.GB[r, i, j] * force[j]
-        y1[i] = s
+        yi = y[i]
+        for m in range(M):
+            out[m] += p.aff[r, i, m] * yi
+    for i in range(n):
+        fi = force[i]
+        for m in range(M):
+            out[m] += p.aff[r, N + i, m] * fi
     if p.nonlinear:
         for k in range(2):
-            h0 = _event_value(p, r, k, y, force)
-            h1 = _event_value(p, r, k, y1, force)
-            d0 = _event_rate(p, r, k, y, force)
-            if h1 < 0 or (h0 < 0 and d0 <= 0):
-                return _advance(p, y, r, force, dt)
-            if d0 < 0 and _event_rate(p, r, k, y1, force) > 0:
+            # a crossing, an invalid start, or a dip and return inside the step
+            if (out[N + 2 + k] < 0 or (out[N + k] < 0 and out[N + 4 + k] <= 0)
+                    or (out[N + 4 + k] < 0 and out[N + 6 + k] > 0)):
                 return _advance(p, y, r, force, dt)
     for i in range(N):
-        y[i] = y1[i]
+        y[i] = out[i]
     return r
 
 
