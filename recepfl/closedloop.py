@@ -129,7 +129,7 @@ def half_sine_force(peak: float, duration: float, dt: float, samples: int) -> np
 # ---------------------------------------------------------------------------------------------
 # compiled kernels
 # ---------------------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _ss_step(A, B, C, D, state, inp, out, scratch):
     """out = C state + D inp; state ← A state + B inp (scratch: len(state))."""
     for i in range(out.shape[0]):
@@ -149,7 +149,7 @@ def _ss_step(A, B, C, D, state, inp, out, scratch):
     for i in range(state.shape[0]):
         state[i] = scratch[i]
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _gap_force(x, v, gap_left, gap_right, k2, eps):
     """f_K + f_C of eqs (7)–(8)."""
     if x >= gap_right:
@@ -412,7 +412,11 @@ class SimSetup:
     def forces(self) -> np.ndarray:
         """(hits, T) N, the held hammer force of every hit."""
         T = self.samples
-        return np.stack([half_sine_force(p, self.hammer.duration, self.loop.dt, T) for p in self.hammer.peak_forces])
+        pulse = min(T, int(math.ceil(self.hammer.duration / self.loop.dt)) + 1)
+        out = np.zeros((len(self.hammer.peak_forces), T))
+        for h, peak in enumerate(self.hammer.peak_forces):
+            out[h, :pulse] = half_sine_force(peak, self.hammer.duration, self.loop.dt, pulse)
+        return out
 
 
 def _build_plant(rig, dt, feedback=None):
