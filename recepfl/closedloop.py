@@ -713,8 +713,6 @@ def setup_from_rig(rig, modal_stored, **loop_overrides) -> SimSetup:
     dyn = control.dynamic_stiffness_from_stored(modal_stored, rig.n)
     hammer = hammer_from_table(rig.section("hammer"), rig.n, where=f"{where} [hammer]")
     sensors = sensors_from_table(rig.section("sensors"), where=f"{where} [sensors]")
-    if hammer.fmax >= loop.rate / 2:
-        raise ConfigError(f"{where} [hammer]: fmax {hammer.fmax:g} Hz must lie below half the controller rate")
     return SimSetup(rig, dyn, loop, hammer, sensors, actuated)
 
 

@@ -215,7 +215,7 @@ class LoopConfig:
     rate: float = 10_000.0
     continuous: bool = False
     filter: str = "none"
-    filter_order: int = 2
+    filter_order: int = 1
     filter_cutoff: float = 21.0
     filter_place: str = "velocity"
     delay_samples: int = 0

@@ -1,0 +1,287 @@
+"""Closed-loop virtual hammer tests (recepfl.closedloop) and ``recepfl simulate``."""
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import scipy.signal
+from click.testing import CliRunner
+
+from recepfl import closedloop as cl
+from recepfl import control, store
+from recepfl.cli import main
+from recepfl.modal import fit_dynamic_stiffness, modal_from_mck, natural_frequency_damping, synthesise, to_datasets
+
+from conftest import PIPELINES
+
+FREQ = np.linspace(0.5, 40.0, 400)
+MATRIX_ZETA = [0.025, 0.035, 0.05, 0.075, 0.10, 0.15, 0.20, 0.25, 0.30, 0.35, 0.40, 0.45, 0.50]
+MATRIX = [(fn, z) for fn in (13.5, 16.0, 19.0) for z in MATRIX_ZETA]
+
+
+@pytest.fixture(scope="module")
+def exact_dyn(rig):
+    return fit_dynamic_stiffness(FREQ, rig.receptance(FREQ))
+
+
+def _setup(rig, dyn, **loop):
+    return cl.prepare(cl.SimSetup(rig, dyn, control.LoopConfig(**loop)))
+
+
+# ---------------------------------------------------------------------------------------------
+# building blocks against closed forms
+# ---------------------------------------------------------------------------------------------
+def test_half_sine_impulse_is_exact():
+    # ∫ F sin(πt/τ) dt over the pulse = 2Fτ/π
+    f = cl.half_sine_force(12.0, 2.05e-3, 1e-4, 40)
+    assert f.sum() * 1e-4 == pytest.approx(2 * 12.0 * 2.05e-3 / math.pi, rel=1e-12)
+    assert f.max() <= 12.0 and np.all(f[21:] == 0)
+
+
+def test_h1_of_a_known_discrete_system():
+    # x = lfilter(b, a, f): the discrete transfer function is freqz(b, a) exactly; H1 applies
+    # the half-sample advance e^{iπ f dt}, divided out here
+    dt = 1e-3
+    b, a = scipy.signal.cheby1(4, 1.0, 60.0, fs=1 / dt)
+    rng = np.random.default_rng(1)
+    T = 4000
+    f = np.zeros((3, T))
+    f[:, :50] = rng.normal(size=(3, 50))
+    x = scipy.signal.lfilter(b, a, f, axis=1)[:, :, None]
+    freq, H, coh = cl.h1_estimate(x, f, dt, fmax=100.0)
+    _, ref = scipy.signal.freqz(b, a, worN=freq, fs=1 / dt)
+    np.testing.assert_allclose(H[:, 0] * np.exp(-1j * np.pi * freq * dt), ref, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(coh[1:, 0], 1.0, atol=1e-9)
+
+
+def test_rational_fit_recovers_three_modes(exact_modal):
+    freq = np.linspace(2, 40, 300)
+    H = exact_modal.receptance(freq)[:, 0, 0]
+    poles = cl.fit_common_poles(freq, H[:, None], 6)
+    poles = np.sort_complex(poles[poles.imag > 0])
+    np.testing.assert_allclose(poles, np.sort_complex(exact_modal.poles), rtol=1e-7)
+
+
+def test_leak_aware_fit_against_one_mode_fit():
+    # a strong assigned mode at 16 Hz and a weak leaked pole–zero pair near 15.3 Hz (the
+    # sampled loop's H11): the plain one-mode fit is biased, the fit with the leak is not
+    freq = np.linspace(2, 40, 400)
+    lam = np.array([complex(*p) for p in [(-0.0286 * 2 * np.pi * 16, 2 * np.pi * 16 * 0.99959),
+                                           (-0.003 * 2 * np.pi * 15.3, 2 * np.pi * 15.3),
+                                           (-0.006 * 2 * np.pi * 10.45, 2 * np.pi * 10.45)]])
+    res = np.array([-0.5j / (1.4 * lam[0].imag), 3e-5 + 2e-4j, 1e-5j]).reshape(3, 1, 1)
+    H11 = synthesise(lam, res, freq=freq)[:, 0, 0]
+    fn0, zeta0 = natural_frequency_damping(lam[0])
+    got = cl.identify_assigned_mode(freq, H11, 16.0, 0.025, 2, (2.0, 40.0))
+    assert got["fn"] == pytest.approx(fn0, rel=1e-6) and got["zeta"] == pytest.approx(zeta0, rel=1e-5)
+    assert abs(got["fn_onemode"] / fn0 - 1) > 10 * abs(got["fn"] / fn0 - 1)
+
+
+@pytest.mark.parametrize("zeta", [0.01, 0.05, 0.2])
+def test_log_decrement_of_a_damped_cosine(zeta):
+    dt = 1e-4
+    t = np.arange(0, 5, dt)
+    w = 2 * np.pi * 16
+    x = np.exp(-zeta * w * t) * np.cos(w * np.sqrt(1 - zeta**2) * t - 1.2)
+    assert cl.log_decrement_damping(x, dt) == pytest.approx(zeta, rel=2e-3)
+
+
+# ---------------------------------------------------------------------------------------------
+# the closed loop
+# ---------------------------------------------------------------------------------------------
+def _check_continuous(result, rig):
+    fn, zeta = result["fn_assigned"], result["zeta_assigned"]
+    assert not result["diverged"] and not result["saturated"]
+    assert result["fn_identified"] == pytest.approx(fn, rel=2e-3)
+    assert result["zeta_identified"] == pytest.approx(zeta, rel=2e-2)
+    # H11 of the closed loop is the single assigned mode 1/(m(s² + 2ζωs + ω²))
+    s = 2j * np.pi * result["freq"]
+    w = 2 * np.pi * fn
+    single = 1.0 / (rig.M[0, 0] * (s**2 + 2 * zeta * w * s + w**2))
+    band = (result["freq"] > 2) & (result["freq"] < 40)
+    err = np.abs(result["H11"][band] - single[band]).max() / np.abs(single[band]).max()
+    assert err < 0.01, err
+    # z2, z3 decay (the zero dynamics are stable): the last second is far below the peak
+    x = result["x"]
+    last = x[-10_000:, 1:]
+    assert np.all(np.abs(last).max(axis=0) < 0.15 * np.abs(x[:, 1:]).max(axis=0))
+
+
+def test_continuous_controller_meets_assignment(rig, exact_dyn):
+    setup = _setup(rig, exact_dyn, continuous=True)
+    for fn, zeta in [(13.5, 0.025), (16.0, 0.1), (19.0, 0.4)]:
+        result = cl.run_case(setup, fn, zeta)
+        _check_continuous(result, rig)
+        # the hits close the gaps (the paper: nonlinearity induced in every test)
+        assert np.abs(result["x"][:, 2]).max() > rig.nonlinearity.gap_right
+
+
+@pytest.mark.slow
+def test_continuous_matrix_meets_assignment_every_case(rig, exact_dyn):
+    setup = _setup(rig, exact_dyn, continuous=True)
+    for result in cl.run_matrix(setup, MATRIX, workers=2):
+        _check_continuous(result, rig)
+
+
+def _check_sampled(result, f_tol=5e-3, z_tol=5e-2):
+    assert not result["diverged"] and result["stable_predicted"]
+    assert result["fn_identified"] == pytest.approx(result["fn_predicted"], rel=f_tol)
+    assert result["zeta_identified"] == pytest.approx(result["zeta_predicted"], rel=z_tol)
+
+
+def test_sampled_loop_agrees_with_prediction(rig, exact_dyn):
+    setup = _setup(rig, exact_dyn)
+    r16 = cl.run_case(setup, 16.0, 0.025)
+    _check_sampled(r16)
+    # the assignment itself is missed (ζ +15 % at 16 Hz) and the plain one-mode fit is biased
+    # by the leaked 15.3 Hz internal mode more than the leak-aware fit
+    assert r16["zeta_identified"] / 0.025 - 1 > 0.08
+    assert abs(r16["fn_onemode"] / r16["fn_predicted"] - 1) > 2 * abs(r16["fn_identified"] / r16["fn_predicted"] - 1)
+    for fn, zeta in [(13.5, 0.025), (19.0, 0.3)]:
+        _check_sampled(cl.run_case(setup, fn, zeta))
+
+
+@pytest.mark.slow
+def test_sampled_matrix_agrees_with_prediction(rig, exact_dyn):
+    setup = _setup(rig, exact_dyn)
+    for result in cl.run_matrix(setup, MATRIX, workers=2):
+        _check_sampled(result)
+
+
+def _noisy_dynamic_stiffness(rig, level=0.02, seed=3):
+    """A modal model fitted to noisy FRFs — stand-in for the fit of sample_data/: the exact
+    receptances with 2 % complex noise, through the dynamic-stiffness fit."""
+    rng = np.random.default_rng(seed)
+    H = rig.receptance(FREQ)
+    noise = level * np.abs(H) * (rng.normal(size=H.shape) + 1j * rng.normal(size=H.shape)) / np.sqrt(2)
+    return fit_dynamic_stiffness(FREQ, H + noise)
+
+
+@pytest.mark.slow
+def test_controller_from_noisy_receptances(rig):
+    dyn = _noisy_dynamic_stiffness(rig)
+    setup = _setup(rig, dyn)
+    for result in cl.run_matrix(setup, MATRIX, workers=2):
+        if result["saturated"] or result["diverged"]:
+            continue
+        _check_sampled(result, f_tol=1e-2, z_tol=1e-1)
+
+
+def test_force_limit_saturates_and_is_flagged(rig, exact_dyn):
+    setup = _setup(rig, exact_dyn, force_limit=1.5)
+    result = cl.run_case(setup, 16.0, 0.025)
+    assert result["saturated"] and result["max_demand"] > 1.5
+    assert np.abs(result["u"]).max() <= 1.5 + 1e-12
+    free = cl.run_case(_setup(rig, exact_dyn, force_limit=100.0), 16.0, 0.025)
+    assert not free["saturated"] and free["max_demand"] == pytest.approx(free["max_abs_u"])
+
+
+def test_unstable_loop_is_flagged_not_nan(rig, exact_dyn):
+    # a second-order 21 Hz filter on every sensor signal destabilises the loop (prediction)
+    setup = _setup(rig, exact_dyn, filter="butter", filter_order=2, filter_place="sensors")
+    result = cl.run_case(setup, 16.0, 0.1)
+    assert not result["stable_predicted"]
+    assert result["diverged"]
+    assert np.all(np.isfinite(result["x"])) and np.all(np.isfinite(result["u"]))
+    assert math.isnan(result["fn_identified"])
+
+
+def test_nonlinearity_at_actuated_dof_is_cancelled_in_the_sampled_loop(rig, exact_dyn):
+    moved = replace(rig, nonlinearity=replace(rig.nonlinearity, dof=1))
+    setup = _setup(moved, exact_dyn)
+    result = cl.run_case(setup, 16.0, 0.1)
+    assert np.abs(result["x"][:, 0]).max() > moved.nonlinearity.gap_right  # gaps close at DOF 1
+    _check_sampled(result)
+    # without the cancellation the same hits give a different (amplitude-dependent) mode
+    m, c, k = exact_dyn
+    ctl = control.design_controller(m, c, k, [0], 16.0, 0.1, nonlinearity=None)
+    run = cl.simulate_hits(setup, ctl)
+    freq, H, _ = cl.h1_estimate(run["x"], run["f_ext"], setup.loop.dt, 50.0)
+    other = cl.identify_assigned_mode(freq, H[:, 0], 16.0, 0.1, 2, (2.0, 40.0))
+    assert abs(other["fn"] / result["fn_predicted"] - 1) > 5e-3 or abs(other["zeta"] / result["zeta_predicted"] - 1) > 5e-2
+
+
+def test_open_loop_run(rig, exact_dyn):
+    result = cl.run_open_loop(_setup(rig, exact_dyn))
+    assert not result["diverged"]
+    peak = result["freq"][np.argmax(np.abs(result["H11"]))]
+    assert peak == pytest.approx(7.6, abs=0.3)  # first open-loop mode (DESIGN.md table: 7.59 Hz)
+
+
+def test_shaker_actuator_runs(rig, exact_dyn):
+    setup = _setup(rig, exact_dyn, actuator="shaker")
+    _check_sampled(cl.run_case(setup, 13.5, 0.2))
+
+
+# ---------------------------------------------------------------------------------------------
+# recepfl simulate
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def files(tmp_path_factory, rig):
+    folder = tmp_path_factory.mktemp("sim")
+    text = (PIPELINES / "gap_rig.toml").read_text().replace("record = 10.0", "record = 2.0")
+    rig_path = folder / "rig.toml"
+    rig_path.write_text(text)
+    dyn = fit_dynamic_stiffness(FREQ, rig.receptance(FREQ))
+    model = modal_from_mck(rig.M, rig.C, rig.K)
+    good = folder / "modal.h5"
+    store.write(good, "modal", to_datasets(model, FREQ, dyn))
+    bare = folder / "bare.h5"
+    store.write(bare, "modal", to_datasets(model, FREQ))
+    matrix = folder / "matrix.toml"
+    matrix.write_text("[matrix]\nfn = [16.0]\nzeta = [0.05, 0.3]\n")
+    return {"rig": rig_path, "modal": good, "bare": bare, "matrix": matrix, "dir": folder}
+
+
+def _run(args):
+    return CliRunner().invoke(main, ["simulate", *map(str, args)])
+
+
+def test_cli_matrix_writes_contract_file(files):
+    out = files["dir"] / "sim.h5"
+    res = _run([files["rig"], "--controller", files["modal"], "-o", out, "--matrix", files["matrix"],
+                "--workers", 1, "--json"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)
+    assert summary["cases"] == 2 and len(summary["summary"]) == 2
+    data = store.read(out, "sim")
+    np.testing.assert_allclose(data["sim/summary/zeta_assigned"], [0.05, 0.3])
+    for name in ("fn_predicted", "zeta_predicted", "zeta_logdec", "diverged"):
+        assert data[f"sim/summary/{name}"].shape == (2,)
+    assert data["sim/cases/0/x"].shape == (20_000, 3)
+    assert data["sim/cases/1/H11"].shape == data["sim/cases/1/freq"].shape
+    assert "sim/open_loop/H13" in data
+    assert data.group_attrs("sim")["rate"] == 10_000.0
+    assert abs(data["sim/summary/fn_identified"][0] / 16.0 - 1) < 0.01
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--fn", "0", "--zeta", "0.1"], "natural frequency"),
+    (["--fn", "16", "--zeta", "-0.1"], "damping ratio"),
+    (["--fn", "16", "--zeta", "0.1", "--rate", "30"], "Nyquist"),
+    (["--fn", "16", "--zeta", "0.1", "--force-limit", "-2"], "force limit"),
+])
+def test_cli_bad_input(files, extra, message):
+    out = files["dir"] / "bad.h5"
+    res = _run([files["rig"], "--controller", files["modal"], "-o", out, *extra])
+    assert res.exit_code == 1, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], res.stderr
+    assert not out.exists()
+
+
+def test_cli_controller_without_dynamic_stiffness(files):
+    out = files["dir"] / "bad.h5"
+    res = _run([files["rig"], "--controller", files["bare"], "-o", out, "--fn", "16", "--zeta", "0.1"])
+    assert res.exit_code == 1
+    assert res.stderr.startswith("error:") and "dynamic-stiffness" in res.stderr
+    assert not out.exists()
+
+
+def test_cli_usage_errors(files):
+    res = _run([files["rig"], "--controller", files["modal"], "-o", files["dir"] / "x.h5"])
+    assert res.exit_code == 2
+    res = _run([files["rig"], "--controller", files["modal"], "-o", files["dir"] / "x.h5", "--fn", "16"])
+    assert res.exit_code == 2
