@@ -724,3 +724,58 @@ def rig_modes_hz(rig) -> np.ndarray:
     if rig.nonlinearity is not None:
         out.append(modal_from_mck(rig.M, rig.C, rig.closed_stiffness()).fn)
     return np.concatenate(out)
+
+
+def reference_loop(setup: SimSetup, controller: control.Controller, peak: float, samples: int,
+                   plant_advance: str = "solve_ivp") -> dict:
+    """Slow reference of one sampled hit: the loop stepped in Python with numpy.
+
+    The controller blocks are applied with numpy matrix products; the plant is advanced over
+    each sample either by scipy ``solve_ivp`` with event detection, restarted at every sample
+    (``plant_advance="solve_ivp"``, :func:`recepfl.simulation.simulate_solve_ivp`) or by the
+    compiled ``plant_step`` called from Python (``"numpy"``). Tests and benchmarks only.
+
+    Returns
+    -------
+    dict with x (samples, n), u (samples,)
+    """
+    from .simulation import simulate_solve_ivp
+
+    loop = setup.loop
+    n = setup.rig.n
+    dt = loop.dt
+    blk = control.loop_blocks(controller, loop)
+    f_ext = half_sine_force(peak, setup.hammer.duration, dt, samples)
+    nl = setup.rig.nonlinearity
+    p = np.zeros(blk.Ap.shape[0])
+    q = np.zeros(blk.Aq.shape[0])
+    a = np.zeros(blk.As.shape[0])
+    y = np.zeros(2 * n)
+    region = _region(setup.plant, y)
+    limit = loop.force_limit
+    x_out = np.zeros((samples, n))
+    u_out = np.zeros(samples)
+    for k in range(samples):
+        x_out[k] = y[:n]
+        meas = y[:n].copy()
+        sig = blk.Cp @ p + blk.Dp @ meas
+        p = blk.Ap @ p + blk.Bp @ meas
+        w = blk.law @ sig
+        if controller.cancel_row >= 0:
+            d = nl.dof - 1
+            w[controller.cancel_row] += nl.stiffness_force(sig[d]) + nl.friction_force(sig[d], sig[n + d])
+        ucmd = blk.Cq @ q + blk.Dq @ w
+        q = blk.Aq @ q + blk.Bq @ w
+        if limit is not None:
+            ucmd = np.clip(ucmd, -limit, limit)
+        fact = blk.Cs @ a + blk.Ds @ ucmd
+        a = blk.As @ a + blk.Bs @ ucmd
+        u_out[k] = fact[0]
+        force = np.zeros(n)
+        force[setup.hammer.dof] += f_ext[k]
+        force[controller.actuated] += fact
+        if plant_advance == "solve_ivp":
+            y = simulate_solve_ivp(setup.rig, dt, dt, force=force[None, :], y0=y)["y"][-1]
+        else:
+            region = plant_step(setup.plant, y, region, force, dt)
+    return {"x": x_out, "u": u_out}

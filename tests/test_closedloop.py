@@ -14,7 +14,7 @@ from recepfl import control, store
 from recepfl.cli import main
 from recepfl.modal import fit_dynamic_stiffness, modal_from_mck, natural_frequency_damping, synthesise, to_datasets
 
-from conftest import PIPELINES
+from conftest import PIPELINES, SAMPLE_DATA
 
 FREQ = np.linspace(0.5, 40.0, 400)
 MATRIX_ZETA = [0.025, 0.035, 0.05, 0.075, 0.10, 0.15, 0.20, 0.25, 0.30, 0.35, 0.40, 0.45, 0.50]
@@ -91,6 +91,17 @@ def test_log_decrement_of_a_damped_cosine(zeta):
 # ---------------------------------------------------------------------------------------------
 # the closed loop
 # ---------------------------------------------------------------------------------------------
+def test_compiled_loop_against_solve_ivp_loop(rig, exact_dyn):
+    # reference: the same loop stepped in Python, the plant advanced by solve_ivp with event
+    # detection restarted at every sample (rtol 1e-12); 0.1 s after a 20 N hit, gaps closing
+    setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(), hammer=cl.HammerConfig(peak_forces=(20.0,))))
+    ctl = control.design_controller(*exact_dyn, [0], 16.0, 0.025, rig.nonlinearity)
+    x = cl.simulate_hits(setup, ctl)["x"][0, :1000]
+    ref = cl.reference_loop(setup, ctl, 20.0, 1000)
+    assert np.abs(x[:, 2]).max() > 2 * rig.nonlinearity.gap_right
+    assert np.abs(x - ref["x"]).max() < 1e-9 * np.abs(x).max()
+
+
 def _check_continuous(result, rig):
     fn, zeta = result["fn_assigned"], result["zeta_assigned"]
     assert not result["diverged"] and not result["saturated"]
@@ -163,6 +174,36 @@ def _noisy_dynamic_stiffness(rig, level=0.02, seed=3):
 def test_controller_from_noisy_receptances(rig):
     dyn = _noisy_dynamic_stiffness(rig)
     setup = _setup(rig, dyn)
+    for result in cl.run_matrix(setup, MATRIX, workers=2):
+        if result["saturated"] or result["diverged"]:
+            continue
+        _check_sampled(result, f_tol=1e-2, z_tol=1e-1)
+
+
+@pytest.fixture(scope="module")
+def sample_data_dyn(tmp_path_factory, rig):
+    """Dynamic stiffness of the modal model fitted to the noisy sample_data/ (recepfl import + fit)."""
+    if not (SAMPLE_DATA / "frf_bin.uff").exists():
+        pytest.skip("no sample_data/frf_bin.uff")
+    folder = tmp_path_factory.mktemp("sample")
+    runner = CliRunner()
+    frf, modal = folder / "frf.h5", folder / "modal.h5"
+    res = runner.invoke(main, ["import", str(SAMPLE_DATA / "frf_bin.uff"), "-o", str(frf)])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(main, ["fit", str(frf), "-o", str(modal), "--band", "2", "30"])
+    assert res.exit_code == 0, res.output
+    return control.dynamic_stiffness_from_stored(store.read(modal, "modal"), rig.n)
+
+
+def test_controller_from_sample_data_fit(rig, sample_data_dyn):
+    setup = _setup(rig, sample_data_dyn)
+    for fn, zeta in [(13.5, 0.025), (16.0, 0.05), (19.0, 0.3)]:
+        _check_sampled(cl.run_case(setup, fn, zeta), f_tol=1e-2, z_tol=1e-1)
+
+
+@pytest.mark.slow
+def test_controller_from_sample_data_fit_matrix(rig, sample_data_dyn):
+    setup = _setup(rig, sample_data_dyn)
     for result in cl.run_matrix(setup, MATRIX, workers=2):
         if result["saturated"] or result["diverged"]:
             continue
