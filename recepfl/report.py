@@ -329,10 +329,23 @@ def _attr_list(value) -> list:
 
 
 def _study_gap(study: Study) -> float | None:
+    """The gap g: sweep.h5 attribute, else estimated from where the zero-dynamics poles start to move.
+
+    Below the gap the describing function is 0 (eq 6), so the poles of the smallest amplitudes
+    are equal; the first amplitude whose poles differ by more than 1e-6 relative is just above g.
+    """
     for f, group in ((study.sweep, "sweep"), (study.zerodyn, "zerodyn")):
         if f is not None and f.group_attrs(group).get("gap") is not None:
             return float(f.group_attrs(group)["gap"])
-    return None
+    if study.zerodyn is None:
+        return None
+    amplitude, poles = study.zerodyn["zerodyn/amplitude"], study.zerodyn["zerodyn/poles"]
+    with np.errstate(invalid="ignore"):
+        change = np.nanmax(np.abs(poles - poles[:1]) / np.abs(poles[:1]), axis=1)
+    moved = np.flatnonzero(change > 1e-6)
+    if moved.size == 0 or moved[0] == 0:
+        return None
+    return float(np.sqrt(amplitude[moved[0] - 1] * amplitude[moved[0]]))
 
 
 def figure_zero_dynamics_poles(study: Study, zoom: bool = False) -> FigureSpec:
@@ -349,7 +362,7 @@ def figure_zero_dynamics_poles(study: Study, zoom: bool = False) -> FigureSpec:
     keep = np.ones(amplitude.size, bool)
     if zoom:
         if gap is None:
-            raise ValueError("the zoom near the gap needs the gap (sweep.h5)")
+            raise ValueError("the zoom near the gap needs the gap (sweep.h5) or poles that move with X")
         keep = (amplitude >= 0.8 * gap) & (amplitude <= 4 * gap)
         if keep.sum() < 2:
             keep = np.argsort(np.abs(np.log(amplitude / gap)))[:5]

@@ -1,0 +1,293 @@
+"""recepfl.report: figures draw the stage files' numbers, tables and verdicts say what they hold.
+
+The study folder is written by tests/contract_fixtures.py from the exact reference rig, so the
+references below are independent of the report code: the rig's exact receptance
+((K − ω²M + iωC)⁻¹), the DESIGN.md table of open-loop modes, closed forms of a single mode.
+"""
+
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import contract_fixtures as cf
+from conftest import ROOT
+from recepfl import report
+from recepfl.cli import main
+
+
+@pytest.fixture(scope="module")
+def study_dir(tmp_path_factory, rig, exact_modal):
+    folder = tmp_path_factory.mktemp("study")
+    cf.write_study(folder, rig, exact_modal)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def study(study_dir):
+    return report.load_study(study_dir)
+
+
+@pytest.fixture(scope="module")
+def written(study_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("out") / "report"
+    return report.write_report(study_dir, out)
+
+
+def _lines(fig):
+    """gid → Line2D of every line drawn in a figure (twin axes included)."""
+    return {line.get_gid(): line for ax in fig.axes for line in ax.get_lines() if line.get_gid()}
+
+
+def _h5(path, name):
+    with h5py.File(path, "r") as h5:
+        return h5[name][()]
+
+
+def test_every_figure_and_table_is_written(written):
+    out = written.folder
+    assert sorted(written.figures) == sorted(report.FIGURES)
+    for name in report.FIGURES:
+        assert (out / f"{name}.png").stat().st_size > 10_000
+        assert (out / f"{name}.pdf").read_bytes()[:4] == b"%PDF"
+    for name in report.TABLES:
+        assert (out / f"{name}.csv").is_file()
+    index = (out / "index.html").read_text()
+    assert index.index("Verdicts") < index.index("<h2>Figures")
+    for name in report.FIGURES:
+        assert f"src='{name}.png'" in index
+    assert written.notes == []
+
+
+def test_frf_figure_draws_measured_file_and_exact_synthesis(study, study_dir, rig):
+    fig = report.plot(report.figure_frf_fit(study))
+    lines = _lines(fig)
+    freq = _h5(study_dir / "frf.h5", "frf/freq")
+    H = _h5(study_dir / "frf.h5", "frf/H")
+    assert set(lines) >= {"measured_3_1", "synthesised_3_1"}
+    np.testing.assert_allclose(lines["measured_2_1"].get_xdata(), freq)
+    np.testing.assert_allclose(lines["measured_2_1"].get_ydata(), np.abs(H[:, 1, 0]), rtol=1e-12)
+    # the fixture's modal model is exact: the synthesis must equal (K − ω²M + iωC)⁻¹
+    exact = rig.receptance(freq)
+    np.testing.assert_allclose(lines["synthesised_3_1"].get_ydata(), np.abs(exact[:, 2, 0]), rtol=1e-8)
+    ax = lines["measured_1_1"].axes
+    assert ax.get_yscale() == "log" and "Hz" in ax.get_xlabel() and "m/N" in ax.get_ylabel()
+
+
+def test_dynamic_stiffness_figure_matches_mck(study, rig):
+    spec = report.figure_dynamic_stiffness(study)
+    lines = _lines(report.plot(spec))
+    # only row 1 was fitted in the fixture; Z = K − ω²M + iωC exactly for the rig
+    assert {k for k in lines if k.startswith("re_fit_")} == {"re_fit_1_1", "re_fit_1_2", "re_fit_1_3"}
+    f = lines["re_synthesised_1_1"].get_xdata()
+    omega = 2 * np.pi * f
+    np.testing.assert_allclose(lines["re_synthesised_1_1"].get_ydata(), rig.K[0, 0] - omega**2 * rig.M[0, 0],
+                               rtol=1e-6)
+    np.testing.assert_allclose(lines["im_synthesised_1_2"].get_ydata(), omega * rig.C[0, 1], rtol=1e-6)
+    np.testing.assert_allclose(lines["re_fit_1_1"].get_ydata(), lines["re_synthesised_1_1"].get_ydata(),
+                               rtol=1e-6, atol=1e-3)
+    assert "one column" not in spec.caption and "part of the matrix" in spec.caption
+
+
+def test_sweep_figure_draws_the_file_for_the_chosen_amplitudes(study, study_dir):
+    spec = report.figure_sweep(study)
+    lines = _lines(report.plot(spec))
+    H = _h5(study_dir / "sweep.h5", "sweep/H")
+    amplitude = _h5(study_dir / "sweep.h5", "sweep/amplitude")
+    drawn = sorted(int(k.split("_X")[1]) for k in lines if k.startswith("H_33_"))
+    assert drawn[0] == 0 and drawn[-1] == amplitude.size - 1 and len(drawn) <= report.MAX_AMPLITUDE_CURVES
+    for a in drawn:
+        np.testing.assert_array_equal(lines[f"H_33_X{a}"].get_ydata(), np.abs(H[a, :, 2, 2]))
+    assert spec.colorbar["vmax"] == pytest.approx(1e3 * amplitude.max())
+
+
+def test_zero_dynamics_pole_loci_are_the_file_poles(study, study_dir):
+    lines = _lines(report.plot(report.figure_zero_dynamics_poles(study)))
+    poles = _h5(study_dir / "zerodyn.h5", "zerodyn/poles")
+    X = _h5(study_dir / "zerodyn.h5", "zerodyn/amplitude")
+    np.testing.assert_allclose(lines["re_exact_1"].get_xdata(), 1e3 * X)
+    np.testing.assert_array_equal(lines["re_exact_1"].get_ydata(), poles[:, 1].real)
+    np.testing.assert_allclose(lines["im_exact_0"].get_ydata(), poles[:, 0].imag / (2 * np.pi))
+    assert "im_rfp_0" in lines
+    # gaps open: DOF 1 clamped gives 10.45 Hz (DESIGN.md reference-rig table)
+    assert lines["im_exact_0"].get_ydata()[0] == pytest.approx(10.45, abs=0.01)
+
+
+def test_zoom_keeps_the_amplitudes_near_the_gap(study):
+    spec = report.figure_zero_dynamics_poles(study, zoom=True)
+    X = spec.series("re_exact_0").x
+    gap_mm = 1e3 * 3.5e-5
+    assert X.size >= 2 and X.min() >= 0.8 * gap_mm and X.max() <= 4 * gap_mm
+
+
+def test_gap_estimated_from_the_poles_without_sweep(tmp_path, rig, exact_modal):
+    cf.write_study(tmp_path, rig, exact_modal, kinds=("zerodyn",))
+    gap = report._study_gap(report.load_study(tmp_path))
+    below = cf.AMPLITUDES[cf.AMPLITUDES <= 3.5e-5].max()
+    above = cf.AMPLITUDES[cf.AMPLITUDES > 3.5e-5].min()
+    assert below < gap < above
+
+
+def test_stabilisation_diagram_draws_every_stored_pole_in_band(study, study_dir):
+    lines = _lines(report.plot(report.figure_stabilisation(study)))
+    poles = _h5(study_dir / "modal.h5", "modal/stabilisation/poles")
+    status = _h5(study_dir / "modal.h5", "modal/stabilisation/status")
+    fn = np.abs(poles) / (2 * np.pi)
+    in_band = np.isfinite(poles) & (fn >= cf.BAND[0]) & (fn <= cf.BAND[1])
+    for code in range(4):
+        expected = np.sort(fn[in_band & (status == code)])
+        np.testing.assert_allclose(np.sort(lines[f"status_{code}"].get_xdata()), expected)
+    assert lines["mode_indicator"].axes is not lines["status_3"].axes  # right axis
+
+
+def test_closed_loop_figures_draw_the_case_frfs(study, study_dir):
+    lines = _lines(report.plot(report.figure_closed_loop_frf(study)))
+    H11 = _h5(study_dir / "sim.h5", "sim/cases/4/H11")
+    np.testing.assert_array_equal(lines["case_4"].get_ydata(), np.abs(H11))
+    phase = _lines(report.plot(report.figure_closed_loop_phase(study)))
+    np.testing.assert_allclose(phase["case_4"].get_ydata(), np.degrees(np.unwrap(np.angle(H11))))
+    internal = _lines(report.plot(report.figure_internal_dynamics(study)))
+    np.testing.assert_array_equal(internal["case_4"].get_ydata(), np.abs(_h5(study_dir / "sim.h5", "sim/cases/4/H13")))
+    assert "open_loop_16" in internal
+
+
+def test_assigned_frf_peaks_where_a_single_mode_does(study):
+    # |H| of 1/(m(s² + 2ζωs + ω²)) peaks at ω√(1 − 2ζ²) with 1/(2 m ζ ω² √(1 − ζ²)) (closed form)
+    spec = report.figure_closed_loop_assigned(study)
+    s = spec.series("assigned_0")  # 13.5 Hz, ζ = 2.5 %
+    m = float(study.modal["modal/dynamic_stiffness/m"][0, 0])
+    omega, zeta = 2 * np.pi * 13.5, 0.025
+    assert s.x[np.argmax(s.y)] == pytest.approx(13.5 * np.sqrt(1 - 2 * zeta**2), abs=0.1)
+    assert s.y.max() == pytest.approx(1 / (2 * m * zeta * omega**2 * np.sqrt(1 - zeta**2)), rel=0.02)
+    assert m == pytest.approx(1.4, rel=1e-3)  # m11 of the reference rig
+
+
+def test_assigned_vs_achieved_markers_and_saturation(study, study_dir):
+    lines = _lines(report.plot(report.figure_assigned_vs_achieved(study)))
+    path = study_dir / "sim.h5"
+    fa, zi = _h5(path, "sim/summary/fn_assigned"), _h5(path, "sim/summary/zeta_identified")
+    sel = np.isclose(fa, 19.0)
+    np.testing.assert_allclose(lines["zeta_identified_19"].get_ydata(), 100 * zi[sel])
+    np.testing.assert_allclose(lines["fn_predicted_16"].get_ydata(), _h5(path, "sim/summary/fn_predicted")[fa == 16])
+    saturated = _h5(path, "sim/summary/saturated").astype(bool)
+    np.testing.assert_allclose(lines["zeta_saturated"].get_xdata(), 100 * _h5(path, "sim/summary/zeta_assigned")[saturated])
+
+
+def test_time_responses_are_the_16_hz_cases_decimated(study, study_dir):
+    spec = report.figure_time_responses(study)
+    assert "16 Hz" in spec.title
+    lines = _lines(report.plot(spec))
+    t = _h5(study_dir / "sim.h5", "sim/cases/3/t")
+    x = _h5(study_dir / "sim.h5", "sim/cases/3/x")
+    step = int(np.ceil(t.size / report.MAX_TIME_POINTS))
+    np.testing.assert_array_equal(lines["z3_3"].get_xdata(), t[::step])
+    np.testing.assert_allclose(lines["z3_3"].get_ydata(), 1e6 * x[::step, 2])
+    assert "µm" in lines["z1_3"].axes.get_ylabel()
+
+
+def test_sim_time_histories_are_loaded_only_for_the_drawn_group(study):
+    loaded = {k.split("/")[2] for k in study.sim.keys() if k.endswith("/x") and k.startswith("sim/cases/")}
+    assert loaded == {"3", "4", "5"}  # the 16 Hz group of the fixture
+
+
+def test_modal_table_gives_the_reference_modes(study):
+    table = report.table_modal(study)
+    # open-loop modes of the reference rig, DESIGN.md table: 7.59, 11.16, 17.73 Hz; ζ 0.48, 0.70, 1.11 %
+    np.testing.assert_allclose(table["fn_Hz"], [7.59, 11.16, 17.73], atol=0.01)
+    np.testing.assert_allclose(table["zeta_percent"], [0.48, 0.70, 1.11], atol=0.01)
+    assert (table["stable_orders"] > 0).all()
+
+
+def test_zero_dynamics_table_per_amplitude(study, study_dir):
+    table = report.table_zero_dynamics(study)
+    poles = _h5(study_dir / "zerodyn.h5", "zerodyn/poles")
+    np.testing.assert_allclose(table["max_real_part_rad_s"], poles.real.max(axis=1))
+    assert table["stable"].all()
+    assert table["rfp_vs_exact_max_rel_diff"].max() < 1e-3
+    # gaps closed (X ≫ g): DOF 1 clamped gives 12.27 and 15.51 Hz (DESIGN.md); the DF tends to k2
+    assert table["pole1_fn_Hz"].iloc[-1] == pytest.approx(12.27, abs=0.15)
+
+
+def test_closed_loop_table_errors_and_flags(study):
+    table = report.table_closed_loop(study)
+    assert len(table) == 9 and table["saturated"].dtype == bool
+    assert table["saturated"].sum() == 1
+    row = table.iloc[0]
+    assert row["fn_error_percent"] == pytest.approx(100 * (row["fn_identified_Hz"] / 13.5 - 1))
+
+
+def test_synthesis_error_detects_a_wrong_model(study, tmp_path, rig, exact_modal):
+    assert report.synthesis_error(study).max() < 0.02  # 0.5 % noise on the fixture FRFs
+    shifted = type(exact_modal)(exact_modal.poles * 1.01, exact_modal.residues, exact_modal.dofs)
+    cf.write_study(tmp_path, rig, shifted, kinds=("frf", "modal"))
+    bad = report.load_study(tmp_path)
+    assert report.synthesis_error(bad).max() > 0.3
+    assert report.verdicts(bad)[0].ok is False
+
+
+def test_verdicts_lead_with_fit_stability_and_assignment(written):
+    topics = [v.topic for v in written.verdicts]
+    assert topics == ["modal fit", "zero dynamics", "assigned dynamics"]
+    assert all(v.ok for v in written.verdicts)
+    assert "STABLE" in written.verdicts[1].text and "margin" in written.verdicts[1].text
+
+
+def test_unstable_zero_dynamics_verdict(tmp_path, rig, exact_modal):
+    cf.write_study(tmp_path, rig, exact_modal, kinds=("zerodyn",))
+    with h5py.File(tmp_path / "zerodyn.h5", "a") as h5:
+        h5["zerodyn"].attrs["stable"] = False
+        h5["zerodyn"].attrs["max_real_part"] = 0.25
+    found = report.verdicts(report.load_study(tmp_path))
+    assert found[1].ok is False and "UNSTABLE" in found[1].text and "0.25" in found[1].text
+
+
+def test_missing_files_drop_their_figures_with_notes(tmp_path, rig, exact_modal):
+    cf.write_study(tmp_path / "s", rig, exact_modal, kinds=("frf", "modal"))
+    result = report.write_report(tmp_path / "s", tmp_path / "r")
+    assert set(result.figures) == {"fig05_frf_measured_vs_synthesised", "fig06_dynamic_stiffness",
+                                   "stabilisation_diagram"}
+    assert result.tables == ["modal_parameters"]
+    index = (tmp_path / "r" / "index.html").read_text()
+    for kind in ("sweep", "zerodyn", "sim"):
+        assert f"{kind}.h5 missing" in index
+    assert not (tmp_path / "r" / "fig09_zero_dynamics_poles.png").exists()
+
+
+def test_cli_report_json(tmp_path, rig, exact_modal):
+    cf.write_study(tmp_path / "s", rig, exact_modal, kinds=("frf", "modal", "zerodyn"))
+    result = CliRunner().invoke(main, ["report", str(tmp_path / "s"), "-o", str(tmp_path / "r"), "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert len(summary["figures"]) == 6 and (tmp_path / "r" / "fig10_zero_dynamics_poles_zoom.pdf").is_file()
+    assert [v["ok"] for v in summary["verdicts"]] == [True, True, None]
+    assert "sim.h5 missing in" in " ".join(summary["notes"])
+
+
+def test_cli_missing_folder_is_one_line_error(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "recepfl", "report", str(tmp_path / "nope"), "-o",
+                           str(tmp_path / "r")], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == [f"error: {tmp_path / 'nope'}: no such study folder"]
+    assert not (tmp_path / "r").exists()
+
+
+def test_cli_bad_file_leaves_the_old_report_untouched(tmp_path, rig, exact_modal):
+    cf.write_study(tmp_path / "s", rig, exact_modal, kinds=("frf", "modal"))
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "index.html").write_text("old")
+    (tmp_path / "s" / "sweep.h5").write_bytes(b"not an hdf5 file")
+    result = CliRunner().invoke(main, ["report", str(tmp_path / "s"), "-o", str(out)])
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines()[-1].startswith(f"error: {tmp_path / 's' / 'sweep.h5'}: ")
+    assert (out / "index.html").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r", "s"]  # no temporary folder left
+
+
+def test_cli_empty_folder_is_an_error(tmp_path):
+    result = CliRunner().invoke(main, ["report", str(tmp_path), "-o", str(tmp_path / "r")])
+    assert result.exit_code == 1 and "holds none of" in result.output

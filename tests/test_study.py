@@ -1,0 +1,92 @@
+"""recepfl.study: pipelines/study.toml as the stage options of the Makefile; and make's incrementality."""
+
+import importlib
+import shlex
+import subprocess
+import sys
+
+import pytest
+
+from conftest import PIPELINES, ROOT
+from recepfl.cli import COMMANDS
+from recepfl.errors import ConfigError, InputFileError
+from recepfl.study import load_study, main, stage_arguments
+
+STUDY = PIPELINES / "study.toml"
+
+
+def test_rules_scalars_flags_lists_and_two_value_options():
+    study = {"fit": {"band": [3.0, 25.0], "max_order": 12, "refine": False, "residuals": True,
+                     "near": [7.6, 11.2], "method": "both"}}
+    assert stage_arguments(study, "fit") == ["--band", "3.0", "25.0", "--max-order", "12", "--residuals",
+                                             "--near", "7.6,11.2", "--method", "both"]
+
+
+def test_positional_args_first_and_globs_expanded(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for name in ("b.uff", "a.uff", "c.txt"):
+        (tmp_path / name).write_text("")
+    study = {"import": {"reciprocity": True, "args": ["*.uff", "literal"]}}
+    assert stage_arguments(study, "import") == ["a.uff", "b.uff", "literal", "--reciprocity"]
+
+
+def test_glob_matching_nothing_is_an_error_naming_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(InputFileError, match=r"\[import\] args: data/\*\.uff matches no file"):
+        stage_arguments({"import": {"args": ["data/*.uff"]}}, "import")
+
+
+def test_unknown_stage_and_nested_values_are_config_errors():
+    with pytest.raises(ConfigError, match=r"no \[sweep\] table \(have: fit\)"):
+        stage_arguments({"fit": {}}, "sweep")
+    with pytest.raises(ConfigError, match=r"\[fit\] band"):
+        stage_arguments({"fit": {"band": [[1, 2]]}}, "fit")
+
+
+def test_main_prints_shell_quoted_options(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text('[sweep]\nconfig = "my rig.toml"\namplitudes = "1e-5:1e-3:10"\n')
+    assert main([str(path), "sweep"]) == 0
+    assert shlex.split(capsys.readouterr().out) == ["--config", "my rig.toml", "--amplitudes", "1e-5:1e-3:10"]
+
+
+def test_main_errors_are_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "recepfl.study", str(tmp_path / "none.toml"), "fit"],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == [f"error: {tmp_path / 'none.toml'}: no such study file"]
+    (tmp_path / "bad.toml").write_text("[fit\n")
+    assert main([str(tmp_path / "bad.toml"), "fit"]) == 1
+    assert main([str(tmp_path / "bad.toml")]) == 2
+
+
+def test_reference_study_holds_the_paper_settings():
+    study = load_study(STUDY)
+    assert study["zerodyn"]["actuated_dofs"] == [1]
+    assert study["simulate"]["rate"] == 10000.0  # dSPACE at 10 kHz (paper, section 2)
+    assert (ROOT / study["sweep"]["config"]).is_file()
+    low, high = study["fit"]["band"]
+    assert low < 7.59 and high > 17.73  # the band holds the three open-loop modes (DESIGN.md)
+
+
+@pytest.mark.parametrize("stage", ["fit", "sweep", "zerodyn", "simulate"])
+def test_reference_study_options_are_accepted_by_the_stage(stage):
+    """Each table of study.toml parses as options of its click command (stages not merged yet: skipped)."""
+    try:
+        module = importlib.import_module(COMMANDS[stage][0])
+    except ModuleNotFoundError:
+        pytest.skip(f"recepfl {stage} is not on this branch yet")
+    args = stage_arguments(load_study(STUDY), stage, where=str(STUDY))
+    chain = {"fit": ["in.h5"], "sweep": ["in.h5"], "zerodyn": ["in.h5"], "simulate": ["--controller", "m.h5"]}
+    module.command.make_context(stage, args + chain[stage] + ["-o", "out.h5"])
+
+
+@pytest.mark.slow
+def test_second_make_report_runs_nothing():
+    """After one `make report`, make considers report/index.html up to date and runs no stage."""
+    subprocess.run(["make", "report"], cwd=ROOT, check=True, capture_output=True, text=True)
+    if not (ROOT / "report" / "index.html").is_file():
+        pytest.skip("no pipeline stage is available on this branch yet")
+    assert subprocess.run(["make", "-q", "report/index.html"], cwd=ROOT).returncode == 0
+    dry = subprocess.run(["make", "-n", "report"], cwd=ROOT, check=True, capture_output=True, text=True).stdout
+    assert "recepfl" not in dry.replace("make report", "")
