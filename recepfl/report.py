@@ -591,8 +591,8 @@ def figure_assigned_vs_achieved(study: Study) -> FigureSpec:
         fn_series.append(Series("fn_saturated", 100 * za[saturated], fi[saturated], "actuator saturated", ring))
         zeta_series.append(Series("zeta_saturated", 100 * za[saturated], 100 * zi[saturated], "actuator saturated",
                                   ring))
-    panels = [Panel("natural frequency", "assigned ζ (%)", "f_n (Hz)", fn_series, legend=True),
-              Panel("damping ratio", "assigned ζ (%)", "ζ (%)", zeta_series, legend=False)]
+    panels = [Panel("natural frequency", "assigned ζ (%)", "f_n (Hz)", fn_series, legend=False),
+              Panel("damping ratio", "assigned ζ (%)", "ζ (%)", zeta_series, legend=True)]
     return FigureSpec("fig13_assigned_vs_achieved", "Figure 13", "Assigned against achieved f_n and ζ",
                       "Dotted: assigned; ×: predicted (sampled loop, filter and actuator included); ●: identified "
                       "from the closed-loop H11; red rings: the actuator saturated. NaN (not identified) is not drawn.",
