@@ -125,9 +125,13 @@ def test_synth_output_imports_to_exact_receptance(rig, synth_dir, tmp_path, sour
     assert json.loads(data.group_attrs("frf")["window"])["type"] == "exponential"
     assert list(data["frf/out_dofs"]) == [1, 2, 3] and list(data["frf/in_dofs"]) == [1, 2, 3]
     assert freq[0] > 0                                       # 0 Hz line dropped
-    # reference: the exact receptance of the linear rig, of the windowed record: H(σ_w + iω)
-    # (an exponential window e^{-σ_w t} on force and response gives exactly H at s = σ_w + iω)
-    H_exact = receptance_mck(rig.M, rig.C, rig.K, sigma_w + 2j * np.pi * freq)
+    # reference: the exact receptance of the linear rig, of the windowed record. The window
+    # e^{-σ_w t} on force and acceleration gives exactly A(s) = s² H(s) at s = σ_w + iω; import
+    # converts with iω (H = −A/ω², frf.h5 quantity_measured = accelerance), so what is stored is
+    # (s/iω)² H(s) — the factor the fit divides out (|factor| − 1 < 6e-5 over 2–40 Hz)
+    s = sigma_w + 2j * np.pi * freq
+    H_exact = (s / (2j * np.pi * freq))[:, None, None] ** 2 * receptance_mck(rig.M, rig.C, rig.K, s)
+    assert data.group_attrs("frf")["quantity_measured"] == "accelerance"
     mask = band_mask(freq, H_exact)
     rel = np.abs(np.abs(H) - np.abs(H_exact)) / np.abs(H_exact)
     assert rel[mask].max() < 0.02
@@ -586,3 +590,95 @@ def test_real_files_truncated(tmp_path, name):
     with pytest.raises(InputFileError, match="truncated"):
         uff.read(path)
     assert_cli_error(tmp_path, [path], str(path), "truncated")
+
+
+def test_windowed_accelerance_convention(rig):
+    """frf.h5 stores −A_w/ω² with A_w the windowed accelerance: (s/iω)² H(s), s = σ_w + iω
+    (noise-free synth, complex comparison: the factor matters in phase, 2σ_w/ω at 2 Hz)."""
+    from recepfl import synth
+
+    config = synth.SynthConfig(noise=0.0, force_noise=0.0)
+    test = synth.hammer_test(rig, config)
+    freq, A, _ = synth.frfs_of(test)
+    keep = freq > 0
+    freq, A = freq[keep], A[keep]
+    H_stored = io.to_receptance(freq, A, 12)
+    s = config.window_decay + 2j * np.pi * freq
+    H_s = receptance_mck(rig.M, rig.C, rig.K, s)
+    expected = (s / (2j * np.pi * freq))[:, None, None] ** 2 * H_s
+    band = (freq >= 2) & (freq <= 40)
+    for j in range(3):
+        rel = np.abs(H_stored[band, j, j] - expected[band, j, j]) / np.abs(expected[band, j, j])
+        assert rel.max() < 2e-3
+    at2 = np.argmin(np.abs(freq - 2.0))
+    off = abs(H_stored[at2, 0, 0] - H_s[at2, 0, 0]) / abs(H_s[at2, 0, 0])
+    assert off == pytest.approx(2 * config.window_decay / (2 * np.pi * 2.0), rel=0.05)
+
+
+def test_time_records_with_signed_directions(tmp_path):
+    """Force along Z− (dir −3) flips the sign of the FRF, a response along Z− too."""
+    fs, N = 256.0, 4096
+    t = np.arange(N) / fs
+    force = np.where(t < 0.01, 20 * np.sin(np.pi * t / 0.01), 0.0)
+    kernel = np.exp(-3 * t) * np.sin(2 * np.pi * 12 * t)
+    response = np.fft.irfft(np.fft.rfft(force) * np.fft.rfft(kernel), n=N)
+    sets = [uff.dataset_58(func_type=1, data=-force, abscissa_min=0, abscissa_inc=1 / fs, rsp_node=1, rsp_dir=-3,
+                           ordinate=13),
+            uff.dataset_58(func_type=1, data=response, abscissa_min=0, abscissa_inc=1 / fs, rsp_node=1, rsp_dir=3,
+                           ordinate=8),
+            uff.dataset_58(func_type=1, data=-response, abscissa_min=0, abscissa_inc=1 / fs, rsp_node=2,
+                           rsp_dir=-3, ordinate=8)]
+    path = uff.write(tmp_path / "signs_time.uff", sets)
+    matrix = io.import_files([path], io.ImportOptions(force_window=0))
+    expected = np.fft.rfft(kernel)          # displacement per force: the kernel's DFT
+    np.testing.assert_allclose(matrix.H[:, 0, 0], expected, rtol=1e-8, atol=1e-10 * np.abs(expected).max())
+    np.testing.assert_allclose(matrix.H[:, 1, 0], expected, rtol=1e-8, atol=1e-10 * np.abs(expected).max())
+    assert matrix.quantity == "receptance" and matrix.freq[0] == 0.0     # displacement keeps 0 Hz
+
+
+def test_window_decay_option_and_conflicts(rig, tmp_path):
+    _, sets = rig_accelerance_sets(rig, [(1, 1)], nlines=32)
+    a = write_pyuff(tmp_path / "a.uff", sets)
+    stored, summary = imported(tmp_path, a, "--window-decay", "0.25")
+    assert stored.group_attrs("frf")["window_decay"] == 0.25
+    assert json.loads(stored.group_attrs("frf")["window"]) == {"type": "exponential", "decay": 0.25,
+                                                              "applies_to": "force and response", "by": "file"}
+    plain, _ = imported(tmp_path, a, name="plain.h5")
+    assert plain.group_attrs("frf")["window_decay"] == 0.0
+    # a recepfl file tagged with σ_w and an untagged one do not merge
+    _, other = rig_accelerance_sets(rig, [(2, 1)], nlines=32)
+    tagged = [dict(d, id2="recepfl synth H1, exponential window sigma_w=0.1 1/s") for d in other]
+    b = write_pyuff(tmp_path / "b.uff", tagged)
+    assert_cli_error(tmp_path, [a, b], "different exponential-window decays")
+    stored, _ = imported(tmp_path, b, name="tagged.h5")
+    assert stored.group_attrs("frf")["window_decay"] == 0.1
+
+
+def test_units_are_converted_to_si(tmp_path):
+    df = 0.5
+    freq = df * np.arange(1, 101)
+    A, H = sdof_frf(freq, 12)
+    dset = pyuff_frf_set(A / 9.80665, df, 1, 3, 1, 3, 12, f0=df)     # accelerance in g/N
+    dset["ordinate_axis_units_lab"] = "g/N"
+    path = write_pyuff(tmp_path / "g.uff", [dset])
+    stored, summary = imported(tmp_path, path)
+    np.testing.assert_allclose(stored["frf/H"][:, 0, 0], H, rtol=1e-9)
+    dset["ordinate_axis_units_lab"] = "furlongs"
+    path = write_pyuff(tmp_path / "odd.uff", [dset])
+    _, summary = imported(tmp_path, path, name="odd.h5")
+    assert any("furlongs" in w for w in summary["warnings"])
+
+
+def test_frf_of_another_quantity_is_refused(tmp_path):
+    df = 0.5
+    data = np.ones(20, complex)
+    path = write_pyuff(tmp_path / "pressure.uff", [pyuff_frf_set(data, df, 1, 3, 1, 3, 15, f0=df)])
+    assert_cli_error(tmp_path, [path], str(path), "ordinate type 15")
+
+
+def test_inspect_reads_the_import_output(synth_dir, tmp_path):
+    out = tmp_path / "frf.h5"
+    code, text = run("import", synth_dir / "frf_bin.uff", "-o", out)
+    assert code == 0, text
+    code, text = run("inspect", out)
+    assert code == 0 and "frf" in text
