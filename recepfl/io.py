@@ -197,20 +197,24 @@ class FrfMatrix:
 # ---------------------------------------------------------------------------------------------
 def read_records(path: str | Path) -> tuple[list[Record], list[int]]:
     """Records of one file (UFF or CSV) and the dataset numbers it holds."""
+    records, info = _read(path)
+    return records, info.set_types
+
+
+def _read(path):
     path = Path(path)
     if not path.exists():
         raise InputFileError(f"{path}: no such file")
     if path.suffix.lower() == ".csv":
-        return read_csv(path), [58]
-    records, info = uff.read(path)
-    return records, info.set_types
+        return read_csv(path), uff.ScanResult(path, [58], [])
+    return uff.read(path)
 
 
 def describe_file(path: str | Path) -> dict:
     """What a UFF/CSV file holds (set types, functions, nodes, units), for messages and tests."""
-    records, set_types = read_records(path)
+    records, info = _read(path)
     return {
-        "path": str(path), "set_types": set_types,
+        "path": str(path), "set_types": info.set_types, "model": uff.model_info(path, info),
         "functions": [{"func_type": r.func_type, "node": r.rsp_node, "dir": r.rsp_dir,
                        "ref_node": r.ref_node, "ref_dir": r.ref_dir, "ordinate": r.ordinate,
                        "units": r.ordinate_units, "points": int(r.data.size), "dx": r.dx,
@@ -275,10 +279,15 @@ def import_files(paths, options: ImportOptions | None = None, progress=None) -> 
     for path in paths:
         if progress:
             progress(f"reading {path}")
-        records, set_types = read_records(path)
+        records, info = _read(path)
         if not records:
+            model = uff.model_info(path, info) if info.set_types else {}
+            held = [f"{model['nodes']} nodes"] if model.get("nodes") else []
+            held += [f"units {model['units']['description'] or 'unnamed'}"] if model.get("units") else []
+            held += [f"{model['trace_lines']} trace lines"] if model.get("trace_lines") else []
             raise InputFileError(
-                f"{path}: no function data (no dataset 58; the file holds datasets {_describe_sets(set_types)})")
+                f"{path}: no function data (no dataset 58; the file holds datasets {_describe_sets(info.set_types)}"
+                + (f": {', '.join(held)}" if held else "") + ")")
         kinds = {r.func_type for r in records}
         usable = kinds & {FUNC_FRF, FUNC_TIME}
         if not usable:

@@ -227,6 +227,30 @@ def read(path: str | Path) -> tuple[list[Record], ScanResult]:
     return records, info
 
 
+def model_info(path: str | Path, info: ScanResult) -> dict:
+    """What the non-function sets of a file hold: node count (15, 2411), units (164), traces (82)."""
+    import pyuff
+
+    wanted = [k for k, t in enumerate(info.set_types) if t in (15, 2411, 164, 82)]
+    out = {"nodes": 0, "units": None, "trace_lines": 0}
+    if not wanted:
+        return out
+    try:
+        sets = pyuff.UFF(str(path)).read_sets(wanted)
+    except Exception as exc:  # pyuff raises bare Exception
+        raise _fail(path, f"cannot read its geometry or unit sets ({exc})") from None
+    for dset in [sets] if isinstance(sets, dict) else sets:
+        if dset.get("type") in (15, 2411):
+            out["nodes"] += len(np.atleast_1d(dset.get("node_nums", [])))
+        elif dset.get("type") == 164:
+            out["units"] = {"description": str(dset.get("units_description", "")).strip(),
+                            "length": float(dset.get("length", 1.0)), "force": float(dset.get("force", 1.0)),
+                            "temp": float(dset.get("temp", 1.0))}
+        elif dset.get("type") == 82:
+            out["trace_lines"] += 1
+    return out
+
+
 def _record(path: Path, index: int, dset: dict) -> Record:
     data = np.asarray(dset.get("data"))
     x = np.asarray(dset.get("x"), dtype=float)

@@ -552,7 +552,11 @@ def test_real_testlab_file_has_no_function_data(tmp_path):
     path = real("TestLab_161_164_18_15_82.uff")
     records, set_types = io.read_records(path)
     assert records == [] and set_types == [151, 164, 18, 15, 82, 82, 82]
-    assert_cli_error(tmp_path, [path], str(path), "no function data", "164")
+    model = io.describe_file(path)["model"]
+    # README of real_uff: units 164, nodes 15, trace lines 82 (the file: 36 nodes, 3 traces, unit factors 1)
+    assert model["nodes"] == 36 and model["trace_lines"] == 3
+    assert model["units"] == {"description": "USER_DEFINED", "length": 1.0, "force": 1.0, "temp": 1.0}
+    assert_cli_error(tmp_path, [path], str(path), "no function data", "164", "36 nodes")
 
 
 def test_real_ascii_and_binary_versions_agree(tmp_path):
