@@ -618,7 +618,8 @@ def assemble(entries: list[Entry], options: ImportOptions, warnings: list) -> Fr
     # frequency axes
     ref = entries[0]
     mismatched = [e for e in entries
-                  if e.freq.size != ref.freq.size or not np.allclose(e.freq, ref.freq, rtol=1e-9, atol=1e-9)]
+                  if e.freq.size != ref.freq.size or not (np.array_equal(e.freq, ref.freq)
+                                                          or np.allclose(e.freq, ref.freq, rtol=1e-9, atol=1e-9))]
     freq = ref.freq
     if mismatched:
         if not options.resample:
