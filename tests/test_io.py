@@ -686,3 +686,24 @@ def test_inspect_reads_the_import_output(synth_dir, tmp_path):
     assert code == 0, text
     code, text = run("inspect", out)
     assert code == 0 and "frf" in text
+
+
+def test_crlf_line_ends_and_uneven_abscissa(rig, tmp_path):
+    """Files from Windows tools (CR LF) and FRFs with an uneven abscissa (x stored per line)."""
+    import pyuff
+
+    freq, sets = rig_accelerance_sets(rig, [(1, 1), (2, 1)], nlines=64)
+    good = write_pyuff(tmp_path / "lf.uff", sets)
+    crlf = tmp_path / "crlf.uff"
+    crlf.write_bytes(good.read_bytes().replace(b"\n", b"\r\n"))
+    stored, _ = imported(tmp_path, crlf)
+    np.testing.assert_allclose(stored["frf/H"], rig.receptance(freq)[:, :2, :1], rtol=1e-9)
+    f = np.sort(np.r_[np.linspace(1.0, 20.0, 50), np.linspace(20.5, 40.0, 30)])
+    A = -(2 * np.pi * f) ** 2 * rig.receptance(f)[:, 0, 0]
+    dset = pyuff.prepare_58(binary=1, func_type=4, rsp_node=1, rsp_dir=3, ref_node=1, ref_dir=3,
+                            ordinate_spec_data_type=12, orddenom_spec_data_type=13, abscissa_spec_data_type=18,
+                            abscissa_spacing=0, abscissa_min=1.0, abscissa_inc=0.0, data=A, x=f)
+    path = write_pyuff(tmp_path / "uneven.uff", [dset])
+    stored, _ = imported(tmp_path, path, name="uneven.h5")
+    np.testing.assert_allclose(stored["frf/freq"], f)
+    np.testing.assert_allclose(stored["frf/H"][:, 0, 0], rig.receptance(f)[:, 0, 0], rtol=1e-9)
