@@ -185,7 +185,7 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
         return (rhs - A @ coef).ravel()
 
     x0 = np.column_stack([poles.real / scale, poles.imag / scale]).ravel()
-    sol = least_squares(residual, x0, method="lm", x_scale=np.maximum(np.abs(x0), 1e-3), xtol=1e-12, ftol=1e-12)
+    sol = least_squares(residual, x0, method="lm", x_scale=np.maximum(np.abs(x0), 1e-3), xtol=1e-10, ftol=1e-10)
     refined = unpack(sol.x)
     rejected = (np.abs(refined - poles) > max_shift * scale) | (refined.imag <= 0) | (refined.real >= 0)
     return np.where(rejected, poles, refined), rejected

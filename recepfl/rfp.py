@@ -186,23 +186,28 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 3)
     prod = basis.phi.T[:, None, :] * Hn.T[None, :, :]
     G = np.ascontiguousarray(np.concatenate([prod.real, prod.imag], axis=2))
     Q = basis.stacked
+    # unit weights: every order's normal matrix is a leading block of these two (computed once)
+    flat_all = G.reshape(G.shape[0], -1)
+    gram_all = flat_all @ flat_all.T                              # Σ_k G_kᵀ G_k, (L, L)
+    proj_all = (G.reshape(-1, 2 * F) @ Q).reshape(G.shape[0], K, -1)  # C_k = Qᵀ G_k, (L, K, L)
     poles = []
     for n_modes in orders:  # loop over model orders and re-weightings, each step vectorised over lines
         n = 2 * int(n_modes)
         m = numerator_degree(int(n_modes), residuals)
         weight = np.ones(F)  # each order starts unweighted (weights of a lower order mislead: spurious poles)
         for it in range(max(1, int(iterations))):
-            w2 = np.concatenate([weight, weight])
-            Gw = (G[: n + 1] * w2).reshape(n + 1, -1)  # (n+1, K·2F)
-            Qw = w2[:, None] * Q[:, : m + 1]
             # numerator eliminated: Σ_k min_a ‖Qw a − Gw_k d‖² = dᵀ (Σ_k Gw_kᵀGw_k − C_kᵀ B⁻¹ C_k) d
             # with B = Qwᵀ Qw (= I for unit weights: Forsythe) and C_k = Qwᵀ Gw_k
-            C = (Gw.reshape(-1, 2 * F) @ Qw).reshape(n + 1, -1, m + 1)  # (n+1, K, m+1)
-            if np.all(weight == 1.0):
-                S = C.reshape(n + 1, -1)
+            if it == 0:
+                S = proj_all[: n + 1, :, : m + 1].reshape(n + 1, -1)
+                normal = gram_all[: n + 1, : n + 1] - S @ S.T
             else:
+                w2 = np.concatenate([weight, weight])
+                Gw = (G[: n + 1] * w2).reshape(n + 1, -1)  # (n+1, K·2F)
+                Qw = w2[:, None] * Q[:, : m + 1]
+                C = (Gw.reshape(-1, 2 * F) @ Qw).reshape(n + 1, -1, m + 1)  # (n+1, K, m+1)
                 S = _whitened(Qw, C).reshape(n + 1, -1)
-            normal = Gw @ Gw.T - S @ S.T
+                normal = Gw @ Gw.T - S @ S.T
             # d_n = 1 in the orthogonal basis; rows and columns equilibrated before the small solve
             diag = np.sqrt(np.abs(np.diag(normal)))
             diag[diag == 0] = 1.0
