@@ -149,7 +149,8 @@ class OrderPoles:
     poles: list
 
 
-def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 3) -> OrderPoles:
+def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 2,
+               start_weight: str = "data") -> OrderPoles:
     """Global RFP (Richardson & Formenti) with a common denominator, for each model order.
 
     The linearised residual N_k − H_k D weighs each line by |D(iω)| ≈ 1/|H|, i.e. it fits a
@@ -164,7 +165,11 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 3)
     H : (F, K) complex, the K FRFs (receptance, m/N; any consistent unit)
     orders : iterable of int, numbers of modes N (denominator degree 2N)
     residuals : allow two extra numerator terms (out-of-band modes)
-    iterations : linear solves per order (1: plain RFP; ≥ 2: Sanathanan–Koerner re-weighting)
+    iterations : linear solves per order (1: the starting weights only; ≥ 2: Sanathanan–Koerner
+        re-weighting by 1/|D| of the previous solve of the same order)
+    start_weight : "data" (default): the first solve of every order weighs the lines by the RMS
+        |H(iω)| over the FRFs, ≈ 1/|D| up to the slowly varying numerators, one shared weight
+        whose leading blocks serve all orders; "unit": the plain linearised RFP
 
     Returns
     -------
@@ -186,39 +191,57 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 3)
     prod = basis.phi.T[:, None, :] * Hn.T[None, :, :]
     G = np.ascontiguousarray(np.concatenate([prod.real, prod.imag], axis=2))
     Q = basis.stacked
-    # unit weights: every order's normal matrix is a leading block of these two (computed once)
-    flat_all = G.reshape(G.shape[0], -1)
-    gram_all = flat_all @ flat_all.T                              # Σ_k G_kᵀ G_k, (L, L)
-    proj_all = (G.reshape(-1, 2 * F) @ Q).reshape(G.shape[0], K, -1)  # C_k = Qᵀ G_k, (L, K, L)
+
+    def blocks(weight, rows, cols):
+        """Σ_k G_kᵀG_k and the whitened C_k = L⁻¹ Qᵀ G_k for the weights: leading blocks serve every order.
+
+        The Cholesky factor of a leading block of B = Qwᵀ Qw is the leading block of B's factor,
+        and L⁻¹ is lower triangular, so prefixes of the whitened C give every lower order's term.
+        """
+        w2 = np.concatenate([weight, weight])
+        Gw = G[:rows] * w2
+        flat = Gw.reshape(rows, -1)
+        Qw = w2[:, None] * Q[:, :cols]
+        C = (Gw.reshape(-1, 2 * F) @ Qw).reshape(rows, K, cols)
+        Y = C if np.all(weight == 1.0) else _whitened(Qw, C)  # Forsythe: B = I for unit weights
+        return flat @ flat.T, Y
+
+    def solve(gram, Y, n, m):
+        """Denominator coefficients d (d_n = 1) of the reduced normal equations at one order."""
+        S = Y[: n + 1, :, : m + 1].reshape(n + 1, -1)
+        normal = gram[: n + 1, : n + 1] - S @ S.T
+        # rows and columns equilibrated before the small solve
+        diag = np.sqrt(np.abs(np.diag(normal)))
+        diag[diag == 0] = 1.0
+        scaled = normal / np.outer(diag, diag)
+        coef = np.linalg.lstsq(scaled[:n, :n], -scaled[:n, n], rcond=None)[0] * diag[n] / diag[:n]
+        return np.append(coef, 1.0)
+
+    def reweighted(d, n):
+        absD = np.abs(basis.phi[:, : n + 1] @ d)
+        if not (np.all(absD > 0) and np.all(np.isfinite(absD))):
+            return None
+        weight = 1.0 / absD
+        return weight / np.sqrt(np.mean(weight**2))
+
+    L_rows, L_cols = G.shape[0], Q.shape[1]
+    unit = blocks(np.ones(F), L_rows, L_cols)
+    # data weight |H|_rms(ω) ≈ |N|/|D| ∝ 1/|D| up to the slowly varying numerators: a first guess of the
+    # Sanathanan–Koerner weight shared by all orders (leading blocks again)
+    data_weight = np.sqrt(np.mean(np.abs(Hn) ** 2, axis=1))
+    data_weight = data_weight / np.sqrt(np.mean(data_weight**2))
+    start = blocks(data_weight, L_rows, L_cols) if start_weight == "data" else unit
     poles = []
     for n_modes in orders:  # loop over model orders and re-weightings, each step vectorised over lines
         n = 2 * int(n_modes)
         m = numerator_degree(int(n_modes), residuals)
-        weight = np.ones(F)  # each order starts unweighted (weights of a lower order mislead: spurious poles)
-        for it in range(max(1, int(iterations))):
-            # numerator eliminated: Σ_k min_a ‖Qw a − Gw_k d‖² = dᵀ (Σ_k Gw_kᵀGw_k − C_kᵀ B⁻¹ C_k) d
-            # with B = Qwᵀ Qw (= I for unit weights: Forsythe) and C_k = Qwᵀ Gw_k
-            if it == 0:
-                S = proj_all[: n + 1, :, : m + 1].reshape(n + 1, -1)
-                normal = gram_all[: n + 1, : n + 1] - S @ S.T
-            else:
-                w2 = np.concatenate([weight, weight])
-                Gw = (G[: n + 1] * w2).reshape(n + 1, -1)  # (n+1, K·2F)
-                Qw = w2[:, None] * Q[:, : m + 1]
-                C = (Gw.reshape(-1, 2 * F) @ Qw).reshape(n + 1, -1, m + 1)  # (n+1, K, m+1)
-                S = _whitened(Qw, C).reshape(n + 1, -1)
-                normal = Gw @ Gw.T - S @ S.T
-            # d_n = 1 in the orthogonal basis; rows and columns equilibrated before the small solve
-            diag = np.sqrt(np.abs(np.diag(normal)))
-            diag[diag == 0] = 1.0
-            scaled = normal / np.outer(diag, diag)
-            coef = np.linalg.lstsq(scaled[:n, :n], -scaled[:n, n], rcond=None)[0] * diag[n] / diag[:n]
-            d = np.append(coef, 1.0)
-            absD = np.abs(basis.phi[:, : n + 1] @ d)
-            if not np.all(absD > 0) or not np.all(np.isfinite(absD)):
+        d = solve(*start, n, m)
+        # each order starts unweighted: the weights of another order would carry its spurious poles
+        for _ in range(int(iterations) - 1):
+            weight = reweighted(d, n)
+            if weight is None:
                 break
-            weight = 1.0 / absD
-            weight /= np.sqrt(np.mean(weight**2))
+            d = solve(*blocks(weight, n + 1, m + 1), n, m)
         roots = denominator_roots(basis, d)
         roots = roots[roots.imag > 0]
         poles.append(roots[np.argsort(roots.imag)])
