@@ -180,9 +180,8 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
         return (x[0::2] + 1j * x[1::2]) * scale
 
     def residual(x):
-        A = lsfd_design(freq, unpack(x), residuals=residuals)
-        coef, *_ = np.linalg.lstsq(A, rhs, rcond=None)
-        return (rhs - A @ coef).ravel()
+        Q, _ = np.linalg.qr(lsfd_design(freq, unpack(x), residuals=residuals))
+        return (rhs - Q @ (Q.T @ rhs)).ravel()  # residues projected out
 
     x0 = np.column_stack([poles.real / scale, poles.imag / scale]).ravel()
     sol = least_squares(residual, x0, method="lm", x_scale=np.maximum(np.abs(x0), 1e-3), xtol=1e-10, ftol=1e-10)

@@ -70,11 +70,13 @@ class Constants:
     synthesised: np.ndarray
 
 
-def modal_constants(freq, H, poles, *, residuals: bool = False) -> Constants:
+def modal_constants(freq, H, poles, *, residuals: bool = False, fast: bool = False) -> Constants:
     """Least-squares residues (LSFD) of the K FRFs ``H`` (F, K) for the poles ``poles`` (P,).
 
-    Each FRF is scaled to unit RMS for the solve, so that the conditioning does not depend on
+    The design columns are scaled to unit norm, so that the conditioning does not depend on
     units; the constants are returned in the units of ``H`` (receptance: m/N·rad/s).
+    ``fast`` solves the (2P × 2P) normal equations instead of an SVD least squares — for the
+    stabilisation diagram, where residues are compared between orders at the 1 % level.
     """
     freq = np.asarray(freq, dtype=float)
     H = np.asarray(H, dtype=complex)
@@ -84,7 +86,15 @@ def modal_constants(freq, H, poles, *, residuals: bool = False) -> Constants:
     column_scale = np.linalg.norm(A, axis=0)
     column_scale[column_scale == 0] = 1.0
     rhs = np.vstack([H.real, H.imag])
-    coef, *_ = np.linalg.lstsq(A / column_scale, rhs, rcond=None)
+    A_scaled = A / column_scale
+    coef = None
+    if fast:
+        try:
+            coef = np.linalg.solve(A_scaled.T @ A_scaled, A_scaled.T @ rhs)
+        except np.linalg.LinAlgError:
+            coef = None
+    if coef is None:
+        coef, *_ = np.linalg.lstsq(A_scaled, rhs, rcond=None)
     coef = coef / column_scale[:, None]
     P = np.asarray(poles).size
     residues = coef[0 : 2 * P : 2] + 1j * coef[1 : 2 * P : 2]
