@@ -117,3 +117,15 @@ def test_bad_frf_exit_1_without_output(tmp_path, rig, damage, message):
 def test_usage_errors_exit_2(frf_path, tmp_path):
     assert run(frf_path, "-o", tmp_path / "m.h5", "--near", "a,b").exit_code == 2
     assert run(frf_path, "-o", tmp_path / "m.h5", "--band", 1).exit_code == 2
+
+
+def test_near_and_dynamic_stiffness_band_options(frf_path, tmp_path, exact_modal):
+    out = tmp_path / "modal.h5"
+    result = run(frf_path, "-o", out, "--band", 1, 30, "--near", "7.5,17.5", "--dynamic-stiffness-band", 2, 25,
+                 "--json")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    np.testing.assert_allclose([m["fn"] for m in summary["modes"]], exact_modal.fn[[0, 2]], rtol=1e-3)
+    data = store.read(out, "modal")
+    np.testing.assert_allclose(data.group_attrs("modal/dynamic_stiffness")["band"], [2, 25])
+    assert data["modal/residues"].shape == (2, 3, 3)

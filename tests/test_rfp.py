@@ -16,8 +16,8 @@ from recepfl.errors import FitError
 from recepfl.fit import fit_frf, inverse_receptances
 from recepfl.lsfd import measured_layout, modal_constants, residue_matrices
 from recepfl.modal import synthesise
-from recepfl.rfp import denominator_roots, forsythe_basis, global_rfp
-from recepfl.stabilisation import RESIDUE, Tolerances
+from recepfl.rfp import OrderPoles, denominator_roots, forsythe_basis, global_rfp
+from recepfl.stabilisation import DAMPING, FREQUENCY, NEW, RESIDUE, Tolerances, build_diagram, choose_poles
 
 from conftest import assert_poles_close
 
@@ -81,6 +81,30 @@ def test_lsfd_constants_with_exact_poles(rig, exact_modal):
     layout = measured_layout(DOFS, [1])
     R = residue_matrices(constants.residues[:, :, None], layout)
     np.testing.assert_allclose(R, exact_modal.residues, rtol=1e-8, atol=1e-12 * np.abs(R).max())
+
+
+def test_stabilisation_status_codes():
+    # hand-made orders around one true pole λ (the FRF is its eq (2) term): status by the tolerances
+    lam = -0.5 + 2j * np.pi * 10.0
+    freq = np.linspace(5, 15, 400)
+    H = synthesise([lam], np.array([[[1e-3j]]]), freq=freq)[:, :, 0]
+    shifted_f = lam.real + 1j * lam.imag * 1.02           # 2 % in frequency
+    shifted_z = 1.2 * lam.real + 1j * lam.imag            # 20 % in damping only
+    orders = OrderPoles(orders=np.array([1, 2, 3, 4, 5]), poles=[
+        np.array([lam]), np.array([lam * (1 + 1e-4)]), np.array([lam * (1 + 2e-4)]), np.array([shifted_z]),
+        np.array([shifted_f])])
+    diagram = build_diagram(freq, H, orders, (5, 15), Tolerances())
+    assert list(diagram.status[:, 0]) == [NEW, RESIDUE, RESIDUE, FREQUENCY, NEW]
+    poles, chosen, _ = choose_poles(diagram, Tolerances(min_stable=2))
+    np.testing.assert_allclose(poles, [lam * (1 + 2e-4)])
+    np.testing.assert_array_equal(chosen, [[2, 0]])  # the highest order of the stable cluster
+    with pytest.raises(FitError, match="no stable pole"):
+        choose_poles(diagram, Tolerances(min_stable=3))
+    # a residue tolerance below the residue change between orders demotes them to DAMPING
+    strict = build_diagram(freq, H, orders, (5, 15), Tolerances(residue=1e-12))
+    assert list(strict.status[1:3, 0]) == [DAMPING, DAMPING]
+    # a pole outside the band is dropped
+    assert build_diagram(freq, H, orders, (5, 9.5), Tolerances()).status.max() < 0
 
 
 # ---------------------------------------------------------------- noise-free rig
