@@ -32,7 +32,9 @@ from .modal import ModalModel, fit_dynamic_stiffness, natural_frequency_damping,
 from .rfp import check_supported, global_rfp
 from .stabilisation import Diagram, Tolerances, build_diagram, choose_poles
 
-DEFAULT_MAX_ORDER = 15
+#: default highest model order (modes): the rig's 3 modes are stable from order 3 on; the default
+#: grows with --modes / --near (2 × wanted + 6) for bands with more modes
+DEFAULT_MAX_ORDER = 12
 DEFAULT_MAX_ERROR = 0.1
 
 
@@ -218,7 +220,7 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
     out_dofs, in_dofs : DOF numbers from 1
     band : (fmin, fmax) Hz, default all lines
     max_order : highest model order, in modes (denominator degree 2N); default
-        min(15, the highest order the lines support)
+        max(12, 2 × (``modes`` or len(``near``)) + 6), lowered to what the lines support
     modes : keep this many modes (the most stable clusters)
     near : frequencies (Hz): pick the stable poles nearest to them (overrides ``modes``)
     tolerances : stabilisation tolerances
@@ -264,7 +266,8 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
         raise FitError(f"{where}an FRF is zero on every line of the band {band[0]:g}–{band[1]:g} Hz")
     check_supported(fb.size, n_frf, 1, residuals, where=f"{where}band {band[0]:g}–{band[1]:g} Hz: ")
     if max_order is None:
-        max_order = DEFAULT_MAX_ORDER
+        wanted = len(near) if near is not None else (modes or 0)
+        max_order = max(DEFAULT_MAX_ORDER, 2 * wanted + 6)
         while max_order > 1:
             try:
                 check_supported(fb.size, n_frf, max_order, residuals)

@@ -24,7 +24,8 @@ def _frequencies(ctx, param, value):
 @output_option
 @click.option("--band", nargs=2, type=float, metavar="FMIN FMAX", help="Fitted band in Hz (default: all lines).")
 @click.option("--max-order", type=click.IntRange(min=1), metavar="N",
-              help="Highest model order, in modes (denominator degree 2N); default min(15, what the lines support).")
+              help="Highest model order, in modes (denominator degree 2N); default max(12, 2×(--modes or the "
+                   "number of --near)+6), lowered to what the lines support. Raise it for bands with many modes.")
 @click.option("--modes", type=click.IntRange(min=1), metavar="N", help="Keep the N most stable modes.")
 @click.option("--near", callback=_frequencies, metavar="F1,F2,...",
               help="Pick the stable poles nearest to these frequencies (Hz); overrides the automatic choice.")
