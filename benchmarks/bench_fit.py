@@ -3,7 +3,7 @@
 Same noisy data for both: the reference rig's exact receptance column (DOF 1 driven, 0–30 Hz,
 1201 lines) with (a) 2 % relative complex noise per line, (b) additive noise of 1 % of each
 FRF's peak (H1-like); 8 seeds each. Errors against the rig's exact modal model; time of one
-complete fit (poles, choice, constants), best of 5, interleaved. BLAS is pinned to one thread
+complete fit (poles, choice, constants), best of 9, interleaved. BLAS is pinned to one thread
 for both (set before numpy is imported) — the machine is shared.
 """
 
@@ -15,6 +15,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import contextlib  # noqa: E402
+import inspect  # noqa: E402
 import io  # noqa: E402
 import sys  # noqa: E402
 import warnings  # noqa: E402
@@ -53,8 +54,9 @@ def _sdypy(H, approx):
 
     with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
         warnings.simplefilter("ignore")
+        form = "frf_form" if "frf_form" in inspect.signature(EMA.Model).parameters else "frf_type"  # ≥ / < 0.31
         model = EMA.Model(frf=H[:, :, 0].T, freq=FREQ, lower=BAND[0], upper=BAND[1], pol_order_high=30,
-                          frf_form="receptance")
+                          **{form: "receptance"})
         model.get_poles("lscf", show_progress=False)
         model.select_closest_poles(list(approx), f_window=5)
         model.get_constants(upper_r=False, lower_r=False)
@@ -92,7 +94,7 @@ def main() -> str:
         verdict.append(f"{label}: overall RMS f_n {rms['recepfl'][0]:.4f} % vs {rms['sdypy-EMA'][0]:.4f} %, "
                        f"ζ {rms['recepfl'][1]:.3f} % vs {rms['sdypy-EMA'][1]:.3f} % (recepfl vs sdypy-EMA)")
     Hn = _noisy(H, 0, "additive")
-    t_ours, t_theirs, r = ratio(lambda: _recepfl(Hn), lambda: _sdypy(Hn, approx), repeat=5)
+    t_ours, t_theirs, r = ratio(lambda: _recepfl(Hn), lambda: _sdypy(Hn, approx), repeat=9)
     lines += ["", *[f"- {v}" for v in verdict],
               f"- time of one fit: recepfl {1e3 * t_ours:.1f} ms, sdypy-EMA {1e3 * t_theirs:.1f} ms, "
               f"**ratio recepfl/sdypy-EMA = {r:.2f}** (aim ≤ 1)"]

@@ -225,12 +225,16 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 2,
         return weight / np.sqrt(np.mean(weight**2))
 
     L_rows, L_cols = G.shape[0], Q.shape[1]
-    unit = blocks(np.ones(F), L_rows, L_cols)
-    # data weight |H|_rms(ω) ≈ |N|/|D| ∝ 1/|D| up to the slowly varying numerators: a first guess of the
-    # Sanathanan–Koerner weight shared by all orders (leading blocks again)
-    data_weight = np.sqrt(np.mean(np.abs(Hn) ** 2, axis=1))
-    data_weight = data_weight / np.sqrt(np.mean(data_weight**2))
-    start = blocks(data_weight, L_rows, L_cols) if start_weight == "data" else unit
+    if start_weight == "data":
+        # |H|_rms(ω) ≈ |N|/|D| ∝ 1/|D| up to the slowly varying numerators: a first guess of the
+        # Sanathanan–Koerner weight, shared by all orders (leading blocks again)
+        first_weight = np.sqrt(np.mean(np.abs(Hn) ** 2, axis=1))
+        first_weight = first_weight / np.sqrt(np.mean(first_weight**2))
+    elif start_weight == "unit":
+        first_weight = np.ones(F)
+    else:
+        raise ValueError(f"start_weight must be 'data' or 'unit', not {start_weight!r}")
+    start = blocks(first_weight, L_rows, L_cols)
     poles = []
     for n_modes in orders:  # loop over model orders and re-weightings, each step vectorised over lines
         n = 2 * int(n_modes)

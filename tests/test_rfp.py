@@ -6,6 +6,7 @@ independent of the fit), its M, C, K matrices (``rig``), and the peer library sd
 """
 
 import contextlib
+import inspect
 import io
 import warnings
 
@@ -234,8 +235,9 @@ def _sdypy_lscf(freq, H_column, approx):
 
     with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
         warnings.simplefilter("ignore")
+        form = "frf_form" if "frf_form" in inspect.signature(EMA.Model).parameters else "frf_type"  # ≥ / < 0.31
         model = EMA.Model(frf=H_column.T, freq=freq, lower=BAND[0], upper=BAND[1], pol_order_high=30,
-                          frf_form="receptance")
+                          **{form: "receptance"})
         model.get_poles("lscf", show_progress=False)
         model.select_closest_poles(list(approx), f_window=5)
         model.get_constants(upper_r=False, lower_r=False)
