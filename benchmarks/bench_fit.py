@@ -49,13 +49,13 @@ def _recepfl(H):
     return result.fn, result.zeta
 
 
-def _sdypy(H, approx):
+def _sdypy(H, approx, freq=FREQ, band=BAND):
     from sdypy import EMA
 
     with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
         warnings.simplefilter("ignore")
         form = "frf_form" if "frf_form" in inspect.signature(EMA.Model).parameters else "frf_type"  # ≥ / < 0.31
-        model = EMA.Model(frf=H[:, :, 0].T, freq=FREQ, lower=BAND[0], upper=BAND[1], pol_order_high=30,
+        model = EMA.Model(frf=H.reshape(H.shape[0], -1).T, freq=freq, lower=band[0], upper=band[1], pol_order_high=30,
                           **{form: "receptance"})
         model.get_poles("lscf", show_progress=False)
         model.select_closest_poles(list(approx), f_window=5)
@@ -98,7 +98,49 @@ def main() -> str:
     lines += ["", *[f"- {v}" for v in verdict],
               f"- time of one fit: recepfl {1e3 * t_ours:.1f} ms, sdypy-EMA {1e3 * t_theirs:.1f} ms, "
               f"**ratio recepfl/sdypy-EMA = {r:.2f}** (aim ≤ 1)"]
+    lines += _sample_data(exact, approx)
     return "\n".join(lines) + "\n"
+
+
+def _sample_data(exact, approx) -> list[str]:
+    """The committed virtual hammer test (sample_data/frf_bin.uff, 3×3, windowed accelerance)."""
+    from recepfl import io as frf_io
+    from recepfl.fit import fit_frf
+
+    path = HERE.parent / "sample_data" / "frf_bin.uff"
+    if not path.exists():
+        return []
+    frf = frf_io.import_files([path])
+    band = (2.0, 30.0)
+    sigma = frf.window_decay
+
+    def ours():
+        result = fit_frf(frf.freq, frf.H, frf.out_dofs, frf.in_dofs, band=band, window_decay=sigma,
+                         window_quantity=frf.quantity)
+        return result.fn, result.zeta
+
+    # sdypy-EMA gets the same data with the window factor divided out; its poles get the same +σ_w
+    s = 2j * np.pi * frf.freq
+    power = {"receptance": 0, "mobility": 1, "accelerance": 2}[frf.quantity]
+    H_shift = frf.H * ((s / (s + sigma)) ** power)[:, None, None]
+
+    def theirs():
+        fn, zeta = _sdypy(H_shift, approx, freq=frf.freq, band=band)
+        from recepfl.modal import natural_frequency_damping, poles_from_fn_zeta
+
+        return natural_frequency_damping(poles_from_fn_zeta(fn, zeta) + sigma)
+
+    rows = []
+    for name, func in (("recepfl", ours), ("sdypy-EMA", theirs)):
+        fn, zeta = func()
+        rows.append(f"| sample_data (3×3, σ_w = {sigma:.4f} 1/s) | {name} | "
+                    f"{' / '.join(f'{v:.5f}' for v in 100 * np.abs(fn / exact.fn - 1))} | "
+                    f"{' / '.join(f'{v:.4f}' for v in 100 * np.abs(zeta / exact.zeta - 1))} |")
+    t_ours, t_theirs, r = ratio(ours, theirs, repeat=5)
+    return ["", "sample_data/frf_bin.uff (9 FRFs, 2–30 Hz; both tools see the window-corrected data and get "
+            "the +σ_w pole correction):", "", "| data | tool | f_n error % | ζ error % |", "| --- | --- | --- | --- |",
+            *rows, "", f"- time: recepfl {1e3 * t_ours:.1f} ms, sdypy-EMA {1e3 * t_theirs:.1f} ms, "
+            f"ratio recepfl/sdypy-EMA = {r:.2f}"]
 
 
 if __name__ == "__main__":
