@@ -248,10 +248,8 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
         raise FitError(f"{where}unknown measured quantity {window_quantity!r}; expected one of {', '.join(powers)}")
     window_factor = np.ones(freq.size, complex)
     if window_decay > 0 and powers[window_quantity] > 0:
-        s = 2j * np.pi * freq
-        window_factor = ((s + window_decay) / s) ** powers[window_quantity]  # H_meas = factor · H(s + σ_w)
-        if freq[0] <= 0:
-            raise FitError(f"{where}a 0 Hz line in a {window_quantity} measurement converted to receptance")
+        s = 2j * np.pi * np.where(freq > 0, freq, 1.0)  # a 0 Hz line cannot be corrected: refused if in the band
+        window_factor = np.where(freq > 0, ((s + window_decay) / s) ** powers[window_quantity], np.nan)
     layout = measured_layout(out_dofs, in_dofs, where)
     if layout.kind == "matrix" and not np.array_equal(out_dofs, in_dofs):
         perm = [list(in_dofs).index(d) for d in out_dofs]
@@ -260,6 +258,9 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
     band = (float(freq[0]), float(freq[-1])) if band is None else (float(band[0]), float(band[1]))
     sel = select_band(freq, band, where)
     fb, Hb, factor_b = freq[sel], H[sel], window_factor[sel]
+    if not np.isfinite(factor_b).all():
+        raise FitError(f"{where}the band holds the 0 Hz line of a windowed {window_quantity} measurement, which has "
+                       "no receptance: start the band above 0 Hz")
     n_frf = out_dofs.size * in_dofs.size
     Hk = (Hb / factor_b[:, None, None]).reshape(fb.size, n_frf)  # H(iω + σ_w), window factor divided out
     if not (np.abs(Hk) > 0).any(axis=0).all():

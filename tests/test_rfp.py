@@ -284,3 +284,7 @@ def test_bad_inputs_raise_fit_error(rig):
         fit_frf(FREQ, H, DOFS, [1], max_order=4, tolerances=Tolerances(min_stable=10))
     with pytest.raises(FitError, match="neither a row nor a column"):
         fit_frf(FREQ, H[:, :2], [2, 3], [1])
+    with pytest.raises(FitError, match="0 Hz line"):
+        fit_frf(FREQ, H, DOFS, [1], band=(0, 30), window_decay=0.1, window_quantity="accelerance")
+    with pytest.raises(FitError, match="unknown measured quantity"):
+        fit_frf(FREQ, H, DOFS, [1], window_decay=0.1, window_quantity="velocity")
