@@ -35,6 +35,8 @@ __all__ = [
     "normal_form",
     "zero_dynamics_receptance",
     "state_space",
+    "residue_rank_defect",
+    "RESIDUE_RANK_RTOL",
     "invariant_zeros",
     "exact_zero_dynamics_poles",
     "RationalFit",
@@ -112,20 +114,39 @@ def zero_dynamics_receptance(H, actuated):
 # ------------------------------------------------------------------ exact: invariant zeros
 
 
-def _rank_factor(R, rtol=1e-9):
-    """R ≈ c b with c (n, r), b (r, n) from the SVD, r the numerical rank."""
+#: singular values of a residue below this fraction of its largest are dropped (fit noise):
+#: eq (2) has R_j = ψ_j ψ_jᵀ / a_j, rank one, and a fitted residue is rank one plus noise
+#: (σ₂/σ₁ ≈ 1e-4 for the sample hammer test). Keeping the noise would make the realisation
+#: non-minimal, and its decoupling zeros (at the modal poles) would pass for zero-dynamics poles.
+RESIDUE_RANK_RTOL = 1e-2
+
+
+def residue_rank_defect(model, rtol: float = RESIDUE_RANK_RTOL) -> float:
+    """Largest dropped singular value of a residue relative to its largest one (0 for rank one)."""
+    worst = 0.0
+    for R in model.residues:
+        S = np.linalg.svd(R, compute_uv=False)
+        dropped = S[S <= rtol * S[0]]
+        if dropped.size and S[0] > 0:
+            worst = max(worst, float(dropped.max() / S[0]))
+    return worst
+
+
+def _rank_factor(R, rtol=RESIDUE_RANK_RTOL):
+    """R ≈ c b with c (n, r), b (r, n) from the SVD, r the rank at ``rtol``."""
     U, S, Vh = np.linalg.svd(R)
     r = int(np.sum(S > rtol * max(S[0], np.finfo(float).tiny))) if S.size else 0
     root = np.sqrt(S[:r])
     return U[:, :r] * root, root[:, None] * Vh[:r]
 
 
-def state_space(model):
+def state_space(model, rank_rtol: float = RESIDUE_RANK_RTOL):
     """A complex state-space realisation (A, B, C, D) of the modal model of eq (2).
 
-    Each residue R_j = c_j b_j (rank factor, one column for a rank-one R_j = ψψᵀ/a_j) gives the
-    states ξ̇ = λ_j ξ + b_j f and its conjugate; the upper residual is D, the lower residual
-    L/s² a double integrator. Input: the n forces; output: the n displacements.
+    Each residue R_j = c_j b_j (rank factor at ``rank_rtol``: one column for a rank-one
+    R_j = ψψᵀ/a_j) gives the states ξ̇ = λ_j ξ + b_j f and its conjugate; the upper residual
+    is D, the lower residual L/s² a double integrator. Input: the n forces; output: the n
+    displacements.
 
     Returns
     -------
@@ -135,12 +156,12 @@ def state_space(model):
     n = model.residues.shape[1]
     for lam, R in zip(model.poles, model.residues):
         for value, residue in ((lam, R), (np.conj(lam), np.conj(R))):
-            c, b = _rank_factor(residue)
+            c, b = _rank_factor(residue, rank_rtol)
             blocks_a.append(value * np.eye(c.shape[1]))
             blocks_b.append(b)
             blocks_c.append(c)
     if model.lower is not None and np.any(model.lower):
-        c, b = _rank_factor(np.asarray(model.lower, complex))
+        c, b = _rank_factor(np.asarray(model.lower, complex), 1e-9)
         r = c.shape[1]
         blocks_a.append(np.block([[np.zeros((r, r)), np.eye(r)], [np.zeros((r, r)), np.zeros((r, r))]]))
         blocks_b.append(np.vstack([np.zeros((r, n)), b]))
@@ -479,6 +500,8 @@ class ZeroDynamics:
     method : "exact", "rfp" or "both"
     rfp_frequency_difference : max |Δf|/f between fit and exact poles (``both``), else NaN
     rfp_damping_difference : max |Δζ| between fit and exact poles (``both``), else NaN
+    residue_rank_defect : largest singular value dropped from a residue (relative), see
+        :data:`RESIDUE_RANK_RTOL`
     """
 
     amplitudes: np.ndarray
@@ -493,6 +516,7 @@ class ZeroDynamics:
     method: str
     rfp_frequency_difference: float = np.nan
     rfp_damping_difference: float = np.nan
+    residue_rank_defect: float = 0.0
 
     def to_datasets(self) -> dict[str, np.ndarray]:
         """The ``/zerodyn`` datasets of the contract (plus ``dofs``, ``poles_rfp``, ``fit_error``)."""
@@ -521,6 +545,7 @@ class ZeroDynamics:
             "method": self.method,
             "rfp_frequency_difference": self.rfp_frequency_difference,
             "rfp_damping_difference": self.rfp_damping_difference,
+            "residue_rank_defect": self.residue_rank_defect,
         }
 
 
@@ -538,7 +563,7 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
     amplitudes : (A,) m
     actuated_dofs : DOF numbers (from 1) of the actuated = measured DOFs
     method : "exact" (invariant zeros), "rfp" (rational fraction fit of eq 26) or "both"
-    n_modes : pole pairs of the fit; default the number of exact branches (or P − m)
+    n_modes : pole pairs of the fit; default P − m (modes of the model minus actuated DOFs)
     band : (fmin, fmax) Hz of the fit, default the whole grid
     progress : callable(str) for progress lines, or None
     """
@@ -558,8 +583,8 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
         exact = exact_zero_dynamics_poles(model, nonlinearity, X, actuated)
     fitted = errors = None
     if method in ("rfp", "both"):
-        if n_modes is None:
-            n_modes = exact.shape[1] if exact is not None else max(model.poles.size - len(actuated), 1)
+        if n_modes is None:          # clamping m DOFs of a P-mode model leaves P − m modes
+            n_modes = max(model.poles.size - len(actuated), 1)
         if progress:
             progress(f"zerodyn: rational fraction fits of {n_modes} modes at {X.size} amplitudes")
         fitted, errors = rfp_zero_dynamics_poles(freq, H_zd, n_modes, band, progress)
@@ -575,4 +600,5 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
         actuated_dofs=np.asarray(model.dofs)[actuated], poles=poles, poles_rfp=fitted, fit_error=errors,
         verdict=stability_verdict(X, poles), method=method,
         rfp_frequency_difference=freq_diff, rfp_damping_difference=damp_diff,
+        residue_rank_defect=residue_rank_defect(model),
     )

@@ -289,3 +289,19 @@ def test_invariant_zeros_null_the_actuated_receptance_with_residual_terms(exact_
         H = model.receptance_s(np.array([z]))[0]
         H_nl = H - (k + z * c) * np.outer(H[:, nl.dof], H[nl.dof, :]) / (1 + (k + z * c) * H[nl.dof, nl.dof])
         assert abs(H_nl[0, 0]) < 1e-7 * scale, (z, abs(H_nl[0, 0]) / scale)
+
+
+def test_fitted_residues_with_noise_do_not_add_spurious_zero_dynamics_poles(rig, exact_modal, nl):
+    """A fitted residue is rank one plus noise (σ₂/σ₁ ≈ 1e-4 on the sample hammer test, wt-fit):
+    the realisation must stay minimal, or decoupling zeros at the modal poles pass for zero-dynamics
+    poles (found running the sample pipeline)."""
+    rng = np.random.default_rng(3)
+    noise = rng.normal(size=exact_modal.residues.shape) + 1j * rng.normal(size=exact_modal.residues.shape)
+    noise = 0.5 * (noise + noise.transpose(0, 2, 1))
+    scale = np.abs(exact_modal.residues).max(axis=(1, 2))[:, None, None]
+    noisy = modal.ModalModel(exact_modal.poles, exact_modal.residues + 3e-4 * scale * noise, exact_modal.dofs)
+    X = np.array([0.5, 3.0, 20.0]) * GAP
+    poles = exact_zero_dynamics_poles(noisy, nl, X, [0])
+    assert poles.shape == (3, 2)
+    for x, row in zip(X, poles):
+        assert_poles_close(row, clamped_poles(rig, [1, 2], nl, x), rtol=2e-3)

@@ -42,7 +42,7 @@ def parse_band(text: str | None):
 @click.option("--method", type=click.Choice(METHODS), default="both", show_default=True,
               help="exact: invariant zeros of the modal state space with the describing function fed back; "
                    "rfp: rational fraction fit of the zero-dynamics FRF (the paper's); both: both, they must agree.")
-@click.option("--rfp-modes", type=int, default=None, help="Pole pairs of the fit [the number of exact poles].")
+@click.option("--rfp-modes", type=int, default=None, help="Pole pairs of the fit [modes of the model minus actuated DOFs].")
 @click.option("--band", default=None, help="FMIN:FMAX in Hz of the fit [the whole grid].")
 @click.option("--fail-unstable", is_flag=True, help="Exit with status 3 when the zero dynamics are unstable.")
 @json_option
