@@ -31,7 +31,8 @@ from .errors import DataError, UnstableError
 from .nonlinear import GapDescribingFunction, sherman_morrison_update
 from .rig import receptance_mck
 
-__all__ = ["SteppedSineResult", "GapRigSine", "df_receptance", "df_resonance", "stepped_sine"]
+__all__ = ["SteppedSineResult", "GapRigSine", "df_receptance", "df_resonance", "stepped_sine",
+           "nonlinear_mode_band", "default_check_amplitudes", "check_describing_function"]
 
 _OPEN, _RIGHT, _LEFT = 0, 1, 2
 
@@ -253,3 +254,50 @@ def stepped_sine(M, C, K, nonlinearity: GapDescribingFunction, amplitudes, freqs
             progress(f"stepped sine: X = {X:.3g} m at {f:.4f} Hz, F = {force:.4g} N, |H_dd| = {abs(H[a, d]):.4g} m/N")
     return SteppedSineResult(amplitudes, np.asarray(freqs, float), out["force"], H, out["achieved"],
                              out["settling"], out["sticks"].astype(int), j)
+
+
+def nonlinear_mode_band(M, K, nonlinearity: GapDescribingFunction, margin: float = 0.03):
+    """(fmin, fmax) Hz around the mode the gap affects most: from its open to its closed frequency.
+
+    The undamped frequencies of K and of K + k2 e_d e_dᵀ are compared mode by mode; the mode with
+    the largest relative shift is the nonlinear mode (mode 2 of the reference rig).
+    """
+    import scipy.linalg
+
+    closed = np.asarray(K, dtype=float).copy()
+    closed[nonlinearity.dof, nonlinearity.dof] += nonlinearity.k2
+    f_open = np.sqrt(scipy.linalg.eigvalsh(K, M)) / (2 * np.pi)
+    f_closed = np.sqrt(scipy.linalg.eigvalsh(closed, M)) / (2 * np.pi)
+    k = int(np.argmax(f_closed / f_open))
+    return f_open[k] * (1 - margin), f_closed[k] * (1 + margin)
+
+
+def default_check_amplitudes(gap: float) -> np.ndarray:
+    """Amplitudes of the time-domain check: 1.5 g, 3 g and 8 g (near, above and far above the gap)."""
+    return gap * np.array([1.5, 3.0, 8.0])
+
+
+def check_describing_function(M, C, K, model, nonlinearity: GapDescribingFunction, amplitudes=None,
+                              force_dof: int | None = None, progress=None) -> dict:
+    """Stepped sine at the DF resonance of the nonlinear mode against the swept H_nl(X) (eq 13).
+
+    The describing-function receptance is that of ``model`` (the modal model of the sweep);
+    the simulation uses M, C, K with the force laws of ``nonlinearity``.
+
+    Returns
+    -------
+    dict of arrays: ``amplitude`` (S,), ``freq`` (S,), ``force`` (S,), ``H`` (S, n) measured column,
+    ``H_df`` (S, n) the sweep's column, ``magnitude_error`` (S,) max over the column of
+    | |H| / |H_df| − 1 |, ``sticks`` (S,), ``force_dof`` (from 0)
+    """
+    from .nonlinear import nonlinear_receptance
+
+    X = default_check_amplitudes(nonlinearity.gap) if amplitudes is None else np.asarray(amplitudes, float)
+    band = nonlinear_mode_band(M, K, nonlinearity)
+    freqs = np.array([df_resonance(M, C, K, nonlinearity, x, band) for x in X])
+    result = stepped_sine(M, C, K, nonlinearity, X, freqs, force_dof, progress=progress)
+    j = result.force_dof
+    H_df = np.array([nonlinear_receptance(model, [f], nonlinearity, [x])[0, 0, :, j] for x, f in zip(X, freqs)])
+    error = np.max(np.abs(np.abs(result.H) / np.abs(H_df) - 1), axis=1)
+    return {"amplitude": X, "freq": freqs, "force": result.force, "H": result.H, "H_df": H_df,
+            "magnitude_error": error, "sticks": result.sticks, "force_dof": j}

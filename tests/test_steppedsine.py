@@ -59,3 +59,43 @@ def test_stepped_sine_agrees_with_the_df_receptance_at_the_nonlinear_resonance(r
     N_paper = np.conj(nl.describing_function(X, 1.0))
     H_paper = sherman_morrison_update(rig.receptance([f]), np.array([[N_paper]]), 2)[0, 0, :, 2]
     assert np.abs(np.abs(result.H[0, 2]) / np.abs(H_paper[2]) - 1) > 0.2
+
+
+def test_nonlinear_mode_band_is_mode_2(rig, nl):
+    from recepfl.steppedsine import nonlinear_mode_band
+
+    lo, hi = nonlinear_mode_band(rig.M, rig.K, nl)
+    # DESIGN.md: mode 2 moves from 11.16 Hz (gaps open) to 12.97 Hz (both closed)
+    assert 10.5 < lo < 11.16 and 12.97 < hi < 13.5
+
+
+@pytest.mark.slow
+def test_stepped_sine_driven_at_dof_1_agrees_with_the_df_receptance(rig, exact_modal, nl):
+    """Driven where the shaker is (DOF 1), amplitude-controlled at DOF 3."""
+    X = 3.0 * GAP
+    f = df_resonance(rig.M, rig.C, rig.K, nl, X, (10, 14))
+    result = stepped_sine(rig.M, rig.C, rig.K, nl, [X], [f], force_dof=0, settle_periods=150, measure_periods=5)
+    H_sweep = nonlinear_receptance(exact_modal, [f], nl, [X])[0, 0, :, 0]
+    assert np.max(np.abs(np.abs(result.H[0]) / np.abs(H_sweep) - 1)) < 0.05
+
+
+@pytest.mark.slow
+def test_cli_sweep_stores_the_stepped_sine_check(tmp_path, exact_modal):
+    from click.testing import CliRunner
+
+    from conftest import PIPELINES
+    from recepfl import modal, store
+    from recepfl.cli import main
+
+    modal_path = tmp_path / "modal.h5"
+    store.write(modal_path, "modal", modal.to_datasets(exact_modal, np.linspace(2, 30, 200)))
+    out = tmp_path / "sweep.h5"
+    rig_file = str(PIPELINES / "gap_rig.toml")
+    result = CliRunner().invoke(main, ["sweep", str(modal_path), "-o", str(out), "--config", rig_file,
+                                       "--amplitudes", "1e-5,1e-4", "--stepped-sine", rig_file,
+                                       "--stepped-sine-amplitudes", "1.4e-4"])
+    assert result.exit_code == 0, result.output
+    data = store.read(out, "sweep")
+    assert data["sweep/stepped_sine/H"].shape == (1, 3)
+    assert data["sweep/stepped_sine/magnitude_error"][0] < 0.05
+    assert 11.5 < data["sweep/stepped_sine/freq"][0] < 12.97

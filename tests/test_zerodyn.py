@@ -305,3 +305,10 @@ def test_fitted_residues_with_noise_do_not_add_spurious_zero_dynamics_poles(rig,
     assert poles.shape == (3, 2)
     for x, row in zip(X, poles):
         assert_poles_close(row, clamped_poles(rig, [1, 2], nl, x), rtol=2e-3)
+
+
+def test_branches_do_not_depend_on_the_order_of_the_amplitude_grid(exact_modal, nl):
+    X = default_amplitudes(GAP, 24)
+    shuffled = np.random.default_rng(0).permutation(X.size)
+    np.testing.assert_allclose(exact_zero_dynamics_poles(exact_modal, nl, X[shuffled], [0]),
+                               exact_zero_dynamics_poles(exact_modal, nl, X, [0])[shuffled], rtol=1e-12)

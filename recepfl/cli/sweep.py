@@ -10,6 +10,8 @@ import numpy as np
 from .. import modal, store
 from ..errors import ConfigError, DataError, InputFileError
 from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance, nonlinearity_from_settings
+from ..rig import load_rig
+from ..steppedsine import check_describing_function
 from .options import command_line, emit_json, json_option, output_option, progress, stage
 
 if sys.version_info >= (3, 11):
@@ -72,9 +74,15 @@ def read_nonlinearity_table(path) -> dict:
 @click.option("--eps", type=float, help="Friction coefficient ε of eq (7), in [0, 1) [config, else 0].")
 @click.option("--amplitudes", help="X1,X2,... or START:STOP:N in m; default 200 points 0.2 g–20 g, dense above g.")
 @click.option("--freq", "freq_text", help="FMIN:FMAX:N in Hz; default the modal file's grid.")
+@click.option("--stepped-sine", "rig_file", type=click.Path(dir_okay=False),
+              help="Also run the time-domain check on this rig TOML: amplitude-controlled stepped sine at the "
+                   "DF resonance of the nonlinear mode, stored in /sweep/stepped_sine.")
+@click.option("--stepped-sine-amplitudes", "check_amplitudes_text",
+              help="X1,X2,... in m for --stepped-sine; default 1.5 g, 3 g, 8 g.")
 @json_option
 @stage
-def command(modal_file, output, config, nl_dof, gap, k2, eps, amplitudes, freq_text, as_json):
+def command(modal_file, output, config, nl_dof, gap, k2, eps, amplitudes, freq_text, rig_file,
+            check_amplitudes_text, as_json):
     """Amplitude-dependent receptances H_nl(X, iω) of eqs (5)–(13) from a modal model.
 
     The describing function of the gap spring and its friction (dissipative sign, see
@@ -99,14 +107,31 @@ def command(modal_file, output, config, nl_dof, gap, k2, eps, amplitudes, freq_t
     for group in ("modal", "modal/dynamic_stiffness"):
         if data.group_attrs(group):
             attrs[group] = data.group_attrs(group)
-    store.write(output, "sweep", datasets, group_attrs=attrs, inputs=[modal_file] + ([config] if config else []),
-                command=command_line())
+    check = None
+    if rig_file:
+        rig = load_rig(rig_file)
+        if rig.n != n:
+            raise DataError(f"{rig_file}: the rig has {rig.n} DOFs, the modal model {n}")
+        points = (check_amplitudes(parse_grid(check_amplitudes_text, "--stepped-sine-amplitudes"),
+                                   "--stepped-sine-amplitudes") if check_amplitudes_text else None)
+        check = check_describing_function(rig.M, rig.C, rig.K, model, nl, points, progress=progress)
+        for key in ("amplitude", "freq", "force", "H", "H_df", "magnitude_error", "sticks"):
+            datasets[f"sweep/stepped_sine/{key}"] = check[key]
+        attrs["sweep/stepped_sine"] = {"force_dof": check["force_dof"] + 1, "rig": str(rig_file)}
+    inputs = [modal_file] + [path for path in (config, rig_file) if path]
+    store.write(output, "sweep", datasets, group_attrs=attrs, inputs=inputs, command=command_line())
     summary = {"output": str(output), "amplitudes": int(X.size), "amplitude_range": [float(X.min()), float(X.max())],
                "lines": int(freq.size), "freq_range": [float(freq.min()), float(freq.max())],
                "nl_dof": nl.dof + 1, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps}
+    if check is not None:
+        summary["stepped_sine"] = {"amplitude": check["amplitude"], "freq": check["freq"],
+                                   "magnitude_error": check["magnitude_error"]}
     if as_json:
         emit_json(summary)
         return
     click.echo(f"sweep: {X.size} amplitudes {X.min():.3g}–{X.max():.3g} m × {freq.size} lines "
                f"{freq.min():.4g}–{freq.max():.4g} Hz; gap {nl.gap:.4g} m at DOF {nl.dof + 1}, "
                f"k2 {nl.k2:.5g} N/m, eps {nl.eps:.4g} → {output}")
+    if check is not None:
+        for x, f, e in zip(check["amplitude"], check["freq"], check["magnitude_error"]):
+            click.echo(f"  stepped sine X = {x:.3g} m at {f:.4f} Hz: |H| within {100 * e:.2f} % of the DF receptance")
