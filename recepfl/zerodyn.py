@@ -252,6 +252,7 @@ def exact_zero_dynamics_poles(model, nonlinearity: GapDescribingFunction, amplit
     Returns
     -------
     poles : (A, P) complex, rad/s, Im > 0, column k one branch; NaN where a branch was lost
+        or its fixed-point iteration did not converge in ``max_iter`` steps
     """
     X = check_amplitudes(amplitudes)
     realisation = state_space(model)
@@ -286,6 +287,8 @@ def exact_zero_dynamics_poles(model, nonlinearity: GapDescribingFunction, amplit
                 lam = new
                 if converged or (nonlinearity is None or nonlinearity.eps == 0):
                     break
+            else:
+                lam = np.nan          # the self-consistent pole was not found: NaN (contract)
             poles[a, k] = lam
             branches[k] = lam
     return poles
