@@ -577,6 +577,10 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
     actuated = check_actuated(actuated_dofs, n, model.dofs)
     if not 0 <= nonlinearity.dof < n:
         raise DataError(f"the nonlinear DOF {nonlinearity.dof + 1} is outside the model's DOFs 1..{n}")
+    freq = np.asarray(freq, dtype=float)
+    if band is not None and method != "exact" and not np.any((freq >= band[0]) & (freq <= band[1])):
+        raise FitError(f"the fit band {band[0]:g}–{band[1]:g} Hz holds no frequency line "
+                       f"(the grid spans {freq.min():g}–{freq.max():g} Hz)")
     H_zd = zero_dynamics_receptance(H_nl, actuated)
     free = normal_form_order(n, actuated)[len(actuated):]
     exact = None

@@ -312,3 +312,19 @@ def test_branches_do_not_depend_on_the_order_of_the_amplitude_grid(exact_modal, 
     shuffled = np.random.default_rng(0).permutation(X.size)
     np.testing.assert_allclose(exact_zero_dynamics_poles(exact_modal, nl, X[shuffled], [0]),
                                exact_zero_dynamics_poles(exact_modal, nl, X, [0])[shuffled], rtol=1e-12)
+
+
+def test_cli_zerodyn_rfp_only_and_band(tmp_path, rig):
+    sweep = _sweep_file(tmp_path, rig, amplitudes="1e-5,1e-4")
+    out = tmp_path / "zerodyn.h5"
+    result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(out), "--method", "rfp", "--band", "8:20"])
+    assert result.exit_code == 0, result.output
+    data = store.read(out, "zerodyn")
+    assert data.group_attrs("zerodyn")["method"] == "rfp"
+    np.testing.assert_allclose(np.abs(data["zerodyn/poles"][0]) / (2 * np.pi), OPEN_HZ, rtol=1e-3)
+    for band in ("20:8", "x", "40:50"):
+        bad = tmp_path / "bad.h5"
+        result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(bad), "--method", "rfp", "--band", band])
+        assert result.exit_code == 1, (band, result.output)
+        assert result.stderr.startswith("error: ") and len(result.stderr.strip().splitlines()) == 1
+        assert not bad.exists()
