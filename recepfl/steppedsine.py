@@ -24,11 +24,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
 from .errors import DataError, UnstableError
-from .nonlinear import GapDescribingFunction, sherman_morrison_update
+from .nonlinear import GapDescribingFunction, nonlinear_receptance, sherman_morrison_update
 from .rig import receptance_mck
 
 __all__ = ["SteppedSineResult", "GapRigSine", "df_receptance", "df_resonance", "stepped_sine",
@@ -262,8 +263,6 @@ def nonlinear_mode_band(M, K, nonlinearity: GapDescribingFunction, margin: float
     The undamped frequencies of K and of K + k2 e_d e_dᵀ are compared mode by mode; the mode with
     the largest relative shift is the nonlinear mode (mode 2 of the reference rig).
     """
-    import scipy.linalg
-
     closed = np.asarray(K, dtype=float).copy()
     closed[nonlinearity.dof, nonlinearity.dof] += nonlinearity.k2
     f_open = np.sqrt(scipy.linalg.eigvalsh(K, M)) / (2 * np.pi)
@@ -290,8 +289,6 @@ def check_describing_function(M, C, K, model, nonlinearity: GapDescribingFunctio
     ``H_df`` (S, n) the sweep's column, ``magnitude_error`` (S,) max over the column of
     | |H| / |H_df| − 1 |, ``sticks`` (S,), ``force_dof`` (from 0)
     """
-    from .nonlinear import nonlinear_receptance
-
     X = default_check_amplitudes(nonlinearity.gap) if amplitudes is None else np.asarray(amplitudes, float)
     band = nonlinear_mode_band(M, K, nonlinearity)
     freqs = np.array([df_resonance(M, C, K, nonlinearity, x, band) for x in X])

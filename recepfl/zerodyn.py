@@ -228,7 +228,9 @@ def invariant_zeros(realisation, actuated, nl_dof=None, stiffness=0.0, damping=0
 
 
 def _upper_zeros(zeros):
-    return np.sort_complex(zeros[zeros.imag > 0])[np.argsort(np.abs(zeros[zeros.imag > 0]))]
+    """The zeros with Im > 0, sorted by |λ| (natural frequency)."""
+    upper = zeros[zeros.imag > 0]
+    return upper[np.argsort(np.abs(upper))]
 
 
 def exact_zero_dynamics_poles(model, nonlinearity: GapDescribingFunction, amplitudes, actuated,
