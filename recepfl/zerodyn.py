@@ -466,10 +466,21 @@ def stability_verdict(amplitudes, poles) -> dict:
     if not found.any():
         raise DataError("no zero-dynamics pole was found at any amplitude")
     real = np.where(found, poles.real, -np.inf)
-    worst = np.unravel_index(np.argmax(real), real.shape)
     with np.errstate(invalid="ignore", divide="ignore"):
         zeta = np.where(found, -poles.real / np.abs(poles), np.inf)
-    least = np.unravel_index(np.argmin(zeta), zeta.shape)
+    # ties within round-off (e.g. every X ≤ g gives the same poles) go to the smallest amplitude
+    by_amplitude = np.argsort(X, kind="stable")
+
+    def first(values, pick):
+        best = pick(values)
+        close = np.abs(values - best) <= 1e-9 * max(abs(best), 1e-300)
+        for a in by_amplitude:
+            hits = np.flatnonzero(close[a])
+            if hits.size:
+                return a, hits[0]
+
+    worst = first(real, np.max)
+    least = first(zeta, np.min)
     max_real = float(real[worst])
     return {
         "stable": bool(max_real < 0),

@@ -202,6 +202,10 @@ def test_verdict():
     assert v["min_damping_ratio"] == pytest.approx(0.5 / abs(-0.5 + 61j))
     with pytest.raises(DataError):
         stability_verdict(X, np.full((3, 2), np.nan + 0j))
+    # equal poles at every amplitude (nonlinearity on an actuated DOF): the smallest amplitude is named
+    same = np.tile([-1 + 60j, -2 + 90j], (3, 1))
+    v = stability_verdict(np.array([3.0, 1.0, 2.0]), same * (1 + 1e-14 * np.array([[1], [-1], [2]])))
+    assert v["worst_amplitude"] == 1.0 and v["min_damping_amplitude"] == 1.0
 
 
 @pytest.mark.parametrize("dofs", [[4], [0], [1, 1], [1, 2, 3]])
