@@ -498,7 +498,9 @@ def _advance(p, y, r, f, T):
                 for j in range(N):
                     beta[j] = p.modal[r, 2 * N + 1 + k, j] * gamma[j]
                 t_hit = math.inf
-                if h0 < 0 and d0 <= 0:
+                if h0 < 0:
+                    # invalid at the start: the held force has just changed and the friction
+                    # band no longer holds the stuck mass (or the caller's region was wrong)
                     t_hit = 0.0
                 else:
                     h1 = _h_analytic(lam, beta, h0, t_left, 0)
@@ -572,8 +574,7 @@ def plant_step(plant, y, region, force, dt):
     if p.nonlinear:
         for k in range(2):
             # a crossing, an invalid start, or a dip and return inside the step
-            if (out[N + 2 + k] < 0 or (out[N + k] < 0 and out[N + 4 + k] <= 0)
-                    or (out[N + 4 + k] < 0 and out[N + 6 + k] > 0)):
+            if out[N + 2 + k] < 0 or out[N + k] < 0 or (out[N + 4 + k] < 0 and out[N + 6 + k] > 0):
                 return _advance(p, y, r, force, dt)
     for i in range(N):
         y[i] = out[i]
@@ -742,6 +743,8 @@ class _Reference:
         filled = np.zeros(t_out.size, dtype=bool)
         t = t0
         events_seen = 0
+        if mode[0] == "stuck":          # the force has changed: does the friction still hold?
+            mode = self._decide(y, f)
         while True:
             kind, s = mode
             if self.nl is None:

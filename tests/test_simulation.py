@@ -280,3 +280,19 @@ def test_free_floating_rig_is_refused():
     rig = Rig(M=M, C=np.zeros((2, 2)), K=K, nonlinearity=None)
     with pytest.raises(ConfigError, match="defective"):
         sim.build_plant(rig, DT)
+
+
+def test_release_when_the_held_force_changes(rig, plant):
+    # stuck under a constant push; the push is switched off at a sample: the band no longer
+    # holds and the mass slides off at that very instant (kernel and solve_ivp alike)
+    steps = int(round(1.2 / DT))
+    force = np.zeros((steps, 3))
+    force[:, 2] = 0.57
+    off = int(round(1.0 / DT))
+    force[off:, 2] = 0.0
+    out = sim.simulate_open_loop(rig, 1.2, DT, force=force, plant=plant)
+    ref = sim.simulate_solve_ivp(rig, 1.2, DT, force=force)
+    assert out["region"][off] == sim.STUCK_RIGHT
+    assert out["region"][off + 1] != sim.STUCK_RIGHT
+    assert out["y"][off + 1, 2] != out["y"][off, 2]
+    assert max_rel_error(out["y"], ref["y"]) < 1e-8
