@@ -296,3 +296,30 @@ def test_release_when_the_held_force_changes(rig, plant):
     assert out["region"][off + 1] != sim.STUCK_RIGHT
     assert out["y"][off + 1, 2] != out["y"][off, 2]
     assert max_rel_error(out["y"], ref["y"]) < 1e-8
+
+
+def test_gap_closure_located_to_machine_precision(rig, plant):
+    # one step that contains a closure of the right gap, against an independent construction:
+    # the closure time t* by brentq (xtol 1e-20) on x3(t) = (e^{A0 t} y0)_3, then the affine
+    # solution of the closed, moving-right region, ẏ = A1 y + c1, over the rest of the step
+    from scipy.optimize import brentq
+
+    n = 3
+    e = np.zeros(n)
+    e[2] = 1.0
+    nl = rig.nonlinearity
+    A0 = state_matrix(rig.M, rig.C, rig.K)
+    k_closed = nl.k2 * (1 + nl.eps)                        # region 1: friction adds, eqs (7)–(8)
+    A1 = state_matrix(rig.M, rig.C, rig.K + k_closed * np.outer(e, e))
+    c1 = np.concatenate([np.zeros(n), np.linalg.solve(rig.M, e * k_closed * nl.gap_right)])
+    y0 = np.array([0.0, 0.0, GAP - 0.3 * DT * 0.05, 0.0, 0.0, 0.05])   # closes ~0.3 dt into the step
+    t_star = brentq(lambda t: (scipy.linalg.expm(A0 * t) @ y0)[2] - nl.gap_right, 0.0, DT, xtol=1e-20,
+                    rtol=1e-15)
+    y_star = scipy.linalg.expm(A0 * t_star) @ y0
+    y_eq = -np.linalg.solve(A1, c1)
+    expected = y_eq + scipy.linalg.expm(A1 * (DT - t_star)) @ (y_star - y_eq)
+    y = y0.copy()
+    region = sim.plant_step(plant, y, sim.region_of(plant, y0), np.zeros(3), DT)
+    assert region == sim.RIGHT_POS
+    for q in (slice(0, 3), slice(3, 6)):                 # displacements, velocities
+        np.testing.assert_allclose(y[q], expected[q], rtol=0, atol=1e-14 * np.abs(expected[q]).max())   # measured 2e-16
