@@ -323,3 +323,25 @@ def test_gap_closure_located_to_machine_precision(rig, plant):
     assert region == sim.RIGHT_POS
     for q in (slice(0, 3), slice(3, 6)):                 # displacements, velocities
         np.testing.assert_allclose(y[q], expected[q], rtol=0, atol=1e-14 * np.abs(expected[q]).max())   # measured 2e-16
+
+
+@pytest.mark.slow
+def test_random_forcing_with_stick_slip_matches_solve_ivp(rig, plant):
+    # property check: random initial states and random piecewise-constant forces at all DOFs
+    # (held for 20–300 ms), enough to close the gaps, stick, and be torn loose by force jumps
+    rng = np.random.default_rng(1)
+    regions_seen = set()
+    for _ in range(8):
+        steps = int(round(1.0 / DT))
+        F = np.zeros((steps, 3))
+        k = 0
+        while k < steps:
+            hold = int(rng.integers(200, 3000))
+            F[k:k + hold] = rng.normal(0, 0.6, 3) * (rng.random(3) < 0.6)
+            k += hold
+        y0 = np.concatenate([rng.normal(0, 3 * GAP, 3), rng.normal(0, 3e-4, 3)])
+        out = sim.simulate_open_loop(rig, 1.0, DT, force=F, y0=y0, plant=plant)
+        ref = sim.simulate_solve_ivp(rig, 1.0, DT, force=F, y0=y0)
+        regions_seen |= set(out["region"].tolist())
+        assert max_rel_error(out["y"], ref["y"]) < 1e-7
+    assert regions_seen == set(range(sim.N_REGIONS))
