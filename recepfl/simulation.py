@@ -53,7 +53,7 @@ it, the switched quantity is set exactly (x = g, ẋ = 0), the new region is dec
 of the step is advanced the same way.
 
 :func:`plant_step` is a numba function meant to be called from other compiled loops (the
-sampled controller of :mod:`recepfl.control`); :func:`simulate_open_loop` is a compiled loop for
+sampled loop of :mod:`recepfl.closedloop`); :func:`simulate_open_loop` is a compiled loop for
 the controller-off runs; :func:`simulate_solve_ivp` is the slow, independent reference
 (scipy ``solve_ivp`` with event detection) the tests and the benchmark compare against.
 """
