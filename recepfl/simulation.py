@@ -532,7 +532,14 @@ def _advance(p, y, r, f, T):
                 y[n + p.dof] = vd
         if k_ev < 0:
             return r
-        r = _switch(p, y, r, k_ev, f)
+        if t_go > 0:
+            r = _switch(p, y, r, k_ev, f)
+        else:
+            # invalid from the start (a force change released a stuck mass, or the state and the
+            # region disagree after an event overflow or a wrong region from the caller):
+            # classify the state as it is, without setting anything
+            r_new = _region_of(p, y, f)
+            r = r_new if r_new != r else _switch(p, y, r, k_ev, f)
         t_left -= t_go
         if t_left <= 0:
             return r

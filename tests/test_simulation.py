@@ -345,3 +345,16 @@ def test_random_forcing_with_stick_slip_matches_solve_ivp(rig, plant):
         regions_seen |= set(out["region"].tolist())
         assert max_rel_error(out["y"], ref["y"]) < 1e-7
     assert regions_seen == set(range(sim.N_REGIONS))
+
+
+def test_a_wrong_region_is_resynchronised_not_snapped(rig, plant):
+    # the caller claims "open" for a state deep in the right gap: the step classifies the state
+    # afresh (no jump of x to the gap edge) and ends where the correct region would have led
+    y0 = np.zeros(6)
+    y0[2], y0[5] = 5 * GAP, -0.01
+    right = y0.copy()
+    r_right = sim.plant_step(plant, right, sim.region_of(plant, y0), np.zeros(3), DT)
+    wrong = y0.copy()
+    r_wrong = sim.plant_step(plant, wrong, sim.OPEN, np.zeros(3), DT)
+    assert r_wrong == r_right == sim.RIGHT_NEG
+    np.testing.assert_allclose(wrong, right, rtol=0, atol=1e-13 * np.abs(right).max())
