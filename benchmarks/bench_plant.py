@@ -30,7 +30,7 @@ RIG = Path(__file__).resolve().parents[1] / "pipelines" / "gap_rig.toml"
 DT = 1e-4
 T_END = 10.0
 T_REF = 0.2
-GAIN_X, GAIN_V = 2000.0, 10.0         # N/m, N s/m: the stand-in feedback at DOF 1
+GAIN_X, GAIN_V = 2000.0, 2.0         # N/m, N s/m: the stand-in feedback at DOF 1
 
 
 def hammer_force(steps, n, peak=30.0, duration=2e-3):
