@@ -53,7 +53,7 @@ it, the switched quantity is set exactly (x = g, ẋ = 0), the new region is dec
 of the step is advanced the same way.
 
 :func:`plant_step` is a numba function meant to be called from other compiled loops (the
-sampled controller of :mod:`recepfl.control`); :func:`simulate_open_loop` is a compiled loop for
+sampled loop of :mod:`recepfl.closedloop`); :func:`simulate_open_loop` is a compiled loop for
 the controller-off runs; :func:`simulate_solve_ivp` is the slow, independent reference
 (scipy ``solve_ivp`` with event detection) the tests and the benchmark compare against.
 """
@@ -498,7 +498,9 @@ def _advance(p, y, r, f, T):
                 for j in range(N):
                     beta[j] = p.modal[r, 2 * N + 1 + k, j] * gamma[j]
                 t_hit = math.inf
-                if h0 < 0 and d0 <= 0:
+                if h0 < 0:
+                    # invalid at the start: the held force has just changed and the friction
+                    # band no longer holds the stuck mass (or the caller's region was wrong)
                     t_hit = 0.0
                 else:
                     h1 = _h_analytic(lam, beta, h0, t_left, 0)
@@ -530,7 +532,14 @@ def _advance(p, y, r, f, T):
                 y[n + p.dof] = vd
         if k_ev < 0:
             return r
-        r = _switch(p, y, r, k_ev, f)
+        if t_go > 0:
+            r = _switch(p, y, r, k_ev, f)
+        else:
+            # invalid from the start (a force change released a stuck mass, or the state and the
+            # region disagree after an event overflow or a wrong region from the caller):
+            # classify the state as it is, without setting anything
+            r_new = _region_of(p, y, f)
+            r = r_new if r_new != r else _switch(p, y, r, k_ev, f)
         t_left -= t_go
         if t_left <= 0:
             return r
@@ -572,8 +581,7 @@ def plant_step(plant, y, region, force, dt):
     if p.nonlinear:
         for k in range(2):
             # a crossing, an invalid start, or a dip and return inside the step
-            if (out[N + 2 + k] < 0 or (out[N + k] < 0 and out[N + 4 + k] <= 0)
-                    or (out[N + 4 + k] < 0 and out[N + 6 + k] > 0)):
+            if out[N + 2 + k] < 0 or out[N + k] < 0 or (out[N + 4 + k] < 0 and out[N + 6 + k] > 0):
                 return _advance(p, y, r, force, dt)
     for i in range(N):
         y[i] = out[i]
@@ -742,6 +750,8 @@ class _Reference:
         filled = np.zeros(t_out.size, dtype=bool)
         t = t0
         events_seen = 0
+        if mode[0] == "stuck":          # the force has changed: does the friction still hold?
+            mode = self._decide(y, f)
         while True:
             kind, s = mode
             if self.nl is None:

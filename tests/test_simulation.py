@@ -280,3 +280,81 @@ def test_free_floating_rig_is_refused():
     rig = Rig(M=M, C=np.zeros((2, 2)), K=K, nonlinearity=None)
     with pytest.raises(ConfigError, match="defective"):
         sim.build_plant(rig, DT)
+
+
+def test_release_when_the_held_force_changes(rig, plant):
+    # stuck under a constant push; the push is switched off at a sample: the band no longer
+    # holds and the mass slides off at that very instant (kernel and solve_ivp alike)
+    steps = int(round(1.2 / DT))
+    force = np.zeros((steps, 3))
+    force[:, 2] = 0.57
+    off = int(round(1.0 / DT))
+    force[off:, 2] = 0.0
+    out = sim.simulate_open_loop(rig, 1.2, DT, force=force, plant=plant)
+    ref = sim.simulate_solve_ivp(rig, 1.2, DT, force=force)
+    assert out["region"][off] == sim.STUCK_RIGHT
+    assert out["region"][off + 1] != sim.STUCK_RIGHT
+    assert out["y"][off + 1, 2] != out["y"][off, 2]
+    assert max_rel_error(out["y"], ref["y"]) < 1e-8
+
+
+def test_gap_closure_located_to_machine_precision(rig, plant):
+    # one step that contains a closure of the right gap, against an independent construction:
+    # the closure time t* by brentq (xtol 1e-20) on x3(t) = (e^{A0 t} y0)_3, then the affine
+    # solution of the closed, moving-right region, ẏ = A1 y + c1, over the rest of the step
+    from scipy.optimize import brentq
+
+    n = 3
+    e = np.zeros(n)
+    e[2] = 1.0
+    nl = rig.nonlinearity
+    A0 = state_matrix(rig.M, rig.C, rig.K)
+    k_closed = nl.k2 * (1 + nl.eps)                        # region 1: friction adds, eqs (7)–(8)
+    A1 = state_matrix(rig.M, rig.C, rig.K + k_closed * np.outer(e, e))
+    c1 = np.concatenate([np.zeros(n), np.linalg.solve(rig.M, e * k_closed * nl.gap_right)])
+    y0 = np.array([0.0, 0.0, GAP - 0.3 * DT * 0.05, 0.0, 0.0, 0.05])   # closes ~0.3 dt into the step
+    t_star = brentq(lambda t: (scipy.linalg.expm(A0 * t) @ y0)[2] - nl.gap_right, 0.0, DT, xtol=1e-20,
+                    rtol=1e-15)
+    y_star = scipy.linalg.expm(A0 * t_star) @ y0
+    y_eq = -np.linalg.solve(A1, c1)
+    expected = y_eq + scipy.linalg.expm(A1 * (DT - t_star)) @ (y_star - y_eq)
+    y = y0.copy()
+    region = sim.plant_step(plant, y, sim.region_of(plant, y0), np.zeros(3), DT)
+    assert region == sim.RIGHT_POS
+    for q in (slice(0, 3), slice(3, 6)):                 # displacements, velocities
+        np.testing.assert_allclose(y[q], expected[q], rtol=0, atol=1e-14 * np.abs(expected[q]).max())   # measured 2e-16
+
+
+@pytest.mark.slow
+def test_random_forcing_with_stick_slip_matches_solve_ivp(rig, plant):
+    # property check: random initial states and random piecewise-constant forces at all DOFs
+    # (held for 20–300 ms), enough to close the gaps, stick, and be torn loose by force jumps
+    rng = np.random.default_rng(1)
+    regions_seen = set()
+    for _ in range(8):
+        steps = int(round(1.0 / DT))
+        F = np.zeros((steps, 3))
+        k = 0
+        while k < steps:
+            hold = int(rng.integers(200, 3000))
+            F[k:k + hold] = rng.normal(0, 0.6, 3) * (rng.random(3) < 0.6)
+            k += hold
+        y0 = np.concatenate([rng.normal(0, 3 * GAP, 3), rng.normal(0, 3e-4, 3)])
+        out = sim.simulate_open_loop(rig, 1.0, DT, force=F, y0=y0, plant=plant)
+        ref = sim.simulate_solve_ivp(rig, 1.0, DT, force=F, y0=y0)
+        regions_seen |= set(out["region"].tolist())
+        assert max_rel_error(out["y"], ref["y"]) < 1e-7
+    assert regions_seen == set(range(sim.N_REGIONS))
+
+
+def test_a_wrong_region_is_resynchronised_not_snapped(rig, plant):
+    # the caller claims "open" for a state deep in the right gap: the step classifies the state
+    # afresh (no jump of x to the gap edge) and ends where the correct region would have led
+    y0 = np.zeros(6)
+    y0[2], y0[5] = 5 * GAP, -0.01
+    right = y0.copy()
+    r_right = sim.plant_step(plant, right, sim.region_of(plant, y0), np.zeros(3), DT)
+    wrong = y0.copy()
+    r_wrong = sim.plant_step(plant, wrong, sim.OPEN, np.zeros(3), DT)
+    assert r_wrong == r_right == sim.RIGHT_NEG
+    np.testing.assert_allclose(wrong, right, rtol=0, atol=1e-13 * np.abs(right).max())
