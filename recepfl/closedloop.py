@@ -326,15 +326,18 @@ def fit_common_poles(freq, H, order: int, iterations: int = 20) -> np.ndarray:
     return roots * w0
 
 
-def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band) -> dict:
+def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band, internal=()) -> dict:
     """Identified f_n, ζ of the assigned mode from the closed-loop H11 (section 6, Fig. 13).
 
     Sampled, the cancellation of eq (22) is inexact and the ``n_internal`` internal modes leak
     into H11 (about 15.3 Hz on the reference rig): the fit allows for them, a rational fit of
     order 2(1 + n_internal) (:func:`fit_common_poles`) of H11 over ``band``; the assigned mode
     is the fitted pole nearest the assigned one in the s-plane (the leaked modes sit close to
-    pole–zero pairs and are lightly damped). A plain one-mode fit over the same band is
-    returned beside it (``fn_onemode``, ``zeta_onemode``): the bias that the leak causes.
+    pole–zero pairs and are lightly damped), after the poles nearest the known internal
+    modes ``internal`` (rad/s; the zero dynamics of the controller's own receptance model)
+    are set aside (:func:`recepfl.control.assigned_mode_of`). A plain one-mode fit over the
+    same band is returned beside it (``fn_onemode``, ``zeta_onemode``): the bias that the
+    leak causes.
 
     Returns
     -------
@@ -357,7 +360,7 @@ def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: in
         poles = poles[(poles.imag > 0) & (poles.real < 0)]
         if poles.size == 0:
             continue
-        best = poles[np.argmin(np.abs(poles - target))]
+        best = control.assigned_mode_of(poles, [target], internal if key == "" else ())[0]
         fn, zeta = natural_frequency_damping(best)
         out["fn" + key], out["zeta" + key] = float(fn), float(zeta)
         if not key:
@@ -551,7 +554,10 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
     if fn is not None and not run["diverged"]:
         n_internal = n - setup.actuated.size
         try:
-            ident = identify_assigned_mode(freq, H[:, d], fn, zeta, n_internal, hammer.band)
+            internal = control.zero_dynamics_poles(*setup.dyn_stiffness, setup.actuated)
+            if internal.size != n_internal:  # a fit of the actuated rows only: nearest-μ rule
+                internal = ()
+            ident = identify_assigned_mode(freq, H[:, d], fn, zeta, n_internal, hammer.band, internal)
         except FitError:
             pass
         pulse_end = int(math.ceil(hammer.duration / dt))

@@ -513,10 +513,52 @@ def predict(M, C, K, controller: Controller, loop: LoopConfig) -> Prediction:
         s = np.log(eig.astype(complex)) / loop.dt
     s = s[s.imag >= -1e-9]
     s = s[np.argsort(np.abs(s))]
-    targets = controller.poles
-    nearest = np.array([s[np.argmin(np.abs(s - mu))] for mu in targets])
+    internal = zero_dynamics_poles(M, C, K, controller.actuated)
+    nearest = assigned_mode_of(s, controller.poles, internal)
     fn, zeta = natural_frequency_damping(nearest)
     return Prediction(poles=s, assigned=nearest, fn=fn, zeta=zeta, stable=bool(stable), spectral_radius=radius)
+
+
+def zero_dynamics_poles(m, c, k, actuated) -> np.ndarray:
+    """Poles (Im > 0, rad/s) of the rig with the actuated DOFs clamped: the zero dynamics of
+    eq (26) with the gaps open, the roots of det(m_UU s² + c_UU s + k_UU) (empty when the
+    un-actuated block is not finite, e.g. a fit of the actuated rows only)."""
+    n = np.asarray(m).shape[0]
+    free = np.setdiff1d(np.arange(n), np.atleast_1d(actuated))
+    if free.size == 0:
+        return np.zeros(0, complex)
+    mu, cu, ku = (np.asarray(a, dtype=float)[np.ix_(free, free)] for a in (m, c, k))
+    if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(cu)) and np.all(np.isfinite(ku))):
+        return np.zeros(0, complex)
+    A, _ = plant_state_space(mu, cu, ku)
+    lam = np.linalg.eigvals(A)
+    return np.sort_complex(lam[lam.imag > 0])
+
+
+def assigned_mode_of(poles, targets, internal=(), tolerance: float = 0.03) -> np.ndarray:
+    """The pole that realises each assigned μ_k among closed-loop ``poles``.
+
+    The internal modes (entries of ``internal``, e.g. :func:`zero_dynamics_poles`) are
+    matched first, each to its nearest pole if that lies within ``tolerance`` |λ|, and set
+    aside: a filter can move the assigned mode farther from μ than a lightly damped internal
+    mode sits. Of the rest, the pole nearest μ in the s-plane (Im > 0 unless μ is real).
+    """
+    poles = np.asarray(poles, dtype=complex)
+    taken = np.zeros(poles.size, bool)
+    for lam in np.atleast_1d(internal):
+        free = np.flatnonzero(~taken)
+        if free.size <= 1:
+            break
+        best = free[np.argmin(np.abs(poles[free] - lam))]
+        if abs(poles[best] - lam) <= tolerance * abs(lam):
+            taken[best] = True
+    out = []
+    for mu in np.atleast_1d(targets):
+        pool = poles[~taken]
+        if abs(mu.imag) > 0 and np.any(pool.imag > 1e-9):
+            pool = pool[pool.imag > 1e-9]
+        out.append(pool[np.argmin(np.abs(pool - mu))] if pool.size else np.nan + 0j)
+    return np.array(out)
 
 
 def nyquist_rate(rig_modal_fn, assigned_fn) -> float:
@@ -543,7 +585,7 @@ def continuous_rig(rig):
 __all__ = [
     "ACTUATORS", "FILTER_KINDS", "FILTER_PLACES", "Controller", "LoopBlocks", "LoopConfig",
     "Prediction", "ShakerModel", "UnstableError", "assigned_poles", "butterworth_block",
-    "check_rate", "closed_loop_matrix", "continuous_rig", "design_controller",
+    "assigned_mode_of", "check_rate", "closed_loop_matrix", "zero_dynamics_poles", "continuous_rig", "design_controller",
     "dynamic_stiffness_from_stored", "loop_blocks", "loop_from_table", "nyquist_rate",
     "plant_discrete", "plant_state_space", "pole_assignment_gains", "predict", "shaker_block",
 ]
