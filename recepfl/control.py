@@ -532,7 +532,8 @@ def zero_dynamics_poles(m, c, k, actuated) -> np.ndarray:
         return np.zeros(0, complex)
     A, _ = plant_state_space(mu, cu, ku)
     lam = np.linalg.eigvals(A)
-    return np.sort_complex(lam[lam.imag > 0])
+    lam = lam[lam.imag > 0]
+    return lam[np.argsort(np.abs(lam))]
 
 
 def assigned_mode_of(poles, targets, internal=(), tolerance: float = 0.03) -> np.ndarray:

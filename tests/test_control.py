@@ -205,3 +205,26 @@ def test_loop_table_validation():
         control.loop_from_table({"filter": "cheby"})
     with pytest.raises(ConfigError):
         control.loop_from_table({}, force_limit=-1.0)
+
+
+def test_zero_dynamics_from_the_fit(rig, exact_dyn):
+    # DESIGN.md table: zero dynamics (DOF 1 clamped), gaps open: 10.45, 15.28 Hz
+    poles = control.zero_dynamics_poles(*exact_dyn, [0])
+    np.testing.assert_allclose(natural_frequency_damping(poles)[0], [10.45, 15.28], atol=0.01)
+    m, c, k = (a.copy() for a in exact_dyn)
+    k[1:] = np.nan  # only the actuated row fitted: no zero dynamics from the fit
+    assert control.zero_dynamics_poles(m, c, k, [0]).size == 0
+
+
+def test_assigned_mode_sets_internal_modes_aside():
+    internal = poles_from_fn_zeta([10.45, 15.28], [0.007, 0.01])
+    moved = poles_from_fn_zeta(22.0, 0.2)           # where a filter took the assigned mode
+    leaked = internal * (1 + 1e-3)
+    target = poles_from_fn_zeta(16.0, 0.5)
+    poles = np.concatenate([leaked, [moved]])
+    # nearest μ alone would pick the 15.28 Hz internal mode
+    assert control.assigned_mode_of(poles, [target])[0] == leaked[1]
+    assert control.assigned_mode_of(poles, [target], internal)[0] == moved
+    # an internal mode not resolved by the fit does not capture the assigned one nearby
+    near = poles_from_fn_zeta(16.0, 0.03)
+    assert control.assigned_mode_of(np.array([near]), [near], internal[1:])[0] == near
