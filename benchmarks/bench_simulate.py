@@ -51,9 +51,13 @@ def main() -> str:
     matrix = cl.load_matrix(ROOT / "pipelines" / "test_matrix.toml")
     full = cl.prepare(cl.SimSetup(rig, dyn, control.LoopConfig()))
     workers = cl.default_workers()
+    cpu0 = os.times()
     start = time.perf_counter()
     results = cl.run_matrix(full, matrix, workers=workers)
     t_matrix = time.perf_counter() - start
+    cpu1 = os.times()
+    cpu = sum(getattr(cpu1, a) - getattr(cpu0, a) for a in ("user", "system", "children_user", "children_system"))
+    load = os.getloadavg()[0]
     hits = len(full.hammer.peak_forces)
     total_steps = len(matrix) * hits * full.samples
     t_matrix_np = t_np / steps * total_steps
@@ -78,7 +82,8 @@ def main() -> str:
         "",
         f"Whole test matrix: {len(matrix)} cases × {hits} hits × {full.hammer.record:g} s "
         f"({total_steps:.2e} steps) with H1 and fits, {workers} worker(s) on {os.cpu_count()} cores: "
-        f"**{t_matrix:.1f} s** wall (aim < 5 s; numba compile excluded); the numpy-stepped loop would take "
+        f"**{t_matrix:.1f} s** wall, {cpu:.1f} s CPU (aim < 5 s wall; numba compile excluded; load average "
+        f"{load:.1f} from other jobs on the machine); the numpy-stepped loop would take "
         f"{t_matrix_np:.0f} s (ratio {t_matrix / t_matrix_np:.4f}). Diverged cases: {diverged}.",
     ]
     return "\n".join(lines)

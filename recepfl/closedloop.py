@@ -572,10 +572,29 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
 
 def run_open_loop(setup: SimSetup) -> dict:
     """The same five hits on the rig with the controller off (t, x, f_ext, freq, H11, H13)."""
-    return _analyse(setup, simulate_hits(setup, None), None, None)
+    with _one_blas_thread():
+        return _analyse(setup, simulate_hits(setup, None), None, None)
 
 
 _WORKER_SETUP: SimSetup | None = None
+
+
+def _one_blas_thread():
+    """A context limiting BLAS to one thread: the fits solve many small least-squares problems,
+    which a multi-threaded BLAS on a busy machine makes ~25× slower (optional dependency)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
+def _worker_init():
+    global _WORKER_LIMIT
+    _WORKER_LIMIT = _one_blas_thread()
+    _WORKER_LIMIT.__enter__()
 
 
 def _worker(case):
@@ -597,14 +616,15 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
     jobs = [(i, fn, zeta) for i, (fn, zeta) in enumerate(cases)]
     workers = max(1, min(int(workers), len(cases)))
     if workers == 1 or "fork" not in mp.get_all_start_methods():
-        for done, job in enumerate(jobs, 1):
-            results[job[0]] = run_case(setup, job[1], job[2])
-            if on_done:
-                on_done(done, len(jobs))
+        with _one_blas_thread():
+            for done, job in enumerate(jobs, 1):
+                results[job[0]] = run_case(setup, job[1], job[2])
+                if on_done:
+                    on_done(done, len(jobs))
         return results
     _WORKER_SETUP = setup
     try:
-        with mp.get_context("fork").Pool(workers) as pool:
+        with mp.get_context("fork").Pool(workers, initializer=_worker_init) as pool:
             for done, (i, res) in enumerate(pool.imap_unordered(_worker, jobs), 1):
                 results[i] = res
                 if on_done:
