@@ -20,7 +20,7 @@ OPTIONS  = $(BIN)/python -m recepfl.study $(STUDY)
 REPORT_SRC := recepfl/report.py recepfl/cli/report.py
 LIB_SRC    := $(filter-out $(REPORT_SRC) recepfl/study.py,$(wildcard recepfl/*.py recepfl/cli/*.py))
 SAMPLE     := $(wildcard sample_data/*.uff sample_data/*.csv sample_data/*.h5)
-MATRIX     := $(wildcard pipelines/*.csv)
+MATRIX     := $(wildcard pipelines/test_matrix.toml)
 STAGE_DEPS := $(STAMP) $(STUDY) $(LIB_SRC)
 
 have = $(wildcard recepfl/cli/$(1).py)
@@ -35,15 +35,17 @@ STAGE_FILES := $(if $(HAVE_IMPORT),$(BUILD)/frf.h5) $(if $(HAVE_FIT),$(BUILD)/mo
                $(if $(HAVE_SIM),$(BUILD)/sim.h5)
 SKIPPED := $(if $(HAVE_IMPORT),,import) $(if $(HAVE_FIT),,fit) $(if $(HAVE_SWEEP),,sweep) \
            $(if $(HAVE_ZERODYN),,zerodyn) $(if $(HAVE_SIM),,simulate)
-# run a stage: its options from study.toml, then the chain's input and output (eval: shell-quoted)
-run_stage = opts=$$($(OPTIONS) $(1)) && eval "$(RECEPFL) $(1) $$opts $(2)"
+# run a stage: its options from study.toml, then the chain's input and output (eval: shell-quoted);
+# the wall time of each stage is printed
+elapsed = awk -v a=$$t0 -v b=$$(date +%s.%N) 'BEGIN{printf "make report: $(1) took %.1f s\n", b - a}'
+run_stage = t0=$$(date +%s.%N) && opts=$$($(OPTIONS) $(1)) && eval "$(RECEPFL) $(1) $$opts $(2)" && $(call elapsed,$(1))
 
 report: $(REPORT)/index.html
 	$(if $(strip $(SKIPPED)),@echo "make report: skipped (stage or its input not available yet): $(strip $(SKIPPED))")
 	$(if $(strip $(STAGE_FILES)),@echo "make report: wrote $(REPORT)/index.html")
 
 $(REPORT)/index.html: $(STAGE_FILES) $(REPORT_SRC) $(STAMP)
-	$(if $(strip $(STAGE_FILES)),$(RECEPFL) report $(BUILD) -o $(REPORT),@echo "make report: no stage file to report on yet")
+	$(if $(strip $(STAGE_FILES)),t0=$$(date +%s.%N) && $(RECEPFL) report $(BUILD) -o $(REPORT) && $(call elapsed,report),@echo "make report: no stage file to report on yet")
 
 $(BUILD):
 	mkdir -p $@

@@ -185,9 +185,27 @@ def _dof_index(dofs, dof) -> int:
     return int(np.flatnonzero(np.asarray(dofs).astype(int) == int(dof))[0])
 
 
-def _synthesised_on(modal, freq) -> np.ndarray:
-    """Eq (2) synthesis of the fitted model on ``freq``: (F, n, n)."""
-    return from_stored(modal).receptance(freq)
+def _synthesised_on(modal, freq, as_measured: bool = False) -> np.ndarray:
+    """Eq (2) synthesis of the fitted model on ``freq``: (F, n, n).
+
+    ``as_measured`` puts the exponential window of the hammer test back (every pole moved by
+    −σ_w, ``/modal`` attribute ``window_decay``; residues unchanged, since the window multiplies
+    each term R e^{λt} by e^{−σ_w t}), so that the synthesis compares like with like with the
+    windowed FRFs of frf.h5.
+    """
+    model = from_stored(modal)
+    if as_measured:
+        model.poles = model.poles - window_decay(modal)
+    return model.receptance(freq)
+
+
+def window_decay(modal) -> float:
+    """σ_w (1/s) of the exponential window the fit corrected for (0 when none)."""
+    value = modal.group_attrs("modal").get("window_decay", 0.0)
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return 0.0
 
 
 def _hz(poles) -> np.ndarray:
@@ -203,22 +221,27 @@ def figure_frf_fit(study: Study) -> FigureSpec:
     frf, modal = study.frf, study.modal
     freq = frf["frf/freq"]
     H = frf["frf/H"]
-    syn = _synthesised_on(modal, freq)
+    sigma = window_decay(modal)
+    syn = _synthesised_on(modal, freq, as_measured=True)
     mdofs = modal["modal/dofs"]
+    band = modal.group_attrs("modal").get("band")
+    xlim = None if band is None else (0.0, 1.4 * float(band[1]))
     panels = []
     for a, out in enumerate(frf["frf/out_dofs"]):
         for b, inp in enumerate(frf["frf/in_dofs"]):
             i, j = _dof_index(mdofs, out), _dof_index(mdofs, inp)
             panels.append(Panel(
                 title=f"H{int(out)}{int(inp)}", xlabel="frequency (Hz)", ylabel="|H| (m/N)", yscale="log",
-                series=[
+                xlim=xlim, legend=(a == 0 and b == 0), series=[
                     Series(f"measured_{out}_{inp}", freq, np.abs(H[:, a, b]), "measured", {"color": "k", "lw": 1.2}),
                     Series(f"synthesised_{out}_{inp}", freq, np.abs(syn[:, i, j]), "synthesised, eq (2)",
                            {"color": "C3", "ls": "--", "lw": 1.2}),
                 ]))
     return FigureSpec("fig05_frf_measured_vs_synthesised", "Figure 5", "Measured and synthesised FRFs",
                       "Receptances of the hammer test (frf.h5) and the modal synthesis of eq (2) from the "
-                      "fitted poles and residues (modal.h5).", panels, ncols=min(3, len(panels)))
+                      "fitted poles and residues (modal.h5)"
+                      + (f", with the exponential window of the test put back (σ_w = {sigma:.4g} 1/s) to compare "
+                         "like with like" if sigma else "") + ".", panels, ncols=min(3, len(panels)))
 
 
 def figure_dynamic_stiffness(study: Study) -> FigureSpec:
@@ -229,9 +252,14 @@ def figure_dynamic_stiffness(study: Study) -> FigureSpec:
     """
     frf, modal = study.frf, study.modal
     freq = modal["modal/freq"] if frf is None else frf["frf/freq"]
-    freq = freq[freq > 0]
+    band = modal.group_attrs("modal").get("band")
+    in_band = freq > 0
+    if band is not None:
+        in_band &= (freq >= float(band[0])) & (freq <= float(band[1]))
+    freq = freq[in_band]
     mdofs = modal["modal/dofs"].astype(int)
-    Z_syn = np.linalg.inv(_synthesised_on(modal, freq))
+    sigma = window_decay(modal)
+    Z_syn = np.linalg.inv(_synthesised_on(modal, freq, as_measured=True))
     Z_meas = None
     note = ""
     if frf is not None:
@@ -239,7 +267,7 @@ def figure_dynamic_stiffness(study: Study) -> FigureSpec:
         if sorted(out) == sorted(inp) == sorted(mdofs):
             order_o = [_dof_index(out, d) for d in mdofs]
             order_i = [_dof_index(inp, d) for d in mdofs]
-            Hm = frf["frf/H"][frf["frf/freq"] > 0][:, order_o][:, :, order_i]
+            Hm = frf["frf/H"][in_band][:, order_o][:, :, order_i]
             Z_meas = np.linalg.inv(Hm)
         else:
             note = (" frf.h5 holds part of the matrix (outputs "
@@ -269,7 +297,9 @@ def figure_dynamic_stiffness(study: Study) -> FigureSpec:
                                     series, legend=(i == rows[0] and j == 0)))
     return FigureSpec("fig06_dynamic_stiffness", "Figure 6", "Inverse receptances (dynamic stiffness)",
                       "Real and imaginary parts of Z = H⁻¹ on the actuated row(s), with the least-squares "
-                      "fit m s² + c s + k used by the control law (eq 22)." + note,
+                      "fit m s² + c s + k used by the control law (eq 22)"
+                      + (f"; measured and synthesised with the test's exponential window (σ_w = {sigma:.4g} 1/s), "
+                         "the fit without it (its damping is the structure's)" if sigma else "") + "." + note,
                       panels, ncols=len(mdofs))
 
 
@@ -705,7 +735,7 @@ def synthesis_error(study: Study):
     band = modal.group_attrs("modal").get("band")
     sel = np.ones(freq.size, bool) if band is None else (freq >= band[0]) & (freq <= band[1])
     H = frf["frf/H"][sel]
-    syn = _synthesised_on(modal, freq[sel])
+    syn = _synthesised_on(modal, freq[sel], as_measured=True)
     mdofs = modal["modal/dofs"]
     rows = [_dof_index(mdofs, d) for d in frf["frf/out_dofs"]]
     cols = [_dof_index(mdofs, d) for d in frf["frf/in_dofs"]]
