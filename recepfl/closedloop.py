@@ -129,7 +129,7 @@ def half_sine_force(peak: float, duration: float, dt: float, samples: int) -> np
 # ---------------------------------------------------------------------------------------------
 # compiled kernels
 # ---------------------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _ss_step(A, B, C, D, state, inp, out, scratch):
     """out = C state + D inp; state ← A state + B inp (scratch: len(state))."""
     for i in range(out.shape[0]):
@@ -149,7 +149,7 @@ def _ss_step(A, B, C, D, state, inp, out, scratch):
     for i in range(state.shape[0]):
         state[i] = scratch[i]
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _gap_force(x, v, gap_left, gap_right, k2, eps):
     """f_K + f_C of eqs (7)–(8)."""
     if x >= gap_right:
@@ -326,15 +326,18 @@ def fit_common_poles(freq, H, order: int, iterations: int = 20) -> np.ndarray:
     return roots * w0
 
 
-def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band) -> dict:
+def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band, internal=()) -> dict:
     """Identified f_n, ζ of the assigned mode from the closed-loop H11 (section 6, Fig. 13).
 
     Sampled, the cancellation of eq (22) is inexact and the ``n_internal`` internal modes leak
     into H11 (about 15.3 Hz on the reference rig): the fit allows for them, a rational fit of
     order 2(1 + n_internal) (:func:`fit_common_poles`) of H11 over ``band``; the assigned mode
     is the fitted pole nearest the assigned one in the s-plane (the leaked modes sit close to
-    pole–zero pairs and are lightly damped). A plain one-mode fit over the same band is
-    returned beside it (``fn_onemode``, ``zeta_onemode``): the bias that the leak causes.
+    pole–zero pairs and are lightly damped), after the poles nearest the known internal
+    modes ``internal`` (rad/s; the zero dynamics of the controller's own receptance model)
+    are set aside (:func:`recepfl.control.assigned_mode_of`). A plain one-mode fit over the
+    same band is returned beside it (``fn_onemode``, ``zeta_onemode``): the bias that the
+    leak causes.
 
     Returns
     -------
@@ -357,7 +360,7 @@ def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: in
         poles = poles[(poles.imag > 0) & (poles.real < 0)]
         if poles.size == 0:
             continue
-        best = poles[np.argmin(np.abs(poles - target))]
+        best = control.assigned_mode_of(poles, [target], internal if key == "" else ())[0]
         fn, zeta = natural_frequency_damping(best)
         out["fn" + key], out["zeta" + key] = float(fn), float(zeta)
         if not key:
@@ -412,7 +415,11 @@ class SimSetup:
     def forces(self) -> np.ndarray:
         """(hits, T) N, the held hammer force of every hit."""
         T = self.samples
-        return np.stack([half_sine_force(p, self.hammer.duration, self.loop.dt, T) for p in self.hammer.peak_forces])
+        pulse = min(T, int(math.ceil(self.hammer.duration / self.loop.dt)) + 1)
+        out = np.zeros((len(self.hammer.peak_forces), T))
+        for h, peak in enumerate(self.hammer.peak_forces):
+            out[h, :pulse] = half_sine_force(peak, self.hammer.duration, self.loop.dt, pulse)
+        return out
 
 
 def _build_plant(rig, dt, feedback=None):
@@ -547,7 +554,10 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
     if fn is not None and not run["diverged"]:
         n_internal = n - setup.actuated.size
         try:
-            ident = identify_assigned_mode(freq, H[:, d], fn, zeta, n_internal, hammer.band)
+            internal = control.zero_dynamics_poles(*setup.dyn_stiffness, setup.actuated)
+            if internal.size != n_internal:  # a fit of the actuated rows only: nearest-μ rule
+                internal = ()
+            ident = identify_assigned_mode(freq, H[:, d], fn, zeta, n_internal, hammer.band, internal)
         except FitError:
             pass
         pulse_end = int(math.ceil(hammer.duration / dt))
@@ -709,8 +719,6 @@ def setup_from_rig(rig, modal_stored, **loop_overrides) -> SimSetup:
     dyn = control.dynamic_stiffness_from_stored(modal_stored, rig.n)
     hammer = hammer_from_table(rig.section("hammer"), rig.n, where=f"{where} [hammer]")
     sensors = sensors_from_table(rig.section("sensors"), where=f"{where} [sensors]")
-    if hammer.fmax >= loop.rate / 2:
-        raise ConfigError(f"{where} [hammer]: fmax {hammer.fmax:g} Hz must lie below half the controller rate")
     return SimSetup(rig, dyn, loop, hammer, sensors, actuated)
 
 
@@ -722,3 +730,58 @@ def rig_modes_hz(rig) -> np.ndarray:
     if rig.nonlinearity is not None:
         out.append(modal_from_mck(rig.M, rig.C, rig.closed_stiffness()).fn)
     return np.concatenate(out)
+
+
+def reference_loop(setup: SimSetup, controller: control.Controller, peak: float, samples: int,
+                   plant_advance: str = "solve_ivp") -> dict:
+    """Slow reference of one sampled hit: the loop stepped in Python with numpy.
+
+    The controller blocks are applied with numpy matrix products; the plant is advanced over
+    each sample either by scipy ``solve_ivp`` with event detection, restarted at every sample
+    (``plant_advance="solve_ivp"``, :func:`recepfl.simulation.simulate_solve_ivp`) or by the
+    compiled ``plant_step`` called from Python (``"numpy"``). Tests and benchmarks only.
+
+    Returns
+    -------
+    dict with x (samples, n), u (samples,)
+    """
+    from .simulation import simulate_solve_ivp
+
+    loop = setup.loop
+    n = setup.rig.n
+    dt = loop.dt
+    blk = control.loop_blocks(controller, loop)
+    f_ext = half_sine_force(peak, setup.hammer.duration, dt, samples)
+    nl = setup.rig.nonlinearity
+    p = np.zeros(blk.Ap.shape[0])
+    q = np.zeros(blk.Aq.shape[0])
+    a = np.zeros(blk.As.shape[0])
+    y = np.zeros(2 * n)
+    region = _region(setup.plant, y)
+    limit = loop.force_limit
+    x_out = np.zeros((samples, n))
+    u_out = np.zeros(samples)
+    for k in range(samples):
+        x_out[k] = y[:n]
+        meas = y[:n].copy()
+        sig = blk.Cp @ p + blk.Dp @ meas
+        p = blk.Ap @ p + blk.Bp @ meas
+        w = blk.law @ sig
+        if controller.cancel_row >= 0:
+            d = nl.dof - 1
+            w[controller.cancel_row] += nl.stiffness_force(sig[d]) + nl.friction_force(sig[d], sig[n + d])
+        ucmd = blk.Cq @ q + blk.Dq @ w
+        q = blk.Aq @ q + blk.Bq @ w
+        if limit is not None:
+            ucmd = np.clip(ucmd, -limit, limit)
+        fact = blk.Cs @ a + blk.Ds @ ucmd
+        a = blk.As @ a + blk.Bs @ ucmd
+        u_out[k] = fact[0]
+        force = np.zeros(n)
+        force[setup.hammer.dof] += f_ext[k]
+        force[controller.actuated] += fact
+        if plant_advance == "solve_ivp":
+            y = simulate_solve_ivp(setup.rig, dt, dt, force=force[None, :], y0=y)["y"][-1]
+        else:
+            region = plant_step(setup.plant, y, region, force, dt)
+    return {"x": x_out, "u": u_out}
