@@ -42,7 +42,7 @@ run_stage = t0=$$(date +%s.%N) && opts=$$($(OPTIONS) $(1)) && eval "$(RECEPFL) $
 
 report: $(REPORT)/index.html
 	$(if $(strip $(SKIPPED)),@echo "make report: skipped (stage or its input not available yet): $(strip $(SKIPPED))")
-	$(if $(strip $(STAGE_FILES)),@echo "make report: wrote $(REPORT)/index.html")
+	$(if $(strip $(STAGE_FILES)),@echo "make report: $(REPORT)/index.html is up to date")
 
 $(REPORT)/index.html: $(STAGE_FILES) $(REPORT_SRC) $(STAMP)
 	$(if $(strip $(STAGE_FILES)),t0=$$(date +%s.%N) && $(RECEPFL) report $(BUILD) -o $(REPORT) && $(call elapsed,report),@echo "make report: no stage file to report on yet")

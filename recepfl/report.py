@@ -221,18 +221,20 @@ def figure_frf_fit(study: Study) -> FigureSpec:
     frf, modal = study.frf, study.modal
     freq = frf["frf/freq"]
     H = frf["frf/H"]
+    band = modal.group_attrs("modal").get("band")
+    if band is not None:  # the fitted band and a margin above it
+        shown = freq <= 1.4 * float(band[1])
+        freq, H = freq[shown], H[shown]
     sigma = window_decay(modal)
     syn = _synthesised_on(modal, freq, as_measured=True)
     mdofs = modal["modal/dofs"]
-    band = modal.group_attrs("modal").get("band")
-    xlim = None if band is None else (0.0, 1.4 * float(band[1]))
     panels = []
     for a, out in enumerate(frf["frf/out_dofs"]):
         for b, inp in enumerate(frf["frf/in_dofs"]):
             i, j = _dof_index(mdofs, out), _dof_index(mdofs, inp)
             panels.append(Panel(
                 title=f"H{int(out)}{int(inp)}", xlabel="frequency (Hz)", ylabel="|H| (m/N)", yscale="log",
-                xlim=xlim, legend=(a == 0 and b == 0), series=[
+                legend=(a == 0 and b == 0), series=[
                     Series(f"measured_{out}_{inp}", freq, np.abs(H[:, a, b]), "measured", {"color": "k", "lw": 1.2}),
                     Series(f"synthesised_{out}_{inp}", freq, np.abs(syn[:, i, j]), "synthesised, eq (2)",
                            {"color": "C3", "ls": "--", "lw": 1.2}),
@@ -493,6 +495,18 @@ def _group_cases(names, fn, zeta) -> ClosedLoop:
     return ClosedLoop(names, fn, zeta, groups)
 
 
+def _zeta_position(cases: ClosedLoop, members) -> np.ndarray:
+    """Colour positions in [0, 1] of the members' ζ over the whole matrix (one scale for all panels)."""
+    finite = cases.zeta[np.isfinite(cases.zeta)]
+    lo, span = (finite.min(), max(np.ptp(finite), 1e-12)) if finite.size else (0.0, 1.0)
+    return (cases.zeta[members] - lo) / span
+
+
+def _zeta_colorbar(cases: ClosedLoop) -> dict:
+    finite = cases.zeta[np.isfinite(cases.zeta)]
+    return {"label": "assigned ζ (%)", "vmin": 100 * finite.min(), "vmax": 100 * finite.max(), "log": False}
+
+
 def _case(sim, name, what):
     return sim.get(f"sim/cases/{name}/{what}")
 
@@ -501,8 +515,7 @@ def _group_panels(sim, cases: ClosedLoop, quantity, ylabel, yscale, open_loop_ke
     panels = []
     for fn, members in cases.groups:
         series = []
-        zetas = cases.zeta[members]
-        position = (zetas - zetas.min()) / max(np.ptp(zetas), 1e-12)
+        position = _zeta_position(cases, members)
         for pos, idx in zip(position, members):
             name = cases.names[idx]
             freq, H = _case(sim, name, "freq"), _case(sim, name, quantity)
@@ -525,11 +538,12 @@ def _group_panels(sim, cases: ClosedLoop, quantity, ylabel, yscale, open_loop_ke
 def figure_closed_loop_frf(study: Study) -> FigureSpec:
     """Fig 11 analogue: the H1 estimates of H11 from the virtual closed-loop hammer tests."""
     sim = study.sim
-    panels = _group_panels(sim, closed_loop_cases(sim), "H11", "|H11| (m/N)", "log", open_loop_key="H11")
+    cases = closed_loop_cases(sim)
+    panels = _group_panels(sim, cases, "H11", "|H11| (m/N)", "log", open_loop_key="H11")
     return FigureSpec("fig11_closed_loop_frf", "Figure 11", "Closed-loop FRFs of the linearised DOF",
                       "H1 estimates of the closed-loop receptance H11 (five hammer hits at DOF 1 of the simulated "
                       "gap rig with the sampled controller), one panel per assigned f_n.",
-                      panels, ncols=len(panels))
+                      panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
 
 
 def _mass_m11(study: Study) -> float:
@@ -546,8 +560,7 @@ def figure_closed_loop_assigned(study: Study) -> FigureSpec:
     panels = []
     for fn, members in cases.groups:
         series = []
-        zetas = cases.zeta[members]
-        position = (zetas - zetas.min()) / max(np.ptp(zetas), 1e-12)
+        position = _zeta_position(cases, members)
         for pos, idx in zip(position, members):
             freq = _case(sim, cases.names[idx], "freq")
             if freq is None:
@@ -561,26 +574,28 @@ def figure_closed_loop_assigned(study: Study) -> FigureSpec:
                             vlines=[(fn, "")], legend=len(series) <= 8))
     return FigureSpec("fig12_closed_loop_frf_assigned", "Figure 12", "Assigned closed-loop FRFs",
                       f"The single-mode receptance 1/(m(s² + 2ζω_n s + ω_n²)) that eqs (23)–(25) assign, "
-                      f"m = m11 = {m:.4g} kg of the dynamic-stiffness fit (modal.h5).", panels, ncols=len(panels))
+                      f"m = m11 = {m:.4g} kg of the dynamic-stiffness fit (modal.h5).", panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
 
 
 def figure_closed_loop_phase(study: Study) -> FigureSpec:
     """Fig 14 analogue: phase of the closed-loop H11; the assigned f_n sits near −90°."""
     sim = study.sim
-    panels = _group_panels(sim, closed_loop_cases(sim), "H11", "phase of H11 (deg)", "linear",
+    cases = closed_loop_cases(sim)
+    panels = _group_panels(sim, cases, "H11", "phase of H11 (deg)", "linear",
                            open_loop_key="H11", phase=True)
     return FigureSpec("fig14_closed_loop_phase", "Figure 14", "Closed-loop FRF phases",
                       "Unwrapped phase of the closed-loop H11; the assigned natural frequency (vertical line) "
-                      "should sit at −90°, and the slope there falls as ζ rises.", panels, ncols=len(panels))
+                      "should sit at −90°, and the slope there falls as ζ rises.", panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
 
 
 def figure_internal_dynamics(study: Study) -> FigureSpec:
     """Figs 16–17 analogue: closed-loop H13, the internal (un-actuated) dynamics."""
     sim = study.sim
-    panels = _group_panels(sim, closed_loop_cases(sim), "H13", "|H13| (m/N)", "log", open_loop_key="H13")
+    cases = closed_loop_cases(sim)
+    panels = _group_panels(sim, cases, "H13", "|H13| (m/N)", "log", open_loop_key="H13")
     return FigureSpec("fig16_internal_dynamics_H13", "Figures 16–17", "Closed-loop internal dynamics H13",
                       "Receptance from the hammer at DOF 1 to DOF 3 with the controller on: two fixed peaks "
-                      "near open-loop modes 1 and 3 and one at the assigned dynamics.", panels, ncols=len(panels))
+                      "near open-loop modes 1 and 3 and one at the assigned dynamics.", panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
 
 
 def _summary(sim, name):
@@ -629,37 +644,39 @@ def figure_assigned_vs_achieved(study: Study) -> FigureSpec:
                       panels, ncols=2)
 
 
-def _time_group(cases: ClosedLoop, near_hz: float = 16.0):
+def _time_group(cases: ClosedLoop, near_hz: float = 16.0, n_cases: int = 3):
+    """The f_n group nearest ``near_hz`` and up to ``n_cases`` of its cases (lowest to highest ζ)."""
     fn, members = min(cases.groups, key=lambda g: abs(g[0] - near_hz))
-    return fn, [members[i] for i in _subset(len(members), 6)]
+    return fn, [members[i] for i in _subset(len(members), n_cases)]
 
 
 def figure_time_responses(study: Study, near_hz: float = 16.0) -> FigureSpec:
-    """Fig 15 analogue: z1, z2, z3 after the strongest hit, the f_n group nearest 16 Hz."""
+    """Fig 15 analogue: z1, z2, z3 after the strongest hit, the f_n group nearest 16 Hz.
+
+    One row per drawn case (lowest, middle and highest ζ), one column per DOF; the time
+    histories are decimated by a whole step to at most :data:`MAX_TIME_POINTS` points.
+    """
     sim = study.sim
     cases = closed_loop_cases(sim)
     fn, members = _time_group(cases, near_hz)
-    zetas = cases.zeta[members]
-    position = (zetas - zetas.min()) / max(np.ptp(zetas), 1e-12)
-    n = None
     panels = []
-    data = []
-    for pos, idx in zip(position, members):
+    n = 0
+    for row, idx in enumerate(members):
         name = cases.names[idx]
         t, x = _case(sim, name, "t"), _case(sim, name, "x")
         if t is None or x is None:
             continue
         step = max(1, int(np.ceil(t.size / MAX_TIME_POINTS)))
-        data.append((name, pos, cases.zeta[idx], t[::step], x[::step]))
         n = x.shape[1]
-    for d in range(n or 0):
-        series = [Series(f"z{d + 1}_{name}", t, 1e6 * x[:, d], f"ζ = {100 * z:.3g} %", _family_colour(pos))
-                  for name, pos, z, t, x in data]
-        panels.append(Panel(f"z{d + 1}", "time (s)", f"z{d + 1} (µm)", series, legend=(d == 0)))
+        for d in range(n):
+            series = [Series(f"z{d + 1}_{name}", t[::step], 1e6 * x[::step, d], None,
+                             {"color": f"C{d}", "lw": 0.8})]
+            panels.append(Panel(f"ζ = {100 * cases.zeta[idx]:.3g} %: z{d + 1}", "time (s)", f"z{d + 1} (µm)",
+                                series, legend=False))
     return FigureSpec("fig15_time_responses", "Figure 15", f"Time responses for f_n = {fn:g} Hz",
-                      "Displacements of DOFs 1–3 after the strongest hammer hit at DOF 1 (z = x, T = I); the "
-                      "controlled z1 rings at the assigned mode, z2 and z3 carry the internal dynamics.",
-                      panels, ncols=max(1, len(panels)))
+                      "Displacements of DOFs 1–3 (z = x, T = I) after the strongest hammer hit at DOF 1, for the "
+                      "lowest, a middle and the highest assigned ζ: the controlled z1 rings at the assigned mode, "
+                      "z2 and z3 carry the internal dynamics.", panels, ncols=max(1, n))
 
 
 #: figure name → (compute function, stage files it needs)
