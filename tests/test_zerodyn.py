@@ -309,6 +309,10 @@ def test_fitted_residues_with_noise_do_not_add_spurious_zero_dynamics_poles(rig,
     assert poles.shape == (3, 2)
     for x, row in zip(X, poles):
         assert_poles_close(row, clamped_poles(rig, [1, 2], nl, x), rtol=2e-3)
+    freq = np.linspace(2, 30, 1500)
+    result = analyse_zero_dynamics(noisy, nl, freq, nonlinear_receptance(noisy, freq, nl, X), X, [1])
+    assert result.rfp_frequency_difference < 5e-3
+    assert 1e-4 < result.residue_rank_defect < 1e-2
 
 
 def test_branches_do_not_depend_on_the_order_of_the_amplitude_grid(exact_modal, nl):
