@@ -253,8 +253,18 @@ def test_cli_sweep_modal_without_residues_is_an_error(tmp_path, exact_modal):
     assert not out.exists()
 
 
-def test_cli_sweep_without_nonlinearity_is_an_error(tmp_path, modal_file):
+def test_cli_sweep_without_nonlinearity_is_an_error(tmp_path, modal_file, monkeypatch):
+    monkeypatch.chdir(tmp_path)                      # no pipelines/gap_rig.toml here
     out = tmp_path / "sweep.h5"
     result = CliRunner().invoke(main, ["sweep", str(modal_file), "-o", str(out)])
     assert result.exit_code == 1
     assert "--config" in result.stderr and not out.exists()
+
+
+def test_cli_sweep_reads_pipelines_gap_rig_by_default(tmp_path, modal_file, monkeypatch):
+    monkeypatch.chdir(PIPELINES.parent)              # the repository root, as `make report` runs
+    out = tmp_path / "sweep.h5"
+    result = CliRunner().invoke(main, ["sweep", str(modal_file), "-o", str(out), "--amplitudes", "1e-4"])
+    assert result.exit_code == 0, result.output
+    attrs = store.read(out, "sweep").group_attrs("sweep")
+    assert (attrs["nl_dof"], attrs["gap"], attrs["k2"], attrs["eps"]) == (3, GAP, K2, EPS)

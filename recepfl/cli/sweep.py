@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import click
 import numpy as np
@@ -18,6 +19,10 @@ if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
+
+
+#: the natural default source of the [nonlinearity] table, relative to the working folder
+DEFAULT_CONFIG = Path("pipelines/gap_rig.toml")
 
 
 def parse_grid(text: str, what: str) -> np.ndarray:
@@ -67,7 +72,8 @@ def read_nonlinearity_table(path) -> dict:
 @click.argument("modal_file", metavar="MODAL.h5", type=click.Path(dir_okay=False))
 @output_option
 @click.option("--config", "config", type=click.Path(dir_okay=False),
-              help="TOML file with a [nonlinearity] table (dof, gap, k2, eps), e.g. pipelines/gap_rig.toml.")
+              help="TOML file with a [nonlinearity] table (dof, gap, k2, eps) "
+                   "[pipelines/gap_rig.toml when it exists here and --nl-dof, --gap, --k2 are not all given].")
 @click.option("--nl-dof", type=int, help="DOF (from 1) of the gap nonlinearity [config].")
 @click.option("--gap", type=float, help="Gap g in m [config].")
 @click.option("--k2", type=float, help="Setting-spring stiffness in N/m [config].")
@@ -91,6 +97,9 @@ def command(modal_file, output, config, nl_dof, gap, k2, eps, amplitudes, freq_t
     data = store.read(modal_file, "modal")
     model = modal.from_stored(data)
     n = model.residues.shape[1]
+    if config is None and None in (nl_dof, gap, k2) and DEFAULT_CONFIG.is_file():
+        config = str(DEFAULT_CONFIG)
+        progress(f"sweep: nonlinearity from {config} (the default --config)")
     table = read_nonlinearity_table(config) if config else None
     nl = nonlinearity_from_settings(table, dof=nl_dof, gap=gap, k2=k2, eps=eps, n=n,
                                     where=str(config) if config else "sweep")
