@@ -25,9 +25,10 @@ by symmetry the other three contact quarters contribute the same positive amount
     N_C(X, ω) = +i sign(ω) (2 ε k2 / π)(1 − χ)²     (eqs 9–10 with the dissipative sign).
 
 A positive imaginary dynamic stiffness is a damper (i ω c with c > 0): it dissipates energy.
-The paper prints a minus sign (eqs 9, 12, 38); its Appendix integrates eqs (28)–(29) "from 2π
-to 0" (the counter-clockwise cycle) and carries that reversal into the result. Taken literally,
-−i(2εk2/π)(1−χ)² would feed energy *into* the rig (negative damping). The tests check the sign
+The paper prints a minus sign (eqs 9, 12, 38). Its Appendix writes eq (29) as
+−(1/πA)∫_{2π}^{0} f cos ψ dψ, which is +(1/πA)∫_0^{2π} f cos ψ dψ, but continues with
+−(1/πA)∫_0^{2π}: reversing the limits loses the sign, and eqs (37)–(39) inherit it. Taken
+literally, −i(2εk2/π)(1−χ)² would feed energy *into* the rig (negative damping). The tests check the sign
 against a numerical Fourier coefficient of the force law and against the energy dissipated
 per cycle. The friction term is hysteretic (frequency independent), so in the Laplace domain
 (eq 12) it is s · c_eq with c_eq = (2 ε k2 / (π |ω|))(1 − χ)², ω the oscillation frequency.
