@@ -280,6 +280,9 @@ def write(
                 target = h5 if group in ("", "/") else h5.require_group(group)
                 for key, value in attrs.items():
                     target.attrs[key] = _attr_value(value)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp_name, 0o666 & ~umask)  # mkstemp makes 0600; a result file is as readable as any other
         os.replace(tmp_name, path)
     except BaseException:
         if os.path.exists(tmp_name):

@@ -44,3 +44,15 @@ def test_inspect_prints_summary(tmp_path):
     result = CliRunner().invoke(main, ["inspect", str(path)])
     assert result.exit_code == 0
     assert "outputs DOF [1, 2] × inputs DOF [1]" in result.output
+
+
+def test_inspect_into_closed_pipe_is_quiet(tmp_path):
+    # enough datasets that the listing overflows the pipe buffer after `head` has gone
+    extra = {f"frf/extra/dataset_with_a_long_name_{k:05d}": np.zeros(1) for k in range(3000)}
+    path = store.write(tmp_path / "frf.h5", "frf", {
+        "frf/freq": np.linspace(1, 2, 3), "frf/H": np.ones((3, 2, 1), complex),
+        "frf/out_dofs": np.array([1, 2]), "frf/in_dofs": np.array([1]), **extra})
+    proc = subprocess.run(f"'{sys.executable}' -m recepfl inspect '{path}' | head -1", shell=True,
+                          capture_output=True, text=True)
+    assert proc.stdout.count("\n") == 1
+    assert "error" not in proc.stderr

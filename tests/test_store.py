@@ -108,3 +108,15 @@ def test_describe(tmp_path):
     path = store.write(tmp_path / "frf.h5", "frf", _frf())
     text = "\n".join(store.describe(path))
     assert "frf file" in text and "5 lines" in text and "/frf/H  5×3×1" in text
+
+
+def test_written_file_has_ordinary_permissions(tmp_path):
+    import os
+    import stat
+
+    umask = os.umask(0o022)
+    try:
+        path = store.write(tmp_path / "frf.h5", "frf", _frf())
+    finally:
+        os.umask(umask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644

@@ -73,6 +73,10 @@ def stage(func):
                 traceback.print_exc()
             click.echo(f"error: {exc}", err=True)
             raise SystemExit(1)
+        except BrokenPipeError:  # `recepfl inspect f.h5 | head`: the reader left, not an error
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            raise SystemExit(0)
         except OSError as exc:
             if debug:
                 traceback.print_exc()
