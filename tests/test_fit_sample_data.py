@@ -1,7 +1,9 @@
 """``recepfl import`` + ``recepfl fit`` on the committed noisy virtual hammer test (sample_data/, wt-io).
 
 sample_data/frf_bin.uff: roving hammer over DOFs 1–3, accelerometers on 1–3, exponential window
-σ_w = ln(20)/32 s (sample_data/synth.json). True values: the rig's exact modal model and M, C, K.
+σ_w = ln(20)/32 s (sample_data/synth.json); sample_data/time_bin.uff: the same test as time
+records, imported as H1 with the same exponential window. True values: the rig's exact modal
+model and M, C, K.
 """
 
 import json
@@ -16,13 +18,16 @@ from recepfl.cli import main
 
 pytestmark = pytest.mark.skipif(not (SAMPLE_DATA / "frf_bin.uff").exists(), reason="no sample_data/frf_bin.uff")
 
+SOURCES = {"frf_bin.uff": [], "time_bin.uff": ["--exp-window", "0.0936"]}
 
-@pytest.fixture(scope="module")
-def fitted(tmp_path_factory):
+
+@pytest.fixture(scope="module", params=sorted(SOURCES))
+def fitted(request, tmp_path_factory):
     folder = tmp_path_factory.mktemp("sample")
     runner = CliRunner()
     frf = folder / "frf.h5"
-    result = runner.invoke(main, ["import", str(SAMPLE_DATA / "frf_bin.uff"), "-o", str(frf)])
+    result = runner.invoke(main, ["import", str(SAMPLE_DATA / request.param), "-o", str(frf),
+                                  *SOURCES[request.param]])
     assert result.exit_code == 0, result.output
     modal = folder / "modal.h5"
     result = runner.invoke(main, ["fit", str(frf), "-o", str(modal), "--band", "2", "30", "--json"])
