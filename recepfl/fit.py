@@ -186,7 +186,7 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
         return (rhs - Q @ (Q.T @ rhs)).ravel()  # residues projected out
 
     x0 = np.column_stack([poles.real / scale, poles.imag / scale]).ravel()
-    sol = least_squares(residual, x0, method="lm", x_scale=np.maximum(np.abs(x0), 1e-3), xtol=1e-10, ftol=1e-10)
+    sol = least_squares(residual, x0, method="lm", x_scale=np.maximum(np.abs(x0), 1e-3), xtol=1e-8, ftol=1e-8)
     refined = unpack(sol.x)
     rejected = (np.abs(refined - poles) > max_shift * scale) | (refined.imag <= 0) | (refined.real >= 0)
     return np.where(rejected, poles, refined), rejected
