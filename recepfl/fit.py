@@ -162,31 +162,63 @@ def check_frf(freq, H, out_dofs, in_dofs, where: str = "") -> None:
 def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 0.05):
     """Nonlinear least-squares refinement of the poles of eq (2), residues projected out.
 
-    Minimises Σ_k ‖H_k − A(λ) A(λ)⁺ H_k‖² (FRFs scaled to unit RMS) over Re λ_j, Im λ_j,
-    starting from the RFP poles. A pole that moves by more than ``max_shift`` |λ| (a sign that
-    the optimum is another mode or noise) keeps its RFP value.
+    Minimises Σ_k ‖H_k − A(λ) A(λ)⁺ H_k‖² (variable projection; FRFs scaled to unit RMS) over
+    Re λ_j, Im λ_j, starting from the RFP poles, by Levenberg–Marquardt with Kaufman's
+    Jacobian −(I − A A⁺) (∂A/∂λ) A⁺H, where eq (2) gives ∂/∂λ R/(s − λ) = R/(s − λ)².
+    A pole that moves by more than ``max_shift`` |λ| (a sign that the optimum is another mode or
+    noise) keeps its RFP value.
 
     Returns
     -------
-    poles : (P,) complex;  moved : (P,) bool, True where the refined value was rejected
+    poles : (P,) complex;  rejected : (P,) bool, True where the refined value was rejected
     """
     from scipy.optimize import least_squares
 
     poles = np.asarray(poles, dtype=complex)
     H = np.asarray(H, dtype=complex)
     Hn = H / np.sqrt(np.mean(np.abs(H) ** 2, axis=0))[None, :]
-    rhs = np.vstack([Hn.real, Hn.imag])
+    rhs = np.vstack([Hn.real, Hn.imag])   # (2F, K)
+    F, K = Hn.shape
+    P = poles.size
+    s = 2j * np.pi * np.asarray(freq, dtype=float)
     scale = np.abs(poles)
+    cache = {}
 
     def unpack(x):
         return (x[0::2] + 1j * x[1::2]) * scale
 
+    def solve(x):
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            A = lsfd_design(freq, unpack(x), residuals=residuals)
+            Q, Rq = np.linalg.qr(A)
+            cache[key] = (Q, Rq, Q.T @ rhs)
+        return cache[key]
+
     def residual(x):
-        Q, _ = np.linalg.qr(lsfd_design(freq, unpack(x), residuals=residuals))
-        return (rhs - Q @ (Q.T @ rhs)).ravel()  # residues projected out
+        Q, _, Qh = solve(x)
+        return (rhs - Q @ Qh).ravel()  # residues projected out
+
+    def jacobian(x):
+        Q, Rq, Qh = solve(x)
+        coef = np.linalg.solve(Rq, Qh)                       # A⁺ H: (2P [+2], K)
+        R = coef[0:2 * P:2] + 1j * coef[1:2 * P:2]           # residues (P, K)
+        lam = unpack(x)
+        d2 = (1.0 / (s[:, None] - lam[None, :])) ** 2        # (F, P)
+        m2 = (1.0 / (s[:, None] - lam.conj()[None, :])) ** 2
+        # ∂(model_k)/∂Re λ_j and ∂/∂Im λ_j, (F, K, P), times the parameter scale |λ_j|
+        d_re = (d2[:, None, :] * R.T[None] + m2[:, None, :] * R.conj().T[None]) * scale
+        d_im = 1j * (d2[:, None, :] * R.T[None] - m2[:, None, :] * R.conj().T[None]) * scale
+        V = np.empty((2 * F, K, 2 * P))
+        V[:F, :, 0::2], V[F:, :, 0::2] = d_re.real, d_re.imag
+        V[:F, :, 1::2], V[F:, :, 1::2] = d_im.real, d_im.imag
+        V = V.reshape(2 * F, -1)
+        return -(V - Q @ (Q.T @ V)).reshape(2 * F * K, 2 * P)
 
     x0 = np.column_stack([poles.real / scale, poles.imag / scale]).ravel()
-    sol = least_squares(residual, x0, method="lm", x_scale=np.maximum(np.abs(x0), 1e-3), xtol=1e-8, ftol=1e-8)
+    sol = least_squares(residual, x0, jac=jacobian, method="lm", x_scale=np.maximum(np.abs(x0), 1e-3),
+                        xtol=1e-10, ftol=1e-10)
     refined = unpack(sol.x)
     rejected = (np.abs(refined - poles) > max_shift * scale) | (refined.imag <= 0) | (refined.real >= 0)
     return np.where(rejected, poles, refined), rejected
