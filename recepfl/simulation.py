@@ -674,6 +674,24 @@ def simulate_open_loop(rig, t_end, dt, force=None, y0=None, plant=None) -> dict:
 # independent reference: scipy solve_ivp with event detection
 
 
+def _state_event(index, level, direction, t0, y0, rate0):
+    """Terminal solve_ivp event y[index] = level, crossed in ``direction``.
+
+    When the segment starts on the level (just after a switch: x = g, ẋ = 0) the event is the
+    divided difference (y[index] − level)/(t − t0), which starts at the rate ẏ[index](t0) instead
+    of 0, so that solve_ivp neither reports the start as a root nor misses a quick return.
+    """
+    if y0[index] == level and rate0[index] != 0:
+        def event(t, y):
+            return (y[index] - level) / (t - t0) if t > t0 else rate0[index]
+    else:
+        def event(t, y):
+            return y[index] - level
+    event.direction = direction
+    event.terminal = True
+    return event
+
+
 class _Reference:
     """The same rig written directly from eqs (7)–(8), integrated by ``solve_ivp`` (slow).
 
@@ -759,33 +777,18 @@ class _Reference:
                 fun = self._rhs_moving(0.0, f)
             elif kind == "open":
                 d = self.d
-                g1, g2 = self.nl.gap_left, self.nl.gap_right
-
-                def ev_right(t, yy):
-                    return yy[d] - g2
-
-                def ev_left(t, yy):
-                    return yy[d] + g1
-
-                ev_right.direction, ev_right.terminal = 1.0, True
-                ev_left.direction, ev_left.terminal = -1.0, True
-                events = [ev_right, ev_left]
                 fun = self._rhs_moving(0.0, f)
+                rate = fun(t, y)
+                events = [_state_event(d, self.nl.gap_right, 1.0, t, y, rate),     # right gap closes
+                          _state_event(d, -self.nl.gap_left, -1.0, t, y, rate)]    # left gap closes
             elif kind == "move":
                 d = self.d
                 right = y[d] >= self.nl.gap_right
                 edge = self.nl.gap_right if right else -self.nl.gap_left
-
-                def ev_gap(t, yy):
-                    return yy[d] - edge
-
-                def ev_vel(t, yy):
-                    return yy[n + d]
-
-                ev_gap.direction, ev_gap.terminal = (-1.0 if right else 1.0), True
-                ev_vel.direction, ev_vel.terminal = -s, True
-                events = [ev_gap, ev_vel]
                 fun = self._rhs_moving(s, f)
+                rate = fun(t, y)
+                events = [_state_event(d, edge, -1.0 if right else 1.0, t, y, rate),   # gap opens
+                          _state_event(n + d, 0.0, -s, t, y, rate)]                   # ẋ reverses
             else:
                 d = self.d
 

@@ -207,25 +207,30 @@ def test_substeps_and_fixed_step_agree(rig, plant):
     np.testing.assert_allclose(y_a, y_b, rtol=0, atol=1e-11 * 5 * GAP * 100)
 
 
-def test_feedback_folded_into_the_regions(rig):
-    # u = Gx q + Gv q̇ folded in equals a rig whose K and C carry −Gx, −Gv (solve_ivp reference)
+@pytest.mark.parametrize("actuated", [0, 2])     # DOF 1 (the paper), DOF 3 = the nonlinear DOF
+def test_feedback_folded_into_the_regions(rig, actuated):
+    # u = Gx q + Gv q̇ folded in equals a rig whose K and C carry −Gx, −Gv (solve_ivp reference);
+    # at DOF 3 the feedback also enters the friction band of the stuck state
     Gx = np.zeros((3, 3))
     Gv = np.zeros((3, 3))
-    Gx[0] = [-4000.0, 1500.0, 300.0]
-    Gv[0] = [-8.0, 0.5, 0.0]
+    Gx[actuated] = np.roll([-4000.0, 1500.0, 300.0], actuated)
+    Gv[actuated] = np.roll([-8.0, 0.5, 0.0], actuated)
     plant = sim.build_plant(rig, DT, feedback=(Gx, Gv))
     folded = dataclasses.replace(rig, K=rig.K - Gx, C=rig.C - Gv)
-    force = hammer(peak=40.0)
-    T = int(round(0.4 / DT))
-    F = force(np.arange(T) * DT)
+    T = int(round(1.0 / DT))
+    F = hammer(peak=40.0)(np.arange(T) * DT)
+    F[:, 2] += 3.0                                         # N, a push that makes mass 3 stick
     y = np.zeros(6)
     r = sim.region_of(plant, y)
     Y = [y.copy()]
+    stuck_steps = 0
     for k in range(T):
         r = sim.plant_step(plant, y, r, F[k], DT)
         Y.append(y.copy())
-    ref = sim.simulate_solve_ivp(folded, 0.4, DT, force=F)
+        stuck_steps += r == sim.STUCK_RIGHT
+    ref = sim.simulate_solve_ivp(folded, 1.0, DT, force=F)
     assert np.abs(ref["y"][:, 2]).max() > 2 * GAP
+    assert stuck_steps > 100
     assert max_rel_error(np.array(Y), ref["y"]) < 1e-8
 
 
