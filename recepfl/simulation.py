@@ -78,6 +78,7 @@ REGION_NAMES = ("open", "right, moving +", "right, moving −", "left, moving +"
                 "stuck right", "stuck left")
 N_REGIONS = 7
 MAX_EVENTS_PER_STEP = 64
+MAX_PHASE_PER_STEP = 0.5      # rad: the fastest mode turns at most this far in one fixed step
 # reassociation lets LLVM vectorise the short dot products; no NaN/inf assumptions
 FAST = {"reassoc", "contract", "nsz", "arcp"}
 
@@ -97,7 +98,9 @@ Plant = namedtuple("Plant", [
     "n",          # int, number of DOFs
     "dof",        # int, 0-based nonlinear DOF
     "nonlinear",  # int, 1 when a gap nonlinearity is present
-    "dt",         # float, step of the precomputed transition matrices (s)
+    "dt",         # float, the step the plant was built for (s)
+    "h",          # float, step of the precomputed transition matrices, dt / substeps (s)
+    "substeps",   # int, fixed steps per dt (1 unless dt is long against the fastest mode)
     "gap_left",   # float, g1 (m)
     "gap_right",  # float, g2 (m)
     "k2",         # float, N/m
@@ -241,6 +244,11 @@ def build_plant(rig, dt, feedback=None) -> Plant:
         ev_cf[:] = 0.0
         ev_c0[:] = 1.0          # always valid: no events
 
+    # a step sees at most one extremum of each event function when it spans a small part of
+    # the fastest period: longer steps are split into equal fixed substeps
+    omega_max = max(np.abs(np.linalg.eigvals(A[r])).max() for r in range(N_REGIONS))
+    substeps = max(1, int(math.ceil(dt * omega_max / MAX_PHASE_PER_STEP)))
+    h = dt / substeps
     Phi = np.empty_like(A)
     GB = np.empty_like(B)
     Gc = np.empty_like(c)
@@ -253,7 +261,7 @@ def build_plant(rig, dt, feedback=None) -> Plant:
         aug[:N, :N] = A[r]
         aug[:N, N:N + n] = B[r]
         aug[:N, N + n] = c[r]
-        E = scipy.linalg.expm(aug * dt)
+        E = scipy.linalg.expm(aug * h)
         Phi[r] = E[:N, :N]
         GB[r] = E[:N, N:N + n]
         Gc[r] = E[:N, N + n]
@@ -304,8 +312,8 @@ def build_plant(rig, dt, feedback=None) -> Plant:
     threads = max(int(numba.config.NUMBA_NUM_THREADS), 1)
     work = np.zeros((threads, 2, 2 * N + 8))
     cwork = np.zeros((threads, 2, N), dtype=complex)
-    return Plant(int(n), int(dof), int(nonlinear), dt, float(g1f), float(g2f), float(k2), float(eps),
-                 aff, modal, work, cwork)
+    return Plant(int(n), int(dof), int(nonlinear), dt, h, int(substeps), float(g1f), float(g2f),
+                 float(k2), float(eps), aff, modal, work, cwork)
 
 
 def plant_matrices(plant) -> dict:
@@ -547,26 +555,12 @@ def _advance(p, y, r, f, T):
 
 
 @numba.njit(cache=True, inline="always")
-def plant_step(plant, y, region, force, dt):
-    """Advance y = [q (n), q̇ (n)] in place over ``dt`` with the constant ``force`` (n,).
-
-    ``force`` is everything on the right-hand side, f_ext + u, held over the step (zero-order
-    hold). Every gap closure or opening, velocity reversal, sticking and release inside the step
-    is located and handled. Returns the region code at the end of the step (``REGION_NAMES``).
-    When ``dt`` equals the plant's own step the precomputed transition matrices are used.
-
-    Compiled callers get it inlined (no call overhead). It allocates nothing: it uses the
-    plant's scratch rows, one per numba thread, so one plant may serve a ``prange`` loop but
-    not several Python threads at once (give each its own :func:`build_plant`).
-    """
-    p = plant
-    r = region
-    if dt != p.dt:
-        return _advance(p, y, r, force, dt)
+def _fixed_step(p, y, r, force):
+    """One step of the precomputed length p.h (see :func:`plant_step`)."""
     N = y.shape[0]
     n = force.shape[0]
     M = N + 8 if p.nonlinear else N
-    # all outputs of the step at once: y(dt) and the event values h(0), h(dt), ḣ(0), ḣ(dt)
+    # all outputs of the step at once: y(h) and the event values h(0), h(h), ḣ(0), ḣ(h)
     out = p.work[numba.get_thread_id(), 0]
     for m in range(M):
         out[m] = p.aff[r, N + n, m]
@@ -582,9 +576,45 @@ def plant_step(plant, y, region, force, dt):
         for k in range(2):
             # a crossing, an invalid start, or a dip and return inside the step
             if out[N + 2 + k] < 0 or out[N + k] < 0 or (out[N + 4 + k] < 0 and out[N + 6 + k] > 0):
-                return _advance(p, y, r, force, dt)
+                return _advance(p, y, r, force, p.h)
     for i in range(N):
         y[i] = out[i]
+    return r
+
+
+@numba.njit(cache=True, inline="always")
+def plant_step(plant, y, region, force, dt):
+    """Advance the rig exactly over ``dt`` with a constant force (zero-order hold).
+
+    Every gap closure or opening, velocity reversal, sticking and release inside the step is
+    located and handled. Compiled callers get it inlined; it allocates nothing (it uses the
+    plant's scratch rows, one per numba thread, so one plant may serve a ``prange`` loop but not
+    several Python threads at once — give each its own :func:`build_plant`).
+
+    Parameters
+    ----------
+    plant : :class:`Plant` from :func:`build_plant`
+    y : (2n,) float, [q (m), q̇ (m/s)], advanced in place
+    region : int, the region code of ``y`` (``REGION_NAMES``; :func:`region_of` for a new state)
+    force : (n,) float, N, everything on the right-hand side, f_ext + u, held over the step
+    dt : float, s. ``plant.dt`` uses the precomputed transition matrices; any other value the
+        eigendecomposition (the same solution, a little slower).
+
+    Returns
+    -------
+    region : int, the region code at the end of the step.
+    """
+    p = plant
+    r = region
+    if dt != p.dt:
+        m = max(1, int(math.ceil(dt / p.h * (1.0 - 1e-12))))
+        for _ in range(m):
+            r = _advance(p, y, r, force, dt / m)
+        return r
+    if p.substeps == 1:
+        return _fixed_step(p, y, r, force)
+    for _ in range(p.substeps):
+        r = _fixed_step(p, y, r, force)
     return r
 
 

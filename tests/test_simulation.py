@@ -363,3 +363,16 @@ def test_a_wrong_region_is_resynchronised_not_snapped(rig, plant):
     r_wrong = sim.plant_step(plant, wrong, sim.OPEN, np.zeros(3), DT)
     assert r_wrong == r_right == sim.RIGHT_NEG
     np.testing.assert_allclose(wrong, right, rtol=0, atol=1e-13 * np.abs(right).max())
+
+
+@pytest.mark.parametrize("long_dt", [5e-3, 2e-2])
+def test_long_steps_are_split_and_stay_exact(rig, plant, long_dt):
+    # a step long against the fastest mode (111 rad/s) is split into fixed substeps, so that
+    # no event is skipped: the coarse run lands on the fine run's samples
+    y0 = np.zeros(6)
+    y0[2] = 5 * GAP
+    coarse = sim.simulate_open_loop(rig, 0.4, long_dt, y0=y0)
+    fine = sim.simulate_open_loop(rig, 0.4, DT, y0=y0, plant=plant)
+    every = int(round(long_dt / DT))
+    assert sim.build_plant(rig, long_dt).substeps > 1
+    assert max_rel_error(coarse["y"], fine["y"][::every]) < 1e-10
