@@ -74,6 +74,16 @@ def open_steps(plant, y0, steps):
     return y
 
 
+def cpu_time(func, repeat=7):
+    """Smallest CPU time of ``func`` (process time: less disturbed by other jobs on the machine)."""
+    best = float("inf")
+    for _ in range(repeat):
+        start = time.process_time()
+        func()
+        best = min(best, time.process_time() - start)
+    return best
+
+
 def reference_loop(rig, F_ext, steps):
     """solve_ivp restarted at every sample with the held feedback force."""
     ref = sim._Reference(rig, rtol=1e-12, atol=1e-15, method="DOP853")
@@ -107,6 +117,8 @@ def main() -> str:
     t_kernel = best_of(lambda: zoh_loop(plant, y0, F_ext, GAIN_X, GAIN_V), repeat=5)
     Y, switches = zoh_loop(plant, y0, F_ext, GAIN_X, GAIN_V)
     t_bare = best_of(lambda: open_steps(plant, quiet, steps), repeat=5)
+    cpu_kernel = cpu_time(lambda: zoh_loop(plant, y0, F_ext, GAIN_X, GAIN_V))
+    cpu_bare = cpu_time(lambda: open_steps(plant, quiet, steps))
 
     start = time.perf_counter()
     Y_ref = reference_loop(rig, F_ext, steps_ref)
@@ -126,12 +138,14 @@ def main() -> str:
         f"(max |x3| = {x3_max / rig.nonlinearity.gap_right:.1f} g, {switches} region switches), "
         f"stand-in feedback u = −{GAIN_X:g} x1 − {GAIN_V:g} ẋ1 held per sample.",
         "",
-        "| | wall time | per step |",
-        "| --- | --- | --- |",
-        f"| recepfl `plant_step` in a numba loop, 10 s | {t_kernel * 1e3:.1f} ms | {t_kernel / steps * 1e9:.0f} ns |",
-        f"| recepfl `plant_step`, gaps open (no events) | {t_bare * 1e3:.1f} ms | {t_bare / steps * 1e9:.0f} ns |",
+        "| | wall time | per step | CPU time per step |",
+        "| --- | --- | --- | --- |",
+        f"| recepfl `plant_step` in a numba loop, 10 s | {t_kernel * 1e3:.1f} ms | {t_kernel / steps * 1e9:.0f} ns "
+        f"| {cpu_kernel / steps * 1e9:.0f} ns |",
+        f"| recepfl `plant_step`, gaps open (no events) | {t_bare * 1e3:.1f} ms | {t_bare / steps * 1e9:.0f} ns "
+        f"| {cpu_bare / steps * 1e9:.0f} ns |",
         f"| solve_ivp restarted every sample, first {T_REF:g} s timed ({t_ref_short:.2f} s), scaled to 10 s "
-        f"| {t_ref:.0f} s | {t_ref / steps * 1e6:.0f} µs |",
+        f"| {t_ref:.0f} s | {t_ref / steps * 1e6:.0f} µs | |",
         "",
         f"**Ratio: the kernel is {ratio:,.0f}× faster than solve_ivp** (aim ≥ 1000×).",
         "",
