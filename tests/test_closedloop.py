@@ -326,3 +326,32 @@ def test_cli_usage_errors(files):
     assert res.exit_code == 2
     res = _run([files["rig"], "--controller", files["modal"], "-o", files["dir"] / "x.h5", "--fn", "16"])
     assert res.exit_code == 2
+
+
+def test_cli_zerodyn_verdict_is_stored(files):
+    zd = files["dir"] / "zerodyn.h5"
+    store.write(zd, "zerodyn", {"zerodyn/amplitude": np.array([1e-5, 1e-4]),
+                                "zerodyn/poles": np.full((2, 2), -1 + 60j),
+                                "zerodyn/freq": np.array([1.0, 2.0]),
+                                "zerodyn/H": np.zeros((2, 2, 2, 2), complex)},
+                group_attrs={"zerodyn": {"stable": True, "max_real_part": -1.0, "worst_amplitude": 1e-4,
+                                         "actuated_dofs": [1]}})
+    out = files["dir"] / "sim_zd.h5"
+    res = _run([files["rig"], "--controller", files["modal"], "-o", out, "--fn", "19", "--zeta", "0.1",
+                "--zerodyn", zd, "--no-open-loop", "--continuous"])
+    assert res.exit_code == 0, res.output
+    assert "zero dynamics stable" in res.stdout
+    data = store.read(out, "sim")
+    assert data.group_attrs("sim")["zerodyn_stable"] is True
+    assert data.group_attrs("sim")["continuous"] is True
+    assert "sim/open_loop/x" not in data
+    # continuous: exact assignment
+    assert data["sim/summary/fn_identified"][0] == pytest.approx(19.0, rel=1e-4)
+
+
+def test_sensor_noise_is_seeded_and_small(rig, exact_dyn):
+    noisy = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(), sensors=cl.SensorConfig(noise_rms=1e-8)))
+    a = cl.run_case(noisy, 16.0, 0.1)
+    b = cl.run_case(noisy, 16.0, 0.1)
+    np.testing.assert_array_equal(a["x"], b["x"])
+    _check_sampled(a, f_tol=1e-2, z_tol=1e-1)
