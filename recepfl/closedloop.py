@@ -150,6 +150,16 @@ def _ss_step(A, B, C, D, state, inp, out, scratch):
         state[i] = scratch[i]
 
 @numba.njit(cache=True, inline="always")
+def _gain(D, inp, out):
+    """out = D inp."""
+    for i in range(out.shape[0]):
+        acc = 0.0
+        for j in range(inp.shape[0]):
+            acc += D[i, j] * inp[j]
+        out[i] = acc
+
+
+@numba.njit(cache=True, inline="always")
 def _gap_force(x, v, gap_left, gap_right, k2, eps):
     """f_K + f_C of eqs (7)–(8)."""
     if x >= gap_right:
@@ -182,6 +192,8 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
     sq = np.zeros(Aq.shape[0])
     sa = np.zeros(As.shape[0])
     noisy = noise.shape[0] == x_out.shape[0]
+    post_dynamic = Aq.shape[0] > 0
+    act_dynamic = As.shape[0] > 0
     saturated = False
     demand = 0.0
     steps = x_out.shape[0]
@@ -198,14 +210,20 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
         if cancel_row >= 0:
             d = int(nl[0])
             w[cancel_row] += _gap_force(sig[d], sig[n + d], nl[1], nl[2], nl[3], nl[4])
-        _ss_step(Aq, Bq, Cq, Dq, q, w, ucmd, sq)
+        if post_dynamic:
+            _ss_step(Aq, Bq, Cq, Dq, q, w, ucmd, sq)
+        else:  # a static block (no filter, no delay): a plain gain, much cheaper
+            _gain(Dq, w, ucmd)
         for r in range(na):
             demand = max(demand, abs(ucmd[r]))
             usat[r] = ucmd[r]
             if force_limit > 0 and abs(ucmd[r]) > force_limit:
                 saturated = True
                 usat[r] = force_limit if ucmd[r] > 0 else -force_limit
-        _ss_step(As, Bs, Cs, Ds, a, usat, fact, sa)
+        if act_dynamic:
+            _ss_step(As, Bs, Cs, Ds, a, usat, fact, sa)
+        else:
+            _gain(Ds, usat, fact)
         u_out[k] = fact[0]
         for i in range(n):
             force[i] = 0.0
