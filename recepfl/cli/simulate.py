@@ -102,10 +102,11 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, cont
                f"{' continuous' if setup.loop.continuous else ''}, actuator {setup.loop.actuator}, "
                f"filter {attrs['sim']['filter']}, saturated {n_sat}, diverged {n_div}"
                + ("" if zerodyn_stable is None else f", zero dynamics {'stable' if zerodyn_stable else 'UNSTABLE'}"))
-    click.echo("  fn_ass  zeta_ass |  fn_pred zeta_pred |   fn_id  zeta_id  zeta_logdec | sat  max|u| N")
+    click.echo("  fn_ass  zeta_ass |  fn_pred zeta_pred |   fn_id  zeta_id  dzeta/zeta  zeta_logdec | sat  max|u| N")
     for i in range(len(results)):
         row = {k: table[k][i] for k in table}
         flag = " DIVERGED" if row["diverged"] else ""
         click.echo(f"  {row['fn_assigned']:6.2f}  {row['zeta_assigned']:8.4f} | {row['fn_predicted']:8.3f} "
                    f"{row['zeta_predicted']:9.4f} | {row['fn_identified']:7.3f} {row['zeta_identified']:8.4f} "
+                   f"{row['zeta_identified'] / row['zeta_assigned'] - 1 if row['zeta_assigned'] > 0 else float('nan'):+10.1%} "
                    f"{row['zeta_logdec']:12.4f} | {'yes' if row['saturated'] else ' no'} {row['max_abs_u']:8.2f}{flag}")
