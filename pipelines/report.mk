@@ -8,18 +8,21 @@
 # The options of every stage come from pipelines/study.toml (python -m recepfl.study). A stage
 # whose command or input is not available yet is skipped with a message, and the report is made
 # from the files that exist (the index notes what is missing).
-RECEPFL := $(BIN)/recepfl
-STUDY   := pipelines/study.toml
-RIG     := pipelines/gap_rig.toml
-BUILD   := build
-REPORT  := report
+# Override on the command line to run your own study (docs/report.md):
+#   make report STUDY=my/study.toml SAMPLE_DATA=my/data BUILD=my/build REPORT=my/report
+RECEPFL     := $(BIN)/recepfl
+STUDY       ?= pipelines/study.toml
+RIG         ?= pipelines/gap_rig.toml
+SAMPLE_DATA ?= sample_data
+BUILD       ?= build
+REPORT      ?= report
 OPTIONS  = $(BIN)/python -m recepfl.study $(STUDY)
 
 # real file dependencies: a stage reruns when its input, the settings, the rig, the environment
 # or the library code changes (the report's own code only reruns the report)
 REPORT_SRC := recepfl/report.py recepfl/cli/report.py
 LIB_SRC    := $(filter-out $(REPORT_SRC) recepfl/study.py,$(wildcard recepfl/*.py recepfl/cli/*.py))
-SAMPLE     := $(wildcard sample_data/*.uff sample_data/*.csv sample_data/*.h5)
+SAMPLE     := $(wildcard $(SAMPLE_DATA)/*.uff $(SAMPLE_DATA)/*.unv $(SAMPLE_DATA)/*.csv)
 MATRIX     := $(wildcard pipelines/test_matrix.toml)
 STAGE_DEPS := $(STAMP) $(STUDY) $(LIB_SRC)
 
