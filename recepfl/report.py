@@ -185,18 +185,28 @@ def _dof_index(dofs, dof) -> int:
     return int(np.flatnonzero(np.asarray(dofs).astype(int) == int(dof))[0])
 
 
+#: power p of s in the measured quantity s^p H(s) (receptance, mobility, accelerance)
+QUANTITY_POWER = {"receptance": 0, "mobility": 1, "accelerance": 2}
+
+
 def _synthesised_on(modal, freq, as_measured: bool = False) -> np.ndarray:
     """Eq (2) synthesis of the fitted model on ``freq``: (F, n, n).
 
-    ``as_measured`` puts the exponential window of the hammer test back (every pole moved by
-    −σ_w, ``/modal`` attribute ``window_decay``; residues unchanged, since the window multiplies
-    each term R e^{λt} by e^{−σ_w t}), so that the synthesis compares like with like with the
-    windowed FRFs of frf.h5.
+    ``as_measured`` puts the exponential window e^{−σ_w t} of the hammer test back, so that
+    the synthesis compares like with like with the windowed FRFs of frf.h5. The window acted on
+    the measured quantity Q(s) = s^p H(s) (``/modal`` attributes ``window_decay``,
+    ``window_quantity``), so the windowed receptance is ((s + σ_w)/s)^p · H(s + σ_w): every
+    pole moved by −σ_w, residues unchanged, times the window factor.
     """
     model = from_stored(modal)
-    if as_measured:
-        model.poles = model.poles - window_decay(modal)
-    return model.receptance(freq)
+    sigma = window_decay(modal) if as_measured else 0.0
+    if sigma == 0.0:
+        return model.receptance(freq)
+    model.poles = model.poles - sigma
+    s = 2j * np.pi * np.asarray(freq, dtype=float)
+    power = QUANTITY_POWER.get(str(modal.group_attrs("modal").get("window_quantity", "receptance")), 0)
+    factor = ((s + sigma) / s) ** power
+    return model.receptance(freq) * factor[:, None, None]
 
 
 def window_decay(modal) -> float:
@@ -222,9 +232,10 @@ def figure_frf_fit(study: Study) -> FigureSpec:
     freq = frf["frf/freq"]
     H = frf["frf/H"]
     band = modal.group_attrs("modal").get("band")
+    shown = freq > 0  # the window factor has a pole at 0 Hz
     if band is not None:  # the fitted band and a margin above it
-        shown = freq <= 1.4 * float(band[1])
-        freq, H = freq[shown], H[shown]
+        shown &= freq <= 1.4 * float(band[1])
+    freq, H = freq[shown], H[shown]
     sigma = window_decay(modal)
     syn = _synthesised_on(modal, freq, as_measured=True)
     mdofs = modal["modal/dofs"]
@@ -750,7 +761,9 @@ def synthesis_error(study: Study):
     frf, modal = study.frf, study.modal
     freq = frf["frf/freq"]
     band = modal.group_attrs("modal").get("band")
-    sel = np.ones(freq.size, bool) if band is None else (freq >= band[0]) & (freq <= band[1])
+    sel = freq > 0
+    if band is not None:
+        sel &= (freq >= band[0]) & (freq <= band[1])
     H = frf["frf/H"][sel]
     syn = _synthesised_on(modal, freq[sel], as_measured=True)
     mdofs = modal["modal/dofs"]

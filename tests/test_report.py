@@ -291,3 +291,28 @@ def test_cli_bad_file_leaves_the_old_report_untouched(tmp_path, rig, exact_modal
 def test_cli_empty_folder_is_an_error(tmp_path):
     result = CliRunner().invoke(main, ["report", str(tmp_path), "-o", str(tmp_path / "r")])
     assert result.exit_code == 1 and "holds none of" in result.output
+
+
+def test_windowed_accelerance_is_compared_like_with_like(tmp_path, rig, exact_modal):
+    # An exponential window e^{-σt} on a measured accelerance A(s) = s²H(s) gives A(s + σ), i.e. the
+    # receptance ((s + σ)/s)² H(s + σ): built here from (M(s+σ)² + C(s+σ) + K)⁻¹, not from eq (2).
+    from recepfl import store
+    from recepfl.rig import receptance_mck
+
+    sigma = 0.5
+    cf.write_study(tmp_path, rig, exact_modal, kinds=("frf", "modal"))
+    s = 2j * np.pi * cf.FREQ
+    H_win = (((s + sigma) / s) ** 2)[:, None, None] * receptance_mck(rig.M, rig.C, rig.K, s + sigma)[:, :, :1]
+    data = cf.frf_datasets(rig)
+    data["frf/H"] = H_win
+    store.write(tmp_path / "frf.h5", "frf", data)
+    modal_data, attrs = cf.modal_datasets(rig, exact_modal)
+    attrs["modal"].update(window_decay=sigma, window_quantity="accelerance")
+    store.write(tmp_path / "modal.h5", "modal", modal_data, group_attrs=attrs)
+    study = report.load_study(tmp_path)
+    assert report.synthesis_error(study).max() < 1e-9
+    lines = _lines(report.plot(report.figure_frf_fit(study)))
+    np.testing.assert_allclose(lines["synthesised_2_1"].get_ydata(), np.abs(H_win[:, 1, 0]), rtol=1e-9)
+    attrs["modal"]["window_quantity"] = "receptance"  # the wrong quantity leaves the factor out
+    store.write(tmp_path / "modal.h5", "modal", modal_data, group_attrs=attrs)
+    assert report.synthesis_error(report.load_study(tmp_path)).max() > 1e-3
