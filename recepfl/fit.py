@@ -32,7 +32,9 @@ from .modal import ModalModel, fit_dynamic_stiffness, natural_frequency_damping,
 from .rfp import check_supported, global_rfp
 from .stabilisation import Diagram, Tolerances, build_diagram, choose_poles
 
-DEFAULT_MAX_ORDER = 15
+#: default highest model order (modes): the rig's 3 modes are stable from order 3 on; the default
+#: grows with --modes / --near (2 × wanted + 6) for bands with more modes
+DEFAULT_MAX_ORDER = 12
 DEFAULT_MAX_ERROR = 0.1
 
 
@@ -180,12 +182,11 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
         return (x[0::2] + 1j * x[1::2]) * scale
 
     def residual(x):
-        A = lsfd_design(freq, unpack(x), residuals=residuals)
-        coef, *_ = np.linalg.lstsq(A, rhs, rcond=None)
-        return (rhs - A @ coef).ravel()
+        Q, _ = np.linalg.qr(lsfd_design(freq, unpack(x), residuals=residuals))
+        return (rhs - Q @ (Q.T @ rhs)).ravel()  # residues projected out
 
     x0 = np.column_stack([poles.real / scale, poles.imag / scale]).ravel()
-    sol = least_squares(residual, x0, method="lm", x_scale=np.maximum(np.abs(x0), 1e-3), xtol=1e-10, ftol=1e-10)
+    sol = least_squares(residual, x0, method="lm", x_scale=np.maximum(np.abs(x0), 1e-3), xtol=1e-8, ftol=1e-8)
     refined = unpack(sol.x)
     rejected = (np.abs(refined - poles) > max_shift * scale) | (refined.imag <= 0) | (refined.real >= 0)
     return np.where(rejected, poles, refined), rejected
@@ -219,7 +220,7 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
     out_dofs, in_dofs : DOF numbers from 1
     band : (fmin, fmax) Hz, default all lines
     max_order : highest model order, in modes (denominator degree 2N); default
-        min(15, the highest order the lines support)
+        max(12, 2 × (``modes`` or len(``near``)) + 6), lowered to what the lines support
     modes : keep this many modes (the most stable clusters)
     near : frequencies (Hz): pick the stable poles nearest to them (overrides ``modes``)
     tolerances : stabilisation tolerances
@@ -247,10 +248,8 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
         raise FitError(f"{where}unknown measured quantity {window_quantity!r}; expected one of {', '.join(powers)}")
     window_factor = np.ones(freq.size, complex)
     if window_decay > 0 and powers[window_quantity] > 0:
-        s = 2j * np.pi * freq
-        window_factor = ((s + window_decay) / s) ** powers[window_quantity]  # H_meas = factor · H(s + σ_w)
-        if freq[0] <= 0:
-            raise FitError(f"{where}a 0 Hz line in a {window_quantity} measurement converted to receptance")
+        s = 2j * np.pi * np.where(freq > 0, freq, 1.0)  # a 0 Hz line cannot be corrected: refused if in the band
+        window_factor = np.where(freq > 0, ((s + window_decay) / s) ** powers[window_quantity], np.nan)
     layout = measured_layout(out_dofs, in_dofs, where)
     if layout.kind == "matrix" and not np.array_equal(out_dofs, in_dofs):
         perm = [list(in_dofs).index(d) for d in out_dofs]
@@ -259,13 +258,17 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
     band = (float(freq[0]), float(freq[-1])) if band is None else (float(band[0]), float(band[1]))
     sel = select_band(freq, band, where)
     fb, Hb, factor_b = freq[sel], H[sel], window_factor[sel]
+    if not np.isfinite(factor_b).all():
+        raise FitError(f"{where}the band holds the 0 Hz line of a windowed {window_quantity} measurement, which has "
+                       "no receptance: start the band above 0 Hz")
     n_frf = out_dofs.size * in_dofs.size
     Hk = (Hb / factor_b[:, None, None]).reshape(fb.size, n_frf)  # H(iω + σ_w), window factor divided out
     if not (np.abs(Hk) > 0).any(axis=0).all():
         raise FitError(f"{where}an FRF is zero on every line of the band {band[0]:g}–{band[1]:g} Hz")
     check_supported(fb.size, n_frf, 1, residuals, where=f"{where}band {band[0]:g}–{band[1]:g} Hz: ")
     if max_order is None:
-        max_order = DEFAULT_MAX_ORDER
+        wanted = len(near) if near is not None else (modes or 0)
+        max_order = max(DEFAULT_MAX_ORDER, 2 * wanted + 6)
         while max_order > 1:
             try:
                 check_supported(fb.size, n_frf, max_order, residuals)
