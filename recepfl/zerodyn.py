@@ -35,6 +35,8 @@ __all__ = [
     "normal_form",
     "zero_dynamics_receptance",
     "state_space",
+    "residue_rank_defect",
+    "RESIDUE_RANK_RTOL",
     "invariant_zeros",
     "exact_zero_dynamics_poles",
     "RationalFit",
@@ -112,20 +114,39 @@ def zero_dynamics_receptance(H, actuated):
 # ------------------------------------------------------------------ exact: invariant zeros
 
 
-def _rank_factor(R, rtol=1e-9):
-    """R ≈ c b with c (n, r), b (r, n) from the SVD, r the numerical rank."""
+#: singular values of a residue below this fraction of its largest are dropped (fit noise):
+#: eq (2) has R_j = ψ_j ψ_jᵀ / a_j, rank one, and a fitted residue is rank one plus noise
+#: (σ₂/σ₁ ≈ 1e-4 for the sample hammer test). Keeping the noise would make the realisation
+#: non-minimal, and its decoupling zeros (at the modal poles) would pass for zero-dynamics poles.
+RESIDUE_RANK_RTOL = 1e-2
+
+
+def residue_rank_defect(model, rtol: float = RESIDUE_RANK_RTOL) -> float:
+    """Largest dropped singular value of a residue relative to its largest one (0 for rank one)."""
+    worst = 0.0
+    for R in model.residues:
+        S = np.linalg.svd(R, compute_uv=False)
+        dropped = S[S <= rtol * S[0]]
+        if dropped.size and S[0] > 0:
+            worst = max(worst, float(dropped.max() / S[0]))
+    return worst
+
+
+def _rank_factor(R, rtol=RESIDUE_RANK_RTOL):
+    """R ≈ c b with c (n, r), b (r, n) from the SVD, r the rank at ``rtol``."""
     U, S, Vh = np.linalg.svd(R)
     r = int(np.sum(S > rtol * max(S[0], np.finfo(float).tiny))) if S.size else 0
     root = np.sqrt(S[:r])
     return U[:, :r] * root, root[:, None] * Vh[:r]
 
 
-def state_space(model):
+def state_space(model, rank_rtol: float = RESIDUE_RANK_RTOL):
     """A complex state-space realisation (A, B, C, D) of the modal model of eq (2).
 
-    Each residue R_j = c_j b_j (rank factor, one column for a rank-one R_j = ψψᵀ/a_j) gives the
-    states ξ̇ = λ_j ξ + b_j f and its conjugate; the upper residual is D, the lower residual
-    L/s² a double integrator. Input: the n forces; output: the n displacements.
+    Each residue R_j = c_j b_j (rank factor at ``rank_rtol``: one column for a rank-one
+    R_j = ψψᵀ/a_j) gives the states ξ̇ = λ_j ξ + b_j f and its conjugate; the upper residual
+    is D, the lower residual L/s² a double integrator. Input: the n forces; output: the n
+    displacements.
 
     Returns
     -------
@@ -135,12 +156,12 @@ def state_space(model):
     n = model.residues.shape[1]
     for lam, R in zip(model.poles, model.residues):
         for value, residue in ((lam, R), (np.conj(lam), np.conj(R))):
-            c, b = _rank_factor(residue)
+            c, b = _rank_factor(residue, rank_rtol)
             blocks_a.append(value * np.eye(c.shape[1]))
             blocks_b.append(b)
             blocks_c.append(c)
     if model.lower is not None and np.any(model.lower):
-        c, b = _rank_factor(np.asarray(model.lower, complex))
+        c, b = _rank_factor(np.asarray(model.lower, complex), 1e-9)
         r = c.shape[1]
         blocks_a.append(np.block([[np.zeros((r, r)), np.eye(r)], [np.zeros((r, r)), np.zeros((r, r))]]))
         blocks_b.append(np.vstack([np.zeros((r, n)), b]))
@@ -207,7 +228,9 @@ def invariant_zeros(realisation, actuated, nl_dof=None, stiffness=0.0, damping=0
 
 
 def _upper_zeros(zeros):
-    return np.sort_complex(zeros[zeros.imag > 0])[np.argsort(np.abs(zeros[zeros.imag > 0]))]
+    """The zeros with Im > 0, sorted by |λ| (natural frequency)."""
+    upper = zeros[zeros.imag > 0]
+    return upper[np.argsort(np.abs(upper))]
 
 
 def exact_zero_dynamics_poles(model, nonlinearity: GapDescribingFunction, amplitudes, actuated,
@@ -231,6 +254,7 @@ def exact_zero_dynamics_poles(model, nonlinearity: GapDescribingFunction, amplit
     Returns
     -------
     poles : (A, P) complex, rad/s, Im > 0, column k one branch; NaN where a branch was lost
+        or its fixed-point iteration did not converge in ``max_iter`` steps
     """
     X = check_amplitudes(amplitudes)
     realisation = state_space(model)
@@ -265,6 +289,8 @@ def exact_zero_dynamics_poles(model, nonlinearity: GapDescribingFunction, amplit
                 lam = new
                 if converged or (nonlinearity is None or nonlinearity.eps == 0):
                     break
+            else:
+                lam = np.nan          # the self-consistent pole was not found: NaN (contract)
             poles[a, k] = lam
             branches[k] = lam
     return poles
@@ -440,10 +466,21 @@ def stability_verdict(amplitudes, poles) -> dict:
     if not found.any():
         raise DataError("no zero-dynamics pole was found at any amplitude")
     real = np.where(found, poles.real, -np.inf)
-    worst = np.unravel_index(np.argmax(real), real.shape)
     with np.errstate(invalid="ignore", divide="ignore"):
         zeta = np.where(found, -poles.real / np.abs(poles), np.inf)
-    least = np.unravel_index(np.argmin(zeta), zeta.shape)
+    # ties within round-off (e.g. every X ≤ g gives the same poles) go to the smallest amplitude
+    by_amplitude = np.argsort(X, kind="stable")
+
+    def first(values, pick):
+        best = pick(values)
+        close = np.abs(values - best) <= 1e-9 * max(abs(best), 1e-300)
+        for a in by_amplitude:
+            hits = np.flatnonzero(close[a])
+            if hits.size:
+                return a, hits[0]
+
+    worst = first(real, np.max)
+    least = first(zeta, np.min)
     max_real = float(real[worst])
     return {
         "stable": bool(max_real < 0),
@@ -479,6 +516,8 @@ class ZeroDynamics:
     method : "exact", "rfp" or "both"
     rfp_frequency_difference : max |Δf|/f between fit and exact poles (``both``), else NaN
     rfp_damping_difference : max |Δζ| between fit and exact poles (``both``), else NaN
+    residue_rank_defect : largest singular value dropped from a residue (relative), see
+        :data:`RESIDUE_RANK_RTOL`
     """
 
     amplitudes: np.ndarray
@@ -493,6 +532,7 @@ class ZeroDynamics:
     method: str
     rfp_frequency_difference: float = np.nan
     rfp_damping_difference: float = np.nan
+    residue_rank_defect: float = 0.0
 
     def to_datasets(self) -> dict[str, np.ndarray]:
         """The ``/zerodyn`` datasets of the contract (plus ``dofs``, ``poles_rfp``, ``fit_error``)."""
@@ -521,6 +561,7 @@ class ZeroDynamics:
             "method": self.method,
             "rfp_frequency_difference": self.rfp_frequency_difference,
             "rfp_damping_difference": self.rfp_damping_difference,
+            "residue_rank_defect": self.residue_rank_defect,
         }
 
 
@@ -538,7 +579,7 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
     amplitudes : (A,) m
     actuated_dofs : DOF numbers (from 1) of the actuated = measured DOFs
     method : "exact" (invariant zeros), "rfp" (rational fraction fit of eq 26) or "both"
-    n_modes : pole pairs of the fit; default the number of exact branches (or P − m)
+    n_modes : pole pairs of the fit; default P − m (modes of the model minus actuated DOFs)
     band : (fmin, fmax) Hz of the fit, default the whole grid
     progress : callable(str) for progress lines, or None
     """
@@ -549,6 +590,10 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
     actuated = check_actuated(actuated_dofs, n, model.dofs)
     if not 0 <= nonlinearity.dof < n:
         raise DataError(f"the nonlinear DOF {nonlinearity.dof + 1} is outside the model's DOFs 1..{n}")
+    freq = np.asarray(freq, dtype=float)
+    if band is not None and method != "exact" and not np.any((freq >= band[0]) & (freq <= band[1])):
+        raise FitError(f"the fit band {band[0]:g}–{band[1]:g} Hz holds no frequency line "
+                       f"(the grid spans {freq.min():g}–{freq.max():g} Hz)")
     H_zd = zero_dynamics_receptance(H_nl, actuated)
     free = normal_form_order(n, actuated)[len(actuated):]
     exact = None
@@ -558,8 +603,8 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
         exact = exact_zero_dynamics_poles(model, nonlinearity, X, actuated)
     fitted = errors = None
     if method in ("rfp", "both"):
-        if n_modes is None:
-            n_modes = exact.shape[1] if exact is not None else max(model.poles.size - len(actuated), 1)
+        if n_modes is None:          # clamping m DOFs of a P-mode model leaves P − m modes
+            n_modes = max(model.poles.size - len(actuated), 1)
         if progress:
             progress(f"zerodyn: rational fraction fits of {n_modes} modes at {X.size} amplitudes")
         fitted, errors = rfp_zero_dynamics_poles(freq, H_zd, n_modes, band, progress)
@@ -575,4 +620,5 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
         actuated_dofs=np.asarray(model.dofs)[actuated], poles=poles, poles_rfp=fitted, fit_error=errors,
         verdict=stability_verdict(X, poles), method=method,
         rfp_frequency_difference=freq_diff, rfp_damping_difference=damp_diff,
+        residue_rank_defect=residue_rank_defect(model),
     )

@@ -202,6 +202,10 @@ def test_verdict():
     assert v["min_damping_ratio"] == pytest.approx(0.5 / abs(-0.5 + 61j))
     with pytest.raises(DataError):
         stability_verdict(X, np.full((3, 2), np.nan + 0j))
+    # equal poles at every amplitude (nonlinearity on an actuated DOF): the smallest amplitude is named
+    same = np.tile([-1 + 60j, -2 + 90j], (3, 1))
+    v = stability_verdict(np.array([3.0, 1.0, 2.0]), same * (1 + 1e-14 * np.array([[1], [-1], [2]])))
+    assert v["worst_amplitude"] == 1.0 and v["min_damping_amplitude"] == 1.0
 
 
 @pytest.mark.parametrize("dofs", [[4], [0], [1, 1], [1, 2, 3]])
@@ -289,3 +293,46 @@ def test_invariant_zeros_null_the_actuated_receptance_with_residual_terms(exact_
         H = model.receptance_s(np.array([z]))[0]
         H_nl = H - (k + z * c) * np.outer(H[:, nl.dof], H[nl.dof, :]) / (1 + (k + z * c) * H[nl.dof, nl.dof])
         assert abs(H_nl[0, 0]) < 1e-7 * scale, (z, abs(H_nl[0, 0]) / scale)
+
+
+def test_fitted_residues_with_noise_do_not_add_spurious_zero_dynamics_poles(rig, exact_modal, nl):
+    """A fitted residue is rank one plus noise (σ₂/σ₁ ≈ 1e-4 on the sample hammer test, wt-fit):
+    the realisation must stay minimal, or decoupling zeros at the modal poles pass for zero-dynamics
+    poles (found running the sample pipeline)."""
+    rng = np.random.default_rng(3)
+    noise = rng.normal(size=exact_modal.residues.shape) + 1j * rng.normal(size=exact_modal.residues.shape)
+    noise = 0.5 * (noise + noise.transpose(0, 2, 1))
+    scale = np.abs(exact_modal.residues).max(axis=(1, 2))[:, None, None]
+    noisy = modal.ModalModel(exact_modal.poles, exact_modal.residues + 3e-4 * scale * noise, exact_modal.dofs)
+    X = np.array([0.5, 3.0, 20.0]) * GAP
+    poles = exact_zero_dynamics_poles(noisy, nl, X, [0])
+    assert poles.shape == (3, 2)
+    for x, row in zip(X, poles):
+        assert_poles_close(row, clamped_poles(rig, [1, 2], nl, x), rtol=2e-3)
+    freq = np.linspace(2, 30, 1500)
+    result = analyse_zero_dynamics(noisy, nl, freq, nonlinear_receptance(noisy, freq, nl, X), X, [1])
+    assert result.rfp_frequency_difference < 5e-3
+    assert 1e-4 < result.residue_rank_defect < 1e-2
+
+
+def test_branches_do_not_depend_on_the_order_of_the_amplitude_grid(exact_modal, nl):
+    X = default_amplitudes(GAP, 24)
+    shuffled = np.random.default_rng(0).permutation(X.size)
+    np.testing.assert_allclose(exact_zero_dynamics_poles(exact_modal, nl, X[shuffled], [0]),
+                               exact_zero_dynamics_poles(exact_modal, nl, X, [0])[shuffled], rtol=1e-12)
+
+
+def test_cli_zerodyn_rfp_only_and_band(tmp_path, rig):
+    sweep = _sweep_file(tmp_path, rig, amplitudes="1e-5,1e-4")
+    out = tmp_path / "zerodyn.h5"
+    result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(out), "--method", "rfp", "--band", "8:20"])
+    assert result.exit_code == 0, result.output
+    data = store.read(out, "zerodyn")
+    assert data.group_attrs("zerodyn")["method"] == "rfp"
+    np.testing.assert_allclose(np.abs(data["zerodyn/poles"][0]) / (2 * np.pi), OPEN_HZ, rtol=1e-3)
+    for band in ("20:8", "x", "40:50"):
+        bad = tmp_path / "bad.h5"
+        result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(bad), "--method", "rfp", "--band", band])
+        assert result.exit_code == 1, (band, result.output)
+        assert result.stderr.startswith("error: ") and len(result.stderr.strip().splitlines()) == 1
+        assert not bad.exists()
