@@ -207,25 +207,30 @@ def test_substeps_and_fixed_step_agree(rig, plant):
     np.testing.assert_allclose(y_a, y_b, rtol=0, atol=1e-11 * 5 * GAP * 100)
 
 
-def test_feedback_folded_into_the_regions(rig):
-    # u = Gx q + Gv q̇ folded in equals a rig whose K and C carry −Gx, −Gv (solve_ivp reference)
+@pytest.mark.parametrize("actuated", [0, 2])     # DOF 1 (the paper), DOF 3 = the nonlinear DOF
+def test_feedback_folded_into_the_regions(rig, actuated):
+    # u = Gx q + Gv q̇ folded in equals a rig whose K and C carry −Gx, −Gv (solve_ivp reference);
+    # at DOF 3 the feedback also enters the friction band of the stuck state
     Gx = np.zeros((3, 3))
     Gv = np.zeros((3, 3))
-    Gx[0] = [-4000.0, 1500.0, 300.0]
-    Gv[0] = [-8.0, 0.5, 0.0]
+    Gx[actuated] = np.roll([-4000.0, 1500.0, 300.0], actuated)
+    Gv[actuated] = np.roll([-8.0, 0.5, 0.0], actuated)
     plant = sim.build_plant(rig, DT, feedback=(Gx, Gv))
     folded = dataclasses.replace(rig, K=rig.K - Gx, C=rig.C - Gv)
-    force = hammer(peak=40.0)
-    T = int(round(0.4 / DT))
-    F = force(np.arange(T) * DT)
+    T = int(round(1.0 / DT))
+    F = hammer(peak=40.0)(np.arange(T) * DT)
+    F[:, 2] += 3.0                                         # N, a push that makes mass 3 stick
     y = np.zeros(6)
     r = sim.region_of(plant, y)
     Y = [y.copy()]
+    stuck_steps = 0
     for k in range(T):
         r = sim.plant_step(plant, y, r, F[k], DT)
         Y.append(y.copy())
-    ref = sim.simulate_solve_ivp(folded, 0.4, DT, force=F)
+        stuck_steps += r == sim.STUCK_RIGHT
+    ref = sim.simulate_solve_ivp(folded, 1.0, DT, force=F)
     assert np.abs(ref["y"][:, 2]).max() > 2 * GAP
+    assert stuck_steps > 100
     assert max_rel_error(np.array(Y), ref["y"]) < 1e-8
 
 
@@ -323,3 +328,51 @@ def test_gap_closure_located_to_machine_precision(rig, plant):
     assert region == sim.RIGHT_POS
     for q in (slice(0, 3), slice(3, 6)):                 # displacements, velocities
         np.testing.assert_allclose(y[q], expected[q], rtol=0, atol=1e-14 * np.abs(expected[q]).max())   # measured 2e-16
+
+
+@pytest.mark.slow
+def test_random_forcing_with_stick_slip_matches_solve_ivp(rig, plant):
+    # property check: random initial states and random piecewise-constant forces at all DOFs
+    # (held for 20–300 ms), enough to close the gaps, stick, and be torn loose by force jumps
+    rng = np.random.default_rng(1)
+    regions_seen = set()
+    for _ in range(8):
+        steps = int(round(1.0 / DT))
+        F = np.zeros((steps, 3))
+        k = 0
+        while k < steps:
+            hold = int(rng.integers(200, 3000))
+            F[k:k + hold] = rng.normal(0, 0.6, 3) * (rng.random(3) < 0.6)
+            k += hold
+        y0 = np.concatenate([rng.normal(0, 3 * GAP, 3), rng.normal(0, 3e-4, 3)])
+        out = sim.simulate_open_loop(rig, 1.0, DT, force=F, y0=y0, plant=plant)
+        ref = sim.simulate_solve_ivp(rig, 1.0, DT, force=F, y0=y0)
+        regions_seen |= set(out["region"].tolist())
+        assert max_rel_error(out["y"], ref["y"]) < 1e-7
+    assert regions_seen == set(range(sim.N_REGIONS))
+
+
+def test_a_wrong_region_is_resynchronised_not_snapped(rig, plant):
+    # the caller claims "open" for a state deep in the right gap: the step classifies the state
+    # afresh (no jump of x to the gap edge) and ends where the correct region would have led
+    y0 = np.zeros(6)
+    y0[2], y0[5] = 5 * GAP, -0.01
+    right = y0.copy()
+    r_right = sim.plant_step(plant, right, sim.region_of(plant, y0), np.zeros(3), DT)
+    wrong = y0.copy()
+    r_wrong = sim.plant_step(plant, wrong, sim.OPEN, np.zeros(3), DT)
+    assert r_wrong == r_right == sim.RIGHT_NEG
+    np.testing.assert_allclose(wrong, right, rtol=0, atol=1e-13 * np.abs(right).max())
+
+
+@pytest.mark.parametrize("long_dt", [5e-3, 2e-2])
+def test_long_steps_are_split_and_stay_exact(rig, plant, long_dt):
+    # a step long against the fastest mode (111 rad/s) is split into fixed substeps, so that
+    # no event is skipped: the coarse run lands on the fine run's samples
+    y0 = np.zeros(6)
+    y0[2] = 5 * GAP
+    coarse = sim.simulate_open_loop(rig, 0.4, long_dt, y0=y0)
+    fine = sim.simulate_open_loop(rig, 0.4, DT, y0=y0, plant=plant)
+    every = int(round(long_dt / DT))
+    assert sim.build_plant(rig, long_dt).substeps > 1
+    assert max_rel_error(coarse["y"], fine["y"][::every]) < 1e-10
