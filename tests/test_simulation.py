@@ -376,3 +376,29 @@ def test_long_steps_are_split_and_stay_exact(rig, plant, long_dt):
     every = int(round(long_dt / DT))
     assert sim.build_plant(rig, long_dt).substeps > 1
     assert max_rel_error(coarse["y"], fine["y"][::every]) < 1e-10
+
+
+def test_one_dof_gap_oscillator_period_in_closed_form():
+    # undamped, frictionless 1-DOF oscillator k1 with the gap spring k2 (eq 8), released from
+    # rest at x0 > g. Closed phase about x_eq = k2 g/(k1 + k2) at ω2 = √((k1+k2)/m) until x = g,
+    # then the open phase at ω1 = √(k1/m) to x = 0; by symmetry the period is 4 (t_closed + t_open):
+    # t_closed = acos((g − x_eq)/(x0 − x_eq))/ω2, v_g = (x0 − x_eq) ω2 sin(ω2 t_closed),
+    # t_open = asin(g/A)/ω1 with A = √(g² + (v_g/ω1)²). One call of plant_step over one period
+    # must bring the state back to (x0, 0).
+    m, k1, k2, g, x0 = 2.0, 800.0, 1200.0, 1e-3, 4e-3
+    rig = Rig(M=np.array([[m]]), C=np.zeros((1, 1)), K=np.array([[k1]]),
+              nonlinearity=GapNonlinearity(dof=1, gap_left=g, gap_right=g, k2=k2, eps=0.0))
+    w1, w2 = np.sqrt(k1 / m), np.sqrt((k1 + k2) / m)
+    x_eq = k2 * g / (k1 + k2)
+    t_closed = np.arccos((g - x_eq) / (x0 - x_eq)) / w2
+    v_g = (x0 - x_eq) * w2 * np.sin(w2 * t_closed)
+    t_open = np.arcsin(g / np.hypot(g, v_g / w1)) / w1
+    period = 4 * (t_closed + t_open)
+    plant = sim.build_plant(rig, 1e-3)
+    y = np.array([x0, 0.0])
+    half = y.copy()
+    region = sim.plant_step(plant, half, sim.region_of(plant, half), np.zeros(1), period / 2)
+    np.testing.assert_allclose(half, [-x0, 0.0], rtol=0, atol=1e-12 * x0 * w2)
+    region = sim.plant_step(plant, y, sim.region_of(plant, y), np.zeros(1), period)
+    np.testing.assert_allclose(y, [x0, 0.0], rtol=0, atol=1e-12 * x0 * w2)
+    assert region in (sim.RIGHT_POS, sim.RIGHT_NEG, sim.STUCK_RIGHT, sim.OPEN)
