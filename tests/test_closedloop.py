@@ -355,3 +355,27 @@ def test_sensor_noise_is_seeded_and_small(rig, exact_dyn):
     b = cl.run_case(noisy, 16.0, 0.1)
     np.testing.assert_array_equal(a["x"], b["x"])
     _check_sampled(a, f_tol=1e-2, z_tol=1e-1)
+
+
+def test_parallel_matrix_equals_serial(rig, exact_dyn):
+    setup = _setup(rig, exact_dyn)
+    cases = [(13.5, 0.1), (19.0, 0.05)]
+    serial = cl.run_matrix(setup, cases, workers=1)
+    parallel = cl.run_matrix(setup, cases, workers=2)
+    for a, b in zip(serial, parallel):
+        np.testing.assert_array_equal(a["x"], b["x"])
+        assert a["zeta_identified"] == b["zeta_identified"]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[matrix]\nfn = [16.0]\n", "needs a [matrix] table"),
+    ("[matrix]\nfn = [16.0, -1]\nzeta = [0.1]\n", "natural frequency"),
+    ("[matrix\n", "not valid TOML"),
+])
+def test_cli_bad_matrix_file(files, text, message):
+    bad = files["dir"] / "bad_matrix.toml"
+    bad.write_text(text)
+    out = files["dir"] / "bad.h5"
+    res = _run([files["rig"], "--controller", files["modal"], "-o", out, "--matrix", bad])
+    assert res.exit_code == 1 and message in res.stderr and res.stderr.count("\n") == 1, res.stderr
+    assert not out.exists()
