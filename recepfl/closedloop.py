@@ -200,7 +200,10 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
     for k in range(steps):
         for i in range(n):
             x_out[k, i] = y[i]
-            meas[i] = y[i] + (noise[k, i] if noisy else 0.0)
+            meas[i] = y[i]
+        if noisy:
+            for i in range(n):
+                meas[i] += noise[k, i]
         _ss_step(Ap, Bp, Cp, Dp, p, meas, sig, sp)
         for r in range(na):
             acc = 0.0
@@ -225,11 +228,13 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
         else:
             _gain(Ds, usat, fact)
         u_out[k] = fact[0]
-        for i in range(n):
-            force[i] = 0.0
-        force[hammer_dof] += f_ext[k]
+        # only the hammer and actuated entries of the force are ever non-zero
+        force[hammer_dof] = f_ext[k]
         for r in range(na):
-            force[actuated[r]] += fact[r]
+            if actuated[r] == hammer_dof:
+                force[hammer_dof] += fact[r]
+            else:
+                force[actuated[r]] = fact[r]
         region = plant_step(plant, y, region, force, dt)
         for i in range(n):
             if not (abs(y[i]) < bound):  # also catches NaN
