@@ -3,7 +3,7 @@
 Same noisy data for both: the reference rig's exact receptance column (DOF 1 driven, 0–30 Hz,
 1201 lines) with (a) 2 % relative complex noise per line, (b) additive noise of 1 % of each
 FRF's peak (H1-like); 8 seeds each. Errors against the rig's exact modal model; time of one
-complete fit (poles, choice, constants), best of 5, interleaved. BLAS is pinned to one thread
+complete fit (poles, choice, constants), best of 9, interleaved. BLAS is pinned to one thread
 for both (set before numpy is imported) — the machine is shared.
 """
 
@@ -15,6 +15,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import contextlib  # noqa: E402
+import inspect  # noqa: E402
 import io  # noqa: E402
 import sys  # noqa: E402
 import warnings  # noqa: E402
@@ -48,13 +49,14 @@ def _recepfl(H):
     return result.fn, result.zeta
 
 
-def _sdypy(H, approx):
+def _sdypy(H, approx, freq=FREQ, band=BAND):
     from sdypy import EMA
 
     with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
         warnings.simplefilter("ignore")
-        model = EMA.Model(frf=H[:, :, 0].T, freq=FREQ, lower=BAND[0], upper=BAND[1], pol_order_high=30,
-                          frf_form="receptance")
+        form = "frf_form" if "frf_form" in inspect.signature(EMA.Model).parameters else "frf_type"  # ≥ / < 0.31
+        model = EMA.Model(frf=H.reshape(H.shape[0], -1).T, freq=freq, lower=band[0], upper=band[1], pol_order_high=30,
+                          **{form: "receptance"})
         model.get_poles("lscf", show_progress=False)
         model.select_closest_poles(list(approx), f_window=5)
         model.get_constants(upper_r=False, lower_r=False)
@@ -92,11 +94,53 @@ def main() -> str:
         verdict.append(f"{label}: overall RMS f_n {rms['recepfl'][0]:.4f} % vs {rms['sdypy-EMA'][0]:.4f} %, "
                        f"ζ {rms['recepfl'][1]:.3f} % vs {rms['sdypy-EMA'][1]:.3f} % (recepfl vs sdypy-EMA)")
     Hn = _noisy(H, 0, "additive")
-    t_ours, t_theirs, r = ratio(lambda: _recepfl(Hn), lambda: _sdypy(Hn, approx), repeat=5)
+    t_ours, t_theirs, r = ratio(lambda: _recepfl(Hn), lambda: _sdypy(Hn, approx), repeat=9)
     lines += ["", *[f"- {v}" for v in verdict],
               f"- time of one fit: recepfl {1e3 * t_ours:.1f} ms, sdypy-EMA {1e3 * t_theirs:.1f} ms, "
               f"**ratio recepfl/sdypy-EMA = {r:.2f}** (aim ≤ 1)"]
+    lines += _sample_data(exact, approx)
     return "\n".join(lines) + "\n"
+
+
+def _sample_data(exact, approx) -> list[str]:
+    """The committed virtual hammer test (sample_data/frf_bin.uff, 3×3, windowed accelerance)."""
+    from recepfl import io as frf_io
+    from recepfl.fit import fit_frf
+
+    path = HERE.parent / "sample_data" / "frf_bin.uff"
+    if not path.exists():
+        return []
+    frf = frf_io.import_files([path])
+    band = (2.0, 30.0)
+    sigma = frf.window_decay
+
+    def ours():
+        result = fit_frf(frf.freq, frf.H, frf.out_dofs, frf.in_dofs, band=band, window_decay=sigma,
+                         window_quantity=frf.quantity)
+        return result.fn, result.zeta
+
+    # sdypy-EMA gets the same data with the window factor divided out; its poles get the same +σ_w
+    s = 2j * np.pi * frf.freq
+    power = {"receptance": 0, "mobility": 1, "accelerance": 2}[frf.quantity]
+    H_shift = frf.H * ((s / (s + sigma)) ** power)[:, None, None]
+
+    def theirs():
+        fn, zeta = _sdypy(H_shift, approx, freq=frf.freq, band=band)
+        from recepfl.modal import natural_frequency_damping, poles_from_fn_zeta
+
+        return natural_frequency_damping(poles_from_fn_zeta(fn, zeta) + sigma)
+
+    rows = []
+    for name, func in (("recepfl", ours), ("sdypy-EMA", theirs)):
+        fn, zeta = func()
+        rows.append(f"| sample_data (3×3, σ_w = {sigma:.4f} 1/s) | {name} | "
+                    f"{' / '.join(f'{v:.5f}' for v in 100 * np.abs(fn / exact.fn - 1))} | "
+                    f"{' / '.join(f'{v:.4f}' for v in 100 * np.abs(zeta / exact.zeta - 1))} |")
+    t_ours, t_theirs, r = ratio(ours, theirs, repeat=5)
+    return ["", "sample_data/frf_bin.uff (9 FRFs, 2–30 Hz; both tools see the window-corrected data and get "
+            "the +σ_w pole correction):", "", "| data | tool | f_n error % | ζ error % |", "| --- | --- | --- | --- |",
+            *rows, "", f"- time: recepfl {1e3 * t_ours:.1f} ms, sdypy-EMA {1e3 * t_theirs:.1f} ms, "
+            f"ratio recepfl/sdypy-EMA = {r:.2f}"]
 
 
 if __name__ == "__main__":
