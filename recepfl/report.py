@@ -398,9 +398,9 @@ def figure_zero_dynamics_poles(study: Study, zoom: bool = False) -> FigureSpec:
     """
     zd = study.zerodyn
     amplitude = zd["zerodyn/amplitude"]
-    sets = [("exact", zd["zerodyn/poles"], {"marker": ".", "lw": 1.2})]
+    sets = [("exact", zd["zerodyn/poles"], {"marker": ".", "ms": 3, "lw": 1.2})]
     if "zerodyn/poles_rfp" in zd:
-        sets.append(("rfp", zd["zerodyn/poles_rfp"], {"marker": "o", "ls": "none", "mfc": "none", "ms": 4}))
+        sets.append(("rfp", zd["zerodyn/poles_rfp"], {"marker": "o", "ls": "none", "mfc": "none", "ms": 6}))
     gap = _study_gap(study)
     keep = np.ones(amplitude.size, bool)
     if zoom:
@@ -420,10 +420,11 @@ def figure_zero_dynamics_poles(study: Study, zoom: bool = False) -> FigureSpec:
             im_series.append(Series(f"im_{tag}_{p}", X, poles[:, p].imag / (2 * np.pi), f"pole {p + 1} ({tag})",
                                     {**style, **colour}))
     vlines = [(1e3 * gap, "gap g")] if gap is not None else []
+    xscale = "linear" if zoom else "log"
     panels = [
-        Panel("real part", "amplitude X (mm)", "Re λ (rad/s)", re_series, xscale="log", vlines=vlines,
+        Panel("real part", "amplitude X (mm)", "Re λ (rad/s)", re_series, xscale=xscale, vlines=vlines,
               hlines=[(0.0, "")]),
-        Panel("imaginary part", "amplitude X (mm)", "Im λ / 2π (Hz)", im_series, xscale="log", vlines=vlines,
+        Panel("imaginary part", "amplitude X (mm)", "Im λ / 2π (Hz)", im_series, xscale=xscale, vlines=vlines,
               legend=False),
     ]
     if zoom:
@@ -856,7 +857,7 @@ def verdicts(study: Study, tables: dict | None = None) -> list[Verdict]:
         if study.frf is not None:
             err = synthesis_error(study)
             ok = bool(np.max(err) < 0.1)
-            text += f" Synthesis error against the measured FRFs: max {100 * np.max(err):.2f} % (normalised, in band)."
+            text += f" Synthesis error against the measured FRFs: max {100 * np.max(err):.2g} % (normalised, in band)."
         warnings = _attr_list_text(modal.group_attrs("modal").get("warnings"))
         if warnings:
             text += " Fit warnings: " + "; ".join(warnings)
