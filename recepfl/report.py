@@ -875,6 +875,12 @@ def verdicts(study: Study, tables: dict | None = None) -> list[Verdict]:
                 f"{1e3 * worst:.4g} mm, margin {-max_re:.4g} rad/s")
         if attrs.get("min_damping_ratio") is not None:
             text += f", least damping ratio {100 * float(attrs['min_damping_ratio']):.3g} %"
+        zd_table = tables.get("zero_dynamics_per_amplitude")
+        if zd_table is not None and "rfp_vs_exact_max_rel_diff" in zd_table:
+            diff = zd_table["rfp_vs_exact_max_rel_diff"].to_numpy(float)
+            if np.isfinite(diff).any():
+                text += (f"; the paper's RFP poles agree with the exact ones within {100 * np.nanmax(diff):.2g} % "
+                         f"({int(np.isfinite(diff).sum())} of {diff.size} amplitudes fitted)")
         out.append(Verdict("zero dynamics", stable, text + "."))
     else:
         out.append(Verdict("zero dynamics", None, "zerodyn.h5 missing: no stability verdict."))

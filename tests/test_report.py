@@ -234,6 +234,7 @@ def test_verdicts_lead_with_fit_stability_and_assignment(written):
     assert topics == ["modal fit", "zero dynamics", "assigned dynamics"]
     assert all(v.ok for v in written.verdicts)
     assert "STABLE" in written.verdicts[1].text and "margin" in written.verdicts[1].text
+    assert "RFP poles agree with the exact ones" in written.verdicts[1].text
 
 
 def test_unstable_zero_dynamics_verdict(tmp_path, rig, exact_modal):
