@@ -526,7 +526,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None) -> dic
                 *blocks, controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h])
             saturated |= bool(sat)
             demand = max(demand, float(dem))
-    diverged = bool(np.any(steps < T)) or any(_grows(x[h, :, setup.hammer.dof], T) for h in range(hits))
+    diverged = bool(np.any(steps < T)) or any(_grows(x[h, :, i], T) for h in range(hits) for i in range(n))
     return {"x": x, "u": u, "f_ext": forces, "saturated": bool(saturated),
             "max_abs_u": float(np.max(np.abs(u))) if controller is not None else 0.0,
             "max_demand": demand, "diverged": diverged, "steps": steps}
