@@ -379,3 +379,14 @@ def test_cli_bad_matrix_file(files, text, message):
     res = _run([files["rig"], "--controller", files["modal"], "-o", out, "--matrix", bad])
     assert res.exit_code == 1 and message in res.stderr and res.stderr.count("\n") == 1, res.stderr
     assert not out.exists()
+
+
+def test_mimo_loop_actuated_dofs_1_and_3(rig, exact_dyn):
+    # DOFs 1 and 3 actuated (the gap at DOF 3 is then cancelled by u): both rows linearised;
+    # a hit at DOF 1 leaves DOF 3 at rest (continuous: exactly)
+    cont = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(continuous=True), actuated=np.array([0, 2])))
+    r = cl.run_case(cont, 16.0, 0.1)
+    assert r["fn_identified"] == pytest.approx(16.0, rel=1e-6) and r["zeta_identified"] == pytest.approx(0.1, rel=1e-5)
+    assert np.abs(r["x"][:, 2]).max() < 1e-12
+    sampled = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(), actuated=np.array([0, 2])))
+    _check_sampled(cl.run_case(sampled, 16.0, 0.1))
