@@ -260,8 +260,11 @@ def figure_frf_fit(study: Study) -> FigureSpec:
 def figure_dynamic_stiffness(study: Study) -> FigureSpec:
     """Fig 6 analogue: inverse receptance (dynamic stiffness) of the actuated rows.
 
-    Drawn: the inverse of the synthesised matrix, the inverse of the measured one when frf.h5
-    holds a full square matrix, and the fitted m s² + c s + k of ``/modal/dynamic_stiffness``.
+    Drawn: the inverse of the measured matrix when frf.h5 holds a full square one and the
+    inverse of the synthesis with the test's window put back (these two must agree), the
+    inverse of the synthesis without the window (the structure) and the fitted m s² + c s + k
+    of ``/modal/dynamic_stiffness`` (these two must agree). Rows: the actuated DOFs of
+    zerodyn.h5, else the fitted rows.
     """
     frf, modal = study.frf, study.modal
     freq = modal["modal/freq"] if frf is None else frf["frf/freq"]
@@ -273,6 +276,7 @@ def figure_dynamic_stiffness(study: Study) -> FigureSpec:
     mdofs = modal["modal/dofs"].astype(int)
     sigma = window_decay(modal)
     Z_syn = np.linalg.inv(_synthesised_on(modal, freq, as_measured=True))
+    Z_structure = np.linalg.inv(_synthesised_on(modal, freq)) if sigma else None
     Z_meas = None
     note = ""
     if frf is not None:
@@ -290,6 +294,10 @@ def figure_dynamic_stiffness(study: Study) -> FigureSpec:
     if mck[0] is not None:
         fitted = np.flatnonzero(np.all(np.isfinite(mck[0]), axis=1))
         rows = list(fitted) if fitted.size else [0]
+    if study.zerodyn is not None:
+        actuated = [_dof_index(mdofs, d) for d in _attr_list(study.zerodyn.group_attrs("zerodyn").get("actuated_dofs"))
+                    if d in mdofs]
+        rows = [i for i in rows if i in actuated] or rows
     omega = 2 * np.pi * freq
     panels = []
     for part, label in ((np.real, "Re Z"), (np.imag, "Im Z")):
@@ -297,7 +305,11 @@ def figure_dynamic_stiffness(study: Study) -> FigureSpec:
             for j in range(len(mdofs)):
                 key = f"{mdofs[i]}_{mdofs[j]}"
                 series = [Series(f"{label[:2].lower()}_synthesised_{key}", freq, part(Z_syn[:, i, j]),
-                                 "inverse of synthesised H", {"color": "C3", "lw": 1.2})]
+                                 "inverse of synthesised H" + (", window applied" if sigma else ""),
+                                 {"color": "C3", "ls": "--", "lw": 1.2})]
+                if Z_structure is not None:
+                    series.append(Series(f"{label[:2].lower()}_structure_{key}", freq, part(Z_structure[:, i, j]),
+                                         "inverse of synthesised H, window removed", {"color": "C2", "lw": 1.2}))
                 if Z_meas is not None:
                     series.insert(0, Series(f"{label[:2].lower()}_measured_{key}", freq, part(Z_meas[:, i, j]),
                                             "inverse of measured H", {"color": "k", "lw": 1.0}))
@@ -307,12 +319,13 @@ def figure_dynamic_stiffness(study: Study) -> FigureSpec:
                     series.append(Series(f"{label[:2].lower()}_fit_{key}", freq, part(fit), "m s² + c s + k fit",
                                          {"color": "C0", "ls": ":", "lw": 1.5}))
                 panels.append(Panel(f"{label}{mdofs[i]}{mdofs[j]}", "frequency (Hz)", f"{label} (N/m)",
-                                    series, legend=(i == rows[0] and j == 0)))
+                                    series, legend=(label == "Re Z" and i == rows[0] and j == 0)))
     return FigureSpec("fig06_dynamic_stiffness", "Figure 6", "Inverse receptances (dynamic stiffness)",
                       "Real and imaginary parts of Z = H⁻¹ on the actuated row(s), with the least-squares "
                       "fit m s² + c s + k used by the control law (eq 22)"
-                      + (f"; measured and synthesised with the test's exponential window (σ_w = {sigma:.4g} 1/s), "
-                         "the fit without it (its damping is the structure's)" if sigma else "") + "." + note,
+                      + (f". The measured FRFs carry the test's exponential window (σ_w = {sigma:.4g} 1/s), which "
+                         "adds damping: compare them with the synthesis with the window applied; the fit and the "
+                         "synthesis with the window removed are the structure's" if sigma else "") + "." + note,
                       panels, ncols=len(mdofs))
 
 
