@@ -954,7 +954,8 @@ def plot(spec: FigureSpec):
     n = max(1, len(spec.panels))
     ncols = max(1, min(spec.ncols, n))
     nrows = int(np.ceil(n / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.6 * ncols + 0.6, 2.9 * nrows + 0.8), squeeze=False,
+    width = 3.6 * ncols + 0.6 if ncols > 1 else 6.4
+    fig, axes = plt.subplots(nrows, ncols, figsize=(width, 2.9 * nrows + 0.8 if ncols > 1 else 4.4), squeeze=False,
                              layout="constrained")
     for ax, panel in zip(axes.flat, spec.panels):
         right = ax.twinx() if any(s.right for s in panel.series) else None
