@@ -41,14 +41,15 @@ SKIPPED := $(if $(HAVE_IMPORT),,import) $(if $(HAVE_FIT),,fit) $(if $(HAVE_SWEEP
 # run a stage: its options from study.toml, then the chain's input and output (eval: shell-quoted);
 # the wall time of each stage is printed
 elapsed = awk -v a=$$t0 -v b=$$(date +%s.%N) 'BEGIN{printf "make report: $(1) took %.1f s\n", b - a}'
-run_stage = t0=$$(date +%s.%N) && opts=$$($(OPTIONS) $(1)) && eval "$(RECEPFL) $(1) $$opts $(2)" && $(call elapsed,$(1))
+run_stage = @t0=$$(date +%s.%N) && opts=$$($(OPTIONS) $(1)) && echo "$(RECEPFL) $(1) $$opts $(2)" && \
+            eval "$(RECEPFL) $(1) $$opts $(2)" && $(call elapsed,$(1))
 
 report: $(REPORT)/index.html
 	$(if $(strip $(SKIPPED)),@echo "make report: skipped (stage or its input not available yet): $(strip $(SKIPPED))")
 	$(if $(strip $(STAGE_FILES)),@echo "make report: $(REPORT)/index.html is up to date")
 
 $(REPORT)/index.html: $(STAGE_FILES) $(REPORT_SRC) $(STAMP)
-	$(if $(strip $(STAGE_FILES)),t0=$$(date +%s.%N) && $(RECEPFL) report $(BUILD) -o $(REPORT) && $(call elapsed,report),@echo "make report: no stage file to report on yet")
+	$(if $(strip $(STAGE_FILES)),@t0=$$(date +%s.%N) && echo "$(RECEPFL) report $(BUILD) -o $(REPORT)" && $(RECEPFL) report $(BUILD) -o $(REPORT) && $(call elapsed,report),@echo "make report: no stage file to report on yet")
 
 $(BUILD):
 	mkdir -p $@
