@@ -26,18 +26,20 @@ SAMPLE     := $(wildcard $(SAMPLE_DATA)/*.uff $(SAMPLE_DATA)/*.unv $(SAMPLE_DATA
 MATRIX     := $(wildcard pipelines/test_matrix.toml)
 STAGE_DEPS := $(STAMP) $(STUDY) $(LIB_SRC)
 
-have = $(wildcard recepfl/cli/$(1).py)
-HAVE_IMPORT  := $(and $(SAMPLE),$(call have,import_))
-HAVE_FIT     := $(and $(HAVE_IMPORT),$(call have,fit))
-HAVE_SWEEP   := $(and $(HAVE_FIT),$(call have,sweep))
-HAVE_ZERODYN := $(and $(HAVE_SWEEP),$(call have,zerodyn))
-HAVE_SIM     := $(and $(HAVE_FIT),$(call have,simulate))
+# a stage runs when its command exists, the study has its table and its input can be made
+have = $(and $(wildcard recepfl/cli/$(1).py),$(shell grep -qs '^\[$(2)\]' $(STUDY) && echo yes))
+HAVE_IMPORT  := $(and $(SAMPLE),$(call have,import_,import))
+HAVE_FIT     := $(and $(HAVE_IMPORT),$(call have,fit,fit))
+HAVE_SWEEP   := $(and $(HAVE_FIT),$(call have,sweep,sweep))
+HAVE_ZERODYN := $(and $(HAVE_SWEEP),$(call have,zerodyn,zerodyn))
+HAVE_SIM     := $(and $(HAVE_FIT),$(call have,simulate,simulate))
 
 STAGE_FILES := $(if $(HAVE_IMPORT),$(BUILD)/frf.h5) $(if $(HAVE_FIT),$(BUILD)/modal.h5) \
                $(if $(HAVE_SWEEP),$(BUILD)/sweep.h5) $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) \
                $(if $(HAVE_SIM),$(BUILD)/sim.h5)
 SKIPPED := $(if $(HAVE_IMPORT),,import) $(if $(HAVE_FIT),,fit) $(if $(HAVE_SWEEP),,sweep) \
            $(if $(HAVE_ZERODYN),,zerodyn) $(if $(HAVE_SIM),,simulate)
+SKIP_MESSAGE = make report: skipped (no command, no table in $(STUDY), or no input yet): $(strip $(SKIPPED))
 # run a stage: its options from study.toml, then the chain's input and output (eval: shell-quoted);
 # the wall time of each stage is printed
 elapsed = awk -v a=$$t0 -v b=$$(date +%s.%N) 'BEGIN{printf "make report: $(1) took %.1f s\n", b - a}'
@@ -45,7 +47,7 @@ run_stage = @t0=$$(date +%s.%N) && opts=$$($(OPTIONS) $(1)) && echo "$(RECEPFL) 
             eval "$(RECEPFL) $(1) $$opts $(2)" && $(call elapsed,$(1))
 
 report: $(REPORT)/index.html
-	$(if $(strip $(SKIPPED)),@echo "make report: skipped (stage or its input not available yet): $(strip $(SKIPPED))")
+	$(if $(strip $(SKIPPED)),@echo "$(SKIP_MESSAGE)")
 	$(if $(strip $(STAGE_FILES)),@echo "make report: $(REPORT)/index.html is up to date")
 
 $(REPORT)/index.html: $(STAGE_FILES) $(REPORT_SRC) $(STAMP)

@@ -90,3 +90,37 @@ def test_second_make_report_runs_nothing():
     assert subprocess.run(["make", "-q", "report/index.html"], cwd=ROOT).returncode == 0
     dry = subprocess.run(["make", "-n", "report"], cwd=ROOT, check=True, capture_output=True, text=True).stdout
     assert "recepfl" not in dry.replace("make report", "")
+
+
+def _dry_run(tmp_path, *overrides):
+    """`make -n report` into empty build and report folders: the commands make would run, in order."""
+    args = ["make", "-n", "report", f"BUILD={tmp_path / 'build'}", f"REPORT={tmp_path / 'report'}", *overrides]
+    return subprocess.run(args, cwd=ROOT, check=True, capture_output=True, text=True).stdout
+
+
+def _stages_run(dry: str) -> list[str]:
+    found = []
+    for line in dry.splitlines():
+        for stage in ("import", "fit", "sweep", "zerodyn", "simulate", "report"):
+            if f"recepfl {stage} " in line and stage not in found:
+                found.append(stage)
+    return found
+
+
+def test_make_runs_the_chain_in_order_from_nothing(tmp_path):
+    available = [s for s in ("import", "fit", "sweep", "zerodyn", "simulate")
+                 if (ROOT / "recepfl" / "cli" / f"{'import_' if s == 'import' else s}.py").is_file()]
+    if len(available) < 5:
+        pytest.skip("not every stage is on this branch yet")
+    dry = _dry_run(tmp_path)
+    assert _stages_run(dry) == ["import", "fit", "sweep", "zerodyn", "simulate", "report"]
+    assert f"--zerodyn {tmp_path / 'build' / 'zerodyn.h5'}" in dry  # simulate gets the verdict file
+
+
+def test_make_skips_a_stage_the_study_leaves_out(tmp_path):
+    text = STUDY.read_text()
+    study = tmp_path / "study.toml"
+    study.write_text(text[: text.index("[simulate]")])
+    dry = _dry_run(tmp_path, f"STUDY={study}")
+    assert "simulate" not in _stages_run(dry) and "report" in _stages_run(dry)
+    assert f"make report: skipped (no command, no table in {study}, or no input yet): simulate" in dry
