@@ -317,3 +317,14 @@ def test_windowed_accelerance_is_compared_like_with_like(tmp_path, rig, exact_mo
     attrs["modal"]["window_quantity"] = "receptance"  # the wrong quantity leaves the factor out
     store.write(tmp_path / "modal.h5", "modal", modal_data, group_attrs=attrs)
     assert report.synthesis_error(report.load_study(tmp_path)).max() > 1e-3
+
+
+def test_index_quotes_the_file_verdict_and_provenance(written, study_dir):
+    with h5py.File(study_dir / "zerodyn.h5", "r") as h5:
+        max_re = float(h5["zerodyn"].attrs["max_real_part"])
+        worst = float(h5["zerodyn"].attrs["worst_amplitude"])
+    index = (written.folder / "index.html").read_text()
+    assert f"max Re λ = {max_re:.4g} rad/s at X = {1e3 * worst:.4g} mm" in index
+    assert "fixture sim" in index  # the command attribute of sim.h5
+    for name in report.TABLES:
+        assert f"href='{name}.csv'" in index
