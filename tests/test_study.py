@@ -82,13 +82,18 @@ def test_reference_study_options_are_accepted_by_the_stage(stage):
 
 
 @pytest.mark.slow
-def test_second_make_report_runs_nothing():
-    """After one `make report`, make considers report/index.html up to date and runs no stage."""
-    subprocess.run(["make", "report"], cwd=ROOT, check=True, capture_output=True, text=True)
-    if not (ROOT / "report" / "index.html").is_file():
+def test_second_make_report_runs_nothing(tmp_path):
+    """After one `make report`, make considers index.html up to date and runs no stage.
+
+    Into temporary build and report folders, so the test leaves the work tree as it was.
+    """
+    where = [f"BUILD={tmp_path / 'build'}", f"REPORT={tmp_path / 'report'}"]
+    subprocess.run(["make", "report", *where], cwd=ROOT, check=True, capture_output=True, text=True)
+    if not (tmp_path / "report" / "index.html").is_file():
         pytest.skip("no pipeline stage is available on this branch yet")
-    assert subprocess.run(["make", "-q", "report/index.html"], cwd=ROOT).returncode == 0
-    dry = subprocess.run(["make", "-n", "report"], cwd=ROOT, check=True, capture_output=True, text=True).stdout
+    assert subprocess.run(["make", "-q", *where, str(tmp_path / "report" / "index.html")], cwd=ROOT).returncode == 0
+    dry = subprocess.run(["make", "-n", "report", *where], cwd=ROOT, check=True, capture_output=True,
+                         text=True).stdout
     assert "recepfl" not in dry.replace("make report", "")
 
 
