@@ -3,7 +3,8 @@
 # (BIN, STAMP and the $(STAMP) rule that creates the venv are defined there).
 #
 #   sample_data/* ─import─▶ build/frf.h5 ─fit─▶ build/modal.h5 ─sweep─▶ build/sweep.h5 ─zerodyn─▶ build/zerodyn.h5
-#   build/modal.h5 (+ build/zerodyn.h5) ─simulate─▶ build/sim.h5;   build/*.h5 ─report─▶ report/index.html
+#   build/modal.h5 (+ build/zerodyn.h5) ─simulate─▶ build/sim.h5 (ideal loop), ─simulate_loop─▶ build/sim_loop.h5
+#   (the loop as built: filter + force limit, table [simulate_loop]);   build/*.h5 ─report─▶ report/index.html
 #
 # The options of every stage come from pipelines/study.toml (python -m recepfl.study). A stage
 # whose command or input is not available yet is skipped with a message, and the report is made
@@ -33,18 +34,21 @@ HAVE_FIT     := $(and $(HAVE_IMPORT),$(call have,fit,fit))
 HAVE_SWEEP   := $(and $(HAVE_FIT),$(call have,sweep,sweep))
 HAVE_ZERODYN := $(and $(HAVE_SWEEP),$(call have,zerodyn,zerodyn))
 HAVE_SIM     := $(and $(HAVE_FIT),$(call have,simulate,simulate))
+HAVE_SIM_LOOP := $(and $(HAVE_FIT),$(call have,simulate,simulate_loop))
 
 STAGE_FILES := $(if $(HAVE_IMPORT),$(BUILD)/frf.h5) $(if $(HAVE_FIT),$(BUILD)/modal.h5) \
                $(if $(HAVE_SWEEP),$(BUILD)/sweep.h5) $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) \
-               $(if $(HAVE_SIM),$(BUILD)/sim.h5)
+               $(if $(HAVE_SIM),$(BUILD)/sim.h5) $(if $(HAVE_SIM_LOOP),$(BUILD)/sim_loop.h5)
 SKIPPED := $(if $(HAVE_IMPORT),,import) $(if $(HAVE_FIT),,fit) $(if $(HAVE_SWEEP),,sweep) \
-           $(if $(HAVE_ZERODYN),,zerodyn) $(if $(HAVE_SIM),,simulate)
+           $(if $(HAVE_ZERODYN),,zerodyn) $(if $(HAVE_SIM),,simulate) $(if $(HAVE_SIM_LOOP),,simulate_loop)
 SKIP_MESSAGE = make report: skipped (no command, no table in $(STUDY), or no input yet): $(strip $(SKIPPED))
-# run a stage: its options from study.toml, then the chain's input and output (eval: shell-quoted);
-# the wall time of each stage is printed
+# run a stage: `recepfl $(1)` with the options of study table $(3) (default: the table named like
+# the stage; a table named otherwise must say `command = "$(1)"`, checked before the run), then
+# the chain's input and output (eval: shell-quoted); the wall time of each stage is printed
 elapsed = awk -v a=$$t0 -v b=$$(date +%s.%N) 'BEGIN{printf "make report: $(1) took %.1f s\n", b - a}'
-run_stage = @t0=$$(date +%s.%N) && opts=$$($(OPTIONS) $(1)) && echo "$(RECEPFL) $(1) $$opts $(2)" && \
-            eval "$(RECEPFL) $(1) $$opts $(2)" && $(call elapsed,$(1))
+check_command = $(if $(3),test "$$($(OPTIONS) $(3) --command)" = $(1) || { echo "make report: [$(3)] of $(STUDY) does not run $(1)" >&2; exit 1; } &&)
+run_stage = @t0=$$(date +%s.%N) && $(check_command) opts=$$($(OPTIONS) $(or $(3),$(1))) && \
+            echo "$(RECEPFL) $(1) $$opts $(2)" && eval "$(RECEPFL) $(1) $$opts $(2)" && $(call elapsed,$(or $(3),$(1)))
 
 report: $(REPORT)/index.html
 	$(if $(strip $(SKIPPED)),@echo "$(SKIP_MESSAGE)")
@@ -70,3 +74,6 @@ $(BUILD)/zerodyn.h5: $(BUILD)/sweep.h5 $(STAGE_DEPS)
 
 $(BUILD)/sim.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@)
+
+$(BUILD)/sim_loop.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS)
+	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@,simulate_loop)

@@ -12,7 +12,9 @@ Three layers, kept apart (STYLE.md):
    ``index.html``; the output folder is replaced atomically.
 
 A study folder holds any of ``frf.h5``, ``modal.h5``, ``sweep.h5``, ``zerodyn.h5``, ``sim.h5``;
-a missing file drops the figures that need it, with a note in the index.
+a missing file drops the figures that need it, with a note in the index. ``sim_loop.h5`` (a second
+``sim`` file: the loop as built, filter and force limit on) adds the loop-as-built Figure 13, its
+table and an index section beside the paper's observations.
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ from .modal import from_stored, natural_frequency_damping
 
 #: the stage files of a study folder, in pipeline order
 KINDS = ("frf", "modal", "sweep", "zerodyn", "sim")
+#: further stage files a study folder may hold: name → contract kind
+EXTRA_FILES = {"sim_loop": "sim"}
 
 #: most curves drawn per panel for families over amplitude (the data keep every amplitude)
 MAX_AMPLITUDE_CURVES = 10
@@ -52,7 +56,7 @@ class Study:
     files: dict = field(default_factory=dict)
 
     def __getattr__(self, kind):
-        if kind in KINDS:
+        if kind in KINDS or kind in EXTRA_FILES:
             return self.files.get(kind)
         raise AttributeError(kind)
 
@@ -80,6 +84,10 @@ def load_study(folder: str | os.PathLike) -> Study:
             study.files[kind] = _read_sim(path)
         else:
             study.files[kind] = store.read(path, kind)
+    for name, kind in EXTRA_FILES.items():
+        path = folder / f"{name}.h5"
+        # the loop-as-built run: only its summary is drawn and tabulated
+        study.files[name] = store.read(path, kind, load=["sim/summary"]) if path.exists() else None
     if all(v is None for v in study.files.values()):
         raise InputFileError(f"{folder}: holds none of {', '.join(k + '.h5' for k in KINDS)}")
     return study
@@ -627,13 +635,15 @@ def _summary(sim, name):
     return sim.get(f"sim/summary/{name}")
 
 
-def figure_assigned_vs_achieved(study: Study) -> FigureSpec:
-    """Fig 13 analogue: assigned, predicted and identified f_n and ζ, per f_n group; saturation marked."""
-    sim = study.sim
+def _assigned_vs_achieved(sim, name: str, title: str, caption: str) -> FigureSpec:
+    """Assigned, predicted and identified f_n and ζ of one sim file, per f_n group; saturation and
+    divergence marked (a diverged case has no identified values: its mark sits on the assigned ones)."""
     fa, za = _summary(sim, "fn_assigned"), _summary(sim, "zeta_assigned")
     fi, zi = _summary(sim, "fn_identified"), _summary(sim, "zeta_identified")
     fp, zp = _summary(sim, "fn_predicted"), _summary(sim, "zeta_predicted")
     saturated = np.asarray(_summary(sim, "saturated")).astype(bool)
+    diverged = _summary(sim, "diverged")
+    diverged = np.zeros_like(saturated) if diverged is None else np.asarray(diverged).astype(bool)
     fn_series, zeta_series = [], []
     for g, value in enumerate(np.unique(np.round(fa, 6))):
         sel = np.isclose(fa, value)
@@ -658,15 +668,57 @@ def figure_assigned_vs_achieved(study: Study) -> FigureSpec:
                                       {"color": colour, "marker": "x", "ls": "none"}))
     if saturated.any():
         ring = {"color": "r", "marker": "o", "ms": 11, "mfc": "none", "ls": "none", "mew": 1.2}
-        fn_series.append(Series("fn_saturated", 100 * za[saturated], fi[saturated], "actuator saturated", ring))
-        zeta_series.append(Series("zeta_saturated", 100 * za[saturated], 100 * zi[saturated], "actuator saturated",
-                                  ring))
+        fn_sat = np.where(np.isfinite(fi), fi, fa)[saturated]
+        zeta_sat = 100 * np.where(np.isfinite(zi), zi, za)[saturated]
+        fn_series.append(Series("fn_saturated", 100 * za[saturated], fn_sat, "actuator saturated", ring))
+        zeta_series.append(Series("zeta_saturated", 100 * za[saturated], zeta_sat, "actuator saturated", ring))
+    if diverged.any():
+        cross = {"color": "k", "marker": "X", "ms": 9, "ls": "none"}
+        fn_series.append(Series("fn_diverged", 100 * za[diverged], fa[diverged], "diverged (not identified)", cross))
+        zeta_series.append(Series("zeta_diverged", 100 * za[diverged], 100 * za[diverged],
+                                  "diverged (not identified)", cross))
     panels = [Panel("natural frequency", "assigned ζ (%)", "f_n (Hz)", fn_series, legend=False),
               Panel("damping ratio", "assigned ζ (%)", "ζ (%)", zeta_series, legend=True)]
-    return FigureSpec("fig13_assigned_vs_achieved", "Figure 13", "Assigned against achieved f_n and ζ",
-                      "Dotted: assigned; ×: predicted (sampled loop, filter and actuator included); ●: identified "
-                      "from the closed-loop H11; red rings: the actuator saturated. NaN (not identified) is not drawn.",
-                      panels, ncols=2)
+    return FigureSpec(name, "Figure 13", title, caption, panels, ncols=2)
+
+
+_FIG13_MARKS = ("Dotted: assigned; ×: predicted (sampled loop, filter and actuator included); ●: identified "
+                "from the closed-loop H11; red rings: the actuator saturated; black X (on the assigned value): "
+                "the case diverged. NaN (not identified) is not drawn.")
+
+
+def figure_assigned_vs_achieved(study: Study) -> FigureSpec:
+    """Fig 13 analogue: assigned, predicted and identified f_n and ζ, per f_n group; saturation marked."""
+    return _assigned_vs_achieved(study.sim, "fig13_assigned_vs_achieved", "Assigned against achieved f_n and ζ",
+                                 f"Loop of sim.h5 ({loop_settings(study.sim)}). " + _FIG13_MARKS)
+
+
+def figure_loop_as_built(study: Study) -> FigureSpec:
+    """Fig 13 analogue for the loop as built (``sim_loop.h5``: filter and force limit on)."""
+    return _assigned_vs_achieved(study.sim_loop, "fig13_loop_as_built", "Assigned against achieved f_n and ζ, "
+                                 "the loop as built", f"Loop of sim_loop.h5 ({loop_settings(study.sim_loop)}), "
+                                 "to set beside the paper's Figure 13 (saturation at low ζ and high f_n, damping "
+                                 "short of the assignment at high ζ). " + _FIG13_MARKS)
+
+
+_FILTER_PLACE = {"velocity": "differentiated velocities", "sensors": "sensor signals", "command": "command"}
+
+
+def loop_settings(sim) -> str:
+    """The loop of a sim file in words, from its ``sim`` group attributes."""
+    attrs = sim.group_attrs("sim")
+    words = []
+    if attrs.get("rate") is not None:
+        words.append("continuous controller" if attrs.get("continuous") else f"{float(attrs['rate']):g} Hz sampled")
+    if attrs.get("actuator") is not None:
+        words.append(f"{attrs['actuator']} actuator")
+    filt = str(attrs.get("filter", "none"))
+    words.append("no filter" if filt == "none" else
+                 f"filter {filt}" + (f" on the {_FILTER_PLACE.get(str(attrs['filter_place']), attrs['filter_place'])}"
+                                         if attrs.get("filter_place") else ""))
+    limit = float(attrs.get("force_limit", 0.0) or 0.0)
+    words.append(f"force limit {limit:g} N" if limit > 0 else "no force limit")
+    return ", ".join(words)
 
 
 def _time_group(cases: ClosedLoop, near_hz: float = 16.0, n_cases: int = 3):
@@ -716,6 +768,7 @@ FIGURES = {
     "fig11_closed_loop_frf": (figure_closed_loop_frf, ("sim",)),
     "fig12_closed_loop_frf_assigned": (figure_closed_loop_assigned, ("sim", "modal")),
     "fig13_assigned_vs_achieved": (figure_assigned_vs_achieved, ("sim",)),
+    "fig13_loop_as_built": (figure_loop_as_built, ("sim_loop",)),
     "fig14_closed_loop_phase": (figure_closed_loop_phase, ("sim",)),
     "fig15_time_responses": (figure_time_responses, ("sim",)),
     "fig16_internal_dynamics_H13": (figure_internal_dynamics, ("sim",)),
@@ -812,9 +865,17 @@ def table_zero_dynamics(study: Study):
 
 def table_closed_loop(study: Study):
     """Assigned, predicted and identified f_n and ζ per case, with saturation (and divergence) flags."""
+    return _closed_loop_table(study.sim)
+
+
+def table_loop_as_built(study: Study):
+    """:func:`table_closed_loop` of the loop as built (``sim_loop.h5``)."""
+    return _closed_loop_table(study.sim_loop)
+
+
+def _closed_loop_table(sim):
     import pandas as pd
 
-    sim = study.sim
     columns = {"fn_assigned_Hz": "fn_assigned", "zeta_assigned": "zeta_assigned",
                "fn_predicted_Hz": "fn_predicted", "zeta_predicted": "zeta_predicted",
                "fn_identified_Hz": "fn_identified", "zeta_identified": "zeta_identified",
@@ -837,6 +898,7 @@ TABLES = {
     "modal_parameters": (table_modal, ("modal",)),
     "zero_dynamics_per_amplitude": (table_zero_dynamics, ("zerodyn",)),
     "closed_loop_assigned_vs_achieved": (table_closed_loop, ("sim",)),
+    "closed_loop_as_built_assigned_vs_achieved": (table_loop_as_built, ("sim_loop",)),
 }
 
 
@@ -849,6 +911,90 @@ def compute_tables(study: Study):
         else:
             tables[name] = compute(study)
     return tables, notes
+
+
+# ---- the loop as built (sim_loop.h5) beside the paper's Figure 13
+
+#: the paper's observations on Figure 13 (section 6), quoted; keyed by what they are about
+PAPER_FIG13 = {
+    "saturation": (
+        "“Not all the damping values were achievable because, for higher values of natural frequencies and very "
+        "low values of damping ratios, the shaker saturated.” At 16 Hz “the minimum achievable damping ratio is "
+        "ζ_n = 3.5 %”, at 19 Hz “the minimum damping ratio assignable is ζ_n = 7.5 %”; none is reported at 13.5 Hz."),
+    "damping": (
+        "At 13.5 Hz “the damping ratio is assigned accurately until 25 %, beyond which value there is a growing "
+        "discrepancy”; at 16 Hz “the damping ratios are slightly less than the desired values”; at 19 Hz they "
+        "“follow the increasing trend but are not close to the assigned values”."),
+    "frequency": (
+        "“Successful assignment of the desired natural frequency … is possible in almost all the cases in which a "
+        "pole is identified”; at 19 Hz “the controller continues to assign natural frequencies very well”."),
+}
+
+#: assigned ζ at or below which the paper calls the damping assigned accurately (13.5 Hz, section 6)
+PAPER_ACCURATE_UP_TO = 0.25
+
+
+def _percent_list(values) -> str:
+    return ", ".join(f"{100 * v:.3g}" for v in values) + " %" if len(values) else "none"
+
+
+def _range_text(values) -> str:
+    values = np.asarray(values, float)
+    values = values[np.isfinite(values)]
+    if not values.size:
+        return "–"
+    lo, hi = values.min(), values.max()
+    return f"{lo:+.0f} %" if np.isclose(lo, hi, atol=0.5) else f"{lo:+.0f} … {hi:+.0f} %"
+
+
+def loop_as_built(study: Study) -> list[dict]:
+    """Per assigned f_n of ``sim_loop.h5``: the ζ that saturate or diverge, and how far the identified
+    ζ and f_n fall from the assigned ones (unsaturated, identified cases; in %, negative = short).
+
+    Keys: ``fn``, ``saturated`` and ``diverged`` (assigned ζ, fractions), ``zeta_error_low`` and
+    ``zeta_error_high`` (ζ/ζ_assigned − 1 in % for assigned ζ ≤ / > :data:`PAPER_ACCURATE_UP_TO`),
+    ``fn_error`` (f_n/f_n,assigned − 1 in %), each an array over those cases.
+    """
+    t = table_loop_as_built(study)
+    fa, za = t["fn_assigned_Hz"].to_numpy(float), t["zeta_assigned"].to_numpy(float)
+    sat = t["saturated"].to_numpy(bool)
+    div = t["diverged"].to_numpy(bool) if "diverged" in t else np.zeros_like(sat)
+    ok = ~sat & ~div & np.isfinite(t["zeta_identified"].to_numpy(float))
+    z_err, f_err = t["zeta_error_percent"].to_numpy(float), t["fn_error_percent"].to_numpy(float)
+    groups = []
+    for value in np.unique(np.round(fa, 6)):
+        sel = np.isclose(fa, value)
+        low, high = ok & sel & (za <= PAPER_ACCURATE_UP_TO + 1e-9), ok & sel & (za > PAPER_ACCURATE_UP_TO + 1e-9)
+        groups.append({"fn": float(value), "saturated": np.sort(za[sel & sat]), "diverged": np.sort(za[sel & div]),
+                       "zeta_error_low": z_err[low], "zeta_error_high": z_err[high], "fn_error": f_err[ok & sel]})
+    return groups
+
+
+def paper_comparison(groups: list[dict]) -> list[tuple[str, str, str]]:
+    """(observation, the paper's words, ours) for saturation, damping shortfall and natural frequency."""
+    sat = "; ".join(f"{g['fn']:g} Hz: " + (f"saturated at ζ = {_percent_list(g['saturated'])}" if len(g["saturated"])
+                                          else "none saturated")
+                    + (f" (diverged at {_percent_list(g['diverged'])})" if len(g["diverged"]) else "")
+                    for g in groups)
+    damping = "; ".join(f"{g['fn']:g} Hz: {_range_text(g['zeta_error_low'])} for ζ ≤ {100 * PAPER_ACCURATE_UP_TO:g} %, "
+                        f"{_range_text(g['zeta_error_high'])} above" for g in groups)
+    freq = "; ".join(f"{g['fn']:g} Hz: {_range_text(g['fn_error'])}" for g in groups)
+    return [("saturation at low ζ and high f_n", PAPER_FIG13["saturation"], sat + "."),
+            ("damping short of the assignment at high ζ", PAPER_FIG13["damping"],
+             "identified ζ / assigned − 1 (unsaturated cases): " + damping + "."),
+            ("natural frequency", PAPER_FIG13["frequency"],
+             "identified f_n / assigned − 1 (unsaturated cases): " + freq + ".")]
+
+
+def _loop_as_built_verdict(study: Study) -> "Verdict":
+    groups = loop_as_built(study)
+    n_sat = sum(len(g["saturated"]) for g in groups)
+    n_div = sum(len(g["diverged"]) for g in groups)
+    short = np.concatenate([np.r_[g["zeta_error_low"], g["zeta_error_high"]] for g in groups])
+    text = (f"{loop_settings(study.sim_loop)}: {n_sat} case(s) saturated, {n_div} diverged; identified ζ "
+            f"{_range_text(short)} of the assigned (unsaturated cases). Beside the paper's Figure 13 below; "
+            "no pass/fail.")
+    return Verdict("loop as built", None, text)
 
 
 @dataclass
@@ -918,6 +1064,8 @@ def verdicts(study: Study, tables: dict | None = None) -> list[Verdict]:
         out.append(Verdict("assigned dynamics", ok, text + "."))
     else:
         out.append(Verdict("assigned dynamics", None, "sim.h5 missing: no closed-loop results."))
+    if study.sim_loop is not None:
+        out.append(_loop_as_built_verdict(study))
     return out
 
 
@@ -1072,10 +1220,12 @@ def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[
         cls, sym = mark[v.ok]
         parts.append(f"<li class='{cls}'><b>{sym} {esc(v.topic)}</b>: {esc(v.text)}</li>")
     parts.append("</ul>")
+    if study.sim_loop is not None:
+        parts += _loop_as_built_section(study)
     if notes:
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>")
     parts.append("<h2>Provenance</h2><ul>")
-    for kind in KINDS:
+    for kind in (*KINDS, *EXTRA_FILES):
         f = study.files.get(kind)
         if f is not None:
             parts.append(f"<li><code>{kind}.h5</code>: {esc(str(f.attrs.get('command')))} "
@@ -1092,3 +1242,27 @@ def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[
             f"(<a href='{spec.name}.pdf'>PDF</a>)</figcaption></figure>")
     parts.append("</body></html>\n")
     return "\n".join(parts)
+
+
+def _loop_as_built_section(study: Study) -> list[str]:
+    """Index section: which cases of the loop as built saturate or diverge, the ζ shortfall, beside the paper."""
+    esc = html.escape
+    groups = loop_as_built(study)
+    parts = ["<h2 id='loop_as_built'>The loop as built, beside the paper's Figure 13</h2>",
+             f"<p>sim_loop.h5: {esc(loop_settings(study.sim_loop))} (<a href='#fig13_loop_as_built'>figure</a>, "
+             "<a href='closed_loop_as_built_assigned_vs_achieved.csv'>table</a>). Shortfall = identified / assigned "
+             "− 1 over the cases that neither saturated nor diverged; no pass/fail on the paper's thresholds.</p>",
+             "<table class='loop_as_built'><tr><th>assigned f_n</th><th>saturated at ζ</th><th>diverged at ζ</th>"
+             f"<th>ζ shortfall, ζ ≤ {100 * PAPER_ACCURATE_UP_TO:g} %</th>"
+             f"<th>ζ shortfall, ζ &gt; {100 * PAPER_ACCURATE_UP_TO:g} %</th><th>f_n error</th></tr>"]
+    for g in groups:
+        parts.append(f"<tr><td>{g['fn']:g} Hz</td><td>{esc(_percent_list(g['saturated']))}</td>"
+                     f"<td>{esc(_percent_list(g['diverged']))}</td><td>{esc(_range_text(g['zeta_error_low']))}</td>"
+                     f"<td>{esc(_range_text(g['zeta_error_high']))}</td><td>{esc(_range_text(g['fn_error']))}</td></tr>")
+    parts.append("</table><table class='paper_vs_ours'><tr><th>observation</th><th>paper (section 6, Fig. 13)</th>"
+                 "<th>ours (loop as built)</th></tr>")
+    for topic, paper, ours in paper_comparison(groups):
+        parts.append(f"<tr><td>{esc(topic)}</td><td style='text-align:left'>{esc(paper)}</td>"
+                     f"<td style='text-align:left'>{esc(ours)}</td></tr>")
+    parts.append("</table>")
+    return parts

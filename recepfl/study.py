@@ -1,6 +1,6 @@
 """The settings of a study (``pipelines/study.toml``) as command-line options, for the Makefile.
 
-``python -m recepfl.study STUDY.toml STAGE`` prints the options of ``recepfl STAGE`` on one line,
+``python -m recepfl.study STUDY.toml TABLE`` prints the options of ``recepfl STAGE`` on one line,
 shell-quoted, e.g. ``--band 3.0 25.0 --max-order 12 --modes 3`` for ``fit``. Rules (also at the
 top of ``pipelines/study.toml``):
 
@@ -9,7 +9,11 @@ top of ``pipelines/study.toml``):
 - ``key = [a, b]`` → ``--key a,b``, except the two-value options in :data:`MULTI_VALUE`
   (``--band FMIN FMAX``) → ``--key a b``;
 - ``args = [...]`` → positional arguments first; glob patterns are expanded (sorted), and a
-  pattern that matches nothing is an error naming it.
+  pattern that matches nothing is an error naming it;
+- ``command = "STAGE"`` names the stage a table runs when the table is not named after it, so one
+  stage can run twice with different settings (``[simulate_loop]``, ``command = "simulate"``:
+  the loop as built beside the ideal loop of ``[simulate]``); it is not an option.
+  ``python -m recepfl.study STUDY.toml TABLE --command`` prints that stage.
 
 Exit 1 with ``error: …`` on a missing file, invalid TOML or an unknown stage table.
 """
@@ -50,14 +54,28 @@ def _word(value, where: str) -> str:
     return repr(value) if isinstance(value, float) else str(value)
 
 
-def stage_arguments(study: dict, stage: str, where: str = "study") -> list[str]:
-    """The argument list of ``recepfl STAGE`` from the study's ``[STAGE]`` table (see module doc)."""
+def _table(study: dict, stage: str, where: str) -> dict:
     if stage not in study:
         known = ", ".join(k for k in study if isinstance(study[k], dict))
         raise ConfigError(f"{where}: no [{stage}] table (have: {known or 'none'})")
     table = study[stage]
     if not isinstance(table, dict):
         raise ConfigError(f"{where}: [{stage}] must be a table")
+    return table
+
+
+def stage_command(study: dict, stage: str, where: str = "study") -> str:
+    """The ``recepfl`` command the study's ``[STAGE]`` table runs: its ``command`` key, else its name."""
+    command = _table(study, stage, where).get("command", stage)
+    if command not in STAGES:
+        raise ConfigError(f"{where}: [{stage}] command = {command!r} is not a stage ({', '.join(STAGES)})")
+    return command
+
+
+def stage_arguments(study: dict, stage: str, where: str = "study") -> list[str]:
+    """The argument list of ``recepfl STAGE`` from the study's ``[STAGE]`` table (see module doc)."""
+    table = _table(study, stage, where)
+    stage_command(study, stage, where)
     words: list[str] = []
     for pattern in table.get("args", []):
         pattern = _word(pattern, f"{where}: [{stage}] args")
@@ -69,7 +87,7 @@ def stage_arguments(study: dict, stage: str, where: str = "study") -> list[str]:
         else:
             words.append(pattern)
     for key, value in table.items():
-        if key == "args":
+        if key in ("args", "command"):
             continue
         option = "--" + key.replace("_", "-")
         here = f"{where}: [{stage}] {key}"
@@ -89,12 +107,18 @@ def stage_arguments(study: dict, stage: str, where: str = "study") -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    want_command = argv[2:] == ["--command"]
+    if want_command:
+        argv = argv[:2]
     if len(argv) != 2 or argv[0] in ("-h", "--help"):
-        print("usage: python -m recepfl.study STUDY.toml STAGE", file=sys.stderr)
+        print("usage: python -m recepfl.study STUDY.toml TABLE [--command]", file=sys.stderr)
         return 2
     try:
         study = load_study(argv[0])
-        print(shlex.join(stage_arguments(study, argv[1], where=argv[0])))
+        if want_command:
+            print(stage_command(study, argv[1], where=argv[0]))
+        else:
+            print(shlex.join(stage_arguments(study, argv[1], where=argv[0])))
     except RecepflError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
