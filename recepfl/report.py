@@ -919,7 +919,7 @@ def compute_tables(study: Study):
 PAPER_FIG13 = {
     "saturation": (
         "“Not all the damping values were achievable because, for higher values of natural frequencies and very "
-        "low values of damping ratios, the shaker saturated.” At 16 Hz “the minimum achievable damping ratio is "
+        "low values of damping ratios, the shaker saturated”. At 16 Hz “the minimum achievable damping ratio is "
         "ζ_n = 3.5 %”, at 19 Hz “the minimum damping ratio assignable is ζ_n = 7.5 %”; none is reported at 13.5 Hz."),
     "damping": (
         "At 13.5 Hz “the damping ratio is assigned accurately until 25 %, beyond which value there is a growing "

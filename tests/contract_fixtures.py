@@ -25,7 +25,7 @@ from scipy import linalg
 from recepfl import store
 from recepfl.modal import fit_dynamic_stiffness, natural_frequency_damping, to_datasets
 
-KINDS = ("frf", "modal", "sweep", "zerodyn", "sim")
+KINDS = ("frf", "modal", "sweep", "zerodyn", "sim", "sim_loop")  # sim_loop: a second sim file, the loop as built
 FREQ = np.round(np.arange(1.0, 30.0 + 1e-9, 0.05), 6)  # Hz
 BAND = (3.0, 25.0)
 AMPLITUDES = np.geomspace(1e-5, 1e-3, 16)  # m, below and above the 35 µm gap
@@ -139,10 +139,16 @@ def write_study(folder, rig, model, kinds=KINDS, zetas=ZETAS, fn_groups=FN_GROUP
             command="fixture zerodyn")
     if "sim" in kinds:
         paths["sim"] = _write_sim(folder / "sim.h5", rig, model, modal_data, zetas, fn_groups, rate, duration)
+    if "sim_loop" in kinds:
+        paths["sim_loop"] = _write_sim(folder / "sim_loop.h5", rig, model, modal_data, zetas, fn_groups, rate,
+                                       duration, as_built=True)
     return paths
 
 
-def _write_sim(path, rig, model, modal_data, zetas, fn_groups, rate, duration):
+def _write_sim(path, rig, model, modal_data, zetas, fn_groups, rate, duration, as_built=False):
+    """sim.h5 of single-mode cases; ``as_built``: the loop as built (sim_loop.h5) — saturated at
+    ζ < 5 % for f_n ≥ 16 Hz, diverged (nothing identified) at 16 Hz, ζ < 5 %, and the identified ζ
+    short by ζ/2 (relative: −1.25 % at 2.5 %, −15 % at 30 %), f_n 2 % high."""
     m11 = float(modal_data["modal/dynamic_stiffness/m"][0, 0])
     freq = np.arange(0.1, 40.0, 0.1)
     s = 2j * np.pi * freq
@@ -162,7 +168,8 @@ def _write_sim(path, rig, model, modal_data, zetas, fn_groups, rate, duration):
             x1 = 2e-4 * np.exp(-zeta * omega * t) * np.sin(wd * t)
             x2 = 0.3 * x1 + 2e-5 * np.exp(-0.3 * t) * np.sin(2 * np.pi * 7.6 * t)
             x3 = 0.1 * x1 + 4e-5 * np.exp(-0.3 * t) * np.sin(2 * np.pi * 17.7 * t)
-            saturated = fn > 18 and zeta < 0.05
+            saturated = (fn > 15 if as_built else fn > 18) and zeta < 0.05
+            diverged = as_built and 15 < fn < 17 and zeta < 0.05
             name = f"sim/cases/{k}"
             datasets.update({
                 f"{name}/t": t, f"{name}/x": np.column_stack([x1, x2, x3]), f"{name}/u": -50 * x1 / 2e-4,
@@ -172,14 +179,18 @@ def _write_sim(path, rig, model, modal_data, zetas, fn_groups, rate, duration):
             attrs[name] = {"fn_assigned": fn, "zeta_assigned": zeta}
             summary["fn_assigned"].append(fn)
             summary["zeta_assigned"].append(zeta)
-            summary["fn_identified"].append(fn * (1 + 0.005 * rng.standard_normal()))
-            summary["zeta_identified"].append(np.nan if zeta > 0.45 else zeta * (1 + 0.05 * rng.standard_normal()))
+            if as_built:
+                summary["fn_identified"].append(np.nan if diverged else fn * 1.02)
+                summary["zeta_identified"].append(np.nan if diverged else zeta * (1 - zeta / 2))
+            else:
+                summary["fn_identified"].append(fn * (1 + 0.005 * rng.standard_normal()))
+                summary["zeta_identified"].append(np.nan if zeta > 0.45 else zeta * (1 + 0.05 * rng.standard_normal()))
             summary["fn_predicted"].append(fn * 1.001)
             summary["zeta_predicted"].append(zeta * 0.99)
             summary["zeta_logdec"].append(zeta * 1.02)
             summary["saturated"].append(saturated)
             summary["max_abs_u"].append(20.0 if saturated else 8.0)
-            summary["diverged"].append(False)
+            summary["diverged"].append(diverged)
             k += 1
     for key, value in summary.items():
         datasets[f"sim/summary/{key}"] = np.asarray(value, dtype=bool if key in ("saturated", "diverged") else float)
@@ -188,4 +199,7 @@ def _write_sim(path, rig, model, modal_data, zetas, fn_groups, rate, duration):
                      "sim/open_loop/freq": freq, "sim/open_loop/H11": H_open[:, 0, 0], "sim/open_loop/H13": H_open[:, 2, 0]})
     attrs["sim"] = {"rate": rate, "actuator": "shaker", "filter": "butter2:21", "force_limit": 20.0,
                     "zerodyn_stable": True}
-    return store.write(path, "sim", datasets, group_attrs=attrs, command="fixture sim")
+    if as_built:
+        attrs["sim"].update({"actuator": "ideal", "filter": "butter1@21Hz", "filter_place": "velocity",
+                             "force_limit": 3.0})
+    return store.write(path, "sim", datasets, group_attrs=attrs, command=f"fixture {path.stem}")

@@ -231,8 +231,9 @@ def test_synthesis_error_detects_a_wrong_model(study, tmp_path, rig, exact_modal
 
 def test_verdicts_lead_with_fit_stability_and_assignment(written):
     topics = [v.topic for v in written.verdicts]
-    assert topics == ["modal fit", "zero dynamics", "assigned dynamics"]
-    assert all(v.ok for v in written.verdicts)
+    assert topics == ["modal fit", "zero dynamics", "assigned dynamics", "loop as built"]
+    assert all(v.ok for v in written.verdicts[:3])
+    assert written.verdicts[3].ok is None  # the loop as built is set beside the paper, no pass/fail
     assert "STABLE" in written.verdicts[1].text and "margin" in written.verdicts[1].text
     assert "RFP poles agree with the exact ones" in written.verdicts[1].text
 
@@ -328,3 +329,92 @@ def test_index_quotes_the_file_verdict_and_provenance(written, study_dir):
     assert "fixture sim" in index  # the command attribute of sim.h5
     for name in report.TABLES:
         assert f"href='{name}.csv'" in index
+
+
+# ---- the loop as built (sim_loop.h5 of the fixture: saturated at ζ < 5 % for f_n ≥ 16 Hz, diverged at
+# 16 Hz ζ < 5 %, identified ζ = ζ_a (1 − ζ_a/2), f_n = 1.02 f_a; tests/contract_fixtures.py)
+
+
+def test_loop_as_built_figure_draws_the_sim_loop_file(study, study_dir):
+    spec = report.figure_loop_as_built(study)
+    assert spec.name == "fig13_loop_as_built" and "force limit 3 N" in spec.caption
+    assert "filter butter1@21Hz on the differentiated velocities" in spec.caption
+    lines = _lines(report.plot(spec))
+    path = study_dir / "sim_loop.h5"
+    fa, za = _h5(path, "sim/summary/fn_assigned"), _h5(path, "sim/summary/zeta_assigned")
+    zi, fi = _h5(path, "sim/summary/zeta_identified"), _h5(path, "sim/summary/fn_identified")
+    sel = np.isclose(fa, 13.5)
+    np.testing.assert_allclose(lines["zeta_identified_13.5"].get_ydata(), 100 * zi[sel])
+    np.testing.assert_allclose(lines["fn_identified_19"].get_ydata(), fi[fa == 19])
+    # differs from the ideal loop's sim.h5 (the figure reads the other file)
+    assert not np.allclose(lines["fn_identified_19"].get_ydata(), _h5(study_dir / "sim.h5", "sim/summary/fn_identified")[fa == 19])
+    saturated = _h5(path, "sim/summary/saturated").astype(bool)
+    diverged = _h5(path, "sim/summary/diverged").astype(bool)
+    np.testing.assert_allclose(lines["zeta_saturated"].get_xdata(), [2.5, 2.5])  # 16 and 19 Hz at 2.5 %
+    np.testing.assert_allclose(lines["zeta_saturated"].get_xdata(), 100 * za[saturated])
+    # the diverged case has no identified values: marked on the assigned ones
+    np.testing.assert_allclose(lines["zeta_diverged"].get_ydata(), 100 * za[diverged])
+    np.testing.assert_allclose(lines["fn_diverged"].get_ydata(), [16.0])
+    np.testing.assert_allclose(lines["fn_saturated"].get_ydata(), [16.0, 19 * 1.02])  # diverged: on the assigned
+
+
+def test_loop_as_built_table_is_the_file(study, study_dir):
+    table = report.table_loop_as_built(study)
+    path = study_dir / "sim_loop.h5"
+    np.testing.assert_allclose(table["zeta_identified"], _h5(path, "sim/summary/zeta_identified"))
+    assert table["saturated"].sum() == 2 and table["diverged"].sum() == 1
+    ok = ~table["saturated"]
+    # ζ_a (1 − ζ_a/2) / ζ_a − 1 = −ζ_a / 2
+    np.testing.assert_allclose(table["zeta_error_percent"][ok], -50 * table["zeta_assigned"][ok])
+
+
+def test_loop_as_built_groups_saturation_and_shortfall(study):
+    groups = {g["fn"]: g for g in report.loop_as_built(study)}
+    assert sorted(groups) == [13.5, 16.0, 19.0]
+    assert groups[13.5]["saturated"].size == 0 and groups[13.5]["diverged"].size == 0
+    np.testing.assert_allclose(groups[16.0]["saturated"], [0.025])
+    np.testing.assert_allclose(groups[16.0]["diverged"], [0.025])
+    np.testing.assert_allclose(groups[19.0]["saturated"], [0.025])
+    np.testing.assert_allclose(groups[13.5]["zeta_error_low"], [-1.25, -5.0])  # ζ = 2.5, 10 %
+    np.testing.assert_allclose(groups[19.0]["zeta_error_low"], [-5.0])  # 2.5 % saturated: left out
+    for g in groups.values():
+        np.testing.assert_allclose(g["zeta_error_high"], [-15.0])  # ζ = 30 % > 25 %
+        np.testing.assert_allclose(g["fn_error"], 2.0)
+
+
+def test_index_sets_the_loop_as_built_beside_the_paper(written):
+    index = (written.folder / "index.html").read_text()
+    section = index[index.index("id='loop_as_built'"):index.index("<h2>Provenance")]
+    assert "force limit 3 N" in section
+    assert "<td>16 Hz</td><td>2.5 %</td><td>2.5 %</td>" in section
+    assert "13.5 Hz: none saturated; 16 Hz: saturated at ζ = 2.5 % (diverged at 2.5 %); 19 Hz: saturated at ζ = 2.5 %." in section
+    assert "19 Hz: -5 % for ζ ≤ 25 %, -15 % above" in section
+    assert "minimum achievable damping ratio is ζ_n = 3.5 %" in section
+    assert "fixture sim_loop" in index  # provenance
+    assert (written.folder / "fig13_loop_as_built.png").is_file()
+
+
+def test_paper_quotes_are_the_papers_words():
+    """Every quoted fragment of PAPER_FIG13 is in the paper's section 6 (LaTeX math and % spacing normalised)."""
+    import re
+
+    paper = ROOT.parent.parent / "shared" / "paper" / "000_e720040f573aa304.txt"
+    if not paper.is_file():
+        paper = ROOT.parent / "shared" / "paper" / "000_e720040f573aa304.txt"
+    if not paper.is_file():
+        pytest.skip("the paper text is not beside this clone")
+    text = paper.read_text().replace("$", "").replace("\\zeta", "ζ").replace("\\%", "%")
+    text = re.sub(r"(\d)%", r"\1 %", text)
+    for quote in report.PAPER_FIG13.values():
+        for fragment in re.findall(r"“([^”]+)”", quote):
+            for part in fragment.split("…"):
+                assert part.strip().lower() in text.lower(), part
+
+
+def test_no_sim_loop_no_loop_as_built(tmp_path, rig, exact_modal):
+    cf.write_study(tmp_path / "s", rig, exact_modal, kinds=("modal", "sim"))
+    result = report.write_report(tmp_path / "s", tmp_path / "r")
+    assert "fig13_loop_as_built" not in result.figures and "fig13_assigned_vs_achieved" in result.figures
+    assert "fig13_loop_as_built: not drawn, sim_loop.h5 missing" in result.notes
+    assert "loop as built" not in [v.topic for v in result.verdicts]
+    assert "id='loop_as_built'" not in (tmp_path / "r" / "index.html").read_text()

@@ -10,7 +10,7 @@ import pytest
 from conftest import PIPELINES, ROOT
 from recepfl.cli import COMMANDS
 from recepfl.errors import ConfigError, InputFileError
-from recepfl.study import load_study, main, stage_arguments
+from recepfl.study import load_study, main, stage_arguments, stage_command
 
 STUDY = PIPELINES / "study.toml"
 
@@ -43,6 +43,25 @@ def test_unknown_stage_and_nested_values_are_config_errors():
         stage_arguments({"fit": {"band": [[1, 2]]}}, "fit")
 
 
+def test_command_key_names_the_stage_and_is_no_option(tmp_path, capsys):
+    study = {"simulate_loop": {"command": "simulate", "force_limit": 3.0, "no_open_loop": True},
+             "fit": {"band": [3.0, 25.0]}}
+    assert stage_command(study, "simulate_loop") == "simulate"
+    assert stage_command(study, "fit") == "fit"  # default: the table's own name
+    assert stage_arguments(study, "simulate_loop") == ["--force-limit", "3.0", "--no-open-loop"]
+    with pytest.raises(ConfigError, match=r"\[x\] command = 'simulat' is not a stage"):
+        stage_arguments({"x": {"command": "simulat"}}, "x")
+    with pytest.raises(ConfigError, match=r"\[extra\] command = 'extra' is not a stage"):
+        stage_command({"extra": {}}, "extra")
+    path = tmp_path / "s.toml"
+    path.write_text('[simulate_loop]\ncommand = "simulate"\nworkers = 2\n')
+    assert main([str(path), "simulate_loop", "--command"]) == 0
+    assert capsys.readouterr().out == "simulate\n"
+    assert main([str(path), "simulate_loop"]) == 0
+    assert capsys.readouterr().out == "--workers 2\n"
+    assert main([str(path), "simulate_loop", "--bogus"]) == 2
+
+
 def test_main_prints_shell_quoted_options(tmp_path, capsys):
     path = tmp_path / "s.toml"
     path.write_text('[sweep]\nconfig = "my rig.toml"\namplitudes = "1e-5:1e-3:10"\n')
@@ -69,16 +88,32 @@ def test_reference_study_holds_the_paper_settings():
     assert low < 7.59 and high > 17.73  # the band holds the three open-loop modes (DESIGN.md)
 
 
-@pytest.mark.parametrize("stage", ["fit", "sweep", "zerodyn", "simulate"])
-def test_reference_study_options_are_accepted_by_the_stage(stage):
+def test_reference_study_runs_the_loop_as_built_beside_the_ideal_loop():
+    study = load_study(STUDY)
+    loop, ideal = study["simulate_loop"], study["simulate"]
+    assert loop["command"] == "simulate"
+    # the experiment's loop (paper section 2): 21 Hz Butterworth and a saturator; same matrix and rate
+    assert loop["filter"] == "butter" and loop["filter_cutoff"] == 21.0 and loop["force_limit"] > 0
+    assert loop["matrix"] == ideal["matrix"] and loop["rate"] == ideal["rate"] and loop["args"] == ideal["args"]
+    assert loop["no_open_loop"] is True  # the controller-off run is in sim.h5 already
+    assert "filter" not in ideal and "force_limit" not in ideal
+
+
+@pytest.mark.parametrize("table", ["fit", "sweep", "zerodyn", "simulate", "simulate_loop"])
+def test_reference_study_options_are_accepted_by_the_stage(table):
     """Each table of study.toml parses as options of its click command (stages not merged yet: skipped)."""
+    study = load_study(STUDY)
+    stage = stage_command(study, table, where=str(STUDY))
     try:
         module = importlib.import_module(COMMANDS[stage][0])
     except ModuleNotFoundError:
         pytest.skip(f"recepfl {stage} is not on this branch yet")
-    args = stage_arguments(load_study(STUDY), stage, where=str(STUDY))
+    args = stage_arguments(study, table, where=str(STUDY))
     chain = {"fit": ["in.h5"], "sweep": ["in.h5"], "zerodyn": ["in.h5"], "simulate": ["--controller", "m.h5"]}
-    module.command.make_context(stage, args + chain[stage] + ["-o", "out.h5"])
+    ctx = module.command.make_context(stage, args + chain[stage] + ["-o", "out.h5"])
+    if table == "simulate_loop":
+        assert ctx.params["force_limit"] == study[table]["force_limit"] and ctx.params["open_loop"] is False
+        assert ctx.params["filter_kind"] == "butter" and ctx.params["filter_place"] == "velocity"
 
 
 @pytest.mark.slow
@@ -120,6 +155,11 @@ def test_make_runs_the_chain_in_order_from_nothing(tmp_path):
     dry = _dry_run(tmp_path)
     assert _stages_run(dry) == ["import", "fit", "sweep", "zerodyn", "simulate", "report"]
     assert f"--zerodyn {tmp_path / 'build' / 'zerodyn.h5'}" in dry  # simulate gets the verdict file
+    # the loop as built: a second simulate run with the [simulate_loop] options, after the ideal one
+    ideal = dry.index(f"-o {tmp_path / 'build' / 'sim.h5'}")
+    loop = dry.index(f"-o {tmp_path / 'build' / 'sim_loop.h5'}")
+    assert ideal < loop < dry.index("recepfl report ")
+    assert "study.toml simulate_loop --command)\" = simulate" in dry and "study.toml simulate_loop)" in dry
 
 
 def test_make_skips_a_stage_the_study_leaves_out(tmp_path):
@@ -129,3 +169,28 @@ def test_make_skips_a_stage_the_study_leaves_out(tmp_path):
     dry = _dry_run(tmp_path, f"STUDY={study}")
     assert "simulate" not in _stages_run(dry) and "report" in _stages_run(dry)
     assert f"make report: skipped (no command, no table in {study}, or no input yet): simulate" in dry
+
+
+def test_make_skips_the_loop_as_built_alone(tmp_path):
+    text = STUDY.read_text()
+    study = tmp_path / "study.toml"
+    study.write_text(text[: text.index("[simulate_loop]")])
+    dry = _dry_run(tmp_path, f"STUDY={study}")
+    assert "sim_loop.h5" not in dry and f"-o {tmp_path / 'build' / 'sim.h5'}" in dry
+    assert f"make report: skipped (no command, no table in {study}, or no input yet): simulate_loop" in dry
+
+
+def test_make_refuses_a_loop_table_that_runs_another_stage(tmp_path):
+    """A [simulate_loop] whose command is not simulate stops make before any recepfl simulate of it."""
+    text = STUDY.read_text().replace('command = "simulate"', 'command = "fit"')
+    study = tmp_path / "study.toml"
+    study.write_text(text)
+    (tmp_path / "build").mkdir()
+    for name in ("frf.h5", "modal.h5", "sweep.h5", "zerodyn.h5", "sim.h5"):
+        (tmp_path / "build" / name).write_text("")  # newer than every dependency: only sim_loop.h5 is made
+    proc = subprocess.run(["make", f"BUILD={tmp_path / 'build'}", f"REPORT={tmp_path / 'report'}",
+                           f"STUDY={study}", f"{tmp_path / 'build' / 'sim_loop.h5'}"], cwd=ROOT,
+                          capture_output=True, text=True)
+    assert proc.returncode != 0
+    assert f"make report: [simulate_loop] of {study} does not run simulate" in proc.stderr
+    assert not (tmp_path / "build" / "sim_loop.h5").exists()
