@@ -976,7 +976,8 @@ def paper_comparison(groups: list[dict]) -> list[tuple[str, str, str]]:
                                           else "none saturated")
                     + (f" (diverged at {_percent_list(g['diverged'])})" if len(g["diverged"]) else "")
                     for g in groups)
-    damping = "; ".join(f"{g['fn']:g} Hz: {_range_text(g['zeta_error_low'])} for ζ ≤ {100 * PAPER_ACCURATE_UP_TO:g} %, "
+    limit = f"{100 * PAPER_ACCURATE_UP_TO:g} %"
+    damping = "; ".join(f"{g['fn']:g} Hz: {_range_text(g['zeta_error_low'])} for ζ ≤ {limit}, "
                         f"{_range_text(g['zeta_error_high'])} above" for g in groups)
     freq = "; ".join(f"{g['fn']:g} Hz: {_range_text(g['fn_error'])}" for g in groups)
     return [("saturation at low ζ and high f_n", PAPER_FIG13["saturation"], sat + "."),
@@ -1256,9 +1257,9 @@ def _loop_as_built_section(study: Study) -> list[str]:
              f"<th>ζ shortfall, ζ ≤ {100 * PAPER_ACCURATE_UP_TO:g} %</th>"
              f"<th>ζ shortfall, ζ &gt; {100 * PAPER_ACCURATE_UP_TO:g} %</th><th>f_n error</th></tr>"]
     for g in groups:
-        parts.append(f"<tr><td>{g['fn']:g} Hz</td><td>{esc(_percent_list(g['saturated']))}</td>"
-                     f"<td>{esc(_percent_list(g['diverged']))}</td><td>{esc(_range_text(g['zeta_error_low']))}</td>"
-                     f"<td>{esc(_range_text(g['zeta_error_high']))}</td><td>{esc(_range_text(g['fn_error']))}</td></tr>")
+        cells = [f"{g['fn']:g} Hz", _percent_list(g["saturated"]), _percent_list(g["diverged"]),
+                 _range_text(g["zeta_error_low"]), _range_text(g["zeta_error_high"]), _range_text(g["fn_error"])]
+        parts.append("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in cells) + "</tr>")
     parts.append("</table><table class='paper_vs_ours'><tr><th>observation</th><th>paper (section 6, Fig. 13)</th>"
                  "<th>ours (loop as built)</th></tr>")
     for topic, paper, ours in paper_comparison(groups):

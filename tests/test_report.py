@@ -347,7 +347,8 @@ def test_loop_as_built_figure_draws_the_sim_loop_file(study, study_dir):
     np.testing.assert_allclose(lines["zeta_identified_13.5"].get_ydata(), 100 * zi[sel])
     np.testing.assert_allclose(lines["fn_identified_19"].get_ydata(), fi[fa == 19])
     # differs from the ideal loop's sim.h5 (the figure reads the other file)
-    assert not np.allclose(lines["fn_identified_19"].get_ydata(), _h5(study_dir / "sim.h5", "sim/summary/fn_identified")[fa == 19])
+    ideal = _h5(study_dir / "sim.h5", "sim/summary/fn_identified")
+    assert not np.allclose(lines["fn_identified_19"].get_ydata(), ideal[fa == 19])
     saturated = _h5(path, "sim/summary/saturated").astype(bool)
     diverged = _h5(path, "sim/summary/diverged").astype(bool)
     np.testing.assert_allclose(lines["zeta_saturated"].get_xdata(), [2.5, 2.5])  # 16 and 19 Hz at 2.5 %
@@ -387,7 +388,8 @@ def test_index_sets_the_loop_as_built_beside_the_paper(written):
     section = index[index.index("id='loop_as_built'"):index.index("<h2>Provenance")]
     assert "force limit 3 N" in section
     assert "<td>16 Hz</td><td>2.5 %</td><td>2.5 %</td>" in section
-    assert "13.5 Hz: none saturated; 16 Hz: saturated at ζ = 2.5 % (diverged at 2.5 %); 19 Hz: saturated at ζ = 2.5 %." in section
+    assert ("13.5 Hz: none saturated; 16 Hz: saturated at ζ = 2.5 % (diverged at 2.5 %); "
+            "19 Hz: saturated at ζ = 2.5 %.") in section
     assert "19 Hz: -5 % for ζ ≤ 25 %, -15 % above" in section
     assert "minimum achievable damping ratio is ζ_n = 3.5 %" in section
     assert "fixture sim_loop" in index  # provenance
