@@ -119,17 +119,18 @@ def check_supported(n_lines: int, n_frf: int, n_modes: int, residuals: bool, whe
         )
 
 
-def _whitened(Qw, C):
-    """L⁻¹ C_k for B = Qwᵀ Qw = L Lᵀ (Cholesky; QR of Qw if B is numerically not positive definite).
+def _whitened(B, C, weighted_basis):
+    """L⁻¹ C_k for B = Qwᵀ Qw = L Lᵀ (Cholesky; QR of Qw = ``weighted_basis()`` if B is numerically not
+    positive definite).
 
     C : (n+1, K, m+1) → (n+1, K, m+1), so that Σ_k C_kᵀ B⁻¹ C_k = S Sᵀ with S the result flattened.
     """
     from scipy.linalg import solve_triangular
 
     try:
-        lower = np.linalg.cholesky(Qw.T @ Qw)
+        lower = np.linalg.cholesky(B)
     except np.linalg.LinAlgError:
-        lower = np.linalg.qr(Qw, mode="r").T
+        lower = np.linalg.qr(weighted_basis(), mode="r").T
     shape = C.shape
     Y = solve_triangular(lower, C.reshape(-1, shape[-1]).T, lower=True)
     return Y.T.reshape(shape)
@@ -187,24 +188,57 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 2,
     # each FRF scaled to unit RMS, so that every FRF weighs the same in the common denominator
     scale = np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
     Hn = H / scale[None, :]
-    # G[i, k] = stacked(H_k ⊙ φ_i): (L, K, 2F), polynomial index first so that order prefixes are contiguous
-    prod = basis.phi.T[:, None, :] * Hn.T[None, :, :]
-    G = np.ascontiguousarray(np.concatenate([prod.real, prod.imag], axis=2))
+    # φ_i = iⁱ p_i with real p_i, so every inner product of stacked (real, imaginary) vectors is a
+    # real moment Σ_f w_f² X(f) p_i(f) p_j(f) times Re or Im of i^(j−i): with a = (j − i) mod 4,
+    #   ⟨w H_k φ_i, w φ_j⟩ = +Σ w² Re H_k p_i p_j (a = 0), +Σ w² Im H_k p_i p_j (1), − … (2, 3),
+    #   ⟨w φ_i, w φ_j⟩ and Σ_k ⟨w H_k φ_i, w H_k φ_j⟩: Σ w² (1 or Σ_k |H_k|²) p_i p_j for even a, 0 for odd.
+    # So the Gram sum over FRFs collapses to one moment, and all moments of one weight are one
+    # product of the pair basis p_i p_j (i ≤ j, formed once) with the weighted data columns.
+    p = (basis.phi * (1j ** -np.arange(basis.phi.shape[1]))[None, :]).real  # exact: a product with ±1, ±i
+    L = p.shape[1]
+    a = (np.arange(L)[None, :] - np.arange(L)[:, None]) % 4
+    sign_cross = np.array([1.0, 1.0, -1.0, -1.0])[a]   # ⟨H_k φ_i, φ_j⟩: sign of the Re/Im moment
+    even_mask = np.array([1.0, 0.0, -1.0, 0.0])[a]     # Re i^(j−i)
+    i_pair, j_pair = np.triu_indices(L)
+    by_degree = np.lexsort((i_pair, j_pair))   # sorted by max(i, j) = j: each order's pairs are a prefix
+    i_pair, j_pair = i_pair[by_degree], j_pair[by_degree]
+    same = (j_pair - i_pair) % 2 == 0
+    i_same, j_same, i_diff, j_diff = i_pair[same], j_pair[same], i_pair[~same], j_pair[~same]
+    pairs_same = p[:, i_same] * p[:, j_same]   # (F, pairs) real
+    pairs_diff = p[:, i_diff] * p[:, j_diff]
+    data_same = np.column_stack([np.sum(np.abs(Hn) ** 2, axis=1), np.ones(F), Hn.real])  # (F, K + 2)
+    data_diff = Hn.imag
     Q = basis.stacked
+
+    def moment_matrix(size, i, j, values):
+        """Symmetric (size, size, columns) array from its upper-triangle pairs (zero elsewhere)."""
+        full = np.zeros((size, size, values.shape[1]))
+        full[i, j] = values
+        full[j, i] = values
+        return full
 
     def blocks(weight, rows, cols):
         """Σ_k G_kᵀG_k and the whitened C_k = L⁻¹ Qᵀ G_k for the weights: leading blocks serve every order.
 
-        The Cholesky factor of a leading block of B = Qwᵀ Qw is the leading block of B's factor,
+        G_k = stacked(w H_k φ_i) and Q = stacked(w φ_j) are never formed (moments above). The
+        Cholesky factor of a leading block of B = Qwᵀ Qw is the leading block of B's factor,
         and L⁻¹ is lower triangular, so prefixes of the whitened C give every lower order's term.
         """
-        w2 = np.concatenate([weight, weight])
-        Gw = G[:rows] * w2
-        flat = Gw.reshape(rows, -1)
-        Qw = w2[:, None] * Q[:, :cols]
-        C = (Gw.reshape(-1, 2 * F) @ Qw).reshape(rows, K, cols)
-        Y = C if np.all(weight == 1.0) else _whitened(Qw, C)  # Forsythe: B = I for unit weights
-        return flat @ flat.T, Y
+        size = max(rows, cols)
+        n_same, n_diff = np.searchsorted(j_same, size), np.searchsorted(j_diff, size)
+        weight2 = (weight**2)[:, None]
+        same_moments = moment_matrix(size, i_same[:n_same], j_same[:n_same],
+                                     pairs_same[:, :n_same].T @ (weight2 * data_same))
+        diff_moments = moment_matrix(size, i_diff[:n_diff], j_diff[:n_diff],
+                                     pairs_diff[:, :n_diff].T @ (weight2 * data_diff))
+        gram = same_moments[:rows, :rows, 0] * even_mask[:rows, :rows]
+        # same-parity moments vanish at odd (j − i) and the others at even: their sum holds both
+        C = np.transpose((same_moments[:rows, :cols, 2:] + diff_moments[:rows, :cols]), (0, 2, 1))
+        C = C * sign_cross[:rows, None, :cols]
+        if np.all(weight == 1.0):  # Forsythe: B = I for unit weights
+            return gram, C
+        B = same_moments[:cols, :cols, 1] * even_mask[:cols, :cols]
+        return gram, _whitened(B, C, lambda: np.concatenate([weight, weight])[:, None] * Q[:, :cols])
 
     def solve(gram, Y, n, m):
         """Denominator coefficients d (d_n = 1) of the reduced normal equations at one order."""
@@ -224,7 +258,7 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 2,
         weight = 1.0 / absD
         return weight / np.sqrt(np.mean(weight**2))
 
-    L_rows, L_cols = G.shape[0], Q.shape[1]
+    L_rows = L_cols = L
     if start_weight == "data":
         # |H|_rms(ω) ≈ |N|/|D| ∝ 1/|D| up to the slowly varying numerators: a first guess of the
         # Sanathanan–Koerner weight, shared by all orders (leading blocks again)
