@@ -159,12 +159,16 @@ def check_frf(freq, H, out_dofs, in_dofs, where: str = "") -> None:
         raise FitError(f"{where}the FRF H{int(out_dofs[i])},{int(in_dofs[j])} is zero on every line")
 
 
-def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 0.05):
+def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 0.05, tol: float = 1e-10,
+                 max_iterations: int = 50):
     """Nonlinear least-squares refinement of the poles of eq (2), residues projected out.
 
     Minimises Σ_k ‖H_k − A(λ) A(λ)⁺ H_k‖² (variable projection; FRFs scaled to unit RMS) over
     Re λ_j, Im λ_j, starting from the RFP poles, by Levenberg–Marquardt with Kaufman's
-    Jacobian −(I − A A⁺) (∂A/∂λ) A⁺H, where eq (2) gives ∂/∂λ R/(s − λ) = R/(s − λ)².
+    Jacobian J = −(I − A A⁺) (∂A/∂λ) A⁺H, where eq (2) gives ∂/∂λ R/(s − λ) = R/(s − λ)².
+    The damped Gauss–Newton step solves the 2P × 2P system (JᵀJ + μ diag JᵀJ) δ = −Jᵀr; it stops
+    when a step changes the parameters (|λ_j|-scaled) by less than ``tol`` or the cost by less than
+    ``tol`` relative, after at most ``max_iterations`` steps.
     A pole that moves by more than ``max_shift`` |λ| (a sign that the optimum is another mode or
     noise) keeps its RFP value.
 
@@ -172,8 +176,6 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
     -------
     poles : (P,) complex;  rejected : (P,) bool, True where the refined value was rejected
     """
-    from scipy.optimize import least_squares
-
     poles = np.asarray(poles, dtype=complex)
     H = np.asarray(H, dtype=complex)
     Hn = H / np.sqrt(np.mean(np.abs(H) ** 2, axis=0))[None, :]
@@ -182,44 +184,65 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
     P = poles.size
     s = 2j * np.pi * np.asarray(freq, dtype=float)
     scale = np.abs(poles)
-    cache = {}
 
     def unpack(x):
         return (x[0::2] + 1j * x[1::2]) * scale
 
-    def solve(x):
-        key = x.tobytes()
-        if key not in cache:
-            cache.clear()
-            A = lsfd_design(freq, unpack(x), residuals=residuals)
-            Q, Rq = np.linalg.qr(A)
-            cache[key] = (Q, Rq, Q.T @ rhs)
-        return cache[key]
+    def evaluate(x):
+        """Projected residual r (2F, K), cost ‖r‖², and what the Jacobian needs."""
+        A = lsfd_design(freq, unpack(x), residuals=residuals)
+        Q, Rq = np.linalg.qr(A)
+        Qh = Q.T @ rhs
+        r = rhs - Q @ Qh
+        return r, float(np.sum(r**2)), (Q, Rq, Qh)
 
-    def residual(x):
-        Q, _, Qh = solve(x)
-        return (rhs - Q @ Qh).ravel()  # residues projected out
-
-    def jacobian(x):
-        Q, Rq, Qh = solve(x)
+    def jacobian(x, factors):
+        """Kaufman's J (2F·K, 2P), the lines × FRFs flattened as the residual."""
+        Q, Rq, Qh = factors
         coef = np.linalg.solve(Rq, Qh)                       # A⁺ H: (2P [+2], K)
         R = coef[0:2 * P:2] + 1j * coef[1:2 * P:2]           # residues (P, K)
         lam = unpack(x)
-        d2 = (1.0 / (s[:, None] - lam[None, :])) ** 2        # (F, P)
-        m2 = (1.0 / (s[:, None] - lam.conj()[None, :])) ** 2
-        # ∂(model_k)/∂Re λ_j and ∂/∂Im λ_j, (F, K, P), times the parameter scale |λ_j|
-        d_re = (d2[:, None, :] * R.T[None] + m2[:, None, :] * R.conj().T[None]) * scale
-        d_im = 1j * (d2[:, None, :] * R.T[None] - m2[:, None, :] * R.conj().T[None]) * scale
-        V = np.empty((2 * F, K, 2 * P))
-        V[:F, :, 0::2], V[F:, :, 0::2] = d_re.real, d_re.imag
-        V[:F, :, 1::2], V[F:, :, 1::2] = d_im.real, d_im.imag
-        V = V.reshape(2 * F, -1)
+        d2 = (1.0 / (s[:, None] - lam[None, :])) ** 2 * scale        # (F, P)
+        m2 = (1.0 / (s[:, None] - lam.conj()[None, :])) ** 2 * scale
+        direct, mirror = d2[:, None, :] * R.T[None], m2[:, None, :] * R.conj().T[None]  # (F, K, P)
+        # ∂(model_k)/∂Re λ_j and ∂/∂Im λ_j, times the parameter scale |λ_j|
+        d_re, d_im = direct + mirror, 1j * (direct - mirror)
+        V = np.empty((2 * F, K, P, 2))
+        V[:F, :, :, 0], V[F:, :, :, 0] = d_re.real, d_re.imag
+        V[:F, :, :, 1], V[F:, :, :, 1] = d_im.real, d_im.imag
+        V = V.reshape(2 * F, K * 2 * P)
         return -(V - Q @ (Q.T @ V)).reshape(2 * F * K, 2 * P)
 
-    x0 = np.column_stack([poles.real / scale, poles.imag / scale]).ravel()
-    sol = least_squares(residual, x0, jac=jacobian, method="lm", x_scale=np.maximum(np.abs(x0), 1e-3),
-                        xtol=1e-10, ftol=1e-10)
-    refined = unpack(sol.x)
+    x = np.column_stack([poles.real / scale, poles.imag / scale]).ravel()
+    r, cost, factors = evaluate(x)
+    damping = 1e-3
+    for _ in range(int(max_iterations)):  # Levenberg–Marquardt iterations (each vectorised over lines)
+        J = jacobian(x, factors)
+        normal = J.T @ J
+        gradient = J.T @ r.ravel()
+        diag = np.maximum(np.diag(normal), 1e-300)
+        accepted = False
+        while damping < 1e12:
+            try:
+                step = -np.linalg.solve(normal + damping * np.diag(diag), gradient)
+            except np.linalg.LinAlgError:
+                damping *= 10.0
+                continue
+            x_new = x + step
+            r_new, cost_new, factors_new = evaluate(x_new)
+            if np.isfinite(cost_new) and cost_new <= cost:
+                accepted = True
+                break
+            damping *= 10.0
+        if not accepted:
+            break
+        small_step = np.linalg.norm(step) <= tol * (np.linalg.norm(x) + tol)
+        small_gain = cost - cost_new <= tol * cost
+        x, r, cost, factors = x_new, r_new, cost_new, factors_new
+        damping = max(damping / 10.0, 1e-12)
+        if small_step or small_gain:
+            break
+    refined = unpack(x)
     rejected = (np.abs(refined - poles) > max_shift * scale) | (refined.imag <= 0) | (refined.real >= 0)
     return np.where(rejected, poles, refined), rejected
 
