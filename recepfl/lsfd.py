@@ -61,7 +61,7 @@ class Constants:
     ----------
     residues : (P, K) complex, residue of pole j in FRF k
     lower, upper : (K,) real or None, residual terms
-    synthesised : (F, K) complex, eq (2) with these constants on the fitted lines
+    synthesised : (F, K) complex, eq (2) with these constants on the fitted lines (None if not asked)
     """
 
     residues: np.ndarray
@@ -70,13 +70,15 @@ class Constants:
     synthesised: np.ndarray
 
 
-def modal_constants(freq, H, poles, *, residuals: bool = False, fast: bool = False) -> Constants:
+def modal_constants(freq, H, poles, *, residuals: bool = False, fast: bool = False,
+                    synthesise: bool = True) -> Constants:
     """Least-squares residues (LSFD) of the K FRFs ``H`` (F, K) for the poles ``poles`` (P,).
 
     The design columns are scaled to unit norm, so that the conditioning does not depend on
     units; the constants are returned in the units of ``H`` (receptance: m/N·rad/s).
     ``fast`` solves the (2P × 2P) normal equations instead of an SVD least squares — for the
     stabilisation diagram, where residues are compared between orders at the 1 % level.
+    ``synthesise=False`` leaves ``synthesised`` None (the diagram needs only the residues).
     """
     freq = np.asarray(freq, dtype=float)
     H = np.asarray(H, dtype=complex)
@@ -100,9 +102,11 @@ def modal_constants(freq, H, poles, *, residuals: bool = False, fast: bool = Fal
     residues = coef[0 : 2 * P : 2] + 1j * coef[1 : 2 * P : 2]
     lower = coef[2 * P] if residuals else None
     upper = coef[2 * P + 1] if residuals else None
-    fitted = A @ coef
-    F = freq.size
-    synthesised = fitted[:F] + 1j * fitted[F:]
+    synthesised = None
+    if synthesise:
+        fitted = A @ coef
+        F = freq.size
+        synthesised = fitted[:F] + 1j * fitted[F:]
     return Constants(residues=residues, lower=lower, upper=upper, synthesised=synthesised)
 
 

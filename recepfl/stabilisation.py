@@ -82,7 +82,8 @@ def build_diagram(freq, H, order_poles, band, tolerances: Tolerances, *, residua
         if roots.size == 0:
             continue
         poles[o, : roots.size] = roots
-        residues[o, : roots.size] = modal_constants(freq, H, roots, residuals=residuals, fast=True).residues
+        residues[o, : roots.size] = modal_constants(freq, H, roots, residuals=residuals, fast=True,
+                                                         synthesise=False).residues
         status[o, : roots.size] = NEW
     fn, zeta = natural_frequency_damping(poles)
     for o in range(1, O):
