@@ -38,19 +38,21 @@ def lsfd_design(freq, poles, *, residuals: bool = False) -> np.ndarray:
     """
     s = 2j * np.pi * np.asarray(freq, dtype=float)[:, None]
     poles = np.asarray(poles, dtype=complex)[None, :]
+    F, P = s.shape[0], poles.shape[1]
     direct = 1.0 / (s - poles)
     mirror = 1.0 / (s - poles.conj())
-    # R = a + i b:  a (1/(s−λ) + 1/(s−λ*)) + b (i/(s−λ) − i/(s−λ*))
-    cols = [direct + mirror, 1j * (direct - mirror)]
+    # R = a + i b:  a (1/(s−λ) + 1/(s−λ*)) + b (i/(s−λ) − i/(s−λ*)), written straight into [Re; Im] rows
+    both, odd = direct + mirror, direct - mirror          # i·odd = −Im odd + i Re odd
+    A = np.empty((2 * F, 2 * P + (2 if residuals else 0)))
+    A[:F, 0:2 * P:2], A[F:, 0:2 * P:2] = both.real, both.imag
+    A[:F, 1:2 * P:2], A[F:, 1:2 * P:2] = -odd.imag, odd.real
     if residuals:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lower = np.where(s == 0, 0.0, 1.0 / s**2)
-        cols += [lower, np.ones_like(s)]
-    P = poles.shape[1]
-    complex_cols = np.concatenate(
-        [np.stack(cols[:2], axis=2).reshape(s.shape[0], 2 * P)] + ([cols[2], cols[3]] if residuals else []), axis=1
-    )
-    return np.vstack([complex_cols.real, complex_cols.imag])
+        omega2 = (2 * np.pi * np.asarray(freq, dtype=float)) ** 2
+        with np.errstate(divide="ignore"):
+            A[:F, 2 * P] = np.where(omega2 == 0, 0.0, -1.0 / np.where(omega2 == 0, 1.0, omega2))  # 1/s² = −1/ω²
+        A[F:, 2 * P] = 0.0
+        A[:F, 2 * P + 1], A[F:, 2 * P + 1] = 1.0, 0.0
+    return A
 
 
 @dataclass
