@@ -74,6 +74,78 @@ def test_global_rfp_exact_order_recovers_poles(rig, exact_modal):
     assert_poles_close(orders.poles[0], exact_modal.poles, rtol=1e-8)
 
 
+def _stacked_rfp_poles(freq, H, n_modes, weight):
+    """Brute-force linearised RFP: numerators and monic denominator in monomials of s/ω_max, one dense lstsq.
+
+    Independent of the Forsythe basis and of the eliminated normal equations of ``global_rfp``.
+    Rows: weight · [Re; Im] of N_k(s) − H_k(s) D(s) for every line and FRF; D monic of degree 2N.
+    """
+    omega = 2 * np.pi * freq
+    s = 1j * omega / omega.max()
+    n, K = 2 * n_modes, H.shape[1]
+    powers = s[:, None] ** np.arange(n + 1)[None, :]          # (F, n + 1)
+    blocks = []
+    for k in range(K):
+        numerator = np.zeros((freq.size, K * n), complex)
+        numerator[:, k * n:(k + 1) * n] = powers[:, :n]       # degree 2N − 1
+        blocks.append((np.hstack([numerator, -H[:, k:k + 1] * powers[:, :n]]), H[:, k] * powers[:, n]))
+    A = np.vstack([b[0] for b in blocks]) * np.tile(weight, K)[:, None]
+    rhs = np.concatenate([b[1] for b in blocks]) * np.tile(weight, K)
+    coef = np.linalg.lstsq(np.vstack([A.real, A.imag]), np.concatenate([rhs.real, rhs.imag]), rcond=None)[0]
+    d = np.append(coef[K * n:], 1.0)
+    roots = np.roots(d[::-1]) * omega.max()   # roots in s/ω_max → s
+    return np.sort_complex(roots[roots.imag > 0]), d, powers
+
+
+@pytest.mark.parametrize("start_weight,iterations", [("unit", 1), ("data", 1), ("data", 2)])
+def test_global_rfp_equals_the_stacked_least_squares(rig, start_weight, iterations):
+    # 9 noisy FRFs (the full matrix) at the exact order 3: the moment-based normal equations of
+    # global_rfp (Gram summed over FRFs, numerators eliminated, Sanathanan–Koerner re-weighting)
+    # must give the poles of the plain stacked least squares
+    sel = (FREQ >= BAND[0]) & (FREQ <= BAND[1])
+    H = noisy(rig.receptance(FREQ)[sel], 3, "additive").reshape(sel.sum(), -1)
+    Hn = H / np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
+    weight = np.ones(sel.sum()) if start_weight == "unit" else np.sqrt(np.mean(np.abs(Hn) ** 2, axis=1))
+    expected, d, powers = _stacked_rfp_poles(FREQ[sel], Hn, 3, weight)
+    for _ in range(iterations - 1):
+        expected, d, powers = _stacked_rfp_poles(FREQ[sel], Hn, 3, 1.0 / np.abs(powers @ d))
+    got = global_rfp(FREQ[sel], H, [3], iterations=iterations, start_weight=start_weight).poles[0]
+    assert_poles_close(got, expected, rtol=1e-8)
+
+
+def test_refinement_reaches_the_full_nonlinear_least_squares_optimum(rig, exact_modal):
+    # refine_poles (variable projection, own Levenberg–Marquardt) against scipy least_squares on the
+    # full eq (2) problem, poles and residues all free, finite-difference Jacobian
+    from scipy.optimize import least_squares
+
+    from recepfl.fit import refine_poles
+
+    sel = (FREQ >= BAND[0]) & (FREQ <= BAND[1])
+    freq = FREQ[sel]
+    H = noisy(column(rig)[sel], 5, "additive")[:, :, 0]
+    Hn = H / np.sqrt(np.mean(np.abs(H) ** 2, axis=0))   # refine_poles weighs every FRF by its RMS
+    start = exact_modal.poles * (1 + 0.003 * np.array([1, -1, 1]))
+    refined, rejected = refine_poles(freq, H, start)
+    assert not rejected.any()
+
+    s = 2j * np.pi * freq
+    P, K = start.size, H.shape[1]
+
+    def residual(x):
+        lam = x[:P] + 1j * x[P:2 * P]
+        R = (x[2 * P:2 * P + P * K] + 1j * x[2 * P + P * K:]).reshape(P, K)
+        model = (1 / (s[:, None] - lam[None]) @ R) + (1 / (s[:, None] - lam.conj()[None]) @ R.conj())
+        e = (model - Hn).ravel()
+        return np.concatenate([e.real, e.imag])
+
+    R0 = modal_constants(freq, Hn, start).residues
+    x0 = np.concatenate([start.real, start.imag, R0.real.ravel(), R0.imag.ravel()])
+    sol = least_squares(residual, x0, x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    assert_poles_close(refined, sol.x[:P] + 1j * sol.x[P:2 * P], rtol=1e-7)
+    # and it moved the poles well beyond that tolerance from the start
+    assert np.min(np.abs(refined - start) / np.abs(start)) > 1e-4
+
+
 def test_lsfd_constants_with_exact_poles(rig, exact_modal):
     H = column(rig)[:, :, 0]
     constants = modal_constants(FREQ[1:], H[1:], exact_modal.poles)
