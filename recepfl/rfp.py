@@ -204,8 +204,9 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 2,
     i_pair, j_pair = i_pair[by_degree], j_pair[by_degree]
     same = (j_pair - i_pair) % 2 == 0
     i_same, j_same, i_diff, j_diff = i_pair[same], j_pair[same], i_pair[~same], j_pair[~same]
-    pairs_same = p[:, i_same] * p[:, j_same]   # (F, pairs) real
-    pairs_diff = p[:, i_diff] * p[:, j_diff]
+    p_rows = np.ascontiguousarray(p.T)         # (L, F): the pair products gather whole rows
+    pairs_same = p_rows[i_same] * p_rows[j_same]   # (pairs, F) real
+    pairs_diff = p_rows[i_diff] * p_rows[j_diff]
     data_same = np.column_stack([np.sum(np.abs(Hn) ** 2, axis=1), np.ones(F), Hn.real])  # (F, K + 2)
     data_diff = Hn.imag
     Q = basis.stacked
@@ -228,9 +229,9 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 2,
         n_same, n_diff = np.searchsorted(j_same, size), np.searchsorted(j_diff, size)
         weight2 = (weight**2)[:, None]
         same_moments = moment_matrix(size, i_same[:n_same], j_same[:n_same],
-                                     pairs_same[:, :n_same].T @ (weight2 * data_same))
+                                     pairs_same[:n_same] @ (weight2 * data_same))
         diff_moments = moment_matrix(size, i_diff[:n_diff], j_diff[:n_diff],
-                                     pairs_diff[:, :n_diff].T @ (weight2 * data_diff))
+                                     pairs_diff[:n_diff] @ (weight2 * data_diff))
         gram = same_moments[:rows, :rows, 0] * even_mask[:rows, :rows]
         # same-parity moments vanish at odd (j − i) and the others at even: their sum holds both
         C = np.transpose((same_moments[:rows, :cols, 2:] + diff_moments[:rows, :cols]), (0, 2, 1))
