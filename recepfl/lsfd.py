@@ -38,19 +38,21 @@ def lsfd_design(freq, poles, *, residuals: bool = False) -> np.ndarray:
     """
     s = 2j * np.pi * np.asarray(freq, dtype=float)[:, None]
     poles = np.asarray(poles, dtype=complex)[None, :]
+    F, P = s.shape[0], poles.shape[1]
     direct = 1.0 / (s - poles)
     mirror = 1.0 / (s - poles.conj())
-    # R = a + i b:  a (1/(s−λ) + 1/(s−λ*)) + b (i/(s−λ) − i/(s−λ*))
-    cols = [direct + mirror, 1j * (direct - mirror)]
+    # R = a + i b:  a (1/(s−λ) + 1/(s−λ*)) + b (i/(s−λ) − i/(s−λ*)), written straight into [Re; Im] rows
+    both, odd = direct + mirror, direct - mirror          # i·odd = −Im odd + i Re odd
+    A = np.empty((2 * F, 2 * P + (2 if residuals else 0)))
+    A[:F, 0:2 * P:2], A[F:, 0:2 * P:2] = both.real, both.imag
+    A[:F, 1:2 * P:2], A[F:, 1:2 * P:2] = -odd.imag, odd.real
     if residuals:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lower = np.where(s == 0, 0.0, 1.0 / s**2)
-        cols += [lower, np.ones_like(s)]
-    P = poles.shape[1]
-    complex_cols = np.concatenate(
-        [np.stack(cols[:2], axis=2).reshape(s.shape[0], 2 * P)] + ([cols[2], cols[3]] if residuals else []), axis=1
-    )
-    return np.vstack([complex_cols.real, complex_cols.imag])
+        omega2 = (2 * np.pi * np.asarray(freq, dtype=float)) ** 2
+        with np.errstate(divide="ignore"):
+            A[:F, 2 * P] = np.where(omega2 == 0, 0.0, -1.0 / np.where(omega2 == 0, 1.0, omega2))  # 1/s² = −1/ω²
+        A[F:, 2 * P] = 0.0
+        A[:F, 2 * P + 1], A[F:, 2 * P + 1] = 1.0, 0.0
+    return A
 
 
 @dataclass
@@ -61,7 +63,7 @@ class Constants:
     ----------
     residues : (P, K) complex, residue of pole j in FRF k
     lower, upper : (K,) real or None, residual terms
-    synthesised : (F, K) complex, eq (2) with these constants on the fitted lines
+    synthesised : (F, K) complex, eq (2) with these constants on the fitted lines (None if not asked)
     """
 
     residues: np.ndarray
@@ -70,13 +72,15 @@ class Constants:
     synthesised: np.ndarray
 
 
-def modal_constants(freq, H, poles, *, residuals: bool = False, fast: bool = False) -> Constants:
+def modal_constants(freq, H, poles, *, residuals: bool = False, fast: bool = False,
+                    synthesise: bool = True) -> Constants:
     """Least-squares residues (LSFD) of the K FRFs ``H`` (F, K) for the poles ``poles`` (P,).
 
     The design columns are scaled to unit norm, so that the conditioning does not depend on
     units; the constants are returned in the units of ``H`` (receptance: m/N·rad/s).
     ``fast`` solves the (2P × 2P) normal equations instead of an SVD least squares — for the
     stabilisation diagram, where residues are compared between orders at the 1 % level.
+    ``synthesise=False`` leaves ``synthesised`` None (the diagram needs only the residues).
     """
     freq = np.asarray(freq, dtype=float)
     H = np.asarray(H, dtype=complex)
@@ -100,9 +104,11 @@ def modal_constants(freq, H, poles, *, residuals: bool = False, fast: bool = Fal
     residues = coef[0 : 2 * P : 2] + 1j * coef[1 : 2 * P : 2]
     lower = coef[2 * P] if residuals else None
     upper = coef[2 * P + 1] if residuals else None
-    fitted = A @ coef
-    F = freq.size
-    synthesised = fitted[:F] + 1j * fitted[F:]
+    synthesised = None
+    if synthesise:
+        fitted = A @ coef
+        F = freq.size
+        synthesised = fitted[:F] + 1j * fitted[F:]
     return Constants(residues=residues, lower=lower, upper=upper, synthesised=synthesised)
 
 
