@@ -494,6 +494,152 @@ def figure_stabilisation(study: Study) -> FigureSpec:
                       "stable from the previous order; vertical lines are the selected modes.", [panel])
 
 
+# ---- the time-domain check of the describing function (sweep.h5, /sweep/stepped_sine)
+
+#: the bar of issue 4 (item 6): the stepped sine within 5 % of |H_nl(X)| at the nonlinear resonance
+STEPPED_SINE_TOLERANCE = 0.05
+#: the describing-function curves are drawn this far (Hz) below and above the checked frequencies
+STEPPED_SINE_MARGIN_HZ = 1.5
+
+
+@dataclass
+class SteppedSine:
+    """The stepped-sine check stored by ``recepfl sweep --stepped-sine`` (one row per checked amplitude).
+
+    ``H`` and ``H_df`` are (S, n) complex m/N: the measured receptance column of the driven DOF and
+    the sweep's H_nl(X, iω) column at the same (X, f); ``column`` is the index of the driven DOF.
+    """
+
+    amplitude: np.ndarray
+    freq: np.ndarray
+    force: np.ndarray
+    H: np.ndarray
+    H_df: np.ndarray
+    magnitude_error: np.ndarray
+    sticks: np.ndarray
+    dofs: np.ndarray
+    force_dof: int
+    column: int
+    rig: str | None
+
+
+def stepped_sine_check(study: Study) -> SteppedSine:
+    """The ``/sweep/stepped_sine`` group of sweep.h5; ValueError when the sweep was run without it."""
+    sw = study.sweep
+    if sw is None or "sweep/stepped_sine/H" not in sw:
+        raise ValueError("sweep.h5 has no /sweep/stepped_sine group (run sweep --stepped-sine RIG.toml)")
+    attrs = sw.group_attrs("sweep/stepped_sine")
+    dofs = np.asarray(sw["modal/dofs"]).astype(int)
+    force_dof = int(attrs.get("force_dof", sw.group_attrs("sweep").get("nl_dof")))
+    key = "sweep/stepped_sine/"
+    return SteppedSine(np.asarray(sw[key + "amplitude"], float), np.asarray(sw[key + "freq"], float),
+                       np.asarray(sw[key + "force"], float), np.asarray(sw[key + "H"], complex),
+                       np.asarray(sw[key + "H_df"], complex), np.asarray(sw[key + "magnitude_error"], float),
+                       np.asarray(sw[key + "sticks"]).astype(int), dofs, force_dof, _dof_index(dofs, force_dof),
+                       attrs.get("rig"))
+
+
+def _stepped_sine_df_curves(study: Study, check: SteppedSine):
+    """|H_nl(X, iω)| (S, F') of the driven entry at each checked X on the sweep's lines near the resonance.
+
+    The sweep's own model (its copy of the modal model, eq 2) with its describing function (eqs 5–12)
+    and eq (13), at exactly the checked amplitudes (the sweep's grid need not hold them).
+    """
+    from .nonlinear import nonlinear_receptance, nonlinearity_from_settings
+
+    sw = study.sweep
+    freq = np.asarray(sw["sweep/freq"], float)
+    lo, hi = check.freq.min() - STEPPED_SINE_MARGIN_HZ, check.freq.max() + STEPPED_SINE_MARGIN_HZ
+    freq = freq[(freq >= lo) & (freq <= hi)]
+    attrs = sw.group_attrs("sweep")
+    nl = nonlinearity_from_settings(dof=attrs.get("nl_dof"), gap=attrs.get("gap"), k2=attrs.get("k2"),
+                                    eps=attrs.get("eps", 0.0), n=check.dofs.size, where="sweep.h5")
+    H = nonlinear_receptance(from_stored(sw), freq, nl, check.amplitude)
+    return freq, np.abs(H[:, :, check.column, check.column]), nl.gap
+
+
+def figure_stepped_sine(study: Study) -> FigureSpec:
+    """The describing-function receptance against the amplitude-controlled stepped sine (issue 4, item 6)."""
+    check = stepped_sine_check(study)
+    freq, curves, gap = _stepped_sine_df_curves(study, check)
+    j, d = check.column, check.force_dof
+    entry = f"H{d}{d}"
+    series = []
+    for s, X in enumerate(check.amplitude):
+        colour = {"color": f"C{s}"}
+        series += [
+            Series(f"df_X{s}", freq, curves[s], f"X = {X / gap:.3g} g ({1e3 * X:.3g} mm)", {**colour, "lw": 1.2}),
+            Series(f"stepped_X{s}", check.freq[s:s + 1], np.abs(check.H[s:s + 1, j]),
+                   "stepped sine" if s == 0 else None, {**colour, "marker": "o", "ms": 7, "ls": "none"}),
+            Series(f"df_point_X{s}", check.freq[s:s + 1], np.abs(check.H_df[s:s + 1, j]),
+                   "sweep's H_nl there" if s == 0 else None, {"color": "k", "marker": "+", "ms": 9, "ls": "none"}),
+        ]
+    top, bottom = float(np.max(curves)), float(np.min(curves))
+    diffs = []
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel = 100 * (np.abs(check.H) / np.abs(check.H_df) - 1)
+    # the driven entry first (large, filled), the rest of the column hollow on top of it
+    for k in [j] + [k for k in range(check.dofs.size) if k != j]:
+        dof = int(check.dofs[k])
+        diffs.append(Series(f"rel_diff_{dof}{d}", check.amplitude / gap, rel[:, k], f"H{dof}{d}",
+                            {"color": f"C{k}", "marker": "os^dv"[k % 5], "ls": "none",
+                             "ms": 9 if k == j else 5, "mfc": f"C{k}" if k == j else "none"}))
+    limit = 100 * STEPPED_SINE_TOLERANCE
+    span = 1.6 * max(limit, float(np.nanmax(np.abs(rel))))
+    panels = [
+        Panel(f"driven entry {entry} near the nonlinear resonance", "frequency (Hz)", f"|{entry}| (m/N)", series,
+              yscale="log", ylim=(0.8 * bottom, 4 * top)),
+        Panel("stepped sine against describing function", f"amplitude X / g (g = {1e6 * gap:.3g} µm)",
+              "|H| / |H_nl| − 1 (%)", diffs, xlim=(0, 1.1 * float(np.max(check.amplitude / gap))),
+              hlines=[(limit, ""), (-limit, ""), (0.0, "")], ylim=(-span, span)),
+    ]
+    return FigureSpec(
+        "stepped_sine_check", "issue 4, item 6", "Describing function against a stepped sine in time",
+        f"Left: |{entry}| of the describing-function model (eqs 5–13, the sweep's modal model) at each checked "
+        f"amplitude X, and the amplitude-controlled stepped sine of the open-loop nonlinear rig "
+        f"({check.rig or 'rig file'}, force at DOF {d}) at the DF resonance of the nonlinear mode (●; + the "
+        f"sweep's value there). Right: relative magnitude difference of every entry of the column; dash-dot "
+        f"lines at ±{limit:g} %.", panels, ncols=2)
+
+
+def table_stepped_sine(study: Study):
+    """Per checked amplitude: frequency, force, |H| stepped sine and describing function, differences."""
+    import pandas as pd
+
+    check = stepped_sine_check(study)
+    gap = float(study.sweep.group_attrs("sweep").get("gap", np.nan))
+    d = check.force_dof
+    table = pd.DataFrame({"amplitude_m": check.amplitude, "amplitude_over_gap": check.amplitude / gap,
+                          "freq_Hz": check.freq, "force_N": check.force})
+    for k, dof in enumerate(check.dofs):
+        name = f"H{int(dof)}{d}"
+        table[f"{name}_stepped_abs_m_N"] = np.abs(check.H[:, k])
+        table[f"{name}_df_abs_m_N"] = np.abs(check.H_df[:, k])
+        table[f"{name}_magnitude_diff_percent"] = 100 * (np.abs(check.H[:, k]) / np.abs(check.H_df[:, k]) - 1)
+        table[f"{name}_phase_diff_deg"] = np.degrees(np.angle(check.H[:, k] / check.H_df[:, k]))
+    table["max_magnitude_diff_percent"] = 100 * check.magnitude_error
+    table["sticks"] = check.sticks
+    return table
+
+
+def stepped_sine_text(study: Study) -> tuple[bool, str]:
+    """(within the bar, one line): the relative magnitude differences of the check at each amplitude."""
+    check = stepped_sine_check(study)
+    gap = float(study.sweep.group_attrs("sweep").get("gap", np.nan))
+    j, d = check.column, check.force_dof
+    driven = np.abs(np.abs(check.H[:, j]) / np.abs(check.H_df[:, j]) - 1)
+    ok = bool(np.all(check.magnitude_error < STEPPED_SINE_TOLERANCE))
+    points = "; ".join(f"X = {x / gap:.3g} g at {f:.3f} Hz: {100 * e:.2f} % (H{d}{d} {100 * h:.2f} %)"
+                       for x, f, e, h in zip(check.amplitude, check.freq, check.magnitude_error, driven))
+    text = (f"Amplitude-controlled stepped sine of the open-loop rig ({check.rig or 'rig file'}, force at DOF {d}) "
+            f"at the describing-function resonance of the nonlinear mode against H_nl(X) of the sweep: largest "
+            f"relative magnitude difference over the column {points}; "
+            f"{'within' if ok else 'NOT within'} the {100 * STEPPED_SINE_TOLERANCE:g} % bar.")
+    if check.sticks.any():
+        text += f" Friction would stick {int(check.sticks.sum())} time(s) (not modelled by the describing function)."
+    return ok, text
+
+
 # ---- closed loop (sim.h5)
 
 
@@ -762,6 +908,7 @@ FIGURES = {
     "fig06_dynamic_stiffness": (figure_dynamic_stiffness, ("modal",)),
     "stabilisation_diagram": (figure_stabilisation, ("modal",)),
     "fig07_frf_matrix_over_amplitude": (figure_sweep, ("sweep",)),
+    "stepped_sine_check": (figure_stepped_sine, ("sweep",)),
     "fig08_zero_dynamics_frf": (figure_zero_dynamics_frf, ("zerodyn",)),
     "fig09_zero_dynamics_poles": (figure_zero_dynamics_poles, ("zerodyn",)),
     "fig10_zero_dynamics_poles_zoom": (lambda s: figure_zero_dynamics_poles(s, zoom=True), ("zerodyn",)),
@@ -896,6 +1043,7 @@ def _closed_loop_table(sim):
 
 TABLES = {
     "modal_parameters": (table_modal, ("modal",)),
+    "stepped_sine_check": (table_stepped_sine, ("sweep",)),
     "zero_dynamics_per_amplitude": (table_zero_dynamics, ("zerodyn",)),
     "closed_loop_assigned_vs_achieved": (table_closed_loop, ("sim",)),
     "closed_loop_as_built_assigned_vs_achieved": (table_loop_as_built, ("sim_loop",)),
@@ -908,8 +1056,11 @@ def compute_tables(study: Study):
         missing = [k + ".h5" for k in needs if not study.has(k)]
         if missing:
             notes.append(f"{name}.csv: not written, {', '.join(missing)} missing")
-        else:
+            continue
+        try:
             tables[name] = compute(study)
+        except ValueError as exc:  # an optional group the stage file does not hold
+            notes.append(f"{name}.csv: not written ({exc})")
     return tables, notes
 
 
@@ -1221,6 +1372,8 @@ def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[
         cls, sym = mark[v.ok]
         parts.append(f"<li class='{cls}'><b>{sym} {esc(v.topic)}</b>: {esc(v.text)}</li>")
     parts.append("</ul>")
+    if study.sweep is not None:
+        parts += _stepped_sine_section(study)
     if study.sim_loop is not None:
         parts += _loop_as_built_section(study)
     if notes:
@@ -1267,3 +1420,16 @@ def _loop_as_built_section(study: Study) -> list[str]:
                      f"<td style='text-align:left'>{esc(ours)}</td></tr>")
     parts.append("</table>")
     return parts
+
+
+def _stepped_sine_section(study: Study) -> list[str]:
+    """Index section: the time-domain check of the describing function, or why there is none."""
+    esc = html.escape
+    parts = ["<h2 id='stepped_sine'>Describing function against the time domain</h2>"]
+    try:
+        ok, text = stepped_sine_text(study)
+    except ValueError as exc:
+        return parts + [f"<p class='none'>– No stepped-sine check: {esc(str(exc))}.</p>"]
+    cls, sym = ("ok", "✔") if ok else ("bad", "✘")
+    return parts + [f"<p class='{cls}'><b>{sym}</b> {esc(text)} (<a href='#stepped_sine_check'>figure</a>, "
+                    "<a href='stepped_sine_check.csv'>table</a>)</p>"]

@@ -6,7 +6,9 @@ run in a test in well under a second:
 
 - frf.h5: the exact receptance column 1 (DOF 1 hammer) with 0.5 % seeded noise;
 - modal.h5: the exact modal model, its dynamic-stiffness fit and an invented stabilisation diagram;
-- sweep.h5: eq (13) with the describing function of eqs (5)–(12) (friction sign +i, DESIGN.md 3);
+- sweep.h5: eq (13) with the describing function of eqs (5)–(12) (friction sign +i, DESIGN.md 3),
+  and a stepped-sine check (``/sweep/stepped_sine``, the layout of ``recepfl sweep --stepped-sine``):
+  the DF column at the peak of |H33| with invented "measured" deviations of ±0.4–1.3 %;
 - zerodyn.h5: the Schur complement via (H⁻¹)22⁻¹ and the poles of the clamped rig with the
   describing function as a complex stiffness;
 - sim.h5: each case the assigned single-mode receptance 1/(m(s² + 2ζω s + ω²)) with the
@@ -31,6 +33,10 @@ BAND = (3.0, 25.0)
 AMPLITUDES = np.geomspace(1e-5, 1e-3, 16)  # m, below and above the 35 µm gap
 FN_GROUPS = (13.5, 16.0, 19.0)
 ZETAS = (0.025, 0.1, 0.3)
+#: amplitudes of the stepped-sine check: two of the sweep's grid (above the gap) and 8 g off the grid
+STEPPED_SINE_AMPLITUDES = np.array([AMPLITUDES[6], AMPLITUDES[9], 8 * 35e-6])
+#: the invented relative magnitude deviation of each "measured" column from the DF receptance
+STEPPED_SINE_DEVIATION = np.array([0.0128, -0.0100, 0.0041])
 
 
 def _describing_function(X, gap, k2, eps):
@@ -90,6 +96,27 @@ def sweep_H(rig, model, freq=FREQ, amplitudes=AMPLITUDES):
     return H[None] - N * col * row / (1 + N * H[None, :, d:d + 1, d:d + 1])
 
 
+def stepped_sine_datasets(rig, model, amplitudes=STEPPED_SINE_AMPLITUDES, deviation=STEPPED_SINE_DEVIATION):
+    """``/sweep/stepped_sine/*`` as ``recepfl sweep --stepped-sine`` writes them (force at the gap DOF).
+
+    The frequency of each amplitude is the peak of the DF |H33| on a 1 mHz grid in 10–14 Hz (the
+    nonlinear mode, between its gap-open 11.2 Hz and gap-closed frequency); the "measured" column is
+    the DF column scaled by 1 + deviation·(1, 0.5, 1) with a small phase shift.
+    """
+    d = rig.nonlinearity.dof - 1
+    fine = np.linspace(10.0, 14.0, 4001)
+    H_fine = sweep_H(rig, model, freq=fine, amplitudes=amplitudes)[:, :, d, d]
+    freq = fine[np.argmax(np.abs(H_fine), axis=1)]
+    H_df = np.array([sweep_H(rig, model, freq=[f], amplitudes=[x])[0, 0, :, d] for x, f in zip(amplitudes, freq)])
+    scale = 1 + deviation[:, None] * np.array([1.0, 0.5, 1.0])[None, :]
+    H = H_df * scale * np.exp(0.01j * deviation[:, None])
+    return {"sweep/stepped_sine/amplitude": np.asarray(amplitudes, float), "sweep/stepped_sine/freq": freq,
+            "sweep/stepped_sine/force": amplitudes / np.abs(H_df[:, d]), "sweep/stepped_sine/H": H,
+            "sweep/stepped_sine/H_df": H_df,
+            "sweep/stepped_sine/magnitude_error": np.max(np.abs(np.abs(H) / np.abs(H_df) - 1), axis=1),
+            "sweep/stepped_sine/sticks": np.zeros(len(amplitudes), int)}
+
+
 def zerodyn_poles(rig, amplitudes=AMPLITUDES):
     """Poles (A, 2) of the rig with DOF 1 clamped and N(X) at DOF 3 as a complex stiffness."""
     nl = rig.nonlinearity
@@ -105,8 +132,12 @@ def zerodyn_poles(rig, amplitudes=AMPLITUDES):
     return np.array(out)
 
 
-def write_study(folder, rig, model, kinds=KINDS, zetas=ZETAS, fn_groups=FN_GROUPS, rate=1000.0, duration=2.0):
-    """Write the chosen contract files into ``folder``; returns {kind: path}."""
+def write_study(folder, rig, model, kinds=KINDS, zetas=ZETAS, fn_groups=FN_GROUPS, rate=1000.0, duration=2.0,
+                stepped_sine=True):
+    """Write the chosen contract files into ``folder``; returns {kind: path}.
+
+    ``stepped_sine=False`` leaves ``/sweep/stepped_sine`` out of sweep.h5 (a sweep run without the check).
+    """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     paths = {}
@@ -120,9 +151,11 @@ def write_study(folder, rig, model, kinds=KINDS, zetas=ZETAS, fn_groups=FN_GROUP
     if "sweep" in kinds:
         data = dict(modal_data)
         data.update({"sweep/amplitude": AMPLITUDES, "sweep/freq": FREQ, "sweep/H": sweep_H(rig, model)})
-        paths["sweep"] = store.write(folder / "sweep.h5", "sweep", data, group_attrs={
-            **modal_attrs, "sweep": {"nl_dof": nl.dof, "k2": nl.k2, "eps": nl.eps, "gap": nl.gap}},
-            command="fixture sweep")
+        attrs = {**modal_attrs, "sweep": {"nl_dof": nl.dof, "k2": nl.k2, "eps": nl.eps, "gap": nl.gap}}
+        if stepped_sine:
+            data.update(stepped_sine_datasets(rig, model))
+            attrs["sweep/stepped_sine"] = {"force_dof": nl.dof, "rig": "pipelines/gap_rig.toml"}
+        paths["sweep"] = store.write(folder / "sweep.h5", "sweep", data, group_attrs=attrs, command="fixture sweep")
     if "zerodyn" in kinds:
         Z = np.linalg.inv(sweep_H(rig, model))
         H_zd = np.linalg.inv(Z[:, :, 1:, 1:])

@@ -420,3 +420,85 @@ def test_no_sim_loop_no_loop_as_built(tmp_path, rig, exact_modal):
     assert "fig13_loop_as_built: not drawn, sim_loop.h5 missing" in result.notes
     assert "loop as built" not in [v.topic for v in result.verdicts]
     assert "id='loop_as_built'" not in (tmp_path / "r" / "index.html").read_text()
+
+
+# ---- the time-domain check of the describing function (/sweep/stepped_sine)
+
+
+def test_stepped_sine_figure_draws_the_file_arrays(study, study_dir):
+    fig = report.plot(report.figure_stepped_sine(study))
+    lines = _lines(fig)
+    path = study_dir / "sweep.h5"
+    freq, H, H_df = (_h5(path, f"sweep/stepped_sine/{k}") for k in ("freq", "H", "H_df"))
+    amplitude = _h5(path, "sweep/stepped_sine/amplitude")
+    for s in range(amplitude.size):  # driven entry H33 (force at the gap DOF 3): column index 2
+        np.testing.assert_allclose(lines[f"stepped_X{s}"].get_xdata(), [freq[s]])
+        np.testing.assert_allclose(lines[f"stepped_X{s}"].get_ydata(), [abs(H[s, 2])], rtol=1e-12)
+        np.testing.assert_allclose(lines[f"df_point_X{s}"].get_ydata(), [abs(H_df[s, 2])], rtol=1e-12)
+    # the fixture's "measured" deviations, recovered entry by entry (H23 carries half of it)
+    for k, factor in ((1, 1.0), (2, 0.5), (3, 1.0)):
+        np.testing.assert_allclose(lines[f"rel_diff_{k}3"].get_ydata(), 100 * factor * cf.STEPPED_SINE_DEVIATION,
+                                   rtol=1e-9)
+        np.testing.assert_allclose(lines[f"rel_diff_{k}3"].get_xdata(), amplitude / 35e-6)  # X / g
+    ax = lines["df_X0"].axes
+    assert ax.get_yscale() == "log" and "Hz" in ax.get_xlabel() and "m/N" in ax.get_ylabel()
+    assert "%" in lines["rel_diff_33"].axes.get_ylabel() and "X / g" in lines["rel_diff_33"].axes.get_xlabel()
+
+
+def test_stepped_sine_curves_are_the_sweeps_receptance(study, study_dir):
+    """The DF curve at a checked amplitude on the sweep's grid is the file's /sweep/H there, line for line;
+    off the grid (8 g) it passes through the file's H_df at the checked frequency (its peak)."""
+    fig = report.plot(report.figure_stepped_sine(study))
+    lines = _lines(fig)
+    path = study_dir / "sweep.h5"
+    sweep_freq, sweep_H, grid = (_h5(path, f"sweep/{k}") for k in ("freq", "H", "amplitude"))
+    for s in (0, 1):  # cf.STEPPED_SINE_AMPLITUDES[:2] are AMPLITUDES[6], AMPLITUDES[9]
+        a = int(np.flatnonzero(grid == cf.STEPPED_SINE_AMPLITUDES[s])[0])
+        x = lines[f"df_X{s}"].get_xdata()
+        sel = np.isin(sweep_freq, x)
+        assert sel.sum() == x.size > 20
+        np.testing.assert_allclose(lines[f"df_X{s}"].get_ydata(), np.abs(sweep_H[a, sel, 2, 2]), rtol=1e-9)
+    freq = _h5(path, "sweep/stepped_sine/freq")
+    H_df = _h5(path, "sweep/stepped_sine/H_df")
+    x, y = lines["df_X2"].get_xdata(), lines["df_X2"].get_ydata()
+    assert x.min() < freq.min() - 1 and x.max() > freq.max() + 1  # the band around the resonances
+    near = np.argmin(np.abs(x - freq[2]))
+    np.testing.assert_allclose(y[near], abs(H_df[2, 2]), rtol=2e-3)  # 0.05 Hz lines, at the flat peak
+    assert np.argmax(y) == near
+
+
+def test_stepped_sine_table_and_index_line(written, study_dir):
+    table = __import__("pandas").read_csv(written.folder / "stepped_sine_check.csv")
+    path = study_dir / "sweep.h5"
+    np.testing.assert_allclose(table["amplitude_m"], _h5(path, "sweep/stepped_sine/amplitude"))
+    np.testing.assert_allclose(table["freq_Hz"], _h5(path, "sweep/stepped_sine/freq"))
+    np.testing.assert_allclose(table["H33_magnitude_diff_percent"], 100 * cf.STEPPED_SINE_DEVIATION, rtol=1e-9)
+    np.testing.assert_allclose(table["max_magnitude_diff_percent"],
+                               100 * _h5(path, "sweep/stepped_sine/magnitude_error"), rtol=1e-12)
+    np.testing.assert_allclose(table["H33_phase_diff_deg"], np.degrees(0.01 * cf.STEPPED_SINE_DEVIATION), rtol=1e-6)
+    index = (written.folder / "index.html").read_text()
+    section = index[index.index("<h2 id='stepped_sine'>"):]
+    section = section[: section.index("</p>")]
+    assert "class='ok'" in section and "within the 5 % bar" in section
+    assert "1.28 %" in section and "1.00 %" in section and "0.41 %" in section  # the file's per-amplitude errors
+    assert "X = 8 g" in section
+
+
+def test_stepped_sine_beyond_the_bar_is_flagged(tmp_path, rig, exact_modal):
+    cf.write_study(tmp_path, rig, exact_modal, kinds=("modal", "sweep"))
+    with h5py.File(tmp_path / "sweep.h5", "a") as h5:
+        h5["sweep/stepped_sine/magnitude_error"][1] = 0.07
+    ok, text = report.stepped_sine_text(report.load_study(tmp_path))
+    assert ok is False and "NOT within the 5 % bar" in text and "7.00 %" in text
+
+
+def test_no_stepped_sine_group_no_figure_and_a_note(tmp_path, rig, exact_modal):
+    cf.write_study(tmp_path / "s", rig, exact_modal, kinds=("modal", "sweep"), stepped_sine=False)
+    result = report.write_report(tmp_path / "s", tmp_path / "r")
+    assert "fig07_frf_matrix_over_amplitude" in result.figures and "stepped_sine_check" not in result.figures
+    assert "stepped_sine_check" not in result.tables
+    assert not (tmp_path / "r" / "stepped_sine_check.png").exists()
+    assert not (tmp_path / "r" / "stepped_sine_check.csv").exists()
+    assert any(n.startswith("stepped_sine_check: not drawn (sweep.h5 has no /sweep/stepped_sine") for n in result.notes)
+    index = (tmp_path / "r" / "index.html").read_text()
+    assert "No stepped-sine check: sweep.h5 has no /sweep/stepped_sine group" in index

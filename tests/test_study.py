@@ -84,6 +84,8 @@ def test_reference_study_holds_the_paper_settings():
     assert study["zerodyn"]["actuated_dofs"] == [1]
     assert study["simulate"]["rate"] == 10000.0  # dSPACE at 10 kHz (paper, section 2)
     assert (ROOT / study["sweep"]["config"]).is_file()
+    # the time-domain check of the describing function runs on the rig the Makefile tracks (RIG)
+    assert study["sweep"]["stepped_sine"] == study["sweep"]["config"] == "pipelines/gap_rig.toml"
     low, high = study["fit"]["band"]
     assert low < 7.59 and high > 17.73  # the band holds the three open-loop modes (DESIGN.md)
 
