@@ -381,7 +381,8 @@ def figure_zero_dynamics_frf(study: Study) -> FigureSpec:
         zd["zerodyn/freq"], zd["zerodyn/amplitude"], zd["zerodyn/H"], _zerodyn_dofs(zd), "Hzd")
 
 
-def _attr_list(value) -> list:
+def _attr_values(value) -> list:
+    """An attribute that holds a list: stored as an array, a JSON string, a scalar or absent."""
     if value is None:
         return []
     if isinstance(value, str):
@@ -389,7 +390,11 @@ def _attr_list(value) -> list:
             value = json.loads(value)
         except ValueError:
             return [value]
-    return [int(v) for v in np.atleast_1d(value)]
+    return list(np.atleast_1d(value))
+
+
+def _attr_list(value) -> list[int]:
+    return [int(v) for v in _attr_values(value)]
 
 
 def _study_gap(study: Study) -> float | None:
@@ -1222,14 +1227,7 @@ def verdicts(study: Study, tables: dict | None = None) -> list[Verdict]:
 
 
 def _attr_list_text(value) -> list[str]:
-    if value is None:
-        return []
-    if isinstance(value, str):
-        try:
-            value = json.loads(value)
-        except ValueError:
-            return [value]
-    return [str(v) for v in value]
+    return [str(v) for v in _attr_values(value)]
 
 
 # ---------------------------------------------------------------------------------------------
