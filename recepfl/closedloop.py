@@ -241,6 +241,90 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
                 return k + 1, saturated, demand
     return steps, saturated, demand
 
+def _is_differentiation(blocks, n: int) -> bool:
+    """True when the pre block of :func:`recepfl.control.loop_blocks` is the plain backward
+    difference (no sensor or velocity filter): state x_{k−1}, Ap = 0, Bp = I, the top rows
+    [0 | I] and the bottom rows diagonal, so that :func:`_static_kernel` computes it exactly."""
+    Ap, Bp, Cp, Dp = blocks[:4]
+    eye = np.eye(n)
+    if Ap.shape != (n, n) or Bp.shape != (n, n) or Cp.shape != (2 * n, n) or Dp.shape != (2 * n, n):
+        return False
+    return bool(np.all(Ap == 0) and np.array_equal(Bp, eye) and np.all(Cp[:n] == 0)
+                and np.array_equal(Dp[:n], eye)
+                and np.array_equal(Cp[n:], np.diag(np.diag(Cp[n:])))
+                and np.array_equal(Dp[n:], np.diag(np.diag(Dp[n:]))))
+
+
+@numba.njit(cache=True)
+def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, Ds, cancel_row, nl,
+                   force_limit, noise, dt, bound, x_out, u_out):
+    """:func:`_sampled_kernel` for a loop without filter, delay or actuator dynamics.
+
+    The pre block is the plain backward difference (:func:`_is_differentiation`): x̂ = x_k,
+    v̂ = Cp x_{k−1} + Dp x_k on the diagonals; post and actuator are the gains Dq, Ds. The
+    same products and sums as the generic kernel minus its exact zeros (bit-identical
+    results), written out flat: every inlined helper taking arrays costs reference counting
+    per call, and with the loops over the block shapes the generic kernel spends about as
+    much per step on the controller as on the plant (RESULTS.md, simulate).
+    """
+    n = x_out.shape[1]
+    na = actuated.shape[0]
+    y = np.zeros(2 * n)
+    prev = np.zeros(n)
+    sig = np.zeros(2 * n)
+    w = np.zeros(na)
+    usat = np.zeros(na)
+    fact = np.zeros(na)
+    force = np.zeros(n)
+    noisy = noise.shape[0] == x_out.shape[0]
+    saturated = False
+    demand = 0.0
+    steps = x_out.shape[0]
+    for k in range(steps):
+        for i in range(n):
+            xi = y[i]
+            x_out[k, i] = xi
+            if noisy:
+                xi += noise[k, i]
+            sig[i] = Dp[i, i] * xi
+            sig[n + i] = Cp[n + i, i] * prev[i] + Dp[n + i, i] * xi
+            prev[i] = xi
+        for r in range(na):
+            acc = 0.0
+            for j in range(2 * n):
+                acc += law[r, j] * sig[j]
+            w[r] = acc
+        if cancel_row >= 0:
+            d = int(nl[0])
+            w[cancel_row] += _gap_force(sig[d], sig[n + d], nl[1], nl[2], nl[3], nl[4])
+        for r in range(na):
+            uc = 0.0
+            for j in range(na):
+                uc += Dq[r, j] * w[j]
+            demand = max(demand, abs(uc))
+            if force_limit > 0 and abs(uc) > force_limit:
+                saturated = True
+                uc = force_limit if uc > 0 else -force_limit
+            usat[r] = uc
+        for r in range(na):
+            acc = 0.0
+            for j in range(na):
+                acc += Ds[r, j] * usat[j]
+            fact[r] = acc
+        u_out[k] = fact[0]
+        force[hammer_dof] = f_ext[k]
+        for r in range(na):
+            if actuated[r] == hammer_dof:
+                force[hammer_dof] += fact[r]
+            else:
+                force[actuated[r]] = fact[r]
+        region = plant_step(plant, y, region, force, dt)
+        for i in range(n):
+            if not (abs(y[i]) < bound):  # also catches NaN
+                return k + 1, saturated, demand
+    return steps, saturated, demand
+
+
 @numba.njit(cache=True)
 def _continuous_kernel(plant, region, f_ext, hammer_dof, dt, bound, y_out):
     """One hit of a plant with the feedback folded in; returns the steps done."""
@@ -517,13 +601,20 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None) -> dic
                      if nl is not None else np.zeros(5))
         limit = loop.force_limit if loop.force_limit is not None else -1.0
         rng = np.random.default_rng(setup.sensors.seed)
+        actuated = controller.actuated.astype(np.int64)
+        # no filter in the pre block, no command filter, delay or shaker: the flat kernel
+        static = _is_differentiation(blocks, n) and blocks.Aq.shape[0] == 0 and blocks.As.shape[0] == 0
         for h in range(hits):
             noise = (rng.normal(0.0, setup.sensors.noise_rms, (T, n)) if setup.sensors.noise_rms > 0
                      else np.zeros((1, n)))
             region = _region(setup.plant, np.zeros(2 * n))
-            steps[h], sat, dem = sampled_kernel(
-                setup.plant, region, forces[h], setup.hammer.dof, controller.actuated.astype(np.int64),
-                *blocks, controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h])
+            common = (setup.plant, region, forces[h], setup.hammer.dof, actuated)
+            tail = (controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h])
+            if static:
+                steps[h], sat, dem = _static_kernel(*common, blocks.Cp, blocks.Dp, blocks.law, blocks.Dq,
+                                                    blocks.Ds, *tail)
+            else:
+                steps[h], sat, dem = sampled_kernel(*common, *blocks, *tail)
             saturated |= bool(sat)
             demand = max(demand, float(dem))
     diverged = bool(np.any(steps < T)) or any(_grows(x[h, :, i], T) for h in range(hits) for i in range(n))
