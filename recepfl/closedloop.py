@@ -352,7 +352,7 @@ def kernels():
 # ---------------------------------------------------------------------------------------------
 # frequency domain: H1 and identification
 # ---------------------------------------------------------------------------------------------
-def h1_estimate(x, f, dt, fmax):
+def h1_estimate(x, f, dt, fmax, force_spectrum=None):
     """H1 estimate of the receptances from the hits, vectorised over hits and lines.
 
     H1_j(ω) = Σ_h F_h* X_hj / Σ_h |F_h|²,  γ²_j = |Σ F* X_j|² / (Σ|F|² Σ|X_j|²).
@@ -362,6 +362,8 @@ def h1_estimate(x, f, dt, fmax):
     x : (hits, T, n) m, responses
     f : (hits, T) N, the hammer force
     dt : s; fmax : Hz, highest kept line
+    force_spectrum : optional (hits, T//2 + 1) complex, ``np.fft.rfft(f, axis=1)`` when already
+        known (the hits are the same in every case of a matrix: :func:`_force_spectrum`)
 
     Returns
     -------
@@ -369,7 +371,7 @@ def h1_estimate(x, f, dt, fmax):
     """
     T = x.shape[1]
     X = np.fft.rfft(x, axis=1)
-    Fk = np.fft.rfft(f, axis=1)
+    Fk = np.fft.rfft(f, axis=1) if force_spectrum is None else force_spectrum
     freq = np.fft.rfftfreq(T, dt)
     keep = freq <= fmax
     X, Fk, freq = X[:, keep], Fk[:, keep], freq[keep]
@@ -661,7 +663,7 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
         H = np.zeros((0, n), complex)
         coh = np.zeros((0, n))
     else:
-        freq, H, coh = h1_estimate(x, run["f_ext"], dt, hammer.fmax)
+        freq, H, coh = h1_estimate(x, run["f_ext"], dt, hammer.fmax, _force_spectrum(setup, run["f_ext"]))
     result.update(freq=freq, H11=H[:, d], H13=H[:, third], coherence11=coh[:, d])
     ident = {"fn": np.nan, "zeta": np.nan, "fn_onemode": np.nan, "zeta_onemode": np.nan}
     logdec = np.nan
@@ -682,6 +684,25 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
         result.update(fn_predicted=float(pred.fn[0]), zeta_predicted=float(pred.zeta[0]),
                       stable_predicted=pred.stable, poles_predicted=pred.poles)
     return result
+
+
+_FORCE_SPECTRA: dict = {}
+
+
+def _force_spectrum(setup: SimSetup, f_ext) -> np.ndarray:
+    """rfft of the hits' force (hits, T//2 + 1): the same in every case, computed once per
+    process for each hammer and rate (a quarter of the FFT work of an H1 estimate)."""
+    key = (setup.hammer, setup.loop.dt)
+    cached = _FORCE_SPECTRA.get(key)
+    if cached is None or cached[0].shape != f_ext.shape or not np.array_equal(cached[0], f_ext):
+        cached = _FORCE_SPECTRA[key] = (np.array(f_ext), np.fft.rfft(f_ext, axis=1))
+    return cached[1]
+
+
+def _histories(setup: SimSetup) -> tuple[np.ndarray, np.ndarray]:
+    """(t (T,), f_ext (T,)) of the stored (strongest) hit, the same for every case."""
+    strongest = int(np.argmax(setup.hammer.peak_forces))
+    return np.arange(setup.samples) * setup.loop.dt, setup.forces()[strongest]
 
 
 def run_open_loop(setup: SimSetup) -> dict:
@@ -712,7 +733,11 @@ def _worker_init():
 
 
 def _worker(case):
-    return case[0], run_case(_WORKER_SETUP, case[1], case[2])
+    """One case in a worker; t and f_ext are left out of the result sent back (the parent
+    knows them, :func:`_histories`): a third fewer bytes to pickle and unpickle."""
+    result = run_case(_WORKER_SETUP, case[1], case[2])
+    del result["t"], result["f_ext"]
+    return case[0], result
 
 
 def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: int = 1,
@@ -739,7 +764,10 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
     _WORKER_SETUP = setup
     try:
         with mp.get_context("fork").Pool(workers, initializer=_worker_init) as pool:
+            t, f_ext = _histories(setup)
             for done, (i, res) in enumerate(pool.imap_unordered(_worker, jobs), 1):
+                last = res["x"].shape[0]  # shorter when the loop diverged
+                res["t"], res["f_ext"] = t[:last].copy(), f_ext[:last].copy()
                 results[i] = res
                 if on_done:
                     on_done(done, len(jobs))

@@ -390,3 +390,20 @@ def test_mimo_loop_actuated_dofs_1_and_3(rig, exact_dyn):
     assert np.abs(r["x"][:, 2]).max() < 1e-12
     sampled = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(), actuated=np.array([0, 2])))
     _check_sampled(cl.run_case(sampled, 16.0, 0.1))
+
+
+
+def test_parallel_matrix_returns_the_histories_of_run_case(rig, exact_dyn):
+    # the workers leave t and f_ext out of what they send back (the parent restores them) and
+    # H1 uses a force spectrum cached per process: every stored dataset must still be what
+    # run_case gives in this process, bit for bit, and H1 that of a fresh rfft of the force
+    setup = _setup(rig, exact_dyn)
+    cases = [(16.0, 0.025), (19.0, 0.5)]
+    for (fn, zeta), got in zip(cases, cl.run_matrix(setup, cases, workers=2)):
+        direct = cl.run_case(setup, fn, zeta)
+        for name in cl.CASE_DATASETS:
+            np.testing.assert_array_equal(got[name], direct[name], err_msg=name)
+    ctl = control.design_controller(*exact_dyn, [0], 19.0, 0.5, rig.nonlinearity)
+    run = cl.simulate_hits(setup, ctl)
+    fresh = cl.h1_estimate(run["x"], run["f_ext"], setup.loop.dt, setup.hammer.fmax)
+    np.testing.assert_array_equal(fresh[1][:, 0], got["H11"])
