@@ -129,9 +129,13 @@ def half_sine_force(peak: float, duration: float, dt: float, samples: int) -> np
 # ---------------------------------------------------------------------------------------------
 # compiled kernels
 # ---------------------------------------------------------------------------------------------
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _ss_step(A, B, C, D, state, inp, out, scratch):
-    """out = C state + D inp; state ← A state + B inp (scratch: len(state))."""
+    """out = C state + D inp; state ← A state + B inp (scratch: len(state)).
+
+    Called, not inlined: inlined into the kernel (numba ``inline="always"``) the loop with a
+    filter or shaker took 160–280 ns a step instead of 120–220 ns (the same results).
+    """
     for i in range(out.shape[0]):
         acc = 0.0
         for j in range(state.shape[0]):
@@ -149,7 +153,7 @@ def _ss_step(A, B, C, D, state, inp, out, scratch):
     for i in range(state.shape[0]):
         state[i] = scratch[i]
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _gain(D, inp, out):
     """out = D inp."""
     for i in range(out.shape[0]):
@@ -263,9 +267,9 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
     The pre block is the plain backward difference (:func:`_is_differentiation`): x̂ = x_k,
     v̂ = Cp x_{k−1} + Dp x_k on the diagonals; post and actuator are the gains Dq, Ds. The
     same products and sums as the generic kernel minus its exact zeros (bit-identical
-    results), written out flat: every inlined helper taking arrays costs reference counting
-    per call, and with the loops over the block shapes the generic kernel spends about as
-    much per step on the controller as on the plant (RESULTS.md, simulate).
+    results), written out flat, without helper calls and loops over the block shapes: about
+    140 ns a step against 180 ns for the generic kernel on the same loop (and 260 ns when its
+    helpers were inlined), the plant step alone being about 110 ns (RESULTS.md, simulate).
     """
     n = x_out.shape[1]
     na = actuated.shape[0]
