@@ -407,3 +407,34 @@ def test_parallel_matrix_returns_the_histories_of_run_case(rig, exact_dyn):
     run = cl.simulate_hits(setup, ctl)
     fresh = cl.h1_estimate(run["x"], run["f_ext"], setup.loop.dt, setup.hammer.fmax)
     np.testing.assert_array_equal(fresh[1][:, 0], got["H11"])
+
+
+@pytest.mark.parametrize("loop, sensors, actuated", [
+    ({}, cl.SensorConfig(1e-7, 3), [0]),          # sensor noise
+    ({"force_limit": 2.5}, cl.SensorConfig(), [0]),  # saturating
+    ({}, cl.SensorConfig(), [0, 2]),              # MIMO, the nonlinearity cancelled at DOF 3
+])
+def test_flat_kernel_equals_generic_kernel(rig, exact_dyn, monkeypatch, loop, sensors, actuated):
+    # the loop without filter, delay or shaker runs in the flat _static_kernel; the generic
+    # kernel on the same blocks is the reference: the same arithmetic, so equal bit for bit
+    hammer = cl.HammerConfig(peak_forces=(12.0, 20.0), record=2.0)
+    setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(**loop), hammer=hammer,
+                                   sensors=sensors, actuated=np.array(actuated)))
+    ctl = control.design_controller(*exact_dyn, actuated, 16.0, 0.025, rig.nonlinearity)
+    assert cl._is_differentiation(control.loop_blocks(ctl, setup.loop), rig.n)
+    flat = cl.simulate_hits(setup, ctl)
+    monkeypatch.setattr(cl, "_is_differentiation", lambda blocks, n: False)
+    generic = cl.simulate_hits(setup, ctl)
+    for key in ("x", "u", "steps"):
+        np.testing.assert_array_equal(flat[key], generic[key], err_msg=key)
+    assert (flat["saturated"], flat["max_demand"]) == (generic["saturated"], generic["max_demand"])
+    assert flat["saturated"] == ("force_limit" in loop)
+
+
+@pytest.mark.parametrize("place", ["velocity", "sensors"])
+def test_filtered_pre_block_is_not_taken_for_a_difference(exact_dyn, place):
+    # a sensor or velocity filter makes the pre block dynamic: the flat kernel must not run it
+    ctl = control.design_controller(*exact_dyn, [0], 16.0, 0.025)
+    loop = control.LoopConfig(filter="butter", filter_place=place)
+    assert not cl._is_differentiation(control.loop_blocks(ctl, loop), ctl.n)
+    assert cl._is_differentiation(control.loop_blocks(ctl, control.LoopConfig()), ctl.n)
