@@ -129,9 +129,13 @@ def half_sine_force(peak: float, duration: float, dt: float, samples: int) -> np
 # ---------------------------------------------------------------------------------------------
 # compiled kernels
 # ---------------------------------------------------------------------------------------------
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _ss_step(A, B, C, D, state, inp, out, scratch):
-    """out = C state + D inp; state ← A state + B inp (scratch: len(state))."""
+    """out = C state + D inp; state ← A state + B inp (scratch: len(state)).
+
+    Called, not inlined: inlined into the kernel (numba ``inline="always"``) the loop with a
+    filter or shaker took 160–280 ns a step instead of 120–220 ns (the same results).
+    """
     for i in range(out.shape[0]):
         acc = 0.0
         for j in range(state.shape[0]):
@@ -149,7 +153,7 @@ def _ss_step(A, B, C, D, state, inp, out, scratch):
     for i in range(state.shape[0]):
         state[i] = scratch[i]
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _gain(D, inp, out):
     """out = D inp."""
     for i in range(out.shape[0]):
@@ -241,6 +245,90 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
                 return k + 1, saturated, demand
     return steps, saturated, demand
 
+def _is_differentiation(blocks, n: int) -> bool:
+    """True when the pre block of :func:`recepfl.control.loop_blocks` is the plain backward
+    difference (no sensor or velocity filter): state x_{k−1}, Ap = 0, Bp = I, the top rows
+    [0 | I] and the bottom rows diagonal, so that :func:`_static_kernel` computes it exactly."""
+    Ap, Bp, Cp, Dp = blocks[:4]
+    eye = np.eye(n)
+    if Ap.shape != (n, n) or Bp.shape != (n, n) or Cp.shape != (2 * n, n) or Dp.shape != (2 * n, n):
+        return False
+    return bool(np.all(Ap == 0) and np.array_equal(Bp, eye) and np.all(Cp[:n] == 0)
+                and np.array_equal(Dp[:n], eye)
+                and np.array_equal(Cp[n:], np.diag(np.diag(Cp[n:])))
+                and np.array_equal(Dp[n:], np.diag(np.diag(Dp[n:]))))
+
+
+@numba.njit(cache=True)
+def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, Ds, cancel_row, nl,
+                   force_limit, noise, dt, bound, x_out, u_out):
+    """:func:`_sampled_kernel` for a loop without filter, delay or actuator dynamics.
+
+    The pre block is the plain backward difference (:func:`_is_differentiation`): x̂ = x_k,
+    v̂ = Cp x_{k−1} + Dp x_k on the diagonals; post and actuator are the gains Dq, Ds. The
+    same products and sums as the generic kernel minus its exact zeros (bit-identical
+    results), written out flat, without helper calls and loops over the block shapes: about
+    140 ns a step against 180 ns for the generic kernel on the same loop (and 260 ns when its
+    helpers were inlined), the plant step alone being about 110 ns (RESULTS.md, simulate).
+    """
+    n = x_out.shape[1]
+    na = actuated.shape[0]
+    y = np.zeros(2 * n)
+    prev = np.zeros(n)
+    sig = np.zeros(2 * n)
+    w = np.zeros(na)
+    usat = np.zeros(na)
+    fact = np.zeros(na)
+    force = np.zeros(n)
+    noisy = noise.shape[0] == x_out.shape[0]
+    saturated = False
+    demand = 0.0
+    steps = x_out.shape[0]
+    for k in range(steps):
+        for i in range(n):
+            xi = y[i]
+            x_out[k, i] = xi
+            if noisy:
+                xi += noise[k, i]
+            sig[i] = Dp[i, i] * xi
+            sig[n + i] = Cp[n + i, i] * prev[i] + Dp[n + i, i] * xi
+            prev[i] = xi
+        for r in range(na):
+            acc = 0.0
+            for j in range(2 * n):
+                acc += law[r, j] * sig[j]
+            w[r] = acc
+        if cancel_row >= 0:
+            d = int(nl[0])
+            w[cancel_row] += _gap_force(sig[d], sig[n + d], nl[1], nl[2], nl[3], nl[4])
+        for r in range(na):
+            uc = 0.0
+            for j in range(na):
+                uc += Dq[r, j] * w[j]
+            demand = max(demand, abs(uc))
+            if force_limit > 0 and abs(uc) > force_limit:
+                saturated = True
+                uc = force_limit if uc > 0 else -force_limit
+            usat[r] = uc
+        for r in range(na):
+            acc = 0.0
+            for j in range(na):
+                acc += Ds[r, j] * usat[j]
+            fact[r] = acc
+        u_out[k] = fact[0]
+        force[hammer_dof] = f_ext[k]
+        for r in range(na):
+            if actuated[r] == hammer_dof:
+                force[hammer_dof] += fact[r]
+            else:
+                force[actuated[r]] = fact[r]
+        region = plant_step(plant, y, region, force, dt)
+        for i in range(n):
+            if not (abs(y[i]) < bound):  # also catches NaN
+                return k + 1, saturated, demand
+    return steps, saturated, demand
+
+
 @numba.njit(cache=True)
 def _continuous_kernel(plant, region, f_ext, hammer_dof, dt, bound, y_out):
     """One hit of a plant with the feedback folded in; returns the steps done."""
@@ -268,7 +356,7 @@ def kernels():
 # ---------------------------------------------------------------------------------------------
 # frequency domain: H1 and identification
 # ---------------------------------------------------------------------------------------------
-def h1_estimate(x, f, dt, fmax):
+def h1_estimate(x, f, dt, fmax, force_spectrum=None):
     """H1 estimate of the receptances from the hits, vectorised over hits and lines.
 
     H1_j(ω) = Σ_h F_h* X_hj / Σ_h |F_h|²,  γ²_j = |Σ F* X_j|² / (Σ|F|² Σ|X_j|²).
@@ -278,6 +366,8 @@ def h1_estimate(x, f, dt, fmax):
     x : (hits, T, n) m, responses
     f : (hits, T) N, the hammer force
     dt : s; fmax : Hz, highest kept line
+    force_spectrum : optional (hits, T//2 + 1) complex, ``np.fft.rfft(f, axis=1)`` when already
+        known (the hits are the same in every case of a matrix: :func:`_force_spectrum`)
 
     Returns
     -------
@@ -285,7 +375,7 @@ def h1_estimate(x, f, dt, fmax):
     """
     T = x.shape[1]
     X = np.fft.rfft(x, axis=1)
-    Fk = np.fft.rfft(f, axis=1)
+    Fk = np.fft.rfft(f, axis=1) if force_spectrum is None else force_spectrum
     freq = np.fft.rfftfreq(T, dt)
     keep = freq <= fmax
     X, Fk, freq = X[:, keep], Fk[:, keep], freq[keep]
@@ -517,13 +607,20 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None) -> dic
                      if nl is not None else np.zeros(5))
         limit = loop.force_limit if loop.force_limit is not None else -1.0
         rng = np.random.default_rng(setup.sensors.seed)
+        actuated = controller.actuated.astype(np.int64)
+        # no filter in the pre block, no command filter, delay or shaker: the flat kernel
+        static = _is_differentiation(blocks, n) and blocks.Aq.shape[0] == 0 and blocks.As.shape[0] == 0
         for h in range(hits):
             noise = (rng.normal(0.0, setup.sensors.noise_rms, (T, n)) if setup.sensors.noise_rms > 0
                      else np.zeros((1, n)))
             region = _region(setup.plant, np.zeros(2 * n))
-            steps[h], sat, dem = sampled_kernel(
-                setup.plant, region, forces[h], setup.hammer.dof, controller.actuated.astype(np.int64),
-                *blocks, controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h])
+            common = (setup.plant, region, forces[h], setup.hammer.dof, actuated)
+            tail = (controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h])
+            if static:
+                steps[h], sat, dem = _static_kernel(*common, blocks.Cp, blocks.Dp, blocks.law, blocks.Dq,
+                                                    blocks.Ds, *tail)
+            else:
+                steps[h], sat, dem = sampled_kernel(*common, *blocks, *tail)
             saturated |= bool(sat)
             demand = max(demand, float(dem))
     diverged = bool(np.any(steps < T)) or any(_grows(x[h, :, i], T) for h in range(hits) for i in range(n))
@@ -570,7 +667,7 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
         H = np.zeros((0, n), complex)
         coh = np.zeros((0, n))
     else:
-        freq, H, coh = h1_estimate(x, run["f_ext"], dt, hammer.fmax)
+        freq, H, coh = h1_estimate(x, run["f_ext"], dt, hammer.fmax, _force_spectrum(setup, run["f_ext"]))
     result.update(freq=freq, H11=H[:, d], H13=H[:, third], coherence11=coh[:, d])
     ident = {"fn": np.nan, "zeta": np.nan, "fn_onemode": np.nan, "zeta_onemode": np.nan}
     logdec = np.nan
@@ -591,6 +688,25 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
         result.update(fn_predicted=float(pred.fn[0]), zeta_predicted=float(pred.zeta[0]),
                       stable_predicted=pred.stable, poles_predicted=pred.poles)
     return result
+
+
+_FORCE_SPECTRA: dict = {}
+
+
+def _force_spectrum(setup: SimSetup, f_ext) -> np.ndarray:
+    """rfft of the hits' force (hits, T//2 + 1): the same in every case, computed once per
+    process for each hammer and rate (a quarter of the FFT work of an H1 estimate)."""
+    key = (setup.hammer, setup.loop.dt)
+    cached = _FORCE_SPECTRA.get(key)
+    if cached is None or cached[0].shape != f_ext.shape or not np.array_equal(cached[0], f_ext):
+        cached = _FORCE_SPECTRA[key] = (np.array(f_ext), np.fft.rfft(f_ext, axis=1))
+    return cached[1]
+
+
+def _histories(setup: SimSetup) -> tuple[np.ndarray, np.ndarray]:
+    """(t (T,), f_ext (T,)) of the stored (strongest) hit, the same for every case."""
+    strongest = int(np.argmax(setup.hammer.peak_forces))
+    return np.arange(setup.samples) * setup.loop.dt, setup.forces()[strongest]
 
 
 def run_open_loop(setup: SimSetup) -> dict:
@@ -621,7 +737,11 @@ def _worker_init():
 
 
 def _worker(case):
-    return case[0], run_case(_WORKER_SETUP, case[1], case[2])
+    """One case in a worker; t and f_ext are left out of the result sent back (the parent
+    knows them, :func:`_histories`): a third fewer bytes to pickle and unpickle."""
+    result = run_case(_WORKER_SETUP, case[1], case[2])
+    del result["t"], result["f_ext"]
+    return case[0], result
 
 
 def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: int = 1,
@@ -648,7 +768,10 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
     _WORKER_SETUP = setup
     try:
         with mp.get_context("fork").Pool(workers, initializer=_worker_init) as pool:
+            t, f_ext = _histories(setup)
             for done, (i, res) in enumerate(pool.imap_unordered(_worker, jobs), 1):
+                last = res["x"].shape[0]  # shorter when the loop diverged
+                res["t"], res["f_ext"] = t[:last].copy(), f_ext[:last].copy()
                 results[i] = res
                 if on_done:
                     on_done(done, len(jobs))

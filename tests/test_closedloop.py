@@ -390,3 +390,51 @@ def test_mimo_loop_actuated_dofs_1_and_3(rig, exact_dyn):
     assert np.abs(r["x"][:, 2]).max() < 1e-12
     sampled = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(), actuated=np.array([0, 2])))
     _check_sampled(cl.run_case(sampled, 16.0, 0.1))
+
+
+
+def test_parallel_matrix_returns_the_histories_of_run_case(rig, exact_dyn):
+    # the workers leave t and f_ext out of what they send back (the parent restores them) and
+    # H1 uses a force spectrum cached per process: every stored dataset must still be what
+    # run_case gives in this process, bit for bit, and H1 that of a fresh rfft of the force
+    setup = _setup(rig, exact_dyn)
+    cases = [(16.0, 0.025), (19.0, 0.5)]
+    for (fn, zeta), got in zip(cases, cl.run_matrix(setup, cases, workers=2)):
+        direct = cl.run_case(setup, fn, zeta)
+        for name in cl.CASE_DATASETS:
+            np.testing.assert_array_equal(got[name], direct[name], err_msg=name)
+    ctl = control.design_controller(*exact_dyn, [0], 19.0, 0.5, rig.nonlinearity)
+    run = cl.simulate_hits(setup, ctl)
+    fresh = cl.h1_estimate(run["x"], run["f_ext"], setup.loop.dt, setup.hammer.fmax)
+    np.testing.assert_array_equal(fresh[1][:, 0], got["H11"])
+
+
+@pytest.mark.parametrize("loop, sensors, actuated", [
+    ({}, cl.SensorConfig(1e-7, 3), [0]),          # sensor noise
+    ({"force_limit": 2.5}, cl.SensorConfig(), [0]),  # saturating
+    ({}, cl.SensorConfig(), [0, 2]),              # MIMO, the nonlinearity cancelled at DOF 3
+])
+def test_flat_kernel_equals_generic_kernel(rig, exact_dyn, monkeypatch, loop, sensors, actuated):
+    # the loop without filter, delay or shaker runs in the flat _static_kernel; the generic
+    # kernel on the same blocks is the reference: the same arithmetic, so equal bit for bit
+    hammer = cl.HammerConfig(peak_forces=(12.0, 20.0), record=2.0)
+    setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(**loop), hammer=hammer,
+                                   sensors=sensors, actuated=np.array(actuated)))
+    ctl = control.design_controller(*exact_dyn, actuated, 16.0, 0.025, rig.nonlinearity)
+    assert cl._is_differentiation(control.loop_blocks(ctl, setup.loop), rig.n)
+    flat = cl.simulate_hits(setup, ctl)
+    monkeypatch.setattr(cl, "_is_differentiation", lambda blocks, n: False)
+    generic = cl.simulate_hits(setup, ctl)
+    for key in ("x", "u", "steps"):
+        np.testing.assert_array_equal(flat[key], generic[key], err_msg=key)
+    assert (flat["saturated"], flat["max_demand"]) == (generic["saturated"], generic["max_demand"])
+    assert flat["saturated"] == ("force_limit" in loop)
+
+
+@pytest.mark.parametrize("place", ["velocity", "sensors"])
+def test_filtered_pre_block_is_not_taken_for_a_difference(exact_dyn, place):
+    # a sensor or velocity filter makes the pre block dynamic: the flat kernel must not run it
+    ctl = control.design_controller(*exact_dyn, [0], 16.0, 0.025)
+    loop = control.LoopConfig(filter="butter", filter_place=place)
+    assert not cl._is_differentiation(control.loop_blocks(ctl, loop), ctl.n)
+    assert cl._is_differentiation(control.loop_blocks(ctl, control.LoopConfig()), ctl.n)
