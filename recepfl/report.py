@@ -241,8 +241,8 @@ def figure_frf_fit(study: Study) -> FigureSpec:
     H = frf["frf/H"]
     band = modal.group_attrs("modal").get("band")
     shown = freq > 0  # the window factor has a pole at 0 Hz
-    if band is not None:  # the fitted band and a margin above it
-        shown &= freq <= 1.4 * float(band[1])
+    if band is not None:  # the fitted band and a margin on either side (−A/ω² is noise near 0 Hz)
+        shown &= (freq >= float(band[0]) / 1.4) & (freq <= 1.4 * float(band[1]))
     freq, H = freq[shown], H[shown]
     sigma = window_decay(modal)
     syn = _synthesised_on(modal, freq, as_measured=True)

@@ -43,6 +43,11 @@ def _lines(fig):
     return {line.get_gid(): line for ax in fig.axes for line in ax.get_lines() if line.get_gid()}
 
 
+def _h5_attr(path, group, name):
+    with h5py.File(path, "r") as h5:
+        return h5[group].attrs[name]
+
+
 def _h5(path, name):
     with h5py.File(path, "r") as h5:
         return h5[name][()]
@@ -68,6 +73,11 @@ def test_frf_figure_draws_measured_file_and_exact_synthesis(study, study_dir, ri
     lines = _lines(fig)
     freq = _h5(study_dir / "frf.h5", "frf/freq")
     H = _h5(study_dir / "frf.h5", "frf/H")
+    # drawn: the fitted band with a margin of 1.4× on either side
+    fmin, fmax = _h5_attr(study_dir / "modal.h5", "modal", "band")
+    shown = (freq >= fmin / 1.4) & (freq <= 1.4 * fmax)
+    assert freq[shown].min() > freq.min()  # the lowest lines (−A/ω² noise) are left out
+    freq, H = freq[shown], H[shown]
     assert set(lines) >= {"measured_3_1", "synthesised_3_1"}
     np.testing.assert_allclose(lines["measured_2_1"].get_xdata(), freq)
     np.testing.assert_allclose(lines["measured_2_1"].get_ydata(), np.abs(H[:, 1, 0]), rtol=1e-12)
@@ -314,7 +324,9 @@ def test_windowed_accelerance_is_compared_like_with_like(tmp_path, rig, exact_mo
     study = report.load_study(tmp_path)
     assert report.synthesis_error(study).max() < 1e-9
     lines = _lines(report.plot(report.figure_frf_fit(study)))
-    np.testing.assert_allclose(lines["synthesised_2_1"].get_ydata(), np.abs(H_win[:, 1, 0]), rtol=1e-9)
+    fmin, fmax = cf.BAND
+    shown = (cf.FREQ >= fmin / 1.4) & (cf.FREQ <= 1.4 * fmax)  # the drawn lines: band with a margin
+    np.testing.assert_allclose(lines["synthesised_2_1"].get_ydata(), np.abs(H_win[shown, 1, 0]), rtol=1e-9)
     attrs["modal"]["window_quantity"] = "receptance"  # the wrong quantity leaves the factor out
     store.write(tmp_path / "modal.h5", "modal", modal_data, group_attrs=attrs)
     assert report.synthesis_error(report.load_study(tmp_path)).max() > 1e-3
