@@ -18,11 +18,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import contextlib  # noqa: E402
-import inspect  # noqa: E402
-import io  # noqa: E402
 import sys  # noqa: E402
-import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -30,7 +26,9 @@ import numpy as np  # noqa: E402
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE.parent / "tests"))
 
+from peer_fit import noisy, sdypy_lscf  # noqa: E402
 from timing import ratio  # noqa: E402
 
 FREQ = np.linspace(0.0, 30.0, 1201)
@@ -40,33 +38,11 @@ REPEAT = 15
 SAMPLE_BANDS = ((2.0, 30.0), (3.0, 25.0))
 
 
-def _noisy(H, seed, kind):
-    rng = np.random.default_rng(seed)
-    w = (rng.normal(size=H.shape) + 1j * rng.normal(size=H.shape)) / np.sqrt(2)
-    if kind == "relative":
-        return H * (1 + 0.02 * w)
-    return H + 0.01 * np.abs(H).max(axis=0, keepdims=True) * w
-
-
 def _recepfl(H):
     from recepfl.fit import fit_frf
 
     result = fit_frf(FREQ, H, [1, 2, 3], [1], band=BAND)
     return result.fn, result.zeta
-
-
-def _sdypy(H, approx, freq=FREQ, band=BAND):
-    from sdypy import EMA
-
-    with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
-        warnings.simplefilter("ignore")
-        form = "frf_form" if "frf_form" in inspect.signature(EMA.Model).parameters else "frf_type"  # ≥ / < 0.31
-        model = EMA.Model(frf=H.reshape(H.shape[0], -1).T, freq=freq, lower=band[0], upper=band[1], pol_order_high=30,
-                          **{form: "receptance"})
-        model.get_poles("lscf", show_progress=False)
-        model.select_closest_poles(list(approx), f_window=5)
-        model.get_constants(upper_r=False, lower_r=False)
-    return np.asarray(model.nat_freq), np.asarray(model.nat_xi)
 
 
 def main() -> str:
@@ -87,8 +63,8 @@ def main() -> str:
     for kind, label in (("relative", "2 % relative"), ("additive", "1 % of peak, additive")):
         errors = {"recepfl": [], "sdypy-EMA": []}
         for seed in SEEDS:
-            Hn = _noisy(H, seed, kind)
-            for name, (fn, zeta) in (("recepfl", _recepfl(Hn)), ("sdypy-EMA", _sdypy(Hn, approx))):
+            Hn = noisy(H, seed, kind)
+            for name, (fn, zeta) in (("recepfl", _recepfl(Hn)), ("sdypy-EMA", sdypy_lscf(FREQ, Hn, approx, BAND))):
                 errors[name].append(np.r_[fn / exact.fn - 1, zeta / exact.zeta - 1])
         rms = {}
         for name, e in errors.items():
@@ -100,9 +76,9 @@ def main() -> str:
         verdict.append(f"{label}: overall RMS f_n {rms['recepfl'][0]:.4f} % vs {rms['sdypy-EMA'][0]:.4f} %, "
                        f"ζ {rms['recepfl'][1]:.3f} % vs {rms['sdypy-EMA'][1]:.3f} % (recepfl vs sdypy-EMA)")
     lines += ["", *[f"- {v}" for v in verdict]]
-    Hn = _noisy(H, 0, "additive")
+    Hn = noisy(H, 0, "additive")
     cases = [("reference rig column, 1–30 Hz, additive noise seed 0", 3, lambda: _recepfl(Hn),
-              lambda: _sdypy(Hn, approx))]
+              lambda: sdypy_lscf(FREQ, Hn, approx, BAND))]
     sample_rows, sample_cases = _sample_data(exact, approx)
     lines += sample_rows
     cases += sample_cases
@@ -146,7 +122,7 @@ def _sample_data(exact, approx) -> tuple[list[str], list]:
             return result.fn, result.zeta
 
         def theirs():
-            fn, zeta = _sdypy(H_shift, approx, freq=frf.freq, band=band)
+            fn, zeta = sdypy_lscf(frf.freq, H_shift, approx, band)
             return natural_frequency_damping(poles_from_fn_zeta(fn, zeta) + sigma)
 
         return ours, theirs

@@ -5,10 +5,6 @@ independent of the fit), its M, C, K matrices (``rig``), and the peer library sd
 (LSCF poles + LSFD constants) on the same noisy data.
 """
 
-import contextlib
-import inspect
-import io
-import warnings
 
 import numpy as np
 import pytest
@@ -21,6 +17,7 @@ from recepfl.rfp import OrderPoles, denominator_roots, forsythe_basis, global_rf
 from recepfl.stabilisation import DAMPING, FREQUENCY, NEW, RESIDUE, Tolerances, build_diagram, choose_poles
 
 from conftest import assert_poles_close
+from peer_fit import noisy, sdypy_lscf
 
 FREQ = np.linspace(0.0, 30.0, 1201)  # 0.025 Hz lines, as a 40 s record
 BAND = (1.0, 30.0)
@@ -29,15 +26,6 @@ DOFS = np.array([1, 2, 3])
 
 def column(rig, freq=FREQ, q=0):
     return rig.receptance(freq)[:, :, q : q + 1]
-
-
-def noisy(H, seed, kind):
-    """Relative complex noise of 2 % per line, or additive (H1-type) noise of 1 % of each FRF's peak."""
-    rng = np.random.default_rng(seed)
-    w = (rng.normal(size=H.shape) + 1j * rng.normal(size=H.shape)) / np.sqrt(2)
-    if kind == "relative":
-        return H * (1 + 0.02 * w)
-    return H + 0.01 * np.abs(H).max(axis=0, keepdims=True) * w
 
 
 # ---------------------------------------------------------------- building blocks
@@ -301,21 +289,6 @@ def test_noisy_accuracy(rig, exact_modal, kind, seed):
     assert rel[visible].max() < 0.05, rel
 
 
-def _sdypy_lscf(freq, H_column, approx):
-    """sdypy-EMA LSCF poles + LSFD constants, driven non-interactively (no GUI, no progress bars)."""
-    from sdypy import EMA
-
-    with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
-        warnings.simplefilter("ignore")
-        form = "frf_form" if "frf_form" in inspect.signature(EMA.Model).parameters else "frf_type"  # ≥ / < 0.31
-        model = EMA.Model(frf=H_column.T, freq=freq, lower=BAND[0], upper=BAND[1], pol_order_high=30,
-                          **{form: "receptance"})
-        model.get_poles("lscf", show_progress=False)
-        model.select_closest_poles(list(approx), f_window=5)
-        model.get_constants(upper_r=False, lower_r=False)
-    return np.asarray(model.nat_freq), np.asarray(model.nat_xi)
-
-
 @pytest.mark.parametrize("kind", ["relative", "additive"])
 def test_no_worse_than_sdypy_ema(rig, exact_modal, kind):
     pytest.importorskip("sdypy.EMA")
@@ -324,7 +297,7 @@ def test_no_worse_than_sdypy_ema(rig, exact_modal, kind):
         Hn = noisy(column(rig), seed, kind)
         result = fit_frf(FREQ, Hn, DOFS, [1], band=BAND)
         ours.append(np.r_[result.fn / exact_modal.fn - 1, result.zeta / exact_modal.zeta - 1])
-        fn, zeta = _sdypy_lscf(FREQ, Hn[:, :, 0], np.round(exact_modal.fn, 1))
+        fn, zeta = sdypy_lscf(FREQ, Hn[:, :, 0], np.round(exact_modal.fn, 1), BAND)
         theirs.append(np.r_[fn / exact_modal.fn - 1, zeta / exact_modal.zeta - 1])
     ours, theirs = np.abs(ours), np.abs(theirs)
     # RMS error over seeds and modes, f_n and ζ separately
