@@ -24,9 +24,12 @@ try:
 except ImportError:  # run as a file by benchmarks/run.py
     from timing import best_of
 
+import sys
 from pathlib import Path
 
 RIG = Path(__file__).resolve().parents[1] / "pipelines" / "gap_rig.toml"
+sys.path.insert(0, str(RIG.parents[1] / "tests"))
+import reference_ivp  # noqa: E402
 DT = 1e-4
 T_END = 10.0
 T_REF = 0.2
@@ -86,7 +89,7 @@ def cpu_time(func, repeat=7):
 
 def reference_loop(rig, F_ext, steps):
     """solve_ivp restarted at every sample with the held feedback force."""
-    ref = sim._Reference(rig, rtol=1e-12, atol=1e-15, method="DOP853")
+    ref = reference_ivp._Reference(rig, rtol=1e-12, atol=1e-15, method="DOP853")
     n = rig.n
     y = np.zeros(2 * n)
     Y = np.empty((steps + 1, 2 * n))

@@ -2,7 +2,7 @@
 
 1. One 10 s closed-loop hit at 10 kHz (compiled kernel, numba) against the same loop stepped
    in Python with the plant advanced by scipy ``solve_ivp`` with event detection restarted at
-   every sample (:func:`recepfl.closedloop.reference_loop`) — timed over a shorter window and
+   every sample (``reference_loop`` of tests/reference_ivp.py) — timed over a shorter window and
    scaled per step, their trajectories compared over it (equal accuracy) — and against the
    loop stepped in Python with numpy calling the compiled plant step.
 2. The whole test matrix (3 × 13 cases × 5 hits, 10 s each, H1 and fits included) on the
@@ -13,14 +13,17 @@
 from __future__ import annotations
 
 import os
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from timing import best_of
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from reference_ivp import reference_loop  # noqa: E402
+from timing import best_of  # noqa: E402
 
 
 def main() -> str:
@@ -41,9 +44,9 @@ def main() -> str:
     t_hit = best_of(lambda: cl.simulate_hits(setup, ctl), repeat=3)
     window_ivp, window_np = 300, 3000
     start = time.perf_counter()
-    ref = cl.reference_loop(setup, ctl, 20.0, window_ivp)
+    ref = reference_loop(setup, ctl, 20.0, window_ivp)
     t_ivp = (time.perf_counter() - start) / window_ivp * steps
-    t_np = best_of(lambda: cl.reference_loop(setup, ctl, 20.0, window_np, plant_advance="numpy"), repeat=2) \
+    t_np = best_of(lambda: reference_loop(setup, ctl, 20.0, window_np, plant_advance="numpy"), repeat=2) \
         / window_np * steps
     x = cl.simulate_hits(setup, ctl)["x"][0, :window_ivp]
     err = float(np.abs(x - ref["x"]).max() / np.abs(x).max())

@@ -15,6 +15,7 @@ from recepfl.cli import main
 from recepfl.modal import fit_dynamic_stiffness, modal_from_mck, natural_frequency_damping, synthesise, to_datasets
 
 from conftest import PIPELINES, SAMPLE_DATA
+from reference_ivp import reference_loop
 
 FREQ = np.linspace(0.5, 40.0, 400)
 MATRIX_ZETA = [0.025, 0.035, 0.05, 0.075, 0.10, 0.15, 0.20, 0.25, 0.30, 0.35, 0.40, 0.45, 0.50]
@@ -97,7 +98,7 @@ def test_compiled_loop_against_solve_ivp_loop(rig, exact_dyn):
     setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(), hammer=cl.HammerConfig(peak_forces=(20.0,))))
     ctl = control.design_controller(*exact_dyn, [0], 16.0, 0.025, rig.nonlinearity)
     x = cl.simulate_hits(setup, ctl)["x"][0, :1000]
-    ref = cl.reference_loop(setup, ctl, 20.0, 1000)
+    ref = reference_loop(setup, ctl, 20.0, 1000)
     assert np.abs(x[:, 2]).max() > 2 * rig.nonlinearity.gap_right
     assert np.abs(x - ref["x"]).max() < 1e-9 * np.abs(x).max()
 
@@ -421,9 +422,9 @@ def test_flat_kernel_equals_generic_kernel(rig, exact_dyn, monkeypatch, loop, se
     setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(**loop), hammer=hammer,
                                    sensors=sensors, actuated=np.array(actuated)))
     ctl = control.design_controller(*exact_dyn, actuated, 16.0, 0.025, rig.nonlinearity)
-    assert cl._is_differentiation(control.loop_blocks(ctl, setup.loop), rig.n)
+    assert cl.compiled._is_differentiation(control.loop_blocks(ctl, setup.loop), rig.n)
     flat = cl.simulate_hits(setup, ctl)
-    monkeypatch.setattr(cl, "_is_differentiation", lambda blocks, n: False)
+    monkeypatch.setattr(cl.hits, "_is_differentiation", lambda blocks, n: False)
     generic = cl.simulate_hits(setup, ctl)
     for key in ("x", "u", "steps"):
         np.testing.assert_array_equal(flat[key], generic[key], err_msg=key)
@@ -436,5 +437,5 @@ def test_filtered_pre_block_is_not_taken_for_a_difference(exact_dyn, place):
     # a sensor or velocity filter makes the pre block dynamic: the flat kernel must not run it
     ctl = control.design_controller(*exact_dyn, [0], 16.0, 0.025)
     loop = control.LoopConfig(filter="butter", filter_place=place)
-    assert not cl._is_differentiation(control.loop_blocks(ctl, loop), ctl.n)
-    assert cl._is_differentiation(control.loop_blocks(ctl, control.LoopConfig()), ctl.n)
+    assert not cl.compiled._is_differentiation(control.loop_blocks(ctl, loop), ctl.n)
+    assert cl.compiled._is_differentiation(control.loop_blocks(ctl, control.LoopConfig()), ctl.n)

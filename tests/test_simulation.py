@@ -2,7 +2,7 @@
 
 References: scipy ``solve_ivp`` (DOP853, rtol 1e-12, event detection on the gaps, the velocity
 sign and the friction band, restarted at every event and force change; the force law from
-``rig.nonlinearity`` and sticking from a KKT system — ``simulate_solve_ivp``), the matrix
+``rig.nonlinearity`` and sticking from a KKT system — ``simulate_solve_ivp`` of tests/reference_ivp.py), the matrix
 exponential of scipy, the exact receptance of the rig, energy balance, and mirror symmetry.
 """
 
@@ -15,6 +15,8 @@ import scipy.linalg
 from recepfl import simulation as sim
 from recepfl.errors import ConfigError, DataError
 from recepfl.rig import GapNonlinearity, Rig
+
+from reference_ivp import simulate_solve_ivp
 
 DT = 1e-4
 GAP = 3.5e-5          # m, the reference rig's g1 = g2 (DESIGN.md)
@@ -62,7 +64,7 @@ def test_free_response_with_gaps_closing_matches_solve_ivp(rig, plant):
     y0 = np.zeros(6)
     y0[2] = 5 * GAP                       # mass 3 displaced five gaps: both gaps close repeatedly
     out = sim.simulate_open_loop(rig, 0.6, DT, y0=y0, plant=plant)
-    ref = sim.simulate_solve_ivp(rig, 0.6, DT, y0=y0)
+    ref = simulate_solve_ivp(rig, 0.6, DT, y0=y0)
     switches = np.count_nonzero(np.diff(out["region"]))
     assert switches > 30                  # the test exercises the events
     assert {sim.OPEN, sim.RIGHT_POS, sim.RIGHT_NEG, sim.LEFT_POS, sim.LEFT_NEG} <= set(out["region"])
@@ -72,7 +74,7 @@ def test_free_response_with_gaps_closing_matches_solve_ivp(rig, plant):
 def test_hammer_response_matches_solve_ivp(rig, plant):
     force = hammer(peak=30.0)
     out = sim.simulate_open_loop(rig, 0.6, DT, force=force, plant=plant)
-    ref = sim.simulate_solve_ivp(rig, 0.6, DT, force=force)
+    ref = simulate_solve_ivp(rig, 0.6, DT, force=force)
     assert np.abs(out["y"][:, 2]).max() > 2 * GAP
     assert max_rel_error(out["y"], ref["y"]) < 1e-8
 
@@ -83,7 +85,7 @@ def test_sticking_is_entered_held_and_left_as_solve_ivp(rig, plant):
     push = np.array([0.0, 0.0, (2800 + 1500) * 3 * GAP + 1722.6 * 2 * GAP])
     force = np.tile(push, (int(round(1.5 / DT)), 1))
     out = sim.simulate_open_loop(rig, 1.5, DT, force=force, plant=plant)
-    ref = sim.simulate_solve_ivp(rig, 1.5, DT, force=force)
+    ref = simulate_solve_ivp(rig, 1.5, DT, force=force)
     stuck = out["region"] == sim.STUCK_RIGHT
     assert stuck.sum() > 1000
     x3 = out["y"][stuck, 2]
@@ -103,7 +105,7 @@ def test_starting_stuck_and_release(rig, plant):
     assert sim.region_of(plant, y0) == sim.RIGHT_NEG
     y0[1] = 10.9 * GAP
     out = sim.simulate_open_loop(rig, 0.5, DT, y0=y0, plant=plant)
-    ref = sim.simulate_solve_ivp(rig, 0.5, DT, y0=y0)
+    ref = simulate_solve_ivp(rig, 0.5, DT, y0=y0)
     released = np.argmax(out["region"] != sim.STUCK_RIGHT)
     assert released > 5
     assert np.all(out["y"][:released, 2] == 3 * GAP)
@@ -228,7 +230,7 @@ def test_feedback_folded_into_the_regions(rig, actuated):
         r = sim.plant_step(plant, y, r, F[k], DT)
         Y.append(y.copy())
         stuck_steps += r == sim.STUCK_RIGHT
-    ref = sim.simulate_solve_ivp(folded, 1.0, DT, force=F)
+    ref = simulate_solve_ivp(folded, 1.0, DT, force=F)
     assert np.abs(ref["y"][:, 2]).max() > 2 * GAP
     assert stuck_steps > 100
     assert max_rel_error(np.array(Y), ref["y"]) < 1e-8
@@ -240,7 +242,7 @@ def test_nonlinearity_at_another_dof_with_unequal_gaps(rig):
     y0 = np.zeros(6)
     y0[0] = 4e-4
     out = sim.simulate_open_loop(other, 0.4, DT, y0=y0)
-    ref = sim.simulate_solve_ivp(other, 0.4, DT, y0=y0)
+    ref = simulate_solve_ivp(other, 0.4, DT, y0=y0)
     assert np.count_nonzero(np.diff(out["region"])) > 10
     assert max_rel_error(out["y"], ref["y"]) < 1e-8
 
@@ -296,7 +298,7 @@ def test_release_when_the_held_force_changes(rig, plant):
     off = int(round(1.0 / DT))
     force[off:, 2] = 0.0
     out = sim.simulate_open_loop(rig, 1.2, DT, force=force, plant=plant)
-    ref = sim.simulate_solve_ivp(rig, 1.2, DT, force=force)
+    ref = simulate_solve_ivp(rig, 1.2, DT, force=force)
     assert out["region"][off] == sim.STUCK_RIGHT
     assert out["region"][off + 1] != sim.STUCK_RIGHT
     assert out["y"][off + 1, 2] != out["y"][off, 2]
@@ -346,7 +348,7 @@ def test_random_forcing_with_stick_slip_matches_solve_ivp(rig, plant):
             k += hold
         y0 = np.concatenate([rng.normal(0, 3 * GAP, 3), rng.normal(0, 3e-4, 3)])
         out = sim.simulate_open_loop(rig, 1.0, DT, force=F, y0=y0, plant=plant)
-        ref = sim.simulate_solve_ivp(rig, 1.0, DT, force=F, y0=y0)
+        ref = simulate_solve_ivp(rig, 1.0, DT, force=F, y0=y0)
         regions_seen |= set(out["region"].tolist())
         assert max_rel_error(out["y"], ref["y"]) < 1e-7
     assert regions_seen == set(range(sim.N_REGIONS))

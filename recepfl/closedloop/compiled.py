@@ -1,0 +1,235 @@
+"""The compiled loop kernels: one hit of the sampled loop (generic and flat), one hit of a
+plant with the feedback folded in (numba; a numpy call per step costs ~10 µs, a compiled step
+well under a µs).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ..simulation import plant_step
+
+
+@numba.njit(cache=True)
+def _ss_step(A, B, C, D, state, inp, out, scratch):
+    """out = C state + D inp; state ← A state + B inp (scratch: len(state)).
+
+    Called, not inlined: inlined into the kernel (numba ``inline="always"``) the loop with a
+    filter or shaker took 160–280 ns a step instead of 120–220 ns (the same results).
+    """
+    for i in range(out.shape[0]):
+        acc = 0.0
+        for j in range(state.shape[0]):
+            acc += C[i, j] * state[j]
+        for j in range(inp.shape[0]):
+            acc += D[i, j] * inp[j]
+        out[i] = acc
+    for i in range(state.shape[0]):
+        acc = 0.0
+        for j in range(state.shape[0]):
+            acc += A[i, j] * state[j]
+        for j in range(inp.shape[0]):
+            acc += B[i, j] * inp[j]
+        scratch[i] = acc
+    for i in range(state.shape[0]):
+        state[i] = scratch[i]
+
+@numba.njit(cache=True)
+def _gain(D, inp, out):
+    """out = D inp."""
+    for i in range(out.shape[0]):
+        acc = 0.0
+        for j in range(inp.shape[0]):
+            acc += D[i, j] * inp[j]
+        out[i] = acc
+
+
+@numba.njit(cache=True, inline="always")
+def _gap_force(x, v, gap_left, gap_right, k2, eps):
+    """f_K + f_C of eqs (7)–(8)."""
+    if x >= gap_right:
+        fk = k2 * (x - gap_right)
+    elif x <= -gap_left:
+        fk = k2 * (x + gap_left)
+    else:
+        return 0.0
+    sv = 1.0 if v > 0 else (-1.0 if v < 0 else 0.0)
+    return fk + eps * abs(fk) * sv
+
+@numba.njit(cache=True)
+def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, law, Aq, Bq, Cq, Dq,
+            As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out):
+    """One hit of the sampled loop; returns (steps done, saturated, max |demand|)."""
+    n = x_out.shape[1]
+    na = actuated.shape[0]
+    y = np.zeros(2 * n)
+    meas = np.zeros(n)
+    sig = np.zeros(2 * n)
+    w = np.zeros(na)
+    ucmd = np.zeros(na)
+    usat = np.zeros(na)
+    fact = np.zeros(na)
+    force = np.zeros(n)
+    p = np.zeros(Ap.shape[0])
+    q = np.zeros(Aq.shape[0])
+    a = np.zeros(As.shape[0])
+    sp = np.zeros(Ap.shape[0])
+    sq = np.zeros(Aq.shape[0])
+    sa = np.zeros(As.shape[0])
+    noisy = noise.shape[0] == x_out.shape[0]
+    post_dynamic = Aq.shape[0] > 0
+    act_dynamic = As.shape[0] > 0
+    saturated = False
+    demand = 0.0
+    steps = x_out.shape[0]
+    for k in range(steps):
+        for i in range(n):
+            x_out[k, i] = y[i]
+            meas[i] = y[i]
+        if noisy:
+            for i in range(n):
+                meas[i] += noise[k, i]
+        _ss_step(Ap, Bp, Cp, Dp, p, meas, sig, sp)
+        for r in range(na):
+            acc = 0.0
+            for j in range(2 * n):
+                acc += law[r, j] * sig[j]
+            w[r] = acc
+        if cancel_row >= 0:
+            d = int(nl[0])
+            w[cancel_row] += _gap_force(sig[d], sig[n + d], nl[1], nl[2], nl[3], nl[4])
+        if post_dynamic:
+            _ss_step(Aq, Bq, Cq, Dq, q, w, ucmd, sq)
+        else:  # a static block (no filter, no delay): a plain gain, much cheaper
+            _gain(Dq, w, ucmd)
+        for r in range(na):
+            demand = max(demand, abs(ucmd[r]))
+            usat[r] = ucmd[r]
+            if force_limit > 0 and abs(ucmd[r]) > force_limit:
+                saturated = True
+                usat[r] = force_limit if ucmd[r] > 0 else -force_limit
+        if act_dynamic:
+            _ss_step(As, Bs, Cs, Ds, a, usat, fact, sa)
+        else:
+            _gain(Ds, usat, fact)
+        u_out[k] = fact[0]
+        # only the hammer and actuated entries of the force are ever non-zero
+        force[hammer_dof] = f_ext[k]
+        for r in range(na):
+            if actuated[r] == hammer_dof:
+                force[hammer_dof] += fact[r]
+            else:
+                force[actuated[r]] = fact[r]
+        region = plant_step(plant, y, region, force, dt)
+        for i in range(n):
+            if not (abs(y[i]) < bound):  # also catches NaN
+                return k + 1, saturated, demand
+    return steps, saturated, demand
+
+def _is_differentiation(blocks, n: int) -> bool:
+    """True when the pre block of :func:`recepfl.control.loop_blocks` is the plain backward
+    difference (no sensor or velocity filter): state x_{k−1}, Ap = 0, Bp = I, the top rows
+    [0 | I] and the bottom rows diagonal, so that :func:`_static_kernel` computes it exactly."""
+    Ap, Bp, Cp, Dp = blocks[:4]
+    eye = np.eye(n)
+    if Ap.shape != (n, n) or Bp.shape != (n, n) or Cp.shape != (2 * n, n) or Dp.shape != (2 * n, n):
+        return False
+    return bool(np.all(Ap == 0) and np.array_equal(Bp, eye) and np.all(Cp[:n] == 0)
+                and np.array_equal(Dp[:n], eye)
+                and np.array_equal(Cp[n:], np.diag(np.diag(Cp[n:])))
+                and np.array_equal(Dp[n:], np.diag(np.diag(Dp[n:]))))
+
+
+@numba.njit(cache=True)
+def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, Ds, cancel_row, nl,
+                   force_limit, noise, dt, bound, x_out, u_out):
+    """:func:`_sampled_kernel` for a loop without filter, delay or actuator dynamics.
+
+    The pre block is the plain backward difference (:func:`_is_differentiation`): x̂ = x_k,
+    v̂ = Cp x_{k−1} + Dp x_k on the diagonals; post and actuator are the gains Dq, Ds. The
+    same products and sums as the generic kernel minus its exact zeros (bit-identical
+    results), written out flat, without helper calls and loops over the block shapes: about
+    140 ns a step against 180 ns for the generic kernel on the same loop (and 260 ns when its
+    helpers were inlined), the plant step alone being about 110 ns (RESULTS.md, simulate).
+    """
+    n = x_out.shape[1]
+    na = actuated.shape[0]
+    y = np.zeros(2 * n)
+    prev = np.zeros(n)
+    sig = np.zeros(2 * n)
+    w = np.zeros(na)
+    usat = np.zeros(na)
+    fact = np.zeros(na)
+    force = np.zeros(n)
+    noisy = noise.shape[0] == x_out.shape[0]
+    saturated = False
+    demand = 0.0
+    steps = x_out.shape[0]
+    for k in range(steps):
+        for i in range(n):
+            xi = y[i]
+            x_out[k, i] = xi
+            if noisy:
+                xi += noise[k, i]
+            sig[i] = Dp[i, i] * xi
+            sig[n + i] = Cp[n + i, i] * prev[i] + Dp[n + i, i] * xi
+            prev[i] = xi
+        for r in range(na):
+            acc = 0.0
+            for j in range(2 * n):
+                acc += law[r, j] * sig[j]
+            w[r] = acc
+        if cancel_row >= 0:
+            d = int(nl[0])
+            w[cancel_row] += _gap_force(sig[d], sig[n + d], nl[1], nl[2], nl[3], nl[4])
+        for r in range(na):
+            uc = 0.0
+            for j in range(na):
+                uc += Dq[r, j] * w[j]
+            demand = max(demand, abs(uc))
+            if force_limit > 0 and abs(uc) > force_limit:
+                saturated = True
+                uc = force_limit if uc > 0 else -force_limit
+            usat[r] = uc
+        for r in range(na):
+            acc = 0.0
+            for j in range(na):
+                acc += Ds[r, j] * usat[j]
+            fact[r] = acc
+        u_out[k] = fact[0]
+        force[hammer_dof] = f_ext[k]
+        for r in range(na):
+            if actuated[r] == hammer_dof:
+                force[hammer_dof] += fact[r]
+            else:
+                force[actuated[r]] = fact[r]
+        region = plant_step(plant, y, region, force, dt)
+        for i in range(n):
+            if not (abs(y[i]) < bound):  # also catches NaN
+                return k + 1, saturated, demand
+    return steps, saturated, demand
+
+
+@numba.njit(cache=True)
+def _continuous_kernel(plant, region, f_ext, hammer_dof, dt, bound, y_out):
+    """One hit of a plant with the feedback folded in; returns the steps done."""
+    n = y_out.shape[1] // 2
+    y = np.zeros(2 * n)
+    force = np.zeros(n)
+    steps = y_out.shape[0]
+    for k in range(steps):
+        for i in range(2 * n):
+            y_out[k, i] = y[i]
+        force[hammer_dof] = f_ext[k]
+        region = plant_step(plant, y, region, force, dt)
+        for i in range(n):
+            if not (abs(y[i]) < bound):
+                return k + 1
+    return steps
+
+
+
+def kernels():
+    """The compiled (cached) loop kernels: (sampled, continuous)."""
+    return _sampled_kernel, _continuous_kernel

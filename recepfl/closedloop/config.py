@@ -1,0 +1,188 @@
+"""The setup of a closed-loop virtual hammer test: the [hammer] and [sensors] tables, the
+half-sine hits, :class:`SimSetup` and the inputs of ``recepfl simulate`` (rig, test matrix).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import control
+from ..errors import ConfigError
+
+#: |q| beyond this (m) means the loop diverged (the rig's gaps are tens of µm, a hit moves it ≲ 1 mm)
+DIVERGENCE_BOUND = 0.05
+
+
+# ---------------------------------------------------------------------------------------------
+# configuration: [hammer], [sensors]
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class HammerConfig:
+    """Virtual impact hammer ([hammer] table).
+
+    dof : hit DOF, from 0 (files and TOML: from 1)
+    peak_forces : (hits,) N, peak of each half-sine hit (the five averages)
+    duration : s, pulse duration
+    record : s, record length from the moment of impact
+    fmax : Hz, highest stored frequency line of the H1 estimates
+    band : (fmin, fmax) Hz, band of the identification fit of H11
+    """
+
+    dof: int = 0
+    peak_forces: tuple = (10.0, 12.5, 15.0, 17.5, 20.0)
+    duration: float = 2.0e-3
+    record: float = 10.0
+    fmax: float = 50.0
+    band: tuple = (2.0, 40.0)
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Displacement sensors ([sensors] table): white noise of ``noise_rms`` m on every DOF."""
+
+    noise_rms: float = 0.0
+    seed: int = 0
+
+
+def hammer_from_table(table: dict, n: int, where: str = "[hammer]") -> HammerConfig:
+    """:class:`HammerConfig` from the rig file's [hammer] table (defaults close the gaps)."""
+    known = {"dof", "peak_forces", "duration", "record", "fmax", "band"}
+    unknown = set(table) - known
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+    try:
+        dof = int(table.get("dof", 1))
+        peaks = tuple(float(p) for p in table.get("peak_forces", HammerConfig.peak_forces))
+        duration = float(table.get("duration", HammerConfig.duration))
+        record = float(table.get("record", HammerConfig.record))
+        fmax = float(table.get("fmax", HammerConfig.fmax))
+        band = tuple(float(b) for b in table.get("band", HammerConfig.band))
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: dof, peak_forces, duration, record, fmax, band must be numbers") from None
+    if not 1 <= dof <= n:
+        raise ConfigError(f"{where}: dof = {dof} is outside the rig's DOFs 1..{n}")
+    if not peaks or any(p <= 0 for p in peaks):
+        raise ConfigError(f"{where}: peak_forces must be a non-empty list of positive forces (N)")
+    if duration <= 0 or record <= duration or fmax <= 0:
+        raise ConfigError(f"{where}: need duration > 0, record > duration and fmax > 0")
+    if len(band) != 2 or not 0 <= band[0] < band[1] <= fmax:
+        raise ConfigError(f"{where}: band must be [fmin, fmax] inside 0..fmax")
+    return HammerConfig(dof - 1, peaks, duration, record, fmax, band)
+
+
+def sensors_from_table(table: dict, where: str = "[sensors]") -> SensorConfig:
+    """:class:`SensorConfig` from the rig file's [sensors] table."""
+    unknown = set(table) - {"noise_rms", "seed"}
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+    try:
+        cfg = SensorConfig(float(table.get("noise_rms", 0.0)), int(table.get("seed", 0)))
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: noise_rms and seed must be numbers") from None
+    if cfg.noise_rms < 0:
+        raise ConfigError(f"{where}: noise_rms must be ≥ 0")
+    return cfg
+
+
+def half_sine_force(peak: float, duration: float, dt: float, samples: int) -> np.ndarray:
+    """A half-sine hit as held samples: the exact mean of F sin(πt/τ) over each sample.
+
+    Returns
+    -------
+    f : (samples,) N; its sum times dt is the pulse impulse 2Fτ/π exactly.
+    """
+    t0 = np.arange(samples) * dt
+    a = np.minimum(t0, duration)
+    b = np.minimum(t0 + dt, duration)
+    return peak * duration / (math.pi * dt) * (np.cos(math.pi * a / duration) - np.cos(math.pi * b / duration))
+
+
+@dataclass
+class SimSetup:
+    """Everything a case needs that does not depend on the assigned f_n, ζ."""
+
+    rig: object
+    dyn_stiffness: tuple
+    loop: control.LoopConfig
+    hammer: HammerConfig = field(default_factory=HammerConfig)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    actuated: np.ndarray = field(default_factory=lambda: np.array([0]))
+    plant: object = None
+    #: (key, f_ext, rfft of f_ext) of the last H1 estimate (:func:`recepfl.closedloop.hits._force_spectrum`)
+    force_spectra: tuple | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def samples(self) -> int:
+        return int(round(self.hammer.record * self.loop.rate))
+
+    def forces(self) -> np.ndarray:
+        """(hits, T) N, the held hammer force of every hit."""
+        T = self.samples
+        pulse = min(T, int(math.ceil(self.hammer.duration / self.loop.dt)) + 1)
+        out = np.zeros((len(self.hammer.peak_forces), T))
+        for h, peak in enumerate(self.hammer.peak_forces):
+            out[h, :pulse] = half_sine_force(peak, self.hammer.duration, self.loop.dt, pulse)
+        return out
+
+
+def load_matrix(path) -> list[tuple[float, float]]:
+    """The (f_n, ζ) cases of a test-matrix TOML file ([matrix] fn = [...] Hz, zeta = [...]):
+    every f_n with every ζ, f_n-major (``pipelines/test_matrix.toml``)."""
+    import tomllib
+    from pathlib import Path
+
+    from ..errors import InputFileError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(f"{path}: no such test-matrix file")
+    try:
+        table = tomllib.loads(path.read_text()).get("matrix")
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    if not isinstance(table, dict) or "fn" not in table or "zeta" not in table:
+        raise ConfigError(f"{path}: needs a [matrix] table with lists fn (Hz) and zeta")
+    try:
+        fns = [float(v) for v in np.atleast_1d(table["fn"])]
+        zetas = [float(v) for v in np.atleast_1d(table["zeta"])]
+    except (TypeError, ValueError):
+        raise ConfigError(f"{path}: [matrix] fn and zeta must be lists of numbers") from None
+    cases = [(fn, z) for fn in fns for z in zetas]
+    for fn, z in cases:
+        try:
+            control.pole_assignment_gains(fn, z)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
+    return cases
+
+
+def setup_from_rig(rig, modal_stored, **loop_overrides) -> SimSetup:
+    """A :class:`SimSetup` from the rig (its [hammer], [sensors], [loop] tables) and a read modal.h5.
+
+    ``loop_overrides`` (rate, continuous, filter, force_limit, actuator, …; None = keep the
+    rig file's value) win over [loop]. Raises a clear error when the controller file has no
+    dynamic-stiffness fit or the rate is below the rig's Nyquist rate.
+    """
+    where = str(rig.path) if rig.path else "rig"
+    table = rig.section("loop")
+    actuated = np.atleast_1d(np.asarray(table.pop("actuated_dofs", [1]), dtype=int)) - 1
+    if np.any(actuated < 0) or np.any(actuated >= rig.n) or np.unique(actuated).size != actuated.size:
+        raise ConfigError(f"{where}: [loop] actuated_dofs must be distinct DOFs in 1..{rig.n}")
+    loop = control.loop_from_table(table, where=f"{where} [loop]", **loop_overrides)
+    dyn = control.dynamic_stiffness_from_stored(modal_stored, rig.n)
+    hammer = hammer_from_table(rig.section("hammer"), rig.n, where=f"{where} [hammer]")
+    sensors = sensors_from_table(rig.section("sensors"), where=f"{where} [sensors]")
+    return SimSetup(rig, dyn, loop, hammer, sensors, actuated)
+
+
+def rig_modes_hz(rig) -> np.ndarray:
+    """Natural frequencies (Hz) of the rig with the gaps open and closed (for the Nyquist check)."""
+    from ..modal import modal_from_mck
+
+    out = [modal_from_mck(rig.M, rig.C, rig.K).fn]
+    if rig.nonlinearity is not None:
+        out.append(modal_from_mck(rig.M, rig.C, rig.closed_stiffness()).fn)
+    return np.concatenate(out)

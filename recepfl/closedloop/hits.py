@@ -1,0 +1,207 @@
+"""One closed-loop virtual hammer test: the hits through the compiled kernels, the H1 estimate
+and the identification of the assigned mode (:func:`run_case`), the open-loop hits.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import control
+from ..errors import FitError
+from ..simulation import build_plant, region_of
+from .config import DIVERGENCE_BOUND, SimSetup
+from .identify import h1_estimate, identify_assigned_mode, log_decrement_damping
+from .compiled import _is_differentiation, _static_kernel, kernels
+
+
+def _build_plant(rig, dt, feedback=None):
+    return build_plant(rig, dt, feedback=feedback)
+
+
+def _region(plant, y):
+    return region_of(plant, y)
+
+
+def prepare(setup: SimSetup) -> SimSetup:
+    """Build the gap-open plant of a sampled loop once and compile the kernels."""
+    if not setup.loop.continuous and setup.plant is None:
+        setup.plant = _build_plant(setup.rig, setup.loop.dt)
+    kernels()
+    return setup
+
+
+def _grows(x, T) -> bool:
+    """A response that ends larger than it started: the loop is unstable even if bounded."""
+    tenth = max(T // 10, 1)
+    return bool(np.max(np.abs(x[-tenth:])) > np.max(np.abs(x[:tenth])))
+
+
+def simulate_hits(setup: SimSetup, controller: control.Controller | None) -> dict:
+    """Five (``peak_forces``) hits of the loop (or the open rig with ``controller=None``).
+
+    Returns
+    -------
+    dict with x (hits, T, n) m, u (hits, T) N (applied actuator force), f_ext (hits, T) N,
+    saturated (bool), max_abs_u (N, peak applied force), max_demand (N, peak commanded force
+    before the saturator), diverged (bool), steps (hits,) steps completed
+    """
+    loop = setup.loop
+    n = setup.rig.n
+    T = setup.samples
+    forces = setup.forces()
+    hits = forces.shape[0]
+    sampled_kernel, continuous_kernel = kernels()
+    x = np.zeros((hits, T, n))
+    u = np.zeros((hits, T))
+    steps = np.zeros(hits, dtype=int)
+    saturated = False
+    demand = 0.0
+    if controller is None or loop.continuous:
+        if controller is None:
+            plant = setup.plant if setup.plant is not None and not loop.continuous else _build_plant(setup.rig, loop.dt)
+            gains = None
+        else:
+            rig = control.continuous_rig(setup.rig) if controller.cancel_row >= 0 else setup.rig
+            plant = _build_plant(rig, loop.dt, feedback=controller.feedback_matrices())
+            gains = controller
+        for h in range(hits):
+            y = np.zeros((T, 2 * n))
+            region = _region(plant, np.zeros(2 * n))
+            steps[h] = continuous_kernel(plant, region, forces[h], setup.hammer.dof, loop.dt, DIVERGENCE_BOUND, y)
+            x[h] = y[:, :n]
+            if gains is not None:
+                uu = y @ np.hstack([gains.Kx, gains.Kv]).T
+                if gains.cancel_row >= 0:
+                    nl = gains.nonlinearity
+                    d = nl.dof - 1
+                    uu[:, gains.cancel_row] += nl.stiffness_force(y[:, d]) + nl.friction_force(y[:, d], y[:, n + d])
+                u[h] = uu[:, 0]
+                demand = max(demand, float(np.max(np.abs(uu))))
+        if gains is not None and loop.force_limit is not None:
+            saturated = demand > loop.force_limit   # flagged only: a continuous loop has no saturator
+    else:
+        blocks = control.loop_blocks(controller, loop)
+        nl = setup.rig.nonlinearity
+        nl_params = (np.array([nl.dof - 1, nl.gap_left, nl.gap_right, nl.k2, nl.eps], dtype=float)
+                     if nl is not None else np.zeros(5))
+        limit = loop.force_limit if loop.force_limit is not None else -1.0
+        rng = np.random.default_rng(setup.sensors.seed)
+        actuated = controller.actuated.astype(np.int64)
+        # no filter in the pre block, no command filter, delay or shaker: the flat kernel
+        static = _is_differentiation(blocks, n) and blocks.Aq.shape[0] == 0 and blocks.As.shape[0] == 0
+        for h in range(hits):
+            noise = (rng.normal(0.0, setup.sensors.noise_rms, (T, n)) if setup.sensors.noise_rms > 0
+                     else np.zeros((1, n)))
+            region = _region(setup.plant, np.zeros(2 * n))
+            common = (setup.plant, region, forces[h], setup.hammer.dof, actuated)
+            tail = (controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h])
+            if static:
+                steps[h], sat, dem = _static_kernel(*common, blocks.Cp, blocks.Dp, blocks.law, blocks.Dq,
+                                                    blocks.Ds, *tail)
+            else:
+                steps[h], sat, dem = sampled_kernel(*common, *blocks, *tail)
+            saturated |= bool(sat)
+            demand = max(demand, float(dem))
+    diverged = bool(np.any(steps < T)) or any(_grows(x[h, :, i], T) for h in range(hits) for i in range(n))
+    return {"x": x, "u": u, "f_ext": forces, "saturated": bool(saturated),
+            "max_abs_u": float(np.max(np.abs(u))) if controller is not None else 0.0,
+            "max_demand": demand, "diverged": diverged, "steps": steps}
+
+
+def run_case(setup: SimSetup, fn: float, zeta: float) -> dict:
+    """A virtual closed-loop hammer test for one assigned (f_n, ζ): gains, prediction, hits, H1, fit.
+
+    Returns a dict of the per-case datasets (t, x, u, f_ext of the strongest hit; freq, H11,
+    H13, coherence11) and the summary row (fn/zeta assigned, predicted, identified, one-mode,
+    log-decrement, saturated, max_abs_u, diverged, stable_predicted).
+    """
+    m, c, k = setup.dyn_stiffness
+    controller = control.design_controller(m, c, k, setup.actuated, fn, zeta, setup.rig.nonlinearity)
+    pred = control.predict(setup.rig.M, setup.rig.C, setup.rig.K, controller, setup.loop)
+    run = simulate_hits(setup, controller)
+    return _analyse(setup, run, fn, zeta, pred)
+
+
+def _analyse(setup, run, fn, zeta, pred=None) -> dict:
+    hammer = setup.hammer
+    dt = setup.loop.dt
+    d = hammer.dof
+    strongest = int(np.argmax(hammer.peak_forces))
+    T = setup.samples
+    x = run["x"]
+    result = {
+        "t": np.arange(T) * dt, "x": x[strongest], "u": run["u"][strongest], "f_ext": run["f_ext"][strongest],
+        "saturated": run["saturated"], "max_abs_u": run["max_abs_u"], "max_demand": run["max_demand"],
+        "diverged": run["diverged"], "fn_assigned": fn, "zeta_assigned": zeta,
+    }
+    if run["diverged"]:
+        last = int(np.min(run["steps"]))
+        for key in ("t", "u", "f_ext"):
+            result[key] = result[key][:last]
+        result["x"] = result["x"][:last]
+    n = setup.rig.n
+    third = min(2, n - 1)
+    if run["diverged"]:
+        freq = np.zeros(0)
+        H = np.zeros((0, n), complex)
+        coh = np.zeros((0, n))
+    else:
+        freq, H, coh = h1_estimate(x, run["f_ext"], dt, hammer.fmax, _force_spectrum(setup, run["f_ext"]))
+    result.update(freq=freq, H11=H[:, d], H13=H[:, third], coherence11=coh[:, d])
+    ident = {"fn": np.nan, "zeta": np.nan, "fn_onemode": np.nan, "zeta_onemode": np.nan}
+    logdec = np.nan
+    if fn is not None and not run["diverged"]:
+        n_internal = n - setup.actuated.size
+        try:
+            internal = control.zero_dynamics_poles(*setup.dyn_stiffness, setup.actuated)
+            if internal.size != n_internal:  # a fit of the actuated rows only: nearest-μ rule
+                internal = ()
+            ident = identify_assigned_mode(freq, H[:, d], fn, zeta, n_internal, hammer.band, internal)
+        except FitError:
+            pass
+        pulse_end = int(math.ceil(hammer.duration / dt))
+        logdec = log_decrement_damping(x[strongest, :, d], dt, start=pulse_end)
+    result.update(fn_identified=ident["fn"], zeta_identified=ident["zeta"],
+                  fn_onemode=ident["fn_onemode"], zeta_onemode=ident["zeta_onemode"], zeta_logdec=logdec)
+    if pred is not None:
+        result.update(fn_predicted=float(pred.fn[0]), zeta_predicted=float(pred.zeta[0]),
+                      stable_predicted=pred.stable, poles_predicted=pred.poles)
+    return result
+
+
+def _force_spectrum(setup: SimSetup, f_ext) -> np.ndarray:
+    """rfft of the hits' force (hits, T//2 + 1): the same in every case, computed once per
+    setup and process for each hammer and rate (a quarter of the FFT work of an H1 estimate);
+    kept on the setup (``setup.force_spectra``), checked against the hammer, rate and force."""
+    key = (setup.hammer, setup.loop.dt)
+    cached = setup.force_spectra
+    if (cached is None or cached[0] != key or cached[1].shape != f_ext.shape
+            or not np.array_equal(cached[1], f_ext)):
+        cached = setup.force_spectra = (key, np.array(f_ext), np.fft.rfft(f_ext, axis=1))
+    return cached[2]
+
+
+def _histories(setup: SimSetup) -> tuple[np.ndarray, np.ndarray]:
+    """(t (T,), f_ext (T,)) of the stored (strongest) hit, the same for every case."""
+    strongest = int(np.argmax(setup.hammer.peak_forces))
+    return np.arange(setup.samples) * setup.loop.dt, setup.forces()[strongest]
+
+
+def run_open_loop(setup: SimSetup) -> dict:
+    """The same five hits on the rig with the controller off (t, x, f_ext, freq, H11, H13)."""
+    with _one_blas_thread():
+        return _analyse(setup, simulate_hits(setup, None), None, None)
+
+
+def _one_blas_thread():
+    """A context limiting BLAS to one thread: the fits solve many small least-squares problems,
+    which a multi-threaded BLAS on a busy machine makes ~25× slower (optional dependency)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")

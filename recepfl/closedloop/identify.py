@@ -1,0 +1,163 @@
+"""Frequency domain of the virtual hammer tests: the H1 estimate, the common-pole rational fit
+and the identification of the assigned mode, the logarithmic decrement (section 6, Fig. 13).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import control
+from ..errors import FitError
+from ..modal import natural_frequency_damping
+
+
+def h1_estimate(x, f, dt, fmax, force_spectrum=None):
+    """H1 estimate of the receptances from the hits, vectorised over hits and lines.
+
+    H1_j(ω) = Σ_h F_h* X_hj / Σ_h |F_h|²,  γ²_j = |Σ F* X_j|² / (Σ|F|² Σ|X_j|²).
+
+    Parameters
+    ----------
+    x : (hits, T, n) m, responses
+    f : (hits, T) N, the hammer force
+    dt : s; fmax : Hz, highest kept line
+    force_spectrum : optional (hits, T//2 + 1) complex, ``np.fft.rfft(f, axis=1)`` when already
+        known (the hits are the same in every case of a matrix: :func:`_force_spectrum`)
+
+    Returns
+    -------
+    freq : (F,) Hz, H : (F, n) complex m/N, coherence : (F, n)
+    """
+    T = x.shape[1]
+    X = np.fft.rfft(x, axis=1)
+    Fk = np.fft.rfft(f, axis=1) if force_spectrum is None else force_spectrum
+    freq = np.fft.rfftfreq(T, dt)
+    keep = freq <= fmax
+    X, Fk, freq = X[:, keep], Fk[:, keep], freq[keep]
+    Sfx = np.einsum("hf,hfj->fj", Fk.conj(), X)
+    Sff = np.sum(np.abs(Fk) ** 2, axis=0)
+    Sxx = np.sum(np.abs(X) ** 2, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        H = Sfx / Sff[:, None]
+        coherence = np.abs(Sfx) ** 2 / (Sff[:, None] * Sxx)
+    # the force is held over each sample and x sampled at its start: a half-sample advance
+    H = H * np.exp(1j * np.pi * freq * dt)[:, None]
+    return freq, H, np.nan_to_num(coherence)
+
+
+def fit_common_poles(freq, H, order: int, iterations: int = 20) -> np.ndarray:
+    """Poles of a common-denominator rational fit of several FRFs (Sanathanan–Koerner).
+
+    H_r(s) ≈ b_r(s)/a(s), deg a = ``order`` (monic), deg b_r = order − 1, in the scaled
+    variable s/ω_max; each iteration solves one real linear least-squares problem weighted by
+    1/|a_prev|, the columns of every FRF scaled to unit rms.
+
+    Parameters
+    ----------
+    freq : (F,) Hz; H : (F, r) complex; order : even number of poles
+
+    Returns
+    -------
+    poles : (order,) complex, rad/s
+    """
+    freq = np.asarray(freq, dtype=float)
+    H = np.asarray(H, dtype=complex).reshape(freq.size, -1)
+    H = H / np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
+    w0 = 2 * np.pi * freq.max()
+    s = 2j * np.pi * freq / w0
+    F, r = H.shape
+    powers = s[:, None] ** np.arange(order + 1)[None, :]        # (F, order+1)
+    weight = np.ones(F)
+    a = None
+    for _ in range(iterations):
+        rows = []
+        rhs = []
+        nb = order
+        for col in range(r):
+            block = np.zeros((F, order + r * nb), dtype=complex)
+            block[:, :order] = -H[:, col, None] * powers[:, :order]
+            block[:, order + col * nb: order + (col + 1) * nb] = powers[:, :nb]
+            rows.append(block * weight[:, None])
+            rhs.append(H[:, col] * powers[:, order] * weight)
+        A = np.vstack(rows)
+        b = np.concatenate(rhs)
+        A = np.vstack([A.real, A.imag])
+        b = np.concatenate([b.real, b.imag])
+        sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+        a_new = np.concatenate([sol[:order], [1.0]])
+        denom = powers @ a_new
+        weight = 1.0 / np.maximum(np.abs(denom), 1e-300)
+        roots = np.sort_complex(np.roots(a_new[::-1]))
+        if a is not None and np.max(np.abs(roots - previous)) <= 1e-9 * np.max(np.abs(roots)):
+            break
+        a, previous = a_new, roots
+    return roots * w0
+
+
+def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band, internal=()) -> dict:
+    """Identified f_n, ζ of the assigned mode from the closed-loop H11 (section 6, Fig. 13).
+
+    Sampled, the cancellation of eq (22) is inexact and the ``n_internal`` internal modes leak
+    into H11 (about 15.3 Hz on the reference rig): the fit allows for them, a rational fit of
+    order 2(1 + n_internal) (:func:`fit_common_poles`) of H11 over ``band``; the assigned mode
+    is the fitted pole nearest the assigned one in the s-plane (the leaked modes sit close to
+    pole–zero pairs and are lightly damped), after the poles nearest the known internal
+    modes ``internal`` (rad/s; the zero dynamics of the controller's own receptance model)
+    are set aside (:func:`recepfl.control.assigned_mode_of`). A plain one-mode fit over the
+    same band is returned beside it (``fn_onemode``, ``zeta_onemode``): the bias that the
+    leak causes.
+
+    Returns
+    -------
+    dict with fn, zeta (Hz, –), fn_onemode, zeta_onemode, poles (complex rad/s, Im > 0)
+    """
+    freq = np.asarray(freq)
+    sel = (freq >= band[0]) & (freq <= band[1])
+    out = {"fn": np.nan, "zeta": np.nan, "fn_onemode": np.nan, "zeta_onemode": np.nan,
+           "poles": np.zeros(0, complex)}
+    if sel.sum() < 4 * (1 + n_internal) + 4:
+        raise FitError(f"too few frequency lines in the band {band} Hz to identify the closed loop")
+    data = np.asarray(H11)[sel, None]
+    if not np.all(np.isfinite(data)):
+        return out
+    from ..control import assigned_poles
+
+    target = assigned_poles(fn_assigned, zeta_assigned)[0]
+    for key, order in (("", 2 * (1 + n_internal)), ("_onemode", 2)):
+        poles = fit_common_poles(freq[sel], data, order)
+        poles = poles[(poles.imag > 0) & (poles.real < 0)]
+        if poles.size == 0:
+            continue
+        best = control.assigned_mode_of(poles, [target], internal if key == "" else ())[0]
+        fn, zeta = natural_frequency_damping(best)
+        out["fn" + key], out["zeta" + key] = float(fn), float(zeta)
+        if not key:
+            out["poles"] = np.sort_complex(poles)
+    return out
+
+
+def log_decrement_damping(x1, dt, start: int = 0, cycles: int = 8, floor: float = 0.05) -> float:
+    """ζ from the logarithmic decrement of the free decay of z1.
+
+    Successive positive peaks p_0, p_1, … after ``start`` (down to ``floor`` × p_0, at most
+    ``cycles``); δ is the least-squares slope of −ln p_i over i and ζ = δ/√(4π² + δ²).
+    NaN when fewer than two peaks stand out (heavily damped cases).
+    """
+    z = np.asarray(x1[start:], dtype=float)
+    if z.size < 3:
+        return np.nan
+    interior = (z[1:-1] > z[:-2]) & (z[1:-1] >= z[2:]) & (z[1:-1] > 0)
+    idx = np.flatnonzero(interior) + 1
+    if idx.size < 2:
+        return np.nan
+    peaks = z[idx]
+    first = int(np.argmax(peaks))
+    peaks = peaks[first:]
+    peaks = peaks[: np.argmax(peaks < floor * peaks[0]) or peaks.size][: cycles + 1]
+    if peaks.size < 2:
+        return np.nan
+    i = np.arange(peaks.size)
+    delta = -np.polyfit(i, np.log(peaks), 1)[0]
+    return float(delta / math.sqrt(4 * math.pi**2 + delta**2))

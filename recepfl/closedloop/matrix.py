@@ -1,0 +1,109 @@
+"""The test matrix: every (f_n, ζ) case of :func:`recepfl.closedloop.hits.run_case`, in turn
+or on forked worker processes.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import queue
+from typing import Callable, Sequence
+
+from .. import control
+from .config import SimSetup, rig_modes_hz
+from .hits import _histories, _one_blas_thread, prepare, run_case
+
+
+class _ForkedWorkers:
+    """Worker processes forked for one :func:`run_matrix` call.
+
+    The state each worker needs (the prepared setup with its plant and compiled kernels) is the
+    argument of the forked process, inherited by fork and never pickled; the cases go out on
+    one queue and the results come back on another. t and f_ext are left out of the result
+    sent back (the parent knows them, :func:`recepfl.closedloop.hits._histories`): a third
+    fewer bytes to pickle and unpickle. An exception in a case is raised in the parent.
+    """
+
+    def __init__(self, setup: SimSetup, workers: int):
+        ctx = mp.get_context("fork")
+        self.jobs = ctx.SimpleQueue()
+        self.results = ctx.Queue()
+        self.procs = [ctx.Process(target=self._serve, args=(setup, self.jobs, self.results), daemon=True)
+                      for _ in range(workers)]
+
+    @staticmethod
+    def _serve(setup, jobs, results):
+        with _one_blas_thread():
+            while (job := jobs.get()) is not None:
+                try:
+                    result = run_case(setup, job[1], job[2])
+                    del result["t"], result["f_ext"]
+                    results.put((job[0], result, None))
+                except BaseException as exc:  # sent back, raised in the parent
+                    results.put((job[0], None, exc))
+
+    def __enter__(self):
+        for p in self.procs:
+            p.start()
+        return self
+
+    def __exit__(self, *exc):
+        for p in self.procs:
+            if p.is_alive():
+                p.terminate()
+            p.join()
+        self.results.close()
+
+    def run(self, jobs):
+        """Yield (index, result) as the cases finish (in any order)."""
+        for job in jobs:
+            self.jobs.put(job)
+        for _ in self.procs:
+            self.jobs.put(None)
+        for _ in jobs:
+            while True:
+                try:
+                    i, result, exc = self.results.get(timeout=1.0)
+                    break
+                except queue.Empty:
+                    dead = [p.exitcode for p in self.procs if p.exitcode not in (None, 0)]
+                    if dead:
+                        raise RuntimeError(f"a simulate worker died (exit code {dead[0]})") from None
+            if exc is not None:
+                raise exc
+            yield i, result
+
+
+def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: int = 1,
+               on_done: Callable[[int, int], None] | None = None) -> list[dict]:
+    """Every (f_n, ζ) case, in parallel on ``workers`` processes (fork: the compiled kernels and
+    the plant are inherited), results in the order of ``cases``; ``on_done(done, total)``
+    reports progress."""
+    prepare(setup)
+    for fn, zeta in cases:  # bad input fails before any work starts
+        control.pole_assignment_gains(fn, zeta)
+    if cases:
+        control.check_rate(setup.loop, rig_modes_hz(setup.rig), max(fn for fn, _ in cases))
+    results: list[dict | None] = [None] * len(cases)
+    jobs = [(i, fn, zeta) for i, (fn, zeta) in enumerate(cases)]
+    workers = max(1, min(int(workers), len(cases)))
+    if workers == 1 or "fork" not in mp.get_all_start_methods():
+        with _one_blas_thread():
+            for done, job in enumerate(jobs, 1):
+                results[job[0]] = run_case(setup, job[1], job[2])
+                if on_done:
+                    on_done(done, len(jobs))
+        return results
+    with _ForkedWorkers(setup, workers) as pool:
+        t, f_ext = _histories(setup)
+        for done, (i, res) in enumerate(pool.run(jobs), 1):
+            last = res["x"].shape[0]  # shorter when the loop diverged
+            res["t"], res["f_ext"] = t[:last].copy(), f_ext[:last].copy()
+            results[i] = res
+            if on_done:
+                on_done(done, len(jobs))
+    return results
+
+
+def default_workers() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))

@@ -1,0 +1,57 @@
+"""The datasets and attributes of sim.h5 (DESIGN.md contract) from the results of a matrix."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from .config import SimSetup
+
+
+#: summary columns of sim.h5 (contract first, then the agreed extras, then this module's own)
+SUMMARY_COLUMNS = ("fn_assigned", "zeta_assigned", "fn_identified", "zeta_identified", "saturated", "max_abs_u",
+                   "fn_predicted", "zeta_predicted", "zeta_logdec", "diverged",
+                   "fn_onemode", "zeta_onemode", "stable_predicted", "max_demand")
+CASE_DATASETS = ("t", "x", "u", "f_ext", "freq", "H11", "H13", "coherence11")
+
+
+def summary_table(results: Sequence[dict]) -> dict[str, np.ndarray]:
+    """The summary columns (C,) of a list of :func:`run_case` results."""
+    table = {}
+    for name in SUMMARY_COLUMNS:
+        values = [r[name] for r in results]
+        dtype = bool if name in ("saturated", "diverged", "stable_predicted") else float
+        table[name] = np.asarray(values, dtype=dtype)
+    return table
+
+
+def loop_attrs(setup: SimSetup) -> dict:
+    """Group attributes of /sim: how the loop was built."""
+    loop = setup.loop
+    return {"rate": loop.rate, "continuous": loop.continuous, "actuator": loop.actuator,
+            "filter": loop.filter if loop.filter == "none" else f"{loop.filter}{loop.filter_order}@{loop.filter_cutoff:g}Hz",
+            "filter_order": loop.filter_order, "filter_cutoff": loop.filter_cutoff,
+            "filter_place": loop.filter_place, "delay_samples": loop.delay_samples,
+            "force_limit": loop.force_limit if loop.force_limit is not None else 0.0,
+            "actuated_dofs": (setup.actuated + 1).tolist(), "hammer_dof": setup.hammer.dof + 1,
+            "peak_forces": list(setup.hammer.peak_forces), "pulse_duration": setup.hammer.duration,
+            "record": setup.hammer.record, "noise_rms": setup.sensors.noise_rms}
+
+
+def sim_datasets(results: Sequence[dict], open_loop: dict | None = None) -> tuple[dict, dict]:
+    """(datasets, group_attrs) of sim.h5 for ``store.write(path, "sim", …)`` (DESIGN.md contract)."""
+    data = {f"sim/summary/{k}": v for k, v in summary_table(results).items()}
+    attrs: dict[str, dict] = {}
+    for k, r in enumerate(results):
+        for name in CASE_DATASETS:
+            data[f"sim/cases/{k}/{name}"] = np.asarray(r[name])
+        if "poles_predicted" in r:
+            data[f"sim/cases/{k}/poles_predicted"] = np.asarray(r["poles_predicted"], complex)
+        attrs[f"sim/cases/{k}"] = {"fn_assigned": float(r["fn_assigned"]), "zeta_assigned": float(r["zeta_assigned"])}
+    if not results:
+        attrs["sim/cases"] = {}
+    if open_loop is not None:
+        for name in ("t", "x", "f_ext", "freq", "H11", "H13", "coherence11"):
+            data[f"sim/open_loop/{name}"] = np.asarray(open_loop[name])
+    return data, attrs
