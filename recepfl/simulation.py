@@ -374,6 +374,22 @@ def _h_analytic(lam, beta, h0, t, order):
 
 
 @numba.njit(cache=True)
+def _stays_positive(lam, beta, h0, d0, T):
+    """True when h(t) = h0 + Re Σ β_j φ_j(t) certainly stays > 0 on [0, T] (a cheap proof).
+
+    |ḧ(t)| ≤ B = Σ |β_j λ_j| max(1, e^{Re λ_j T}), so h(t) ≥ h0 + ḣ(0) t − B t²/2, a concave
+    bound whose minimum on [0, T] is at an end. Most dips of an event function inside a step
+    (a velocity reversal far from a gap) are settled by it without locating the minimum of h
+    (the root of ḣ, :func:`_root`): the decision and the step are the same as with the root,
+    only cheaper.
+    """
+    bound = 0.0
+    for j in range(lam.shape[0]):
+        bound += abs(beta[j] * lam[j]) * max(1.0, math.exp(lam[j].real * T))
+    return h0 > 0 and h0 + d0 * T - 0.5 * bound * T * T > 0
+
+
+@numba.njit(cache=True)
 def _root(lam, beta, h0, a, b, order, sign):
     """Bracketed root of g = sign·h^(order)(t), g(a) ≥ 0 > g(b) (Illinois regula falsi).
 
@@ -516,7 +532,7 @@ def _advance(p, y, r, f, T):
                         t_hit = _root(lam, beta, h0, 0.0, t_left, 0, 1.0)
                     elif d0 < 0:
                         d1 = _h_analytic(lam, beta, h0, t_left, 1)
-                        if d1 > 0:
+                        if d1 > 0 and not _stays_positive(lam, beta, h0, d0, t_left):
                             # h dips and recovers: find its minimum, see whether it crosses
                             tm = _root(lam, beta, h0, 0.0, t_left, 1, -1.0)
                             hm = _h_analytic(lam, beta, h0, tm, 0)
@@ -555,31 +571,60 @@ def _advance(p, y, r, f, T):
 
 
 @numba.njit(cache=True, inline="always")
-def _fixed_step(p, y, r, force):
-    """One step of the precomputed length p.h (see :func:`plant_step`)."""
-    N = y.shape[0]
-    n = force.shape[0]
-    M = N + 8 if p.nonlinear else N
-    # all outputs of the step at once: y(h) and the event values h(0), h(h), ḣ(0), ḣ(h)
-    out = p.work[numba.get_thread_id(), 0]
+def fixed_step(aff, nonlinear, r, y, force, out, N, n):
+    """One event-free step of the precomputed length ``plant.h``, on the unpacked arrays.
+
+    For compiled loops that step the plant many times. Before the loop::
+
+        aff, nonlinear, fast, out = stepper_arrays(plant, dt)
+        N, n = len(ytok), len(ftok)          # ytok, ftok = size_tokens(n), passed from Python
+
+    and each step::
+
+        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n)):
+            region = plant_step_called(plant, y, region, force, dt)
+
+    No :class:`Plant` tuple is bound in the step: numba reference-counts every array of a
+    tuple it binds, and of an inlined function's array arguments when the function is more
+    than one level deep (~14 atomic operations a step); the sizes as compile-time constants
+    let LLVM unroll the loops. A 10 s closed-loop hit, loaded machine: 100–120 ns a step
+    through :func:`plant_step`, 70–78 ns this way. All outputs of the step are evaluated at
+    once, y(h) and the event values h(0), h(h), ḣ(0), ḣ(h) (``aff`` layout above), the same
+    products in the same order as :func:`plant_step` (bit-identical results).
+
+    Returns
+    -------
+    True when y was advanced (no event can happen inside the step), False when the step has a
+    crossing, an invalid start or a dip and return of an event function: y is left as it
+    was, for :func:`plant_step` to advance it locating the events.
+    """
+    M = N + 8      # for a linear plant the event columns are constants, computed but not read
     for m in range(M):
-        out[m] = p.aff[r, N + n, m]
+        out[m] = aff[r, N + n, m]
     for i in range(N):
         yi = y[i]
         for m in range(M):
-            out[m] += p.aff[r, i, m] * yi
+            out[m] += aff[r, i, m] * yi
     for i in range(n):
         fi = force[i]
         for m in range(M):
-            out[m] += p.aff[r, N + i, m] * fi
-    if p.nonlinear:
+            out[m] += aff[r, N + i, m] * fi
+    if nonlinear:
         for k in range(2):
             # a crossing, an invalid start, or a dip and return inside the step
             if out[N + 2 + k] < 0 or out[N + k] < 0 or (out[N + 4 + k] < 0 and out[N + 6 + k] > 0):
-                return _advance(p, y, r, force, p.h)
+                return False
     for i in range(N):
         y[i] = out[i]
-    return r
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def _fixed_step(p, y, r, force):
+    """One step of the precomputed length p.h (see :func:`plant_step`)."""
+    if fixed_step(p.aff, p.nonlinear, r, y, force, p.work[numba.get_thread_id(), 0], y.shape[0], force.shape[0]):
+        return r
+    return _advance(p, y, r, force, p.h)
 
 
 @numba.njit(cache=True, inline="always")
@@ -618,6 +663,26 @@ def plant_step(plant, y, region, force, dt):
     return r
 
 
+@numba.njit(cache=True)
+def plant_step_called(plant, y, region, force, dt):
+    """:func:`plant_step` as a call, not inlined (the slow path beside :func:`fixed_step`)."""
+    return plant_step(plant, y, region, force, dt)
+
+
+@numba.njit(cache=True)
+def stepper_arrays(plant, dt):
+    """(aff, nonlinear, fast, out) of :func:`fixed_step`, unpacked once before a loop: ``fast`` is
+    True when steps of ``dt`` are the precomputed step without substeps, ``out`` the scratch."""
+    return plant.aff, plant.nonlinear, dt == plant.dt and plant.substeps == 1, np.empty(plant.aff.shape[2])
+
+
+def size_tokens(n: int) -> tuple[tuple, tuple]:
+    """(ytok, ftok) for a rig of ``n`` DOFs: tuples of 2n and n zeros passed to a compiled loop,
+    whose lengths numba compiles in as constants (``N, n = len(ytok), len(ftok)``: one
+    specialisation of the loop per rig size, the loops of :func:`fixed_step` unrolled)."""
+    return (0,) * (2 * n), (0,) * n
+
+
 def region_of(plant, y, force=None) -> int:
     """Region code of the state ``y`` (2n,) (``force`` (n,), default 0, decides sticking at ẋ = 0)."""
     y = np.ascontiguousarray(y, dtype=float)
@@ -630,7 +695,7 @@ region_of_compiled = _region_of
 
 
 @numba.njit(cache=True)
-def _run(p, y0, r0, F, dt):
+def _run(p, y0, r0, F, dt, ytok, ftok):
     T = F.shape[0]
     Y = np.empty((T + 1, y0.shape[0]))
     R = np.empty(T + 1, dtype=np.int64)
@@ -638,8 +703,14 @@ def _run(p, y0, r0, F, dt):
     r = r0
     Y[0] = y
     R[0] = r
+    aff, nonlinear, fast, out = stepper_arrays(p, dt)
+    N, n = len(ytok), len(ftok)
+    f = np.empty(n)
     for k in range(T):
-        r = plant_step(p, y, r, F[k], dt)
+        for i in range(n):  # a copy, not a view F[k]: a view is reference-counted every step
+            f[i] = F[k, i]
+        if not (fast and fixed_step(aff, nonlinear, r, y, f, out, N, n)):
+            r = plant_step_called(p, y, r, f, dt)
         Y[k + 1] = y
         R[k + 1] = r
     return Y, R
@@ -696,5 +767,5 @@ def simulate_open_loop(rig, t_end, dt, force=None, y0=None, plant=None) -> dict:
     if y.shape != (2 * n,):
         raise DataError(f"y0 must have 2n = {2 * n} entries, got shape {y.shape}")
     r0 = region_of(plant, y, F[0])
-    Y, R = _run(plant, y, r0, F, float(dt))
+    Y, R = _run(plant, y, r0, F, float(dt), *size_tokens(n))
     return {"t": t, "y": Y, "region": R, "force": F}

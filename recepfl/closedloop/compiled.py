@@ -8,7 +8,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ..simulation import plant_step
+from ..simulation import fixed_step, plant_step_called, stepper_arrays
 
 
 @numba.njit(cache=True)
@@ -59,9 +59,10 @@ def _gap_force(x, v, gap_left, gap_right, k2, eps):
 
 @numba.njit(cache=True)
 def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, law, Aq, Bq, Cq, Dq,
-            As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out):
+                    As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out, ytok, ftok):
     """One hit of the sampled loop; returns (steps done, saturated, max |demand|)."""
-    n = x_out.shape[1]
+    N = len(ytok)  # 2n and n as compile-time constants (simulation.size_tokens)
+    n = len(ftok)
     na = actuated.shape[0]
     y = np.zeros(2 * n)
     meas = np.zeros(n)
@@ -83,6 +84,7 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
     saturated = False
     demand = 0.0
     steps = x_out.shape[0]
+    aff, nonlinear, fast, out = stepper_arrays(plant, dt)
     for k in range(steps):
         for i in range(n):
             x_out[k, i] = y[i]
@@ -121,7 +123,8 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
                 force[hammer_dof] += fact[r]
             else:
                 force[actuated[r]] = fact[r]
-        region = plant_step(plant, y, region, force, dt)
+        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n)):
+            region = plant_step_called(plant, y, region, force, dt)
         for i in range(n):
             if not (abs(y[i]) < bound):  # also catches NaN
                 return k + 1, saturated, demand
@@ -143,7 +146,7 @@ def _is_differentiation(blocks, n: int) -> bool:
 
 @numba.njit(cache=True)
 def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, Ds, cancel_row, nl,
-                   force_limit, noise, dt, bound, x_out, u_out):
+                   force_limit, noise, dt, bound, x_out, u_out, ytok, ftok):
     """:func:`_sampled_kernel` for a loop without filter, delay or actuator dynamics.
 
     The pre block is the plain backward difference (:func:`_is_differentiation`): x̂ = x_k,
@@ -153,7 +156,8 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
     140 ns a step against 180 ns for the generic kernel on the same loop (and 260 ns when its
     helpers were inlined), the plant step alone being about 110 ns (RESULTS.md, simulate).
     """
-    n = x_out.shape[1]
+    N = len(ytok)  # 2n and n as compile-time constants (simulation.size_tokens)
+    n = len(ftok)
     na = actuated.shape[0]
     y = np.zeros(2 * n)
     prev = np.zeros(n)
@@ -166,6 +170,7 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
     saturated = False
     demand = 0.0
     steps = x_out.shape[0]
+    aff, nonlinear, fast, out = stepper_arrays(plant, dt)
     for k in range(steps):
         for i in range(n):
             xi = y[i]
@@ -204,7 +209,8 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
                 force[hammer_dof] += fact[r]
             else:
                 force[actuated[r]] = fact[r]
-        region = plant_step(plant, y, region, force, dt)
+        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n)):
+            region = plant_step_called(plant, y, region, force, dt)
         for i in range(n):
             if not (abs(y[i]) < bound):  # also catches NaN
                 return k + 1, saturated, demand
@@ -212,17 +218,20 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
 
 
 @numba.njit(cache=True)
-def _continuous_kernel(plant, region, f_ext, hammer_dof, dt, bound, y_out):
+def _continuous_kernel(plant, region, f_ext, hammer_dof, dt, bound, y_out, ytok, ftok):
     """One hit of a plant with the feedback folded in; returns the steps done."""
-    n = y_out.shape[1] // 2
+    N = len(ytok)  # 2n and n as compile-time constants (simulation.size_tokens)
+    n = len(ftok)
     y = np.zeros(2 * n)
     force = np.zeros(n)
     steps = y_out.shape[0]
+    aff, nonlinear, fast, out = stepper_arrays(plant, dt)
     for k in range(steps):
         for i in range(2 * n):
             y_out[k, i] = y[i]
         force[hammer_dof] = f_ext[k]
-        region = plant_step(plant, y, region, force, dt)
+        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n)):
+            region = plant_step_called(plant, y, region, force, dt)
         for i in range(n):
             if not (abs(y[i]) < bound):
                 return k + 1

@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import control
 from ..errors import FitError
-from ..simulation import build_plant, region_of
+from ..simulation import build_plant, region_of, size_tokens
 from .config import DIVERGENCE_BOUND, SimSetup
 from .identify import h1_estimate, identify_assigned_mode, log_decrement_damping
 from .compiled import _is_differentiation, _static_kernel, kernels
@@ -53,6 +53,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None) -> dic
     forces = setup.forces()
     hits = forces.shape[0]
     sampled_kernel, continuous_kernel = kernels()
+    tokens = size_tokens(n)  # the rig size as compile-time constants of the kernels
     x = np.zeros((hits, T, n))
     u = np.zeros((hits, T))
     steps = np.zeros(hits, dtype=int)
@@ -69,7 +70,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None) -> dic
         for h in range(hits):
             y = np.zeros((T, 2 * n))
             region = _region(plant, np.zeros(2 * n))
-            steps[h] = continuous_kernel(plant, region, forces[h], setup.hammer.dof, loop.dt, DIVERGENCE_BOUND, y)
+            steps[h] = continuous_kernel(plant, region, forces[h], setup.hammer.dof, loop.dt, DIVERGENCE_BOUND, y, *tokens)
             x[h] = y[:, :n]
             if gains is not None:
                 uu = y @ np.hstack([gains.Kx, gains.Kv]).T
@@ -96,7 +97,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None) -> dic
                      else np.zeros((1, n)))
             region = _region(setup.plant, np.zeros(2 * n))
             common = (setup.plant, region, forces[h], setup.hammer.dof, actuated)
-            tail = (controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h])
+            tail = (controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h], *tokens)
             if static:
                 steps[h], sat, dem = _static_kernel(*common, blocks.Cp, blocks.Dp, blocks.law, blocks.Dq,
                                                     blocks.Ds, *tail)
