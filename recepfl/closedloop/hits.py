@@ -5,6 +5,7 @@ and the identification of the assigned mode (:func:`run_case`), the open-loop hi
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -30,6 +31,16 @@ def prepare(setup: SimSetup) -> SimSetup:
         setup.plant = _build_plant(setup.rig, setup.loop.dt)
     kernels()
     return setup
+
+
+def warm_up(setup: SimSetup, fn: float, zeta: float) -> None:
+    """Compile (or load from numba's cache) the kernel the cases of ``setup`` will use, on a
+    record of a few samples of the case (f_n, ζ): called before the matrix forks its workers,
+    so that they inherit the compiled code instead of each compiling or loading it again."""
+    m, c, k = setup.dyn_stiffness
+    controller = control.design_controller(m, c, k, setup.actuated, fn, zeta, setup.rig.nonlinearity)
+    short = replace(setup, hammer=replace(setup.hammer, record=8 * setup.loop.dt), force_spectra=None)
+    simulate_hits(short, controller)
 
 
 def _grows(x, T) -> bool:
@@ -132,25 +143,29 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
     strongest = int(np.argmax(hammer.peak_forces))
     T = setup.samples
     x = run["x"]
+    # copies, not views: a stored hit must not keep all the hits of the run alive
     result = {
-        "t": np.arange(T) * dt, "x": x[strongest], "u": run["u"][strongest], "f_ext": run["f_ext"][strongest],
+        "t": np.arange(T) * dt, "x": x[strongest].copy(), "u": run["u"][strongest].copy(),
+        "f_ext": run["f_ext"][strongest].copy(),
         "saturated": run["saturated"], "max_abs_u": run["max_abs_u"], "max_demand": run["max_demand"],
         "diverged": run["diverged"], "fn_assigned": fn, "zeta_assigned": zeta,
     }
     if run["diverged"]:
         last = int(np.min(run["steps"]))
-        for key in ("t", "u", "f_ext"):
-            result[key] = result[key][:last]
-        result["x"] = result["x"][:last]
+        for key in ("t", "x", "u", "f_ext"):
+            result[key] = result[key][:last].copy()
     n = setup.rig.n
     third = min(2, n - 1)
+    kept = sorted({d, third})  # only the stored responses are transformed (the FFTs are the work)
     if run["diverged"]:
         freq = np.zeros(0)
-        H = np.zeros((0, n), complex)
-        coh = np.zeros((0, n))
+        H = np.zeros((0, len(kept)), complex)
+        coh = np.zeros((0, len(kept)))
     else:
-        freq, H, coh = h1_estimate(x, run["f_ext"], dt, hammer.fmax, _force_spectrum(setup, run["f_ext"]))
-    result.update(freq=freq, H11=H[:, d], H13=H[:, third], coherence11=coh[:, d])
+        freq, H, coh = h1_estimate(x[:, :, kept], run["f_ext"], dt, hammer.fmax,
+                                   _force_spectrum(setup, run["f_ext"]))
+    i_d, i_third = kept.index(d), kept.index(third)
+    result.update(freq=freq, H11=H[:, i_d], H13=H[:, i_third], coherence11=coh[:, i_d])
     ident = {"fn": np.nan, "zeta": np.nan, "fn_onemode": np.nan, "zeta_onemode": np.nan}
     logdec = np.nan
     if fn is not None and not run["diverged"]:
@@ -159,7 +174,7 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
             internal = control.zero_dynamics_poles(*setup.dyn_stiffness, setup.actuated)
             if internal.size != n_internal:  # a fit of the actuated rows only: nearest-μ rule
                 internal = ()
-            ident = identify_assigned_mode(freq, H[:, d], fn, zeta, n_internal, hammer.band, internal)
+            ident = identify_assigned_mode(freq, H[:, i_d], fn, zeta, n_internal, hammer.band, internal)
         except FitError:
             pass
         pulse_end = int(math.ceil(hammer.duration / dt))

@@ -11,7 +11,7 @@ from typing import Callable, Sequence
 
 from .. import control
 from .config import SimSetup, rig_modes_hz
-from .hits import _histories, _one_blas_thread, prepare, run_case
+from .hits import _histories, _one_blas_thread, prepare, run_case, warm_up
 
 
 class _ForkedWorkers:
@@ -94,6 +94,7 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
                 if on_done:
                     on_done(done, len(jobs))
         return results
+    warm_up(setup, *cases[0])  # compiled once, here, before the fork
     with _ForkedWorkers(setup, workers) as pool:
         t, f_ext = _histories(setup)
         for done, (i, res) in enumerate(pool.run(jobs), 1):
