@@ -31,16 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import uff
+from . import uff, units
 from .errors import DataError, InputFileError
 from .uff import ACCELERATION, DISPLACEMENT, FORCE, FUNC_COHERENCE, FUNC_FRF, FUNC_TIME, VELOCITY, Record
 
 #: measured quantity per ordinate specific data type
 QUANTITY = {DISPLACEMENT: "receptance", VELOCITY: "mobility", ACCELERATION: "accelerance"}
-#: SI factor of response unit labels (numerator of an FRF, or a time channel)
-_RESPONSE_UNITS = {"": 1.0, "none": 1.0, "m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6,
-                   "m/s": 1.0, "mm/s": 1e-3, "m/s2": 1.0, "m/s^2": 1.0, "m/s**2": 1.0, "m/s²": 1.0,
-                   "mm/s2": 1e-3, "mm/s^2": 1e-3, "g": 9.80665, "n": 1.0, "kn": 1e3, "lbf": 4.4482216152605}
 #: window decay written by recepfl synth into the id2 line of a windowed FRF set
 _SIGMA_TAG = re.compile(r"sigma_w\s*=\s*([0-9.eE+-]+)")
 
@@ -123,6 +119,11 @@ class ImportOptions:
     window_decay: float | None = None   #: σ_w (1/s) of windowed FRF files (declared by the user)
     exp_window: float = 0.0             #: σ_w (1/s) that H1 applies to time records
     force_window: float | None = None   #: force window length after the pulse, s; None = automatic
+    units: str | None = None            #: unit label replacing the files' (RESPONSE[/FORCE], recepfl.units)
+    force_sensitivity: float | None = None     #: N/V of a force channel recorded in V or mV
+    response_sensitivity: float | None = None  #: SI unit per V of a response channel recorded in V or mV
+    flip_force: bool = False            #: change the sign of every force (reference) channel
+    flip_force_at: list[int] | None = None     #: … of the force channels at these DOFs only
 
 
 @dataclass
@@ -222,40 +223,72 @@ def describe_file(path: str | Path) -> dict:
     }
 
 
-def _norm_unit(label: str) -> str:
-    return label.strip().lower().replace(" ", "")
+#: physical quantity (recepfl.units) of the UFF58 ordinate data types
+_QUANTITY_OF_TYPE = {DISPLACEMENT: units.DISPLACEMENT, VELOCITY: units.VELOCITY, ACCELERATION: units.ACCELERATION,
+                     FORCE: units.FORCE}
 
 
-def _unit_factor(record: Record, warnings: list) -> float:
-    """SI factor of a record's values from its unit labels (numerator and, for an FRF, denominator).
+def _unit_factor(record: Record, options: "ImportOptions") -> float:
+    """SI factor of a record's values from its unit labels (:mod:`recepfl.units`, both halves of an FRF).
 
-    Labels that pyuff leaves empty or ``NONE`` count as SI; an unknown label is taken as SI with
-    one warning per file and label.
+    ``options.units`` (``--units``) replaces the file's labels; an empty or ``NONE`` label counts
+    as SI; an unknown label is a :class:`DataError` that asks for ``--units``; a channel in volts
+    needs its sensitivity (``--force-sensitivity`` N/V, ``--response-sensitivity`` SI/V).
     """
-    num = _norm_unit(record.ordinate_units)
-    den = _norm_unit(record.denominator_units) if record.func_type == FUNC_FRF else ""
-    factor = None
-    if num in _RESPONSE_UNITS:
-        factor = _RESPONSE_UNITS[num]
-    elif record.func_type == FUNC_FRF and "/" in num:
-        top, _, bottom = num.rpartition("/")
-        if top.strip("()") in _RESPONSE_UNITS and bottom in ("n", "kn", "lbf"):
-            factor = _RESPONSE_UNITS[top.strip("()")] / _RESPONSE_UNITS[bottom]
-            den = ""
-    if factor is None:
-        _warn_once(warnings, f"{record.path}: unit {record.ordinate_units!r} not recognised, taken as SI")
-        factor = 1.0
-    if den:
-        if den in _RESPONSE_UNITS:
-            factor /= _RESPONSE_UNITS[den]
+    quantity = _QUANTITY_OF_TYPE.get(record.ordinate)
+    given = units.parse_ratio(options.units) if options.units else None
+    if record.func_type == FUNC_TIME and quantity == units.FORCE:
+        if given is not None and given.force is not None:
+            unit = given.force
+        elif given is not None and units.lookup(options.units) and units.lookup(options.units).quantity == units.FORCE:
+            unit = units.lookup(options.units)
         else:
-            _warn_once(warnings, f"{record.path}: unit {record.denominator_units!r} not recognised, taken as SI")
+            unit = _file_unit(record, record.ordinate_units, "force")
+        return 1.0 if unit is None else units.channel_factor(unit, units.FORCE, options.force_sensitivity,
+                                                             record.where, "--force-sensitivity N_PER_V")
+    if quantity is None:
+        return 1.0          # refused elsewhere (not a response quantity)
+    force_unit = None
+    if given is not None:
+        response_unit, force_unit = given.response, given.force
+    else:
+        ratio = None if units.is_absent(record.ordinate_units) else units.parse_ratio(record.ordinate_units)
+        if ratio is None:
+            response_unit = _file_unit(record, record.ordinate_units, quantity)   # a unit of another quantity
+        else:
+            response_unit, force_unit = ratio.response, ratio.force
+    factor = 1.0 if response_unit is None else units.channel_factor(
+        response_unit, quantity, options.response_sensitivity, record.where, "--response-sensitivity SI_PER_V")
+    if record.func_type != FUNC_FRF:
+        return factor
+    if force_unit is None:
+        force_unit = _file_unit(record, record.denominator_units, "force")
+    if force_unit is not None:
+        factor /= units.channel_factor(force_unit, units.FORCE, options.force_sensitivity, record.where,
+                                       "--force-sensitivity N_PER_V")
     return factor
 
 
-def _warn_once(warnings: list, message: str):
-    if message not in warnings:
-        warnings.append(message)
+def _file_unit(record: Record, label: str, quantity: str):
+    """The :class:`~recepfl.units.Unit` of a file label, None when absent; unknown → :class:`DataError`."""
+    if units.is_absent(label):
+        return None
+    unit = units.lookup(label)
+    if unit is None:
+        raise _unknown_unit(record, label)
+    return unit
+
+
+def _unknown_unit(record: Record, label: str) -> DataError:
+    return DataError(f"{record.where}: unit {label!r} is not in recepfl's unit table ({units.known_labels()}): "
+                     "name the unit with --units LABEL (e.g. --units g/N)")
+
+
+def _force_sign(options: "ImportOptions", in_dof: int) -> int:
+    """−1 where ``--flip-force`` (all) or ``--flip-force-at`` (these DOFs) inverts the force channel."""
+    if options.flip_force or (options.flip_force_at and in_dof in options.flip_force_at):
+        return -1
+    return 1
 
 
 def _describe_sets(set_types):
@@ -361,8 +394,8 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
         inp = map_dof(r, r.ref_node, r.ref_dir, "reference")
         if out is None or inp is None:
             continue
-        sign = out[1] * inp[1]
-        factor = _unit_factor(r, warnings)
+        sign = out[1] * inp[1] * _force_sign(options, inp[0])
+        factor = _unit_factor(r, options)
         data = np.asarray(r.data, dtype=complex)
         if sign * factor != 1.0:
             data = data * (sign * factor)
@@ -551,9 +584,9 @@ def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) 
                     or not np.isclose(force_rec.dx, dt, rtol=1e-6):
                 raise DataError(f"{force_rec.where}: this hit at DOF {in_dof} has other channels or another "
                                 "record length than the first hit at that DOF")
-        force_units = [_unit_factor(f, warnings) for _, f, _ in group]
+        force_units = [_unit_factor(f, options) * _force_sign(options, in_dof) for _, f, _ in group]
         force = np.stack([s * u * f.data for (s, f, _), u in zip(group, force_units)])
-        responses = np.stack([[o[1] * _unit_factor(r, warnings) * r.data for o, r in outs]
+        responses = np.stack([[o[1] * _unit_factor(r, options) * r.data for o, r in outs]
                               for _, _, outs in group])
         names = [f"{f.where} (hit {k + 1} at DOF {in_dof})" for k, (_, f, _) in enumerate(group)]
         warnings.extend(hit_warnings(force, responses, dt, names, decayed_check=options.exp_window == 0.0))

@@ -669,8 +669,9 @@ def test_units_are_converted_to_si(tmp_path):
     np.testing.assert_allclose(stored["frf/H"][:, 0, 0], H, rtol=1e-9)
     dset["ordinate_axis_units_lab"] = "furlongs"
     path = write_pyuff(tmp_path / "odd.uff", [dset])
-    _, summary = imported(tmp_path, path, name="odd.h5")
-    assert any("furlongs" in w for w in summary["warnings"])
+    assert_cli_error(tmp_path, [path], "'furlongs'", "--units")     # unknown label: refused (issue 9)
+    stored, _ = imported(tmp_path, path, "--units", "g/N", name="odd.h5")
+    np.testing.assert_allclose(stored["frf/H"][:, 0, 0], H, rtol=1e-9)
 
 
 def test_frf_of_another_quantity_is_refused(tmp_path):

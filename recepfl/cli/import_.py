@@ -2,7 +2,7 @@
 
 import click
 
-from .. import io, store
+from .. import io, store, units
 from ..errors import DataError
 from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
 
@@ -34,10 +34,23 @@ def _dof_list(text):
               help="Time records: apply the exponential window exp(-SIGMA t) to force and responses.")
 @click.option("--force-window", type=float, metavar="SECONDS",
               help="Time records: force window length after the pulse (default: 5 % of the record; 0 = no force window).")
+@click.option("--units", "unit_label", metavar="LABEL",
+              help="Unit of the data, replacing the files' labels: an FRF ratio RESPONSE/FORCE (g/N, in/s^2/lbf, "
+                   "mm/s/N) or a response unit alone (g, m/s2); see docs/import.md for the table. Needed when "
+                   "a file's label is not in the table.")
+@click.option("--force-sensitivity", type=click.FloatRange(min=0, min_open=True), metavar="N_PER_V",
+              help="Sensitivity of a force channel recorded in V or mV (newtons per volt).")
+@click.option("--response-sensitivity", type=click.FloatRange(min=0, min_open=True), metavar="SI_PER_V",
+              help="Sensitivity of a response channel recorded in V or mV (m, m/s or m/s² per volt).")
+@click.option("--flip-force", is_flag=True,
+              help="Invert the sign of every force channel (a hammer or charge amplifier wired with the "
+                   "opposite polarity: the fit refuses such data, since its driving points are not passive).")
+@click.option("--flip-force-at", metavar="D1,D2,...",
+              help="Invert the sign of the force channels at these reference DOFs only.")
 @json_option
 @stage
 def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample, window_decay, exp_window,
-            force_window, as_json):
+            force_window, unit_label, force_sensitivity, response_sensitivity, flip_force, flip_force_at, as_json):
     """Hammer-test data (UFF58 FRF or time sets, ascii or binary; CSV) to frf.h5 (receptance, m/N).
 
     Accelerance and mobility are converted to receptance from the UFF58 ordinate data type
@@ -47,11 +60,16 @@ def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample
     """
     if exp_window < 0 or (window_decay is not None and window_decay < 0):
         raise DataError("--exp-window and --window-decay must not be negative")
+    if unit_label is not None and units.parse_ratio(unit_label) is None and units.lookup(unit_label) is None:
+        raise click.BadParameter(f"{unit_label!r} is not in recepfl's unit table ({units.known_labels()})",
+                                 param_hint="--units")
     options = io.ImportOptions(
         dof_map=io.DofMap.parse(dof_map) if dof_map else None,
         dofs=_dof_list(dofs) if dofs else None,
         reciprocity=reciprocity, ignore_unmapped=ignore_unmapped, resample=resample,
-        window_decay=window_decay, exp_window=exp_window, force_window=force_window,
+        window_decay=window_decay, exp_window=exp_window, force_window=force_window, units=unit_label,
+        force_sensitivity=force_sensitivity, response_sensitivity=response_sensitivity, flip_force=flip_force,
+        flip_force_at=_dof_list(flip_force_at) if flip_force_at else None,
     )
     matrix = io.import_files(files, options, progress=progress)
     store.write(output, "frf", matrix.datasets(), group_attrs=matrix.group_attrs(), inputs=files,

@@ -1,0 +1,160 @@
+"""Unit labels of measured channels and FRFs → SI factors: recepfl's one table.
+
+Every label a file (UFF58 records 8–10, CSV header) or the user (``recepfl import --units``)
+gives is looked up here; nothing else in recepfl converts units. A label is normalised first
+(case, blanks, ``²``/``^2``/``**2`` → ``2``, ``µ``/``μ`` → ``u``, ``sec`` → ``s``, a ``·`` or
+``.`` or ``*`` between symbols dropped), so ``m/s^2``, ``m/s²``, ``M/S**2``, ``m·s-2``,
+``ms-2`` and ``m/s/s`` are the same entry.
+
+=============  ========================================================================
+quantity       labels (factor to SI)
+=============  ========================================================================
+displacement   m, mm, cm, um (µm, micron), in (inch), ft, mil
+velocity       m/s, mm/s, cm/s, um/s, in/s (ips), ft/s
+acceleration   m/s², mm/s², cm/s², um/s², in/s², ft/s², g (standard gravity 9.80665 m/s²)
+force          N, kN, mN, lbf (lb), kgf
+voltage        V, mV — not a physical unit: needs a sensitivity (N/V or SI unit/V)
+=============  ========================================================================
+
+An FRF label is a ratio RESPONSE/FORCE (``g/N``, ``in/s^2/lbf``, ``(m/s2)/N``): both halves
+are converted. UFF dataset 164 unit systems (its "units code", :data:`UFF_UNIT_SYSTEMS`) give
+the length and force factors of records that carry only unit exponents.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from .errors import DataError
+
+G0 = 9.80665                    #: standard gravity, m/s²
+LBF = 4.4482216152605           #: pound-force, N
+INCH, FOOT = 0.0254, 0.3048     #: m
+
+DISPLACEMENT, VELOCITY, ACCELERATION, FORCE, VOLTAGE = ("displacement", "velocity", "acceleration", "force",
+                                                        "voltage")
+RESPONSES = (DISPLACEMENT, VELOCITY, ACCELERATION)
+
+_LENGTHS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "um": 1e-6, "micron": 1e-6, "in": INCH, "inch": INCH, "ft": FOOT,
+            "mil": 1e-3 * INCH}
+
+
+def _table() -> dict[str, tuple[str, float]]:
+    table = {}
+    for name, factor in _LENGTHS.items():
+        table[name] = (DISPLACEMENT, factor)
+        for label in (f"{name}/s", f"{name}s-1"):
+            table[label] = (VELOCITY, factor)
+        for label in (f"{name}/s2", f"{name}/s/s", f"{name}s-2"):
+            table[label] = (ACCELERATION, factor)
+    table.update({"ips": (VELOCITY, INCH), "g": (ACCELERATION, G0), "gn": (ACCELERATION, G0),
+                  "g0": (ACCELERATION, G0), "g's": (ACCELERATION, G0),
+                  "n": (FORCE, 1.0), "kn": (FORCE, 1e3), "mn": (FORCE, 1e-3), "lbf": (FORCE, LBF),
+                  "lb": (FORCE, LBF), "lbs": (FORCE, LBF), "kgf": (FORCE, G0),
+                  "v": (VOLTAGE, 1.0), "mv": (VOLTAGE, 1e-3)})
+    return table
+
+
+#: normalised label → (quantity, factor to SI)
+TABLE = _table()
+
+#: UFF dataset 164 units code → (length factor m, force factor N) of one file unit
+UFF_UNIT_SYSTEMS = {1: ("SI: meter, newton", 1.0, 1.0), 2: ("BG: foot, pound-force", FOOT, LBF),
+                    3: ("MG: meter, kilogram-force", 1.0, G0), 4: ("BA: foot, poundal", FOOT, 0.138254954376),
+                    5: ("MM: mm, millinewton", 1e-3, 1e-3), 6: ("CM: cm, centinewton", 1e-2, 1e-2),
+                    7: ("IN: inch, pound-force", INCH, LBF), 8: ("GM: mm, kilogram-force", 1e-3, G0),
+                    10: ("MN: mm, newton", 1e-3, 1.0)}
+
+#: labels that say "no unit given" (taken as SI)
+ABSENT = {"", "none", "no_units", "nounits", "-"}
+
+
+def normalise(label: str) -> str:
+    """The table key of a label (see the module docstring)."""
+    text = str(label).strip().lower()
+    for old, new in (("µ", "u"), ("μ", "u"), ("²", "2"), ("**", "^"), ("^", ""), ("sec", "s"), (" ", ""),
+                     ("·", ""), ("*", "")):
+        text = text.replace(old, new)
+    text = re.sub(r"(?<=[a-z])\.(?=[a-z])", "", text)        # m.s-2 → ms-2
+    text = re.sub(r"^\((.*)\)$", r"\1", text)
+    return text
+
+
+@dataclass(frozen=True)
+class Unit:
+    """A looked-up label: its quantity and the factor that turns values into SI."""
+
+    label: str
+    quantity: str
+    factor: float
+
+
+def lookup(label: str) -> Unit | None:
+    """The :class:`Unit` of one label, or None when the table does not hold it."""
+    hit = TABLE.get(normalise(label))
+    return None if hit is None else Unit(str(label), *hit)
+
+
+def is_absent(label: str) -> bool:
+    """True for an empty or ``NONE`` label (no unit recorded)."""
+    return normalise(label) in ABSENT
+
+
+@dataclass(frozen=True)
+class Ratio:
+    """An FRF label RESPONSE/FORCE; ``force`` None when the label names the response alone."""
+
+    response: Unit
+    force: Unit | None
+
+
+def parse_ratio(label: str) -> Ratio | None:
+    """Split an FRF label into response and force units (both looked up), or None if unknown.
+
+    A label the table holds as a response (``m/s2``) is a response alone; otherwise the label
+    is cut at each ``/`` from the right until the left part is a response and the right part a
+    force or voltage (``in/s^2/lbf`` → ``in/s2`` over ``lbf``).
+    """
+    whole = lookup(label)
+    if whole is not None and whole.quantity in RESPONSES + (VOLTAGE,):
+        return Ratio(whole, None)
+    text = normalise(label)
+    cuts = [m.start() for m in re.finditer("/", text)]
+    for cut in reversed(cuts):
+        top, bottom = lookup(text[:cut].strip("()")), lookup(text[cut + 1:].strip("()"))
+        if top is not None and bottom is not None and top.quantity in RESPONSES + (VOLTAGE,) \
+                and bottom.quantity in (FORCE, VOLTAGE):
+            return Ratio(Unit(text[:cut], top.quantity, top.factor), Unit(text[cut + 1:], bottom.quantity,
+                                                                         bottom.factor))
+    return None
+
+
+def known_labels() -> str:
+    """A short list of accepted labels for messages."""
+    return "m, mm, um, in, m/s, in/s, m/s2, g, cm/s2, mm/s2, in/s2, ft/s2, N, kN, lbf, V, mV (and ratios like g/N)"
+
+
+def channel_factor(unit: Unit, quantity: str, sensitivity: float | None, where: str, option: str) -> float:
+    """SI factor of one channel (or FRF half) of the physical ``quantity`` measured in ``unit``.
+
+    A voltage needs a ``sensitivity`` (SI unit of ``quantity`` per volt, given by ``option``);
+    a unit of another quantity (a force label on a response) is a :class:`DataError`.
+    """
+    if unit.quantity == VOLTAGE:
+        if sensitivity is None:
+            raise DataError(f"{where}: the {quantity} channel is in {unit.label!r} (volts): give its sensitivity "
+                            f"with {option} (SI {quantity} unit per volt)")
+        return unit.factor * float(sensitivity)
+    if unit.quantity != quantity:
+        raise DataError(f"{where}: unit {unit.label!r} is a {unit.quantity} unit, but the channel holds "
+                        f"{quantity}: give the right unit with --units")
+    return unit.factor
+
+
+def uff_system(code) -> tuple[str, float, float] | None:
+    """(name, length factor, force factor) of a UFF dataset 164 units code, None if not a fixed system."""
+    try:
+        return UFF_UNIT_SYSTEMS.get(int(code))
+    except (TypeError, ValueError):
+        return None
