@@ -1,9 +1,13 @@
 """``recepfl fit``: measured receptances → the modal model of eq (2) and the dynamic stiffness.
 
-Steps (issue 3):
+Steps (issues 3 and 9):
 
-1. global RFP with a common denominator over all FRFs, model orders 1 … N_max (:mod:`.rfp`);
-2. stabilisation diagram and choice of the physical poles (:mod:`.stabilisation`);
+0. the band (given, or chosen from the data) and the line weights of the measured quantity
+   (accelerance, mobility or receptance: :mod:`.band`), so that every line counts for its noise;
+1. LSCF poles in the z-domain (:mod:`.lscf`; or global RFP, :mod:`.rfp`) with a common denominator
+   over all FRFs, model orders 1 … N_max;
+2. stabilisation diagram, clustering of the stable poles across orders and choice of the physical
+   poles (:mod:`.stabilisation`); poles whose peaks do not rise above the fit residual are dropped;
 3. optional refinement of the chosen poles: nonlinear least squares of eq (2) against the data
    with the residues projected out (variable projection), started from the RFP poles;
 4. modal constants (LSFD, optional residuals), full symmetric R_j = r rᵀ / r_q, mode shapes
@@ -15,8 +19,12 @@ Steps (issue 3):
    out first (exact), so that the fit sees H(iω + σ_w): poles moved by −σ_w, residues
    unchanged. Left in, it would tilt every residue's phase by ≈ −2σ_w/ω_j (accelerance), which
    the inverse receptance reads as a wrong damping matrix;
-6. the synthesised full receptance matrix (eq 2) and its inverse fitted as m s² + c s + k per
-   entry (DESIGN.md point 7, Figure 6).
+6. checks before anything is written: the fit error of the measured quantity per FRF under
+   ``max_error`` (else refused, naming the worst FRFs), passive driving points (:mod:`.passivity`:
+   an inverted one is refused with ``--flip-force`` as the fix);
+7. when a driving point and as many modes as DOFs allow it, the synthesised full receptance matrix
+   (eq 2) and its inverse fitted as m s² + c s + k per entry (DESIGN.md point 7, Figure 6); else
+   poles, f_n, ζ and the measured residues only. BLAS is pinned to one thread for the whole fit.
 """
 
 from __future__ import annotations
@@ -29,13 +37,18 @@ from .errors import FitError
 from .lsfd import (Layout, full_matrix, lsfd_design, measured_layout, modal_constants, mode_shapes,
                    normalised_error, residue_matrices)
 from .modal import ModalModel, fit_dynamic_stiffness, natural_frequency_damping, to_datasets
+from .lscf import lscf_poles
 from .rfp import check_supported, global_rfp
 from .stabilisation import Diagram, Tolerances, build_diagram, choose_poles
 
 #: default highest model order (modes): the rig's 3 modes are stable from order 3 on; the default
 #: grows with --modes / --near (2 × wanted + 6) for bands with more modes
 DEFAULT_MAX_ORDER = 12
-DEFAULT_MAX_ERROR = 0.1
+DEFAULT_MAX_ERROR = 0.2
+#: ceiling of the default order (a dense band asks 2 × peaks + 10)
+MAX_DEFAULT_ORDER = 80
+#: a mode's modelled peak must stand this far above the fit residual around it
+NOISE_FACTOR = 3.0
 
 
 @dataclass
@@ -75,6 +88,17 @@ class FitResult:
     tolerances: Tolerances
     residuals: bool
     warnings: list = field(default_factory=list)
+    quantity: str = "receptance"
+    measured_residues: np.ndarray | None = None
+    modal_mass: np.ndarray | None = None
+    driving_dofs: list = field(default_factory=list)
+    controller_note: str = ""
+    band_note: str = ""
+
+    @property
+    def controller_ready(self) -> bool:
+        """True when modal.h5 carries the dynamic stiffness the controller needs."""
+        return self.dynamic_stiffness is not None
 
     @property
     def fn(self):
@@ -92,6 +116,10 @@ class FitResult:
             "fit_error": self.fit_error,
             "band": list(self.band),
             "window_decay": self.window_decay,
+            "quantity": self.quantity,
+            "band_note": self.band_note,
+            "layout": self.layout.kind,
+            "controller_ready": self.controller_ready,
             "warnings": list(self.warnings),
         }
 
@@ -100,14 +128,19 @@ class FitResult:
         import json
 
         data = to_datasets(self.model, self.freq, self.dynamic_stiffness)
+        if self.mode_shapes is not None:
+            data["modal/mode_shapes"] = self.mode_shapes
+        if self.modal_mass is not None and len(self.driving_dofs):
+            data["modal/driving_point_modal_mass"] = self.modal_mass
+            data["modal/driving_point_dofs"] = np.asarray(self.driving_dofs, dtype=np.int64)
         data.update({
+            "modal/measured_residues": self.measured_residues,
             "modal/stabilisation/orders": self.diagram.orders.astype(np.int64),
             "modal/stabilisation/poles": self.diagram.poles,
             "modal/stabilisation/status": self.diagram.status.astype(np.int8),
             "modal/stabilisation/chosen": self.chosen.astype(np.int64),
             "modal/fit_error": self.fit_error,
             "modal/mode_fit_error": self.mode_error,
-            "modal/mode_shapes": self.mode_shapes,
             "modal/out_dofs": self.out_dofs.astype(np.int64),
             "modal/in_dofs": self.in_dofs.astype(np.int64),
             "modal/H_fit": self.H_fit,
@@ -119,8 +152,11 @@ class FitResult:
                 "window_quantity": self.window_quantity,
                 "warnings": json.dumps(list(self.warnings)),
                 "layout": self.layout.kind,
-                "reference_dof": int(self.layout.dofs[self.layout.reference]),
+                "reference_dof": int(self.layout.dofs[self.layout.reference]) if self.layout.driving_point else -1,
                 "residuals": bool(self.residuals),
+                "quantity_fitted": self.quantity,
+                "controller_ready": bool(self.controller_ready),
+                "controller_note": self.controller_note,
                 "tolerances": json.dumps({"freq": self.tolerances.freq, "damping": self.tolerances.damping,
                                           "residue": self.tolerances.residue,
                                           "min_stable": self.tolerances.min_stable}),
@@ -160,7 +196,7 @@ def check_frf(freq, H, out_dofs, in_dofs, where: str = "") -> None:
 
 
 def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 0.05, tol: float = 1e-10,
-                 max_iterations: int = 50):
+                 max_iterations: int = 50, weight=None):
     """Nonlinear least-squares refinement of the poles of eq (2), residues projected out.
 
     Minimises Σ_k ‖H_k − A(λ) A(λ)⁺ H_k‖² (variable projection; FRFs scaled to unit RMS) over
@@ -170,7 +206,7 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
     when a step changes the parameters (|λ_j|-scaled) by less than ``tol`` or the cost by less than
     ``tol`` relative, after at most ``max_iterations`` steps.
     A pole that moves by more than ``max_shift`` |λ| (a sign that the optimum is another mode or
-    noise) keeps its RFP value.
+    noise) keeps its RFP value. ``weight`` (F,) weighs the lines (the measured quantity's error).
 
     Returns
     -------
@@ -178,8 +214,11 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
     """
     poles = np.asarray(poles, dtype=complex)
     H = np.asarray(H, dtype=complex)
-    Hn = H / np.sqrt(np.mean(np.abs(H) ** 2, axis=0))[None, :]
+    q = np.ones(np.shape(H)[0]) if weight is None else np.asarray(weight, dtype=float)
+    Hq = H * q[:, None]
+    Hn = Hq / np.sqrt(np.mean(np.abs(Hq) ** 2, axis=0))[None, :]
     rhs = np.vstack([Hn.real, Hn.imag])   # (2F, K)
+    rows = np.concatenate([q, q])[:, None]
     F, K = Hn.shape
     P = poles.size
     s = 2j * np.pi * np.asarray(freq, dtype=float)
@@ -190,7 +229,7 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
 
     def evaluate(x):
         """Projected residual r (2F, K), cost ‖r‖², and what the Jacobian needs."""
-        A = lsfd_design(freq, unpack(x), residuals=residuals)
+        A = lsfd_design(freq, unpack(x), residuals=residuals) * rows
         Q, Rq = np.linalg.qr(A)
         Qh = Q.T @ rhs
         r = rhs - Q @ Qh
@@ -202,8 +241,8 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
         coef = np.linalg.solve(Rq, Qh)                       # A⁺ H: (2P [+2], K)
         R = coef[0:2 * P:2] + 1j * coef[1:2 * P:2]           # residues (P, K)
         lam = unpack(x)
-        d2 = (1.0 / (s[:, None] - lam[None, :])) ** 2 * scale        # (F, P)
-        m2 = (1.0 / (s[:, None] - lam.conj()[None, :])) ** 2 * scale
+        d2 = (1.0 / (s[:, None] - lam[None, :])) ** 2 * scale * q[:, None]        # (F, P)
+        m2 = (1.0 / (s[:, None] - lam.conj()[None, :])) ** 2 * scale * q[:, None]
         direct, mirror = d2[:, None, :] * R.T[None], m2[:, None, :] * R.conj().T[None]  # (F, K, P)
         # ∂(model_k)/∂Re λ_j and ∂/∂Im λ_j, times the parameter scale |λ_j|
         d_re, d_im = direct + mirror, 1j * (direct - mirror)
@@ -247,48 +286,99 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
     return np.where(rejected, poles, refined), rejected
 
 
-def _mode_errors(freq, H, H_fit, poles) -> np.ndarray:
-    """Normalised error of all FRFs together within ±3 half-power bandwidths (≥ 2 lines) of each mode."""
+def _mode_errors(freq, H, H_fit, poles, weight=None) -> np.ndarray:
+    """Normalised error (measured quantity) of all FRFs within ±3 half-power bandwidths (≥ 2 lines) of each mode."""
     fn, zeta = natural_frequency_damping(poles)
     df = np.median(np.diff(freq)) if freq.size > 1 else 0.0
     half = np.maximum(3 * np.abs(zeta) * fn, 2 * df)
     window = np.abs(freq[None, :] - fn[:, None]) <= half[:, None]  # (P, F)
+    q2 = np.ones(freq.size) if weight is None else np.asarray(weight) ** 2
     diff = np.abs(H - H_fit).reshape(freq.size, -1) ** 2
     ref = np.abs(H).reshape(freq.size, -1) ** 2
-    num = window @ diff.sum(axis=1)
-    den = window @ ref.sum(axis=1)
+    num = window @ (q2 * diff.sum(axis=1))
+    den = window @ (q2 * ref.sum(axis=1))
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(den > 0, np.sqrt(num / den), np.nan)
 
 
+def below_noise(freq, Q, Q_fit, poles, residues, power: int) -> np.ndarray:
+    """(P,) True for modes whose modelled peak |R ω^p / σ| stays below ``NOISE_FACTOR`` × the RMS fit
+    residual |Q − Q_fit| within ±5 % of f_n in every FRF: a pole fitted to noise, not a resonance."""
+    omega = np.abs(poles)
+    peak = np.abs(residues) * (omega ** power / np.maximum(-poles.real, np.finfo(float).tiny))[:, None]  # (P, K)
+    f = omega / (2 * np.pi)
+    near = np.abs(freq[None, :] - f[:, None]) <= 0.05 * f[:, None]          # (P, F)
+    level = np.abs(Q - Q_fit) ** 2
+    background = np.array([np.sqrt(np.mean(level[row], axis=0)) if row.any() else np.zeros(level.shape[1])
+                           for row in near])                                  # (P, K): a loop over modes
+    return ~np.any(peak > NOISE_FACTOR * background, axis=1)
+
+
+def count_peaks(freq, Q) -> int:
+    """Resonance peaks of the RMS measured quantity (F, K): local maxima standing 6 dB above their
+    surroundings (prominence) on a 3-line smoothed log spectrum. Sets the default model order."""
+    from scipy.signal import find_peaks
+
+    level = np.sqrt(np.mean(np.abs(Q) ** 2, axis=1))
+    level = np.convolve(np.pad(level, 1, mode="edge"), np.ones(3) / 3, mode="valid")
+    db = 20 * np.log10(np.maximum(level, np.finfo(float).tiny))
+    peaks, _ = find_peaks(db, prominence=6.0)
+    return int(peaks.size)
+
+
 def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = None, modes: int | None = None,
-            near=None, tolerances: Tolerances | None = None, residuals: bool = False,
+            near=None, tolerances: Tolerances | None = None, residuals: bool | None = None,
             dynamic_stiffness_band=None, window_decay: float = 0.0, window_quantity: str = "receptance",
-            refine: bool = True,
-            max_error: float = DEFAULT_MAX_ERROR, where: str = "") -> FitResult:
-    """Fit the modal model of eq (2) to measured receptances.
+            quantity: str | None = None, coherence=None, force_spectrum=None, refine: bool = True,
+            max_error: float = DEFAULT_MAX_ERROR, method: str = "lscf", where: str = "") -> FitResult:
+    """Fit the modal model of eq (2) to measured receptances, on the measured quantity.
 
     Parameters
     ----------
     freq : (F,) Hz
-    H : (F, n_out, n_in) complex, receptance in m/N (a column, a row or the square matrix)
+    H : (F, n_out, n_in) complex, receptance in m/N (any layout: rows, columns, the square matrix,
+        or transfer FRFs only — then poles, f_n, ζ and measured residues, no controller data)
     out_dofs, in_dofs : DOF numbers from 1
-    band : (fmin, fmax) Hz, default all lines
+    band : (fmin, fmax) Hz; default chosen from the data (:func:`recepfl.band.automatic_band`)
     max_order : highest model order, in modes (denominator degree 2N); default
-        max(12, 2 × (``modes`` or len(``near``)) + 6), lowered to what the lines support
+        max(12, 2 × (``modes`` or len(``near``)) + 6, 2 × peaks in the band + 10), at most 60,
+        lowered to what the lines support
     modes : keep this many modes (the most stable clusters)
     near : frequencies (Hz): pick the stable poles nearest to them (overrides ``modes``)
     tolerances : stabilisation tolerances
-    residuals : fit lower and upper residuals (bands that do not contain every mode)
+    residuals : lower and upper residual terms; default on for an automatic band, off for a given one
     dynamic_stiffness_band : (fmin, fmax) Hz of the m s² + c s + k fit; default ``band``
     window_decay : σ_w (1/s) of an exponential window on the response; added to Re λ
-    window_quantity : the quantity the window was applied to ("receptance", "mobility",
-        "accelerance"; frf.h5 attribute ``quantity_measured``): its factor is divided out
+    window_quantity : the quantity the window was applied to (frf.h5 ``quantity_measured``)
+    quantity : the measured quantity the fit weighs the lines for (default ``window_quantity``)
+    coherence : (F, n_out, n_in) or None;  force_spectrum : (F, n_in) or None — for the automatic band
     refine : refine the RFP poles by nonlinear least squares of eq (2)
-    max_error : normalised fit error above which a warning is issued
+    max_error : normalised fit error (measured quantity, per FRF over the band) above which the fit is
+        refused (:class:`FitError` naming the worst FRFs)
+    method : pole estimator of the stabilisation diagram: "lscf" (z-domain, :mod:`recepfl.lscf`; default)
+        or "rfp" (Laplace-domain global RFP, :mod:`recepfl.rfp`)
     where : prefix of error messages (the input file)
     """
+    from threadpoolctl import threadpool_limits
+
+    # one BLAS thread: the same poles on every machine (issue 9, point 6)
+    with threadpool_limits(limits=1):
+        return _fit(freq, H, out_dofs, in_dofs, band=band, max_order=max_order, modes=modes, near=near,
+                    tolerances=tolerances, residuals=residuals, dynamic_stiffness_band=dynamic_stiffness_band,
+                    window_decay=window_decay, window_quantity=window_quantity, quantity=quantity,
+                    coherence=coherence, force_spectrum=force_spectrum, refine=refine, max_error=max_error,
+                    method=method, where=where)
+
+
+def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances, residuals,
+         dynamic_stiffness_band, window_decay, window_quantity, quantity, coherence, force_spectrum, refine,
+         max_error, method, where) -> FitResult:
+    from .band import automatic_band, line_weight, quantity_power
+    from .passivity import check_driving_points, not_passive_message, polarity_message
+
     tolerances = tolerances or Tolerances()
+    if method not in ("lscf", "rfp"):
+        raise FitError(f"{where}unknown pole estimator {method!r}: lscf or rfp")
     freq = np.asarray(freq, dtype=float)
     H = np.asarray(H, dtype=complex)
     out_dofs = np.asarray(out_dofs).astype(int).ravel()
@@ -298,19 +388,29 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
     check_frf(freq, H, out_dofs, in_dofs, where)
     if not np.isfinite(window_decay) or window_decay < 0:
         raise FitError(f"{where}window_decay must be a finite σ_w ≥ 0 (1/s), got {window_decay}")
-    powers = {"receptance": 0, "mobility": 1, "accelerance": 2}
-    if window_quantity not in powers:
-        raise FitError(f"{where}unknown measured quantity {window_quantity!r}; expected one of {', '.join(powers)}")
+    window_power = quantity_power(window_quantity)
+    power = quantity_power(quantity or window_quantity)
     window_factor = np.ones(freq.size, complex)
-    if window_decay > 0 and powers[window_quantity] > 0:
+    if window_decay > 0 and window_power > 0:
         s = 2j * np.pi * np.where(freq > 0, freq, 1.0)  # a 0 Hz line cannot be corrected: refused if in the band
-        window_factor = np.where(freq > 0, ((s + window_decay) / s) ** powers[window_quantity], np.nan)
+        window_factor = np.where(freq > 0, ((s + window_decay) / s) ** window_power, np.nan)
     layout = measured_layout(out_dofs, in_dofs, where)
     if layout.kind == "matrix" and not np.array_equal(out_dofs, in_dofs):
         perm = [list(in_dofs).index(d) for d in out_dofs]
         H, in_dofs = H[:, :, perm], in_dofs[perm]
+        coherence = None if coherence is None else np.asarray(coherence)[:, :, perm]
+        force_spectrum = None if force_spectrum is None else np.asarray(force_spectrum)[:, perm]
 
-    band = (float(freq[0]), float(freq[-1])) if band is None else (float(band[0]), float(band[1]))
+    notes = []
+    if band is None:
+        auto = automatic_band(freq, H, power, coherence, force_spectrum)
+        band = auto.band
+        notes.append(f"band {band[0]:g}–{band[1]:g} Hz chosen from the data ({'; '.join(auto.reasons)}); "
+                     "--band FMIN FMAX to choose another")
+        residuals = True if residuals is None else residuals
+    else:
+        band = (float(band[0]), float(band[1]))
+        residuals = False if residuals is None else residuals
     sel = select_band(freq, band, where)
     fb, Hb, factor_b = freq[sel], H[sel], window_factor[sel]
     if not np.isfinite(factor_b).all():
@@ -320,90 +420,150 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
     Hk = (Hb / factor_b[:, None, None]).reshape(fb.size, n_frf)  # H(iω + σ_w), window factor divided out
     if not (np.abs(Hk) > 0).any(axis=0).all():
         raise FitError(f"{where}an FRF is zero on every line of the band {band[0]:g}–{band[1]:g} Hz")
-    check_supported(fb.size, n_frf, 1, residuals, where=f"{where}band {band[0]:g}–{band[1]:g} Hz: ")
+    if power > 0 and fb[0] <= 0:
+        raise FitError(f"{where}the band starts at 0 Hz, where {quantity or window_quantity} has no receptance: "
+                       "start it above 0 Hz")
+    weight = line_weight(fb, power)
+    Qk = Hk * (1j * 2 * np.pi * fb[:, None]) ** power        # the measured quantity (window removed)
+    check_supported(fb.size, n_frf, 1, residuals, where=f"{where}band {band[0]:g}–{band[1]:g} Hz: ", power=power)
     if max_order is None:
         wanted = len(near) if near is not None else (modes or 0)
-        max_order = max(DEFAULT_MAX_ORDER, 2 * wanted + 6)
+        max_order = min(max(DEFAULT_MAX_ORDER, 2 * wanted + 6, 5 * count_peaks(fb, Qk) + 10), MAX_DEFAULT_ORDER)
+        max_order = max(max_order, 2 * wanted + 6)
         while max_order > 1:
             try:
-                check_supported(fb.size, n_frf, max_order, residuals)
+                check_supported(fb.size, n_frf, max_order, residuals, power=power)
                 break
             except FitError:
                 max_order -= 1
     else:
         if max_order < 1:
             raise FitError(f"{where}--max-order must be at least 1, got {max_order}")
-        check_supported(fb.size, n_frf, max_order, residuals,
+        check_supported(fb.size, n_frf, max_order, residuals, power=power,
                         where=f"{where}--max-order {max_order} in band {band[0]:g}–{band[1]:g} Hz: ")
     if modes is not None and modes > max_order:
         raise FitError(f"{where}--modes {modes} exceeds the highest model order {max_order}")
 
-    orders = global_rfp(fb, Hk, range(1, max_order + 1), residuals=residuals)
-    diagram = build_diagram(fb, Hk, orders, band, tolerances, residuals=residuals)
-    poles, chosen, notes = choose_poles(diagram, tolerances, modes=modes, near=near, where=where)
-    warnings = list(notes)
+    if method == "lscf":
+        orders = lscf_poles(fb, Qk, range(1, max_order + 1))
+    else:
+        orders = global_rfp(fb, Qk, range(1, max_order + 1), residuals=residuals, power=power)
+    diagram = build_diagram(fb, Hk, orders, band, tolerances, residuals=residuals, weight=weight)
+    try:
+        poles, chosen, chosen_notes = choose_poles(diagram, tolerances, modes=modes, near=near, where=where,
+                                                   resolution=float(np.median(np.diff(fb))))
+    except FitError as exc:
+        if notes and near is None:
+            raise FitError(f"{exc} [{notes[0].split(' (')[0]}]") from None
+        raise
+    warnings = list(chosen_notes)
     if refine:
-        poles, rejected = refine_poles(fb, Hk, poles, residuals=residuals)
+        poles, rejected = refine_poles(fb, Hk, poles, residuals=residuals, weight=weight)
         for lam in poles[rejected]:
             warnings.append(f"the refinement of the pole at {abs(lam) / (2 * np.pi):.4g} Hz wandered off; "
-                            "kept the RFP value")
-    constants = modal_constants(fb, Hk, poles, residuals=residuals)
+                            f"kept the {method.upper()} value")
+        order = np.argsort(np.abs(poles))
+        poles, chosen = poles[order], chosen[order]
+    constants = modal_constants(fb, Hk, poles, residuals=residuals, weight=weight)
+    if near is None and modes is None:
+        weak = below_noise(fb, Qk, constants.synthesised * (2j * np.pi * fb[:, None]) ** power, poles,
+                           constants.residues, power)
+        if weak.any() and not weak.all():
+            warnings.append("dropped pole(s) at " + ", ".join(f"{abs(p) / (2 * np.pi):.4g}" for p in poles[weak])
+                            + f" Hz: their peaks stand less than {NOISE_FACTOR:g}× above the fit residual (noise) around them")
+            poles, chosen = poles[~weak], chosen[~weak]
+            constants = modal_constants(fb, Hk, poles, residuals=residuals, weight=weight)
     H_fit = constants.synthesised.reshape(Hb.shape) * factor_b[:, None, None]
     residue_measured = constants.residues.reshape(poles.size, out_dofs.size, in_dofs.size)
-    R = residue_matrices(residue_measured, layout)
-    shapes = mode_shapes(R, layout.reference)
-    lower = upper = None
-    if residuals:
-        lower = _residual_matrix(constants.lower.reshape(out_dofs.size, in_dofs.size), layout)
-        upper = _residual_matrix(constants.upper.reshape(out_dofs.size, in_dofs.size), layout)
+
+    fit_error = normalised_error(Hb, H_fit, axis=0, weight=weight)
+    mode_error = _mode_errors(fb, Hb, H_fit, poles, weight)
+    bad = np.argwhere(fit_error > max_error)
+    if bad.size:
+        worst = sorted(((fit_error[i, j], out_dofs[i], in_dofs[j]) for i, j in bad), reverse=True)[:3]
+        names = ", ".join(f"H{o},{i} ({e:.2g})" for e, o, i in worst)
+        raise FitError(f"{where}fit error above {max_error:g} in {len(bad)} FRF(s), worst {names}, in "
+                       f"{band[0]:g}–{band[1]:g} Hz ({poles.size} modes): choose the band with --band FMIN FMAX, "
+                       "then --max-order or --near F1,F2,...")
+
+    check = check_driving_points(poles, residue_measured, out_dofs, in_dofs)
+    if check.inverted:
+        raise FitError(polarity_message(check, where))
+    controller_note = ""
+    if check.not_passive:
+        controller_note = not_passive_message(check)
+    elif not layout.driving_point:
+        controller_note = (f"no driving point among outputs {list(map(int, out_dofs))} × inputs "
+                           f"{list(map(int, in_dofs))}: poles, f_n, ζ and measured residues only, no controller data")
 
     corrected = poles + window_decay  # DESIGN.md point 1: Re λ → Re λ + σ_w, residues unchanged
     fn_c, zeta_c = natural_frequency_damping(corrected)
     if np.any(zeta_c <= 0):
         raise FitError(f"{where}the window correction σ_w = {window_decay:g} 1/s leaves a mode at "
                        f"{fn_c[zeta_c <= 0][0]:.4g} Hz with no damping: check the window_decay attribute")
-    model = ModalModel(poles=corrected, residues=R, dofs=layout.dofs, lower=lower, upper=upper,
-                       meta={"window_decay": window_decay})
-
-    fit_error = normalised_error(Hb, H_fit, axis=0)
-    mode_error = _mode_errors(fb, Hb, H_fit, poles)
-    for (i, j) in np.argwhere(fit_error > max_error):
-        warnings.append(f"poor fit of H{out_dofs[i]},{in_dofs[j]}: normalised error {fit_error[i, j]:.3g} "
-                        f"above {max_error:g}")
-
     ds_band = band if dynamic_stiffness_band is None else (float(dynamic_stiffness_band[0]),
                                                            float(dynamic_stiffness_band[1]))
-    ds_sel = select_band(freq, ds_band, where) & (freq > 0)
-    if ds_sel.sum() < 3:
-        raise FitError(f"{where}the dynamic-stiffness band {ds_band[0]:g}–{ds_band[1]:g} Hz holds fewer than 3 lines")
-    H_synth = model.receptance(freq[ds_sel])
-    condition = np.linalg.cond(H_synth)
-    if np.all(np.isfinite(condition)) and condition.max() < 1e10:
-        dynamic_stiffness = fit_dynamic_stiffness(freq[ds_sel], H_synth)
+    dynamic_stiffness = None
+    shapes = None
+    if layout.driving_point:
+        R = residue_matrices(residue_measured, layout, in_dofs if layout.kind == "column" else out_dofs)
+        shapes = mode_shapes(R, layout.reference)
+        lower = upper = None
+        if residuals:
+            lower = _residual_matrix(constants.lower.reshape(out_dofs.size, in_dofs.size), layout, out_dofs, in_dofs)
+            upper = _residual_matrix(constants.upper.reshape(out_dofs.size, in_dofs.size), layout, out_dofs, in_dofs)
+        model = ModalModel(poles=corrected, residues=R, dofs=layout.dofs, lower=lower, upper=upper,
+                           meta={"window_decay": window_decay})
+        if controller_note:
+            pass
+        elif poles.size < layout.dofs.size:
+            controller_note = (f"no dynamic stiffness: {poles.size} mode(s) on {layout.dofs.size} DOFs give a singular "
+                               "receptance matrix (a fit with as many modes as DOFs is needed for the controller)")
+        else:
+            ds_sel = select_band(freq, ds_band, where) & (freq > 0)
+            if ds_sel.sum() < 3:
+                raise FitError(f"{where}the dynamic-stiffness band {ds_band[0]:g}–{ds_band[1]:g} Hz holds fewer "
+                               "than 3 lines")
+            H_synth = model.receptance(freq[ds_sel])
+            condition = np.linalg.cond(H_synth)
+            if np.all(np.isfinite(condition)) and condition.max() < 1e10:
+                dynamic_stiffness = fit_dynamic_stiffness(freq[ds_sel], H_synth)
+                diag = np.array([np.diag(a) for a in dynamic_stiffness])
+                if not (np.all(diag[0] > 0) and np.all(diag[2] > 0)):
+                    dynamic_stiffness = None
+                    controller_note = ("no dynamic stiffness: the m s² + c s + k fit gives a non-positive diagonal mass "
+                                       "or stiffness (not a passive structure in this band)")
+            else:
+                controller_note = (f"no dynamic stiffness: the synthesised {layout.dofs.size}×{layout.dofs.size} "
+                                   f"receptance of {poles.size} mode(s) is singular (fit more modes, or --residuals)")
     else:
-        dynamic_stiffness = None
-        warnings.append(f"no dynamic stiffness: the synthesised {layout.dofs.size}×{layout.dofs.size} receptance of "
-                        f"{poles.size} mode(s) is singular (fit more modes, or --residuals)")
+        model = ModalModel(poles=corrected, residues=None, dofs=layout.dofs, meta={"window_decay": window_decay})
+    if controller_note:
+        warnings.append(controller_note)
     return FitResult(model=model, freq=fb, H=Hb, H_fit=H_fit, out_dofs=out_dofs, in_dofs=in_dofs, layout=layout,
                      diagram=diagram, chosen=chosen, fit_error=fit_error, mode_error=mode_error, mode_shapes=shapes,
                      dynamic_stiffness=dynamic_stiffness, band=band, dynamic_stiffness_band=ds_band,
-                     window_decay=float(window_decay), window_quantity=window_quantity, tolerances=tolerances, residuals=residuals, warnings=warnings)
+                     window_decay=float(window_decay), window_quantity=window_quantity, tolerances=tolerances,
+                     residuals=residuals, warnings=warnings, quantity=quantity or window_quantity,
+                     measured_residues=residue_measured, modal_mass=check.modal_mass, driving_dofs=check.dofs,
+                     controller_note=controller_note, band_note=notes[0] if notes else "")
 
 
-def _residual_matrix(values, layout: Layout) -> np.ndarray:
+def _residual_matrix(values, layout: Layout, out_dofs, in_dofs) -> np.ndarray:
     """(n, n) residual term: measured entries and their reciprocal, zero elsewhere."""
     n = layout.dofs.size
-    q = layout.reference
     if layout.kind == "matrix":
         return 0.5 * (values + values.T)
+    dofs = list(map(int, layout.dofs))
+    rows = [dofs.index(int(d)) for d in out_dofs]
+    cols = [dofs.index(int(d)) for d in in_dofs]
     full = np.zeros((n, n))
-    vector = values[:, 0] if layout.kind == "column" else values[0, :]
-    full[:, q] = vector
-    full[q, :] = vector
+    full[np.ix_(rows, cols)] = values
+    full[np.ix_(cols, rows)] = values.T
     return full
 
 
-def inverse_receptances(frf_H, modal_model: ModalModel, freq, layout: Layout):
+def inverse_receptances(frf_H, modal_model: ModalModel, freq, layout: Layout, out_dofs=None, in_dofs=None):
     """Figure 6: inverse of the measured (completed by eq 2 where not measured) and of the synthesised matrix.
 
     Returns
@@ -411,4 +571,4 @@ def inverse_receptances(frf_H, modal_model: ModalModel, freq, layout: Layout):
     Z_measured, Z_synthesised : (F, n, n) complex dynamic stiffness, N/m
     """
     H_synth = modal_model.receptance(freq)
-    return np.linalg.inv(full_matrix(frf_H, layout, H_synth)), np.linalg.inv(H_synth)
+    return (np.linalg.inv(full_matrix(frf_H, layout, H_synth, out_dofs, in_dofs)), np.linalg.inv(H_synth))

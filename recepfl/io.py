@@ -139,6 +139,7 @@ class Entry:
     source: str
     window_decay: float
     averages: int = 1
+    force_spectrum: np.ndarray | None = None   #: Σ_h |F|² of an H1 estimate (N²), for the fit's band
 
 
 @dataclass
@@ -162,12 +163,15 @@ class FrfMatrix:
     warnings: list = field(default_factory=list)
     sources: list = field(default_factory=list)
     averages: int = 1
+    force_spectrum: np.ndarray | None = None   #: (F, n_in) Σ|F|² of H1 estimates, or None
 
     def datasets(self) -> dict:
         out = {"frf/freq": self.freq, "frf/H": self.H, "frf/out_dofs": self.out_dofs.astype(np.int64),
                "frf/in_dofs": self.in_dofs.astype(np.int64)}
         if self.coherence is not None:
             out["frf/coherence"] = self.coherence
+        if self.force_spectrum is not None:
+            out["frf/force_spectrum"] = self.force_spectrum
         return out
 
     def group_attrs(self) -> dict:
@@ -512,7 +516,7 @@ def hit_warnings(force: np.ndarray, responses: np.ndarray, dt: float, names: lis
 
 
 def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window: float = 0.0,
-                force_window_length: float | None = None):
+                force_window_length: float | None = None, with_force_spectrum: bool = False):
     """H1 estimate and coherence from several hits at one excitation DOF.
 
     Parameters
@@ -529,6 +533,7 @@ def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window:
     freq : (F,) Hz, F = N//2 + 1.
     H1 : (F, c) complex, Σ_h X F* / Σ_h |F|² in the responses' quantity per force.
     coherence : (F, c) real, |Σ X F*|² / (Σ |F|² Σ |X|²).
+    force_spectrum : (F,) Σ_h |F|² (windowed force), only with ``with_force_spectrum``.
     """
     force = np.atleast_2d(np.asarray(force, dtype=float))
     responses = np.asarray(responses, dtype=float)
@@ -547,6 +552,8 @@ def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window:
         coherence = np.abs(Gxf) ** 2 / (Gff * Gxx)
     coherence = np.nan_to_num(coherence, nan=0.0)
     freq = np.fft.rfftfreq(N, dt)
+    if with_force_spectrum:
+        return freq, H1.T, np.clip(coherence.T, 0.0, 1.0), Gff
     return freq, H1.T, np.clip(coherence.T, 0.0, 1.0)
 
 
@@ -590,11 +597,12 @@ def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) 
                               for _, _, outs in group])
         names = [f"{f.where} (hit {k + 1} at DOF {in_dof})" for k, (_, f, _) in enumerate(group)]
         warnings.extend(hit_warnings(force, responses, dt, names, decayed_check=options.exp_window == 0.0))
-        freq, H1, coherence = h1_estimate(force, responses, dt, options.exp_window, options.force_window)
+        freq, H1, coherence, gff = h1_estimate(force, responses, dt, options.exp_window, options.force_window,
+                                               with_force_spectrum=True)
         for c, (out_dof, ordinate) in enumerate(layout):
             entries.append(Entry(out_dof, in_dof, freq, H1[:, c], ordinate, coherence[:, c],
                                  f"{group[0][1].path} (H1 of {len(group)} hit(s) at DOF {in_dof})",
-                                 options.exp_window, averages=len(group)))
+                                 options.exp_window, averages=len(group), force_spectrum=gff))
     return entries
 
 
@@ -722,7 +730,15 @@ def assemble(entries: list[Entry], options: ImportOptions, warnings: list) -> Fr
     if estimator == "H1":
         window["force_window"] = {"type": "rectangular with cosine taper",
                                   "length_after_pulse_s": options.force_window if options.force_window else "auto"}
+    force_spectrum = None
+    by_input = {}
+    for e in chosen:
+        if e.force_spectrum is not None and e.freq.size == freq.size:
+            by_input.setdefault(e.in_dof, e.force_spectrum[lines])
+    if all(d in by_input for d in in_dofs):
+        force_spectrum = np.column_stack([by_input[d] for d in in_dofs])
     return FrfMatrix(freq=freq_out, H=H, out_dofs=np.asarray(out_dofs), in_dofs=np.asarray(in_dofs),
+                     force_spectrum=force_spectrum,
                      coherence=coherence, window_decay=float(sigma), window=window,
                      quantity="+".join(sorted(quantities)), estimator=estimator,
                      filled=[list(p) for p in filled], warnings=warnings, averages=averages)

@@ -73,7 +73,7 @@ class Constants:
 
 
 def modal_constants(freq, H, poles, *, residuals: bool = False, fast: bool = False,
-                    synthesise: bool = True) -> Constants:
+                    synthesise: bool = True, weight=None) -> Constants:
     """Least-squares residues (LSFD) of the K FRFs ``H`` (F, K) for the poles ``poles`` (P,).
 
     The design columns are scaled to unit norm, so that the conditioning does not depend on
@@ -81,16 +81,18 @@ def modal_constants(freq, H, poles, *, residuals: bool = False, fast: bool = Fal
     ``fast`` solves the (2P × 2P) normal equations instead of an SVD least squares — for the
     stabilisation diagram, where residues are compared between orders at the 1 % level.
     ``synthesise=False`` leaves ``synthesised`` None (the diagram needs only the residues).
+    ``weight`` (F,) weighs the lines (:func:`recepfl.band.line_weight`: the error of the measured quantity).
     """
     freq = np.asarray(freq, dtype=float)
     H = np.asarray(H, dtype=complex)
     A = lsfd_design(freq, poles, residuals=residuals)
     if A.shape[0] <= A.shape[1]:
         raise FitError(f"{freq.size} lines cannot determine {A.shape[1]} real modal constants per FRF")
-    column_scale = np.linalg.norm(A, axis=0)
+    rows = np.ones(2 * freq.size) if weight is None else np.concatenate([weight, weight])
+    column_scale = np.linalg.norm(A * rows[:, None], axis=0)
     column_scale[column_scale == 0] = 1.0
-    rhs = np.vstack([H.real, H.imag])
-    A_scaled = A / column_scale
+    rhs = np.vstack([H.real, H.imag]) * rows[:, None]
+    A_scaled = A * rows[:, None] / column_scale
     coef = None
     if fast:
         try:
@@ -112,8 +114,11 @@ def modal_constants(freq, H, poles, *, residuals: bool = False, fast: bool = Fal
     return Constants(residues=residues, lower=lower, upper=upper, synthesised=synthesised)
 
 
-def normalised_error(H, H_fit, axis=0) -> np.ndarray:
-    """‖H − H_fit‖ / ‖H‖ along ``axis`` (the frequency lines)."""
+def normalised_error(H, H_fit, axis=0, weight=None) -> np.ndarray:
+    """‖q (H − H_fit)‖ / ‖q H‖ along ``axis`` (the frequency lines, axis 0 when ``weight`` q (F,) is given)."""
+    if weight is not None:
+        q = np.asarray(weight).reshape((-1,) + (1,) * (np.ndim(H) - 1))
+        H, H_fit = q * H, q * H_fit
     num = np.sqrt(np.sum(np.abs(H - H_fit) ** 2, axis=axis))
     den = np.sqrt(np.sum(np.abs(H) ** 2, axis=axis))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -127,74 +132,106 @@ class Layout:
     Attributes
     ----------
     dofs : (n,) int, DOF numbers (from 1) of the full matrix
-    kind : "column", "row" or "matrix"
-    reference : index (from 0, into ``dofs``) of the driving-point DOF q
+    kind : "column" (the inputs are among the outputs: one or several measured columns),
+        "row" (the outputs are among the inputs: roving hammer, one or several accelerometers),
+        "matrix" (square, outputs = inputs) or "transfer" (no driving point: poles and measured
+        residues only, no full matrix)
+    reference : index (from 0, into ``dofs``) of the first driving-point DOF q (−1 for "transfer")
+    references : indices into the measured references (the in-axis of a column, the out-axis of a
+        row) that are driving points, i.e. usable as reference for R_j = r rᵀ / r_q
     """
 
     dofs: np.ndarray
     kind: str
     reference: int
+    references: tuple = ()
+
+    @property
+    def driving_point(self) -> bool:
+        return self.kind != "transfer"
 
 
 def measured_layout(out_dofs, in_dofs, where: str = "") -> Layout:
-    """Classify the measured FRFs: a full column (all outputs, one input), a row, or the matrix.
-
-    A column or row must contain its driving point; any other pattern is a :class:`FitError`.
-    """
+    """Classify the measured FRFs: columns (inputs ⊂ outputs), rows (outputs ⊂ inputs), the square
+    matrix, or transfer FRFs without a usable driving point (poles-only fit)."""
     out_dofs = [int(d) for d in np.asarray(out_dofs).ravel()]
     in_dofs = [int(d) for d in np.asarray(in_dofs).ravel()]
     if len(set(out_dofs)) != len(out_dofs) or len(set(in_dofs)) != len(in_dofs):
         raise FitError(f"{where}repeated DOF numbers in out_dofs {out_dofs} or in_dofs {in_dofs}")
     if sorted(out_dofs) == sorted(in_dofs):
-        return Layout(np.asarray(out_dofs), "matrix", 0)
-    if len(in_dofs) == 1 and in_dofs[0] in out_dofs:
-        return Layout(np.asarray(out_dofs), "column", out_dofs.index(in_dofs[0]))
-    if len(out_dofs) == 1 and out_dofs[0] in in_dofs:
-        return Layout(np.asarray(in_dofs), "row", in_dofs.index(out_dofs[0]))
-    raise FitError(
-        f"{where}the FRFs (outputs DOF {out_dofs} × inputs DOF {in_dofs}) are neither a row nor a column "
-        "with its driving point nor a square matrix: cannot build the symmetric residue matrices"
-    )
+        return Layout(np.asarray(out_dofs), "matrix", 0, tuple(range(len(in_dofs))))
+    if set(in_dofs) <= set(out_dofs):
+        return Layout(np.asarray(out_dofs), "column", out_dofs.index(in_dofs[0]), tuple(range(len(in_dofs))))
+    if set(out_dofs) <= set(in_dofs):
+        return Layout(np.asarray(in_dofs), "row", in_dofs.index(out_dofs[0]), tuple(range(len(out_dofs))))
+    return Layout(np.asarray(sorted(set(out_dofs) | set(in_dofs))), "transfer", -1, ())
 
 
-def residue_matrices(residues, layout: Layout) -> np.ndarray:
+def residue_matrices(residues, layout: Layout, ref_dofs=None) -> np.ndarray:
     """Full symmetric R_j (P, n, n) from the residues of the measured FRFs.
 
     Parameters
     ----------
     residues : (P, n_out, n_in) complex, residues of the measured FRFs
     layout : from :func:`measured_layout`
+    ref_dofs : DOF numbers of the measured references (in_dofs of columns, out_dofs of rows)
 
-    Column or row: R_j = r_j r_jᵀ / r_qj (rank one, reciprocity). Matrix: (R_j + R_jᵀ)/2.
+    Columns or rows: R_j = r_j r_jᵀ / r_qj (rank one, reciprocity), r_j the measured vector of the
+    reference q with the largest |r_qj| / ‖r_j‖ for that mode. Matrix: (R_j + R_jᵀ)/2.
     """
     residues = np.asarray(residues, dtype=complex)
     if layout.kind == "matrix":
         return 0.5 * (residues + np.swapaxes(residues, 1, 2))
-    r = residues[:, :, 0] if layout.kind == "column" else residues[:, 0, :]
-    driving = r[:, layout.reference]
-    if np.any(np.abs(driving) == 0):
+    if layout.kind == "transfer":
+        raise FitError("no driving point measured: the full residue matrices cannot be built")
+    vectors = np.moveaxis(residues, 2, 1) if layout.kind == "column" else residues   # (P, refs, n)
+    dofs = list(map(int, layout.dofs))
+    if ref_dofs is None:
+        ref_dofs = [dofs[layout.reference]] if vectors.shape[1] == 1 else None
+        if ref_dofs is None:
+            raise FitError("residue_matrices needs the reference DOFs of several measured rows/columns")
+    q = np.asarray([dofs.index(int(d)) for d in ref_dofs])
+    P = vectors.shape[0]
+    driving = vectors[:, np.arange(q.size), q]                        # (P, refs)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.abs(driving) / np.linalg.norm(vectors, axis=2)
+    best = np.argmax(np.nan_to_num(share), axis=1)                     # (P,)
+    r = vectors[np.arange(P), best]                                    # (P, n)
+    d = driving[np.arange(P), best]
+    if np.any(np.abs(d) == 0):
         raise FitError("a driving-point residue is zero: the mode is not excited or not seen at the reference DOF")
-    return r[:, :, None] * r[:, None, :] / driving[:, None, None]
+    return r[:, :, None] * r[:, None, :] / d[:, None, None]
 
 
 def mode_shapes(R, reference: int) -> np.ndarray:
-    """Mode shapes (P, n) normalised from the driving point: ψ_j = R_j[:, q] / √R_j[q, q] (a_j = 1)."""
+    """Mode shapes (P, n) from full R: ψ_j = R_j[:, q_j] / √R_j[q_j, q_j] (a_j = 1), q_j the DOF with the
+    largest |R_j[q, q]| where the ``reference`` DOF is a node (|R_j[q, q]| below 10⁻⁶ of the largest)."""
     R = np.asarray(R, dtype=complex)
-    return R[:, :, reference] / np.sqrt(R[:, reference, reference])[:, None]
+    diag = np.abs(np.diagonal(R, axis1=1, axis2=2))                  # (P, n)
+    q = np.where(diag[:, reference] >= 1e-6 * diag.max(axis=1), reference, np.argmax(diag, axis=1))
+    P = R.shape[0]
+    return R[np.arange(P), :, q] / np.sqrt(R[np.arange(P), q, q])[:, None]
 
 
-def full_matrix(H, layout: Layout, H_synth) -> np.ndarray:
+def full_matrix(H, layout: Layout, H_synth, out_dofs=None, in_dofs=None) -> np.ndarray:
     """The full receptance matrix (F, n, n): measured entries (and their reciprocal), the rest synthesised.
 
-    Used for the inverse of the *measured* receptance of Figure 6 when only a row or column was
+    Used for the inverse of the *measured* receptance of Figure 6 when only rows or columns were
     measured: entries not measured (nor reachable by reciprocity) are taken from eq (2).
     """
     full = np.array(H_synth, dtype=complex, copy=True)
     H = np.asarray(H, dtype=complex)
-    q = layout.reference
     if layout.kind == "matrix":
         return H.copy()
-    column = H[:, :, 0] if layout.kind == "column" else H[:, 0, :]
-    full[:, :, q] = column
-    full[:, q, :] = column
+    dofs = list(map(int, layout.dofs))
+    if out_dofs is None or in_dofs is None:
+        q = layout.reference
+        column = H[:, :, 0] if layout.kind == "column" else H[:, 0, :]
+        full[:, :, q] = column
+        full[:, q, :] = column
+        return full
+    rows = [dofs.index(int(d)) for d in out_dofs]
+    cols = [dofs.index(int(d)) for d in in_dofs]
+    full[:, np.ix_(rows, cols)[0], np.ix_(rows, cols)[1]] = H
+    full[:, np.ix_(cols, rows)[0], np.ix_(cols, rows)[1]] = np.swapaxes(H, 1, 2)
     return full

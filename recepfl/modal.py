@@ -193,12 +193,13 @@ def to_datasets(model: ModalModel, freq, dynamic_stiffness=None) -> dict[str, np
     fn, zeta = natural_frequency_damping(model.poles)
     data = {
         "modal/poles": np.asarray(model.poles, complex),
-        "modal/residues": np.asarray(model.residues, complex),
         "modal/fn": fn,
         "modal/zeta": zeta,
         "modal/dofs": np.asarray(model.dofs, dtype=np.int64),
         "modal/freq": np.asarray(freq, dtype=float),
     }
+    if model.residues is not None:      # None: a poles-only fit (no driving point measured)
+        data["modal/residues"] = np.asarray(model.residues, complex)
     if model.lower is not None:
         data["modal/lower_residual"] = np.asarray(model.lower, complex)
     if model.upper is not None:
@@ -209,8 +210,36 @@ def to_datasets(model: ModalModel, freq, dynamic_stiffness=None) -> dict[str, np
     return data
 
 
+def require_controller_data(stored, command: str) -> None:
+    """Refuse, in one line, a modal.h5 whose fit wrote no controller data (``controller_ready`` false).
+
+    Files of a poles-only fit (no driving point), of a non-passive driving point or of fewer modes
+    than DOFs carry no dynamic stiffness; ``sweep`` and ``simulate`` need it (issue 9).
+    """
+    attrs = stored.group_attrs("modal")
+    if "controller_ready" in attrs and not bool(attrs["controller_ready"]):
+        from .errors import DataError
+
+        note = str(attrs.get("controller_note", "")) or "no dynamic stiffness"
+        raise DataError(f"{getattr(stored, 'path', 'modal.h5')}: no controller data in this fit ({note}); "
+                        f"{command} needs a fit with a passive driving point and as many modes as DOFs")
+
+
 def from_stored(stored) -> ModalModel:
-    """A :class:`ModalModel` from a read ``modal`` (or ``sweep``) contract file."""
+    """A :class:`ModalModel` from a read ``modal`` (or ``sweep``) contract file.
+
+    A poles-only file (no ``/modal/residues``: no driving point was measured) is refused in one line.
+    """
+    if "modal/residues" not in stored:
+        from .errors import DataError
+
+        note = ""
+        try:
+            note = str(stored.group_attrs("modal").get("controller_note", ""))
+        except Exception:  # noqa: BLE001 — an attribute-less file just gets the plain message
+            note = ""
+        raise DataError(f"{getattr(stored, 'path', 'modal.h5')}: holds poles and mode data only, no residue matrices "
+                        f"({note or 'no driving point measured'}): fit FRFs that include a driving point")
     return ModalModel(
         poles=np.asarray(stored["modal/poles"], complex),
         residues=np.asarray(stored["modal/residues"], complex),

@@ -98,18 +98,20 @@ def denominator_roots(basis: ForsytheBasis, d) -> np.ndarray:
     return np.linalg.eigvals(A) * basis.omega_max
 
 
-def numerator_degree(n_modes: int, residuals: bool) -> int:
-    """Numerator degree for a 2N-pole denominator: 2N − 1 (strictly proper), + 2 with residuals."""
-    return 2 * n_modes - 1 + (2 if residuals else 0)
+def numerator_degree(n_modes: int, residuals: bool, power: int = 0) -> int:
+    """Numerator degree for a 2N-pole denominator: 2N − 1 (strictly proper), + 2 with residuals, + p for
+    the measured quantity s^p H (mobility p = 1, accelerance p = 2)."""
+    return 2 * n_modes - 1 + (2 if residuals else 0) + int(power)
 
 
-def check_supported(n_lines: int, n_frf: int, n_modes: int, residuals: bool, where: str = "") -> None:
+def check_supported(n_lines: int, n_frf: int, n_modes: int, residuals: bool, where: str = "",
+                    power: int = 0) -> None:
     """Raise :class:`FitError` unless ``n_lines`` lines of ``n_frf`` FRFs over-determine the order.
 
     Unknowns: the 2N denominator coefficients plus (m + 1) numerator coefficients per FRF;
     equations: 2 real ones per line per FRF.
     """
-    m = numerator_degree(n_modes, residuals)
+    m = numerator_degree(n_modes, residuals, power)
     equations = 2 * n_lines * n_frf
     unknowns = 2 * n_modes + (m + 1) * n_frf
     if equations <= unknowns or max(m, 2 * n_modes) + 1 > 2 * n_lines:
@@ -136,6 +138,14 @@ def _whitened(B, C, weighted_basis):
     return Y.T.reshape(shape)
 
 
+def model_orders(orders) -> np.ndarray:
+    """Sorted distinct model orders (numbers of modes, each ≥ 1) as an int array."""
+    orders = np.asarray(sorted(set(int(o) for o in orders)), dtype=int)
+    if orders.size == 0 or orders[0] < 1:
+        raise FitError("the model orders must be at least 1")
+    return orders
+
+
 @dataclass
 class OrderPoles:
     """The poles of every model order of one global RFP run.
@@ -151,7 +161,7 @@ class OrderPoles:
 
 
 def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 2,
-               start_weight: str = "data") -> OrderPoles:
+               start_weight: str = "data", power: int = 0) -> OrderPoles:
     """Global RFP (Richardson & Formenti) with a common denominator, for each model order.
 
     The linearised residual N_k − H_k D weighs each line by |D(iω)| ≈ 1/|H|, i.e. it fits a
@@ -171,6 +181,8 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 2,
     start_weight : "data" (default): the first solve of every order weighs the lines by the RMS
         |H(iω)| over the FRFs, ≈ 1/|D| up to the slowly varying numerators, one shared weight
         whose leading blocks serve all orders; "unit": the plain linearised RFP
+    power : ``H`` is the measured quantity s^p H_receptance (0, 1, 2): the numerators are p degrees
+        higher, so that the fit is made on what was measured (:mod:`recepfl.band`)
 
     Returns
     -------
@@ -178,12 +190,10 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 2,
     """
     freq = np.asarray(freq, dtype=float)
     H = np.asarray(H, dtype=complex)
-    orders = np.asarray(sorted(set(int(o) for o in orders)), dtype=int)
-    if orders.size == 0 or orders[0] < 1:
-        raise FitError("the model orders must be at least 1")
+    orders = model_orders(orders)
     F, K = H.shape
     n_top = int(orders[-1])
-    degree = max(2 * n_top, numerator_degree(n_top, residuals))
+    degree = max(2 * n_top, numerator_degree(n_top, residuals, power))
     basis = forsythe_basis(2 * np.pi * freq, degree)
     # each FRF scaled to unit RMS, so that every FRF weighs the same in the common denominator
     scale = np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
@@ -273,7 +283,7 @@ def global_rfp(freq, H, orders, *, residuals: bool = False, iterations: int = 2,
     poles = []
     for n_modes in orders:  # loop over model orders and re-weightings, each step vectorised over lines
         n = 2 * int(n_modes)
-        m = numerator_degree(int(n_modes), residuals)
+        m = numerator_degree(int(n_modes), residuals, power)
         d = solve(*start, n, m)
         # each order starts unweighted: the weights of another order would carry its spurious poles
         for _ in range(int(iterations) - 1):

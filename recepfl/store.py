@@ -68,7 +68,7 @@ def _ds(path, dims, kind="real", required=True):
 
 _MODAL_DATASETS = (
     _ds("modal/poles", ["P"], "complex"),
-    _ds("modal/residues", ["P", "n", "n"], "complex"),
+    _ds("modal/residues", ["P", "n", "n"], "complex", required=False),   # absent: poles-only fit (issue 9)
     _ds("modal/fn", ["P"]),
     _ds("modal/zeta", ["P"]),
     _ds("modal/dofs", ["n"], "int"),
@@ -87,6 +87,7 @@ SPECS: dict[str, FileSpec] = {
             _ds("frf/out_dofs", ["n_out"], "int"),
             _ds("frf/in_dofs", ["n_in"], "int"),
             _ds("frf/coherence", ["F", "n_out", "n_in"], required=False),
+            _ds("frf/force_spectrum", ["F", "n_in"], required=False),   # H1 imports: Σ|F|² per input (issue 9)
         ),
     ),
     "modal": FileSpec("modal", _MODAL_DATASETS),

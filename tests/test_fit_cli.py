@@ -68,24 +68,25 @@ def test_window_decay_attribute_is_applied_and_recorded(tmp_path, exact_modal):
     assert data.group_attrs("modal")["window_decay"] == sigma_w
 
 
-def test_poor_fit_is_a_warning_in_stderr_and_file(tmp_path, rig):
+def test_poor_fit_is_refused_naming_the_worst_frfs(tmp_path, rig):
+    # issue 9: never exit 0 with a fit error above the threshold
     rng = np.random.default_rng(3)
     H = rig.receptance(FREQ)[:, :, :1]
     H = H * (1 + 0.02 * (rng.normal(size=H.shape) + 1j * rng.normal(size=H.shape)))
     path = write_frf(tmp_path / "frf.h5", H)
     out = tmp_path / "modal.h5"
     result = run(path, "-o", out, "--band", 1, 30, "--max-error", 0.001)
-    assert result.exit_code == 0, result.output
-    assert "warning: poor fit of H1,1" in result.stderr
-    warnings = json.loads(store.read(out, "modal").group_attrs("modal")["warnings"])
-    assert any("poor fit" in w for w in warnings)
+    assert result.exit_code == 1, result.output
+    line = result.stderr.strip().splitlines()[-1]
+    assert line.startswith("error: ") and "H3,1" in line and "--band" in line
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("args, message", [
     (["--band", 40, 50], "lies outside the data"),
     (["--band", 7.5, 7.51], "equations"),
     (["--band", 5, 10, "--max-order", 200], "--max-order 200"),
-    (["--max-order", 4, "--min-stable", 10], "no stable pole found"),
+    (["--max-order", 4, "--min-stable", 10], "no mode in the band"),
 ])
 def test_bad_options_exit_1_without_output(frf_path, tmp_path, args, message):
     out = tmp_path / "modal.h5"
@@ -121,11 +122,15 @@ def test_usage_errors_exit_2(frf_path, tmp_path):
 
 def test_near_and_dynamic_stiffness_band_options(frf_path, tmp_path, exact_modal):
     out = tmp_path / "modal.h5"
-    result = run(frf_path, "-o", out, "--band", 1, 30, "--near", "7.5,17.5", "--dynamic-stiffness-band", 2, 25,
+    result = run(frf_path, "-o", out, "--band", 1, 30, "--near", "7.5,11,17.5", "--dynamic-stiffness-band", 2, 25,
                  "--json")
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
-    np.testing.assert_allclose([m["fn"] for m in summary["modes"]], exact_modal.fn[[0, 2]], rtol=1e-3)
+    np.testing.assert_allclose([m["fn"] for m in summary["modes"]], exact_modal.fn, rtol=1e-3)
     data = store.read(out, "modal")
     np.testing.assert_allclose(data.group_attrs("modal/dynamic_stiffness")["band"], [2, 25])
-    assert data["modal/residues"].shape == (2, 3, 3)
+    assert data["modal/residues"].shape == (3, 3, 3)
+    # two modes on three DOFs: modes only, no dynamic stiffness (issue 9: no n×n synthesis when modes < DOFs)
+    result = run(frf_path, "-o", out, "--band", 1, 30, "--near", "7.5,17.5", "--max-error", 1)
+    assert result.exit_code == 0 and "no controller data" in result.output
+    assert "modal/dynamic_stiffness/m" not in store.read(out, "modal")

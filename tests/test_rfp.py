@@ -159,7 +159,7 @@ def test_stabilisation_status_codes():
     poles, chosen, _ = choose_poles(diagram, Tolerances(min_stable=2))
     np.testing.assert_allclose(poles, [lam * (1 + 2e-4)])
     np.testing.assert_array_equal(chosen, [[2, 0]])  # the highest order of the stable cluster
-    with pytest.raises(FitError, match="no stable pole"):
+    with pytest.raises(FitError, match="no mode in the band"):
         choose_poles(diagram, Tolerances(min_stable=3))
     # a residue tolerance below the residue change between orders demotes them to DAMPING
     strict = build_diagram(freq, H, orders, (5, 15), Tolerances(residue=1e-12))
@@ -249,10 +249,12 @@ def test_modes_and_near_choices(rig, exact_modal):
     result = fit_frf(FREQ, column(rig), DOFS, [1], band=(9.5, 13.0), near=[11.0], residuals=True)
     np.testing.assert_allclose(result.fn, exact_modal.fn[1:2], rtol=1e-4)  # residuals only approximate mode 1
     # one mode alone cannot give an invertible 3×3 receptance: no dynamic stiffness, and a warning says so
-    result = fit_frf(FREQ, column(rig), DOFS, [1], band=BAND, near=[11.0])
+    with pytest.raises(FitError, match="fit error above"):       # two modes missing: refused (issue 9)
+        fit_frf(FREQ, column(rig), DOFS, [1], band=BAND, near=[11.0])
+    result = fit_frf(FREQ, column(rig), DOFS, [1], band=BAND, near=[11.0], max_error=2.0)
     assert result.dynamic_stiffness is None
     assert any("dynamic stiffness" in w for w in result.warnings)
-    result = fit_frf(FREQ, column(rig), DOFS, [1], band=BAND, modes=2)
+    result = fit_frf(FREQ, column(rig), DOFS, [1], band=BAND, modes=2, max_error=2.0)
     assert result.fn.size == 2
     with pytest.raises(FitError, match="only 3 stable mode"):
         fit_frf(FREQ, column(rig), DOFS, [1], band=BAND, modes=4, max_order=6)
@@ -325,10 +327,12 @@ def test_bad_inputs_raise_fit_error(rig):
     Hnan[10, 2] = np.nan
     with pytest.raises(FitError, match="H3,1 holds NaN"):
         fit_frf(FREQ, Hnan, DOFS, [1])
-    with pytest.raises(FitError, match="no stable pole"):
+    with pytest.raises(FitError, match="no mode in the band"):
         fit_frf(FREQ, H, DOFS, [1], max_order=4, tolerances=Tolerances(min_stable=10))
-    with pytest.raises(FitError, match="neither a row nor a column"):
-        fit_frf(FREQ, H[:, :2], [2, 3], [1])
+    # transfer FRFs only (no driving point): poles, f_n and ζ, no residue matrices (issue 9)
+    transfer = fit_frf(FREQ, H[:, 1:], [2, 3], [1], band=BAND)
+    assert transfer.layout.kind == "transfer" and transfer.model.residues is None
+    assert transfer.dynamic_stiffness is None and "no driving point" in transfer.controller_note
     with pytest.raises(FitError, match="0 Hz line"):
         fit_frf(FREQ, H, DOFS, [1], band=(0, 30), window_decay=0.1, window_quantity="accelerance")
     with pytest.raises(FitError, match="unknown measured quantity"):

@@ -22,7 +22,9 @@ def _frequencies(ctx, param, value):
 @click.command(name="fit")
 @click.argument("path", type=click.Path(dir_okay=False))
 @output_option
-@click.option("--band", nargs=2, type=float, metavar="FMIN FMAX", help="Fitted band in Hz (default: all lines).")
+@click.option("--band", nargs=2, type=float, metavar="FMIN FMAX",
+              help="Fitted band in Hz (default: chosen from the data, from half the first resonance to where the "
+                   "force spectrum or coherence falls off; printed).")
 @click.option("--max-order", type=click.IntRange(min=1), metavar="N",
               help="Highest model order, in modes (denominator degree 2N); default max(12, 2×(--modes or the "
                    "number of --near)+6), lowered to what the lines support. Raise it for bands with many modes.")
@@ -37,19 +39,25 @@ def _frequencies(ctx, param, value):
               help="Stabilisation: relative change of the residue vector between orders.")
 @click.option("--min-stable", type=click.IntRange(min=1), default=3, show_default=True,
               help="A mode must be stable in this many orders.")
-@click.option("--residuals/--no-residuals", default=False, show_default=True,
-              help="Lower and upper residual terms (for bands that do not hold every mode).")
+@click.option("--residuals/--no-residuals", default=None,
+              help="Lower and upper residual terms (for bands that do not hold every mode); default: on for the "
+                   "automatic band, off with --band.")
 @click.option("--dynamic-stiffness-band", nargs=2, type=float, metavar="FMIN FMAX",
               help="Band of the m s² + c s + k fit of the inverse receptance (default: the fit band).")
 @click.option("--refine/--no-refine", default=True, show_default=True,
               help="Refine the chosen poles by nonlinear least squares of eq (2).")
-@click.option("--max-error", type=float, default=0.1, show_default=True,
-              help="Warn when an FRF's normalised fit error exceeds this.")
+@click.option("--max-error", type=float, default=0.2, show_default=True,
+              help="Refuse the fit when an FRF's normalised error (of the measured quantity, over the band) "
+                   "exceeds this.")
 @json_option
 @stage
 def command(path, output, band, max_order, modes, near, tol_freq, tol_damping, tol_residue, min_stable,
             residuals, dynamic_stiffness_band, refine, max_error, as_json):
-    """Global rational-fraction-polynomial modal fit of FRF.h5: poles, residues (eq 2), dynamic stiffness."""
+    """Global rational-fraction-polynomial modal fit of FRF.h5: poles, residues (eq 2), dynamic stiffness.
+
+    The lines are weighed for the measured quantity (accelerance, mobility or receptance, from frf.h5);
+    poles are chosen by clustering the stable poles of all orders; driving points must be passive.
+    """
     from ..fit import fit_frf
     from ..stabilisation import Tolerances
 
@@ -67,10 +75,13 @@ def command(path, output, band, max_order, modes, near, tol_freq, tol_damping, t
     progress(f"fit: {path}: {frf['frf/freq'].size} lines, outputs {list(map(int, frf['frf/out_dofs']))} × "
              f"inputs {list(map(int, frf['frf/in_dofs']))}")
     result = fit_frf(frf["frf/freq"], frf["frf/H"], frf["frf/out_dofs"], frf["frf/in_dofs"], band=band,
-                     max_order=max_order, modes=modes, near=near,
+                     max_order=max_order, modes=modes, near=near, coherence=frf.get("frf/coherence"),
+                     force_spectrum=frf.get("frf/force_spectrum"),
                      tolerances=Tolerances(tol_freq, tol_damping, tol_residue, min_stable), residuals=residuals,
                      dynamic_stiffness_band=dynamic_stiffness_band, window_decay=window_decay, window_quantity=quantity, refine=refine,
                      max_error=max_error, where=f"{path}: ")
+    if result.band_note:
+        progress(f"fit: {result.band_note}")
     for message in result.warnings:
         warn(message)
     datasets, attrs = result.datasets()
@@ -82,3 +93,5 @@ def command(path, output, band, max_order, modes, near, tol_freq, tol_damping, t
                + (f" (window σ_w = {result.window_decay:g} 1/s corrected)" if result.window_decay else ""))
     for j, (fn, zeta, err) in enumerate(zip(result.fn, result.zeta, result.mode_error), 1):
         click.echo(f"  mode {j}: f_n = {fn:.4f} Hz, zeta = {100 * zeta:.3f} %, fit error {err:.2e}")
+    if not result.controller_ready:
+        click.echo("  no controller data (dynamic stiffness) in this file: sweep and simulate will refuse it")

@@ -67,6 +67,9 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, cont
         raise click.UsageError("--workers must be at least 1")
     rig = load_rig(rig_path)
     modal = store.read(controller_path, "modal")
+    from ..modal import require_controller_data
+
+    require_controller_data(modal, "simulate")
     zerodyn_stable = None
     if zerodyn_path is not None:
         zerodyn_stable = bool(store.read(zerodyn_path, "zerodyn").group_attrs("zerodyn")["stable"])

@@ -95,6 +95,7 @@ def command(modal_file, output, config, nl_dof, gap, k2, eps, amplitudes, freq_t
     docs/nonlinear.md) is added at the nonlinear DOF by the Sherman–Morrison update (eq 13).
     """
     data = store.read(modal_file, "modal")
+    modal.require_controller_data(data, "sweep")
     model = modal.from_stored(data)
     n = model.residues.shape[1]
     if config is None and None in (nl_dof, gap, k2) and DEFAULT_CONFIG.is_file():

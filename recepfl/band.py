@@ -1,0 +1,133 @@
+"""The fitted band when the user gives none (``recepfl fit`` without ``--band``), and the line weights.
+
+Fit weighting (issue 9). The fit works on receptance H but weighs every line by
+q(ω) = ω^p / rms(ω^p) with p the power of the measured quantity Q = (iω)^p H (0 receptance,
+1 mobility, 2 accelerance; frf.h5 attribute ``quantity_measured``). A least-squares error
+Σ q² |H − H_fit|² is then the error of the measured quantity, Σ |Q − Q_fit|² up to one
+constant, so each line counts for its (measurement) noise and not for the 1/ω² of the
+conversion: on a hammer test in accelerance, converted receptance at 1 Hz is a hundred
+times the resonance peak, made of noise divided by ω².
+
+Automatic band. Lines below the first resonance carry little but the conversion's
+amplification of noise and the rigid-body line; a hammer's force spectrum falls off at high
+frequency, and with it the coherence. Without ``--band`` the band is
+
+* from half the first resonance: the first peak of the RMS measured quantity over the FRFs
+  that stands at least 20 dB (a factor 10) above the median level of the lines below it,
+  on a spectrum smoothed over 3 lines;
+* to the first line where the force spectrum (frf.h5 ``/frf/force_spectrum``, H1 imports)
+  has fallen 20 dB below its level at the lowest lines, or where the coherence (median over
+  the FRFs, smoothed over 1 % of the lines) falls below 0.8 for good; else the last line.
+
+The chosen band and its reasons are returned for the message the CLI prints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: power p of s in the measured quantity Q = s^p H
+POWERS = {"receptance": 0, "mobility": 1, "accelerance": 2}
+
+PEAK_DB = 20.0          #: a resonance stands this far above the lines below it
+FORCE_DROP_DB = 20.0    #: the force spectrum may fall this far before the band ends
+MIN_COHERENCE = 0.8     #: the band ends where the smoothed coherence stays below this
+
+
+def quantity_power(quantity: str) -> int:
+    """p of a measured quantity; a mix (``accelerance+mobility``) takes the highest."""
+    parts = [q for q in str(quantity).split("+") if q]
+    if not parts or any(q not in POWERS for q in parts):
+        from .errors import FitError
+
+        raise FitError(f"unknown measured quantity {quantity!r}; expected one of {', '.join(POWERS)}")
+    return max(POWERS[q] for q in parts)
+
+
+def line_weight(freq, power: int) -> np.ndarray:
+    """q(ω) = ω^p normalised to unit RMS on ``freq`` (Hz): the weight of each line (module docstring)."""
+    omega = 2 * np.pi * np.asarray(freq, dtype=float)
+    q = np.abs(omega) ** int(power)
+    rms = np.sqrt(np.mean(q**2))
+    return q / rms if rms > 0 else np.ones_like(q)
+
+
+@dataclass
+class AutoBand:
+    """The automatic band and why: ``band`` (fmin, fmax) Hz, ``reasons`` (text for the user)."""
+
+    band: tuple
+    reasons: list
+
+
+def _smooth(x, width: int) -> np.ndarray:
+    width = max(int(width), 1)
+    if width == 1:
+        return np.asarray(x, dtype=float)
+    kernel = np.ones(width) / width
+    padded = np.pad(np.asarray(x, dtype=float), (width // 2, width - 1 - width // 2), mode="edge")
+    return np.convolve(padded, kernel, mode="valid")
+
+
+def first_resonance(freq, Q) -> float | None:
+    """Frequency (Hz) of the first peak of the RMS |Q| (F, K) that stands ``PEAK_DB`` above the lines below it."""
+    from scipy.signal import find_peaks
+
+    level = _smooth(np.sqrt(np.mean(np.abs(Q) ** 2, axis=1)), 3)
+    level = np.maximum(level, np.finfo(float).tiny)
+    db = 20 * np.log10(level)
+    peaks, _ = find_peaks(db)
+    if peaks.size == 0:
+        return None
+    # median level of all lines below each peak (running median is costly: use sorted prefix medians
+    # only at the peaks, a handful of lines)
+    for k in peaks:
+        if k < 3:
+            continue
+        if db[k] - np.median(db[:k]) >= PEAK_DB:
+            return float(freq[k])
+    return None
+
+
+def automatic_band(freq, H, power: int, coherence=None, force_spectrum=None) -> AutoBand:
+    """Band for the fit from the data (module docstring).
+
+    Parameters
+    ----------
+    freq : (F,) Hz;  H : (F, n_out, n_in) receptance
+    power : p of the measured quantity
+    coherence : (F, n_out, n_in) or None
+    force_spectrum : (F, n_in) force autospectrum of an H1 estimate, or None
+    """
+    freq = np.asarray(freq, dtype=float)
+    H = np.asarray(H)
+    Q = (2 * np.pi * freq)[:, None] ** power * H.reshape(freq.size, -1)
+    reasons = []
+    fmin, fmax = float(freq[0]), float(freq[-1])
+    top = freq.size - 1
+    if force_spectrum is not None:
+        spectrum = np.mean(np.asarray(force_spectrum, dtype=float).reshape(freq.size, -1), axis=1)
+        smooth = _smooth(spectrum, max(freq.size // 100, 1))
+        reference = np.median(smooth[: max(freq.size // 50, 3)])
+        if reference > 0:
+            below = np.flatnonzero(smooth < reference * 10 ** (-FORCE_DROP_DB / 10))
+            if below.size:
+                top = min(top, int(below[0]))
+                reasons.append(f"the force spectrum falls {FORCE_DROP_DB:g} dB at {freq[top]:.4g} Hz")
+    if coherence is not None:
+        coh = _smooth(np.median(np.asarray(coherence, dtype=float).reshape(freq.size, -1), axis=1),
+                      max(freq.size // 100, 1))
+        good = np.flatnonzero(coh[: top + 1] >= MIN_COHERENCE)
+        if good.size and good[-1] < top:
+            top = int(good[-1])
+            reasons.append(f"the coherence stays below {MIN_COHERENCE:g} above {freq[top]:.4g} Hz")
+    fmax = float(freq[top])
+    first = first_resonance(freq[: top + 1], Q[: top + 1])
+    if first is not None and 0.5 * first > freq[0]:
+        fmin = float(freq[np.searchsorted(freq, 0.5 * first)])
+        reasons.insert(0, f"from half the first resonance ({first:.4g} Hz)")
+    if not reasons:
+        reasons.append("all lines")
+    return AutoBand(band=(fmin, fmax), reasons=reasons)
