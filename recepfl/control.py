@@ -477,8 +477,13 @@ def closed_loop_matrix(M, C, K, controller: Controller, loop: LoopConfig) -> np.
         Gx, Gv = controller.feedback_matrices()
         return A + Bf @ np.hstack([Gx, Gv])
     Phi, Gam = plant_discrete(M, C, K, loop.dt)
-    blk = loop_blocks(controller, loop)
-    n = controller.n
+    return sampled_closed_loop(Phi, Gam, B, loop_blocks(controller, loop))
+
+
+def sampled_closed_loop(Phi, Gam, B, blk: LoopBlocks) -> np.ndarray:
+    """The discrete closed-loop map of :func:`closed_loop_matrix` from the plant discretised
+    already (Φ, Γ of :func:`plant_discrete`), the input matrix B (n, na) and the loop blocks."""
+    n = B.shape[0]
     N = Phi.shape[0]
     Cy = np.hstack([np.eye(n), np.zeros((n, n))])            # measured displacements
     # controller from measurement to mean force: pre → law → post → act
@@ -588,5 +593,6 @@ __all__ = [
     "Prediction", "ShakerModel", "UnstableError", "assigned_poles", "butterworth_block",
     "assigned_mode_of", "check_rate", "closed_loop_matrix", "zero_dynamics_poles", "continuous_rig", "design_controller",
     "dynamic_stiffness_from_stored", "loop_blocks", "loop_from_table", "nyquist_rate",
-    "plant_discrete", "plant_state_space", "pole_assignment_gains", "predict", "shaker_block",
+    "plant_discrete", "plant_state_space", "pole_assignment_gains", "predict", "sampled_closed_loop",
+    "shaker_block",
 ]

@@ -105,3 +105,41 @@ def warn(message: str) -> None:
 def progress(message: str) -> None:
     """A progress line on stderr (stdout stays clean for ``--json``)."""
     click.echo(message, err=True)
+
+
+#: the loop-as-built options (``recepfl.control.LoopConfig`` fields) of simulate and export
+_LOOP_OPTIONS = (
+    ("rate", click.option("--rate", "loop_rate", type=float,
+                          help="Controller sampling rate, Hz (default [loop] rate, 10 kHz).")),
+    ("actuator", click.option("--actuator", "loop_actuator", type=click.Choice(["ideal", "shaker"]),
+                              help="Ideal force or PD-controlled shaker.")),
+    ("filter", click.option("--filter", "loop_filter", type=click.Choice(["none", "butter"]),
+                            help="Low-pass in the loop.")),
+    ("filter_order", click.option("--filter-order", "loop_filter_order", type=int,
+                                  help="Butterworth order (default [loop], 1).")),
+    ("filter_cutoff", click.option("--filter-cutoff", "loop_filter_cutoff", type=float,
+                                   help="Butterworth cut-off, Hz (default 21).")),
+    ("filter_place", click.option("--filter-place", "loop_filter_place",
+                                  type=click.Choice(["velocity", "sensors", "command"]),
+                                  help="Where the filter sits: differentiated velocities, all sensor signals, "
+                                       "or the command.")),
+    ("delay_samples", click.option("--delay", "loop_delay_samples", type=int,
+                                   help="Computation delay of the command, samples (default 0).")),
+    ("force_limit", click.option("--force-limit", "loop_force_limit", type=float,
+                                 help="Actuator force limit, N (saturation; 0 = none).")),
+)
+
+
+def loop_options(func):
+    """Add the loop-as-built options (--rate, --actuator, --filter, --filter-order, --filter-cutoff,
+    --filter-place, --delay, --force-limit); the callback receives them as one dict ``loop``
+    of :class:`recepfl.control.LoopConfig` field names (None: not given, keep the default)."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        kwargs["loop"] = {name: kwargs.pop(f"loop_{name}") for name, _ in _LOOP_OPTIONS}
+        return func(*args, **kwargs)
+
+    for _, option in reversed(_LOOP_OPTIONS):
+        wrapper = option(wrapper)
+    return wrapper

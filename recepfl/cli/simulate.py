@@ -6,7 +6,7 @@ import sys
 
 import click
 
-from .options import emit_json, json_option, output_option, progress, stage, warn
+from .options import emit_json, json_option, loop_options, output_option, progress, stage, warn
 
 
 def _bar(done: int, total: int) -> None:
@@ -28,16 +28,8 @@ def _bar(done: int, total: int) -> None:
 @click.option("--zeta", type=float, help="Assigned damping ratio (one case; with --fn).")
 @click.option("--matrix", "matrix_path", type=click.Path(dir_okay=False),
               help="Test-matrix TOML ([matrix] fn, zeta lists), e.g. pipelines/test_matrix.toml.")
-@click.option("--rate", type=float, help="Controller sampling rate, Hz (default [loop] rate, 10 kHz).")
 @click.option("--continuous", is_flag=True, help="Continuous controller folded into the plant (no sampling).")
-@click.option("--actuator", type=click.Choice(["ideal", "shaker"]), help="Ideal force or PD-controlled shaker.")
-@click.option("--filter", "filter_kind", type=click.Choice(["none", "butter"]), help="Low-pass in the loop.")
-@click.option("--filter-order", type=int, help="Butterworth order (default [loop], 1).")
-@click.option("--filter-cutoff", type=float, help="Butterworth cut-off, Hz (default 21).")
-@click.option("--filter-place", type=click.Choice(["velocity", "sensors", "command"]),
-              help="Where the filter sits: differentiated velocities, all sensor signals, or the command.")
-@click.option("--delay", "delay_samples", type=int, help="Computation delay of the command, samples (default 0).")
-@click.option("--force-limit", type=float, help="Actuator force limit, N (saturation; 0 = none).")
+@loop_options
 @click.option("--workers", type=int, default=None, help="Cases in parallel (default: the available cores).")
 @click.option("--zerodyn", "zerodyn_path", type=click.Path(dir_okay=False),
               help="zerodyn.h5: show its stability verdict beside the results (stored as zerodyn_stable).")
@@ -45,8 +37,7 @@ def _bar(done: int, total: int) -> None:
               help="Also run the same hits with the controller off (/sim/open_loop).")
 @json_option
 @stage
-def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, continuous, actuator, filter_kind,
-            filter_order, filter_cutoff, filter_place, delay_samples, force_limit, workers, zerodyn_path,
+def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous, loop, workers, zerodyn_path,
             open_loop, as_json):
     """Closed-loop virtual hammer tests of the gap rig with the receptance-based controller.
 
@@ -61,7 +52,7 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, cont
         raise click.UsageError("--fn and --zeta go together")
     if (fn is None) == (matrix_path is None):
         raise click.UsageError("give one case (--fn HZ --zeta Z) or a test matrix (--matrix FILE)")
-    if continuous and rate is not None:
+    if continuous and loop["rate"] is not None:
         raise click.UsageError("--rate and --continuous exclude each other")
     if workers is not None and workers < 1:
         raise click.UsageError("--workers must be at least 1")
@@ -71,10 +62,7 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, cont
     if zerodyn_path is not None:
         zerodyn_stable = bool(store.read(zerodyn_path, "zerodyn").group_attrs("zerodyn")["stable"])
     cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
-    setup = closedloop.setup_from_rig(
-        rig, modal, rate=rate, continuous=continuous or None, actuator=actuator, filter=filter_kind,
-        filter_order=filter_order, filter_cutoff=filter_cutoff, filter_place=filter_place,
-        delay_samples=delay_samples, force_limit=force_limit)
+    setup = closedloop.setup_from_rig(rig, modal, continuous=continuous or None, **loop)
     workers = workers or closedloop.default_workers()
     results = closedloop.run_matrix(setup, cases, workers=workers, on_done=_bar)
     open_run = closedloop.run_open_loop(setup) if open_loop else None

@@ -1,0 +1,348 @@
+"""The controller export for a real-time target (recepfl.realtime, ``recepfl export``).
+
+The proof that the export is the controller that was simulated: the generated C, compiled with
+the system compiler, and the simulator's own compiled kernel (not a re-implementation) are
+driven with the same measured displacements — a recorded closed-loop hammer hit of the gap rig
+and random sequences, 10⁵ steps with the filter, a computation delay and the saturator on — and
+must give the same commands to 1e-12; and a closed-loop simulation built from controller.json
+alone must reproduce the case of a sim.h5 written by ``recepfl simulate``.
+"""
+
+import json
+import shutil
+import subprocess
+from dataclasses import replace
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+import scipy.io
+from click.testing import CliRunner
+
+from recepfl import closedloop, control, realtime, store
+from recepfl.cli import main
+from recepfl.errors import ConfigError, DataError, UnstableError
+from recepfl.modal import fit_dynamic_stiffness, modal_from_mck, to_datasets
+
+from conftest import PIPELINES, ROOT
+
+FREQ = np.linspace(0.5, 40.0, 400)
+SCHEMA = json.loads((ROOT / "docs" / "controller.schema.json").read_text())
+#: the loop of the comparison: 21 Hz Butterworth (2nd order) on the velocities, 2 samples of
+#: computation delay, a 0.8 N saturator (binds on part of a 20 N hit and of the noise runs)
+LOOP = control.LoopConfig(filter="butter", filter_order=2, filter_cutoff=21.0, filter_place="velocity",
+                          delay_samples=2, force_limit=0.8)
+FN, ZETA = 19.0, 0.1
+STEPS = 100_000
+
+DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "controller.h"
+/* reads T samples of CONTROLLER_N_MEASURED doubles on stdin, writes per sample the
+   CONTROLLER_N_ACTUATED commands and the return code of controller_step (as a double) */
+int main(int argc, char **argv)
+{
+    long T = argc > 1 ? atol(argv[1]) : 0, k;
+    controller_state s;
+    double x[CONTROLLER_N_MEASURED], out[CONTROLLER_N_ACTUATED + 1];
+    controller_init(&s);
+    for (k = 0; k < T; ++k) {
+        if (fread(x, sizeof(double), CONTROLLER_N_MEASURED, stdin) != CONTROLLER_N_MEASURED) return 2;
+        out[CONTROLLER_N_ACTUATED] = (double)controller_step(&s, x, out);
+        fwrite(out, sizeof(double), CONTROLLER_N_ACTUATED + 1, stdout);
+    }
+    return 0;
+}
+"""
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2"]
+
+
+def _modal_file(path, rig, dofs=None):
+    dyn = fit_dynamic_stiffness(FREQ, rig.receptance(FREQ))
+    model = modal_from_mck(rig.M, rig.C, rig.K, dofs=dofs)
+    store.write(path, "modal", to_datasets(model, FREQ, dyn))
+    return path
+
+
+@pytest.fixture(scope="module")
+def modal_path(tmp_path_factory, rig):
+    return _modal_file(tmp_path_factory.mktemp("export") / "modal.h5", rig)
+
+
+@pytest.fixture(scope="module")
+def target(modal_path):
+    return realtime.design_target(modal_path, FN, ZETA, loop=LOOP)
+
+
+@pytest.fixture(scope="module")
+def exported(target, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("ctl") / "ctl"
+    realtime.export(target, folder, command="recepfl export (test)")
+    return folder
+
+
+@pytest.fixture(scope="module")
+def compiled(exported):
+    """controller.c and a driver compiled once with the system compiler (warnings are errors)."""
+    cc = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if cc is None:
+        pytest.skip("no C compiler (cc, gcc or clang) on PATH: the exported C cannot be compiled here")
+    (exported / "driver.c").write_text(DRIVER)
+    obj = subprocess.run([cc, *CFLAGS, "-c", "controller.c", "-o", "controller.o"], cwd=exported,
+                         capture_output=True, text=True)
+    assert obj.returncode == 0 and obj.stderr == "", obj.stderr
+    exe = subprocess.run([cc, *CFLAGS, "driver.c", "controller.o", "-o", "driver"], cwd=exported,
+                         capture_output=True, text=True)
+    assert exe.returncode == 0 and exe.stderr == "", exe.stderr
+    return {"exe": exported / "driver", "obj": exported / "controller.o", "cc": cc, "warnings": obj.stderr}
+
+
+def _run_c(compiled, x_measured, na=1):
+    x = np.ascontiguousarray(x_measured, dtype=np.float64)
+    res = subprocess.run([str(compiled["exe"]), str(x.shape[0])], input=x.tobytes(), capture_output=True)
+    assert res.returncode == 0, res.stderr
+    out = np.frombuffer(res.stdout, dtype=np.float64).reshape(x.shape[0], na + 1)
+    return out[:, :na], out[:, na]
+
+
+def _kernel_run(target, rig, noise_rms=0.0, peak=20.0, seed=3):
+    """One 10 s hit (10⁵ steps) of the simulator's kernel with the exported controller; the
+    measured displacements it fed its controller are x + the sensor noise it drew."""
+    hammer = closedloop.HammerConfig(peak_forces=(peak,), record=STEPS / target.loop.rate)
+    sensors = closedloop.SensorConfig(noise_rms=noise_rms, seed=seed)
+    run = realtime.simulate_exported(target, rig, hammer=hammer, sensors=sensors)
+    x = run["x"][0]
+    measured = x.copy()
+    if noise_rms > 0:  # the kernel's own draw (closedloop.simulate_hits: one normal block per hit)
+        measured += np.random.default_rng(seed).normal(0.0, noise_rms, x.shape)
+    return measured, run["u"][0], x
+
+
+# ---------------------------------------------------------------------------------------------
+# the C against the simulator
+# ---------------------------------------------------------------------------------------------
+def test_c_compiles_warning_free_without_libraries(compiled):
+    assert compiled["warnings"] == ""
+    nm = shutil.which("nm")
+    if nm is not None:  # no external symbol at all: no libm, no libc, no allocation
+        undefined = subprocess.run([nm, "-u", str(compiled["obj"])], capture_output=True, text=True).stdout.split()
+        assert [s for s in undefined if not s.startswith("_GLOBAL_OFFSET_TABLE_")] == [], undefined
+
+
+@pytest.mark.parametrize("kind", ["recorded hit", "random"])
+def test_c_commands_equal_the_simulator_kernel(compiled, target, rig, kind):
+    noise = 3e-5 if kind == "random" else 0.0
+    measured, u_kernel, x = _kernel_run(target, rig, noise_rms=noise)
+    u_c, code = _run_c(compiled, measured)
+    assert measured.shape == (STEPS, 3)
+    saturated = np.abs(u_kernel) == LOOP.force_limit
+    assert 0 < saturated.sum() < STEPS  # the saturator binds on part of the run, not all of it
+    if kind == "recorded hit":
+        assert np.abs(x[:, 2]).max() > 2 * rig.nonlinearity.gap_right  # the hit closes the gaps
+    err = np.abs(u_c[:, 0] - u_kernel).max()
+    assert err <= 1e-12 * np.abs(u_kernel).max(), err
+    np.testing.assert_array_equal(code, saturated.astype(float))  # step returns the saturated channels
+
+
+def test_c_step_refuses_a_non_finite_measurement(compiled):
+    x = np.zeros((5, 3))
+    x[2, 1] = np.nan
+    u, code = _run_c(compiled, x)
+    assert code.tolist()[:3] == [0.0, 0.0, -1.0] and u[2, 0] == 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# controller.json: schema, round trip, JSON-driven simulation
+# ---------------------------------------------------------------------------------------------
+def test_json_follows_the_schema(exported):
+    jsonschema.Draft202012Validator.check_schema(SCHEMA)
+    doc = json.loads((exported / "controller.json").read_text())
+    jsonschema.validate(doc, SCHEMA, cls=jsonschema.Draft202012Validator)
+    bad = dict(doc, measured=[dict(doc["measured"][0], unit="mm")])
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(bad, SCHEMA, cls=jsonschema.Draft202012Validator)
+
+
+def test_json_round_trip_is_exact(exported, target, modal_path):
+    again = realtime.load(exported / "controller.json")
+    for name in ("Kx", "Kv", "mass", "fn", "zeta", "actuated"):
+        np.testing.assert_array_equal(getattr(again.controller, name), getattr(target.controller, name))
+    assert again.loop == target.loop
+    np.testing.assert_array_equal(again.prediction.poles, target.prediction.poles)
+    doc = json.loads((exported / "controller.json").read_text())
+    assert doc["source"]["sha256"] == store.sha256_of(modal_path)
+    assert doc["filter"]["sos"] == np.asarray(
+        __import__("scipy.signal").signal.butter(2, 21.0, output="sos", fs=10_000.0)).tolist()
+    assert doc["delay_samples"] == 2 and doc["force_limit_n"] == 0.8
+    assert doc["measured"][0] == {"dof": 1, "index": 0, "quantity": "displacement", "unit": "m",
+                                  "sign": "positive along the DOF"}
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: d["gains"]["displacement"][0].__setitem__(0, d["gains"]["displacement"][0][0] * 1.001), "realisation"),
+    (lambda d: d["filter"].__setitem__("cutoff_hz", 25.0), "filter.sos"),
+    (lambda d: d["prediction"]["poles"].pop(), "prediction.poles"),
+    (lambda d: d.__setitem__("schema", "recepfl/controller/0"), "schema"),
+])
+def test_load_refuses_an_edited_file(exported, tmp_path, edit, message):
+    doc = json.loads((exported / "controller.json").read_text())
+    edit(doc)
+    path = tmp_path / "controller.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(DataError, match=message):
+        realtime.load(path)
+
+
+@pytest.fixture(scope="module")
+def sim_case(tmp_path_factory, modal_path):
+    """``recepfl simulate`` of one case (2 s records) and ``recepfl export`` of the same case."""
+    folder = tmp_path_factory.mktemp("simexport")
+    rig_path = folder / "rig.toml"
+    rig_path.write_text((PIPELINES / "gap_rig.toml").read_text().replace("record = 10.0", "record = 2.0"))
+    loop = ["--filter", "butter", "--filter-order", "1", "--filter-cutoff", "21", "--filter-place", "velocity",
+            "--delay", "1", "--force-limit", "1.0"]
+    runner = CliRunner()
+    sim = runner.invoke(main, ["simulate", str(rig_path), "--controller", str(modal_path), "--fn", str(FN), "--zeta",
+                               str(ZETA), "--no-open-loop", "--workers", "1", "-o", str(folder / "sim.h5"), *loop])
+    assert sim.exit_code == 0, sim.output
+    exp = runner.invoke(main, ["export", str(modal_path), "--fn", str(FN), "--zeta", str(ZETA), "--config",
+                               str(rig_path), "-o", str(folder / "ctl"), *loop])
+    assert exp.exit_code == 0, exp.output
+    return {"rig": rig_path, "sim": folder / "sim.h5", "json": folder / "ctl" / "controller.json"}
+
+
+def test_json_driven_simulation_reproduces_the_sim_h5_case(sim_case):
+    from recepfl.rig import load_rig
+
+    data = store.read(sim_case["sim"], "sim")
+    target = realtime.load(sim_case["json"])  # the JSON alone: no modal.h5 from here on
+    run = realtime.simulate_exported(target, load_rig(sim_case["rig"]))
+    strongest = int(np.argmax(closedloop.HammerConfig().peak_forces))
+    assert data["sim/summary/saturated"][0]  # the saturator binds in this case
+    np.testing.assert_array_equal(run["x"][strongest], data["sim/cases/0/x"])  # bit for bit
+    np.testing.assert_array_equal(run["u"][strongest], data["sim/cases/0/u"])
+    assert run["saturated"] == bool(data["sim/summary/saturated"][0])
+    # the export's prediction (around the measured model) against simulate's (around the rig)
+    assert target.prediction.fn[0] == pytest.approx(data["sim/summary/fn_predicted"][0], rel=1e-6)
+    assert target.prediction.zeta[0] == pytest.approx(data["sim/summary/zeta_predicted"][0], rel=1e-5)
+
+
+def test_mat_file_holds_the_json_fields(exported):
+    doc = json.loads((exported / "controller.json").read_text())
+    mat = scipy.io.loadmat(exported / "controller.mat", squeeze_me=False, struct_as_record=False)
+    gains = mat["gains"][0, 0]
+    np.testing.assert_array_equal(gains.displacement, np.array(doc["gains"]["displacement"]))
+    np.testing.assert_array_equal(gains.velocity, np.array(doc["gains"]["velocity"]))
+    assert float(mat["sample_rate_hz"][0, 0]) == doc["sample_rate_hz"]
+    np.testing.assert_array_equal(mat["measured"][0, 0].dof.ravel(), [1, 2, 3])
+    pre = mat["realisation"][0, 0].pre[0, 0]
+    np.testing.assert_array_equal(pre.A, np.array(doc["realisation"]["pre"]["A"]))
+    post = mat["realisation"][0, 0].post[0, 0]
+    assert post.A.shape == (2, 2) and post.B.shape == (2, 1)
+    np.testing.assert_array_equal(mat["filter"][0, 0].sos, np.array(doc["filter"]["sos"]))
+    poles = mat["prediction"][0, 0].poles[0, 0]
+    np.testing.assert_array_equal(poles.re.ravel(), [p["re"] for p in doc["prediction"]["poles"]])
+    assert str(mat["source"][0, 0].sha256[0]) == doc["source"]["sha256"]
+
+
+# ---------------------------------------------------------------------------------------------
+# prediction and margins against independent references
+# ---------------------------------------------------------------------------------------------
+def test_prediction_around_the_measured_model_equals_the_rigs(target, rig):
+    # the exact receptance's dynamic stiffness is M, C, K: the two predictions coincide
+    ref = control.predict(rig.M, rig.C, rig.K, target.controller, target.loop)
+    np.testing.assert_allclose(np.sort_complex(target.prediction.poles), np.sort_complex(ref.poles), rtol=1e-7)
+
+
+def test_gain_margin_against_python_control(target, rig):
+    # the loop assembled independently with python-control: plant (ZOH) and controller as
+    # discrete state-space systems, closed with positive feedback (the law adds u as force)
+    ct = pytest.importorskip("control")
+    dt = target.loop.dt
+    Phi, Gam = control.plant_discrete(rig.M, rig.C, rig.K, dt)
+    n = rig.n
+    plant = ct.ss(Phi, Gam[:, :1], np.hstack([np.eye(n), np.zeros((n, n))]), np.zeros((n, 1)), dt)
+    blk = target.blocks
+    pre = ct.ss(blk.Ap, blk.Bp, blk.Cp, blk.Dp, dt)
+    post = ct.ss(blk.Aq, blk.Bq, blk.Cq, blk.Dq, dt)
+    upper = target.margins.gain_upper
+    assert upper is not None and 1.0 < upper < 1.1  # the 15.3 Hz internal mode: a narrow margin
+
+    def radius(kappa):
+        ctrl = post * ct.ss([], [], [], kappa * blk.law, dt) * pre
+        loop = ct.feedback(plant, ctrl, sign=+1)
+        return np.max(np.abs(ct.poles(loop)))
+
+    assert radius(upper * (1 - 1e-4)) < 1 < radius(upper * (1 + 1e-4))
+    assert radius(1.0) == pytest.approx(target.margins.spectral_radius, abs=1e-12)
+
+
+def test_delay_margin_is_the_first_unstable_delay(target, rig):
+    d = target.margins.delay_margin
+    assert d is not None
+    for extra, stable in ((d, True), (d + 1, False)):
+        loop = replace(target.loop, delay_samples=target.loop.delay_samples + extra)
+        assert control.predict(rig.M, rig.C, rig.K, target.controller, loop).stable is stable
+
+
+def test_dof_labels_carry_through(tmp_path, rig):
+    path = _modal_file(tmp_path / "modal.h5", rig, dofs=np.array([1, 5, 10]))
+    tgt = realtime.design_target(path, 16.0, 0.1, actuated_dofs=[1])
+    doc = realtime.to_document(tgt, command="test")
+    assert [ch["dof"] for ch in doc["measured"]] == [1, 5, 10] and doc["actuated"][0]["dof"] == 1
+    assert "controller_measured_dofs[CONTROLLER_N_MEASURED] = {1, 5, 10}" in realtime.c99.source(tgt, doc)
+    with pytest.raises(ConfigError, match="DOF 2 is not in the modal model"):
+        realtime.design_target(path, 16.0, 0.1, actuated_dofs=[2])
+
+
+# ---------------------------------------------------------------------------------------------
+# recepfl export
+# ---------------------------------------------------------------------------------------------
+def _export(args):
+    return CliRunner().invoke(main, ["export", *map(str, args)])
+
+
+def test_cli_writes_the_three_files(modal_path, tmp_path):
+    res = _export([modal_path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "ctl", "--json"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)
+    assert summary["stable"] is True
+    assert sorted(p.name for p in (tmp_path / "ctl").iterdir()) == sorted(realtime.FILES)
+
+
+def test_cli_refuses_an_unstable_design_unless_forced(modal_path, tmp_path):
+    # one sample of delay at 16 Hz, ζ = 10 % makes the 15.3 Hz internal mode unstable (docs/control.md)
+    args = [modal_path, "--fn", 16, "--zeta", 0.1, "--delay", 1, "--filter", "butter", "-o", tmp_path / "ctl"]
+    res = _export(args)
+    assert res.exit_code == 1
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: the design is predicted unstable") and "--force" in lines[0]
+    assert not (tmp_path / "ctl").exists()
+    res = _export([*args, "--force"])
+    assert res.exit_code == 0 and "warning:" in res.stderr and "UNSTABLE" in res.stderr
+    assert json.loads((tmp_path / "ctl" / "controller.json").read_text())["prediction"]["stable"] is False
+    with pytest.raises(UnstableError):
+        realtime.export(realtime.load(tmp_path / "ctl" / "controller.json"), tmp_path / "again")
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--design", "compensated"], "--design compensated is not available yet"),
+    (["--fn", "0"], "natural frequency"),
+    (["--rate", "20"], "Nyquist"),
+    (["--actuated-dofs", "4"], "DOF 4 is not in the modal model"),
+])
+def test_cli_bad_input(modal_path, tmp_path, extra, message):
+    res = _export([modal_path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "ctl", *extra])
+    assert res.exit_code == 1, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], res.stderr
+    assert not (tmp_path / "ctl").exists()
+
+
+def test_cli_modal_file_without_dynamic_stiffness(tmp_path, rig):
+    bare = tmp_path / "bare.h5"
+    store.write(bare, "modal", to_datasets(modal_from_mck(rig.M, rig.C, rig.K), FREQ))
+    res = _export([bare, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "ctl"])
+    assert res.exit_code == 1 and "dynamic-stiffness" in res.stderr
