@@ -10,8 +10,18 @@ A library first, a thin CLI on top. One module per pipeline stage:
 - :mod:`recepfl.control` — the control law (eqs 22–25)
 - :mod:`recepfl.simulation` — time-domain model of the gap rig in closed loop
 - :mod:`recepfl.report` — figures and tables
+- :mod:`recepfl.realtime` — the controller exported for a real-time target (JSON, C99, MATLAB)
 - :mod:`recepfl.store` — the HDF5 contract files
 - :mod:`recepfl.rig` — the reference rig (TOML) as M, C, K and its exact receptance
 """
 
 __version__ = "0.1.0"
+
+
+def export(target, folder, **options):
+    """Write the controller ``target`` for a real-time target into ``folder``:
+    controller.json, controller.h, controller.c, controller.mat (:func:`recepfl.realtime.export`;
+    ``target`` from :func:`recepfl.realtime.design_target` or :func:`recepfl.realtime.load`)."""
+    from .realtime import export as _export
+
+    return _export(target, folder, **options)

@@ -208,9 +208,10 @@ def sim_case(tmp_path_factory, modal_path):
                                str(ZETA), "--no-open-loop", "--workers", "1", "-o", str(folder / "sim.h5"), *loop])
     assert sim.exit_code == 0, sim.output
     exp = runner.invoke(main, ["export", str(modal_path), "--fn", str(FN), "--zeta", str(ZETA), "--config",
-                               str(rig_path), "-o", str(folder / "ctl"), *loop])
+                               str(rig_path), "-o", str(folder / "ctl"), *loop, "--verify-sim", str(folder / "sim.h5")])
     assert exp.exit_code == 0, exp.output
-    return {"rig": rig_path, "sim": folder / "sim.h5", "json": folder / "ctl" / "controller.json"}
+    return {"rig": rig_path, "sim": folder / "sim.h5", "json": folder / "ctl" / "controller.json", "loop": loop,
+            "modal": modal_path, "dir": folder}
 
 
 def test_json_driven_simulation_reproduces_the_sim_h5_case(sim_case):
@@ -227,6 +228,24 @@ def test_json_driven_simulation_reproduces_the_sim_h5_case(sim_case):
     # the export's prediction (around the measured model) against simulate's (around the rig)
     assert target.prediction.fn[0] == pytest.approx(data["sim/summary/fn_predicted"][0], rel=1e-6)
     assert target.prediction.zeta[0] == pytest.approx(data["sim/summary/zeta_predicted"][0], rel=1e-5)
+
+
+def test_cli_verify_sim(sim_case):
+    doc = json.loads(sim_case["json"].read_text())
+    jsonschema.validate(doc, SCHEMA, cls=jsonschema.Draft202012Validator)
+    check = doc["verification"]
+    assert check["case"] == 0 and check["bit_identical"] and check["max_abs_du_n"] == 0.0
+    assert check["sha256"] == store.sha256_of(sim_case["sim"])
+    # another loop than the simulated one: refused, one line naming the difference, no output
+    out = sim_case["dir"] / "other"
+    res = _export([sim_case["modal"], "--fn", FN, "--zeta", ZETA, "--config", sim_case["rig"], "-o", out,
+                   "--verify-sim", sim_case["sim"]])
+    assert res.exit_code == 1 and not out.exists()
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "loop differs" in lines[0] and "delay_samples" in lines[0], res.stderr
+    res = _export([sim_case["modal"], "--fn", FN, "--zeta", 0.3, "--config", sim_case["rig"], "-o", out,
+                   *sim_case["loop"], "--verify-sim", sim_case["sim"]])
+    assert res.exit_code == 1 and "no case with" in res.stderr
 
 
 def test_mat_file_holds_the_json_fields(exported):
@@ -346,3 +365,10 @@ def test_cli_modal_file_without_dynamic_stiffness(tmp_path, rig):
     store.write(bare, "modal", to_datasets(modal_from_mck(rig.M, rig.C, rig.K), FREQ))
     res = _export([bare, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "ctl"])
     assert res.exit_code == 1 and "dynamic-stiffness" in res.stderr
+
+
+def test_library_face(target, tmp_path):
+    import recepfl
+
+    paths = recepfl.export(target, tmp_path / "ctl", command="test")
+    assert sorted(paths) == sorted(realtime.FILES) and all(p.is_file() for p in paths.values())

@@ -29,10 +29,13 @@ def _dofs(ctx, param, value):
 @click.option("--config", "config_path", type=click.Path(dir_okay=False),
               help="Rig file whose [loop] table gives the defaults of the loop options (as simulate reads it).")
 @loop_options
+@click.option("--verify-sim", "sim_path", type=click.Path(dir_okay=False),
+              help="sim.h5 of recepfl simulate (the same loop, plant the --config rig): rerun its case of the same "
+                   "f_n, ζ from the exported JSON alone and require the stored x, u to 1e-12; kept as 'verification'.")
 @click.option("--force", is_flag=True, help="Export even a design predicted unstable.")
 @json_option
 @stage
-def command(modal_path, output, fn, zeta, design, actuated_dofs, config_path, loop, force, as_json):
+def command(modal_path, output, fn, zeta, design, actuated_dofs, config_path, loop, sim_path, force, as_json):
     """Export the controller for a real-time target: JSON, C99, MATLAB.
 
     Gains of eqs (22)-(25) from the dynamic-stiffness fit of modal.h5, the loop as built (rate,
@@ -41,24 +44,34 @@ def command(modal_path, output, fn, zeta, design, actuated_dofs, config_path, lo
     """
     from .. import control, realtime
 
-    table = {}
-    if config_path is not None:
-        from ..rig import load_rig
+    from ..rig import load_rig
 
-        table = load_rig(config_path).section("loop")
+    if sim_path is not None and config_path is None:
+        raise click.UsageError("--verify-sim needs --config RIG.toml (the rig the simulation ran on)")
+    rig = load_rig(config_path) if config_path is not None else None
+    table = rig.section("loop") if rig is not None else {}
     default_dofs = table.pop("actuated_dofs", [1])
     loop_config = control.loop_from_table(table, where=f"{config_path or 'defaults'} [loop]", **loop)
     target = realtime.design_target(modal_path, fn, zeta, loop=loop_config,
                                     actuated_dofs=actuated_dofs or default_dofs, design=design)
-    paths = realtime.export(target, output, force=force, command=command_line())
+    check = None
+    if sim_path is not None:
+        if not target.prediction.stable and not force:  # refuse before a simulation is run
+            realtime.export(target, output)
+        check = realtime.verify_against_sim(target, rig, sim_path)
+    paths = realtime.export(target, output, force=force, command=command_line(), verification=check)
     pred, mar = target.prediction, target.margins
     if not pred.stable:
         warn(f"exported a design predicted UNSTABLE (max |z| = {pred.spectral_radius:.6f}) because of --force")
+    elif mar.delay_margin == 0:
+        warn("one more sample of computation delay makes this loop unstable (delay margin 0): the target must "
+             f"apply u within the sample it measured x in, or export with --delay {target.loop.delay_samples + 1} "
+             "and a design that tolerates it")
     if as_json:
         emit_json({"output": str(output), "files": [str(p) for p in paths.values()], "stable": pred.stable,
                    "fn_predicted": pred.fn, "zeta_predicted": pred.zeta, "poles": pred.poles,
                    "spectral_radius": mar.spectral_radius, "gain_margin": [mar.gain_lower, mar.gain_upper],
-                   "delay_margin_samples": mar.delay_margin})
+                   "delay_margin_samples": mar.delay_margin, "verification": check})
         return
     loop_config = target.loop
     click.echo(f"{output}: {', '.join(paths)}")
@@ -66,6 +79,10 @@ def command(modal_path, output, fn, zeta, design, actuated_dofs, config_path, lo
                f"{'none' if loop_config.filter == 'none' else f'butter{loop_config.filter_order}@{loop_config.filter_cutoff:g}Hz on the {loop_config.filter_place}'}"
                f", delay {loop_config.delay_samples}, force limit "
                f"{'none' if loop_config.force_limit is None else f'{loop_config.force_limit:g} N'}")
+    if check is not None:
+        click.echo(f"  from the JSON alone: case {check['case']} of {sim_path} reproduced "
+                   f"{'bit for bit' if check['bit_identical'] else 'to 1e-12'} (max |Δx| = {check['max_abs_dx_m']:.3g} m, "
+                   f"max |Δu| = {check['max_abs_du_n']:.3g} N, {check['samples']} samples)")
     for r, dof in enumerate(target.actuated_dofs):
         click.echo(f"  DOF {dof}: assigned f_n {target.controller.fn[r]:g} Hz, ζ {target.controller.zeta[r]:g} → "
                    f"predicted {pred.fn[r]:.4f} Hz, ζ {pred.zeta[r]:.4f}")

@@ -14,7 +14,8 @@ The exported controller is the one the simulator runs: its linear blocks are
 :func:`recepfl.control.loop_blocks` of the same :class:`~recepfl.control.Controller` and
 :class:`~recepfl.control.LoopConfig`, and :func:`load` rebuilds both from ``controller.json``
 alone (checking that the stored realisation is what those rebuild), so that
-:func:`simulate_exported` drives the compiled closed-loop kernel with the exported numbers.
+:func:`simulate_exported` drives the compiled closed-loop kernel with the exported numbers
+(:func:`verify_against_sim`: against a case of sim.h5).
 
 Usage::
 
@@ -27,7 +28,8 @@ from __future__ import annotations
 
 from .design import DESIGNS, TargetController, design_target, margins_of
 from .document import SCHEMA, from_document, load, to_document
-from .writer import FILES, export, simulate_exported
+from .verify import simulate_exported, verify_against_sim
+from .writer import FILES, export
 
 __all__ = ["DESIGNS", "FILES", "SCHEMA", "TargetController", "design_target", "export", "from_document",
-           "load", "margins_of", "simulate_exported", "to_document"]
+           "load", "margins_of", "simulate_exported", "to_document", "verify_against_sim"]

@@ -1,10 +1,8 @@
-"""Writing the exported controller (all files or none) and simulating it from the export.
+"""Writing the exported controller: all files or none.
 
 :func:`export` refuses a design predicted unstable (:class:`~recepfl.errors.UnstableError`)
 unless ``force``; it renders every file in memory first, then writes each to a temporary file in
 the target folder and renames them, so that a failed export leaves no partial set.
-:func:`simulate_exported` closes the exported controller (from :func:`recepfl.realtime.load`,
-i.e. from ``controller.json`` alone) around the gap rig in the simulator's compiled kernel.
 """
 
 from __future__ import annotations
@@ -35,9 +33,11 @@ def unstable_message(target: TargetController) -> str:
             "export refused — change f_n, ζ or the loop, or pass --force to export it anyway")
 
 
-def render(target: TargetController, command: str | None = None) -> dict[str, bytes]:
+def render(target: TargetController, command: str | None = None, verification: dict | None = None) -> dict:
     """The bytes of every exported file (:data:`FILES`), and the JSON document under ``"doc"``."""
     doc = to_document(target, command)
+    if verification is not None:
+        doc["verification"] = verification
     mat = io.BytesIO()
     write_mat(mat, doc)
     return {"controller.json": (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode(),
@@ -46,7 +46,8 @@ def render(target: TargetController, command: str | None = None) -> dict[str, by
             "controller.mat": mat.getvalue(), "doc": doc}
 
 
-def export(target: TargetController, folder, *, force: bool = False, command: str | None = None) -> dict[str, Path]:
+def export(target: TargetController, folder, *, force: bool = False, command: str | None = None,
+           verification: dict | None = None) -> dict[str, Path]:
     """Write controller.json, controller.h, controller.c and controller.mat into ``folder``.
 
     Parameters
@@ -55,6 +56,8 @@ def export(target: TargetController, folder, *, force: bool = False, command: st
     folder : created if missing (its parent must exist)
     force : export a design predicted unstable (the JSON says ``"stable": false``)
     command : the command line recorded in the files (default ``recepfl`` + ``sys.argv[1:]``)
+    verification : the result of :func:`recepfl.realtime.verify_against_sim`, stored as the
+        document's ``verification``
 
     Returns
     -------
@@ -68,7 +71,7 @@ def export(target: TargetController, folder, *, force: bool = False, command: st
     if not folder.parent.is_dir():
         raise InputFileError(f"{folder}: the parent folder {folder.parent} does not exist")
     try:
-        files = render(target, command)
+        files = render(target, command, verification)
     except ValueError as exc:  # a non-finite number on its way into JSON or C
         raise ConfigError(f"cannot export: {exc}") from None
     folder.mkdir(exist_ok=True)
@@ -91,35 +94,4 @@ def export(target: TargetController, folder, *, force: bool = False, command: st
     return {name: folder / name for name in FILES}
 
 
-def simulate_exported(target: TargetController, rig, *, hammer=None, sensors=None) -> dict:
-    """The closed-loop hammer hits of the rig with the exported controller (gains, filter,
-    delay, force limit and actuator of ``target``), run by the simulator's compiled kernel.
-
-    Parameters
-    ----------
-    target : typically :func:`recepfl.realtime.load` of a controller.json
-    rig : the plant (:class:`~recepfl.rig.Rig`), with its [hammer] and [sensors] tables unless
-        ``hammer`` / ``sensors`` (:class:`~recepfl.closedloop.HammerConfig`, ``SensorConfig``) are given
-
-    Returns
-    -------
-    the dict of :func:`recepfl.closedloop.simulate_hits`: x (hits, T, n) m, u (hits, T) N, …
-    """
-    from .. import closedloop
-
-    if [int(d) for d in target.dofs] != [int(d) for d in rig.dofs]:
-        raise ConfigError(f"the exported controller measures DOFs {list(target.dofs)}, the rig has "
-                          f"DOFs {[int(d) for d in rig.dofs]}")
-    nl = rig.nonlinearity
-    if nl is not None and (nl.dof - 1) in target.controller.actuated.tolist():
-        raise ConfigError(f"the rig's nonlinearity sits on the actuated DOF {nl.dof}: the exported controller "
-                          "does not cancel it (the simulator's would)")
-    where = str(rig.path) if getattr(rig, "path", None) else "rig"
-    hammer = hammer or closedloop.hammer_from_table(rig.section("hammer"), rig.n, where=f"{where} [hammer]")
-    sensors = sensors or closedloop.sensors_from_table(rig.section("sensors"), where=f"{where} [sensors]")
-    setup = closedloop.prepare(closedloop.SimSetup(rig, None, target.loop, hammer, sensors,
-                                                   target.controller.actuated))
-    return closedloop.simulate_hits(setup, target.controller)
-
-
-__all__ = ["FILES", "export", "render", "simulate_exported", "unstable_message"]
+__all__ = ["FILES", "export", "render", "unstable_message"]
