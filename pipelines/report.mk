@@ -21,8 +21,9 @@ OPTIONS  = $(BIN)/python -m recepfl.study $(STUDY)
 
 # real file dependencies: a stage reruns when its input, the settings, the rig, the environment
 # or the library code changes (the report's own code only reruns the report)
-REPORT_SRC := recepfl/report.py recepfl/cli/report.py
-LIB_SRC    := $(filter-out $(REPORT_SRC) recepfl/study.py,$(wildcard recepfl/*.py recepfl/cli/*.py))
+REPORT_SRC := $(wildcard recepfl/report/*.py) recepfl/cli/report.py
+# every module of the library, its subpackages included (cli/, closedloop/ …)
+LIB_SRC    := $(filter-out $(REPORT_SRC) recepfl/study.py,$(wildcard recepfl/*.py recepfl/*/*.py))
 SAMPLE     := $(wildcard $(SAMPLE_DATA)/*.uff $(SAMPLE_DATA)/*.unv $(SAMPLE_DATA)/*.csv)
 MATRIX     := $(wildcard pipelines/test_matrix.toml)
 STAGE_DEPS := $(STAMP) $(STUDY) $(LIB_SRC)

@@ -17,6 +17,7 @@ from click.testing import CliRunner
 import contract_fixtures as cf
 from conftest import ROOT
 from recepfl import report
+from recepfl.report.figures_zerodyn import _study_gap
 from recepfl.cli import main
 
 
@@ -30,6 +31,12 @@ def study_dir(tmp_path_factory, rig, exact_modal):
 @pytest.fixture(scope="module")
 def study(study_dir):
     return report.load_study(study_dir)
+
+
+@pytest.fixture(scope="module")
+def built(study):
+    """The report of the fixture study computed, not drawn: fast, for what the index and verdicts say."""
+    return report.build_report(study)
 
 
 @pytest.fixture(scope="module")
@@ -53,6 +60,7 @@ def _h5(path, name):
         return h5[name][()]
 
 
+@pytest.mark.slow
 def test_every_figure_and_table_is_written(written):
     out = written.folder
     assert sorted(written.figures) == sorted(report.FIGURES)
@@ -136,7 +144,7 @@ def test_zoom_keeps_the_amplitudes_near_the_gap(study):
 
 def test_gap_estimated_from_the_poles_without_sweep(tmp_path, rig, exact_modal):
     cf.write_study(tmp_path, rig, exact_modal, kinds=("zerodyn",))
-    gap = report._study_gap(report.load_study(tmp_path))
+    gap = _study_gap(report.load_study(tmp_path))
     below = cf.AMPLITUDES[cf.AMPLITUDES <= 3.5e-5].max()
     above = cf.AMPLITUDES[cf.AMPLITUDES > 3.5e-5].min()
     assert below < gap < above
@@ -239,13 +247,18 @@ def test_synthesis_error_detects_a_wrong_model(study, tmp_path, rig, exact_modal
     assert report.verdicts(bad)[0].ok is False
 
 
-def test_verdicts_lead_with_fit_stability_and_assignment(written):
-    topics = [v.topic for v in written.verdicts]
+def test_verdicts_lead_with_fit_stability_and_assignment(built):
+    topics = [v.topic for v in built.verdicts]
     assert topics == ["modal fit", "zero dynamics", "assigned dynamics", "loop as built"]
-    assert all(v.ok for v in written.verdicts[:3])
-    assert written.verdicts[3].ok is None  # the loop as built is set beside the paper, no pass/fail
-    assert "STABLE" in written.verdicts[1].text and "margin" in written.verdicts[1].text
-    assert "RFP poles agree with the exact ones" in written.verdicts[1].text
+    assert all(v.ok for v in built.verdicts[:3])
+    assert built.verdicts[3].ok is None  # the loop as built is set beside the paper, no pass/fail
+    assert "STABLE" in built.verdicts[1].text and "margin" in built.verdicts[1].text
+    assert "RFP poles agree with the exact ones" in built.verdicts[1].text
+    assert sorted(built.figures) == sorted(report.FIGURES) and built.notes == []
+    index = built.index
+    assert index.index("Verdicts") < index.index("<h2>Figures")
+    for name in report.FIGURES:
+        assert f"src='{name}.png'" in index
 
 
 def test_unstable_zero_dynamics_verdict(tmp_path, rig, exact_modal):
@@ -259,16 +272,16 @@ def test_unstable_zero_dynamics_verdict(tmp_path, rig, exact_modal):
 
 def test_missing_files_drop_their_figures_with_notes(tmp_path, rig, exact_modal):
     cf.write_study(tmp_path / "s", rig, exact_modal, kinds=("frf", "modal"))
-    result = report.write_report(tmp_path / "s", tmp_path / "r")
+    result = report.build_report(report.load_study(tmp_path / "s"))
     assert set(result.figures) == {"fig05_frf_measured_vs_synthesised", "fig06_dynamic_stiffness",
                                    "stabilisation_diagram"}
-    assert result.tables == ["modal_parameters"]
-    index = (tmp_path / "r" / "index.html").read_text()
+    assert list(result.tables) == ["modal_parameters"]
     for kind in ("sweep", "zerodyn", "sim"):
-        assert f"{kind}.h5 missing" in index
-    assert not (tmp_path / "r" / "fig09_zero_dynamics_poles.png").exists()
+        assert f"{kind}.h5 missing" in result.index
+    assert "fig09_zero_dynamics_poles.png" not in result.index
 
 
+@pytest.mark.slow
 def test_cli_report_json(tmp_path, rig, exact_modal):
     cf.write_study(tmp_path / "s", rig, exact_modal, kinds=("frf", "modal", "zerodyn"))
     result = CliRunner().invoke(main, ["report", str(tmp_path / "s"), "-o", str(tmp_path / "r"), "--json"])
@@ -332,11 +345,11 @@ def test_windowed_accelerance_is_compared_like_with_like(tmp_path, rig, exact_mo
     assert report.synthesis_error(report.load_study(tmp_path)).max() > 1e-3
 
 
-def test_index_quotes_the_file_verdict_and_provenance(written, study_dir):
+def test_index_quotes_the_file_verdict_and_provenance(built, study_dir):
     with h5py.File(study_dir / "zerodyn.h5", "r") as h5:
         max_re = float(h5["zerodyn"].attrs["max_real_part"])
         worst = float(h5["zerodyn"].attrs["worst_amplitude"])
-    index = (written.folder / "index.html").read_text()
+    index = built.index
     assert f"max Re λ = {max_re:.4g} rad/s at X = {1e3 * worst:.4g} mm" in index
     assert "fixture sim" in index  # the command attribute of sim.h5
     for name in report.TABLES:
@@ -395,8 +408,8 @@ def test_loop_as_built_groups_saturation_and_shortfall(study):
         np.testing.assert_allclose(g["fn_error"], 2.0)
 
 
-def test_index_sets_the_loop_as_built_beside_the_paper(written):
-    index = (written.folder / "index.html").read_text()
+def test_index_sets_the_loop_as_built_beside_the_paper(built):
+    index = built.index
     section = index[index.index("id='loop_as_built'"):index.index("<h2>Provenance")]
     assert "force limit 3 N" in section
     assert "<td>16 Hz</td><td>2.5 %</td><td>2.5 %</td>" in section
@@ -405,7 +418,7 @@ def test_index_sets_the_loop_as_built_beside_the_paper(written):
     assert "19 Hz: -5 % for ζ ≤ 25 %, -15 % above" in section
     assert "minimum achievable damping ratio is ζ_n = 3.5 %" in section
     assert "fixture sim_loop" in index  # provenance
-    assert (written.folder / "fig13_loop_as_built.png").is_file()
+    assert "src='fig13_loop_as_built.png'" in index
 
 
 def test_paper_quotes_are_the_papers_words():
@@ -427,11 +440,11 @@ def test_paper_quotes_are_the_papers_words():
 
 def test_no_sim_loop_no_loop_as_built(tmp_path, rig, exact_modal):
     cf.write_study(tmp_path / "s", rig, exact_modal, kinds=("modal", "sim"))
-    result = report.write_report(tmp_path / "s", tmp_path / "r")
+    result = report.build_report(report.load_study(tmp_path / "s"))
     assert "fig13_loop_as_built" not in result.figures and "fig13_assigned_vs_achieved" in result.figures
     assert "fig13_loop_as_built: not drawn, sim_loop.h5 missing" in result.notes
     assert "loop as built" not in [v.topic for v in result.verdicts]
-    assert "id='loop_as_built'" not in (tmp_path / "r" / "index.html").read_text()
+    assert "id='loop_as_built'" not in result.index
 
 
 # ---- the time-domain check of the describing function (/sweep/stepped_sine)
@@ -479,6 +492,7 @@ def test_stepped_sine_curves_are_the_sweeps_receptance(study, study_dir):
     assert np.argmax(y) == near
 
 
+@pytest.mark.slow
 def test_stepped_sine_table_and_index_line(written, study_dir):
     table = __import__("pandas").read_csv(written.folder / "stepped_sine_check.csv")
     path = study_dir / "sweep.h5"
@@ -506,11 +520,22 @@ def test_stepped_sine_beyond_the_bar_is_flagged(tmp_path, rig, exact_modal):
 
 def test_no_stepped_sine_group_no_figure_and_a_note(tmp_path, rig, exact_modal):
     cf.write_study(tmp_path / "s", rig, exact_modal, kinds=("modal", "sweep"), stepped_sine=False)
-    result = report.write_report(tmp_path / "s", tmp_path / "r")
+    result = report.build_report(report.load_study(tmp_path / "s"))
     assert "fig07_frf_matrix_over_amplitude" in result.figures and "stepped_sine_check" not in result.figures
     assert "stepped_sine_check" not in result.tables
-    assert not (tmp_path / "r" / "stepped_sine_check.png").exists()
-    assert not (tmp_path / "r" / "stepped_sine_check.csv").exists()
     assert any(n.startswith("stepped_sine_check: not drawn (sweep.h5 has no /sweep/stepped_sine") for n in result.notes)
-    index = (tmp_path / "r" / "index.html").read_text()
+    index = result.index
     assert "No stepped-sine check: sweep.h5 has no /sweep/stepped_sine group" in index
+
+
+def test_report_selects_no_backend(tmp_path):
+    """Importing and drawing leave the user's backend alone (Jupyter inline); only the CLI picks Agg."""
+    code = ("import sys, matplotlib; import recepfl.report as r; assert 'matplotlib.pyplot' not in sys.modules; "
+            "from recepfl.report import FigureSpec, Panel, Series; import numpy as np; "
+            "fig = r.plot(FigureSpec('x', 'Figure 1', 't', 'c', [Panel('p', 'x', 'y', [Series('k', np.arange(3), "
+            "np.arange(3))])])); assert fig.axes[0].get_lines()[0].get_gid() == 'k'; "
+            "assert 'matplotlib.pyplot' not in sys.modules; print(matplotlib.get_backend())")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                          env={**__import__("os").environ, "MPLBACKEND": "svg"})
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "svg"

@@ -17,6 +17,9 @@ def command(folder, output, as_json):
     FOLDER holds any of frf.h5, modal.h5, sweep.h5, zerodyn.h5, sim.h5; a missing file drops its
     figures with a note in the index.
     """
+    import matplotlib
+
+    matplotlib.use("Agg")  # a batch run: no display needed (the library itself selects no backend)
     from ..report import write_report
 
     result = write_report(folder, output, progress=progress)

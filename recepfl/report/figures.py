@@ -1,0 +1,46 @@
+"""The table of figures of a report: name → (compute function, stage files it needs)."""
+
+from __future__ import annotations
+
+from .figures_closedloop import (figure_assigned_vs_achieved, figure_closed_loop_assigned, figure_closed_loop_frf,
+                                 figure_closed_loop_phase, figure_internal_dynamics, figure_loop_as_built,
+                                 figure_time_responses)
+from .figures_fit import figure_dynamic_stiffness, figure_frf_fit, figure_stabilisation
+from .figures_nonlinear import figure_stepped_sine, figure_sweep
+from .figures_zerodyn import figure_zero_dynamics_frf, figure_zero_dynamics_poles
+from .spec import FigureSpec
+from .study import Study
+
+#: figure name → (compute function, stage files it needs)
+FIGURES = {
+    "fig05_frf_measured_vs_synthesised": (figure_frf_fit, ("frf", "modal")),
+    "fig06_dynamic_stiffness": (figure_dynamic_stiffness, ("modal",)),
+    "stabilisation_diagram": (figure_stabilisation, ("modal",)),
+    "fig07_frf_matrix_over_amplitude": (figure_sweep, ("sweep",)),
+    "stepped_sine_check": (figure_stepped_sine, ("sweep",)),
+    "fig08_zero_dynamics_frf": (figure_zero_dynamics_frf, ("zerodyn",)),
+    "fig09_zero_dynamics_poles": (figure_zero_dynamics_poles, ("zerodyn",)),
+    "fig10_zero_dynamics_poles_zoom": (lambda s: figure_zero_dynamics_poles(s, zoom=True), ("zerodyn",)),
+    "fig11_closed_loop_frf": (figure_closed_loop_frf, ("sim",)),
+    "fig12_closed_loop_frf_assigned": (figure_closed_loop_assigned, ("sim", "modal")),
+    "fig13_assigned_vs_achieved": (figure_assigned_vs_achieved, ("sim",)),
+    "fig13_loop_as_built": (figure_loop_as_built, ("sim_loop",)),
+    "fig14_closed_loop_phase": (figure_closed_loop_phase, ("sim",)),
+    "fig15_time_responses": (figure_time_responses, ("sim",)),
+    "fig16_internal_dynamics_H13": (figure_internal_dynamics, ("sim",)),
+}
+
+
+def compute_figures(study: Study) -> tuple[list[FigureSpec], list[str]]:
+    """Every figure whose stage files are present, and a note for each one dropped."""
+    specs, notes = [], []
+    for name, (compute, needs) in FIGURES.items():
+        missing = [k + ".h5" for k in needs if not study.has(k)]
+        if missing:
+            notes.append(f"{name}: not drawn, {', '.join(missing)} missing")
+            continue
+        try:
+            specs.append(compute(study))
+        except (KeyError, ValueError) as exc:
+            notes.append(f"{name}: not drawn ({exc})")
+    return specs, notes

@@ -1,0 +1,92 @@
+"""``index.html`` of a report: verdicts first, then the stepped-sine and loop-as-built sections, notes,
+provenance, tables and figures."""
+
+from __future__ import annotations
+
+import html
+
+from .figures_closedloop import loop_settings
+from .study import EXTRA_FILES, KINDS, Study
+from .verdicts import (PAPER_ACCURATE_UP_TO, Verdict, _percent_list, _range_text, loop_as_built, paper_comparison,
+                       stepped_sine_text)
+
+def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[str]) -> str:
+    """index.html: verdicts first, then tables and figures (PNG embedded by relative link, PDF linked)."""
+    esc = html.escape
+    mark = {True: ("ok", "✔"), False: ("bad", "✘"), None: ("none", "–")}
+    parts = [
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+        "<title>recepfl report</title><style>",
+        "body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}",
+        ".ok{color:#070}.bad{color:#b00}.none{color:#777}table{border-collapse:collapse;font-size:85%}",
+        "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}img{max-width:100%}",
+        "figure{margin:1.5em 0}figcaption{font-size:90%;color:#333}</style></head><body>",
+        "<h1>recepfl report: receptance-based feedback linearisation</h1>",
+        f"<p>Study folder <code>{esc(str(study.folder))}</code>.</p>",
+        "<h2>Verdicts</h2><ul>",
+    ]
+    for v in found:
+        cls, sym = mark[v.ok]
+        parts.append(f"<li class='{cls}'><b>{sym} {esc(v.topic)}</b>: {esc(v.text)}</li>")
+    parts.append("</ul>")
+    if study.sweep is not None:
+        parts += _stepped_sine_section(study)
+    if study.sim_loop is not None:
+        parts += _loop_as_built_section(study)
+    if notes:
+        parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>")
+    parts.append("<h2>Provenance</h2><ul>")
+    for kind in (*KINDS, *EXTRA_FILES):
+        f = study.files.get(kind)
+        if f is not None:
+            parts.append(f"<li><code>{kind}.h5</code>: {esc(str(f.attrs.get('command')))} "
+                         f"({esc(str(f.attrs.get('created')))})</li>")
+    parts.append("</ul><h2>Tables</h2>")
+    for name, table in tables.items():
+        parts.append(f"<h3>{esc(name)} (<a href='{name}.csv'>CSV</a>)</h3>")
+        parts.append(table.to_html(index=False, float_format=lambda v: f"{v:.5g}", na_rep="–", border=0))
+    parts.append("<h2>Figures</h2>")
+    for spec in specs:
+        parts.append(
+            f"<figure id='{spec.name}'><a href='{spec.name}.pdf'><img src='{spec.name}.png' alt='{esc(spec.title)}'>"
+            f"</a><figcaption><b>{esc(spec.paper)} — {esc(spec.title)}.</b> {esc(spec.caption)} "
+            f"(<a href='{spec.name}.pdf'>PDF</a>)</figcaption></figure>")
+    parts.append("</body></html>\n")
+    return "\n".join(parts)
+
+
+def _loop_as_built_section(study: Study) -> list[str]:
+    """Index section: which cases of the loop as built saturate or diverge, the ζ shortfall, beside the paper."""
+    esc = html.escape
+    groups = loop_as_built(study)
+    parts = ["<h2 id='loop_as_built'>The loop as built, beside the paper's Figure 13</h2>",
+             f"<p>sim_loop.h5: {esc(loop_settings(study.sim_loop))} (<a href='#fig13_loop_as_built'>figure</a>, "
+             "<a href='closed_loop_as_built_assigned_vs_achieved.csv'>table</a>). Shortfall = identified / assigned "
+             "− 1 over the cases that neither saturated nor diverged; no pass/fail on the paper's thresholds.</p>",
+             "<table class='loop_as_built'><tr><th>assigned f_n</th><th>saturated at ζ</th><th>diverged at ζ</th>"
+             f"<th>ζ shortfall, ζ ≤ {100 * PAPER_ACCURATE_UP_TO:g} %</th>"
+             f"<th>ζ shortfall, ζ &gt; {100 * PAPER_ACCURATE_UP_TO:g} %</th><th>f_n error</th></tr>"]
+    for g in groups:
+        cells = [f"{g['fn']:g} Hz", _percent_list(g["saturated"]), _percent_list(g["diverged"]),
+                 _range_text(g["zeta_error_low"]), _range_text(g["zeta_error_high"]), _range_text(g["fn_error"])]
+        parts.append("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in cells) + "</tr>")
+    parts.append("</table><table class='paper_vs_ours'><tr><th>observation</th><th>paper (section 6, Fig. 13)</th>"
+                 "<th>ours (loop as built)</th></tr>")
+    for topic, paper, ours in paper_comparison(groups):
+        parts.append(f"<tr><td>{esc(topic)}</td><td style='text-align:left'>{esc(paper)}</td>"
+                     f"<td style='text-align:left'>{esc(ours)}</td></tr>")
+    parts.append("</table>")
+    return parts
+
+
+def _stepped_sine_section(study: Study) -> list[str]:
+    """Index section: the time-domain check of the describing function, or why there is none."""
+    esc = html.escape
+    parts = ["<h2 id='stepped_sine'>Describing function against the time domain</h2>"]
+    try:
+        ok, text = stepped_sine_text(study)
+    except ValueError as exc:
+        return parts + [f"<p class='none'>– No stepped-sine check: {esc(str(exc))}.</p>"]
+    cls, sym = ("ok", "✔") if ok else ("bad", "✘")
+    return parts + [f"<p class='{cls}'><b>{sym}</b> {esc(text)} (<a href='#stepped_sine_check'>figure</a>, "
+                    "<a href='stepped_sine_check.csv'>table</a>)</p>"]

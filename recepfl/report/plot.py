@@ -1,0 +1,83 @@
+"""Draw a :class:`~recepfl.report.spec.FigureSpec` with matplotlib.
+
+The figure is a plain :class:`matplotlib.figure.Figure`, not one managed by pyplot: drawing
+selects no backend (Jupyter's inline backend stays in force) and a batch of figures needs no
+``plt.close``. Every line carries the series ``key`` as its ``gid``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .spec import FigureSpec, Panel
+
+def plot(spec: FigureSpec):
+    """Draw a :class:`FigureSpec`; returns the matplotlib Figure (lines carry ``gid = series.key``).
+
+    The Figure is not registered with pyplot (no backend is selected, nothing to close); in
+    Jupyter it shows inline as the value of a cell, and ``fig.savefig`` writes it anywhere.
+    """
+    import matplotlib
+    from matplotlib import colors
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.figure import Figure
+
+    cmap = matplotlib.colormaps["viridis"]
+    n = max(1, len(spec.panels))
+    ncols = max(1, min(spec.ncols, n))
+    nrows = int(np.ceil(n / ncols))
+    width = 3.6 * ncols + 0.6 if ncols > 1 else 6.4
+    fig = Figure(figsize=(width, 2.9 * nrows + 0.8 if ncols > 1 else 4.4), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    for ax, panel in zip(axes.flat, spec.panels):
+        draw_panel(ax, panel, cmap)
+    for ax in list(axes.flat)[len(spec.panels):]:
+        ax.set_visible(False)
+    if spec.colorbar:
+        cb = spec.colorbar
+        norm = (colors.LogNorm if cb.get("log") else colors.Normalize)(vmin=cb["vmin"], vmax=cb["vmax"])
+        fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=axes, label=cb["label"], shrink=0.8)
+    fig.suptitle(f"{spec.title} ({spec.paper})" if spec.paper.startswith("Fig") else spec.title, fontsize=11)
+    return fig
+
+
+def draw_panel(ax, panel: Panel, cmap=None) -> list:
+    """Draw one :class:`Panel` on the matplotlib Axes ``ax``; returns the Line2D objects drawn.
+
+    ``cmap`` colours the members of a family (series styled with a ``cmap`` position); viridis
+    when not given.
+    """
+    if cmap is None:
+        import matplotlib
+
+        cmap = matplotlib.colormaps["viridis"]
+    drawn = []
+    right = ax.twinx() if any(s.right for s in panel.series) else None
+    for s in panel.series:
+        style = dict(s.style)
+        if "cmap" in style:
+            style["color"] = cmap(style.pop("cmap"))
+        target = right if s.right else ax
+        (line,) = target.plot(s.x, s.y, label=s.label, **style)
+        line.set_gid(s.key)
+        drawn.append(line)
+    for value, label in panel.vlines:
+        ax.axvline(value, color="0.7", lw=0.8, ls="-.", zorder=0)
+    for value, label in panel.hlines:
+        ax.axhline(value, color="0.7", lw=0.8, ls="-.", zorder=0)
+    ax.set_xscale(panel.xscale)
+    ax.set_yscale(panel.yscale)
+    ax.set_title(panel.title, fontsize=9)
+    ax.set_xlabel(panel.xlabel)
+    ax.set_ylabel(panel.ylabel)
+    if panel.xlim:
+        ax.set_xlim(panel.xlim)
+    if panel.ylim:
+        ax.set_ylim(panel.ylim)
+    if right is not None:
+        right.set_yscale(panel.yscale_right)
+        right.set_ylabel(panel.ylabel_right or "")
+    ax.grid(True, which="major", lw=0.3, alpha=0.6)
+    if panel.legend and any(s.label and not s.right for s in panel.series):
+        ax.legend(fontsize=6, loc="best")
+    return drawn

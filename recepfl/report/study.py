@@ -1,0 +1,167 @@
+"""Data of a report: the stage files of a study folder, read once (:class:`Study`).
+
+A study folder holds any of ``frf.h5``, ``modal.h5``, ``sweep.h5``, ``zerodyn.h5``, ``sim.h5``;
+``sim_loop.h5`` (a second ``sim`` file: the loop as built) is read for its summary only. Also the
+small readers of stored attributes and the grouping of the closed-loop cases of a sim file, which
+decides which time histories are loaded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import store
+from ..errors import InputFileError
+from .spec import _subset
+
+#: the stage files of a study folder, in pipeline order
+KINDS = ("frf", "modal", "sweep", "zerodyn", "sim")
+#: further stage files a study folder may hold: name → contract kind
+EXTRA_FILES = {"sim_loop": "sim"}
+
+
+@dataclass
+class Study:
+    """The stage files found in a study folder (``None`` for the missing ones)."""
+
+    folder: Path
+    files: dict = field(default_factory=dict)
+
+    def __getattr__(self, kind):
+        if kind in KINDS or kind in EXTRA_FILES:
+            return self.files.get(kind)
+        raise AttributeError(kind)
+
+    def has(self, *kinds) -> bool:
+        return all(self.files.get(k) is not None for k in kinds)
+
+    def missing(self) -> list[str]:
+        return [k for k in KINDS if self.files.get(k) is None]
+
+
+def load_study(folder: str | os.PathLike) -> Study:
+    """Read the stage files of ``folder`` (``frf.h5`` … ``sim.h5``); missing ones stay ``None``.
+
+    A file that exists but breaks the contract raises :class:`~recepfl.errors.ContractError`.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputFileError(f"{folder}: no such study folder")
+    study = Study(folder)
+    for kind in KINDS:
+        path = folder / f"{kind}.h5"
+        if not path.exists():
+            study.files[kind] = None
+        elif kind == "sim":
+            study.files[kind] = _read_sim(path)
+        else:
+            study.files[kind] = store.read(path, kind)
+    for name, kind in EXTRA_FILES.items():
+        path = folder / f"{name}.h5"
+        # the loop-as-built run: only its summary is drawn and tabulated
+        study.files[name] = store.read(path, kind, load=["sim/summary"]) if path.exists() else None
+    if all(v is None for v in study.files.values()):
+        raise InputFileError(f"{folder}: holds none of {', '.join(k + '.h5' for k in KINDS)}")
+    return study
+
+
+def _read_sim(path: Path):
+    """sim.h5, loading the time histories (``t``, ``x``…) only of the cases Figure 15 draws.
+
+    A full test matrix at 10 kHz holds a few hundred MB of time data; the frequency-domain
+    datasets and the summary are small and always loaded.
+    """
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as h5:
+            group = h5.get("sim/cases")
+            names = list(group.keys()) if isinstance(group, h5py.Group) else []
+            attrs = {name: (float(group[name].attrs.get("fn_assigned", np.nan)),
+                            float(group[name].attrs.get("zeta_assigned", np.nan))) for name in names}
+    except OSError as exc:
+        raise InputFileError(f"{path}: not an HDF5 file or unreadable ({exc})") from None
+    load = ["sim/summary", "sim/open_loop/freq", "sim/open_loop/H1"]
+    for name in names:
+        load += [f"sim/cases/{name}/freq", f"sim/cases/{name}/H1", f"sim/cases/{name}/coherence"]
+    if names:
+        cases = _group_cases(names, np.array([attrs[n][0] for n in names]), np.array([attrs[n][1] for n in names]))
+        load += [f"sim/cases/{cases.names[i]}/" for i in _time_group(cases)[1]]
+    return store.read(path, "sim", load=load)
+
+
+
+def _attr_values(value) -> list:
+    """An attribute that holds a list: stored as an array, a JSON string, a scalar or absent."""
+    if value is None:
+        return []
+    if isinstance(value, str):
+        try:
+            value = json.loads(value)
+        except ValueError:
+            return [value]
+    return list(np.atleast_1d(value))
+
+
+def _attr_list(value) -> list[int]:
+    return [int(v) for v in _attr_values(value)]
+
+
+
+def _attr_list_text(value) -> list[str]:
+    return [str(v) for v in _attr_values(value)]
+
+
+
+# ---- the cases of a sim file
+
+
+@dataclass
+class ClosedLoop:
+    """The cases of sim.h5, grouped by assigned natural frequency."""
+
+    names: list[str]
+    fn: np.ndarray
+    zeta: np.ndarray
+    groups: list[tuple[float, list[int]]]  # (f_n, case indices sorted by ζ)
+
+
+def closed_loop_cases(sim) -> ClosedLoop:
+    """The cases of a read sim.h5 (names from its datasets, f_n and ζ from the case attributes)."""
+    names = sorted({k.split("/")[2] for k in sim.keys() if k.startswith("sim/cases/") and k.count("/") >= 3})
+    fn, zeta = [], []
+    for name in names:
+        attrs = sim.group_attrs(f"sim/cases/{name}")
+        fn.append(float(attrs.get("fn_assigned", np.nan)))
+        zeta.append(float(attrs.get("zeta_assigned", np.nan)))
+    return _group_cases(names, np.asarray(fn), np.asarray(zeta))
+
+
+def _group_cases(names, fn, zeta) -> ClosedLoop:
+    order = sorted(range(len(names)), key=lambda i: (len(names[i]), names[i]))
+    names, fn, zeta = [names[i] for i in order], fn[order], zeta[order]
+    groups = []
+    for value in np.unique(np.round(fn[np.isfinite(fn)], 6)):
+        members = np.flatnonzero(np.isclose(fn, value))
+        groups.append((float(value), [int(i) for i in members[np.argsort(zeta[members])]]))
+    return ClosedLoop(names, fn, zeta, groups)
+
+
+
+def _time_group(cases: ClosedLoop, near_hz: float = 16.0, n_cases: int = 3):
+    """The f_n group nearest ``near_hz`` and up to ``n_cases`` of its cases (lowest to highest ζ)."""
+    fn, members = min(cases.groups, key=lambda g: abs(g[0] - near_hz))
+    return fn, [members[i] for i in _subset(len(members), n_cases)]
+
+
+def _case(sim, name, what):
+    return sim.get(f"sim/cases/{name}/{what}")
+
+
+def _summary(sim, name):
+    return sim.get(f"sim/summary/{name}")
