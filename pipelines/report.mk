@@ -22,7 +22,7 @@ OPTIONS  = $(BIN)/python -m recepfl.study $(STUDY)
 # real file dependencies: a stage reruns when its input, the settings, the rig, the environment
 # or the library code changes (the report's own code only reruns the report)
 # (every subpackage of recepfl/ is globbed: recepfl/closedloop/, recepfl/report/, …)
-REPORT_SRC := $(wildcard recepfl/report.py recepfl/report/*.py) recepfl/cli/report.py
+REPORT_SRC := $(wildcard recepfl/report/*.py) recepfl/cli/report.py
 LIB_SRC    := $(filter-out $(REPORT_SRC) recepfl/study.py,$(wildcard recepfl/*.py recepfl/*/*.py))
 SAMPLE     := $(wildcard $(SAMPLE_DATA)/*.uff $(SAMPLE_DATA)/*.unv $(SAMPLE_DATA)/*.csv)
 MATRIX     := $(wildcard pipelines/test_matrix.toml)
