@@ -107,25 +107,26 @@ def progress(message: str) -> None:
     click.echo(message, err=True)
 
 
-#: the loop-as-built options (``recepfl.control.LoopConfig`` fields) of simulate and export
+#: the loop-as-built options of simulate and export: (``recepfl.control.LoopConfig`` field, option);
+#: the click parameter names are the field names (``filter_kind`` for ``filter``)
 _LOOP_OPTIONS = (
-    ("rate", click.option("--rate", "loop_rate", type=float,
+    ("rate", click.option("--rate", "rate", type=float,
                           help="Controller sampling rate, Hz (default [loop] rate, 10 kHz).")),
-    ("actuator", click.option("--actuator", "loop_actuator", type=click.Choice(["ideal", "shaker"]),
+    ("actuator", click.option("--actuator", "actuator", type=click.Choice(["ideal", "shaker"]),
                               help="Ideal force or PD-controlled shaker.")),
-    ("filter", click.option("--filter", "loop_filter", type=click.Choice(["none", "butter"]),
+    ("filter", click.option("--filter", "filter_kind", type=click.Choice(["none", "butter"]),
                             help="Low-pass in the loop.")),
-    ("filter_order", click.option("--filter-order", "loop_filter_order", type=int,
+    ("filter_order", click.option("--filter-order", "filter_order", type=int,
                                   help="Butterworth order (default [loop], 1).")),
-    ("filter_cutoff", click.option("--filter-cutoff", "loop_filter_cutoff", type=float,
+    ("filter_cutoff", click.option("--filter-cutoff", "filter_cutoff", type=float,
                                    help="Butterworth cut-off, Hz (default 21).")),
-    ("filter_place", click.option("--filter-place", "loop_filter_place",
+    ("filter_place", click.option("--filter-place", "filter_place",
                                   type=click.Choice(["velocity", "sensors", "command"]),
                                   help="Where the filter sits: differentiated velocities, all sensor signals, "
                                        "or the command.")),
-    ("delay_samples", click.option("--delay", "loop_delay_samples", type=int,
+    ("delay_samples", click.option("--delay", "delay_samples", type=int,
                                    help="Computation delay of the command, samples (default 0).")),
-    ("force_limit", click.option("--force-limit", "loop_force_limit", type=float,
+    ("force_limit", click.option("--force-limit", "force_limit", type=float,
                                  help="Actuator force limit, N (saturation; 0 = none).")),
 )
 
@@ -137,7 +138,7 @@ def loop_options(func):
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
-        kwargs["loop"] = {name: kwargs.pop(f"loop_{name}") for name, _ in _LOOP_OPTIONS}
+        kwargs["loop"] = {name: kwargs.pop("filter_kind" if name == "filter" else name) for name, _ in _LOOP_OPTIONS}
         return func(*args, **kwargs)
 
     for _, option in reversed(_LOOP_OPTIONS):
