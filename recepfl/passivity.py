@@ -24,6 +24,8 @@ import numpy as np
 
 #: a driving point whose negative modes carry this share of its response is taken as inverted
 INVERTED_SHARE = 0.75
+#: a mode whose driving-point peak is below this share of the strongest one there is not judged
+SEEN = 0.02
 
 
 @dataclass
@@ -68,11 +70,12 @@ def check_driving_points(poles, residues, out_dofs, in_dofs) -> DrivingPointChec
     fn = np.abs(poles) / (2 * np.pi)
     for k, d in enumerate(dofs):  # loop over driving points (a few), each vectorised over modes
         r = residues[:, out_dofs.index(d), in_dofs.index(d)]
-        seen = np.abs(r) > 1e-9 * max(np.abs(r).max(), np.finfo(float).tiny)
+        # peak height |R| / σ of each mode at the driving point: its share of the response; a mode
+        # below SEEN of the strongest one (a node there) cannot be judged at this point
+        height = np.abs(r) / np.maximum(-poles.real, np.finfo(float).tiny)
+        seen = height >= SEEN * max(height.max(), np.finfo(float).tiny)
         with np.errstate(divide="ignore", invalid="ignore"):
             mass[k] = np.where(seen, -1.0 / (2 * poles.imag * r.imag), np.nan)
-        # peak height |R| / σ of each mode at the driving point: its share of the response
-        height = np.abs(r) / np.maximum(-poles.real, np.finfo(float).tiny)
         negative = seen & (mass[k] < 0)
         if not negative.any():
             continue

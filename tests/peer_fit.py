@@ -21,19 +21,20 @@ def noisy(H, seed, kind):
     return H + 0.01 * np.abs(H).max(axis=0, keepdims=True) * w
 
 
-def sdypy_lscf(freq, H, approx, band):
+def sdypy_lscf(freq, H, approx, band, order=30, form="receptance"):
     """sdypy-EMA LSCF poles + LSFD constants, driven non-interactively (no GUI, no progress bars).
 
-    ``H`` is (F, …) receptance, every FRF along the trailing axes; ``approx`` the f_n (Hz) that
-    ``select_closest_poles`` picks near (sdypy-EMA is told where the modes are). Returns f_n (Hz), ζ.
+    ``H`` is (F, …) receptance (or the ``form`` given), every FRF along the trailing axes; ``approx``
+    the f_n (Hz) that ``select_closest_poles`` picks near (sdypy-EMA is told where the modes are);
+    ``order`` its ``pol_order_high``. Returns f_n (Hz), ζ.
     """
     from sdypy import EMA
 
     with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
         warnings.simplefilter("ignore")
-        form = "frf_form" if "frf_form" in inspect.signature(EMA.Model).parameters else "frf_type"  # ≥ / < 0.31
+        key = "frf_form" if "frf_form" in inspect.signature(EMA.Model).parameters else "frf_type"  # ≥ / < 0.31
         model = EMA.Model(frf=np.reshape(H, (np.shape(H)[0], -1)).T, freq=freq, lower=band[0], upper=band[1],
-                          pol_order_high=30, **{form: "receptance"})
+                          pol_order_high=order, **{key: form})
         model.get_poles("lscf", show_progress=False)
         model.select_closest_poles(list(approx), f_window=5)
         model.get_constants(upper_r=False, lower_r=False)

@@ -249,7 +249,9 @@ def test_cli_sweep_modal_without_residues_is_an_error(tmp_path, exact_modal):
     out = tmp_path / "sweep.h5"
     result = CliRunner().invoke(main, ["sweep", str(path), "-o", str(out), "--config", str(PIPELINES / "gap_rig.toml")])
     assert result.exit_code == 1
-    assert result.stderr.strip().splitlines() == [f"error: {path}: not a valid modal file: dataset /modal/residues is missing"]
+    # /modal/residues is optional since issue 9 (a poles-only fit): refused by sweep in one line
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {path}: ") and "no residue matrices" in lines[0], lines
     assert not out.exists()
 
 
