@@ -158,10 +158,12 @@ class GapDescribingFunction:
     gap : g in m
     k2 : N/m
     eps : ε of eq (7), in [0, 1)
-    dof : index (from 0) of the nonlinear DOF in the model (kept for the callers)
+    index : position (from 0) of the nonlinear DOF in the model's arrays (``dof`` is its old name)
+    label : the DOF number as the user knows it (``/modal/dofs[index]``), for messages and files;
+        default ``index + 1``
     """
 
-    def __init__(self, gap: float, k2: float, eps: float = 0.0, dof: int = 0):
+    def __init__(self, gap: float, k2: float, eps: float = 0.0, index: int = 0, *, label: int | None = None):
         gap, k2, eps = float(gap), float(k2), float(eps)
         if not np.isfinite(gap) or gap <= 0:
             raise ConfigError(f"the gap must be positive, got {gap} m")
@@ -171,12 +173,16 @@ class GapDescribingFunction:
             raise ConfigError(f"eps must lie in [0, 1), got {eps}")
         self.stiffness = GapStiffness(gap, k2)
         self.friction = GapFriction(gap, k2, eps)
-        self.dof = int(dof)
+        self.index = int(index)
+        self.label = self.index + 1 if label is None else int(label)
+
+    #: the old name of :attr:`index` (a position, not a DOF label)
+    dof = property(lambda self: self.index)
 
     @classmethod
     def from_rig(cls, nonlinearity) -> "GapDescribingFunction":
-        """From a :class:`recepfl.rig.GapNonlinearity` (DOF from 1 there, from 0 here)."""
-        return cls(nonlinearity.gap, nonlinearity.k2, nonlinearity.eps, nonlinearity.dof - 1)
+        """From a :class:`recepfl.rig.GapNonlinearity` (the rig's DOF ``d`` is at index ``d - 1``)."""
+        return cls(nonlinearity.gap, nonlinearity.k2, nonlinearity.eps, nonlinearity.dof - 1, label=nonlinearity.dof)
 
     gap = property(lambda self: self.stiffness.gap)
     k2 = property(lambda self: self.stiffness.k2)
@@ -269,7 +275,7 @@ def nonlinear_receptance(model, freq, nonlinearity: GapDescribingFunction, ampli
     ----------
     model : :class:`recepfl.modal.ModalModel` (eq 2)
     freq : (F,) Hz
-    nonlinearity : the describing function, with its ``dof`` (from 0) inside ``model``
+    nonlinearity : the describing function, with its ``index`` (position) inside ``model``
     amplitudes : (A,) m
 
     Returns
@@ -279,19 +285,22 @@ def nonlinear_receptance(model, freq, nonlinearity: GapDescribingFunction, ampli
     freq = np.asarray(freq, dtype=float)
     X = check_amplitudes(amplitudes)
     H = model.receptance(freq)
-    if not 0 <= nonlinearity.dof < H.shape[1]:
-        raise DataError(f"the nonlinear DOF {nonlinearity.dof + 1} is outside the model's DOFs 1..{H.shape[1]}")
+    if not 0 <= nonlinearity.index < H.shape[1]:
+        raise DataError(f"the nonlinear DOF {nonlinearity.label} (index {nonlinearity.index}) is outside the "
+                        f"model's {H.shape[1]} DOFs")
     N = nonlinearity.describing_function(X[:, None], 2 * np.pi * freq[None, :])
-    return sherman_morrison_update(H, N, nonlinearity.dof)
+    return sherman_morrison_update(H, N, nonlinearity.index)
 
 
-def nonlinearity_from_settings(table=None, *, dof=None, gap=None, k2=None, eps=None, n=None,
+def nonlinearity_from_settings(table=None, *, dof=None, gap=None, k2=None, eps=None, n=None, dofs=None,
                                where="the nonlinearity") -> GapDescribingFunction:
     """The describing function from a ``[nonlinearity]`` TOML table and explicit overrides.
 
-    ``table`` holds ``dof`` (from 1), ``gap`` (or equal ``gap_left``/``gap_right``), ``k2``,
-    ``eps`` as in ``pipelines/gap_rig.toml``; a keyword that is not None replaces the table's
-    value. ``n`` is the number of DOFs of the model the DOF must lie in.
+    ``table`` holds ``dof`` (a DOF label, as in ``/modal/dofs``), ``gap`` (or equal
+    ``gap_left``/``gap_right``), ``k2``, ``eps`` as in ``pipelines/gap_rig.toml``; a keyword that
+    is not None replaces the table's value. ``dofs`` are the labels of the model's DOFs in array
+    order (default 1..``n``); the result's ``index`` is the position of ``dof`` among them.
+    Every value must be a number of the right kind (a string or a boolean is refused).
     """
     table = dict(table or {})
     if gap is None and "gap" not in table and ("gap_left" in table or "gap_right" in table):
@@ -310,14 +319,28 @@ def nonlinearity_from_settings(table=None, *, dof=None, gap=None, k2=None, eps=N
     if missing:
         raise ConfigError(f"{where}: no {', '.join(missing)} for the nonlinearity "
                           f"(give --config FILE with a [nonlinearity] table, or --nl-dof, --gap, --k2)")
+    number = values["dof"]
+    if isinstance(number, (bool, np.bool_)) or not isinstance(number, (int, np.integer)):
+        if not (isinstance(number, (float, np.floating)) and float(number).is_integer()):
+            raise ConfigError(f"{where}: dof = {number!r} is not a DOF number (a whole number, e.g. dof = 3)")
+    number = int(number)
+    numbers = {}
+    for key in ("gap", "k2", "eps"):
+        value = values[key]
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ConfigError(f"{where}: {key} = {value!r} is not a number")
+        numbers[key] = float(value)
+    if dofs is None and n is not None:
+        dofs = np.arange(1, n + 1)
+    index = number - 1
+    if dofs is not None:
+        from .dofs import index_of
+
+        try:
+            index = int(index_of(number, dofs, "nonlinear DOF")[0])
+        except DataError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
     try:
-        number = int(values["dof"])
-        gap_value, k2_value, eps_value = (float(values[k]) for k in ("gap", "k2", "eps"))
-    except (TypeError, ValueError):
-        raise ConfigError(f"{where}: dof, gap, k2 and eps must be numbers") from None
-    if n is not None and not 1 <= number <= n:
-        raise ConfigError(f"{where}: nonlinear DOF {number} is outside the model's DOFs 1..{n}")
-    try:
-        return GapDescribingFunction(gap_value, k2_value, eps_value, number - 1)
+        return GapDescribingFunction(numbers["gap"], numbers["k2"], numbers["eps"], index, label=number)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None

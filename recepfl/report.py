@@ -22,8 +22,6 @@ from __future__ import annotations
 import html
 import json
 import os
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -1310,14 +1308,10 @@ def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, pro
     """Compute, plot and store the report of a study folder into ``output`` (replaced atomically)."""
     study = load_study(study_folder)
     output = Path(output)
-    parent = output.parent if str(output.parent) else Path(".")
-    if not parent.is_dir():
-        raise InputFileError(f"{output}: the parent folder {parent} does not exist")
-    if output.exists() and not output.is_dir():
-        raise InputFileError(f"{output}: exists and is not a folder")
+    from .outputs import atomic_folder
+
     notes = [f"{k}.h5 missing in {study.folder}" for k in study.missing()]
-    tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.", dir=parent))
-    try:
+    with atomic_folder(output, "report", [study.folder]) as tmp:   # refuses a folder it did not write
         tables, table_notes = compute_tables(study)
         specs, figure_notes = compute_figures(study)
         notes += table_notes + figure_notes
@@ -1333,22 +1327,7 @@ def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, pro
             plt.close(fig)
         found = verdicts(study, tables)
         (tmp / "index.html").write_text(render_index(study, specs, tables, found, notes))
-        _replace_folder(tmp, output)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return ReportResult(output, [s.name for s in specs], list(tables), notes, found)
-
-
-def _replace_folder(new: Path, target: Path) -> None:
-    if target.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
-        os.replace(target, old / target.name)
-        os.replace(new, target)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(new, target)
-    os.chmod(target, 0o755)
 
 
 def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[str]) -> str:

@@ -22,7 +22,6 @@ import hashlib
 import json
 import os
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -257,12 +256,9 @@ def write(
     group_attrs = {k.strip("/"): v for k, v in (group_attrs or {}).items()}
     if validate:
         check(kind, datasets, group_attrs, where=str(path))
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InputFileError(f"{path}: the output folder {folder} does not exist")
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    os.close(fd)
-    try:
+    from .outputs import atomic_file
+
+    with atomic_file(path, inputs) as tmp_name:
         with h5py.File(tmp_name, "w") as h5:
             for key, value in provenance(inputs, command).items():
                 h5.attrs[key] = value
@@ -280,14 +276,6 @@ def write(
                 target = h5 if group in ("", "/") else h5.require_group(group)
                 for key, value in attrs.items():
                     target.attrs[key] = _attr_value(value)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp_name, 0o666 & ~umask)  # mkstemp makes 0600; a result file is as readable as any other
-        os.replace(tmp_name, path)
-    except BaseException:
-        if os.path.exists(tmp_name):
-            os.unlink(tmp_name)
-        raise
     return path
 
 

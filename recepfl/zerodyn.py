@@ -50,22 +50,19 @@ __all__ = [
 
 
 def check_actuated(actuated_dofs, n: int, dofs=None) -> np.ndarray:
-    """Indices (from 0) of the actuated DOFs given as DOF numbers; a DataError when outside."""
+    """Indices (from 0) of the actuated DOFs given as DOF labels (``dofs``, default 1..n)."""
+    from .dofs import index_of
+
     dofs = np.arange(1, n + 1) if dofs is None else np.asarray(dofs, dtype=int)
     numbers = [int(d) for d in np.atleast_1d(actuated_dofs)]
     if not numbers:
         raise DataError("need at least one actuated DOF")
     if len(set(numbers)) != len(numbers):
         raise DataError(f"actuated DOFs {numbers} repeat a DOF")
-    index = []
-    for number in numbers:
-        hits = np.flatnonzero(dofs == number)
-        if hits.size == 0:
-            raise DataError(f"actuated DOF {number} is outside the model's DOFs {list(map(int, dofs))}")
-        index.append(int(hits[0]))
+    index = index_of(numbers, dofs, "actuated DOF")
     if len(index) >= n:
         raise DataError(f"actuating all {n} DOFs leaves no zero dynamics")
-    return np.asarray(index)
+    return index
 
 
 def normal_form_order(n: int, actuated) -> np.ndarray:
@@ -588,8 +585,8 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
     X = check_amplitudes(amplitudes)
     n = H_nl.shape[-1]
     actuated = check_actuated(actuated_dofs, n, model.dofs)
-    if not 0 <= nonlinearity.dof < n:
-        raise DataError(f"the nonlinear DOF {nonlinearity.dof + 1} is outside the model's DOFs 1..{n}")
+    if not 0 <= nonlinearity.index < n:
+        raise DataError(f"the nonlinear DOF (index {nonlinearity.index}) is outside the model's {n} DOFs")
     freq = np.asarray(freq, dtype=float)
     if band is not None and method != "exact" and not np.any((freq >= band[0]) & (freq <= band[1])):
         raise FitError(f"the fit band {band[0]:g}–{band[1]:g} Hz holds no frequency line "

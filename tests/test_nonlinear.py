@@ -160,8 +160,18 @@ def test_settings_from_table_and_overrides():
     assert (nl.dof, nl.gap, nl.k2, nl.eps) == (2, GAP, K2, EPS)
     nl = nonlinearity_from_settings(table, dof=2, eps=0.0, n=3)
     assert (nl.dof, nl.eps) == (1, 0.0)
-    with pytest.raises(ConfigError, match="outside"):
+    with pytest.raises(ConfigError, match="not one of the model's DOFs"):
         nonlinearity_from_settings(table, dof=4, n=3)
+    # DOF labels, not positions: a model of DOFs [1, 3, 5] (--dof-map 1:3=1,2:3=3,3:3=5)
+    nl = nonlinearity_from_settings(table, dofs=[1, 3, 5])
+    assert (nl.index, nl.label) == (1, 3)
+    with pytest.raises(ConfigError, match=r"DOF 2 is not one of the model's DOFs \[1, 3, 5\]"):
+        nonlinearity_from_settings(table, dof=2, dofs=[1, 3, 5])
+    for bad in ("3", 3.5, True):
+        with pytest.raises(ConfigError, match="not a DOF number"):
+            nonlinearity_from_settings(table, dof=bad, n=3)
+    with pytest.raises(ConfigError, match="not a number"):
+        nonlinearity_from_settings({**table, "gap": "3.5e-5"}, n=3)
     with pytest.raises(ConfigError, match="gap"):
         nonlinearity_from_settings(table, gap=0.0, n=3)
     with pytest.raises(ConfigError, match="eps"):
@@ -220,24 +230,26 @@ def _modal_without_residues(tmp_path, exact_modal):
     return path
 
 
-@pytest.mark.parametrize("extra, message", [
-    (["--amplitudes", "1e-5,-2e-5"], "negative"),
-    (["--amplitudes", "1e-5,nan"], "NaN"),
-    (["--nl-dof", "4"], "outside"),
-    (["--nl-dof", "0"], "outside"),
-    (["--gap", "0"], "gap"),
-    (["--gap", "-1e-5"], "gap"),
-    (["--eps", "1"], "eps"),
-    (["--eps", "-0.1"], "eps"),
-    (["--freq", "20:5:10"], "FMIN"),
+@pytest.mark.parametrize("extra, code, message", [
+    (["--amplitudes", "1e-5,-2e-5"], 2, "at least 0"),
+    (["--amplitudes", "1e-5,nan"], 2, "finite"),
+    (["--nl-dof", "4"], 1, "not one of the model's DOFs"),
+    (["--nl-dof", "0"], 2, "--nl-dof"),
+    (["--gap", "0"], 2, "--gap"),
+    (["--gap", "-1e-5"], 2, "--gap"),
+    (["--eps", "1"], 2, "--eps"),
+    (["--eps", "-0.1"], 2, "--eps"),
+    (["--freq", "20:5:10"], 2, "STOP must be above START"),
 ])
-def test_cli_sweep_bad_input_is_one_line_error(tmp_path, modal_file, extra, message):
+def test_cli_sweep_bad_input_is_one_line_error(tmp_path, modal_file, extra, code, message):
     out = tmp_path / "sweep.h5"
     result = CliRunner().invoke(main, ["sweep", str(modal_file), "-o", str(out), "--config",
                                        str(PIPELINES / "gap_rig.toml"), *extra])
-    assert result.exit_code == 1, result.output
+    assert result.exit_code == code, result.output
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
+    assert message in result.stderr, lines
+    if code == 1:
+        assert len(lines) == 1 and lines[0].startswith("error: "), lines
     assert not out.exists()
     assert not list(tmp_path.glob(".sweep.h5.*"))
 

@@ -291,12 +291,13 @@ def test_cli_bad_file_leaves_the_old_report_untouched(tmp_path, rig, exact_modal
     cf.write_study(tmp_path / "s", rig, exact_modal, kinds=("frf", "modal"))
     out = tmp_path / "r"
     out.mkdir()
-    (out / "index.html").write_text("old")
+    old = "<title>recepfl report</title> old"           # an earlier report (before the marker file)
+    (out / "index.html").write_text(old)
     (tmp_path / "s" / "sweep.h5").write_bytes(b"not an hdf5 file")
     result = CliRunner().invoke(main, ["report", str(tmp_path / "s"), "-o", str(out)])
     assert result.exit_code == 1
     assert result.output.strip().splitlines()[-1].startswith(f"error: {tmp_path / 's' / 'sweep.h5'}: ")
-    assert (out / "index.html").read_text() == "old"
+    assert (out / "index.html").read_text() == old
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r", "s"]  # no temporary folder left
 
 

@@ -260,15 +260,15 @@ def test_cli_zerodyn_unstable_is_a_result_and_fail_unstable_exits_3(tmp_path, ri
     assert out.exists()
 
 
-@pytest.mark.parametrize("dofs, message", [("4", "outside"), ("0", "outside"), ("1,2,3", "no zero dynamics"),
-                                           ("x", "DOF numbers")])
-def test_cli_zerodyn_bad_actuated_dofs(tmp_path, rig, dofs, message):
+@pytest.mark.parametrize("dofs, code, message", [("4", 1, "not one of the model's DOFs"), ("0", 2, "start at 1"),
+                                                 ("1,2,3", 1, "no zero dynamics"), ("x", 2, "not a DOF number")])
+def test_cli_zerodyn_bad_actuated_dofs(tmp_path, rig, dofs, code, message):
     sweep = _sweep_file(tmp_path, rig, amplitudes="1e-5")
     out = tmp_path / "zerodyn.h5"
     result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(out), "--actuated-dofs", dofs])
-    assert result.exit_code == 1
+    assert result.exit_code == code
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
+    assert message in result.stderr and (code == 2 or len(lines) == 1 and lines[0].startswith("error: ")), lines
     assert not out.exists()
 
 
@@ -330,9 +330,9 @@ def test_cli_zerodyn_rfp_only_and_band(tmp_path, rig):
     data = store.read(out, "zerodyn")
     assert data.group_attrs("zerodyn")["method"] == "rfp"
     np.testing.assert_allclose(np.abs(data["zerodyn/poles"][0]) / (2 * np.pi), OPEN_HZ, rtol=1e-3)
-    for band in ("20:8", "x", "40:50"):
+    for band, code in (("20:8", 2), ("x", 2), ("40:50", 1)):
         bad = tmp_path / "bad.h5"
         result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(bad), "--method", "rfp", "--band", band])
-        assert result.exit_code == 1, (band, result.output)
-        assert result.stderr.startswith("error: ") and len(result.stderr.strip().splitlines()) == 1
+        assert result.exit_code == code, (band, result.output)
+        assert code == 2 or result.stderr.startswith("error: ") and len(result.stderr.strip().splitlines()) == 1
         assert not bad.exists()

@@ -4,7 +4,8 @@ import click
 
 from .. import store
 from ..errors import FitError
-from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
+from ..outputs import check_output
+from .options import FiniteFloat, command_line, emit_json, json_option, output_option, progress, stage, warn
 
 
 def _frequencies(ctx, param, value):
@@ -22,28 +23,28 @@ def _frequencies(ctx, param, value):
 @click.command(name="fit")
 @click.argument("path", type=click.Path(dir_okay=False))
 @output_option
-@click.option("--band", nargs=2, type=float, metavar="FMIN FMAX", help="Fitted band in Hz (default: all lines).")
+@click.option("--band", nargs=2, type=FiniteFloat(min=0), metavar="FMIN FMAX", help="Fitted band in Hz (default: all lines).")
 @click.option("--max-order", type=click.IntRange(min=1), metavar="N",
               help="Highest model order, in modes (denominator degree 2N); default max(12, 2×(--modes or the "
                    "number of --near)+6), lowered to what the lines support. Raise it for bands with many modes.")
 @click.option("--modes", type=click.IntRange(min=1), metavar="N", help="Keep the N most stable modes.")
 @click.option("--near", callback=_frequencies, metavar="F1,F2,...",
               help="Pick the stable poles nearest to these frequencies (Hz); overrides the automatic choice.")
-@click.option("--tol-freq", type=float, default=0.01, show_default=True,
+@click.option("--tol-freq", type=FiniteFloat(min=0, min_open=True), default=0.01, show_default=True,
               help="Stabilisation: relative change of f_n between orders.")
-@click.option("--tol-damping", type=float, default=0.05, show_default=True,
+@click.option("--tol-damping", type=FiniteFloat(min=0, min_open=True), default=0.05, show_default=True,
               help="Stabilisation: relative change of ζ between orders.")
-@click.option("--tol-residue", type=float, default=0.05, show_default=True,
+@click.option("--tol-residue", type=FiniteFloat(min=0, min_open=True), default=0.05, show_default=True,
               help="Stabilisation: relative change of the residue vector between orders.")
 @click.option("--min-stable", type=click.IntRange(min=1), default=3, show_default=True,
               help="A mode must be stable in this many orders.")
 @click.option("--residuals/--no-residuals", default=False, show_default=True,
               help="Lower and upper residual terms (for bands that do not hold every mode).")
-@click.option("--dynamic-stiffness-band", nargs=2, type=float, metavar="FMIN FMAX",
+@click.option("--dynamic-stiffness-band", nargs=2, type=FiniteFloat(min=0), metavar="FMIN FMAX",
               help="Band of the m s² + c s + k fit of the inverse receptance (default: the fit band).")
 @click.option("--refine/--no-refine", default=True, show_default=True,
               help="Refine the chosen poles by nonlinear least squares of eq (2).")
-@click.option("--max-error", type=float, default=0.1, show_default=True,
+@click.option("--max-error", type=FiniteFloat(min=0, min_open=True), default=0.1, show_default=True,
               help="Warn when an FRF's normalised fit error exceeds this.")
 @json_option
 @stage
@@ -57,6 +58,7 @@ def command(path, output, band, max_order, modes, near, tol_freq, tol_damping, t
                         ("--max-error", max_error)):
         if not value > 0:
             raise click.BadParameter(f"{name} must be positive, got {value}")
+    check_output(output, [path])
     frf = store.read(path, "frf")
     window_decay = frf.group_attrs("frf").get("window_decay", 0.0)
     try:

@@ -3,15 +3,9 @@
 import click
 
 from .. import io, store
-from ..errors import DataError
-from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
-
-
-def _dof_list(text):
-    try:
-        return [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise DataError(f"--dofs: {text!r} is not a comma-separated list of DOF numbers") from None
+from ..outputs import check_output
+from .options import (DofList, FiniteFloat, command_line, emit_json, json_option, output_option, progress, stage,
+                      warn)
 
 
 @click.command(name="import")
@@ -21,18 +15,18 @@ def _dof_list(text):
               help="Which UFF node and direction is which DOF (e.g. 101:3=1,102:3=2; a negative DIR says the "
                    "DOF points along the negative axis). Default: DOF = node number when all records share "
                    "one direction.")
-@click.option("--dofs", metavar="D1,D2,...", help="Keep only these DOFs; each must be in the data.")
+@click.option("--dofs", type=DofList(), metavar="D1,D2,...", help="Keep only these DOFs; each must be in the data.")
 @click.option("--reciprocity", is_flag=True, help="Fill missing entries H[i,j] from measured H[j,i] "
               "(a measured row or column then gives the reciprocal ones).")
 @click.option("--ignore-unmapped", is_flag=True, help="Skip records the DOF map does not cover (default: error).")
 @click.option("--resample", is_flag=True, help="Interpolate FRFs with different frequency axes onto the "
               "finest common one (default: error).")
-@click.option("--window-decay", type=float, metavar="SIGMA",
+@click.option("--window-decay", type=FiniteFloat(min=0), metavar="SIGMA",
               help="Decay σ_w (1/s) of the exponential window the FRF files were made with; recorded in "
                    "frf.h5 for the fit to correct the poles. Default: read from recepfl-written files, else 0.")
-@click.option("--exp-window", type=float, default=0.0, show_default=True, metavar="SIGMA",
+@click.option("--exp-window", type=FiniteFloat(min=0), default=0.0, show_default=True, metavar="SIGMA",
               help="Time records: apply the exponential window exp(-SIGMA t) to force and responses.")
-@click.option("--force-window", type=float, metavar="SECONDS",
+@click.option("--force-window", type=FiniteFloat(min=0), metavar="SECONDS",
               help="Time records: force window length after the pulse (default: 5 % of the record; 0 = no force window).")
 @json_option
 @stage
@@ -45,11 +39,10 @@ def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample
     give the H1 estimate averaged over the hits, with coherence. Several files merge into one
     matrix.
     """
-    if exp_window < 0 or (window_decay is not None and window_decay < 0):
-        raise DataError("--exp-window and --window-decay must not be negative")
+    check_output(output, files)
     options = io.ImportOptions(
         dof_map=io.DofMap.parse(dof_map) if dof_map else None,
-        dofs=_dof_list(dofs) if dofs else None,
+        dofs=dofs,
         reciprocity=reciprocity, ignore_unmapped=ignore_unmapped, resample=resample,
         window_decay=window_decay, exp_window=exp_window, force_window=force_window,
     )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import re
 import sys
 import traceback
 
@@ -12,6 +13,138 @@ import click
 import numpy as np
 
 from ..errors import RecepflError
+from ..outputs import Terminated
+
+# ---------------------------------------------------------------------------------------------
+# parameter types: one syntax for every command (a malformed value exits 2 with click's message)
+# ---------------------------------------------------------------------------------------------
+def _number(text: str, param_type: click.ParamType, param, ctx, what: str = "a number") -> float:
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        param_type.fail(f"{text!r} is not {what}", param, ctx)
+    if not np.isfinite(value):
+        param_type.fail(f"{text!r} is not a finite number", param, ctx)
+    return value
+
+
+class FiniteFloat(click.ParamType):
+    """A finite float (no nan, inf), optionally bounded: ``FiniteFloat(min=0, min_open=True)``."""
+
+    name = "number"
+
+    def __init__(self, min: float | None = None, max: float | None = None, min_open: bool = False,
+                 max_open: bool = False):
+        self.min, self.max, self.min_open, self.max_open = min, max, min_open, max_open
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, float) and np.isfinite(value):
+            number = value
+        else:
+            number = _number(str(value).strip(), self, param, ctx)
+        low_bad = self.min is not None and (number <= self.min if self.min_open else number < self.min)
+        high_bad = self.max is not None and (number >= self.max if self.max_open else number > self.max)
+        if low_bad or high_bad:
+            self.fail(f"{value!r} is not in {self._range()}", param, ctx)
+        return number
+
+    def _range(self) -> str:
+        low = "(-inf" if self.min is None else f"{'(' if self.min_open else '['}{self.min:g}"
+        high = "inf)" if self.max is None else f"{self.max:g}{')' if self.max_open else ']'}"
+        return f"{low}, {high}"
+
+
+class DofList(click.ParamType):
+    """DOF numbers as the user knows them (the labels of /frf/out_dofs): ``1`` or ``1,3,5``.
+
+    Distinct positive integers; whether each is in the model is checked by the command
+    against the file's DOF labels.
+    """
+
+    name = "DOFS"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, (list, tuple)):
+            items = [str(v) for v in value]
+        else:
+            items = [v.strip() for v in str(value).split(",")]
+        dofs = []
+        for item in items:
+            if not re.fullmatch(r"\+?\d+", item or ""):
+                self.fail(f"{value!r}: {item!r} is not a DOF number (give labels like 1 or 1,3,5)", param, ctx)
+            dof = int(item)
+            if dof < 1:
+                self.fail(f"{value!r}: DOF numbers start at 1", param, ctx)
+            if dof in dofs:
+                self.fail(f"{value!r}: DOF {dof} is given twice", param, ctx)
+            dofs.append(dof)
+        if not dofs:
+            self.fail("give at least one DOF number", param, ctx)
+        return dofs
+
+
+class Grid(click.ParamType):
+    """``X1,X2,...`` or ``START:STOP:N`` (N points, linear, N ≥ 1) of finite numbers → (N,) float array.
+
+    ``minimum`` (inclusive) bounds every value; ``increasing`` asks for strictly increasing
+    values; ``min_points`` for at least that many points.
+    """
+
+    name = "GRID"
+
+    def __init__(self, unit: str = "", minimum: float | None = None, increasing: bool = False, min_points: int = 1):
+        self.unit, self.minimum, self.increasing, self.min_points = unit, minimum, increasing, min_points
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, np.ndarray):
+            return value
+        text = str(value).strip()
+        if ":" in text:
+            parts = text.split(":")
+            if len(parts) != 3:
+                self.fail(f"{text!r}: give START:STOP:N or X1,X2,...", param, ctx)
+            start = _number(parts[0], self, param, ctx)
+            stop = _number(parts[1], self, param, ctx)
+            if not re.fullmatch(r"\+?\d+", parts[2].strip()):
+                self.fail(f"{text!r}: N = {parts[2]!r} is not a whole number of points", param, ctx)
+            count = int(parts[2])
+            if count < 1:
+                self.fail(f"{text!r}: N must be at least 1", param, ctx)
+            if count > 1 and not stop > start:
+                self.fail(f"{text!r}: STOP must be above START", param, ctx)
+            grid = np.linspace(start, stop, count) if count > 1 else np.array([start])
+            grid_size = count
+        else:
+            items = [v for v in text.split(",")]
+            if not text or any(not v.strip() for v in items):
+                self.fail(f"{text!r}: give START:STOP:N or X1,X2,... (no empty items)", param, ctx)
+            grid = np.array([_number(v.strip(), self, param, ctx) for v in items])
+            grid_size = grid.size
+        if grid_size < self.min_points:
+            self.fail(f"{text!r}: give at least {self.min_points} points", param, ctx)
+        if self.minimum is not None and np.any(grid < self.minimum):
+            self.fail(f"{text!r}: values must be at least {self.minimum:g}{self.unit and ' ' + self.unit}", param, ctx)
+        if self.increasing and np.any(np.diff(grid) <= 0):
+            self.fail(f"{text!r}: values must increase strictly", param, ctx)
+        return grid
+
+
+class Band(click.ParamType):
+    """``FMIN:FMAX`` in Hz, 0 ≤ FMIN < FMAX, finite → (fmin, fmax)."""
+
+    name = "FMIN:FMAX"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        parts = str(value).split(":")
+        if len(parts) != 2:
+            self.fail(f"{value!r}: give FMIN:FMAX in Hz, e.g. 3:25", param, ctx)
+        fmin, fmax = (_number(p.strip(), self, param, ctx) for p in parts)
+        if fmin < 0 or not fmin < fmax:
+            self.fail(f"{value!r}: need 0 ≤ FMIN < FMAX", param, ctx)
+        return fmin, fmax
+
 
 output_option = click.option(
     "-o", "--output", "output", required=True, type=click.Path(dir_okay=False, writable=True),
@@ -84,8 +217,11 @@ def stage(func):
             click.echo(f"error: {where}{exc.strerror or exc}", err=True)
             raise SystemExit(1)
         except KeyboardInterrupt:
-            click.echo("error: interrupted", err=True)
+            click.echo("error: interrupted (nothing was written)", err=True)
             raise SystemExit(130)
+        except Terminated as exc:
+            click.echo(f"error: terminated by signal {exc.signum} (nothing was written)", err=True)
+            raise SystemExit(128 + exc.signum)
         except Exception as exc:  # a bug: still one line unless --debug
             if debug:
                 traceback.print_exc()

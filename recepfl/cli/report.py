@@ -8,7 +8,7 @@ from .options import emit_json, json_option, progress, stage
 @click.command(name="report")
 @click.argument("folder", type=click.Path(file_okay=False))
 @click.option("-o", "--output", "output", required=True, type=click.Path(file_okay=False),
-              help="Report folder (replaced atomically: nothing is left behind on failure).")
+              help="Report folder: new, empty, or an earlier recepfl report (replaced atomically; a folder holding anything else is refused, never removed).")
 @json_option
 @stage
 def command(folder, output, as_json):
@@ -17,8 +17,10 @@ def command(folder, output, as_json):
     FOLDER holds any of frf.h5, modal.h5, sweep.h5, zerodyn.h5, sim.h5; a missing file drops its
     figures with a note in the index.
     """
+    from ..outputs import check_folder_output
     from ..report import write_report
 
+    check_folder_output(output, "report", [folder])
     result = write_report(folder, output, progress=progress)
     if as_json:
         emit_json({"folder": str(result.folder), "figures": result.figures, "tables": result.tables,

@@ -6,7 +6,8 @@ import sys
 
 import click
 
-from .options import emit_json, json_option, output_option, progress, stage, warn
+from ..outputs import check_output
+from .options import FiniteFloat, emit_json, json_option, output_option, progress, stage, warn
 
 
 def _bar(done: int, total: int) -> None:
@@ -24,21 +25,21 @@ def _bar(done: int, total: int) -> None:
 @click.option("--controller", "controller_path", required=True, type=click.Path(dir_okay=False),
               help="modal.h5 with the dynamic-stiffness fit (/modal/dynamic_stiffness) the gains come from.")
 @output_option
-@click.option("--fn", type=float, help="Assigned natural frequency of the actuated DOF, Hz (one case; with --zeta).")
-@click.option("--zeta", type=float, help="Assigned damping ratio (one case; with --fn).")
+@click.option("--fn", type=FiniteFloat(min=0, min_open=True), help="Assigned natural frequency of the actuated DOF, Hz (one case; with --zeta).")
+@click.option("--zeta", type=FiniteFloat(min=0, min_open=True), help="Assigned damping ratio (one case; with --fn).")
 @click.option("--matrix", "matrix_path", type=click.Path(dir_okay=False),
               help="Test-matrix TOML ([matrix] fn, zeta lists), e.g. pipelines/test_matrix.toml.")
-@click.option("--rate", type=float, help="Controller sampling rate, Hz (default [loop] rate, 10 kHz).")
+@click.option("--rate", type=FiniteFloat(min=0, min_open=True), help="Controller sampling rate, Hz (default [loop] rate, 10 kHz).")
 @click.option("--continuous", is_flag=True, help="Continuous controller folded into the plant (no sampling).")
 @click.option("--actuator", type=click.Choice(["ideal", "shaker"]), help="Ideal force or PD-controlled shaker.")
 @click.option("--filter", "filter_kind", type=click.Choice(["none", "butter"]), help="Low-pass in the loop.")
-@click.option("--filter-order", type=int, help="Butterworth order (default [loop], 1).")
-@click.option("--filter-cutoff", type=float, help="Butterworth cut-off, Hz (default 21).")
+@click.option("--filter-order", type=click.IntRange(min=1), help="Butterworth order (default [loop], 1).")
+@click.option("--filter-cutoff", type=FiniteFloat(min=0, min_open=True), help="Butterworth cut-off, Hz (default 21).")
 @click.option("--filter-place", type=click.Choice(["velocity", "sensors", "command"]),
               help="Where the filter sits: differentiated velocities, all sensor signals, or the command.")
-@click.option("--delay", "delay_samples", type=int, help="Computation delay of the command, samples (default 0).")
-@click.option("--force-limit", type=float, help="Actuator force limit, N (saturation; 0 = none).")
-@click.option("--workers", type=int, default=None, help="Cases in parallel (default: the available cores).")
+@click.option("--delay", "delay_samples", type=click.IntRange(min=0), help="Computation delay of the command, samples (default 0).")
+@click.option("--force-limit", type=FiniteFloat(min=0), help="Actuator force limit, N (saturation; 0 = none).")
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Cases in parallel (default: the available cores).")
 @click.option("--zerodyn", "zerodyn_path", type=click.Path(dir_okay=False),
               help="zerodyn.h5: show its stability verdict beside the results (stored as zerodyn_stable).")
 @click.option("--open-loop/--no-open-loop", default=True, show_default=True,
@@ -65,6 +66,7 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, cont
         raise click.UsageError("--rate and --continuous exclude each other")
     if workers is not None and workers < 1:
         raise click.UsageError("--workers must be at least 1")
+    check_output(output, [rig_path, controller_path, matrix_path, zerodyn_path])
     rig = load_rig(rig_path)
     modal = store.read(controller_path, "modal")
     zerodyn_stable = None

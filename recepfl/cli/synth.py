@@ -1,14 +1,9 @@
 """``recepfl synth RIG.toml -o DIR``."""
 
-import os
-import shutil
-import tempfile
-from pathlib import Path
-
 import click
 
 from .. import synth
-from ..errors import InputFileError
+from ..outputs import atomic_folder, check_folder_output
 from ..rig import load_rig
 from .options import emit_json, json_option, progress, stage
 
@@ -40,23 +35,12 @@ def command(rig_file, output, seed, hits, noise, as_json):
     if noise is not None:
         config.noise = config.force_noise = noise
     config.validate(f"{rig_file}: [synth]", n_dofs=rig.n)
-    out = Path(output)
-    if out.exists() and not out.is_dir():
-        raise InputFileError(f"{out}: exists and is not a folder")
-    parent = out.resolve().parent
-    if not parent.is_dir():
-        raise InputFileError(f"{out}: the parent folder {parent} does not exist")
+    out = check_folder_output(output, "synth", [rig_file], replace=False)
     progress(f"simulating {len(config.hammer_dofs)}×{config.hits} hits of {config.record_length:g} s "
              f"at {config.sample_rate:g} Hz")
     test = synth.hammer_test(rig, config)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    try:
+    with atomic_folder(out, "synth", [rig_file], replace=False) as tmp:
         written = synth.write_outputs(test, tmp, rig_path=rig_file)
-        out.mkdir(exist_ok=True)
-        for path in written:
-            os.replace(path, out / path.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     files = [str(out / p.name) for p in written]
     summary = {"output": str(out), "files": files, "window_decay": config.window_decay,
                "hits_per_dof": config.hits, "hammer_dofs": config.hammer_dofs, "sensor_dofs": config.sensor_dofs,

@@ -6,61 +6,46 @@ import click
 import numpy as np
 
 from .. import modal, store
-from ..errors import DataError
-from ..nonlinear import GapDescribingFunction
+from ..nonlinear import nonlinearity_from_settings
 from ..zerodyn import METHODS, analyse_zero_dynamics
-from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
+from ..outputs import check_output
+from .options import Band, DofList, command_line, emit_json, json_option, output_option, progress, stage, warn
 
 #: fit and exact poles must agree within this relative frequency difference (issue 4)
 AGREEMENT = 0.005
 
 
-def parse_dofs(text: str) -> list[int]:
-    try:
-        return [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise DataError(f"--actuated-dofs {text!r}: give DOF numbers like 1 or 1,2") from None
-
-
-def parse_band(text: str | None):
-    if text is None:
-        return None
-    try:
-        fmin, fmax = (float(v) for v in text.split(":"))
-    except ValueError:
-        raise DataError(f"--band {text!r}: give FMIN:FMAX in Hz") from None
-    if not fmin < fmax:
-        raise DataError(f"--band {text!r}: FMIN must be below FMAX")
-    return fmin, fmax
 
 
 @click.command(name="zerodyn")
 @click.argument("sweep_file", metavar="SWEEP.h5", type=click.Path(dir_okay=False))
 @output_option
-@click.option("--actuated-dofs", default="1", show_default=True,
+@click.option("--actuated-dofs", type=DofList(), default="1", show_default=True,
               help="Actuated (= measured, collocated) DOFs, from 1: 1 or 1,2.")
 @click.option("--method", type=click.Choice(METHODS), default="both", show_default=True,
               help="exact: invariant zeros of the modal state space with the describing function fed back; "
                    "rfp: rational fraction fit of the zero-dynamics FRF (the paper's); both: both, they must agree.")
-@click.option("--rfp-modes", type=int, default=None, help="Pole pairs of the fit [modes of the model minus actuated DOFs].")
-@click.option("--band", default=None, help="FMIN:FMAX in Hz of the fit [the whole grid].")
+@click.option("--rfp-modes", type=click.IntRange(min=1), default=None, help="Pole pairs of the fit [modes of the model minus actuated DOFs].")
+@click.option("--band", type=Band(), default=None, help="FMIN:FMAX in Hz of the fit [the whole grid].")
 @click.option("--fail-unstable", is_flag=True, help="Exit with status 3 when the zero dynamics are unstable.")
 @json_option
 @stage
 def command(sweep_file, output, actuated_dofs, method, rfp_modes, band, fail_unstable, as_json):
     """Zero dynamics of eq (26) over amplitude: FRFs, poles and whether they are stable for all X."""
+    check_output(output, [sweep_file])
     data = store.read(sweep_file, "sweep")
     model = modal.from_stored(data)
     attrs = data.group_attrs("sweep")
-    nl = GapDescribingFunction(attrs["gap"], attrs["k2"], attrs["eps"], int(attrs["nl_dof"]) - 1)
+    nl = nonlinearity_from_settings(attrs, dof=attrs.get("nl_dof"), dofs=model.dofs,
+                                    where=f"{sweep_file}: /sweep attributes")
     result = analyse_zero_dynamics(
-        model, nl, data["sweep/freq"], data["sweep/H"], data["sweep/amplitude"], parse_dofs(actuated_dofs),
-        method=method, n_modes=rfp_modes, band=parse_band(band), progress=progress)
+        model, nl, data["sweep/freq"], data["sweep/H"], data["sweep/amplitude"], actuated_dofs,
+        method=method, n_modes=rfp_modes, band=band, progress=progress)
     if method == "both" and not result.rfp_frequency_difference <= AGREEMENT:
         warn(f"fit and exact zero-dynamics poles differ by {100 * result.rfp_frequency_difference:.2f} % "
              f"in frequency (more than {100 * AGREEMENT:.1f} %): check the fit band and order")
     group = result.attributes()
-    group.update({"nl_dof": int(attrs["nl_dof"]), "gap": nl.gap, "k2": nl.k2, "eps": nl.eps})
+    group.update({"nl_dof": nl.label, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps})
     store.write(output, "zerodyn", result.to_datasets(), group_attrs={"zerodyn": group},
                 inputs=[sweep_file], command=command_line())
     v = result.verdict

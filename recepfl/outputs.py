@@ -1,0 +1,304 @@
+"""Safe outputs: no input overwritten, no file removed that recepfl did not write, no litter.
+
+Every stage writes through :func:`atomic_file` (one file) or :func:`atomic_folder` (the report
+folder, the synth folder):
+
+* the output is checked **before anything is written**: it must not name one of the inputs
+  (same path or same file through a link), an existing output must be a regular file (not a
+  symbolic link, a folder or a device), its folder must exist;
+* the data go to a temporary ``.NAME.<pid>.<random>.tmp`` beside the output and are renamed
+  over it only when complete;
+* SIGTERM (and SIGHUP) are turned into a :class:`Terminated` exception while a temporary
+  exists, so that the temporary is removed as on SIGINT; after a SIGKILL, the next run on the
+  same output removes the temporaries of dead processes (:func:`remove_stale`);
+* a folder output replaces only an empty folder or an earlier output of the same command,
+  marked by the file :data:`MARKER` that lists what it wrote (a synth folder by its
+  ``synth.json``); a folder holding anything else is refused, never removed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import shutil
+import signal
+import tempfile
+import threading
+from pathlib import Path
+from typing import Iterable, Iterator
+
+from .errors import InputFileError
+
+#: file written into every output folder: which command made it and which files it holds
+MARKER = ".recepfl-output.json"
+
+
+class Terminated(BaseException):
+    """SIGTERM/SIGHUP arrived while an output was being written (the CLI exits 143)."""
+
+    def __init__(self, signum: int):
+        super().__init__(f"terminated by signal {signum}")
+        self.signum = signum
+
+
+class OutputError(InputFileError):
+    """The output path is not safe to write (names an input, is a link or a device, ...)."""
+
+
+def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (), *, folder: bool = False,
+                 option: str = "-o") -> Path:
+    """Refuse an unsafe output path before anything is computed or written.
+
+    Parameters
+    ----------
+    path : the output file (or folder when ``folder``).
+    inputs : files (or folders) the command reads; the output must be none of them and, for a
+        folder output, contain none of them.
+    option : the option name used in messages.
+    """
+    path = Path(path)
+    if path.is_symlink():
+        raise OutputError(f"{path}: {option} names a symbolic link; give the path of a regular "
+                          f"{'folder' if folder else 'file'} (the link is not followed or replaced)")
+    if path.exists():
+        if folder and not path.is_dir():
+            raise OutputError(f"{path}: {option} exists and is not a folder; remove it or choose another {option}")
+        if not folder and not path.is_file():
+            kind = "a folder" if path.is_dir() else "not a regular file (a device, socket or pipe)"
+            raise OutputError(f"{path}: {option} exists and is {kind}; give the path of a regular file")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise OutputError(f"{path}: the output folder {parent} does not exist; create it first")
+    target = path.resolve()
+    for item in inputs:
+        if item is None:
+            continue
+        item = Path(item)
+        same = False
+        try:
+            same = item.exists() and path.exists() and os.path.samefile(item, path)
+        except OSError:
+            pass
+        resolved = item.resolve()
+        if same or resolved == target:
+            raise OutputError(f"{path}: {option} names the input {item}; write the output to another path")
+        if folder and target in resolved.parents:
+            raise OutputError(f"{path}: {option} holds the input {item}; write the report to another folder")
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# temporaries
+# ---------------------------------------------------------------------------------------------
+def _tmp_pattern(name: str) -> re.Pattern:
+    return re.compile(rf"\.{re.escape(name)}\.(\d+)\.[A-Za-z0-9_]+(?:\.old)?\.tmp")
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except OverflowError:
+        return False
+    return True
+
+
+def remove_stale(path: str | os.PathLike) -> list[Path]:
+    """Remove the temporaries of ``path`` left by killed runs (their process is gone).
+
+    Only names of the form ``.NAME.<pid>.<random>.tmp`` whose process no longer exists are
+    removed; a concurrent run's temporary is left alone. Returns what was removed.
+    """
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    pattern = _tmp_pattern(path.name)
+    removed = []
+    try:
+        names = os.listdir(parent)
+    except OSError:
+        return removed
+    for entry in names:
+        match = pattern.fullmatch(entry)
+        if not match or _alive(int(match[1])):
+            continue
+        stale = parent / entry
+        if stale.is_dir() and not stale.is_symlink():
+            shutil.rmtree(stale, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                stale.unlink()
+        removed.append(stale)
+    return removed
+
+
+def temp_prefix(path: Path) -> str:
+    """Prefix of the temporaries of ``path`` (``.NAME.<pid>.``)."""
+    return f".{path.name}.{os.getpid()}."
+
+
+@contextlib.contextmanager
+def terminate_as_exception() -> Iterator[None]:
+    """While inside, SIGTERM and SIGHUP raise :class:`Terminated` (cleanup runs as on Ctrl-C)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated(signum)
+
+    previous = {}
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is None:
+            continue
+        with contextlib.suppress(ValueError, OSError):
+            previous[sig] = signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            with contextlib.suppress(ValueError, OSError):
+                signal.signal(sig, old)
+
+
+def _readable(path) -> None:
+    umask = os.umask(0)
+    os.umask(umask)
+    mode = 0o777 if Path(path).is_dir() else 0o666
+    os.chmod(path, mode & ~umask)   # mkstemp/mkdtemp make 0600/0700; a result is as readable as any other
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = ()) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it over ``path`` when the block succeeds.
+
+    The output is checked first (:func:`check_output`); stale temporaries of dead runs are
+    removed; on any exception, SIGINT or SIGTERM the temporary is removed and ``path`` is
+    left as it was.
+    """
+    path = check_output(path, inputs)
+    remove_stale(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    with terminate_as_exception():
+        fd, tmp_name = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".tmp", dir=parent)
+        os.close(fd)
+        try:
+            yield Path(tmp_name)
+            _readable(tmp_name)
+            check_output(path, inputs)       # still safe (nothing replaced it by a link meanwhile)
+            os.replace(tmp_name, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp_name)
+            raise
+
+
+# ---------------------------------------------------------------------------------------------
+# folders
+# ---------------------------------------------------------------------------------------------
+def _marker_files(folder: Path, command: str) -> set[str] | None:
+    """The files an earlier ``command`` output folder lists in its marker, or None when unmarked."""
+    marker = folder / MARKER
+    if not marker.is_file():
+        return None
+    try:
+        content = json.loads(marker.read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(content, dict) or content.get("command") != command:
+        return None
+    files = content.get("files")
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        return None
+    return set(files) | {MARKER}
+
+
+def _legacy_report(folder: Path) -> set[str] | None:
+    """A report folder written before the marker existed: only figures, tables and its index."""
+    index = folder / "index.html"
+    try:
+        if "<title>recepfl report</title>" not in index.read_text(errors="replace")[:2000]:
+            return None
+    except OSError:
+        return None
+    names = set()
+    for entry in folder.iterdir():
+        if entry.is_symlink() or not entry.is_file() or entry.suffix.lower() not in (".png", ".pdf", ".csv", ".html"):
+            return None
+        names.add(entry.name)
+    return names
+
+
+def check_folder_output(path: str | os.PathLike, command: str, inputs: Iterable = (), *,
+                        replace: bool = True, option: str = "-o") -> Path:
+    """Refuse a folder output that would remove or overwrite what ``command`` did not write.
+
+    An existing folder is accepted when it is empty or holds only what an earlier run of
+    ``command`` wrote (listed in its :data:`MARKER`). With ``replace`` False (synth), files
+    beside the outputs are kept, and only the outputs' own names must be free or earlier outputs.
+    """
+    path = check_output(path, inputs, folder=True, option=option)
+    if not path.is_dir():
+        return path
+    entries = sorted(os.listdir(path))
+    if not entries:
+        return path
+    ours = _marker_files(path, command)
+    if ours is None and command == "report":
+        ours = _legacy_report(path)
+    if ours is None and command == "synth" and not replace and (path / "synth.json").is_file():
+        ours = set()            # an earlier synth folder (before the marker): its other files are kept
+    if ours is None:
+        raise OutputError(f"{path}: {option} is a folder that is neither empty nor an earlier recepfl {command} "
+                          f"output (it holds {entries[0]!r}{' …' if len(entries) > 1 else ''}); "
+                          f"nothing is removed: choose a new or empty folder")
+    if replace:
+        foreign = [e for e in entries if e not in ours]
+        if foreign:
+            raise OutputError(f"{path}: {option} holds {foreign[0]!r}, which the earlier recepfl {command} did not "
+                              f"write; nothing is removed: move it away or choose another folder")
+    return path
+
+
+@contextlib.contextmanager
+def atomic_folder(path: str | os.PathLike, command: str, inputs: Iterable = (), *,
+                  replace: bool = True) -> Iterator[Path]:
+    """Yield a temporary folder beside ``path``; move its files into place when the block succeeds.
+
+    With ``replace`` (report) the whole folder is swapped: the old one, holding only files an
+    earlier run wrote (checked by :func:`check_folder_output`), is removed afterwards. Without
+    (synth, whose ``synth.json`` marks the folder), the files are moved into ``path`` one by one
+    and anything else there is kept.
+    """
+    inputs = list(inputs)
+    path = check_folder_output(path, command, inputs, replace=replace)
+    remove_stale(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    with terminate_as_exception():
+        tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(path), suffix=".tmp", dir=parent))
+        old = None
+        try:
+            yield tmp
+            names = sorted(e.name for e in tmp.iterdir())
+            check_folder_output(path, command, inputs, replace=replace)
+            if replace:
+                (tmp / MARKER).write_text(json.dumps({"command": command, "files": names}, indent=1) + "\n")
+                _readable(tmp)
+                if path.exists():
+                    old = Path(tempfile.mkdtemp(prefix=temp_prefix(path), suffix=".old.tmp", dir=parent))
+                    os.replace(path, old / path.name)
+                os.replace(tmp, path)
+            else:
+                path.mkdir(exist_ok=True)
+                for name in names:
+                    os.replace(tmp / name, path / name)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
