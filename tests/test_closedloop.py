@@ -299,18 +299,20 @@ def test_cli_matrix_writes_contract_file(files):
     assert abs(data["sim/summary/fn_identified"][0] / 16.0 - 1) < 0.01
 
 
-@pytest.mark.parametrize("extra, message", [
-    (["--fn", "0", "--zeta", "0.1"], "natural frequency"),
-    (["--fn", "16", "--zeta", "-0.1"], "damping ratio"),
-    (["--fn", "16", "--zeta", "0.1", "--rate", "30"], "Nyquist"),
-    (["--fn", "16", "--zeta", "0.1", "--force-limit", "-2"], "force limit"),
+@pytest.mark.parametrize("extra, code, message", [
+    (["--fn", "0", "--zeta", "0.1"], 2, "--fn"),
+    (["--fn", "16", "--zeta", "-0.1"], 2, "--zeta"),
+    (["--fn", "16", "--zeta", "0.1", "--rate", "30"], 1, "Nyquist"),
+    (["--fn", "16", "--zeta", "0.1", "--force-limit", "-2"], 2, "--force-limit"),
 ])
-def test_cli_bad_input(files, extra, message):
+def test_cli_bad_input(files, extra, code, message):
     out = files["dir"] / "bad.h5"
     res = _run([files["rig"], "--controller", files["modal"], "-o", out, *extra])
-    assert res.exit_code == 1, res.output
+    assert res.exit_code == code, res.output
     lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], res.stderr
+    assert message in res.stderr, res.stderr
+    if code == 1:
+        assert len(lines) == 1 and lines[0].startswith("error:"), res.stderr
     assert not out.exists()
 
 
