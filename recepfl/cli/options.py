@@ -241,3 +241,42 @@ def warn(message: str) -> None:
 def progress(message: str) -> None:
     """A progress line on stderr (stdout stays clean for ``--json``)."""
     click.echo(message, err=True)
+
+
+#: the loop-as-built options of simulate and export: (``recepfl.control.LoopConfig`` field, option);
+#: the click parameter names are the field names (``filter_kind`` for ``filter``)
+_LOOP_OPTIONS = (
+    ("rate", click.option("--rate", "rate", type=FiniteFloat(min=0, min_open=True),
+                          help="Controller sampling rate, Hz (default [loop] rate, 10 kHz).")),
+    ("actuator", click.option("--actuator", "actuator", type=click.Choice(["ideal", "shaker"]),
+                              help="Ideal force or PD-controlled shaker.")),
+    ("filter", click.option("--filter", "filter_kind", type=click.Choice(["none", "butter"]),
+                            help="Low-pass in the loop.")),
+    ("filter_order", click.option("--filter-order", "filter_order", type=click.IntRange(min=1),
+                                  help="Butterworth order (default [loop], 1).")),
+    ("filter_cutoff", click.option("--filter-cutoff", "filter_cutoff", type=FiniteFloat(min=0, min_open=True),
+                                   help="Butterworth cut-off, Hz (default 21).")),
+    ("filter_place", click.option("--filter-place", "filter_place",
+                                  type=click.Choice(["velocity", "sensors", "command"]),
+                                  help="Where the filter sits: differentiated velocities, all sensor signals, "
+                                       "or the command.")),
+    ("delay_samples", click.option("--delay", "delay_samples", type=click.IntRange(min=0),
+                                   help="Computation delay of the command, samples (default 0).")),
+    ("force_limit", click.option("--force-limit", "force_limit", type=FiniteFloat(min=0),
+                                 help="Actuator force limit, N (saturation; 0 = none).")),
+)
+
+
+def loop_options(func):
+    """Add the loop-as-built options (--rate, --actuator, --filter, --filter-order, --filter-cutoff,
+    --filter-place, --delay, --force-limit); the callback receives them as one dict ``loop``
+    of :class:`recepfl.control.LoopConfig` field names (None: not given, keep the default)."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        kwargs["loop"] = {name: kwargs.pop("filter_kind" if name == "filter" else name) for name, _ in _LOOP_OPTIONS}
+        return func(*args, **kwargs)
+
+    for _, option in reversed(_LOOP_OPTIONS):
+        wrapper = option(wrapper)
+    return wrapper
