@@ -3,15 +3,9 @@
 import click
 
 from .. import io, store, units
-from ..errors import DataError
-from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
-
-
-def _dof_list(text):
-    try:
-        return [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise DataError(f"--dofs: {text!r} is not a comma-separated list of DOF numbers") from None
+from ..outputs import check_output
+from .options import (DofList, FiniteFloat, command_line, emit_json, json_option, output_option, progress, stage,
+                      warn)
 
 
 @click.command(name="import")
@@ -21,31 +15,31 @@ def _dof_list(text):
               help="Which UFF node and direction is which DOF (e.g. 101:3=1,102:3=2; a negative DIR says the "
                    "DOF points along the negative axis). Default: DOF = node number when all records share "
                    "one direction.")
-@click.option("--dofs", metavar="D1,D2,...", help="Keep only these DOFs; each must be in the data.")
+@click.option("--dofs", type=DofList(), metavar="D1,D2,...", help="Keep only these DOFs; each must be in the data.")
 @click.option("--reciprocity", is_flag=True, help="Fill missing entries H[i,j] from measured H[j,i] "
               "(a measured row or column then gives the reciprocal ones).")
 @click.option("--ignore-unmapped", is_flag=True, help="Skip records the DOF map does not cover (default: error).")
 @click.option("--resample", is_flag=True, help="Interpolate FRFs with different frequency axes onto the "
               "finest common one (default: error).")
-@click.option("--window-decay", type=float, metavar="SIGMA",
+@click.option("--window-decay", type=FiniteFloat(min=0), metavar="SIGMA",
               help="Decay σ_w (1/s) of the exponential window the FRF files were made with; recorded in "
                    "frf.h5 for the fit to correct the poles. Default: read from recepfl-written files, else 0.")
-@click.option("--exp-window", type=float, default=0.0, show_default=True, metavar="SIGMA",
+@click.option("--exp-window", type=FiniteFloat(min=0), default=0.0, show_default=True, metavar="SIGMA",
               help="Time records: apply the exponential window exp(-SIGMA t) to force and responses.")
-@click.option("--force-window", type=float, metavar="SECONDS",
+@click.option("--force-window", type=FiniteFloat(min=0), metavar="SECONDS",
               help="Time records: force window length after the pulse (default: 5 % of the record; 0 = no force window).")
 @click.option("--units", "unit_label", metavar="LABEL",
               help="Unit of the data, replacing the files' labels: an FRF ratio RESPONSE/FORCE (g/N, in/s^2/lbf, "
                    "mm/s/N) or a response unit alone (g, m/s2); see docs/import.md for the table. Needed when "
                    "a file's label is not in the table.")
-@click.option("--force-sensitivity", type=click.FloatRange(min=0, min_open=True), metavar="N_PER_V",
+@click.option("--force-sensitivity", type=FiniteFloat(min=0, min_open=True), metavar="N_PER_V",
               help="Sensitivity of a force channel recorded in V or mV (newtons per volt).")
-@click.option("--response-sensitivity", type=click.FloatRange(min=0, min_open=True), metavar="SI_PER_V",
+@click.option("--response-sensitivity", type=FiniteFloat(min=0, min_open=True), metavar="SI_PER_V",
               help="Sensitivity of a response channel recorded in V or mV (m, m/s or m/s² per volt).")
 @click.option("--flip-force", is_flag=True,
               help="Invert the sign of every force channel (a hammer or charge amplifier wired with the "
                    "opposite polarity: the fit refuses such data, since its driving points are not passive).")
-@click.option("--flip-force-at", metavar="D1,D2,...",
+@click.option("--flip-force-at", type=DofList(), metavar="D1,D2,...",
               help="Invert the sign of the force channels at these reference DOFs only.")
 @json_option
 @stage
@@ -58,18 +52,17 @@ def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample
     give the H1 estimate averaged over the hits, with coherence. Several files merge into one
     matrix.
     """
-    if exp_window < 0 or (window_decay is not None and window_decay < 0):
-        raise DataError("--exp-window and --window-decay must not be negative")
+    check_output(output, files)
     if unit_label is not None and units.parse_ratio(unit_label) is None and units.lookup(unit_label) is None:
         raise click.BadParameter(f"{unit_label!r} is not in recepfl's unit table ({units.known_labels()})",
                                  param_hint="--units")
     options = io.ImportOptions(
         dof_map=io.DofMap.parse(dof_map) if dof_map else None,
-        dofs=_dof_list(dofs) if dofs else None,
+        dofs=dofs,
         reciprocity=reciprocity, ignore_unmapped=ignore_unmapped, resample=resample,
         window_decay=window_decay, exp_window=exp_window, force_window=force_window, units=unit_label,
         force_sensitivity=force_sensitivity, response_sensitivity=response_sensitivity, flip_force=flip_force,
-        flip_force_at=_dof_list(flip_force_at) if flip_force_at else None,
+        flip_force_at=flip_force_at,
     )
     matrix = io.import_files(files, options, progress=progress)
     store.write(output, "frf", matrix.datasets(), group_attrs=matrix.group_attrs(), inputs=files,

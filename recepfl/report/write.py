@@ -1,15 +1,13 @@
 """Store a report: PNG + PDF per figure, CSV per table and ``index.html``; the output folder is
-replaced atomically."""
+replaced atomically, and only when it is new, empty or an earlier report (:mod:`recepfl.outputs`)."""
 
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import InputFileError
+from ..outputs import atomic_folder
 from .figures import compute_figures
 from .index import render_index
 from .plot import plot
@@ -57,13 +55,7 @@ def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, pro
     """Compute, plot and store the report of a study folder into ``output`` (replaced atomically)."""
     study = load_study(study_folder)
     output = Path(output)
-    parent = output.parent if str(output.parent) else Path(".")
-    if not parent.is_dir():
-        raise InputFileError(f"{output}: the parent folder {parent} does not exist")
-    if output.exists() and not output.is_dir():
-        raise InputFileError(f"{output}: exists and is not a folder")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.", dir=parent))
-    try:
+    with atomic_folder(output, "report", [study.folder]) as tmp:   # refuses a folder it did not write
         built = build_report(study)
         for name, table in built.tables.items():
             table.to_csv(tmp / f"{name}.csv", index=False)
@@ -74,19 +66,4 @@ def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, pro
             fig.savefig(tmp / f"{spec.name}.png", dpi=110)
             fig.savefig(tmp / f"{spec.name}.pdf")
         (tmp / "index.html").write_text(built.index)
-        _replace_folder(tmp, output)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return ReportResult(output, built.figures, list(built.tables), built.notes, built.verdicts)
-
-
-def _replace_folder(new: Path, target: Path) -> None:
-    if target.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
-        os.replace(target, old / target.name)
-        os.replace(new, target)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(new, target)
-    os.chmod(target, 0o755)
