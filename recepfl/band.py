@@ -78,12 +78,12 @@ def first_resonance(freq, Q) -> float | None:
     level = _smooth(np.sqrt(np.mean(np.abs(Q) ** 2, axis=1)), 3)
     level = np.maximum(level, np.finfo(float).tiny)
     db = 20 * np.log10(level)
-    peaks, _ = find_peaks(db)
+    # a resonance 20 dB above the median below it rises at least that much above its own valley:
+    # prominence prunes the noise's thousands of local maxima before the medians are taken
+    peaks, _ = find_peaks(db, prominence=PEAK_DB / 2)
     if peaks.size == 0:
         return None
-    # median level of all lines below each peak (running median is costly: use sorted prefix medians
-    # only at the peaks, a handful of lines)
-    for k in peaks:
+    for k in peaks:  # a loop over the few prominent peaks
         if k < 3:
             continue
         if db[k] - np.median(db[:k]) >= PEAK_DB:

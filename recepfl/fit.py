@@ -139,6 +139,7 @@ class FitResult:
             "modal/stabilisation/poles": self.diagram.poles,
             "modal/stabilisation/status": self.diagram.status.astype(np.int8),
             "modal/stabilisation/chosen": self.chosen.astype(np.int64),
+            "modal/stabilisation/cluster": self.diagram.cluster_labels(self.chosen),
             "modal/fit_error": self.fit_error,
             "modal/mode_fit_error": self.mode_error,
             "modal/out_dofs": self.out_dofs.astype(np.int64),
@@ -207,6 +208,8 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
     ``tol`` relative, after at most ``max_iterations`` steps.
     A pole that moves by more than ``max_shift`` |λ| (a sign that the optimum is another mode or
     noise) keeps its RFP value. ``weight`` (F,) weighs the lines (the measured quantity's error).
+    More FRFs than 2P + 4 are compressed first to their leading singular subspace (the signal of
+    P modes and the residuals), which leaves the minimiser but for noise.
 
     Returns
     -------
@@ -217,6 +220,12 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
     q = np.ones(np.shape(H)[0]) if weight is None else np.asarray(weight, dtype=float)
     Hq = H * q[:, None]
     Hn = Hq / np.sqrt(np.mean(np.abs(Hq) ** 2, axis=0))[None, :]
+    rank = 2 * np.size(poles) + 4
+    if Hn.shape[1] > rank:
+        # many FRFs: keep their signal subspace (each mode spans 2 real dimensions, residuals 2 more);
+        # real combinations of FRFs are FRFs of the same poles, so the cost is unchanged but for noise
+        _, _, vt = np.linalg.svd(np.vstack([Hn.real, Hn.imag]), full_matrices=False)
+        Hn = Hn @ vt[:rank].T
     rhs = np.vstack([Hn.real, Hn.imag])   # (2F, K)
     rows = np.concatenate([q, q])[:, None]
     F, K = Hn.shape

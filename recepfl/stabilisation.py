@@ -57,6 +57,16 @@ class Diagram:
     poles: np.ndarray
     status: np.ndarray
     residues: np.ndarray = field(repr=False)
+    #: members (M, 2) of the cluster each automatically chosen pole (order index, pole index) stands for
+    cluster_members: dict = field(default_factory=dict, repr=False)
+
+    def cluster_labels(self, chosen) -> np.ndarray:
+        """(O, Pmax) int: k where a pole belongs to the cluster of chosen pole k, −1 elsewhere."""
+        labels = np.full(self.poles.shape, -1, dtype=np.int64)
+        for k, (o, p) in enumerate(np.asarray(chosen, dtype=int)):
+            members = self.cluster_members.get((int(o), int(p)), np.array([[o, p]]))
+            labels[members[:, 0], members[:, 1]] = k
+        return labels
 
     def fn_zeta(self) -> tuple[np.ndarray, np.ndarray]:
         """(O, Pmax) natural frequencies (Hz) and damping ratios of the diagram's poles (NaN padding)."""
@@ -316,6 +326,7 @@ def choose_poles(diagram: Diagram, tolerances: Tolerances, *, modes: int | None 
                                "raise --max-order, relax the tolerances or use --near")
             physical = sorted(physical, key=lambda c: (c.count, c.strength), reverse=True)[:modes]
         chosen = np.asarray([representative(diagram, c) for c in physical], dtype=int)
+        diagram.cluster_members = {tuple(int(v) for v in rep): c.members for rep, c in zip(chosen, physical)}
     poles = diagram.poles[chosen[:, 0], chosen[:, 1]]
     order = np.argsort(np.abs(poles))
     return poles[order], chosen[order], notes

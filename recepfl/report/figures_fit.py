@@ -169,6 +169,16 @@ def figure_stabilisation(study: Study) -> FigureSpec:
         rows = np.broadcast_to(orders[:, None], poles.shape)[sel]
         series.append(Series(f"status_{code}", _hz(poles[sel]), rows.astype(float), label,
                              {**style, "ls": "none", "ms": 5}))
+    if "modal/stabilisation/cluster" in modal:      # issue 9: the clusters of the chosen modes
+        cluster = np.asarray(modal["modal/stabilisation/cluster"])
+        member = finite & (cluster >= 0)
+        rows = np.broadcast_to(orders[:, None], poles.shape)[member]
+        series.append(Series("cluster", _hz(poles[member]), rows.astype(float), "cluster of a chosen mode",
+                             {"marker": ".", "color": "k", "ls": "none", "ms": 3}))
+    if "modal/stabilisation/chosen" in modal and np.size(modal["modal/stabilisation/chosen"]):
+        chosen = np.asarray(modal["modal/stabilisation/chosen"], dtype=int)
+        series.append(Series("chosen", _hz(poles[chosen[:, 0], chosen[:, 1]]), orders[chosen[:, 0]].astype(float),
+                             "chosen pole", {"marker": "*", "color": "C3", "ls": "none", "ms": 10}))
     vlines = [(float(fn), "") for fn in modal["modal/fn"]]
     ylabel_right = None
     if study.frf is not None:
@@ -182,5 +192,7 @@ def figure_stabilisation(study: Study) -> FigureSpec:
     panel = Panel("", "frequency (Hz)", "model order", series, ylabel_right=ylabel_right, yscale_right="log",
                   vlines=vlines)
     return FigureSpec("stabilisation_diagram", "stabilisation", "Stabilisation diagram of the modal fit",
-                      "Poles of the rational-fraction-polynomial fit at increasing order, marked by what stayed "
-                      "stable from the previous order; vertical lines are the selected modes.", [panel])
+                      "Poles of the fit at increasing order, marked by what stayed stable from the previous order; "
+                      "black dots: the poles clustered (frequency, damping, MAC) into each chosen mode; red stars: "
+                      "the pole taken from each cluster (before refinement); vertical lines: the selected modes.",
+                      [panel])
