@@ -28,19 +28,14 @@ read them and are kept raw in :attr:`Rig.config`.
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError, InputFileError
+from .errors import ConfigError
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 
 @dataclass(frozen=True)
@@ -214,13 +209,10 @@ def rig_from_config(config: dict[str, Any], where: str = "<config>") -> Rig:
 
 def load_rig(path: str | Path) -> Rig:
     """Read a rig TOML file (see the module docstring)."""
+    from . import tomlfile
+
     path = Path(path)
-    if not path.is_file():
-        raise InputFileError(f"{path}: no such rig file")
-    try:
-        config = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    config = tomlfile.load(path, "rig")
     rig = rig_from_config(config, where=str(path))
     rig.path = path
     return rig

@@ -25,12 +25,9 @@ import shlex
 import sys
 from pathlib import Path
 
+from . import tomlfile
 from .errors import ConfigError, InputFileError, RecepflError
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 #: options that take several separate values (click ``nargs``)
 MULTI_VALUE = frozenset({"band", "dynamic_stiffness_band"})
@@ -40,12 +37,7 @@ STAGES = ("synth", "import", "fit", "sweep", "zerodyn", "simulate", "report")
 
 def load_study(path: str | Path) -> dict:
     path = Path(path)
-    if not path.is_file():
-        raise InputFileError(f"{path}: no such study file")
-    try:
-        return tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    return tomlfile.load(path, "study")
 
 
 def _word(value, where: str) -> str:

@@ -586,11 +586,16 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
     if method not in METHODS:
         raise DataError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     X = check_amplitudes(amplitudes)
-    n = H_nl.shape[-1]
+    freq = np.asarray(freq, dtype=float)
+    H_nl = np.asarray(H_nl)
+    n = np.asarray(model.dofs).size
+    if H_nl.shape != (X.size, freq.size, n, n):  # the axis order is checked, not trusted
+        raise DataError(f"H_nl has shape {H_nl.shape}; expected (amplitudes, lines, n, n) = "
+                        f"({X.size}, {freq.size}, {n}, {n}) for {X.size} amplitudes, {freq.size} lines and "
+                        f"the model's {n} DOFs")
     actuated = check_actuated(actuated_dofs, n, model.dofs)
     if not 0 <= nonlinearity.dof < n:
         raise DataError(f"the nonlinear DOF {nonlinearity.dof + 1} is outside the model's DOFs 1..{n}")
-    freq = np.asarray(freq, dtype=float)
     if band is not None and method != "exact" and not np.any((freq >= band[0]) & (freq <= band[1])):
         raise FitError(f"the fit band {band[0]:g}–{band[1]:g} Hz holds no frequency line "
                        f"(the grid spans {freq.min():g}–{freq.max():g} Hz)")

@@ -2,8 +2,6 @@
 
 import click
 
-from .. import store
-from ..errors import FitError
 from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
 
 
@@ -50,31 +48,22 @@ def _frequencies(ctx, param, value):
 def command(path, output, band, max_order, modes, near, tol_freq, tol_damping, tol_residue, min_stable,
             residuals, dynamic_stiffness_band, refine, max_error, as_json):
     """Global rational-fraction-polynomial modal fit of FRF.h5: poles, residues (eq 2), dynamic stiffness."""
-    from ..fit import fit_frf
+    from ..api import FRFMatrix, fit
     from ..stabilisation import Tolerances
 
     for name, value in (("--tol-freq", tol_freq), ("--tol-damping", tol_damping), ("--tol-residue", tol_residue),
                         ("--max-error", max_error)):
         if not value > 0:
             raise click.BadParameter(f"{name} must be positive, got {value}")
-    frf = store.read(path, "frf")
-    window_decay = frf.group_attrs("frf").get("window_decay", 0.0)
-    try:
-        window_decay = float(window_decay)
-    except (TypeError, ValueError):
-        raise FitError(f"{path}: /frf attribute window_decay is not a number ({window_decay!r})") from None
-    quantity = str(frf.group_attrs("frf").get("quantity_measured", "receptance"))
-    progress(f"fit: {path}: {frf['frf/freq'].size} lines, outputs {list(map(int, frf['frf/out_dofs']))} × "
-             f"inputs {list(map(int, frf['frf/in_dofs']))}")
-    result = fit_frf(frf["frf/freq"], frf["frf/H"], frf["frf/out_dofs"], frf["frf/in_dofs"], band=band,
-                     max_order=max_order, modes=modes, near=near,
-                     tolerances=Tolerances(tol_freq, tol_damping, tol_residue, min_stable), residuals=residuals,
-                     dynamic_stiffness_band=dynamic_stiffness_band, window_decay=window_decay, window_quantity=quantity, refine=refine,
-                     max_error=max_error, where=f"{path}: ")
+    frf = FRFMatrix.from_h5(path)
+    frf.window_decay  # a window decay that is not a number is refused before the fit
+    modal = fit(frf, band=band, modes=modes, near=near, max_order=max_order,
+                tolerances=Tolerances(tol_freq, tol_damping, tol_residue, min_stable), residuals=residuals,
+                dynamic_stiffness_band=dynamic_stiffness_band, refine=refine, max_error=max_error, progress=progress)
+    result = modal.result
     for message in result.warnings:
         warn(message)
-    datasets, attrs = result.datasets()
-    store.write(output, "modal", datasets, group_attrs=attrs, inputs=[path], command=command_line())
+    modal.to_h5(output, inputs=[path], command=command_line())
     if as_json:
         emit_json(result.summary())
         return

@@ -2,7 +2,7 @@
 
 import click
 
-from .. import io, store, units
+from .. import io, units
 from ..errors import DataError
 from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
 
@@ -71,9 +71,10 @@ def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample
         force_sensitivity=force_sensitivity, response_sensitivity=response_sensitivity, flip_force=flip_force,
         flip_force_at=_dof_list(flip_force_at) if flip_force_at else None,
     )
+    from ..api.frf import from_import
+
     matrix = io.import_files(files, options, progress=progress)
-    store.write(output, "frf", matrix.datasets(), group_attrs=matrix.group_attrs(), inputs=files,
-                command=command_line())
+    from_import(matrix, where=str(files[0])).to_h5(output, inputs=files, command=command_line())
     for message in matrix.warnings:
         warn(message)
     summary = matrix.summary()

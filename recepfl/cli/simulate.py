@@ -6,7 +6,7 @@ import sys
 
 import click
 
-from .options import emit_json, json_option, output_option, progress, stage, warn
+from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
 
 
 def _bar(done: int, total: int) -> None:
@@ -54,7 +54,8 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, cont
     per case, H1 of the closed loop, identified f_n and ζ against the assigned and the
     sampled-data prediction. Writes sim.h5.
     """
-    from .. import closedloop, store
+    from .. import closedloop
+    from ..api import ModalFit, ZeroDynamics, design, simulate
     from ..rig import load_rig
 
     if (fn is None) != (zeta is None):
@@ -66,24 +67,22 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, cont
     if workers is not None and workers < 1:
         raise click.UsageError("--workers must be at least 1")
     rig = load_rig(rig_path)
-    modal = store.read(controller_path, "modal")
-    zerodyn_stable = None
-    if zerodyn_path is not None:
-        zerodyn_stable = bool(store.read(zerodyn_path, "zerodyn").group_attrs("zerodyn")["stable"])
+    modal = ModalFit.from_h5(controller_path)
+    zd = ZeroDynamics.from_h5(zerodyn_path) if zerodyn_path is not None else None
+    zerodyn_stable = None if zd is None else zd.stable
     cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
-    setup = closedloop.setup_from_rig(
-        rig, modal, rate=rate, continuous=continuous or None, actuator=actuator, filter=filter_kind,
-        filter_order=filter_order, filter_cutoff=filter_cutoff, filter_place=filter_place,
-        delay_samples=delay_samples, force_limit=force_limit)
-    workers = workers or closedloop.default_workers()
-    results = closedloop.run_matrix(setup, cases, workers=workers, on_done=_bar)
-    open_run = closedloop.run_open_loop(setup) if open_loop else None
-    datasets, attrs = closedloop.sim_datasets(results, open_run)
-    attrs["sim"] = closedloop.loop_attrs(setup)
+    loop = {"rate": rate, "continuous": continuous or None, "actuator": actuator, "filter": filter_kind,
+            "filter_order": filter_order, "filter_cutoff": filter_cutoff, "filter_place": filter_place,
+            "delay_samples": delay_samples, "force_limit": force_limit}
+    actuated = rig.section("loop").get("actuated_dofs", [1])
+    run = simulate(rig, design(modal, *cases[0], loop=loop, actuated=actuated), matrix=cases, workers=workers,
+                   open_loop=open_loop, zerodyn=zd, on_done=_bar)
+    results, setup = run.results, run.setup
+    attrs = {"sim": closedloop.loop_attrs(setup)}
     if zerodyn_stable is not None:
         attrs["sim"]["zerodyn_stable"] = zerodyn_stable
     inputs = [rig_path, controller_path] + [p for p in (matrix_path, zerodyn_path) if p]
-    store.write(output, "sim", datasets, group_attrs=attrs, inputs=inputs)
+    run.to_h5(output, inputs=inputs, command=command_line())
 
     table = closedloop.summary_table(results)
     n_div = int(table["diverged"].sum())

@@ -2,23 +2,16 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import click
 import numpy as np
 
-from .. import modal, store
-from ..errors import ConfigError, DataError, InputFileError
-from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance, nonlinearity_from_settings
-from ..rig import load_rig
-from ..steppedsine import check_describing_function
+from .. import tomlfile
+from ..errors import DataError
+from ..nonlinear import check_amplitudes, nonlinearity_from_settings
 from .options import command_line, emit_json, json_option, output_option, progress, stage
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 
 #: the natural default source of the [nonlinearity] table, relative to the working folder
@@ -55,17 +48,7 @@ def parse_freq(text: str) -> np.ndarray:
 
 def read_nonlinearity_table(path) -> dict:
     """The ``[nonlinearity]`` table of a TOML file (``pipelines/gap_rig.toml``)."""
-    try:
-        with open(path, "rb") as handle:
-            config = tomllib.load(handle)
-    except FileNotFoundError:
-        raise InputFileError(f"{path}: no such config file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-    table = config.get("nonlinearity")
-    if not isinstance(table, dict) or not table:
-        raise ConfigError(f"{path}: no [nonlinearity] table")
-    return table
+    return tomlfile.read_table(path, "nonlinearity", "config")
 
 
 @click.command(name="sweep")
@@ -94,44 +77,31 @@ def command(modal_file, output, config, nl_dof, gap, k2, eps, amplitudes, freq_t
     The describing function of the gap spring and its friction (dissipative sign, see
     docs/nonlinear.md) is added at the nonlinear DOF by the Sherman–Morrison update (eq 13).
     """
-    data = store.read(modal_file, "modal")
-    model = modal.from_stored(data)
-    n = model.residues.shape[1]
+    from ..api import GapFriction, ModalFit, sweep
+
+    fitted = ModalFit.from_h5(modal_file)
+    n = fitted.dofs.size
     if config is None and None in (nl_dof, gap, k2) and DEFAULT_CONFIG.is_file():
         config = str(DEFAULT_CONFIG)
         progress(f"sweep: nonlinearity from {config} (the default --config)")
     table = read_nonlinearity_table(config) if config else None
-    nl = nonlinearity_from_settings(table, dof=nl_dof, gap=gap, k2=k2, eps=eps, n=n,
-                                    where=str(config) if config else "sweep")
-    X = (check_amplitudes(parse_grid(amplitudes, "--amplitudes"), "--amplitudes") if amplitudes
-         else default_amplitudes(nl.gap))
-    freq = parse_freq(freq_text) if freq_text else np.asarray(data["modal/freq"], float)
-    progress(f"sweep: {X.size} amplitudes × {freq.size} lines, nonlinearity at DOF {nl.dof + 1}")
-    H_nl = nonlinear_receptance(model, freq, nl, X)
-    N = nl.describing_function(X, 1.0)
-    datasets = {k: v for k, v in data.datasets.items() if k.startswith("modal/")}
-    datasets.update({"sweep/amplitude": X, "sweep/freq": freq, "sweep/H": H_nl, "sweep/describing_function": N})
-    attrs = {"sweep": {"nl_dof": nl.dof + 1, "k2": nl.k2, "eps": nl.eps, "gap": nl.gap,
-                       "friction_sign": "dissipative: N = N_K + i (2 eps k2 / pi)(1 - g/X)^2 (paper eqs 9, 12: -i)"}}
-    for group in ("modal", "modal/dynamic_stiffness"):
-        if data.group_attrs(group):
-            attrs[group] = data.group_attrs(group)
+    law = nonlinearity_from_settings(table, dof=nl_dof, gap=gap, k2=k2, eps=eps, n=n,
+                                     where=str(config) if config else "sweep")
+    X = (check_amplitudes(parse_grid(amplitudes, "--amplitudes"), "--amplitudes") if amplitudes else None)
+    points = (check_amplitudes(parse_grid(check_amplitudes_text, "--stepped-sine-amplitudes"),
+                               "--stepped-sine-amplitudes") if check_amplitudes_text else None)
+    result = sweep(fitted, GapFriction.from_law(law, fitted.dofs), amplitudes=X,
+                   freq=parse_freq(freq_text) if freq_text else None, stepped_sine=rig_file,
+                   stepped_sine_amplitudes=points, progress=progress)
+    X, freq, nl = result.amplitude, result.freq, result.nonlinearity
     check = None
     if rig_file:
-        rig = load_rig(rig_file)
-        if rig.n != n:
-            raise DataError(f"{rig_file}: the rig has {rig.n} DOFs, the modal model {n}")
-        points = (check_amplitudes(parse_grid(check_amplitudes_text, "--stepped-sine-amplitudes"),
-                                   "--stepped-sine-amplitudes") if check_amplitudes_text else None)
-        check = check_describing_function(rig.M, rig.C, rig.K, model, nl, points, progress=progress)
-        for key in ("amplitude", "freq", "force", "H", "H_df", "magnitude_error", "sticks"):
-            datasets[f"sweep/stepped_sine/{key}"] = check[key]
-        attrs["sweep/stepped_sine"] = {"force_dof": check["force_dof"] + 1, "rig": str(rig_file)}
+        check = {k: result.file[f"sweep/stepped_sine/{k}"] for k in ("amplitude", "freq", "magnitude_error")}
     inputs = [modal_file] + [path for path in (config, rig_file) if path]
-    store.write(output, "sweep", datasets, group_attrs=attrs, inputs=inputs, command=command_line())
+    result.to_h5(output, inputs=inputs, command=command_line())
     summary = {"output": str(output), "amplitudes": int(X.size), "amplitude_range": [float(X.min()), float(X.max())],
                "lines": int(freq.size), "freq_range": [float(freq.min()), float(freq.max())],
-               "nl_dof": nl.dof + 1, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps}
+               "nl_dof": nl.dof, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps}
     if check is not None:
         summary["stepped_sine"] = {"amplitude": check["amplitude"], "freq": check["freq"],
                                    "magnitude_error": check["magnitude_error"]}
@@ -139,7 +109,7 @@ def command(modal_file, output, config, nl_dof, gap, k2, eps, amplitudes, freq_t
         emit_json(summary)
         return
     click.echo(f"sweep: {X.size} amplitudes {X.min():.3g}–{X.max():.3g} m × {freq.size} lines "
-               f"{freq.min():.4g}–{freq.max():.4g} Hz; gap {nl.gap:.4g} m at DOF {nl.dof + 1}, "
+               f"{freq.min():.4g}–{freq.max():.4g} Hz; gap {nl.gap:.4g} m at DOF {nl.dof}, "
                f"k2 {nl.k2:.5g} N/m, eps {nl.eps:.4g} → {output}")
     if check is not None:
         for x, f, e in zip(check["amplitude"], check["freq"], check["magnitude_error"]):

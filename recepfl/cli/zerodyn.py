@@ -5,14 +5,9 @@ from __future__ import annotations
 import click
 import numpy as np
 
-from .. import modal, store
 from ..errors import DataError
-from ..nonlinear import GapDescribingFunction
-from ..zerodyn import METHODS, analyse_zero_dynamics
+from ..zerodyn import METHODS
 from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
-
-#: fit and exact poles must agree within this relative frequency difference (issue 4)
-AGREEMENT = 0.005
 
 
 def parse_dofs(text: str) -> list[int]:
@@ -49,20 +44,13 @@ def parse_band(text: str | None):
 @stage
 def command(sweep_file, output, actuated_dofs, method, rfp_modes, band, fail_unstable, as_json):
     """Zero dynamics of eq (26) over amplitude: FRFs, poles and whether they are stable for all X."""
-    data = store.read(sweep_file, "sweep")
-    model = modal.from_stored(data)
-    attrs = data.group_attrs("sweep")
-    nl = GapDescribingFunction(attrs["gap"], attrs["k2"], attrs["eps"], int(attrs["nl_dof"]) - 1)
-    result = analyse_zero_dynamics(
-        model, nl, data["sweep/freq"], data["sweep/H"], data["sweep/amplitude"], parse_dofs(actuated_dofs),
-        method=method, n_modes=rfp_modes, band=parse_band(band), progress=progress)
-    if method == "both" and not result.rfp_frequency_difference <= AGREEMENT:
-        warn(f"fit and exact zero-dynamics poles differ by {100 * result.rfp_frequency_difference:.2f} % "
-             f"in frequency (more than {100 * AGREEMENT:.1f} %): check the fit band and order")
+    from ..api import Sweep, zero_dynamics
+
+    zd = zero_dynamics(Sweep.from_h5(sweep_file), parse_dofs(actuated_dofs), method=method, modes=rfp_modes,
+                       band=parse_band(band), progress=progress, warn=warn)
+    zd.to_h5(output, inputs=[sweep_file], command=command_line())
+    result = zd.result
     group = result.attributes()
-    group.update({"nl_dof": int(attrs["nl_dof"]), "gap": nl.gap, "k2": nl.k2, "eps": nl.eps})
-    store.write(output, "zerodyn", result.to_datasets(), group_attrs={"zerodyn": group},
-                inputs=[sweep_file], command=command_line())
     v = result.verdict
     fn = np.abs(result.poles) / (2 * np.pi)
     summary = {"output": str(output), "stable": v["stable"], "max_real_part": v["max_real_part"],

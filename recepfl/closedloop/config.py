@@ -131,18 +131,9 @@ class SimSetup:
 def load_matrix(path) -> list[tuple[float, float]]:
     """The (f_n, ζ) cases of a test-matrix TOML file ([matrix] fn = [...] Hz, zeta = [...]):
     every f_n with every ζ, f_n-major (``pipelines/test_matrix.toml``)."""
-    import tomllib
-    from pathlib import Path
+    from .. import tomlfile
 
-    from ..errors import InputFileError
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputFileError(f"{path}: no such test-matrix file")
-    try:
-        table = tomllib.loads(path.read_text()).get("matrix")
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    table = tomlfile.load(path, "test-matrix").get("matrix")
     if not isinstance(table, dict) or "fn" not in table or "zeta" not in table:
         raise ConfigError(f"{path}: needs a [matrix] table with lists fn (Hz) and zeta")
     try:

@@ -1,0 +1,167 @@
+"""``recepfl.design``: a :class:`~recepfl.api.modal.ModalFit` in, a :class:`Controller` out (eqs 22–25)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+
+from .base import axes, dof_position
+
+
+def _loop_overrides(loop) -> dict:
+    """``loop`` (None, a dict of [loop] keys, or a :class:`recepfl.control.LoopConfig`) as overrides of a rig's [loop]."""
+    from ..control import LoopConfig
+
+    if loop is None:
+        return {}
+    if isinstance(loop, LoopConfig):
+        return {f.name: getattr(loop, f.name) for f in dataclasses.fields(loop) if f.name != "shaker"}
+    if isinstance(loop, dict):
+        return dict(loop)
+    raise TypeError(f"loop is a dict of [loop] settings or a LoopConfig, not {type(loop).__name__}")
+
+
+class Controller:
+    """The receptance-based feedback-linearising controller of eqs (22)–(25).
+
+    Its gains come from the dynamic-stiffness fit of the measured receptances (``ModalFit``),
+    never from M, C, K.
+
+    Attributes
+    ----------
+    modal : ModalFit
+        Where the gains come from (the controller file of ``recepfl simulate --controller``).
+    actuated_dofs : (na,) ndarray of int
+        Actuated DOF numbers.
+    fn, zeta : (na,) ndarray
+        Assigned natural frequency (Hz) and damping ratio.
+    loop : dict
+        How the loop is built (``rate``, ``filter``, ``filter_cutoff``, ``force_limit``,
+        ``actuator`` …); what it leaves out comes from the rig's ``[loop]`` table at :func:`recepfl.simulate`.
+    gains : recepfl.control.Controller
+        Kx, Kv (na, n), the fitted mass m_AA and the assigned poles.
+
+    Examples
+    --------
+    >>> import recepfl
+    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
+    >>> ctl = recepfl.design(modal, fn=16, zeta=0.1)
+    >>> ctl
+    Controller: DOF 1 assigned f_n = 16 Hz, ζ = 10 %, m11 = 1.4 kg; loop: the rig's [loop]
+    >>> ctl.gains.Kv.shape
+    (1, 3)
+    """
+
+    def __init__(self, modal, actuated_dofs, fn, zeta, loop=None):
+        from ..control import design_controller, dynamic_stiffness_from_stored
+
+        self.modal = modal
+        self.actuated_dofs = np.atleast_1d(np.asarray(actuated_dofs, int))
+        index = [dof_position(modal.dofs, d, "actuated DOF") for d in self.actuated_dofs]
+        stiffness = dynamic_stiffness_from_stored(modal.file)
+        self.gains = design_controller(*stiffness, index, fn, zeta)
+        self.fn, self.zeta = self.gains.fn, self.gains.zeta
+        self.loop = _loop_overrides(loop)  # checked with the rig's [loop] table at simulate
+
+    @property
+    def poles(self) -> np.ndarray:
+        """The assigned poles μ_k, rad/s (eq 24)."""
+        return self.gains.poles
+
+    def __repr__(self) -> str:
+        def join(values, fmt):
+            return ", ".join(format(v, fmt) for v in values)
+
+        dofs = self.actuated_dofs
+        mass = "m" + "".join(f"{d}{d}" for d in dofs) if dofs.size == 1 else "diag m_AA"
+        loop = ", ".join(f"{k} = {v}" for k, v in self.loop.items() if v is not None) or "the rig's [loop]"
+        return (f"Controller: DOF {join(dofs, 'd')} assigned f_n = {join(self.fn, '.4g')} Hz, "
+                f"ζ = {join(100 * self.zeta, '.3g')} %, {mass} = {join(np.diag(self.gains.mass), '.3g')} kg; "
+                f"loop: {loop}")
+
+    def receptance(self, freq) -> np.ndarray:
+        """The assigned receptance of each actuated DOF, 1/(m (s² + 2ζω_n s + ω_n²)) (eqs 23–25): (F, na)."""
+        s = 2j * np.pi * np.asarray(freq, float)[:, None]
+        omega = 2 * np.pi * self.fn
+        return 1.0 / (np.diag(self.gains.mass) * (s**2 + 2 * self.zeta * omega * s + omega**2))
+
+    def plot(self, ax=None, freq=None) -> list:
+        """The report's Figure 12 curve: the assigned |H| of the first actuated DOF, with the
+        open-loop synthesis of the fitted model (dashed) for comparison.
+
+        Returns
+        -------
+        list of matplotlib Line2D
+        """
+        ax = axes(ax)
+        freq = np.linspace(0.5, 2.5 * float(np.max(self.fn)), 1000) if freq is None else np.asarray(freq, float)
+        d = int(self.actuated_dofs[0])
+        i = dof_position(self.modal.dofs, d)
+        (open_line,) = ax.semilogy(freq, np.abs(self.modal.receptance(freq)[:, i, i]), color="0.5", ls="--", lw=1.0,
+                                   label="open loop (fitted model)")
+        open_line.set_gid(f"open_loop_{d}{d}")
+        (line,) = ax.semilogy(freq, np.abs(self.receptance(freq)[:, 0]), color="C0", lw=1.2,
+                              label=f"assigned f_n = {self.fn[0]:g} Hz, ζ = {100 * self.zeta[0]:.3g} %")
+        line.set_gid(f"assigned_{d}{d}")
+        ax.axvline(self.fn[0], color="0.7", lw=0.8, ls="-.", zorder=0)
+        ax.set_xlabel("frequency (Hz)")
+        ax.set_ylabel(f"|H{d}{d}| (m/N)")
+        ax.grid(True, lw=0.3, alpha=0.6)
+        ax.legend(fontsize=7)
+        return [open_line, line]
+
+    def to_h5(self, path, inputs=(), command=None):
+        """The controller file: the modal.h5 its gains come from, with a ``/controller`` group
+        (assigned f_n, ζ, actuated DOFs, loop settings) that :meth:`from_h5` reads back."""
+        group = {"fn": [float(f) for f in self.fn], "zeta": [float(z) for z in self.zeta],
+                 "actuated_dofs": [int(d) for d in self.actuated_dofs], "loop": json.dumps(self.loop)}
+        groups = {**self.modal._written_groups(), "controller": group}
+        from .. import store
+
+        return store.write(path, "modal", self.modal.file.datasets, group_attrs=groups, inputs=inputs,
+                           command=command or "recepfl (python API) Controller.to_h5")
+
+    @classmethod
+    def from_h5(cls, path) -> "Controller":
+        """A controller file written by :meth:`to_h5` (a modal.h5 with a ``/controller`` group)."""
+        from ..errors import ContractError
+        from .modal import ModalFit
+
+        modal = ModalFit.from_h5(path)
+        group = modal.file.group_attrs("controller")
+        if not group:
+            raise ContractError(f"{path}: a modal file without a /controller group: use recepfl.design(ModalFit"
+                                f".from_h5({str(path)!r}), fn=…, zeta=…)")
+        return cls(modal, group["actuated_dofs"], group["fn"], group["zeta"], json.loads(group.get("loop", "{}")))
+
+
+def design(modal, fn, zeta, loop=None, actuated=(1,)) -> Controller:
+    """The controller of eqs (22)–(25) for an assigned natural frequency and damping ratio.
+
+    Parameters
+    ----------
+    modal : ModalFit
+        With its dynamic-stiffness fit m s² + c s + k (Fig. 6).
+    fn : float or array_like
+        Assigned natural frequency of each actuated DOF, Hz.
+    zeta : float or array_like
+        Assigned damping ratio.
+    loop : dict or recepfl.control.LoopConfig, optional
+        The loop as built: ``rate`` (Hz), ``continuous``, ``filter`` (``"none"``/``"butter"``),
+        ``filter_order``, ``filter_cutoff``, ``filter_place``, ``delay_samples``, ``force_limit``
+        (N), ``actuator`` (``"ideal"``/``"shaker"``); unset keys come from the rig at simulation.
+    actuated : list of int
+        Actuated DOF numbers (default DOF 1).
+
+    Returns
+    -------
+    Controller
+    """
+    from .modal import ModalFit
+
+    if not isinstance(modal, ModalFit):
+        raise TypeError(f"design() takes a ModalFit (recepfl.fit), not {type(modal).__name__}")
+    return Controller(modal, actuated, fn, zeta, loop)
+

@@ -1,0 +1,144 @@
+"""``recepfl.simulate``: a rig and a :class:`~recepfl.api.control.Controller` in, a
+:class:`ClosedLoopResult` out (virtual closed-loop hammer tests, sim.h5)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import StageResult, draw_spec_panel, in_memory
+
+
+class ClosedLoopResult(StageResult):
+    """Closed-loop virtual hammer tests of the gap rig: sim.h5.
+
+    Attributes
+    ----------
+    summary : dict of (C,) ndarray
+        Per case: ``fn_assigned``, ``zeta_assigned``, ``fn_identified``, ``zeta_identified``
+        (from the closed-loop H11), ``fn_predicted``, ``zeta_predicted`` (sampled-data analysis
+        of the loop as built), ``saturated``, ``diverged``, ``max_abs_u`` …
+    cases : int
+        Number of cases.
+
+    Examples
+    --------
+    >>> import recepfl
+    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
+    >>> res = recepfl.simulate("pipelines/gap_rig.toml", recepfl.design(modal, fn=16, zeta=0.1), open_loop=False)
+    >>> res
+    ClosedLoopResult: 1 case(s), 10000 Hz sampled, ideal actuator, no filter, no force limit; identified f_n 16.1 Hz / ζ 10.0 % for assigned 16 Hz / 10 %; 0 saturated, 0 diverged
+    >>> bool(abs(res.summary["fn_identified"][0] / 16 - 1) < 0.01)
+    True
+    """
+
+    KIND = "sim"
+
+    def __init__(self, file, results=None, setup=None):
+        super().__init__(file)
+        self.results = results  #: per-case dicts of :func:`recepfl.closedloop.run_case`, when run in this session
+        self.setup = setup      #: the :class:`recepfl.closedloop.SimSetup`, when run in this session
+
+    @property
+    def summary(self) -> dict:
+        return {k.split("/")[-1]: v for k, v in self.file.datasets.items() if k.startswith("sim/summary/")}
+
+    @property
+    def cases(self) -> int:
+        return int(self.file["sim/summary/fn_assigned"].size)
+
+    def case(self, index: int) -> dict:
+        """The datasets of case ``index`` (``freq``, ``H11``, ``H13``, ``t``, ``x``, ``u`` … as loaded)."""
+        prefix = f"sim/cases/{int(index)}/"
+        return {k[len(prefix):]: v for k, v in self.file.datasets.items() if k.startswith(prefix)}
+
+    def __repr__(self) -> str:
+        from ..report.figures_closedloop import loop_settings
+
+        s = self.summary
+        sat = int(np.sum(s["saturated"]))
+        div = int(np.sum(s.get("diverged", 0)))
+        text = f"ClosedLoopResult: {self.cases} case(s), {loop_settings(self.file)}"
+        if self.cases == 1:
+            text += (f"; identified f_n {s['fn_identified'][0]:.1f} Hz / ζ {100 * s['zeta_identified'][0]:.1f} % for "
+                     f"assigned {s['fn_assigned'][0]:g} Hz / {100 * s['zeta_assigned'][0]:g} %")
+        else:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                err = np.abs(s["zeta_identified"] / s["zeta_assigned"] - 1)
+            text += f"; identified ζ within {100 * np.nanmax(err):.1f} % of the assigned" if np.isfinite(err).any() else ""
+        return text + f"; {sat} saturated, {div} diverged"
+
+    def plot(self, ax=None, quantity: str = "H11") -> list:
+        """The report's Figure 11 panel (``quantity="H11"``; ``"H13"``: Figs 16–17) of the f_n group of
+        the first case: the closed-loop H1 estimates, one curve per ζ, and the open loop (dashed).
+
+        Returns
+        -------
+        list of matplotlib Line2D
+        """
+        from ..report.figures_closedloop import figure_closed_loop_frf, figure_internal_dynamics
+
+        figures = {"H11": figure_closed_loop_frf, "H13": figure_internal_dynamics}
+        if quantity not in figures:
+            raise ValueError(f"quantity is one of {', '.join(figures)}, not {quantity!r}")
+        return draw_spec_panel(figures[quantity](self._study()), 0, ax)
+
+
+def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop: bool = True, zerodyn=None,
+             on_done=None) -> ClosedLoopResult:
+    """Closed-loop virtual hammer tests of the rig with the controller (``recepfl simulate``).
+
+    Five hits at the rig's hammer DOF per case, the H1 estimate of the closed loop, the
+    identified f_n and ζ against the assigned ones and against the sampled-data prediction.
+
+    Parameters
+    ----------
+    rig : str, path or recepfl.rig.Rig
+        The plant: a rig TOML file (``pipelines/gap_rig.toml``) with its ``[loop]``, ``[hammer]``,
+        ``[sensors]`` tables; the controller never sees its M, C, K.
+    controller : Controller
+        From :func:`recepfl.design`; its ``loop`` settings override the rig's ``[loop]``.
+    matrix : str, path or list of (fn, zeta), optional
+        A test matrix (TOML ``[matrix]`` file, or the cases) run with the controller's model and
+        loop instead of its single (f_n, ζ).
+    workers : int or None
+        Cases in parallel (None: the available cores).
+    open_loop : bool
+        Also run the same hits with the controller off (``/sim/open_loop``).
+    zerodyn : ZeroDynamics, optional
+        Its verdict is stored beside the results (``zerodyn_stable``).
+    on_done : callable(done, total), optional
+        Called as cases finish.
+
+    Returns
+    -------
+    ClosedLoopResult
+    """
+    from .. import closedloop
+    from ..errors import ConfigError
+    from ..rig import Rig, load_rig
+    from .control import Controller
+
+    if not isinstance(controller, Controller):
+        raise TypeError(f"simulate() takes a Controller (recepfl.design), not {type(controller).__name__}")
+    rig = rig if isinstance(rig, Rig) else load_rig(rig)
+    setup = closedloop.setup_from_rig(rig, controller.modal.file, **controller.loop)
+    actuated = controller.modal.dofs[setup.actuated]
+    if not np.array_equal(np.sort(actuated), np.sort(controller.actuated_dofs)):
+        raise ConfigError(f"{rig.path or 'rig'}: [loop] actuates DOF(s) {actuated.tolist()}, the controller "
+                          f"DOF(s) {controller.actuated_dofs.tolist()}")
+    if matrix is None:
+        if controller.fn.size != 1:
+            raise ConfigError("simulate runs one assigned (f_n, ζ) per case: a controller of one actuated DOF")
+        cases = [(float(controller.fn[0]), float(controller.zeta[0]))]
+    elif isinstance(matrix, (list, tuple)):
+        cases = [(float(f), float(z)) for f, z in matrix]
+    else:
+        cases = closedloop.load_matrix(matrix)
+    workers = workers or closedloop.default_workers()
+    results = closedloop.run_matrix(setup, cases, workers=workers, on_done=on_done)
+    open_run = closedloop.run_open_loop(setup) if open_loop else None
+    datasets, attrs = closedloop.sim_datasets(results, open_run)
+    attrs["sim"] = closedloop.loop_attrs(setup)
+    if zerodyn is not None:
+        attrs["sim"]["zerodyn_stable"] = bool(zerodyn.stable)
+    return ClosedLoopResult(in_memory("sim", datasets, attrs), results=results, setup=setup)

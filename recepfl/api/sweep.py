@@ -1,0 +1,227 @@
+"""``recepfl.GapFriction`` and ``recepfl.sweep``: the nonlinearity and H_nl(X, iω) over amplitude (sweep.h5)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import StageResult, dof_position, draw_spec_panel, in_memory, panel_index
+
+#: the axes of :attr:`Sweep.H`, in order
+H_AXES = ("amplitude", "freq", "out_dof", "in_dof")
+
+
+@dataclass(frozen=True)
+class GapFriction:
+    """The gap spring with friction at one DOF (eqs 7–8): f_K of the setting spring beyond ±g and
+    Coulomb friction ε|f_K| sign(ẋ) while a gap is closed.
+
+    Parameters
+    ----------
+    dof : int
+        DOF number (label, as in ``/frf/out_dofs``) where the nonlinearity acts.
+    gap : float
+        g, m (symmetric).
+    k2 : float
+        Setting-spring stiffness, N/m.
+    eps : float
+        Friction coefficient ε of eq (7), in [0, 1).
+
+    Examples
+    --------
+    >>> import recepfl
+    >>> nl = recepfl.GapFriction(dof=3, gap=35e-6, k2=1722.6, eps=0.3954)
+    >>> nl
+    GapFriction(dof=3, gap=3.5e-05, k2=1722.6, eps=0.3954)
+    >>> N = nl.describing_function(70e-6)  # X = 2g
+    >>> round(float(N.real), 1), round(float(N.imag), 1)  # k2 (1 − α(1/2)) (eqs 5–6), (2 ε k2 / π)(1 − 1/2)² (eqs 9–10)
+    (673.5, 108.4)
+    """
+
+    dof: int
+    gap: float
+    k2: float
+    eps: float = 0.0
+
+    def __post_init__(self):
+        self.law(dofs=[self.dof])  # validates gap > 0, k2 ≥ 0, 0 ≤ ε < 1 (ConfigError)
+
+    def law(self, dofs):
+        """The describing function and force laws (:class:`recepfl.nonlinear.GapDescribingFunction`)
+        at the position of :attr:`dof` among the model's DOF labels ``dofs``."""
+        from ..nonlinear import GapDescribingFunction
+
+        return GapDescribingFunction(self.gap, self.k2, self.eps, dof_position(dofs, self.dof, "the nonlinear DOF"))
+
+    def describing_function(self, X, omega=1.0):
+        """N(X, ω) = N_K(X) + N_C(X, ω) of eq (11) (dissipative friction sign), N/m."""
+        return self.law([self.dof]).describing_function(X, omega)
+
+    def __call__(self, x, v):
+        """The force f_K(x) + f_C(x, ẋ) of eqs (7)–(8), N."""
+        return self.law([self.dof])(x, v)
+
+    @classmethod
+    def from_law(cls, law, dofs) -> "GapFriction":
+        """From a :class:`recepfl.nonlinear.GapDescribingFunction` (DOF index) on the DOF labels ``dofs``."""
+        return cls(int(np.asarray(dofs)[law.dof]), law.gap, law.k2, law.eps)
+
+    @classmethod
+    def from_toml(cls, path) -> "GapFriction":
+        """The ``[nonlinearity]`` table of a rig TOML file (``pipelines/gap_rig.toml``)."""
+        from ..nonlinear import nonlinearity_from_settings
+        from ..tomlfile import read_table
+
+        law = nonlinearity_from_settings(read_table(path, "nonlinearity"), where=str(path))
+        return cls(law.dof + 1, law.gap, law.k2, law.eps)
+
+
+class Sweep(StageResult):
+    """Receptances of the nonlinear system over amplitude, H_nl(X, iω) of eq (13): sweep.h5.
+
+    Attributes
+    ----------
+    H : (A, F, n, n) ndarray
+        H_nl, m/N; axes :data:`H_AXES` (amplitude, frequency, output DOF, input DOF), checked
+        against the lengths of :attr:`amplitude`, :attr:`freq` and :attr:`dofs`.
+    amplitude : (A,) ndarray
+        Displacement amplitudes X at the nonlinear DOF, m.
+    freq : (F,) ndarray
+        Hz.
+    dofs : (n,) ndarray of int
+    nonlinearity : GapFriction
+    modal : ModalFit
+        The linear model the sweep was computed from (its copy of ``/modal``).
+
+    Examples
+    --------
+    >>> import recepfl
+    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
+    >>> sw = recepfl.sweep(modal, recepfl.GapFriction(dof=3, gap=35e-6, k2=1722.6, eps=0.3954),
+    ...                    amplitudes=[20e-6, 70e-6, 1e-3])
+    >>> sw
+    Sweep: H_nl (3 amplitudes 2e-05–0.001 m × 705 lines 3–25 Hz, DOFs [1, 2, 3]), GapFriction(dof=3, gap=3.5e-05, k2=1722.6, eps=0.3954)
+    """
+
+    KIND = "sweep"
+    H_AXES = H_AXES
+
+    def __init__(self, file, modal=None):
+        super().__init__(file)
+        self._modal = modal
+
+    amplitude = property(lambda self: self.file["sweep/amplitude"])
+    freq = property(lambda self: self.file["sweep/freq"])
+    dofs = property(lambda self: self.file["modal/dofs"].astype(int))
+
+    @property
+    def H(self) -> np.ndarray:
+        H = self.file["sweep/H"]
+        expected = (self.amplitude.size, self.freq.size, self.dofs.size, self.dofs.size)
+        if H.shape != expected:
+            from ..errors import ContractError
+
+            raise ContractError(f"{self.file.path}: /sweep/H has shape {H.shape}, expected {expected} {H_AXES}")
+        return H
+
+    @property
+    def nonlinearity(self) -> GapFriction:
+        a = self.attrs
+        return GapFriction(int(a["nl_dof"]), float(a["gap"]), float(a["k2"]), float(a.get("eps", 0.0)))
+
+    @property
+    def modal(self):
+        from .modal import ModalFit
+
+        if self._modal is None:
+            data = {k: v for k, v in self.file.datasets.items() if k.startswith("modal/")}
+            groups = {g: a for g, a in self.file._groups.items() if g.startswith("modal")}
+            self._modal = ModalFit(in_memory("modal", data, groups, where=str(self.file.path)))
+        return self._modal
+
+    def entry(self, out_dof: int, in_dof: int) -> np.ndarray:
+        """H_nl,{out,in}(X, f) (A, F) by DOF numbers."""
+        return self.H[:, :, dof_position(self.dofs, out_dof), dof_position(self.dofs, in_dof)]
+
+    def __repr__(self) -> str:
+        X, f = self.amplitude, self.freq
+        return (f"Sweep: H_nl ({X.size} amplitudes {X.min():.3g}–{X.max():.3g} m × {f.size} lines "
+                f"{f.min():g}–{f.max():g} Hz, DOFs {self.dofs.tolist()}), {self.nonlinearity!r}"
+                + (", with a stepped-sine check" if "sweep/stepped_sine/H" in self.file else ""))
+
+    def plot(self, ax=None, entry=None) -> list:
+        """The report's Figure 7 panel of one entry: |H_nl| over frequency, one curve per amplitude
+        (at most ten, coloured by log X); default entry the nonlinear DOF's driving point.
+
+        Returns
+        -------
+        list of matplotlib Line2D
+        """
+        from ..report.figures_nonlinear import figure_sweep
+
+        d = self.nonlinearity.dof
+        out, inp = entry or (d, d)
+        spec = figure_sweep(self._study())
+        return draw_spec_panel(spec, panel_index(spec, f"H{int(out)}{int(inp)}"), ax)
+
+
+def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
+          stepped_sine_amplitudes=None, progress=None) -> Sweep:
+    """H_nl(X, iω) of eqs (5)–(13) from a modal model and the gap nonlinearity (``recepfl sweep``).
+
+    Parameters
+    ----------
+    modal : ModalFit
+    nonlinearity : GapFriction
+    amplitudes : array_like, optional
+        X, m; default 200 points 0.2 g–20 g, dense above g.
+    freq : array_like, optional
+        Hz; default the modal file's grid.
+    stepped_sine : str, path or recepfl.rig.Rig, optional
+        A rig (TOML file) to check the describing function on in time: an amplitude-controlled
+        stepped sine at the DF resonance of the nonlinear mode, stored in ``/sweep/stepped_sine``.
+    stepped_sine_amplitudes : array_like, optional
+        X of that check, m; default 1.5 g, 3 g, 8 g.
+
+    Returns
+    -------
+    Sweep
+    """
+    from ..errors import DataError
+    from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance
+    from .modal import ModalFit
+
+    if not isinstance(modal, ModalFit):
+        raise TypeError(f"sweep() takes a ModalFit (recepfl.fit), not {type(modal).__name__}")
+    if not isinstance(nonlinearity, GapFriction):
+        raise TypeError(f"sweep() takes a GapFriction, not {type(nonlinearity).__name__}")
+    model = modal.model
+    law = nonlinearity.law(modal.dofs)
+    X = check_amplitudes(amplitudes, "amplitudes") if amplitudes is not None else default_amplitudes(law.gap)
+    freq = np.asarray(modal.file["modal/freq"] if freq is None else freq, float)
+    if progress:
+        progress(f"sweep: {X.size} amplitudes × {freq.size} lines, nonlinearity at DOF {nonlinearity.dof}")
+    datasets = {k: v for k, v in modal.file.datasets.items() if k.startswith("modal/")}
+    datasets.update({"sweep/amplitude": X, "sweep/freq": freq, "sweep/H": nonlinear_receptance(model, freq, law, X),
+                     "sweep/describing_function": law.describing_function(X, 1.0)})
+    attrs = {"sweep": {"nl_dof": nonlinearity.dof, "k2": law.k2, "eps": law.eps, "gap": law.gap,
+                       "friction_sign": "dissipative: N = N_K + i (2 eps k2 / pi)(1 - g/X)^2 (paper eqs 9, 12: -i)"}}
+    for group in ("modal", "modal/dynamic_stiffness"):
+        if modal.file.group_attrs(group):
+            attrs[group] = modal.file.group_attrs(group)
+    if stepped_sine is not None:
+        from ..rig import Rig, load_rig
+        from ..steppedsine import check_describing_function
+
+        rig = stepped_sine if isinstance(stepped_sine, Rig) else load_rig(stepped_sine)
+        if rig.n != modal.dofs.size:
+            raise DataError(f"{rig.path or 'the rig'}: the rig has {rig.n} DOFs, the modal model {modal.dofs.size}")
+        points = None if stepped_sine_amplitudes is None else check_amplitudes(stepped_sine_amplitudes,
+                                                                               "stepped-sine amplitudes")
+        check = check_describing_function(rig.M, rig.C, rig.K, model, law, points, progress=progress)
+        for key in ("amplitude", "freq", "force", "H", "H_df", "magnitude_error", "sticks"):
+            datasets[f"sweep/stepped_sine/{key}"] = check[key]
+        attrs["sweep/stepped_sine"] = {"force_dof": int(modal.dofs[check["force_dof"]]),
+                                       "rig": str(rig.path if rig.path else stepped_sine)}
+    return Sweep(in_memory("sweep", datasets, attrs), modal=modal)

@@ -1,0 +1,186 @@
+"""The public API (recepfl.read_frf … recepfl.simulate): objects in and out, their files and figures.
+
+References are independent of the API code: the stage files the CLI writes (the same numbers,
+array for array), the sample data's reference rig (DESIGN.md modes), closed forms.
+"""
+
+import doctest
+import importlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+API_MODULES = ["recepfl.api.frf", "recepfl.api.modal", "recepfl.api.sweep", "recepfl.api.zerodyn",
+               "recepfl.api.control", "recepfl.api.simulate", "recepfl.tomlfile"]
+
+
+@pytest.mark.parametrize("name", API_MODULES)
+def test_docstring_examples(name, monkeypatch):
+    """Every Examples section runs as a doctest (from the repository root, where sample_data/ is)."""
+    monkeypatch.chdir(ROOT)
+    module = importlib.import_module(name)
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0, f"{name} has no examples"
+    assert result.failed == 0
+
+
+# ---- one pass through the API on the sample data (shared by the tests below)
+
+
+@pytest.fixture(scope="module")
+def chain():
+    import recepfl
+
+    frf = recepfl.read_frf(ROOT / "sample_data" / "frf_bin.uff")
+    modal = recepfl.fit(frf, band=(3, 25), modes=3)
+    nl = recepfl.GapFriction(dof=3, gap=35e-6, k2=1722.6, eps=0.3954)
+    sw = recepfl.sweep(modal, nl, amplitudes=[10e-6, 40e-6, 70e-6, 2e-4, 1e-3])
+    zd = recepfl.zero_dynamics(sw, actuated=[1])
+    ctl = recepfl.design(modal, fn=16, zeta=0.1)
+    res = recepfl.simulate(ROOT / "pipelines" / "gap_rig.toml", ctl, open_loop=True)
+    return {"frf": frf, "modal": modal, "nl": nl, "sweep": sw, "zerodyn": zd, "controller": ctl, "sim": res}
+
+
+@pytest.fixture(scope="module")
+def rig():
+    from recepfl.rig import load_rig
+
+    return load_rig(ROOT / "pipelines" / "gap_rig.toml")
+
+
+def test_import_is_light_and_names_are_the_api():
+    code = ("import sys, recepfl; assert not {'numpy', 'h5py', 'matplotlib'} & set(sys.modules), sys.modules.keys(); "
+            "import recepfl.fit; from recepfl.fit import fit_frf; assert callable(recepfl.fit) and "
+            "recepfl.fit.__module__ == 'recepfl.api.modal'; assert set(recepfl.PUBLIC) <= set(dir(recepfl)); "
+            "print(sorted(recepfl.PUBLIC))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert "simulate" in proc.stdout and "GapFriction" in proc.stdout
+
+
+def test_unknown_attribute_is_an_attribute_error():
+    import recepfl
+
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        recepfl.nope
+
+
+def test_window_travels_with_the_frf(chain, rig):
+    """The fit corrects σ_w without being told: ζ equals the rig's exact modal damping (eigenvalues of
+    M, C, K); the same data fitted without the window are up to 41 % too damped (issue 11)."""
+    from recepfl.fit import fit_frf
+    from recepfl.modal import modal_from_mck
+
+    exact = modal_from_mck(rig.M, rig.C, rig.K)
+    frf, modal = chain["frf"], chain["modal"]
+    assert frf.window_decay > 0 and frf.quantity == "accelerance"
+    np.testing.assert_allclose(modal.fn, exact.fn, rtol=1e-5)
+    np.testing.assert_allclose(modal.zeta, exact.zeta, rtol=1e-3)
+    forgotten = fit_frf(frf.freq, frf.H, frf.out_dofs, frf.in_dofs, band=(3, 25), modes=3)
+    assert forgotten.zeta[0] > 1.3 * exact.zeta[0]
+    np.testing.assert_allclose(modal.dynamic_stiffness[0][0, 0], rig.M[0, 0], rtol=1e-3)  # m11
+
+
+def test_every_result_round_trips_through_its_stage_file(chain, tmp_path):
+    from recepfl import store
+
+    for name in ("frf", "modal", "sweep", "zerodyn", "sim"):
+        obj = chain[name]
+        path = obj.to_h5(tmp_path / f"{name}.h5")
+        back = type(obj).from_h5(path)
+        assert store.read(path, name).kind == name  # the contract's file, validated on read
+        assert set(back.file.datasets) == set(obj.file.datasets)
+        for key, value in obj.file.datasets.items():
+            np.testing.assert_array_equal(back.file[key], value, err_msg=key)
+        assert repr(back) == repr(obj)
+    ctl = chain["controller"]
+    back = type(ctl).from_h5(ctl.to_h5(tmp_path / "controller.h5"))
+    np.testing.assert_array_equal(back.gains.Kx, ctl.gains.Kx)
+    np.testing.assert_array_equal(back.gains.Kv, ctl.gains.Kv)
+    assert repr(back) == repr(ctl)
+
+
+def test_reprs_are_short(chain):
+    for obj in chain.values():
+        text = repr(obj)
+        assert len(text) < 300 and text.count("\n") < 3, text
+
+
+def test_closed_loop_is_the_assigned_single_mode(chain):
+    """Identified f_n, ζ of the closed-loop H11 within 1 % and 3 % of the assignment (paper section 6)."""
+    s = chain["sim"].summary
+    assert chain["sim"].cases == 1 and not s["saturated"][0] and not s["diverged"][0]
+    assert abs(s["fn_identified"][0] / 16 - 1) < 0.01
+    assert abs(s["zeta_identified"][0] / 0.1 - 1) < 0.03
+
+
+def test_controller_assigns_the_single_mode_receptance(chain):
+    """1/(m(s² + 2ζω s + ω²)) peaks at ω√(1 − 2ζ²) with height 1/(2 m ω² ζ √(1 − ζ²)) (closed form)."""
+    ctl = chain["controller"]
+    freq = np.linspace(10, 22, 120001)
+    H = np.abs(ctl.receptance(freq)[:, 0])
+    m, w, z = ctl.gains.mass[0, 0], 2 * np.pi * 16, 0.1
+    assert abs(freq[np.argmax(H)] - 16 * np.sqrt(1 - 2 * z**2)) < 2e-4
+    np.testing.assert_allclose(H.max(), 1 / (2 * m * w**2 * z * np.sqrt(1 - z**2)), rtol=1e-6)
+
+
+def test_plots_draw_the_objects_numbers(chain):
+    from matplotlib.figure import Figure
+
+    ax = Figure().subplots()
+    frf, modal = chain["frf"], chain["modal"]
+    lines = {line.get_gid(): line for line in modal.plot(ax)}
+    assert set(lines) == {"measured_1_1", "synthesised_1_1"} and lines["measured_1_1"].axes is ax
+    x = lines["measured_1_1"].get_xdata()
+    np.testing.assert_allclose(lines["measured_1_1"].get_ydata(), np.abs(frf.entry(1, 1)[np.isin(frf.freq, x)]))
+    zd = chain["zerodyn"]
+    re = {line.get_gid(): line for line in zd.plot(Figure().subplots())}
+    np.testing.assert_allclose(re["re_exact_0"].get_ydata(), zd.poles[:, 0].real)
+    np.testing.assert_allclose(re["re_exact_0"].get_xdata(), 1e3 * zd.amplitude)
+    sw = chain["sweep"]
+    curves = {line.get_gid(): line for line in sw.plot(Figure().subplots())}
+    np.testing.assert_allclose(curves["H_33_X4"].get_ydata(), np.abs(sw.entry(3, 3)[4]))
+    res = chain["sim"]
+    drawn = {line.get_gid(): line for line in res.plot(Figure().subplots())}
+    np.testing.assert_allclose(drawn["case_0"].get_ydata(), np.abs(res.case(0)["H11"]))
+    assert "open_loop_16" in drawn
+    ctl_lines = chain["controller"].plot(Figure().subplots())
+    assert [line.get_gid() for line in ctl_lines] == ["open_loop_11", "assigned_11"]
+    assert len(frf.plot(Figure().subplots())) == 3  # the three driving points
+
+
+def test_dof_labels_at_the_boundary(chain):
+    import recepfl
+    from recepfl.errors import DataError
+
+    with pytest.raises(DataError, match=r"the nonlinear DOF 4 is not one of the DOFs \[1, 2, 3\]"):
+        recepfl.sweep(chain["modal"], recepfl.GapFriction(dof=4, gap=35e-6, k2=1722.6))
+    with pytest.raises(DataError, match=r"actuated DOF 5 is not one of the DOFs"):
+        recepfl.design(chain["modal"], fn=16, zeta=0.1, actuated=[5])
+    np.testing.assert_array_equal(chain["sweep"].entry(1, 3), chain["sweep"].H[:, :, 0, 2])
+
+
+def test_swapped_amplitude_and_frequency_axes_are_refused(chain):
+    """H_nl in (F, A, n, n) order instead of (A, F, n, n): refused by shape, not trusted (issue 11)."""
+    from recepfl.errors import DataError
+    from recepfl.zerodyn import analyse_zero_dynamics
+
+    sw = chain["sweep"]
+    law = sw.nonlinearity.law(sw.dofs)
+    with pytest.raises(DataError, match=r"H_nl has shape \(705, 5, 3, 3\); expected \(amplitudes, lines, n, n\)"):
+        analyse_zero_dynamics(sw.modal.model, law, sw.freq, np.swapaxes(sw.H, 0, 1), sw.amplitude, [1])
+
+
+def test_wrong_objects_are_type_errors(chain):
+    import recepfl
+
+    with pytest.raises(TypeError, match="fit\\(\\) takes an FRFMatrix"):
+        recepfl.fit(chain["frf"].H)
+    with pytest.raises(TypeError, match="zero_dynamics\\(\\) takes a Sweep"):
+        recepfl.zero_dynamics(chain["modal"])
+    with pytest.raises(TypeError, match="simulate\\(\\) takes a Controller"):
+        recepfl.simulate(ROOT / "pipelines" / "gap_rig.toml", chain["modal"])
