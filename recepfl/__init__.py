@@ -19,7 +19,8 @@ Modules, one per stage: :mod:`recepfl.io` (import), :mod:`recepfl.modal` (eq 2),
 :mod:`recepfl.rfp` / :mod:`recepfl.fit` (modal fitting), :mod:`recepfl.nonlinear` (eqs 5–13),
 :mod:`recepfl.zerodyn` (eqs 14–20, 26), :mod:`recepfl.control` (eqs 22–25),
 :mod:`recepfl.closedloop` and :mod:`recepfl.simulation` (the gap rig in closed loop),
-:mod:`recepfl.report` (figures and tables), :mod:`recepfl.store` (the HDF5 contract files),
+:mod:`recepfl.report` (figures and tables), :mod:`recepfl.realtime` (the controller exported
+for a real-time target: JSON, C99, MATLAB; ``recepfl.export``), :mod:`recepfl.store` (the HDF5 contract files),
 :mod:`recepfl.rig` (the reference rig), :mod:`recepfl.tomlfile` (the TOML reader).
 """
 
@@ -47,6 +48,7 @@ PUBLIC: dict[str, str] = {
     "Controller": "recepfl.api.control",
     "simulate": "recepfl.api.simulate",
     "ClosedLoopResult": "recepfl.api.simulate",
+    "export": "recepfl.realtime",
 }
 
 __all__ = ["__version__", *PUBLIC]

@@ -52,7 +52,8 @@ class GapFriction:
         at the position of :attr:`dof` among the model's DOF labels ``dofs``."""
         from ..nonlinear import GapDescribingFunction
 
-        return GapDescribingFunction(self.gap, self.k2, self.eps, dof_position(dofs, self.dof, "the nonlinear DOF"))
+        return GapDescribingFunction(self.gap, self.k2, self.eps, dof_position(dofs, self.dof, "the nonlinear DOF"),
+                                     label=self.dof)
 
     def describing_function(self, X, omega=1.0):
         """N(X, ω) = N_K(X) + N_C(X, ω) of eq (11) (dissipative friction sign), N/m."""
@@ -63,9 +64,9 @@ class GapFriction:
         return self.law([self.dof])(x, v)
 
     @classmethod
-    def from_law(cls, law, dofs) -> "GapFriction":
-        """From a :class:`recepfl.nonlinear.GapDescribingFunction` (DOF index) on the DOF labels ``dofs``."""
-        return cls(int(np.asarray(dofs)[law.dof]), law.gap, law.k2, law.eps)
+    def from_law(cls, law) -> "GapFriction":
+        """From a :class:`recepfl.nonlinear.GapDescribingFunction` (its ``label`` is the DOF number)."""
+        return cls(int(law.label), law.gap, law.k2, law.eps)
 
     @classmethod
     def from_toml(cls, path) -> "GapFriction":
@@ -73,8 +74,7 @@ class GapFriction:
         from ..nonlinear import nonlinearity_from_settings
         from ..tomlfile import read_table
 
-        law = nonlinearity_from_settings(read_table(path, "nonlinearity"), where=str(path))
-        return cls(law.dof + 1, law.gap, law.k2, law.eps)
+        return cls.from_law(nonlinearity_from_settings(read_table(path, "nonlinearity"), where=str(path)))
 
 
 class Sweep(StageResult):
@@ -127,8 +127,11 @@ class Sweep(StageResult):
 
     @property
     def nonlinearity(self) -> GapFriction:
-        a = self.attrs
-        return GapFriction(int(a["nl_dof"]), float(a["gap"]), float(a["k2"]), float(a.get("eps", 0.0)))
+        from ..nonlinear import nonlinearity_from_settings
+
+        attrs = self.attrs
+        return GapFriction.from_law(nonlinearity_from_settings(attrs, dof=attrs.get("nl_dof"), dofs=self.dofs,
+                                                               where=f"{self.file.path}: /sweep attributes"))
 
     @property
     def modal(self):
@@ -215,13 +218,16 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
         from ..steppedsine import check_describing_function
 
         rig = stepped_sine if isinstance(stepped_sine, Rig) else load_rig(stepped_sine)
-        if rig.n != modal.dofs.size:
-            raise DataError(f"{rig.path or 'the rig'}: the rig has {rig.n} DOFs, the modal model {modal.dofs.size}")
+        where, n = rig.path or stepped_sine, modal.dofs.size
+        if rig.n != n:
+            raise DataError(f"{where}: the rig has {rig.n} DOFs, the modal model {n}")
+        if modal.dofs.tolist() != list(range(1, n + 1)):
+            raise DataError(f"{where}: the rig's DOFs are 1..{rig.n}, the modal model's {modal.dofs.tolist()}: "
+                            "the stepped-sine check needs a model of the rig's own DOFs")
         points = None if stepped_sine_amplitudes is None else check_amplitudes(stepped_sine_amplitudes,
                                                                                "stepped-sine amplitudes")
         check = check_describing_function(rig.M, rig.C, rig.K, model, law, points, progress=progress)
         for key in ("amplitude", "freq", "force", "H", "H_df", "magnitude_error", "sticks"):
             datasets[f"sweep/stepped_sine/{key}"] = check[key]
-        attrs["sweep/stepped_sine"] = {"force_dof": int(modal.dofs[check["force_dof"]]),
-                                       "rig": str(rig.path if rig.path else stepped_sine)}
+        attrs["sweep/stepped_sine"] = {"force_dof": int(modal.dofs[check["force_dof"]]), "rig": str(where)}
     return Sweep(in_memory("sweep", datasets, attrs), modal=modal)
