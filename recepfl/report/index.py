@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import html
 
+from .exported import exported_section
 from .figures_closedloop import loop_settings
 from .study import EXTRA_FILES, KINDS, Study
 from .verdicts import (PAPER_ACCURATE_UP_TO, Verdict, _percent_list, _range_text, loop_as_built, paper_comparison,
@@ -33,6 +34,8 @@ def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[
         parts += _stepped_sine_section(study)
     if study.sim_loop is not None:
         parts += _loop_as_built_section(study)
+    if study.files.get("controller") is not None:
+        parts += exported_section(study)
     if notes:
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>")
     parts.append("<h2>Provenance</h2><ul>")

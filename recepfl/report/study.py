@@ -65,6 +65,9 @@ def load_study(folder: str | os.PathLike) -> Study:
         path = folder / f"{name}.h5"
         # the loop-as-built run: only its summary is drawn and tabulated
         study.files[name] = store.read(path, kind, load=["sim/summary"]) if path.exists() else None
+    from .exported import read_exported  # recepfl export's ctl/controller.json (not an HDF5 stage file)
+
+    study.files["controller"] = read_exported(folder)
     if all(v is None for v in study.files.values()):
         raise InputFileError(f"{folder}: holds none of {', '.join(k + '.h5' for k in KINDS)}")
     return study

@@ -166,6 +166,10 @@ def verdicts(study: Study, tables: dict | None = None) -> list[Verdict]:
         out.append(Verdict("assigned dynamics", None, "sim.h5 missing: no closed-loop results."))
     if study.sim_loop is not None:
         out.append(_loop_as_built_verdict(study))
+    if study.files.get("controller") is not None:
+        from .exported import exported_verdict
+
+        out.append(Verdict("exported controller", *exported_verdict(study)))
     return out
 
 
