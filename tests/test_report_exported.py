@@ -82,12 +82,14 @@ def test_an_edited_controller_stops_the_report(study_dir, tmp_path):
         load_study(other)
 
 
-def test_without_an_export_the_tables_are_noted(study_dir, tmp_path):
+def test_without_an_export_the_report_has_no_export_part(study_dir, tmp_path):
     other = tmp_path / "study"
     shutil.copytree(study_dir, other, ignore=shutil.ignore_patterns("ctl"))
     built = build_report(load_study(other))
-    assert "exported_controller" not in built.tables
-    assert any("ctl/controller.json missing" in n for n in built.notes)
+    assert "exported_controller" not in built.tables and "exported_controller_poles" not in built.tables
+    assert not any("controller.json" in n for n in built.notes), built.notes  # the export is optional: no note
+    assert "exported controller" not in [v.topic for v in built.verdicts]
+    assert "id='exported_controller'" not in built.index
 
 
 def test_study_export_table_parses_as_export_options():

@@ -142,6 +142,13 @@ def _sim_poles(study, doc):
     return None if poles is None else np.asarray(poles, complex)
 
 
+def exported_tables(study) -> dict[str, pd.DataFrame]:
+    """The two tables of the exported controller; none (and no note: the export is optional) without one."""
+    if study.files.get("controller") is None:
+        return {}
+    return {"exported_controller": table_exported(study), "exported_controller_poles": table_exported_poles(study)}
+
+
 def exported_section(study) -> list[str]:
     """Index section: the exported controller and its predicted poles."""
     esc = html.escape
@@ -166,5 +173,5 @@ def exported_section(study) -> list[str]:
     return parts
 
 
-__all__ = ["CONTROLLER_FILE", "exported_section", "exported_verdict", "read_exported", "table_exported",
+__all__ = ["CONTROLLER_FILE", "exported_section", "exported_tables", "exported_verdict", "read_exported", "table_exported",
            "table_exported_poles"]

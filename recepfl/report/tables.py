@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..modal import natural_frequency_damping
-from .exported import CONTROLLER_FILE, table_exported, table_exported_poles
+from .exported import exported_tables
 from .figures_fit import _synthesised_on
 from .figures_nonlinear import stepped_sine_check
 from .spec import _dof_index
@@ -140,15 +140,13 @@ TABLES = {
     "zero_dynamics_per_amplitude": (table_zero_dynamics, ("zerodyn",)),
     "closed_loop_assigned_vs_achieved": (table_closed_loop, ("sim",)),
     "closed_loop_as_built_assigned_vs_achieved": (table_loop_as_built, ("sim_loop",)),
-    "exported_controller": (table_exported, ("controller",)),
-    "exported_controller_poles": (table_exported_poles, ("controller",)),
 }
 
 
 def compute_tables(study: Study):
     tables, notes = {}, []
     for name, (compute, needs) in TABLES.items():
-        missing = [str(CONTROLLER_FILE) if k == "controller" else k + ".h5" for k in needs if not study.has(k)]
+        missing = [k + ".h5" for k in needs if not study.has(k)]
         if missing:
             notes.append(f"{name}.csv: not written, {', '.join(missing)} missing")
             continue
@@ -156,4 +154,5 @@ def compute_tables(study: Study):
             tables[name] = compute(study)
         except ValueError as exc:  # an optional group the stage file does not hold
             notes.append(f"{name}.csv: not written ({exc})")
+    tables.update(exported_tables(study))  # with recepfl export's ctl/controller.json only
     return tables, notes
