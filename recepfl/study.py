@@ -32,7 +32,7 @@ from .errors import ConfigError, InputFileError, RecepflError
 #: options that take several separate values (click ``nargs``)
 MULTI_VALUE = frozenset({"band", "dynamic_stiffness_band"})
 
-STAGES = ("synth", "import", "fit", "sweep", "zerodyn", "simulate", "report")
+STAGES = ("synth", "import", "fit", "sweep", "zerodyn", "simulate", "export", "report")
 
 
 def load_study(path: str | Path) -> dict:
