@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..modal import natural_frequency_damping
+from .exported import exported_tables
 from .figures_fit import _synthesised_on
 from .figures_nonlinear import stepped_sine_check
 from .spec import _dof_index
@@ -153,4 +154,5 @@ def compute_tables(study: Study):
             tables[name] = compute(study)
         except ValueError as exc:  # an optional group the stage file does not hold
             notes.append(f"{name}.csv: not written ({exc})")
+    tables.update(exported_tables(study))  # with recepfl export's ctl/controller.json only
     return tables, notes
