@@ -185,6 +185,9 @@ def test_json_round_trip_is_exact(exported, target, modal_path):
     (lambda d: d["filter"].__setitem__("cutoff_hz", 25.0), "filter.sos"),
     (lambda d: d["prediction"]["poles"].pop(), "prediction.poles"),
     (lambda d: d.__setitem__("schema", "recepfl/controller/0"), "schema"),
+    (lambda d: d["actuated"][0].__setitem__("fn_hz", 19.5), "eqs \\(22\\)-\\(25\\)"),
+    (lambda d: d["realisation"].__setitem__("pre", "none"), "states"),
+    (lambda d: d["measured"].__setitem__(0, "x1"), "malformed"),
 ])
 def test_load_refuses_an_edited_file(exported, tmp_path, edit, message):
     doc = json.loads((exported / "controller.json").read_text())
@@ -372,3 +375,56 @@ def test_library_face(target, tmp_path):
 
     paths = recepfl.export(target, tmp_path / "ctl", command="test")
     assert sorted(paths) == sorted(realtime.FILES) and all(p.is_file() for p in paths.values())
+
+
+def _leaves(node, path=()):
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _leaves(v, (*path, k))
+    elif isinstance(node, list) and node:
+        for i, v in enumerate(node):
+            yield from _leaves(v, (*path, i))
+    else:
+        yield path
+
+
+def test_load_never_accepts_a_changed_controller(exported):
+    """Seeded random edits of controller.json (a value replaced by another number, a string, null,
+    a list, or removed): loading either refuses with a RecepflError, or — for a descriptive field —
+    gives the very controller and loop of the file, never a changed one and never a traceback."""
+    from recepfl.errors import RecepflError
+
+    original = json.loads((exported / "controller.json").read_text())
+    ref = realtime.from_document(original)
+    paths = [p for p in _leaves(original) if p]
+    rng = np.random.default_rng(7)
+    refused = 0
+    for trial in range(40):
+        doc = json.loads(json.dumps(original))
+        path = paths[rng.integers(len(paths))]
+        parent = doc
+        for key in path[:-1]:
+            parent = parent[key]
+        old = parent[path[-1]]
+        choice = trial % 5
+        if choice == 0 and isinstance(old, (int, float)) and not isinstance(old, bool):
+            parent[path[-1]] = old * (1 + 1e-9) + 1e-300 if old else 1.0
+        elif choice == 1:
+            parent[path[-1]] = "text"
+        elif choice == 2:
+            parent[path[-1]] = None
+        elif choice == 3:
+            parent[path[-1]] = [1.0, 2.0]
+        elif isinstance(parent, dict):
+            del parent[path[-1]]
+        else:
+            parent.pop(path[-1])
+        try:
+            got = realtime.from_document(doc)
+        except RecepflError:
+            refused += 1
+            continue
+        for name in ("Kx", "Kv", "mass", "fn", "zeta", "actuated"):
+            np.testing.assert_array_equal(getattr(got.controller, name), getattr(ref.controller, name), err_msg=str(path))
+        assert got.loop == ref.loop, path
+    assert refused > 10

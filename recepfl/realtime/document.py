@@ -21,7 +21,7 @@ import numpy as np
 import scipy.signal
 
 from .. import __version__, control
-from ..errors import DataError, InputFileError
+from ..errors import DataError, InputFileError, RecepflError
 from ..modal import natural_frequency_damping
 from .design import GAIN_SPAN, Margins, TargetController
 
@@ -167,7 +167,19 @@ def _read_block(doc, nin, nout, where, name):
 
 def from_document(doc: dict, where: str = "controller.json") -> TargetController:
     """The :class:`TargetController` of a ``controller.json`` document, checked against itself
-    (module docstring). Raises :class:`~recepfl.errors.DataError` naming the field at fault."""
+    (module docstring); for the paper's design also the gains against eqs (22)–(25) of the stored
+    plant model and assigned f_n, ζ. Raises :class:`~recepfl.errors.DataError` naming the field
+    at fault, or saying the document is malformed."""
+    try:
+        return _from_document(doc, where)
+    except RecepflError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        raise DataError(f"{where}: malformed controller document ({type(exc).__name__}: {exc}); "
+                        "export it again") from None
+
+
+def _from_document(doc: dict, where: str) -> TargetController:
     if _get(doc, "schema", where) != SCHEMA:
         raise DataError(f"{where}: schema {doc.get('schema')!r} is not {SCHEMA!r}")
     measured = _get(doc, "measured", where, list)
@@ -218,6 +230,12 @@ def from_document(doc: dict, where: str = "controller.json") -> TargetController
     pred_doc = _get(doc, "prediction", where, dict)
     model = _get(pred_doc, "plant_model", where, dict)
     plant = tuple(_array(model.get(x), (n, n), where, f"prediction.plant_model.{x}") for x in "mck")
+    design = str(doc.get("design", "paper"))
+    if design == "paper":
+        again = control.design_controller(*plant, controller.actuated, fn, zeta)
+        if not (np.array_equal(again.Kx, Kx) and np.array_equal(again.Kv, Kv) and np.array_equal(again.mass, mass)):
+            raise DataError(f"{where}: the gains are not those of eqs (22)-(25) for the stored plant model and "
+                            "assigned f_n, ζ; the file was edited — export it again")
     prediction = control.predict(*plant, controller, loop)
     poles = np.array([complex(p["re"], p["im"]) for p in pred_doc.get("poles", [])])
     if poles.shape != prediction.poles.shape or not np.allclose(poles, prediction.poles, rtol=1e-9, atol=0):
@@ -225,7 +243,7 @@ def from_document(doc: dict, where: str = "controller.json") -> TargetController
     margins = Margins(prediction.spectral_radius, pred_doc.get("max_real_part_rad_s"),
                       pred_doc.get("min_damping_ratio"), pred_doc.get("gain_margin", {}).get("lower"),
                       pred_doc.get("gain_margin", {}).get("upper"), pred_doc.get("delay_margin_samples"))
-    return TargetController(controller, loop, labels, str(doc.get("design", "paper")), plant, prediction,
+    return TargetController(controller, loop, labels, design, plant, prediction,
                             margins, dict(doc.get("source", {})))
 
 
