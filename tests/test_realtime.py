@@ -370,11 +370,17 @@ def test_cli_modal_file_without_dynamic_stiffness(tmp_path, rig):
     assert res.exit_code == 1 and "dynamic-stiffness" in res.stderr
 
 
-def test_library_face(target, tmp_path):
+def test_library_face(target, tmp_path, modal_path):
     import recepfl
 
     paths = recepfl.export(target, tmp_path / "ctl", command="test")
     assert sorted(paths) == sorted(realtime.FILES) and all(p.is_file() for p in paths.values())
+    # the public API's controller (recepfl.design) exports the same gains and loop
+    ctl = recepfl.design(recepfl.ModalFit.from_h5(modal_path), fn=FN, zeta=ZETA, loop=LOOP)
+    recepfl.export(ctl, tmp_path / "api", command="test")
+    again = realtime.load(tmp_path / "api" / "controller.json")
+    np.testing.assert_array_equal(again.controller.Kx, target.controller.Kx)
+    assert again.loop == target.loop and again.source["sha256"] == store.sha256_of(modal_path)
 
 
 def _leaves(node, path=()):

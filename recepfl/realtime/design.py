@@ -184,7 +184,8 @@ def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, ac
 
     Parameters
     ----------
-    modal : path of a modal.h5 with ``/modal/dynamic_stiffness`` (or a read one, ``store.read``)
+    modal : path of a modal.h5 with ``/modal/dynamic_stiffness`` (or a read one, ``store.read``;
+        its SHA-256 is recorded when the file is on disk)
     fn, zeta : assigned natural frequency (Hz, > 0) and damping ratio (≥ 0), scalars or per
         actuated DOF
     loop : the loop as built (rate, filter, delay, force limit, actuator); default 10 kHz, no
@@ -202,11 +203,10 @@ def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, ac
     if design == "compensated":
         raise ConfigError("--design compensated is not available yet (issue 15, the compensated design); "
                           "use --design paper")
-    path = None
     if isinstance(modal, (str, Path)):
-        path = Path(modal)
-        modal = store.read(path, "modal")
-    where = str(getattr(modal, "path", path or "modal file"))
+        modal = store.read(Path(modal), "modal")
+    path = getattr(modal, "path", None)
+    where = str(path or "modal file")
     loop = (loop or control.LoopConfig()).validated("loop")
     if loop.continuous:
         raise ConfigError("a continuous controller cannot be exported to a sampled target; give a --rate")
@@ -221,3 +221,18 @@ def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, ac
     prediction = control.predict(m, c, k, controller, loop)
     margins = margins_of((m, c, k), controller, loop, prediction)
     return TargetController(controller, loop, dofs, design, (m, c, k), prediction, margins, _source(modal, path))
+
+
+def as_target(controller) -> TargetController:
+    """A :class:`TargetController` from a target controller itself or from the public API's
+    :class:`recepfl.api.control.Controller` (``recepfl.design(...)``: its modal fit, assigned
+    f_n, ζ, actuated DOFs and loop settings, the rest of the loop at the defaults)."""
+    if isinstance(controller, TargetController):
+        return controller
+    if hasattr(controller, "modal") and hasattr(controller, "gains") and hasattr(controller, "loop"):
+        table = {k: v for k, v in dict(controller.loop).items() if v is not None and k != "continuous"}
+        loop = control.loop_from_table(table, where="the controller's loop")
+        return design_target(controller.modal.file, controller.fn, controller.zeta, loop=loop,
+                             actuated_dofs=controller.actuated_dofs)
+    raise TypeError(f"export takes a TargetController (recepfl.realtime.design_target) or a Controller "
+                    f"(recepfl.design), not {type(controller).__name__}")

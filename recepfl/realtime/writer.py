@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import ConfigError, InputFileError, UnstableError
 from . import c99
-from .design import TargetController
+from .design import TargetController, as_target
 from .document import to_document
 from .matfile import write_mat
 
@@ -52,7 +52,8 @@ def export(target: TargetController, folder, *, force: bool = False, command: st
 
     Parameters
     ----------
-    target : from :func:`recepfl.realtime.design_target` (or :func:`recepfl.realtime.load`)
+    target : from :func:`recepfl.realtime.design_target` or :func:`recepfl.realtime.load`, or the
+        public API's controller of ``recepfl.design(...)`` (:func:`~recepfl.realtime.design.as_target`)
     folder : created if missing (its parent must exist)
     force : export a design predicted unstable (the JSON says ``"stable": false``)
     command : the command line recorded in the files (default ``recepfl`` + ``sys.argv[1:]``)
@@ -63,6 +64,7 @@ def export(target: TargetController, folder, *, force: bool = False, command: st
     -------
     {file name: path} of the written files
     """
+    target = as_target(target)
     if not target.prediction.stable and not force:
         raise UnstableError(unstable_message(target))
     folder = Path(folder)
