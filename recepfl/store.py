@@ -249,6 +249,11 @@ def write(
         ``""`` or ``"/"`` addresses the root.
     inputs : files this one was computed from (their SHA-256 is recorded).
     command : the command line; default ``recepfl`` plus ``sys.argv[1:]``.
+
+    A numpy array object given under several names (``datasets`` values that are the same
+    object, e.g. the time axis shared by every case of sim.h5) is stored once and hard-linked
+    under the other names: every name reads as a dataset of its own (:func:`read` reads it
+    once). Data are stored uncompressed; datasets over 1 MiB in chunks of about 1 MiB.
     """
     import h5py
 
@@ -264,20 +269,35 @@ def write(
             for key, value in provenance(inputs, command).items():
                 h5.attrs[key] = value
             h5.attrs["kind"] = kind
+            written: dict[int, str] = {}
             for name, value in datasets.items():
+                first = written.get(id(value))
+                if first is not None:   # the same array object again: stored once, hard-linked
+                    h5[name] = h5[first]
+                    continue
+                if isinstance(value, np.ndarray):
+                    written[id(value)] = name
                 arr = np.asarray(value)
                 if arr.dtype.kind == "U":
                     arr = arr.astype(h5py.string_dtype())
                 if arr.dtype == bool:
                     arr = arr.astype(np.uint8)
-                compression = "gzip" if arr.size > 4096 and arr.dtype.kind in "fciu" else None
-                h5.create_dataset(name, data=arr, compression=compression,
-                                  compression_opts=1 if compression else None)
+                # uncompressed: gzip saved 4-10 % of float data and cost most of the write time
+                # (benchmarks/RESULTS.md, store); large arrays are chunked (≈ 1 MiB chunks)
+                h5.create_dataset(name, data=arr, chunks=_chunks(arr))
             for group, attrs in group_attrs.items():
                 target = h5 if group in ("", "/") else h5.require_group(group)
                 for key, value in attrs.items():
                     target.attrs[key] = _attr_value(value)
     return path
+
+
+def _chunks(arr: np.ndarray):
+    """Chunk shape of about 1 MiB along the first axis for arrays over 1 MiB, else contiguous."""
+    if arr.nbytes <= 1 << 20 or arr.ndim == 0 or arr.dtype.kind in "SOU":
+        return None
+    pieces = -(-arr.nbytes // (1 << 20))       # equal chunks: no partly filled last chunk
+    return (max(1, -(-arr.shape[0] // pieces)),) + arr.shape[1:]
 
 
 class StoredFile:
@@ -355,18 +375,27 @@ def read(path: str | os.PathLike, kind: str | None = None, *, load: Iterable[str
         shapes: dict[str, tuple] = {}
         groups: dict[str, dict] = {"": attrs}
 
-        def visit(name, obj):
+        by_address: dict[int, np.ndarray] = {}
+
+        def visit(name, link):
+            obj = h5.get(name)
             if isinstance(obj, h5py.Dataset):
                 if prefixes is None or name.startswith(prefixes):
-                    value = obj[()]
-                    if obj.dtype.kind in "SO":
-                        value = _decode(np.asarray(value))
-                    datasets[name] = np.asarray(value)
+                    address = h5py.h5o.get_info(obj.id).addr
+                    value = by_address.get(address)
+                    if value is None:
+                        value = obj[()]
+                        if obj.dtype.kind in "SO":
+                            value = _decode(np.asarray(value))
+                        value = by_address[address] = np.asarray(value)
+                    else:    # hard-linked: the array read under its first name, read-only
+                        value.flags.writeable = False
+                    datasets[name] = value
                 shapes[name] = (obj.shape, obj.dtype)
             elif isinstance(obj, h5py.Group):
                 groups[name] = {key: _decode(value) for key, value in obj.attrs.items()}
 
-        h5.visititems(visit)
+        h5.visititems_links(visit)  # every name, also the hard links to one dataset
     sizes = check(kind, _ShapeView(shapes, datasets), groups, where=str(path)) if kind in SPECS else {}
     return StoredFile(path, kind, datasets, attrs, groups, sizes)
 

@@ -39,13 +39,33 @@ def loop_attrs(setup: SimSetup) -> dict:
             "record": setup.hammer.record, "noise_rms": setup.sensors.noise_rms}
 
 
+#: per-case datasets that are the same in every case of a matrix (stored once, hard-linked)
+SHARED_AXES = ("t", "f_ext", "freq")
+
+
 def sim_datasets(results: Sequence[dict], open_loop: dict | None = None) -> tuple[dict, dict]:
-    """(datasets, group_attrs) of sim.h5 for ``store.write(path, "sim", …)`` (DESIGN.md contract)."""
+    """(datasets, group_attrs) of sim.h5 for ``store.write(path, "sim", …)`` (DESIGN.md contract).
+
+    ``t``, ``f_ext`` and ``freq`` are the same in every case that ran its whole record (and in
+    the open loop): they are given as one array object, which :func:`recepfl.store.write`
+    stores once and hard-links under every case's name (a diverged case keeps its own,
+    shorter, copies). Every case still reads ``/sim/cases/<k>/t`` etc. as before.
+    """
     data = {f"sim/summary/{k}": v for k, v in summary_table(results).items()}
     attrs: dict[str, dict] = {}
+    runs = [*results, *([open_loop] if open_loop is not None else [])]
+    shared = {name: max((np.asarray(r[name]) for r in runs), key=np.size) for name in SHARED_AXES} if runs else {}
+
+    def once(name, value):
+        value = np.asarray(value)
+        first = shared.get(name)
+        if first is not None and first.shape == value.shape and np.array_equal(first, value):
+            return first
+        return value
+
     for k, r in enumerate(results):
         for name in CASE_DATASETS:
-            data[f"sim/cases/{k}/{name}"] = np.asarray(r[name])
+            data[f"sim/cases/{k}/{name}"] = once(name, r[name])
         if "poles_predicted" in r:
             data[f"sim/cases/{k}/poles_predicted"] = np.asarray(r["poles_predicted"], complex)
         attrs[f"sim/cases/{k}"] = {"fn_assigned": float(r["fn_assigned"]), "zeta_assigned": float(r["zeta_assigned"])}
@@ -53,5 +73,5 @@ def sim_datasets(results: Sequence[dict], open_loop: dict | None = None) -> tupl
         attrs["sim/cases"] = {}
     if open_loop is not None:
         for name in ("t", "x", "f_ext", "freq", "H11", "H13", "coherence11"):
-            data[f"sim/open_loop/{name}"] = np.asarray(open_loop[name])
+            data[f"sim/open_loop/{name}"] = once(name, open_loop[name])
     return data, attrs
