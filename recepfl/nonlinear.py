@@ -209,7 +209,7 @@ def describing_function_gap(X, gap, k2, eps, omega=1.0):
     return GapDescribingFunction(gap, k2, eps).describing_function(X, omega)
 
 
-def sherman_morrison_update(H, N, dof: int):
+def sherman_morrison_update(H, N, dof: int, out=None):
     """Receptance with the describing function at one DOF, eq (13), vectorised over (A, F).
 
         H_nl = H − N H e eᵀ H / (1 + N eᵀ H e)  =  (H⁻¹ + N e eᵀ)⁻¹
@@ -219,6 +219,8 @@ def sherman_morrison_update(H, N, dof: int):
     H : (F, n, n) complex, underlying linear receptance in m/N
     N : (A, F) or (A, 1) or (A,) complex, describing function in N/m (broadcast against F)
     dof : index (from 0) of the nonlinear DOF
+    out : optional (A, F, n, n) complex array to write the result into (no temporaries of the
+        output's size: the update is formed in ``out`` and subtracted from H in place)
 
     Returns
     -------
@@ -231,7 +233,37 @@ def sherman_morrison_update(H, N, dof: int):
     column = H[:, :, dof]                      # (F, n)  H e
     row = H[:, dof, :]                         # (F, n)  eᵀ H
     gain = N / (1.0 + N * H[None, :, dof, dof])  # (A, F)
-    return H[None] - gain[:, :, None, None] * (column[:, :, None] * row[:, None, :])[None]
+    outer = column[:, :, None] * row[:, None, :]   # (F, n, n)
+    if out is None:
+        out = np.empty((gain.shape[0], H.shape[0]) + H.shape[1:], dtype=complex)
+    np.multiply(gain[:, :, None, None], outer[None], out=out)
+    return np.subtract(H[None], out, out=out)
+
+
+def nonlinear_receptance_blocks(model, freq, nonlinearity: GapDescribingFunction, amplitudes,
+                                max_bytes: int = 1 << 27):
+    """:func:`nonlinear_receptance` in blocks of amplitudes, for a sweep streamed to its file.
+
+    Yields (slice of the amplitudes, H_nl block (a, F, n, n)); each block at most ``max_bytes``
+    (128 MiB; one amplitude per block when one alone is larger), computed into one reused
+    buffer — so that a sweep of any size needs one block and the model receptance in memory.
+    The block is overwritten by the next one: write it out before asking for the next.
+    """
+    freq = np.asarray(freq, dtype=float)
+    X = check_amplitudes(amplitudes)
+    H = model.receptance(freq)
+    if not 0 <= nonlinearity.index < H.shape[1]:
+        raise DataError(f"the nonlinear DOF {nonlinearity.label} (index {nonlinearity.index}) is outside the "
+                        f"model's {H.shape[1]} DOFs")
+    per_amplitude = H.size * 16
+    block = max(1, min(X.size, max_bytes // max(per_amplitude, 1)))
+    buffer = np.empty((block,) + H.shape, dtype=complex)
+    omega = 2 * np.pi * freq[None, :]
+    for start in range(0, X.size, block):
+        part = slice(start, min(start + block, X.size))
+        a = part.stop - part.start
+        N = nonlinearity.describing_function(X[part, None], omega)
+        yield part, sherman_morrison_update(H, N, nonlinearity.index, out=buffer[:a])
 
 
 def default_amplitudes(gap: float, count: int = 200) -> np.ndarray:
@@ -280,16 +312,16 @@ def nonlinear_receptance(model, freq, nonlinearity: GapDescribingFunction, ampli
 
     Returns
     -------
-    H_nl : (A, F, n, n) complex, receptance in m/N
+    H_nl : (A, F, n, n) complex, receptance in m/N, filled block by block
+    (:func:`nonlinear_receptance_blocks`): the output and one block at most in memory.
     """
-    freq = np.asarray(freq, dtype=float)
     X = check_amplitudes(amplitudes)
-    H = model.receptance(freq)
-    if not 0 <= nonlinearity.index < H.shape[1]:
-        raise DataError(f"the nonlinear DOF {nonlinearity.label} (index {nonlinearity.index}) is outside the "
-                        f"model's {H.shape[1]} DOFs")
-    N = nonlinearity.describing_function(X[:, None], 2 * np.pi * freq[None, :])
-    return sherman_morrison_update(H, N, nonlinearity.index)
+    out = None
+    for part, block in nonlinear_receptance_blocks(model, freq, nonlinearity, X):
+        if out is None:
+            out = np.empty((X.size,) + block.shape[1:], dtype=complex)
+        out[part] = block
+    return out
 
 
 def nonlinearity_from_settings(table=None, *, dof=None, gap=None, k2=None, eps=None, n=None, dofs=None,

@@ -253,7 +253,8 @@ def write(
     A numpy array object given under several names (``datasets`` values that are the same
     object, e.g. the time axis shared by every case of sim.h5) is stored once and hard-linked
     under the other names: every name reads as a dataset of its own (:func:`read` reads it
-    once). Data are stored uncompressed; datasets over 1 MiB in chunks of about 1 MiB.
+    once). A :class:`Blocks` value is written block by block (a dataset larger than memory).
+    Data are stored uncompressed; datasets over 1 MiB in chunks of about 1 MiB.
     """
     import h5py
 
@@ -261,7 +262,8 @@ def write(
     datasets = {k.strip("/"): v for k, v in datasets.items()}
     group_attrs = {k.strip("/"): v for k, v in (group_attrs or {}).items()}
     if validate:
-        check(kind, datasets, group_attrs, where=str(path))
+        check(kind, {k: v.placeholder() if isinstance(v, Blocks) else v for k, v in datasets.items()},
+              group_attrs, where=str(path))
     from .outputs import atomic_file
 
     with atomic_file(path, inputs) as tmp_name:
@@ -277,6 +279,12 @@ def write(
                     continue
                 if isinstance(value, np.ndarray):
                     written[id(value)] = name
+                if isinstance(value, Blocks):
+                    target = h5.create_dataset(name, shape=value.shape, dtype=value.dtype,
+                                               chunks=_chunks(value.placeholder()))
+                    for index, block in value.blocks:
+                        target[index] = block
+                    continue
                 arr = np.asarray(value)
                 if arr.dtype.kind == "U":
                     arr = arr.astype(h5py.string_dtype())
@@ -292,11 +300,30 @@ def write(
     return path
 
 
-def _chunks(arr: np.ndarray):
+class Blocks:
+    """A dataset that :func:`write` fills block by block, never held whole in memory.
+
+    ``shape``, ``dtype`` as the dataset's; ``blocks`` an iterable of (index, array): each array
+    is written to ``dataset[index]`` before the next is asked for (so a producer may reuse
+    one buffer, :func:`recepfl.nonlinear.nonlinear_receptance_blocks`). Validation sees the
+    shape and dtype only.
+    """
+
+    def __init__(self, shape, dtype, blocks):
+        self.shape = tuple(int(n) for n in shape)
+        self.dtype = np.dtype(dtype)
+        self.blocks = blocks
+
+    def placeholder(self) -> np.ndarray:
+        """A zero-byte stand-in of the same shape and dtype (for :func:`check`)."""
+        return np.broadcast_to(np.zeros((), dtype=self.dtype), self.shape)
+
+
+def _chunks(arr):
     """Chunk shape of about 1 MiB along the first axis for arrays over 1 MiB, else contiguous."""
-    if arr.nbytes <= 1 << 20 or arr.ndim == 0 or arr.dtype.kind in "SOU":
+    if arr.dtype.kind in "SOU" or arr.ndim == 0 or arr.size * arr.dtype.itemsize <= 1 << 20:
         return None
-    pieces = -(-arr.nbytes // (1 << 20))       # equal chunks: no partly filled last chunk
+    pieces = -(-(arr.size * arr.dtype.itemsize) // (1 << 20))   # equal chunks: none partly filled
     return (max(1, -(-arr.shape[0] // pieces)),) + arr.shape[1:]
 
 

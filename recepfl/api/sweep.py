@@ -169,30 +169,13 @@ class Sweep(StageResult):
         return draw_spec_panel(spec, panel_index(spec, f"H{int(out)}{int(inp)}"), ax)
 
 
-def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
-          stepped_sine_amplitudes=None, progress=None) -> Sweep:
-    """H_nl(X, iω) of eqs (5)–(13) from a modal model and the gap nonlinearity (``recepfl sweep``).
-
-    Parameters
-    ----------
-    modal : ModalFit
-    nonlinearity : GapFriction
-    amplitudes : array_like, optional
-        X, m; default 200 points 0.2 g–20 g, dense above g.
-    freq : array_like, optional
-        Hz; default the modal file's grid.
-    stepped_sine : str, path or recepfl.rig.Rig, optional
-        A rig (TOML file) to check the describing function on in time: an amplitude-controlled
-        stepped sine at the DF resonance of the nonlinear mode, stored in ``/sweep/stepped_sine``.
-    stepped_sine_amplitudes : array_like, optional
-        X of that check, m; default 1.5 g, 3 g, 8 g.
-
-    Returns
-    -------
-    Sweep
-    """
+def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
+              stepped_sine_amplitudes=None, progress=None) -> tuple[dict, dict]:
+    """The datasets and group attributes of sweep.h5, H_nl as :class:`recepfl.store.Blocks`
+    (computed block by block when written or materialised); arguments of :func:`sweep`."""
+    from .. import store
     from ..errors import DataError
-    from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance
+    from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance_blocks
     from .modal import ModalFit
 
     if not isinstance(modal, ModalFit):
@@ -206,7 +189,9 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
     if progress:
         progress(f"sweep: {X.size} amplitudes × {freq.size} lines, nonlinearity at DOF {nonlinearity.dof}")
     datasets = {k: v for k, v in modal.file.datasets.items() if k.startswith("modal/")}
-    datasets.update({"sweep/amplitude": X, "sweep/freq": freq, "sweep/H": nonlinear_receptance(model, freq, law, X),
+    shape = (X.size, freq.size, modal.dofs.size, modal.dofs.size)
+    H = store.Blocks(shape, complex, nonlinear_receptance_blocks(model, freq, law, X))
+    datasets.update({"sweep/amplitude": X, "sweep/freq": freq, "sweep/H": H,
                      "sweep/describing_function": law.describing_function(X, 1.0)})
     attrs = {"sweep": {"nl_dof": nonlinearity.dof, "k2": law.k2, "eps": law.eps, "gap": law.gap,
                        "friction_sign": "dissipative: N = N_K + i (2 eps k2 / pi)(1 - g/X)^2 (paper eqs 9, 12: -i)"}}
@@ -230,4 +215,55 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
         for key in ("amplitude", "freq", "force", "H", "H_df", "magnitude_error", "sticks"):
             datasets[f"sweep/stepped_sine/{key}"] = check[key]
         attrs["sweep/stepped_sine"] = {"force_dof": int(modal.dofs[check["force_dof"]]), "rig": str(where)}
+    return datasets, attrs
+
+
+def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
+          stepped_sine_amplitudes=None, progress=None) -> Sweep:
+    """H_nl(X, iω) of eqs (5)–(13) from a modal model and the gap nonlinearity (``recepfl sweep``).
+
+    Parameters
+    ----------
+    modal : ModalFit
+    nonlinearity : GapFriction
+    amplitudes : array_like, optional
+        X, m; default 200 points 0.2 g–20 g, dense above g.
+    freq : array_like, optional
+        Hz; default the modal file's grid.
+    stepped_sine : str, path or recepfl.rig.Rig, optional
+        A rig (TOML file) to check the describing function on in time: an amplitude-controlled
+        stepped sine at the DF resonance of the nonlinear mode, stored in ``/sweep/stepped_sine``.
+    stepped_sine_amplitudes : array_like, optional
+        X of that check, m; default 1.5 g, 3 g, 8 g.
+
+    Returns
+    -------
+    Sweep
+    """
+    datasets, attrs = _contents(modal, nonlinearity, amplitudes, freq, stepped_sine, stepped_sine_amplitudes,
+                                progress)
+    H = np.empty(datasets["sweep/H"].shape, dtype=complex)
+    for index, block in datasets["sweep/H"].blocks:
+        H[index] = block
+    datasets["sweep/H"] = H
     return Sweep(in_memory("sweep", datasets, attrs), modal=modal)
+
+
+def write_sweep(path, modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
+                stepped_sine_amplitudes=None, progress=None, inputs=(), command=None) -> dict:
+    """:func:`sweep` streamed to the file ``path``: H_nl computed and written in blocks of
+    amplitudes (128 MiB each, :func:`recepfl.nonlinear.nonlinear_receptance_blocks`), never
+    held whole — a sweep larger than memory runs in one block and the model's receptance.
+    What ``recepfl sweep`` does.
+
+    Returns
+    -------
+    dict of the datasets written except ``sweep/H`` (amplitude, freq, the stepped-sine check …)
+    """
+    from .. import store
+
+    datasets, attrs = _contents(modal, nonlinearity, amplitudes, freq, stepped_sine, stepped_sine_amplitudes,
+                                progress)
+    store.write(path, "sweep", datasets, group_attrs=attrs, inputs=inputs,
+                command=command or "recepfl (python API) write_sweep")
+    return {k: v for k, v in datasets.items() if k != "sweep/H"}

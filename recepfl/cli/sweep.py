@@ -7,7 +7,8 @@ from pathlib import Path
 import click
 
 from .. import tomlfile
-from ..api import GapFriction, ModalFit, sweep
+from ..api import GapFriction, ModalFit
+from ..api.sweep import write_sweep
 from ..modal import require_controller_data
 from ..nonlinear import check_amplitudes, nonlinearity_from_settings
 from ..outputs import check_output
@@ -59,14 +60,15 @@ def command(modal_file, output, config, nl_dof, gap, k2, eps, amplitudes, freq_g
                                      where=str(config) if config else "sweep")
     X = check_amplitudes(amplitudes, "--amplitudes") if amplitudes is not None else None
     points = check_amplitudes(check_points, "--stepped-sine-amplitudes") if check_points is not None else None
-    result = sweep(fitted, GapFriction.from_law(law), amplitudes=X, freq=freq_grid, stepped_sine=rig_file,
-                   stepped_sine_amplitudes=points, progress=progress)
-    X, freq, nl = result.amplitude, result.freq, result.nonlinearity
+    nl = GapFriction.from_law(law)
+    inputs = [modal_file] + [path for path in (config, rig_file) if path]
+    written = write_sweep(output, fitted, nl, amplitudes=X, freq=freq_grid, stepped_sine=rig_file,
+                          stepped_sine_amplitudes=points, progress=progress, inputs=inputs,
+                          command=command_line())   # H_nl streamed to the file in blocks
+    X, freq = written["sweep/amplitude"], written["sweep/freq"]
     check = None
     if rig_file:
-        check = {k: result.file[f"sweep/stepped_sine/{k}"] for k in ("amplitude", "freq", "magnitude_error")}
-    inputs = [modal_file] + [path for path in (config, rig_file) if path]
-    result.to_h5(output, inputs=inputs, command=command_line())
+        check = {k: written[f"sweep/stepped_sine/{k}"] for k in ("amplitude", "freq", "magnitude_error")}
     summary = {"output": str(output), "amplitudes": int(X.size), "amplitude_range": [float(X.min()), float(X.max())],
                "lines": int(freq.size), "freq_range": [float(freq.min()), float(freq.max())],
                "nl_dof": nl.dof, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps}
