@@ -31,7 +31,7 @@ follows the control law, then the saturator (force limit) and the actuator: idea
 command is the force) or a shaker force-controlled by an inner PD loop (with feed-forward)
 around a second-order shaker model. Each piece is a discrete linear block
 (:class:`LoopBlocks`) used both by the simulation (:mod:`recepfl.closedloop`) and by the
-sampled-data prediction :func:`predict_sampled`, which closes those blocks around the plant
+sampled-data prediction :func:`predict`, which closes those blocks around the plant
 discretised exactly (zero-order hold) at the controller rate with the gaps open.
 """
 
@@ -90,19 +90,33 @@ def assigned_poles(fn, zeta) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Controller:
-    """Gains of the mass-normalised control law (module docstring, eq 22).
+    """Gains of the control law and what a target needs to run it (stable fields: exported).
 
-    u = Kx x + Kv ẋ (+ f_nl at ``cancel_row``), the rows of u belong to the actuated DOFs.
+    u = Kx x + Kv v (+ f_nl at ``cancel_row``), the rows of u belong to the actuated DOFs;
+    x are the measured displacements and v the velocities as the loop forms them (backward
+    differences of x, filtered when ``loop`` says so), both sampled at ``loop.rate``.
 
     Attributes
     ----------
-    actuated : (na,) int, actuated DOFs, from 0
-    Kx : (na, n) N/m, displacement gains  k_A: − m_AA G on the actuated columns
-    Kv : (na, n) N s/m, velocity gains    c_A: − m_AA F on the actuated columns
+    actuated : (na,) int, actuated DOFs, from 0 (DOF label − 1 on the reference rig)
+    Kx : (na, n) N/m, displacement gains. Paper's design: k_A: − m_AA G on the actuated
+        columns; compensated design: the actuated entry solved from the sampled
+        characteristic equation, the coupling entries k_1j kept
+    Kv : (na, n) N s/m, velocity gains (paper: c_A: − m_AA F on the actuated columns)
     mass : (na, na) kg, fitted m_AA
     fn, zeta : (na,) assigned natural frequency (Hz) and damping ratio
     cancel_row : row of u that cancels the known nonlinear force, or −1
     nonlinearity : the known nonlinear force law (a :class:`~recepfl.rig.GapNonlinearity`) or None
+    design : "paper" (eqs 22–25, continuous-time cancellation) or "compensated"
+        (:func:`recepfl.design.design_compensated`: the loop's blocks in the sampled
+        characteristic equation)
+    loop : the :class:`LoopConfig` the gains are meant for (rate, filter, delay, actuator), or
+        None when no loop was given (a continuous-time design)
+    predicted_poles : (P,) complex rad/s, Im ≥ 0, every closed-loop pole (gaps open) of the
+        loop closed around the *controller's own* plant model (measured receptances, never the
+        rig's M, C, K), s = ln z / dt; empty when not predicted
+    margin : 1/s, stability margin −max Re s over ``predicted_poles`` (the decay rate of the
+        slowest pole; > 0 stable, ≤ 0 unstable); NaN when not predicted
     """
 
     actuated: np.ndarray
@@ -113,10 +127,26 @@ class Controller:
     zeta: np.ndarray
     cancel_row: int = -1
     nonlinearity: object | None = None
+    design: str = "paper"
+    loop: "LoopConfig | None" = None
+    predicted_poles: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
+    margin: float = float("nan")
 
     @property
     def n(self) -> int:
         return self.Kx.shape[1]
+
+    @property
+    def rate(self) -> float:
+        """Controller sampling rate, Hz (``inf`` for a continuous loop, NaN without a loop)."""
+        if self.loop is None:
+            return float("nan")
+        return float("inf") if self.loop.continuous else float(self.loop.rate)
+
+    @property
+    def stable_predicted(self) -> bool | None:
+        """Stable on the controller's own model (None when not predicted)."""
+        return None if not np.isfinite(self.margin) else bool(self.margin > 0)
 
     @property
     def poles(self) -> np.ndarray:
@@ -477,30 +507,38 @@ def closed_loop_matrix(M, C, K, controller: Controller, loop: LoopConfig) -> np.
         Gx, Gv = controller.feedback_matrices()
         return A + Bf @ np.hstack([Gx, Gv])
     Phi, Gam = plant_discrete(M, C, K, loop.dt)
+    n = controller.n
+    Cy = np.hstack([np.eye(n), np.zeros((n, n))])            # measured displacements
+    return sampled_closed_loop(Phi, Gam @ B, Cy, controller, loop)
+
+
+def controller_chain(controller: Controller, loop: LoopConfig):
+    """The discrete controller from the measured displacements (n) to the mean force over the
+    sample (na): pre → law → post → actuator, as one (A, B, C, D)."""
     blk = loop_blocks(controller, loop)
     n = controller.n
-    N = Phi.shape[0]
-    Cy = np.hstack([np.eye(n), np.zeros((n, n))])            # measured displacements
-    # controller from measurement to mean force: pre → law → post → act
     law = (np.zeros((0, 0)), np.zeros((0, 2 * n)), np.zeros((blk.law.shape[0], 0)), blk.law)
-    ctrl = _series(_series(_series((blk.Ap, blk.Bp, blk.Cp, blk.Dp), law),
+    return _series(_series(_series((blk.Ap, blk.Bp, blk.Cp, blk.Dp), law),
                            (blk.Aq, blk.Bq, blk.Cq, blk.Dq)), (blk.As, blk.Bs, blk.Cs, blk.Ds))
-    Ac, Bc, Cc, Dc = ctrl
+
+
+def sampled_closed_loop(Phi, GamB, Cy, controller: Controller, loop: LoopConfig) -> np.ndarray:
+    """The one-sample map of the sampled loop around any discrete plant model.
+
+    Plant y_{k+1} = Φ y_k + Γ_B f_k (f the actuator forces, held), x_k = C_y y_k measured;
+    the controller is :func:`controller_chain`. Returns the state matrix over [y, controller].
+    """
+    Ac, Bc, Cc, Dc = controller_chain(controller, loop)
+    N = Phi.shape[0]
     nc = Ac.shape[0]
-    top = np.hstack([Phi + Gam @ B @ Dc @ Cy, Gam @ B @ Cc])
+    top = np.hstack([Phi + GamB @ Dc @ Cy, GamB @ Cc])
     bottom = np.hstack([Bc @ Cy, Ac]) if nc else np.zeros((0, N))
     return np.vstack([top, bottom])
 
 
-def predict(M, C, K, controller: Controller, loop: LoopConfig) -> Prediction:
-    """Closed-loop poles of the loop as built, gaps open (sampled-data analysis, issue 5 item 6).
-
-    The plant is the rig's true M, C, K (the controller saw only receptances); for a sampled
-    loop it is discretised exactly at the controller rate and closed with the differentiation,
-    filter, delay and actuator blocks of :func:`loop_blocks`; the discrete eigenvalues z are
-    mapped to s = ln(z)/dt.
-    """
-    Acl = closed_loop_matrix(M, C, K, controller, loop)
+def poles_of(Acl, loop: LoopConfig) -> tuple[np.ndarray, float, bool]:
+    """(s poles with Im ≥ 0 sorted by |s|, spectral radius, stable) of a closed-loop state
+    matrix: its eigenvalues (continuous) or s = ln z / dt (sampled; z = 0 delay states dropped)."""
     eig = np.linalg.eigvals(Acl)
     if loop.continuous:
         s = eig
@@ -512,7 +550,18 @@ def predict(M, C, K, controller: Controller, loop: LoopConfig) -> Prediction:
         eig = eig[np.abs(eig) > 1e-12]
         s = np.log(eig.astype(complex)) / loop.dt
     s = s[s.imag >= -1e-9]
-    s = s[np.argsort(np.abs(s))]
+    return s[np.argsort(np.abs(s))], radius, bool(stable)
+
+
+def predict(M, C, K, controller: Controller, loop: LoopConfig) -> Prediction:
+    """Closed-loop poles of the loop as built, gaps open (sampled-data analysis, issue 5 item 6).
+
+    The plant is the rig's true M, C, K (the controller saw only receptances); for a sampled
+    loop it is discretised exactly at the controller rate and closed with the differentiation,
+    filter, delay and actuator blocks of :func:`loop_blocks`; the discrete eigenvalues z are
+    mapped to s = ln(z)/dt.
+    """
+    s, radius, stable = poles_of(closed_loop_matrix(M, C, K, controller, loop), loop)
     internal = zero_dynamics_poles(M, C, K, controller.actuated)
     nearest = assigned_mode_of(s, controller.poles, internal)
     fn, zeta = natural_frequency_damping(nearest)
@@ -586,7 +635,7 @@ def continuous_rig(rig):
 __all__ = [
     "ACTUATORS", "FILTER_KINDS", "FILTER_PLACES", "Controller", "LoopBlocks", "LoopConfig",
     "Prediction", "ShakerModel", "UnstableError", "assigned_poles", "butterworth_block",
-    "assigned_mode_of", "check_rate", "closed_loop_matrix", "zero_dynamics_poles", "continuous_rig", "design_controller",
+    "assigned_mode_of", "check_rate", "closed_loop_matrix", "controller_chain", "poles_of", "sampled_closed_loop", "zero_dynamics_poles", "continuous_rig", "design_controller",
     "dynamic_stiffness_from_stored", "loop_blocks", "loop_from_table", "nyquist_rate",
     "plant_discrete", "plant_state_space", "pole_assignment_gains", "predict", "shaker_block",
 ]
