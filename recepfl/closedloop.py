@@ -439,18 +439,24 @@ def fit_common_poles(freq, H, order: int, iterations: int = 20) -> np.ndarray:
     return roots * w0
 
 
-def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band, internal=()) -> dict:
+def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band, internal=(),
+                           target=None, order: int | None = None) -> dict:
     """Identified f_n, ζ of the assigned mode from the closed-loop H11 (section 6, Fig. 13).
 
     Sampled, the cancellation of eq (22) is inexact and the ``n_internal`` internal modes leak
     into H11 (about 15.3 Hz on the reference rig): the fit allows for them, a rational fit of
     order 2(1 + n_internal) (:func:`fit_common_poles`) of H11 over ``band``; the assigned mode
-    is the fitted pole nearest the assigned one in the s-plane (the leaked modes sit close to
-    pole–zero pairs and are lightly damped), after the poles nearest the known internal
-    modes ``internal`` (rad/s; the zero dynamics of the controller's own receptance model)
-    are set aside (:func:`recepfl.control.assigned_mode_of`). A plain one-mode fit over the
+    is the fitted pole nearest ``target`` in the s-plane — the sampled-data *prediction* of the
+    assigned mode (rad/s; default the assigned μ): the pole nearest the assignment would bias
+    the answer toward the target exactly when the loop misses it — after the poles nearest the
+    known internal modes ``internal`` (rad/s; the zero dynamics of the controller's own
+    receptance model) are set aside (:func:`recepfl.control.assigned_mode_of`). A plain one-mode fit over the
     same band is returned beside it (``fn_onemode``, ``zeta_onemode``): the bias that the
     leak causes.
+
+    ``order`` (default 2(1 + n_internal)) raises the order of the leak-aware fit, e.g. to the
+    number of predicted closed-loop poles in the band (:func:`fit_order`): a filter adds real
+    poles that H11 shows.
 
     Returns
     -------
@@ -460,16 +466,18 @@ def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: in
     sel = (freq >= band[0]) & (freq <= band[1])
     out = {"fn": np.nan, "zeta": np.nan, "fn_onemode": np.nan, "zeta_onemode": np.nan,
            "poles": np.zeros(0, complex)}
-    if sel.sum() < 4 * (1 + n_internal) + 4:
+    order = max(int(order or 0), 2 * (1 + n_internal))
+    if sel.sum() < 2 * order + 4:
         raise FitError(f"too few frequency lines in the band {band} Hz to identify the closed loop")
     data = np.asarray(H11)[sel, None]
     if not np.all(np.isfinite(data)):
         return out
     from .control import assigned_poles
 
-    target = assigned_poles(fn_assigned, zeta_assigned)[0]
-    for key, order in (("", 2 * (1 + n_internal)), ("_onemode", 2)):
-        poles = fit_common_poles(freq[sel], data, order)
+    if target is None:
+        target = assigned_poles(fn_assigned, zeta_assigned)[0]
+    for key, fit_order_ in (("", order), ("_onemode", 2)):
+        poles = fit_common_poles(freq[sel], data, fit_order_)
         poles = poles[(poles.imag > 0) & (poles.real < 0)]
         if poles.size == 0:
             continue
@@ -479,6 +487,36 @@ def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: in
         if not key:
             out["poles"] = np.sort_complex(poles)
     return out
+
+
+#: relative spread (max/min − 1) above which the three ζ estimates (and the two f_n) disagree
+AGREEMENT = 0.02
+
+
+def identification_agrees(result: dict, tolerance: float = AGREEMENT) -> bool:
+    """Do the leak-aware fit, the one-mode fit and the logarithmic decrement agree?
+
+    ζ: ``zeta_identified``, ``zeta_onemode`` and ``zeta_logdec`` (where it exists) within
+    ``tolerance`` relative spread; f_n: ``fn_identified`` and ``fn_onemode`` likewise. False
+    when the case was not identified.
+    """
+    def spread(values):
+        v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+        return float(v.max() / v.min() - 1) if v.size and v.min() > 0 else np.inf
+
+    if not (np.isfinite(result["zeta_identified"]) and np.isfinite(result["fn_identified"])):
+        return False
+    zetas = (result["zeta_identified"], result["zeta_onemode"], result["zeta_logdec"])
+    fns = (result["fn_identified"], result["fn_onemode"])
+    return bool(spread(zetas) <= tolerance and spread(fns) <= tolerance)
+
+
+def fit_order(predicted_poles, fmax: float) -> int:
+    """Number of predicted closed-loop poles (Im ≥ 0; a complex pole counts with its conjugate)
+    below ``fmax`` Hz: the order of a rational fit of H11 that leaves none of them out."""
+    p = np.asarray(predicted_poles, complex)
+    p = p[np.abs(p) < 2 * np.pi * fmax]
+    return int(np.sum(np.where(np.abs(p.imag) > 1e-6, 2, 1)))
 
 
 def log_decrement_damping(x1, dt, start: int = 0, cycles: int = 8, floor: float = 0.05) -> float:
@@ -520,18 +558,31 @@ class SimSetup:
     sensors: SensorConfig = field(default_factory=SensorConfig)
     actuated: np.ndarray = field(default_factory=lambda: np.array([0]))
     plant: object = None
+    design: str = "paper"
+    model: object = None
+    below_gap: float = 0.0
+
+    def controller(self, fn: float, zeta: float) -> control.Controller:
+        """The case's controller: design ``design`` ("paper" or "compensated",
+        :func:`recepfl.design.design_for_loop`) for this loop, its prediction made on the
+        controller's own plant model (``model``, a ModalModel; default the dynamic stiffness)."""
+        from .design import design_for_loop
+
+        model = self.model if self.model is not None else self.dyn_stiffness
+        return design_for_loop(self.design, self.dyn_stiffness, model, self.actuated, fn, zeta, self.loop,
+                               self.rig.nonlinearity)
 
     @property
     def samples(self) -> int:
         return int(round(self.hammer.record * self.loop.rate))
 
-    def forces(self) -> np.ndarray:
-        """(hits, T) N, the held hammer force of every hit."""
+    def forces(self, scale: float = 1.0) -> np.ndarray:
+        """(hits, T) N, the held hammer force of every hit (peak forces × ``scale``)."""
         T = self.samples
         pulse = min(T, int(math.ceil(self.hammer.duration / self.loop.dt)) + 1)
         out = np.zeros((len(self.hammer.peak_forces), T))
         for h, peak in enumerate(self.hammer.peak_forces):
-            out[h, :pulse] = half_sine_force(peak, self.hammer.duration, self.loop.dt, pulse)
+            out[h, :pulse] = half_sine_force(peak * scale, self.hammer.duration, self.loop.dt, pulse)
         return out
 
 
@@ -557,19 +608,20 @@ def _grows(x, T) -> bool:
     return bool(np.max(np.abs(x[-tenth:])) > np.max(np.abs(x[:tenth])))
 
 
-def simulate_hits(setup: SimSetup, controller: control.Controller | None) -> dict:
+def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale: float = 1.0) -> dict:
     """Five (``peak_forces``) hits of the loop (or the open rig with ``controller=None``).
 
     Returns
     -------
     dict with x (hits, T, n) m, u (hits, T) N (applied actuator force), f_ext (hits, T) N,
     saturated (bool), max_abs_u (N, peak applied force), max_demand (N, peak commanded force
-    before the saturator), diverged (bool), steps (hits,) steps completed
+    before the saturator), diverged (bool), steps (hits,) steps completed, gap_closed (bool:
+    the nonlinear DOF moved beyond its gap in some hit); ``scale`` multiplies the peak forces
     """
     loop = setup.loop
     n = setup.rig.n
     T = setup.samples
-    forces = setup.forces()
+    forces = setup.forces(scale)
     hits = forces.shape[0]
     sampled_kernel, continuous_kernel = kernels()
     x = np.zeros((hits, T, n))
@@ -624,23 +676,37 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None) -> dic
             saturated |= bool(sat)
             demand = max(demand, float(dem))
     diverged = bool(np.any(steps < T)) or any(_grows(x[h, :, i], T) for h in range(hits) for i in range(n))
-    return {"x": x, "u": u, "f_ext": forces, "saturated": bool(saturated),
+    nl = setup.rig.nonlinearity
+    gap_closed = bool(nl is not None and (np.max(x[:, :, nl.dof - 1]) > nl.gap_right
+                                          or np.min(x[:, :, nl.dof - 1]) < -nl.gap_left))
+    return {"x": x, "u": u, "f_ext": forces, "saturated": bool(saturated), "gap_closed": gap_closed,
             "max_abs_u": float(np.max(np.abs(u))) if controller is not None else 0.0,
             "max_demand": demand, "diverged": diverged, "steps": steps}
 
 
-def run_case(setup: SimSetup, fn: float, zeta: float) -> dict:
+def run_case(setup: SimSetup, fn: float, zeta: float, controller: control.Controller | None = None) -> dict:
     """A virtual closed-loop hammer test for one assigned (f_n, ζ): gains, prediction, hits, H1, fit.
 
     Returns a dict of the per-case datasets (t, x, u, f_ext of the strongest hit; freq, H11,
-    H13, coherence11) and the summary row (fn/zeta assigned, predicted, identified, one-mode,
-    log-decrement, saturated, max_abs_u, diverged, stable_predicted).
+    H13, coherence11; Kx, Kv, poles_model) and the summary row (fn/zeta assigned, predicted,
+    identified, one-mode, log-decrement, saturated, max_abs_u, diverged, stable_predicted,
+    design_stable, design_margin, gap_closed, identification_agrees, and with
+    ``setup.below_gap`` the pole identified from hits that keep the gaps open).
     """
-    m, c, k = setup.dyn_stiffness
-    controller = control.design_controller(m, c, k, setup.actuated, fn, zeta, setup.rig.nonlinearity)
+    controller = controller if controller is not None else setup.controller(fn, zeta)
     pred = control.predict(setup.rig.M, setup.rig.C, setup.rig.K, controller, setup.loop)
     run = simulate_hits(setup, controller)
-    return _analyse(setup, run, fn, zeta, pred)
+    result = _analyse(setup, run, fn, zeta, pred)
+    stable_model = controller.stable_predicted
+    result.update(Kx=controller.Kx, Kv=controller.Kv, poles_model=controller.predicted_poles,
+                  design_margin=controller.margin,
+                  design_stable=pred.stable if stable_model is None else stable_model)
+    below = {"fn_identified": np.nan, "zeta_identified": np.nan, "gap_closed": False}
+    if setup.below_gap > 0:
+        below = _analyse(setup, simulate_hits(setup, controller, setup.below_gap), fn, zeta, pred)
+    result.update(fn_below_gap=below["fn_identified"], zeta_below_gap=below["zeta_identified"],
+                  below_gap_closed=bool(below["gap_closed"]))
+    return result
 
 
 def _analyse(setup, run, fn, zeta, pred=None) -> dict:
@@ -653,7 +719,7 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
     result = {
         "t": np.arange(T) * dt, "x": x[strongest], "u": run["u"][strongest], "f_ext": run["f_ext"][strongest],
         "saturated": run["saturated"], "max_abs_u": run["max_abs_u"], "max_demand": run["max_demand"],
-        "diverged": run["diverged"], "fn_assigned": fn, "zeta_assigned": zeta,
+        "diverged": run["diverged"], "fn_assigned": fn, "zeta_assigned": zeta, "gap_closed": run["gap_closed"],
     }
     if run["diverged"]:
         last = int(np.min(run["steps"]))
@@ -677,13 +743,19 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
             internal = control.zero_dynamics_poles(*setup.dyn_stiffness, setup.actuated)
             if internal.size != n_internal:  # a fit of the actuated rows only: nearest-μ rule
                 internal = ()
-            ident = identify_assigned_mode(freq, H[:, d], fn, zeta, n_internal, hammer.band, internal)
+            target = pred.assigned[0] if pred is not None and np.isfinite(pred.assigned[0]) else None
+            order = fit_order(pred.poles, hammer.band[1]) if pred is not None else None
+            ident = identify_assigned_mode(freq, H[:, d], fn, zeta, n_internal, hammer.band, internal,
+                                           target=target, order=order)
         except FitError:
             pass
         pulse_end = int(math.ceil(hammer.duration / dt))
         logdec = log_decrement_damping(x[strongest, :, d], dt, start=pulse_end)
+    if pred is not None and not pred.stable:  # no ζ for a loop predicted unstable: there is none to claim
+        ident = dict.fromkeys(ident, np.nan)
     result.update(fn_identified=ident["fn"], zeta_identified=ident["zeta"],
                   fn_onemode=ident["fn_onemode"], zeta_onemode=ident["zeta_onemode"], zeta_logdec=logdec)
+    result["identification_agrees"] = identification_agrees(result)
     if pred is not None:
         result.update(fn_predicted=float(pred.fn[0]), zeta_predicted=float(pred.zeta[0]),
                       stable_predicted=pred.stable, poles_predicted=pred.poles)
@@ -739,29 +811,29 @@ def _worker_init():
 def _worker(case):
     """One case in a worker; t and f_ext are left out of the result sent back (the parent
     knows them, :func:`_histories`): a third fewer bytes to pickle and unpickle."""
-    result = run_case(_WORKER_SETUP, case[1], case[2])
+    result = run_case(_WORKER_SETUP, case[1], case[2], case[3])
     del result["t"], result["f_ext"]
     return case[0], result
 
 
 def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: int = 1,
-               on_done: Callable[[int, int], None] | None = None) -> list[dict]:
+               on_done: Callable[[int, int], None] | None = None,
+               controllers: Sequence[control.Controller] | None = None) -> list[dict]:
     """Every (f_n, ζ) case, in parallel on ``workers`` processes (fork: the compiled kernels and
     the plant are inherited), results in the order of ``cases``; ``on_done(done, total)``
-    reports progress."""
+    reports progress; ``controllers`` (from :func:`design_cases`) saves designing them again."""
     global _WORKER_SETUP
     prepare(setup)
-    for fn, zeta in cases:  # bad input fails before any work starts
-        control.pole_assignment_gains(fn, zeta)
-    if cases:
-        control.check_rate(setup.loop, rig_modes_hz(setup.rig), max(fn for fn, _ in cases))
+    check_cases(setup, cases)
+    if controllers is None:
+        controllers = design_cases(setup, cases)  # an unreachable assignment fails here, before any hit
     results: list[dict | None] = [None] * len(cases)
-    jobs = [(i, fn, zeta) for i, (fn, zeta) in enumerate(cases)]
+    jobs = [(i, fn, zeta, ctl) for i, ((fn, zeta), ctl) in enumerate(zip(cases, controllers))]
     workers = max(1, min(int(workers), len(cases)))
     if workers == 1 or "fork" not in mp.get_all_start_methods():
         with _one_blas_thread():
             for done, job in enumerate(jobs, 1):
-                results[job[0]] = run_case(setup, job[1], job[2])
+                results[job[0]] = run_case(setup, job[1], job[2], job[3])
                 if on_done:
                     on_done(done, len(jobs))
         return results
@@ -780,6 +852,26 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
     return results
 
 
+def check_cases(setup: SimSetup, cases: Sequence[tuple[float, float]]) -> None:
+    """Bad input fails before any work starts: f_n, ζ of every case, the rate against Nyquist."""
+    for fn, zeta in cases:
+        control.pole_assignment_gains(fn, zeta)
+    if cases:
+        control.check_rate(setup.loop, rig_modes_hz(setup.rig), max(fn for fn, _ in cases))
+
+
+def design_cases(setup: SimSetup, cases: Sequence[tuple[float, float]]) -> list[control.Controller]:
+    """The controller of every case (``setup.design``), before any simulation: an assignment the
+    design cannot reach raises :class:`recepfl.design.UnreachableError` naming it; the cases it
+    cannot stabilise are the ones whose ``stable_predicted`` is False (:func:`unstable_cases`)."""
+    return [setup.controller(fn, zeta) for fn, zeta in cases]
+
+
+def unstable_cases(controllers: Sequence[control.Controller]) -> list[tuple[float, float]]:
+    """(f_n, ζ) of the designs predicted unstable on the controller's own model (gaps open)."""
+    return [(float(c.fn[0]), float(c.zeta[0])) for c in controllers if c.stable_predicted is False]
+
+
 def default_workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
@@ -790,8 +882,12 @@ def default_workers() -> int:
 #: summary columns of sim.h5 (contract first, then the agreed extras, then this module's own)
 SUMMARY_COLUMNS = ("fn_assigned", "zeta_assigned", "fn_identified", "zeta_identified", "saturated", "max_abs_u",
                    "fn_predicted", "zeta_predicted", "zeta_logdec", "diverged",
-                   "fn_onemode", "zeta_onemode", "stable_predicted", "max_demand")
-CASE_DATASETS = ("t", "x", "u", "f_ext", "freq", "H11", "H13", "coherence11")
+                   "fn_onemode", "zeta_onemode", "stable_predicted", "max_demand",
+                   "design_stable", "design_margin", "gap_closed", "identification_agrees",
+                   "fn_below_gap", "zeta_below_gap", "below_gap_closed")
+BOOL_COLUMNS = ("saturated", "diverged", "stable_predicted", "design_stable", "gap_closed",
+                "identification_agrees", "below_gap_closed")
+CASE_DATASETS = ("t", "x", "u", "f_ext", "freq", "H11", "H13", "coherence11", "Kx", "Kv")
 
 
 def summary_table(results: Sequence[dict]) -> dict[str, np.ndarray]:
@@ -799,7 +895,7 @@ def summary_table(results: Sequence[dict]) -> dict[str, np.ndarray]:
     table = {}
     for name in SUMMARY_COLUMNS:
         values = [r[name] for r in results]
-        dtype = bool if name in ("saturated", "diverged", "stable_predicted") else float
+        dtype = bool if name in BOOL_COLUMNS else float
         table[name] = np.asarray(values, dtype=dtype)
     return table
 
@@ -814,7 +910,9 @@ def loop_attrs(setup: SimSetup) -> dict:
             "force_limit": loop.force_limit if loop.force_limit is not None else 0.0,
             "actuated_dofs": (setup.actuated + 1).tolist(), "hammer_dof": setup.hammer.dof + 1,
             "peak_forces": list(setup.hammer.peak_forces), "pulse_duration": setup.hammer.duration,
-            "record": setup.hammer.record, "noise_rms": setup.sensors.noise_rms}
+            "record": setup.hammer.record, "noise_rms": setup.sensors.noise_rms,
+            "design": setup.design, "below_gap_scale": setup.below_gap,
+            "plant_model": "modal model" if setup.model is not None else "dynamic stiffness"}
 
 
 def sim_datasets(results: Sequence[dict], open_loop: dict | None = None) -> tuple[dict, dict]:
@@ -824,8 +922,9 @@ def sim_datasets(results: Sequence[dict], open_loop: dict | None = None) -> tupl
     for k, r in enumerate(results):
         for name in CASE_DATASETS:
             data[f"sim/cases/{k}/{name}"] = np.asarray(r[name])
-        if "poles_predicted" in r:
-            data[f"sim/cases/{k}/poles_predicted"] = np.asarray(r["poles_predicted"], complex)
+        for name in ("poles_predicted", "poles_model"):
+            if name in r:
+                data[f"sim/cases/{k}/{name}"] = np.asarray(r[name], complex)
         attrs[f"sim/cases/{k}"] = {"fn_assigned": float(r["fn_assigned"]), "zeta_assigned": float(r["zeta_assigned"])}
     if not results:
         attrs["sim/cases"] = {}
@@ -869,13 +968,24 @@ def load_matrix(path) -> list[tuple[float, float]]:
     return cases
 
 
-def setup_from_rig(rig, modal_stored, **loop_overrides) -> SimSetup:
+def setup_from_rig(rig, modal_stored, design: str = "paper", below_gap: float = 0.0, peak_forces=None,
+                   **loop_overrides) -> SimSetup:
     """A :class:`SimSetup` from the rig (its [hammer], [sensors], [loop] tables) and a read modal.h5.
 
     ``loop_overrides`` (rate, continuous, filter, force_limit, actuator, …; None = keep the
-    rig file's value) win over [loop]. Raises a clear error when the controller file has no
-    dynamic-stiffness fit or the rate is below the rig's Nyquist rate.
+    rig file's value) win over [loop]. ``design`` is "paper" or "compensated" (the plant model
+    of the compensated design and of every prediction the controller makes is the file's modal
+    model); ``below_gap`` > 0 adds a second series of hits scaled by it that should keep the
+    gaps open; ``peak_forces`` (N) overrides [hammer]. Raises a clear error when the controller
+    file has no dynamic-stiffness fit or the rate is below the rig's Nyquist rate.
     """
+    from .design import DESIGNS
+    from .modal import from_stored
+
+    if design not in DESIGNS:
+        raise ConfigError(f"the design must be one of {', '.join(DESIGNS)}, got {design!r}")
+    if not (np.isfinite(below_gap) and 0 <= below_gap < 1):
+        raise ConfigError(f"the below-gap scale of the hits must lie in [0, 1), got {below_gap}")
     where = str(rig.path) if rig.path else "rig"
     table = rig.section("loop")
     actuated = np.atleast_1d(np.asarray(table.pop("actuated_dofs", [1]), dtype=int)) - 1
@@ -883,9 +993,13 @@ def setup_from_rig(rig, modal_stored, **loop_overrides) -> SimSetup:
         raise ConfigError(f"{where}: [loop] actuated_dofs must be distinct DOFs in 1..{rig.n}")
     loop = control.loop_from_table(table, where=f"{where} [loop]", **loop_overrides)
     dyn = control.dynamic_stiffness_from_stored(modal_stored, rig.n)
-    hammer = hammer_from_table(rig.section("hammer"), rig.n, where=f"{where} [hammer]")
+    hammer_table = rig.section("hammer")
+    if peak_forces is not None:
+        hammer_table = {**hammer_table, "peak_forces": list(peak_forces)}
+    hammer = hammer_from_table(hammer_table, rig.n, where=f"{where} [hammer]")
     sensors = sensors_from_table(rig.section("sensors"), where=f"{where} [sensors]")
-    return SimSetup(rig, dyn, loop, hammer, sensors, actuated)
+    return SimSetup(rig, dyn, loop, hammer, sensors, actuated, design=design, model=from_stored(modal_stored),
+                    below_gap=float(below_gap))
 
 
 def rig_modes_hz(rig) -> np.ndarray:

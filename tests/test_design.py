@@ -130,3 +130,61 @@ def test_refusals(exact_modal, stiffness):
         design.design_for_loop("optimal", stiffness, stiffness, [0], 16.0, 0.1, control.LoopConfig())
     with pytest.raises(ConfigError):
         design.design_compensated(stiffness, [0], -1.0, 0.1, control.LoopConfig())
+
+
+# ---------------------------------------------------------------------------------------------
+# recepfl simulate --design compensated: sim.h5 stores the gains of every case
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def sim_files(tmp_path_factory, rig, exact_modal):
+    from recepfl import store
+    from recepfl.modal import fit_dynamic_stiffness, to_datasets
+
+    from conftest import PIPELINES
+
+    folder = tmp_path_factory.mktemp("design")
+    rig_path = folder / "rig.toml"
+    rig_path.write_text((PIPELINES / "gap_rig.toml").read_text().replace("record = 10.0", "record = 2.0"))
+    freq = np.linspace(0.5, 40.0, 400)
+    modal = folder / "modal.h5"
+    store.write(modal, "modal", to_datasets(exact_modal, freq, fit_dynamic_stiffness(freq, rig.receptance(freq))))
+    matrix = folder / "matrix.toml"
+    matrix.write_text("[matrix]\nfn = [16.0, 19.0]\nzeta = [0.025, 0.2]\n")
+    return {"rig": rig_path, "modal": modal, "matrix": matrix, "dir": folder}
+
+
+def test_cli_compensated_design_stores_gains_that_solve_the_sampled_loop(rig, sim_files):
+    from click.testing import CliRunner
+
+    from recepfl import store
+    from recepfl.cli import main
+
+    out = sim_files["dir"] / "sim.h5"
+    res = CliRunner().invoke(main, ["simulate", str(sim_files["rig"]), "--controller", str(sim_files["modal"]),
+                                    "--matrix", str(sim_files["matrix"]), "--design", "compensated",
+                                    "--filter", "butter", "--below-gap", "0.01", "--no-open-loop",
+                                    "--workers", "1", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    # 16 Hz, ζ 2.5 % is named before any simulation (the internal 15.3 Hz mode goes unstable)
+    assert "cannot stabilise 1 case" in res.stderr and "16 Hz / ζ 0.025" in res.stderr
+    data = store.read(out, "sim")
+    assert data.group_attrs("sim")["design"] == "compensated"
+    S = {k: np.asarray(data[f"sim/summary/{k}"]) for k in
+         ("fn_assigned", "zeta_assigned", "design_stable", "stable_predicted", "zeta_identified",
+          "fn_below_gap", "zeta_below_gap", "below_gap_closed", "gap_closed")}
+    np.testing.assert_array_equal(S["design_stable"], [False, True, True, True])
+    np.testing.assert_array_equal(S["stable_predicted"], S["design_stable"])
+    assert np.isnan(S["zeta_identified"][0])            # no ζ claimed for a loop predicted unstable
+    for k in range(4):
+        Kx = np.asarray(data[f"sim/cases/{k}/Kx"])
+        Kv = np.asarray(data[f"sim/cases/{k}/Kv"])
+        ctl = control.Controller(np.array([0]), Kx, Kv, rig.M[:1, :1], np.array([S["fn_assigned"][k]]),
+                                 np.array([S["zeta_assigned"][k]]))
+        z = python_control_poles(rig, ctl, VELOCITY_FILTER)
+        zmu = np.exp(control.assigned_poles(S["fn_assigned"][k], S["zeta_assigned"][k])[0] / RATE)
+        assert np.min(np.abs(z - zmu)) < 1e-9, k
+        if S["design_stable"][k]:
+            # the hits below the gap see the linear loop: f_n within 0.3 %, ζ within 3 %
+            assert not S["below_gap_closed"][k] and S["gap_closed"][k]
+            assert abs(S["fn_below_gap"][k] / S["fn_assigned"][k] - 1) < 3e-3
+            assert abs(S["zeta_below_gap"][k] / S["zeta_assigned"][k] - 1) < 3e-2

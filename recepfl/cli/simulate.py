@@ -38,6 +38,13 @@ def _bar(done: int, total: int) -> None:
               help="Where the filter sits: differentiated velocities, all sensor signals, or the command.")
 @click.option("--delay", "delay_samples", type=int, help="Computation delay of the command, samples (default 0).")
 @click.option("--force-limit", type=float, help="Actuator force limit, N (saturation; 0 = none).")
+@click.option("--design", "design_kind", type=click.Choice(["paper", "compensated"]), default="paper", show_default=True,
+              help="paper: eqs 22-25 (continuous-time cancellation); compensated: the gains on the actuated DOF "
+                   "solved so that the sampled loop as built (ZOH, differences, filter, delay, shaker) has the "
+                   "assigned pole exactly (on the controller's modal model).")
+@click.option("--below-gap", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.0, show_default=True,
+              help="Also hit with the peak forces scaled by this factor (e.g. 0.01), small enough to keep the gaps "
+                   "open: the linear loop's identified pole, beside the gap-closing hits' (0 = no second series).")
 @click.option("--workers", type=int, default=None, help="Cases in parallel (default: the available cores).")
 @click.option("--zerodyn", "zerodyn_path", type=click.Path(dir_okay=False),
               help="zerodyn.h5: show its stability verdict beside the results (stored as zerodyn_stable).")
@@ -46,8 +53,8 @@ def _bar(done: int, total: int) -> None:
 @json_option
 @stage
 def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, continuous, actuator, filter_kind,
-            filter_order, filter_cutoff, filter_place, delay_samples, force_limit, workers, zerodyn_path,
-            open_loop, as_json):
+            filter_order, filter_cutoff, filter_place, delay_samples, force_limit, design_kind, below_gap, workers,
+            zerodyn_path, open_loop, as_json):
     """Closed-loop virtual hammer tests of the gap rig with the receptance-based controller.
 
     Gains of eqs (22)–(25) from the controller file's dynamic-stiffness fit; five hits at DOF 1
@@ -72,11 +79,19 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, cont
         zerodyn_stable = bool(store.read(zerodyn_path, "zerodyn").group_attrs("zerodyn")["stable"])
     cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
     setup = closedloop.setup_from_rig(
-        rig, modal, rate=rate, continuous=continuous or None, actuator=actuator, filter=filter_kind,
+        rig, modal, design=design_kind, below_gap=below_gap, rate=rate, continuous=continuous or None, actuator=actuator, filter=filter_kind,
         filter_order=filter_order, filter_cutoff=filter_cutoff, filter_place=filter_place,
         delay_samples=delay_samples, force_limit=force_limit)
     workers = workers or closedloop.default_workers()
-    results = closedloop.run_matrix(setup, cases, workers=workers, on_done=_bar)
+    closedloop.check_cases(setup, cases)
+    closedloop.prepare(setup)
+    controllers = closedloop.design_cases(setup, cases)   # named before any simulation
+    unstable = closedloop.unstable_cases(controllers)
+    if unstable:
+        named = ", ".join(f"{f:g} Hz / ζ {z:g}" for f, z in unstable)
+        warn(f"the {design_kind} design cannot stabilise {len(unstable)} {'case' if len(unstable) == 1 else 'cases'} on the controller's model "
+             f"(gaps open): {named} — simulated and flagged, no ζ is reported for them")
+    results = closedloop.run_matrix(setup, cases, workers=workers, on_done=_bar, controllers=controllers)
     open_run = closedloop.run_open_loop(setup) if open_loop else None
     datasets, attrs = closedloop.sim_datasets(results, open_run)
     attrs["sim"] = closedloop.loop_attrs(setup)
@@ -100,7 +115,7 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, cont
         return
     click.echo(f"{output}: {len(results)} case(s), {setup.loop.rate:g} Hz"
                f"{' continuous' if setup.loop.continuous else ''}, actuator {setup.loop.actuator}, "
-               f"filter {attrs['sim']['filter']}, saturated {n_sat}, diverged {n_div}"
+               f"filter {attrs['sim']['filter']}, design {design_kind}, saturated {n_sat}, diverged {n_div}"
                + ("" if zerodyn_stable is None else f", zero dynamics {'stable' if zerodyn_stable else 'UNSTABLE'}"))
     click.echo("  fn_ass  zeta_ass |  fn_pred zeta_pred |   fn_id  zeta_id  dzeta/zeta  zeta_logdec | sat  max|u| N")
     for i in range(len(results)):
