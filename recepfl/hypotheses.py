@@ -82,6 +82,19 @@ def _errors(r):
     return ok, dfn, dz
 
 
+def _aligned_short(r, key: str, text: str, zeta_ok, threshold: str) -> Score:
+    """f_n within :data:`FN_TOLERANCE` in every identified case and ``zeta_ok(median Δζ/ζ, rising)``."""
+    ok, dfn, dz = _errors(r)
+    if not ok.any():
+        return Score(key, text, None, "no case identified")
+    worst = float(np.max(np.abs(dfn[ok])))
+    med = float(np.median(dz[ok]))
+    rising = bool(np.all(np.diff(r["zeta_identified"][ok]) > 0))
+    return Score(key, text, bool(worst <= FN_TOLERANCE and zeta_ok(med, rising)),
+                 f"worst |Δf_n| {100 * worst:.3g} %, median Δζ/ζ {_pct(med)} {threshold}, "
+                 f"ζ {'rises' if rising else 'does not rise'} with the assignment")
+
+
 def score(summary) -> list[Score]:
     """Score a sim.h5 summary (dict of (C,) columns) against observations O1–O6."""
     out = []
@@ -101,28 +114,14 @@ def score(summary) -> list[Score]:
                      f"beyond: {'short' if short_high else 'not short'} ({_pct(np.median(dz[high])) if high.any() else '–'} median)"))
     r = _rows(summary, 16.0)
     out.append(_lowest_workable(r, 0.035, "O3", "16 Hz: lowest workable ζ 3.5 %"))
-    ok, dfn, dz = _errors(r)
-    if ok.any():
-        worst = np.max(np.abs(dfn[ok]))
-        med = float(np.median(dz[ok]))
-        cons = bool(worst <= FN_TOLERANCE and ZETA_SLIGHTLY_SHORT[0] <= med <= ZETA_SLIGHTLY_SHORT[1])
-        ev = f"worst |Δf_n| {100 * worst:.3g} %, median Δζ/ζ {_pct(med)} (−25 … 0 %)"
-    else:
-        cons, ev = None, "no case identified"
-    out.append(Score("O4", "16 Hz: f_n well aligned, ζ slightly short", cons, ev))
+    out.append(_aligned_short(r, "O4", "16 Hz: f_n well aligned, ζ slightly short",
+                              lambda med, rising: ZETA_SLIGHTLY_SHORT[0] <= med <= ZETA_SLIGHTLY_SHORT[1],
+                              "(−25 … 0 %)"))
     r = _rows(summary, 19.0)
     out.append(_lowest_workable(r, 0.075, "O5", "19 Hz: lowest workable ζ 7.5 %"))
-    ok, dfn, dz = _errors(r)
-    if ok.any():
-        worst = np.max(np.abs(dfn[ok]))
-        med = float(np.median(dz[ok]))
-        rising = bool(np.all(np.diff(r["zeta_identified"][ok]) > 0))
-        cons = bool(worst <= FN_TOLERANCE and med < ZETA_SHORT and rising)
-        ev = (f"worst |Δf_n| {100 * worst:.3g} %, median Δζ/ζ {_pct(med)} (threshold {100 * ZETA_SHORT:g} %), "
-              f"ζ {'rises' if rising else 'does not rise'} with the assignment")
-    else:
-        cons, ev = None, "no case identified"
-    out.append(Score("O6", "19 Hz: f_n very well assigned; ζ rising but short", cons, ev))
+    out.append(_aligned_short(r, "O6", "19 Hz: f_n very well assigned; ζ rising but short",
+                              lambda med, rising: med < ZETA_SHORT and rising,
+                              f"(threshold {100 * ZETA_SHORT:g} %)"))
     return out
 
 
