@@ -507,28 +507,27 @@ def closed_loop_matrix(M, C, K, controller: Controller, loop: LoopConfig) -> np.
         Gx, Gv = controller.feedback_matrices()
         return A + Bf @ np.hstack([Gx, Gv])
     Phi, Gam = plant_discrete(M, C, K, loop.dt)
-    n = controller.n
-    Cy = np.hstack([np.eye(n), np.zeros((n, n))])            # measured displacements
-    return sampled_closed_loop(Phi, Gam @ B, Cy, controller, loop)
+    return sampled_closed_loop(Phi, Gam, B, loop_blocks(controller, loop))
 
 
-def controller_chain(controller: Controller, loop: LoopConfig):
-    """The discrete controller from the measured displacements (n) to the mean force over the
-    sample (na): pre → law → post → actuator, as one (A, B, C, D)."""
-    blk = loop_blocks(controller, loop)
-    n = controller.n
+def _chain(blk: LoopBlocks, n: int):
+    """pre → law → post → actuator of the blocks ``blk`` for n measured displacements."""
     law = (np.zeros((0, 0)), np.zeros((0, 2 * n)), np.zeros((blk.law.shape[0], 0)), blk.law)
     return _series(_series(_series((blk.Ap, blk.Bp, blk.Cp, blk.Dp), law),
                            (blk.Aq, blk.Bq, blk.Cq, blk.Dq)), (blk.As, blk.Bs, blk.Cs, blk.Ds))
 
 
-def sampled_closed_loop(Phi, GamB, Cy, controller: Controller, loop: LoopConfig) -> np.ndarray:
-    """The one-sample map of the sampled loop around any discrete plant model.
-
-    Plant y_{k+1} = Φ y_k + Γ_B f_k (f the actuator forces, held), x_k = C_y y_k measured;
-    the controller is :func:`controller_chain`. Returns the state matrix over [y, controller].
-    """
-    Ac, Bc, Cc, Dc = controller_chain(controller, loop)
+def sampled_closed_loop(Phi, Gam, B, blk: LoopBlocks, Cy=None) -> np.ndarray:
+    """The discrete closed-loop map of :func:`closed_loop_matrix` from a plant discretised
+    already: y_{k+1} = Φ y_k + Γ B f_k (f the actuator forces, held over the sample), measured
+    displacements x_k = C_y y_k (default [I 0], y = [q, q̇] of :func:`plant_discrete`), and the
+    loop blocks. B (n_f, na) maps the actuator forces to Γ's inputs (the identity when Γ already
+    has one column per actuator, as for :class:`recepfl.design.PlantModel`)."""
+    n = B.shape[0] if Cy is None else Cy.shape[0]
+    if Cy is None:
+        Cy = np.hstack([np.eye(n), np.zeros((n, n))])
+    Ac, Bc, Cc, Dc = _chain(blk, n)
+    GamB = Gam @ B
     N = Phi.shape[0]
     nc = Ac.shape[0]
     top = np.hstack([Phi + GamB @ Dc @ Cy, GamB @ Cc])
@@ -635,7 +634,8 @@ def continuous_rig(rig):
 __all__ = [
     "ACTUATORS", "FILTER_KINDS", "FILTER_PLACES", "Controller", "LoopBlocks", "LoopConfig",
     "Prediction", "ShakerModel", "UnstableError", "assigned_poles", "butterworth_block",
-    "assigned_mode_of", "check_rate", "closed_loop_matrix", "controller_chain", "poles_of", "sampled_closed_loop", "zero_dynamics_poles", "continuous_rig", "design_controller",
+    "assigned_mode_of", "check_rate", "closed_loop_matrix", "poles_of", "zero_dynamics_poles", "continuous_rig", "design_controller",
     "dynamic_stiffness_from_stored", "loop_blocks", "loop_from_table", "nyquist_rate",
-    "plant_discrete", "plant_state_space", "pole_assignment_gains", "predict", "shaker_block",
+    "plant_discrete", "plant_state_space", "pole_assignment_gains", "predict", "sampled_closed_loop",
+    "shaker_block",
 ]

@@ -172,7 +172,8 @@ def predict_on_model(plant: PlantModel, controller: Controller, loop: LoopConfig
         Acl = plant.A + plant.B @ K @ out
     else:
         Phi, Gam = plant.discrete(loop.dt)
-        Acl = control.sampled_closed_loop(Phi, Gam, plant.C, controller, loop)
+        Acl = control.sampled_closed_loop(Phi, Gam, np.eye(Gam.shape[1]), control.loop_blocks(controller, loop),
+                                          Cy=plant.C)
     s, _, _ = control.poles_of(Acl, loop)
     margin = float(-np.max(s.real)) if s.size else float("inf")
     return s, margin
