@@ -6,6 +6,7 @@
 #   build/modal.h5 (+ build/zerodyn.h5) ─simulate─▶ build/sim.h5 (ideal loop), ─simulate_loop─▶ build/sim_loop.h5
 #   (the loop as built: filter + force limit, table [simulate_loop]), ─simulate_compensated─▶ build/sim_comp.h5
 #   (the compensated design in the loop as built, table [simulate_compensated]);   build/*.h5 ─report─▶ report/index.html
+#   build/modal.h5 (+ build/sim_loop.h5) ─export─▶ build/ctl/controller.{json,h,c,mat} (table [export])
 #
 # The options of every stage come from pipelines/study.toml (python -m recepfl.study). A stage
 # whose command or input is not available yet is skipped with a message, and the report is made
@@ -38,14 +39,16 @@ HAVE_ZERODYN := $(and $(HAVE_SWEEP),$(call have,zerodyn,zerodyn))
 HAVE_SIM     := $(and $(HAVE_FIT),$(call have,simulate,simulate))
 HAVE_SIM_LOOP := $(and $(HAVE_FIT),$(call have,simulate,simulate_loop))
 HAVE_SIM_COMP := $(and $(HAVE_FIT),$(call have,simulate,simulate_compensated))
+HAVE_EXPORT  := $(and $(HAVE_FIT),$(call have,export,export))
 
 STAGE_FILES := $(if $(HAVE_IMPORT),$(BUILD)/frf.h5) $(if $(HAVE_FIT),$(BUILD)/modal.h5) \
                $(if $(HAVE_SWEEP),$(BUILD)/sweep.h5) $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) \
                $(if $(HAVE_SIM),$(BUILD)/sim.h5) $(if $(HAVE_SIM_LOOP),$(BUILD)/sim_loop.h5) \
-               $(if $(HAVE_SIM_COMP),$(BUILD)/sim_comp.h5)
+               $(if $(HAVE_SIM_COMP),$(BUILD)/sim_comp.h5) \
+               $(if $(HAVE_EXPORT),$(BUILD)/ctl/controller.json)
 SKIPPED := $(if $(HAVE_IMPORT),,import) $(if $(HAVE_FIT),,fit) $(if $(HAVE_SWEEP),,sweep) \
            $(if $(HAVE_ZERODYN),,zerodyn) $(if $(HAVE_SIM),,simulate) $(if $(HAVE_SIM_LOOP),,simulate_loop) \
-           $(if $(HAVE_SIM_COMP),,simulate_compensated)
+           $(if $(HAVE_SIM_COMP),,simulate_compensated) $(if $(HAVE_EXPORT),,export)
 SKIP_MESSAGE = make report: skipped (no command, no table in $(STUDY), or no input yet): $(strip $(SKIPPED))
 # run a stage: `recepfl $(1)` with the options of study table $(3) (default: the table named like
 # the stage; a table named otherwise must say `command = "$(1)"`, checked before the run), then
@@ -85,3 +88,7 @@ $(BUILD)/sim_loop.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5
 
 $(BUILD)/sim_comp.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@,simulate_compensated)
+
+# the controller of one case for a real-time target; rerun from its JSON against sim_loop.h5 when there is one
+$(BUILD)/ctl/controller.json: $(BUILD)/modal.h5 $(if $(HAVE_SIM_LOOP),$(BUILD)/sim_loop.h5) $(RIG) $(STAGE_DEPS)
+	$(call run_stage,export,$< $(if $(HAVE_SIM_LOOP),--verify-sim $(BUILD)/sim_loop.h5) -o $(BUILD)/ctl)

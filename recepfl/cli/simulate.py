@@ -7,7 +7,7 @@ import sys
 import click
 
 from ..outputs import check_output
-from .options import FiniteFloat, emit_json, json_option, loop_options, output_option, progress, stage, warn
+from .options import FiniteFloat, command_line, emit_json, json_option, loop_options, output_option, progress, stage, warn
 
 
 def _bar(done: int, total: int) -> None:
@@ -53,7 +53,8 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     per case, H1 of the closed loop, identified f_n and ζ against the assigned and the
     sampled-data prediction. Writes sim.h5.
     """
-    from .. import closedloop, store
+    from .. import closedloop
+    from ..api import ModalFit, ZeroDynamics, design, simulate
     from ..rig import load_rig
 
     if (fn is None) != (zeta is None):
@@ -66,30 +67,29 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
         raise click.UsageError("--workers must be at least 1")
     check_output(output, [rig_path, controller_path, matrix_path, zerodyn_path])
     rig = load_rig(rig_path)
-    modal = store.read(controller_path, "modal")
-    zerodyn_stable = None
-    if zerodyn_path is not None:
-        zerodyn_stable = bool(store.read(zerodyn_path, "zerodyn").group_attrs("zerodyn")["stable"])
+    modal = ModalFit.from_h5(controller_path)
+    zd = ZeroDynamics.from_h5(zerodyn_path) if zerodyn_path is not None else None
+    zerodyn_stable = None if zd is None else zd.stable
     cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
-    setup = closedloop.setup_from_rig(rig, modal, design=design_kind, below_gap=below_gap,
-                                      continuous=continuous or None, **loop)
-    workers = workers or closedloop.default_workers()
-    closedloop.check_cases(setup, cases)
-    closedloop.prepare(setup)
-    controllers = closedloop.design_cases(setup, cases)   # named before any simulation
-    unstable = closedloop.unstable_cases(controllers)
-    if unstable:
-        named = ", ".join(f"{f:g} Hz / ζ {z:g}" for f, z in unstable)
-        warn(f"the {design_kind} design cannot stabilise {len(unstable)} {'case' if len(unstable) == 1 else 'cases'} on the controller's model "
-             f"(gaps open): {named} — simulated and flagged, no ζ is reported for them")
-    results = closedloop.run_matrix(setup, cases, workers=workers, on_done=_bar, controllers=controllers)
-    open_run = closedloop.run_open_loop(setup) if open_loop else None
-    datasets, attrs = closedloop.sim_datasets(results, open_run)
-    attrs["sim"] = closedloop.loop_attrs(setup)
+    actuated = rig.section("loop").get("actuated_dofs", [1])
+    controller = design(modal, *cases[0], loop={"continuous": continuous or None, **loop}, actuated=actuated,
+                        kind=design_kind)
+
+    def named_before_simulation(controllers):
+        unstable = closedloop.unstable_cases(controllers)
+        if unstable:
+            named = ", ".join(f"{f:g} Hz / ζ {z:g}" for f, z in unstable)
+            warn(f"the {design_kind} design cannot stabilise {len(unstable)} {'case' if len(unstable) == 1 else 'cases'} "
+                 f"on the controller's model (gaps open): {named} — simulated and flagged, no ζ is reported for them")
+
+    run = simulate(rig, controller, matrix=cases, workers=workers, open_loop=open_loop, zerodyn=zd, on_done=_bar,
+                   below_gap=below_gap, on_designed=named_before_simulation)
+    results, setup = run.results, run.setup
+    attrs = {"sim": closedloop.loop_attrs(setup)}
     if zerodyn_stable is not None:
         attrs["sim"]["zerodyn_stable"] = zerodyn_stable
     inputs = [rig_path, controller_path] + [p for p in (matrix_path, zerodyn_path) if p]
-    store.write(output, "sim", datasets, group_attrs=attrs, inputs=inputs)
+    run.to_h5(output, inputs=inputs, command=command_line())
 
     table = closedloop.summary_table(results)
     n_div = int(table["diverged"].sum())

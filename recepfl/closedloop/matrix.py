@@ -105,18 +105,6 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
     return results
 
 
-def design_cases(setup: SimSetup, cases: Sequence[tuple[float, float]]) -> list[control.Controller]:
-    """The controller of every case (``setup.design``), before any simulation: an assignment the
-    design cannot reach raises :class:`recepfl.design.UnreachableError` naming it; the cases it
-    cannot stabilise are the ones whose ``stable_predicted`` is False (:func:`unstable_cases`)."""
-    return [setup.controller(fn, zeta) for fn, zeta in cases]
-
-
-def unstable_cases(controllers: Sequence[control.Controller]) -> list[tuple[float, float]]:
-    """(f_n, ζ) of the designs predicted unstable on the controller's own model (gaps open)."""
-    return [(float(c.fn[0]), float(c.zeta[0])) for c in controllers if c.stable_predicted is False]
-
-
 def check_cases(setup: SimSetup, cases: Sequence[tuple[float, float]]) -> None:
     """Bad input fails before any work starts: f_n, ζ of every case, the rate against Nyquist."""
     for fn, zeta in cases:
