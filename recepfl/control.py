@@ -108,7 +108,7 @@ class Controller:
     cancel_row : row of u that cancels the known nonlinear force, or −1
     nonlinearity : the known nonlinear force law (a :class:`~recepfl.rig.GapNonlinearity`) or None
     design : "paper" (eqs 22–25, continuous-time cancellation) or "compensated"
-        (:func:`recepfl.design.design_compensated`: the loop's blocks in the sampled
+        (:func:`recepfl.compensated.design_compensated`: the loop's blocks in the sampled
         characteristic equation)
     loop : the :class:`LoopConfig` the gains are meant for (rate, filter, delay, actuator), or
         None when no loop was given (a continuous-time design)
@@ -522,7 +522,7 @@ def sampled_closed_loop(Phi, Gam, B, blk: LoopBlocks, Cy=None) -> np.ndarray:
     already: y_{k+1} = Φ y_k + Γ B f_k (f the actuator forces, held over the sample), measured
     displacements x_k = C_y y_k (default [I 0], y = [q, q̇] of :func:`plant_discrete`), and the
     loop blocks. B (n_f, na) maps the actuator forces to Γ's inputs (the identity when Γ already
-    has one column per actuator, as for :class:`recepfl.design.PlantModel`)."""
+    has one column per actuator, as for :class:`recepfl.compensated.PlantModel`)."""
     n = B.shape[0] if Cy is None else Cy.shape[0]
     if Cy is None:
         Cy = np.hstack([np.eye(n), np.zeros((n, n))])

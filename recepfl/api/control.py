@@ -41,7 +41,7 @@ class Controller:
         How the loop is built (``rate``, ``filter``, ``filter_cutoff``, ``force_limit``,
         ``actuator`` …); what it leaves out comes from the rig's ``[loop]`` table at :func:`recepfl.simulate`.
     kind : str
-        ``"paper"`` (eqs 22–25) or ``"compensated"`` (:func:`recepfl.design.design_compensated`: the
+        ``"paper"`` (eqs 22–25) or ``"compensated"`` (:func:`recepfl.compensated.design_compensated`: the
         gains on the actuated DOF solved from the sampled characteristic equation of the loop as
         built; computed per case at :func:`recepfl.simulate`, where the rig's [loop] completes
         ``loop``, and stored in sim.h5 ``/sim/cases/<k>/{Kx, Kv}``).
@@ -61,7 +61,7 @@ class Controller:
 
     def __init__(self, modal, actuated_dofs, fn, zeta, loop=None, kind: str = "paper"):
         from ..control import design_controller, dynamic_stiffness_from_stored
-        from ..design import DESIGNS
+        from ..compensated import DESIGNS
         from ..errors import ConfigError
 
         if kind not in DESIGNS:

@@ -117,9 +117,9 @@ class SimSetup:
 
     def controller(self, fn: float, zeta: float) -> control.Controller:
         """The case's controller: design ``design`` ("paper" or "compensated",
-        :func:`recepfl.design.design_for_loop`) for this loop, its prediction made on the
+        :func:`recepfl.compensated.design_for_loop`) for this loop, its prediction made on the
         controller's own plant model (``model``, a ModalModel; default the dynamic stiffness)."""
-        from ..design import design_for_loop
+        from ..compensated import design_for_loop
 
         model = self.model if self.model is not None else self.dyn_stiffness
         return design_for_loop(self.design, self.dyn_stiffness, model, self.actuated, fn, zeta, self.loop,
@@ -174,7 +174,7 @@ def setup_from_rig(rig, modal_stored, design: str = "paper", below_gap: float = 
     gaps open; ``peak_forces`` (N) overrides [hammer]. Raises a clear error when the controller
     file has no dynamic-stiffness fit or the rate is below the rig's Nyquist rate.
     """
-    from ..design import DESIGNS
+    from ..compensated import DESIGNS
     from ..modal import from_stored
 
     if design not in DESIGNS:

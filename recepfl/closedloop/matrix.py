@@ -115,7 +115,7 @@ def check_cases(setup: SimSetup, cases: Sequence[tuple[float, float]]) -> None:
 
 def design_cases(setup: SimSetup, cases: Sequence[tuple[float, float]]) -> list[control.Controller]:
     """The controller of every case (``setup.design``), before any simulation: an assignment the
-    design cannot reach raises :class:`recepfl.design.UnreachableError` naming it; the cases it
+    design cannot reach raises :class:`recepfl.compensated.UnreachableError` naming it; the cases it
     cannot stabilise are the ones whose ``stable_predicted`` is False (:func:`unstable_cases`)."""
     return [setup.controller(fn, zeta) for fn, zeta in cases]
 

@@ -1,10 +1,11 @@
-"""The compensated design (recepfl.design) against independent solutions of the sampled loop."""
+"""The compensated design (recepfl.compensated) against independent solutions of the sampled loop."""
 
 import numpy as np
 import pytest
 import scipy.signal
 
-from recepfl import control, design
+from recepfl import compensated as design
+from recepfl import control
 from recepfl.errors import ConfigError
 from recepfl.modal import natural_frequency_damping
 
