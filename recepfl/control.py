@@ -270,9 +270,9 @@ def loop_from_table(table: dict, where: str = "[loop]", **overrides) -> LoopConf
                 raise ConfigError(f"{where}: unknown key {key!r} in [loop]")
         except (TypeError, ValueError):
             raise ConfigError(f"{where}: [loop] {key} = {value!r} is not valid") from None
-    if values.get("force_limit") == 0:
-        values["force_limit"] = None
     values.update({k: v for k, v in overrides.items() if v is not None})
+    if values.get("force_limit") == 0:  # 0 = none, in the table and as an override (--force-limit 0)
+        values["force_limit"] = None
     return LoopConfig(**values, shaker=ShakerModel(**shaker)).validated(where)
 
 

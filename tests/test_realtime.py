@@ -349,9 +349,22 @@ def test_cli_refuses_an_unstable_design_unless_forced(modal_path, tmp_path):
         realtime.export(realtime.load(tmp_path / "ctl" / "controller.json"), tmp_path / "again")
 
 
+@pytest.mark.parametrize("extra, code", [(["--fn", "0"], 2), (["--zeta", "nan"], 2), (["--actuated-dofs", "1,1"], 2),
+                                         (["--delay", "-1"], 2), (["--rate", "inf"], 2)])
+def test_cli_malformed_options_exit_2(modal_path, tmp_path, extra, code):
+    res = _export([modal_path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "ctl", *extra])
+    assert res.exit_code == code, res.output
+    assert not (tmp_path / "ctl").exists()
+
+
+def test_cli_force_limit_zero_is_none(modal_path, tmp_path):
+    res = _export([modal_path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "ctl", "--force-limit", 0])
+    assert res.exit_code == 0, res.output
+    assert json.loads((tmp_path / "ctl" / "controller.json").read_text())["force_limit_n"] is None
+
+
 @pytest.mark.parametrize("extra, message", [
     (["--design", "compensated"], "--design compensated is not available yet"),
-    (["--fn", "0"], "natural frequency"),
     (["--rate", "20"], "Nyquist"),
     (["--actuated-dofs", "4"], "DOF 4 is not in the modal model"),
 ])

@@ -4,27 +4,19 @@ from __future__ import annotations
 
 import click
 
-from .options import command_line, emit_json, json_option, loop_options, stage, warn
-
-
-def _dofs(ctx, param, value):
-    if value is None:
-        return None
-    try:
-        return [int(v) for v in value.split(",") if v.strip()]
-    except ValueError:
-        raise click.BadParameter(f"expected DOF numbers separated by commas, got {value!r}") from None
+from .options import DofList, FiniteFloat, command_line, emit_json, json_option, loop_options, stage, warn
 
 
 @click.command(name="export")
 @click.argument("modal_path", metavar="modal.h5", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", "output", required=True, type=click.Path(file_okay=False),
               help="Folder for controller.json, controller.h, controller.c and controller.mat (created).")
-@click.option("--fn", required=True, type=float, help="Assigned natural frequency of the actuated DOF, Hz.")
-@click.option("--zeta", required=True, type=float, help="Assigned damping ratio.")
+@click.option("--fn", required=True, type=FiniteFloat(min=0, min_open=True),
+              help="Assigned natural frequency of the actuated DOF, Hz.")
+@click.option("--zeta", required=True, type=FiniteFloat(min=0), help="Assigned damping ratio.")
 @click.option("--design", type=click.Choice(["paper", "compensated"]), default="paper", show_default=True,
               help="paper: eqs (22)-(25); compensated: the sampled-loop compensated design (issue 15).")
-@click.option("--actuated-dofs", callback=_dofs, help="Actuated DOFs (labels), e.g. 1 or 1,2 (default [loop] "
+@click.option("--actuated-dofs", type=DofList(), help="Actuated DOFs (labels), e.g. 1 or 1,2 (default [loop] "
               "actuated_dofs of --config, else 1).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False),
               help="Rig file whose [loop] table gives the defaults of the loop options (as simulate reads it).")
