@@ -146,6 +146,25 @@ def test_c_commands_equal_the_simulator_kernel(compiled, target, rig, kind):
     np.testing.assert_array_equal(code, saturated.astype(float))  # step returns the saturated channels
 
 
+def test_c_mimo_with_a_command_filter_equals_the_kernel(compiled, modal_path, rig, tmp_path):
+    # two actuated DOFs, the filter on the command (the post block: filter states and a delay
+    # line per channel), compiled once more; the kernel stores the first channel's force
+    loop = control.LoopConfig(filter="butter", filter_place="command", filter_cutoff=200.0, delay_samples=1,
+                              force_limit=0.8)
+    mimo = realtime.design_target(modal_path, FN, ZETA, loop=loop, actuated_dofs=[1, 2])
+    folder = tmp_path / "mimo"
+    realtime.export(mimo, folder, command="test")
+    (folder / "driver.c").write_text(DRIVER)
+    build = subprocess.run([compiled["cc"], *CFLAGS, "controller.c", "driver.c", "-o", "driver"], cwd=folder,
+                           capture_output=True, text=True)
+    assert build.returncode == 0 and build.stderr == "", build.stderr
+    assert "controller_actuated_dofs[CONTROLLER_N_ACTUATED] = {1, 2}" in (folder / "controller.c").read_text()
+    measured, u_kernel, _ = _kernel_run(mimo, rig, noise_rms=3e-5)
+    u_c, code = _run_c({"exe": folder / "driver"}, measured, na=2)
+    assert 0 < np.sum(np.abs(u_kernel) == 0.8) < STEPS and np.any(code == 2)  # both channels saturate at times
+    assert np.abs(u_c[:, 0] - u_kernel).max() <= 1e-12 * np.abs(u_kernel).max()
+
+
 def test_c_step_refuses_a_non_finite_measurement(compiled):
     x = np.zeros((5, 3))
     x[2, 1] = np.nan
