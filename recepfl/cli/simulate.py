@@ -48,6 +48,7 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     """
     from .. import closedloop
     from ..api import ModalFit, ZeroDynamics, design, simulate
+    from ..modal import require_controller_data
     from ..rig import load_rig
 
     if (fn is None) != (zeta is None):
@@ -61,6 +62,7 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     check_output(output, [rig_path, controller_path, matrix_path, zerodyn_path])
     rig = load_rig(rig_path)
     modal = ModalFit.from_h5(controller_path)
+    require_controller_data(modal.file, "simulate")
     zd = ZeroDynamics.from_h5(zerodyn_path) if zerodyn_path is not None else None
     zerodyn_stable = None if zd is None else zd.stable
     cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
