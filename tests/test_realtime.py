@@ -146,6 +146,25 @@ def test_c_commands_equal_the_simulator_kernel(compiled, target, rig, kind):
     np.testing.assert_array_equal(code, saturated.astype(float))  # step returns the saturated channels
 
 
+def test_c_mimo_with_a_command_filter_equals_the_kernel(compiled, modal_path, rig, tmp_path):
+    # two actuated DOFs, the filter on the command (the post block: filter states and a delay
+    # line per channel), compiled once more; the kernel stores the first channel's force
+    loop = control.LoopConfig(filter="butter", filter_place="command", filter_cutoff=200.0, delay_samples=1,
+                              force_limit=0.8)
+    mimo = realtime.design_target(modal_path, FN, ZETA, loop=loop, actuated_dofs=[1, 2])
+    folder = tmp_path / "mimo"
+    realtime.export(mimo, folder, command="test")
+    (folder / "driver.c").write_text(DRIVER)
+    build = subprocess.run([compiled["cc"], *CFLAGS, "controller.c", "driver.c", "-o", "driver"], cwd=folder,
+                           capture_output=True, text=True)
+    assert build.returncode == 0 and build.stderr == "", build.stderr
+    assert "controller_actuated_dofs[CONTROLLER_N_ACTUATED] = {1, 2}" in (folder / "controller.c").read_text()
+    measured, u_kernel, _ = _kernel_run(mimo, rig, noise_rms=3e-5)
+    u_c, code = _run_c({"exe": folder / "driver"}, measured, na=2)
+    assert 0 < np.sum(np.abs(u_kernel) == 0.8) < STEPS and np.any(code == 2)  # both channels saturate at times
+    assert np.abs(u_c[:, 0] - u_kernel).max() <= 1e-12 * np.abs(u_kernel).max()
+
+
 def test_c_step_refuses_a_non_finite_measurement(compiled):
     x = np.zeros((5, 3))
     x[2, 1] = np.nan
@@ -185,6 +204,9 @@ def test_json_round_trip_is_exact(exported, target, modal_path):
     (lambda d: d["filter"].__setitem__("cutoff_hz", 25.0), "filter.sos"),
     (lambda d: d["prediction"]["poles"].pop(), "prediction.poles"),
     (lambda d: d.__setitem__("schema", "recepfl/controller/0"), "schema"),
+    (lambda d: d["actuated"][0].__setitem__("fn_hz", 19.5), "eqs \\(22\\)-\\(25\\)"),
+    (lambda d: d["realisation"].__setitem__("pre", "none"), "states"),
+    (lambda d: d["measured"].__setitem__(0, "x1"), "malformed"),
 ])
 def test_load_refuses_an_edited_file(exported, tmp_path, edit, message):
     doc = json.loads((exported / "controller.json").read_text())
@@ -346,9 +368,22 @@ def test_cli_refuses_an_unstable_design_unless_forced(modal_path, tmp_path):
         realtime.export(realtime.load(tmp_path / "ctl" / "controller.json"), tmp_path / "again")
 
 
+@pytest.mark.parametrize("extra, code", [(["--fn", "0"], 2), (["--zeta", "nan"], 2), (["--actuated-dofs", "1,1"], 2),
+                                         (["--delay", "-1"], 2), (["--rate", "inf"], 2)])
+def test_cli_malformed_options_exit_2(modal_path, tmp_path, extra, code):
+    res = _export([modal_path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "ctl", *extra])
+    assert res.exit_code == code, res.output
+    assert not (tmp_path / "ctl").exists()
+
+
+def test_cli_force_limit_zero_is_none(modal_path, tmp_path):
+    res = _export([modal_path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "ctl", "--force-limit", 0])
+    assert res.exit_code == 0, res.output
+    assert json.loads((tmp_path / "ctl" / "controller.json").read_text())["force_limit_n"] is None
+
+
 @pytest.mark.parametrize("extra, message", [
     (["--design", "compensated"], "--design compensated is not available yet"),
-    (["--fn", "0"], "natural frequency"),
     (["--rate", "20"], "Nyquist"),
     (["--actuated-dofs", "4"], "DOF 4 is not in the modal model"),
 ])
@@ -367,8 +402,67 @@ def test_cli_modal_file_without_dynamic_stiffness(tmp_path, rig):
     assert res.exit_code == 1 and "dynamic-stiffness" in res.stderr
 
 
-def test_library_face(target, tmp_path):
+def test_library_face(target, tmp_path, modal_path):
     import recepfl
 
     paths = recepfl.export(target, tmp_path / "ctl", command="test")
     assert sorted(paths) == sorted(realtime.FILES) and all(p.is_file() for p in paths.values())
+    # the public API's controller (recepfl.design) exports the same gains and loop
+    ctl = recepfl.design(recepfl.ModalFit.from_h5(modal_path), fn=FN, zeta=ZETA, loop=LOOP)
+    recepfl.export(ctl, tmp_path / "api", command="test")
+    again = realtime.load(tmp_path / "api" / "controller.json")
+    np.testing.assert_array_equal(again.controller.Kx, target.controller.Kx)
+    assert again.loop == target.loop and again.source["sha256"] == store.sha256_of(modal_path)
+
+
+def _leaves(node, path=()):
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _leaves(v, (*path, k))
+    elif isinstance(node, list) and node:
+        for i, v in enumerate(node):
+            yield from _leaves(v, (*path, i))
+    else:
+        yield path
+
+
+def test_load_never_accepts_a_changed_controller(exported):
+    """Seeded random edits of controller.json (a value replaced by another number, a string, null,
+    a list, or removed): loading either refuses with a RecepflError, or — for a descriptive field —
+    gives the very controller and loop of the file, never a changed one and never a traceback."""
+    from recepfl.errors import RecepflError
+
+    original = json.loads((exported / "controller.json").read_text())
+    ref = realtime.from_document(original)
+    paths = [p for p in _leaves(original) if p]
+    rng = np.random.default_rng(7)
+    refused = 0
+    for trial in range(40):
+        doc = json.loads(json.dumps(original))
+        path = paths[rng.integers(len(paths))]
+        parent = doc
+        for key in path[:-1]:
+            parent = parent[key]
+        old = parent[path[-1]]
+        choice = trial % 5
+        if choice == 0 and isinstance(old, (int, float)) and not isinstance(old, bool):
+            parent[path[-1]] = old * (1 + 1e-9) + 1e-300 if old else 1.0
+        elif choice == 1:
+            parent[path[-1]] = "text"
+        elif choice == 2:
+            parent[path[-1]] = None
+        elif choice == 3:
+            parent[path[-1]] = [1.0, 2.0]
+        elif isinstance(parent, dict):
+            del parent[path[-1]]
+        else:
+            parent.pop(path[-1])
+        try:
+            got = realtime.from_document(doc)
+        except RecepflError:
+            refused += 1
+            continue
+        for name in ("Kx", "Kv", "mass", "fn", "zeta", "actuated"):
+            np.testing.assert_array_equal(getattr(got.controller, name), getattr(ref.controller, name), err_msg=str(path))
+        assert got.loop == ref.loop, path
+    assert refused > 10

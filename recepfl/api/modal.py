@@ -116,17 +116,19 @@ class ModalFit(StageResult):
         return draw_spec_panel(spec, panel_index(spec, f"H{int(entry[0])}{int(entry[1])}"), ax)
 
 
-def fit(frf, band=None, modes=None, *, near=None, max_order=None, tolerances=None, residuals=False,
+def fit(frf, band=None, modes=None, *, near=None, max_order=None, tolerances=None, residuals=None,
         dynamic_stiffness_band=None, refine=True, max_error=None, progress=None) -> ModalFit:
-    """Global rational-fraction-polynomial modal fit of an :class:`FRFMatrix` (``recepfl fit``).
+    """Modal fit of an :class:`FRFMatrix` (``recepfl fit``): LSCF poles, clustering, LSFD, checks.
 
-    The window σ_w and the quantity it acted on come from ``frf`` (they cannot be forgotten).
+    The window σ_w and the quantity it acted on come from ``frf`` (they cannot be forgotten); the
+    lines are weighed for that measured quantity, and its coherence and force spectrum (H1 imports)
+    set the automatic band.
 
     Parameters
     ----------
     frf : FRFMatrix
     band : (fmin, fmax), optional
-        Fitted band, Hz; default every line.
+        Fitted band, Hz; default chosen from the data (``result.band_note`` says how).
     modes : int, optional
         Keep this many of the most stable modes.
     near : list of float, optional
@@ -155,7 +157,8 @@ def fit(frf, band=None, modes=None, *, near=None, max_order=None, tolerances=Non
         progress(f"fit: {frf.file.path}: {frf.freq.size} lines, outputs {frf.out_dofs.tolist()} × "
                  f"inputs {frf.in_dofs.tolist()}")
     result = fit_frf(frf.freq, frf.H, frf.out_dofs, frf.in_dofs, band=band, max_order=max_order, modes=modes,
-                     near=near, tolerances=tolerances, residuals=residuals,
+                     near=near, tolerances=tolerances, residuals=residuals, coherence=frf.coherence,
+                     force_spectrum=frf.file.get("frf/force_spectrum"),
                      dynamic_stiffness_band=dynamic_stiffness_band, window_decay=frf.window_decay,
                      window_quantity=frf.quantity, refine=refine,
                      max_error=DEFAULT_MAX_ERROR if max_error is None else max_error, where=where)
