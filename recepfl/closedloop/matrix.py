@@ -36,7 +36,7 @@ class _ForkedWorkers:
         with _one_blas_thread():
             while (job := jobs.get()) is not None:
                 try:
-                    result = run_case(setup, job[1], job[2])
+                    result = run_case(setup, job[1], job[2], job[3])
                     del result["t"], result["f_ext"]
                     results.put((job[0], result, None))
                 except BaseException as exc:  # sent back, raised in the parent
@@ -75,22 +75,22 @@ class _ForkedWorkers:
 
 
 def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: int = 1,
-               on_done: Callable[[int, int], None] | None = None) -> list[dict]:
+               on_done: Callable[[int, int], None] | None = None,
+               controllers: Sequence[control.Controller] | None = None) -> list[dict]:
     """Every (f_n, ζ) case, in parallel on ``workers`` processes (fork: the compiled kernels and
     the plant are inherited), results in the order of ``cases``; ``on_done(done, total)``
-    reports progress."""
+    reports progress; ``controllers`` (from :func:`design_cases`) saves designing them again."""
     prepare(setup)
-    for fn, zeta in cases:  # bad input fails before any work starts
-        control.pole_assignment_gains(fn, zeta)
-    if cases:
-        control.check_rate(setup.loop, rig_modes_hz(setup.rig), max(fn for fn, _ in cases))
+    check_cases(setup, cases)
+    if controllers is None:
+        controllers = design_cases(setup, cases)  # an unreachable assignment fails here, before any hit
     results: list[dict | None] = [None] * len(cases)
-    jobs = [(i, fn, zeta) for i, (fn, zeta) in enumerate(cases)]
+    jobs = [(i, fn, zeta, ctl) for i, ((fn, zeta), ctl) in enumerate(zip(cases, controllers))]
     workers = max(1, min(int(workers), len(cases)))
     if workers == 1 or "fork" not in mp.get_all_start_methods():
         with _one_blas_thread():
             for done, job in enumerate(jobs, 1):
-                results[job[0]] = run_case(setup, job[1], job[2])
+                results[job[0]] = run_case(setup, job[1], job[2], job[3])
                 if on_done:
                     on_done(done, len(jobs))
         return results
@@ -104,6 +104,26 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
             if on_done:
                 on_done(done, len(jobs))
     return results
+
+
+def check_cases(setup: SimSetup, cases: Sequence[tuple[float, float]]) -> None:
+    """Bad input fails before any work starts: f_n, ζ of every case, the rate against Nyquist."""
+    for fn, zeta in cases:
+        control.pole_assignment_gains(fn, zeta)
+    if cases:
+        control.check_rate(setup.loop, rig_modes_hz(setup.rig), max(fn for fn, _ in cases))
+
+
+def design_cases(setup: SimSetup, cases: Sequence[tuple[float, float]]) -> list[control.Controller]:
+    """The controller of every case (``setup.design``), before any simulation: an assignment the
+    design cannot reach raises :class:`recepfl.compensated.UnreachableError` naming it; the cases it
+    cannot stabilise are the ones whose ``stable_predicted`` is False (:func:`unstable_cases`)."""
+    return [setup.controller(fn, zeta) for fn, zeta in cases]
+
+
+def unstable_cases(controllers: Sequence[control.Controller]) -> list[tuple[float, float]]:
+    """(f_n, ζ) of the designs predicted unstable on the controller's own model (gaps open)."""
+    return [(float(c.fn[0]), float(c.zeta[0])) for c in controllers if c.stable_predicted is False]
 
 
 def default_workers() -> int:
