@@ -20,6 +20,9 @@ SAMPLE_DATA ?= sample_data
 BUILD       ?= build
 REPORT      ?= report
 OPTIONS  = $(BIN)/python -m recepfl.study $(STUDY)
+# options of `recepfl report`, e.g. REPORT_OPTIONS=--pdf for a PDF of every figure (with make -B
+# or after removing $(REPORT)/index.html: a change of options alone does not rerun the report)
+REPORT_OPTIONS ?=
 
 # real file dependencies: a stage reruns when its input, the settings, the rig, the environment
 # or the library code changes (the report's own code only reruns the report)
@@ -63,12 +66,19 @@ report: $(REPORT)/index.html
 	$(if $(strip $(STAGE_FILES)),@echo "make report: $(REPORT)/index.html is up to date")
 
 $(REPORT)/index.html: $(STAGE_FILES) $(REPORT_SRC) $(STAMP)
-	$(if $(strip $(STAGE_FILES)),@t0=$$(date +%s.%N) && echo "$(RECEPFL) report $(BUILD) -o $(REPORT)" && $(RECEPFL) report $(BUILD) -o $(REPORT) && $(call elapsed,report),@echo "make report: no stage file to report on yet")
+	$(if $(strip $(STAGE_FILES)),@t0=$$(date +%s.%N) && echo "$(RECEPFL) report $(BUILD) -o $(REPORT) $(REPORT_OPTIONS)" && $(RECEPFL) report $(BUILD) -o $(REPORT) $(REPORT_OPTIONS) && $(call elapsed,report),@echo "make report: no stage file to report on yet")
 
 $(BUILD):
 	mkdir -p $@
 
+# the closed-loop kernels compile into numba's cache in the background while import, fit, sweep
+# and zerodyn run (python -m recepfl.closedloop.warmup); the simulate stages wait for it
+WARMUP_PID = $(BUILD)/.numba-warmup.pid
+start_warmup = $(if $(HAVE_SIM)$(HAVE_SIM_LOOP),@($(BIN)/python -m recepfl.closedloop.warmup $(RIG) >/dev/null 2>&1 & echo $$! > $(WARMUP_PID)))
+wait_warmup = @pid=$$(cat $(WARMUP_PID) 2>/dev/null) && while kill -0 $$pid 2>/dev/null; do sleep 0.2; done; rm -f $(WARMUP_PID)
+
 $(BUILD)/frf.h5: $(SAMPLE) $(STAGE_DEPS) | $(BUILD)
+	$(start_warmup)
 	$(call run_stage,import,-o $@)
 
 $(BUILD)/modal.h5: $(BUILD)/frf.h5 $(STAGE_DEPS)
@@ -81,12 +91,15 @@ $(BUILD)/zerodyn.h5: $(BUILD)/sweep.h5 $(STAGE_DEPS)
 	$(call run_stage,zerodyn,$< -o $@)
 
 $(BUILD)/sim.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS)
+	$(wait_warmup)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@)
 
 $(BUILD)/sim_loop.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS)
+	$(wait_warmup)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@,simulate_loop)
 
 $(BUILD)/sim_comp.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS)
+	$(wait_warmup)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@,simulate_compensated)
 
 # the controller of one case for a real-time target; rerun from its JSON against sim_loop.h5 when there is one

@@ -42,7 +42,7 @@ def built(study):
 @pytest.fixture(scope="module")
 def written(study_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("out") / "report"
-    return report.write_report(study_dir, out)
+    return report.write_report(study_dir, out, pdf=True)
 
 
 def _lines(fig):
@@ -284,7 +284,7 @@ def test_missing_files_drop_their_figures_with_notes(tmp_path, rig, exact_modal)
 @pytest.mark.slow
 def test_cli_report_json(tmp_path, rig, exact_modal):
     cf.write_study(tmp_path / "s", rig, exact_modal, kinds=("frf", "modal", "zerodyn"))
-    result = CliRunner().invoke(main, ["report", str(tmp_path / "s"), "-o", str(tmp_path / "r"), "--json"])
+    result = CliRunner().invoke(main, ["report", str(tmp_path / "s"), "-o", str(tmp_path / "r"), "--json", "--pdf"])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert len(summary["figures"]) == 6 and (tmp_path / "r" / "fig10_zero_dynamics_poles_zoom.pdf").is_file()

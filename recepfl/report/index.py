@@ -11,7 +11,7 @@ from .study import EXTRA_FILES, KINDS, Study
 from .verdicts import (PAPER_ACCURATE_UP_TO, Verdict, _percent_list, _range_text, loop_as_built, paper_comparison,
                        stepped_sine_text)
 
-def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[str]) -> str:
+def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[str], pdf: bool = True) -> str:
     """index.html: verdicts first, then tables and figures (PNG embedded by relative link, PDF linked)."""
     esc = html.escape
     mark = {True: ("ok", "✔"), False: ("bad", "✘"), None: ("none", "–")}
@@ -50,10 +50,11 @@ def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[
         parts.append(table.to_html(index=False, float_format=lambda v: f"{v:.5g}", na_rep="–", border=0))
     parts.append("<h2>Figures</h2>")
     for spec in specs:
+        target = f"{spec.name}.pdf" if pdf else f"{spec.name}.png"
         parts.append(
-            f"<figure id='{spec.name}'><a href='{spec.name}.pdf'><img src='{spec.name}.png' alt='{esc(spec.title)}'>"
-            f"</a><figcaption><b>{esc(spec.paper)} — {esc(spec.title)}.</b> {esc(spec.caption)} "
-            f"(<a href='{spec.name}.pdf'>PDF</a>)</figcaption></figure>")
+            f"<figure id='{spec.name}'><a href='{target}'><img src='{spec.name}.png' alt='{esc(spec.title)}'>"
+            f"</a><figcaption><b>{esc(spec.paper)} — {esc(spec.title)}.</b> {esc(spec.caption)}"
+            + (f" (<a href='{spec.name}.pdf'>PDF</a>)" if pdf else "") + "</figcaption></figure>")
     parts.append("</body></html>\n")
     return "\n".join(parts)
 

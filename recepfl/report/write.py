@@ -41,29 +41,72 @@ class Built:
         return [s.name for s in self.specs]
 
 
-def build_report(study: Study) -> Built:
-    """Compute every figure, table and verdict of ``study`` and render index.html (nothing drawn or written)."""
+def build_report(study: Study, pdf: bool = True) -> Built:
+    """Compute every figure, table and verdict of ``study`` and render index.html (nothing drawn or
+    written); ``pdf``: the index links a PDF of every figure (else the PNG)."""
     notes = [f"{k}.h5 missing in {study.folder}" for k in study.missing()]
     tables, table_notes = compute_tables(study)
     specs, figure_notes = compute_figures(study)
     notes += table_notes + figure_notes
     found = verdicts(study, tables)
-    return Built(study, specs, tables, notes, found, render_index(study, specs, tables, found, notes))
+    return Built(study, specs, tables, notes, found, render_index(study, specs, tables, found, notes, pdf=pdf))
 
 
-def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, progress=None) -> ReportResult:
-    """Compute, plot and store the report of a study folder into ``output`` (replaced atomically)."""
+def _draw(specs, folder: Path, pdf: bool, progress) -> None:
+    for spec in specs:
+        if progress:
+            progress(f"report: {spec.name}")
+        fig = plot(spec)
+        fig.savefig(folder / f"{spec.name}.png", dpi=110)
+        if pdf:
+            fig.savefig(folder / f"{spec.name}.pdf")
+        fig.clear()
+
+
+def _draw_in_parallel(specs, folder: Path, pdf: bool, progress, workers: int) -> None:
+    """Draw the figures on ``workers`` forked processes (matplotlib draws in one thread: the
+    figures are independent, so the processes share them out, every ``workers``-th each; the
+    specs are inherited by fork, never pickled). A worker that fails fails the report."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    procs = [ctx.Process(target=_draw, args=(specs[w::workers], folder, pdf, progress)) for w in range(workers)]
+    for proc in procs:
+        proc.start()
+    for proc in procs:
+        proc.join()
+    failed = [proc.exitcode for proc in procs if proc.exitcode != 0]
+    if failed:
+        raise RuntimeError(f"report: a figure worker failed (exit code {failed[0]}); see its message above")
+
+
+def default_workers() -> int:
+    """The CPUs this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, progress=None, pdf: bool = False,
+                 workers: int | None = None) -> ReportResult:
+    """Compute, plot and store the report of a study folder into ``output`` (replaced atomically).
+
+    Parameters
+    ----------
+    pdf : also a PDF of every figure (beside the PNG; about as long again to draw).
+    workers : processes drawing the figures (default: the available CPUs; 1 draws in this
+        process; forked workers need the ``fork`` start method, else one process draws).
+    """
+    import multiprocessing as mp
+
     study = load_study(study_folder)
     output = Path(output)
     with atomic_folder(output, "report", [study.folder]) as tmp:   # refuses a folder it did not write
-        built = build_report(study)
+        built = build_report(study, pdf=pdf)
         for name, table in built.tables.items():
             table.to_csv(tmp / f"{name}.csv", index=False)
-        for spec in built.specs:
-            if progress:
-                progress(f"report: {spec.name}")
-            fig = plot(spec)
-            fig.savefig(tmp / f"{spec.name}.png", dpi=110)
-            fig.savefig(tmp / f"{spec.name}.pdf")
+        workers = max(1, min(default_workers() if workers is None else int(workers), len(built.specs)))
+        if workers > 1 and "fork" in mp.get_all_start_methods():
+            _draw_in_parallel(built.specs, tmp, pdf, progress, workers)
+        else:
+            _draw(built.specs, tmp, pdf, progress)
         (tmp / "index.html").write_text(built.index)
     return ReportResult(output, built.figures, list(built.tables), built.notes, built.verdicts)

@@ -1,0 +1,45 @@
+"""Compile the closed-loop kernels into numba's on-disk cache ahead of ``recepfl simulate``.
+
+``python -m recepfl.closedloop.warmup RIG.toml`` runs a few samples of every kernel the
+simulate stage uses on the rig's size (the flat kernel of the ideal loop, the generic kernel
+of a loop with a filter, the continuous kernel of the open loop), so that ``make report`` can
+compile them in the background while the first stages (import, fit, sweep) run: the simulate
+stage then loads them from the cache. Nothing is written but numba's cache; the result of the
+short runs is thrown away.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+
+def warm(rig) -> None:
+    """Run every closed-loop kernel a few samples on ``rig`` (compiles or loads each once)."""
+    from .. import control
+    from ..modal import fit_dynamic_stiffness
+    from .config import HammerConfig, SimSetup
+    from .hits import prepare, run_open_loop, simulate_hits
+
+    freq = np.linspace(0.5, 40.0, 200)
+    dyn = fit_dynamic_stiffness(freq, rig.receptance(freq))
+    hammer = HammerConfig(peak_forces=(10.0,), record=1e-3, fmax=50.0, band=(2.0, 40.0))
+    for loop in (control.LoopConfig(), control.LoopConfig(filter="butter", force_limit=3.0)):
+        setup = prepare(SimSetup(rig, dyn, loop, hammer=hammer))
+        simulate_hits(setup, control.design_controller(*dyn, [0], 16.0, 0.1, rig.nonlinearity))
+    run_open_loop(prepare(SimSetup(rig, dyn, control.LoopConfig(), hammer=hammer)))
+
+
+def main(argv: list[str]) -> int:
+    from ..rig import load_rig
+
+    if len(argv) != 1:
+        print("usage: python -m recepfl.closedloop.warmup RIG.toml", file=sys.stderr)
+        return 2
+    warm(load_rig(argv[0]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
