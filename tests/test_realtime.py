@@ -49,6 +49,7 @@ int main(int argc, char **argv)
     double x[CONTROLLER_N_MEASURED], out[CONTROLLER_N_ACTUATED + 1];
     controller_init(&s);
     for (k = 0; k < T; ++k) {
+        if (k == 0) fprintf(stderr, "%s\n", controller_provenance);
         if (fread(x, sizeof(double), CONTROLLER_N_MEASURED, stdin) != CONTROLLER_N_MEASURED) return 2;
         out[CONTROLLER_N_ACTUATED] = (double)controller_step(&s, x, out);
         fwrite(out, sizeof(double), CONTROLLER_N_ACTUATED + 1, stdout);
@@ -103,6 +104,7 @@ def _run_c(compiled, x_measured, na=1):
     x = np.ascontiguousarray(x_measured, dtype=np.float64)
     res = subprocess.run([str(compiled["exe"]), str(x.shape[0])], input=x.tobytes(), capture_output=True)
     assert res.returncode == 0, res.stderr
+    assert res.stderr.decode().startswith("recepfl ") and "sha256" in res.stderr.decode()  # controller_provenance
     out = np.frombuffer(res.stdout, dtype=np.float64).reshape(x.shape[0], na + 1)
     return out[:, :na], out[:, na]
 

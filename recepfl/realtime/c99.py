@@ -65,6 +65,16 @@ def _banner(target: TargetController, doc: dict, name: str) -> str:
  */"""
 
 
+def _provenance(target: TargetController, doc: dict) -> str:
+    """The one-line ``controller_provenance`` string (printable ASCII, no quote or backslash)."""
+    ctl = target.controller
+    cases = ", ".join(f"DOF {target.dofs[a]} fn {ctl.fn[r]:g} Hz zeta {ctl.zeta[r]:g}"
+                      for r, a in enumerate(ctl.actuated))
+    text = (f"recepfl {doc['recepfl_version']} export {doc['created']}; {target.design} design, {cases}; "
+            f"modal.h5 sha256 {target.source.get('sha256')}")
+    return "".join(ch for ch in text if 32 <= ord(ch) < 127 and ch not in '"\\')
+
+
 def header(target: TargetController, doc: dict) -> str:
     """The text of ``controller.h``."""
     ctl, loop, blk = target.controller, target.loop, target.blocks
@@ -86,6 +96,8 @@ def header(target: TargetController, doc: dict) -> str:
 /* DOF labels (as in modal.h5 /modal/dofs) of the entries of x_measured and of u */
 extern const int controller_measured_dofs[CONTROLLER_N_MEASURED];
 extern const int controller_actuated_dofs[CONTROLLER_N_ACTUATED];
+/* one line naming this controller (recepfl version, export time, modal.h5 SHA-256, case): log it */
+extern const char controller_provenance[];
 
 typedef struct {{
     double pre[CONTROLLER_PRE_STATES];   /* previous displacements, filter states */
@@ -146,6 +158,7 @@ def source(target: TargetController, doc: dict) -> str:
 
 const int controller_measured_dofs[CONTROLLER_N_MEASURED] = {{{', '.join(map(str, labels))}}};
 const int controller_actuated_dofs[CONTROLLER_N_ACTUATED] = {{{', '.join(map(str, actuated))}}};
+const char controller_provenance[] = "{_provenance(target, doc)}";
 
 {joined}
 
