@@ -397,6 +397,13 @@ def test_cli_bad_input(modal_path, tmp_path, extra, message):
     assert not (tmp_path / "ctl").exists()
 
 
+def test_cli_refuses_a_nonlinearity_on_the_actuated_dof(modal_path, tmp_path):
+    rig_path = tmp_path / "rig.toml"
+    rig_path.write_text((PIPELINES / "gap_rig.toml").read_text().replace("dof = 3 ", "dof = 1 "))
+    res = _export([modal_path, "--fn", 16, "--zeta", 0.1, "--config", rig_path, "-o", tmp_path / "ctl"])
+    assert res.exit_code == 1 and "sits on the actuated DOF 1" in res.stderr and not (tmp_path / "ctl").exists()
+
+
 def test_cli_modal_file_without_dynamic_stiffness(tmp_path, rig):
     bare = tmp_path / "bare.h5"
     store.write(bare, "modal", to_datasets(modal_from_mck(rig.M, rig.C, rig.K), FREQ))

@@ -45,7 +45,8 @@ def command(modal_path, output, fn, zeta, design, actuated_dofs, config_path, lo
     default_dofs = table.pop("actuated_dofs", [1])
     loop_config = control.loop_from_table(table, where=f"{config_path or 'defaults'} [loop]", **loop)
     target = realtime.design_target(modal_path, fn, zeta, loop=loop_config,
-                                    actuated_dofs=actuated_dofs or default_dofs, design=design)
+                                    actuated_dofs=actuated_dofs or default_dofs, design=design,
+                                    nonlinearity=rig.nonlinearity if rig is not None else None)
     check = None
     if sim_path is not None:
         if not target.prediction.stable and not force:  # refuse before a simulation is run

@@ -179,7 +179,7 @@ def _source(modal, path) -> dict:
 
 
 def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, actuated_dofs=(1,),
-                  design: str = "paper") -> TargetController:
+                  design: str = "paper", nonlinearity=None) -> TargetController:
     """The controller of eqs (22)–(25) for a target, with its predicted closed loop and margins.
 
     Parameters
@@ -192,6 +192,9 @@ def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, ac
         filter, no delay, no limit, ideal actuator
     actuated_dofs : DOF labels (``/modal/dofs``) of the actuated, measured-and-controlled DOFs
     design : "paper"; "compensated" (issue 15) is refused until it exists
+    nonlinearity : the rig's known nonlinear force law (with a ``dof`` label), if any: refused
+        when it sits on an actuated DOF, whose law would cancel it (eq 22), since the export
+        does not carry that cancellation
 
     Raises
     ------
@@ -213,6 +216,9 @@ def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, ac
     m, c, k = control.dynamic_stiffness_from_stored(modal)
     dofs = tuple(int(d) for d in np.asarray(modal["modal/dofs"]).astype(int))
     actuated = _index_of(dofs, actuated_dofs, "--actuated-dofs")
+    if nonlinearity is not None and int(nonlinearity.dof) in [dofs[i] for i in actuated]:
+        raise ConfigError(f"the nonlinearity sits on the actuated DOF {int(nonlinearity.dof)}: its cancellation "
+                          "(eq 22) is not exported; actuate another DOF or export without it in the rig file")
     check_plant(m, c, k, where)
     control.check_rate(loop, np.asarray(modal["modal/fn"], float), np.max(np.atleast_1d(fn)))
     controller = control.design_controller(m, c, k, actuated, fn, zeta)
