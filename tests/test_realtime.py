@@ -133,10 +133,9 @@ def test_c_compiles_warning_free_without_libraries(compiled):
         assert [s for s in undefined if not s.startswith("_GLOBAL_OFFSET_TABLE_")] == [], undefined
 
 
-@pytest.mark.parametrize("kind", ["recorded hit", "random"])
-def test_c_commands_equal_the_simulator_kernel(compiled, target, rig, kind):
-    noise = 3e-5 if kind == "random" else 0.0
-    measured, u_kernel, x = _kernel_run(target, rig, noise_rms=noise)
+@pytest.mark.parametrize("kind, noise, seed", [("recorded hit", 0.0, 0), ("random", 3e-5, 3), ("random", 1e-6, 11)])
+def test_c_commands_equal_the_simulator_kernel(compiled, target, rig, kind, noise, seed):
+    measured, u_kernel, x = _kernel_run(target, rig, noise_rms=noise, seed=seed)
     u_c, code = _run_c(compiled, measured)
     assert measured.shape == (STEPS, 3)
     saturated = np.abs(u_kernel) == LOOP.force_limit
