@@ -70,6 +70,8 @@ class TargetController:
     prediction : :class:`~recepfl.control.Prediction` of the sampled loop as built
     margins : :class:`Margins`
     source : provenance of the modal file: path, sha256, created, dynamic_stiffness_band
+    design_model : the compensated design's plant model (the modal model of modal.h5, a
+        :class:`~recepfl.modal.ModalModel`), None for the paper's design
     """
 
     controller: control.Controller
@@ -80,6 +82,7 @@ class TargetController:
     prediction: control.Prediction
     margins: Margins
     source: dict = field(default_factory=dict)
+    design_model: object = None
 
     @property
     def actuated_dofs(self) -> list[int]:
@@ -191,7 +194,7 @@ def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, ac
     loop : the loop as built (rate, filter, delay, force limit, actuator); default 10 kHz, no
         filter, no delay, no limit, ideal actuator
     actuated_dofs : DOF labels (``/modal/dofs``) of the actuated, measured-and-controlled DOFs
-    design : "paper"; "compensated" (issue 15) is refused until it exists
+    design : "paper" (eqs 22–25) or "compensated" (:func:`design_gains`)
     nonlinearity : the rig's known nonlinear force law (with a ``dof`` label), if any: refused
         when it sits on an actuated DOF, whose law would cancel it (eq 22), since the export
         does not carry that cancellation
@@ -203,9 +206,6 @@ def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, ac
     """
     if design not in DESIGNS:
         raise ConfigError(f"unknown design {design!r}; choose one of {', '.join(DESIGNS)}")
-    if design == "compensated":
-        raise ConfigError("--design compensated is not available yet (issue 15, the compensated design); "
-                          "use --design paper")
     if isinstance(modal, (str, Path)):
         modal = store.read(Path(modal), "modal")
     path = getattr(modal, "path", None)
@@ -221,12 +221,35 @@ def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, ac
                           "(eq 22) is not exported; actuate another DOF or export without it in the rig file")
     check_plant(m, c, k, where)
     control.check_rate(loop, np.asarray(modal["modal/fn"], float), np.max(np.atleast_1d(fn)))
-    controller = control.design_controller(m, c, k, actuated, fn, zeta)
+    model = modal_model(modal) if design == "compensated" else None
+    controller = design_gains(design, (m, c, k), model, actuated, fn, zeta, loop)
     if not (np.all(np.isfinite(controller.Kx)) and np.all(np.isfinite(controller.Kv))):
         raise DataError(f"{where}: the gains are not finite")
     prediction = control.predict(m, c, k, controller, loop)
     margins = margins_of((m, c, k), controller, loop, prediction)
-    return TargetController(controller, loop, dofs, design, (m, c, k), prediction, margins, _source(modal, path))
+    return TargetController(controller, loop, dofs, design, (m, c, k), prediction, margins, _source(modal, path),
+                            model)
+
+
+def modal_model(modal):
+    """The modal model (eq 2) of a read modal.h5: the compensated design's plant model."""
+    from ..modal import from_stored
+
+    return from_stored(modal)
+
+
+def design_gains(design: str, stiffness, model, actuated, fn, zeta, loop: control.LoopConfig) -> control.Controller:
+    """The gains of ``design``: "paper", eqs (22)–(25) from the dynamic stiffness; "compensated",
+    :func:`recepfl.compensated.design_compensated` on the modal model ``model`` (issue 15: the
+    loop as built in the sampled characteristic equation), the coupling terms from ``stiffness``."""
+    if design == "paper":
+        return control.design_controller(*stiffness, actuated, fn, zeta)
+    try:
+        from ..compensated import design_compensated
+    except ImportError:  # until issue 15's design lands
+        raise ConfigError("--design compensated is not available yet (issue 15, the compensated design); "
+                          "use --design paper") from None
+    return design_compensated(model, actuated, fn, zeta, loop, stiffness=stiffness)
 
 
 def as_target(controller) -> TargetController:

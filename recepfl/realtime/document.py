@@ -23,7 +23,7 @@ import scipy.signal
 from .. import __version__, control
 from ..errors import DataError, InputFileError, RecepflError
 from ..modal import natural_frequency_damping
-from .design import GAIN_SPAN, Margins, TargetController
+from .design import GAIN_SPAN, Margins, TargetController, design_gains
 
 SCHEMA = "recepfl/controller/1"
 
@@ -131,7 +131,37 @@ def to_document(target: TargetController, command: str | None = None) -> dict:
             "delay_margin_samples": mar.delay_margin,
         },
         "source": dict(target.source),
+        **({"design_model": _modal_document(target.design_model)} if target.design_model is not None else {}),
     }
+
+
+def _complex_matrix(a):
+    return None if a is None else {"re": _matrix(np.real(a)), "im": _matrix(np.imag(a))}
+
+
+def _modal_document(model) -> dict:
+    """The compensated design's plant model: the modal model of eq (2) as stored in modal.h5."""
+    return {"kind": "modal model", "dofs": [int(d) for d in model.dofs],
+            "poles": [{"re": float(p.real), "im": float(p.imag)} for p in np.asarray(model.poles, complex)],
+            "residues": {"re": np.real(model.residues).tolist(), "im": np.imag(model.residues).tolist()},
+            "lower": _complex_matrix(model.lower), "upper": _complex_matrix(model.upper)}
+
+
+def _modal_from_document(doc: dict, n: int, where: str):
+    from ..modal import ModalModel
+
+    poles = np.array([complex(p["re"], p["im"]) for p in doc["poles"]])
+    P = poles.size
+    res = np.asarray(doc["residues"]["re"], float) + 1j * np.asarray(doc["residues"]["im"], float)
+    if res.shape != (P, n, n):
+        raise DataError(f"{where}: design_model.residues is not {P}×{n}×{n}")
+
+    def matrix(value):
+        if value is None:
+            return None
+        return _array(value["re"], (n, n), where, "design_model") + 1j * _array(value["im"], (n, n), where, "design_model")
+
+    return ModalModel(poles, res, np.asarray(doc["dofs"], int), matrix(doc.get("lower")), matrix(doc.get("upper")))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -231,11 +261,13 @@ def _from_document(doc: dict, where: str) -> TargetController:
     model = _get(pred_doc, "plant_model", where, dict)
     plant = tuple(_array(model.get(x), (n, n), where, f"prediction.plant_model.{x}") for x in "mck")
     design = str(doc.get("design", "paper"))
-    if design == "paper":
-        again = control.design_controller(*plant, controller.actuated, fn, zeta)
-        if not (np.array_equal(again.Kx, Kx) and np.array_equal(again.Kv, Kv) and np.array_equal(again.mass, mass)):
-            raise DataError(f"{where}: the gains are not those of eqs (22)-(25) for the stored plant model and "
-                            "assigned f_n, ζ; the file was edited — export it again")
+    model = _modal_from_document(doc["design_model"], n, where) if design == "compensated" else None
+    again = design_gains(design, plant, model, controller.actuated, fn, zeta, loop)
+    if not (np.array_equal(again.Kx, Kx) and np.array_equal(again.Kv, Kv) and np.array_equal(again.mass, mass)):
+        law = "eqs (22)-(25)" if design == "paper" else "the compensated design"
+        raise DataError(f"{where}: the gains are not those of {law} for the stored plant model and "
+                        "assigned f_n, ζ; the file was edited — export it again")
+    controller = again
     prediction = control.predict(*plant, controller, loop)
     poles = np.array([complex(p["re"], p["im"]) for p in pred_doc.get("poles", [])])
     if poles.shape != prediction.poles.shape or not np.allclose(poles, prediction.poles, rtol=1e-9, atol=0):
@@ -244,7 +276,7 @@ def _from_document(doc: dict, where: str) -> TargetController:
                       pred_doc.get("min_damping_ratio"), pred_doc.get("gain_margin", {}).get("lower"),
                       pred_doc.get("gain_margin", {}).get("upper"), pred_doc.get("delay_margin_samples"))
     return TargetController(controller, loop, labels, design, plant, prediction,
-                            margins, dict(doc.get("source", {})))
+                            margins, dict(doc.get("source", {})), model)
 
 
 def load(path) -> TargetController:

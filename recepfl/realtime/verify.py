@@ -9,6 +9,7 @@ stored time histories — the check that what goes to the target is what was sim
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from .document import from_document, to_document
 #: the /sim attributes that must agree between sim.h5 and the export for a case to be comparable
 LOOP_KEYS = ("rate", "continuous", "actuator", "filter", "filter_order", "filter_cutoff", "filter_place",
              "delay_samples", "force_limit", "actuated_dofs", "hammer_dof", "peak_forces", "pulse_duration",
-             "record", "noise_rms")
+             "record", "noise_rms", "design")
 
 
 def _setup(target: TargetController, rig, hammer=None, sensors=None):
@@ -38,8 +39,10 @@ def _setup(target: TargetController, rig, hammer=None, sensors=None):
     where = str(rig.path) if getattr(rig, "path", None) else "rig"
     hammer = hammer or closedloop.hammer_from_table(rig.section("hammer"), rig.n, where=f"{where} [hammer]")
     sensors = sensors or closedloop.sensors_from_table(rig.section("sensors"), where=f"{where} [sensors]")
-    return closedloop.prepare(closedloop.SimSetup(rig, None, target.loop, hammer, sensors,
-                                                  target.controller.actuated))
+    setup = closedloop.SimSetup(rig, None, target.loop, hammer, sensors, target.controller.actuated)
+    if "design" in {f.name for f in dataclasses.fields(setup)}:  # the design kind is a /sim attribute
+        setup = dataclasses.replace(setup, design=target.design, model=target.design_model)
+    return closedloop.prepare(setup)
 
 
 def simulate_exported(target: TargetController, rig, *, hammer=None, sensors=None) -> dict:
@@ -93,6 +96,8 @@ def verify_against_sim(target: TargetController, rig, sim_path) -> dict:
     setup = _setup(rebuilt, rig)
     ours = closedloop.loop_attrs(setup)
     theirs = sim.group_attrs("sim")
+    ours.setdefault("design", rebuilt.design)
+    theirs.setdefault("design", "paper")  # sim files written before the compensated design
     differ = [k for k in LOOP_KEYS if k not in theirs or not _same(ours[k], theirs[k])]
     if differ:
         raise ConfigError(f"{where}: its loop differs from the export's in {', '.join(differ)} "
