@@ -96,18 +96,24 @@ def fit_common_poles(freq, H, order: int, iterations: int = 20) -> np.ndarray:
     return roots * w0
 
 
-def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band, internal=()) -> dict:
+def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band, internal=(),
+                           target=None, order: int | None = None) -> dict:
     """Identified f_n, ζ of the assigned mode from the closed-loop H11 (section 6, Fig. 13).
 
     Sampled, the cancellation of eq (22) is inexact and the ``n_internal`` internal modes leak
     into H11 (about 15.3 Hz on the reference rig): the fit allows for them, a rational fit of
     order 2(1 + n_internal) (:func:`fit_common_poles`) of H11 over ``band``; the assigned mode
-    is the fitted pole nearest the assigned one in the s-plane (the leaked modes sit close to
-    pole–zero pairs and are lightly damped), after the poles nearest the known internal
-    modes ``internal`` (rad/s; the zero dynamics of the controller's own receptance model)
-    are set aside (:func:`recepfl.control.assigned_mode_of`). A plain one-mode fit over the
+    is the fitted pole nearest ``target`` in the s-plane — the sampled-data *prediction* of the
+    assigned mode (rad/s; default the assigned μ): the pole nearest the assignment would bias
+    the answer toward the target exactly when the loop misses it — after the poles nearest the
+    known internal modes ``internal`` (rad/s; the zero dynamics of the controller's own
+    receptance model) are set aside (:func:`recepfl.control.assigned_mode_of`). A plain one-mode fit over the
     same band is returned beside it (``fn_onemode``, ``zeta_onemode``): the bias that the
     leak causes.
+
+    ``order`` (default 2(1 + n_internal)) raises the order of the leak-aware fit, e.g. to the
+    number of predicted closed-loop poles in the band (:func:`fit_order`): a filter adds real
+    poles that H11 shows.
 
     Returns
     -------
@@ -117,16 +123,18 @@ def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: in
     sel = (freq >= band[0]) & (freq <= band[1])
     out = {"fn": np.nan, "zeta": np.nan, "fn_onemode": np.nan, "zeta_onemode": np.nan,
            "poles": np.zeros(0, complex)}
-    if sel.sum() < 4 * (1 + n_internal) + 4:
+    order = max(int(order or 0), 2 * (1 + n_internal))
+    if sel.sum() < 2 * order + 4:
         raise FitError(f"too few frequency lines in the band {band} Hz to identify the closed loop")
     data = np.asarray(H11)[sel, None]
     if not np.all(np.isfinite(data)):
         return out
     from ..control import assigned_poles
 
-    target = assigned_poles(fn_assigned, zeta_assigned)[0]
-    for key, order in (("", 2 * (1 + n_internal)), ("_onemode", 2)):
-        poles = fit_common_poles(freq[sel], data, order)
+    if target is None:
+        target = assigned_poles(fn_assigned, zeta_assigned)[0]
+    for key, fit_order_ in (("", order), ("_onemode", 2)):
+        poles = fit_common_poles(freq[sel], data, fit_order_)
         poles = poles[(poles.imag > 0) & (poles.real < 0)]
         if poles.size == 0:
             continue
@@ -136,6 +144,36 @@ def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: in
         if not key:
             out["poles"] = np.sort_complex(poles)
     return out
+
+
+#: relative spread (max/min − 1) above which the three ζ estimates (and the two f_n) disagree
+AGREEMENT = 0.02
+
+
+def identification_agrees(result: dict, tolerance: float = AGREEMENT) -> bool:
+    """Do the leak-aware fit, the one-mode fit and the logarithmic decrement agree?
+
+    ζ: ``zeta_identified``, ``zeta_onemode`` and ``zeta_logdec`` (where it exists) within
+    ``tolerance`` relative spread; f_n: ``fn_identified`` and ``fn_onemode`` likewise. False
+    when the case was not identified.
+    """
+    def spread(values):
+        v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+        return float(v.max() / v.min() - 1) if v.size and v.min() > 0 else np.inf
+
+    if not (np.isfinite(result["zeta_identified"]) and np.isfinite(result["fn_identified"])):
+        return False
+    zetas = (result["zeta_identified"], result["zeta_onemode"], result["zeta_logdec"])
+    fns = (result["fn_identified"], result["fn_onemode"])
+    return bool(spread(zetas) <= tolerance and spread(fns) <= tolerance)
+
+
+def fit_order(predicted_poles, fmax: float) -> int:
+    """Number of predicted closed-loop poles (Im ≥ 0; a complex pole counts with its conjugate)
+    below ``fmax`` Hz: the order of a rational fit of H11 that leaves none of them out."""
+    p = np.asarray(predicted_poles, complex)
+    p = p[np.abs(p) < 2 * np.pi * fmax]
+    return int(np.sum(np.where(np.abs(p.imag) > 1e-6, 2, 1)))
 
 
 def log_decrement_damping(x1, dt, start: int = 0, cycles: int = 8, floor: float = 0.05) -> float:
