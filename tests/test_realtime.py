@@ -271,6 +271,40 @@ def test_cli_verify_sim(sim_case):
     assert res.exit_code == 1 and "no case with" in res.stderr
 
 
+def test_compensated_design_export_reproduces_its_simulation(sim_case, tmp_path):
+    """--design compensated (issue 15): the gains solved on the modal model for the sampled loop;
+    the JSON carries that model, load rechecks the gains, and the export reruns the case of
+    ``recepfl simulate --design compensated`` from the JSON alone bit for bit."""
+    runner = CliRunner()
+    args = ["--fn", str(FN), "--zeta", str(ZETA), *sim_case["loop"], "--design", "compensated"]
+    sim = runner.invoke(main, ["simulate", str(sim_case["rig"]), "--controller", str(sim_case["modal"]), *args,
+                               "--no-open-loop", "--workers", "1", "-o", str(tmp_path / "sim.h5")])
+    assert sim.exit_code == 0, sim.output
+    exp = runner.invoke(main, ["export", str(sim_case["modal"]), *args, "--config", str(sim_case["rig"]),
+                               "--verify-sim", str(tmp_path / "sim.h5"), "-o", str(tmp_path / "ctl")])
+    assert exp.exit_code == 0, exp.output
+    doc = json.loads((tmp_path / "ctl" / "controller.json").read_text())
+    jsonschema.validate(doc, SCHEMA, cls=jsonschema.Draft202012Validator)
+    assert doc["design"] == "compensated" and doc["verification"]["bit_identical"]
+    target = realtime.load(tmp_path / "ctl" / "controller.json")
+    paper = realtime.load(sim_case["json"])
+    # the coupling gains are the paper's, the actuated DOF's two gains are solved for the loop
+    np.testing.assert_array_equal(target.controller.Kx[0, 1:], paper.controller.Kx[0, 1:])
+    assert target.controller.Kx[0, 0] != paper.controller.Kx[0, 0]
+    # and its predicted assigned pole (around the measured dynamic stiffness) sits at μ
+    assert target.prediction.fn[0] == pytest.approx(FN, rel=1e-3)
+    assert target.prediction.zeta[0] == pytest.approx(ZETA, rel=1e-2)
+    doc["design_model"]["poles"][0]["re"] *= 1.001  # another modal model: not these gains
+    path = tmp_path / "edited.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(DataError, match="compensated design"):
+        realtime.load(path)
+    # a paper export does not reproduce the compensated simulation: refused, one line
+    res = _export([sim_case["modal"], "--fn", FN, "--zeta", ZETA, *sim_case["loop"], "--config", sim_case["rig"],
+                   "--verify-sim", tmp_path / "sim.h5", "-o", tmp_path / "paper"])
+    assert res.exit_code == 1 and "design" in res.stderr and not (tmp_path / "paper").exists()
+
+
 def test_mat_file_holds_the_json_fields(exported):
     doc = json.loads((exported / "controller.json").read_text())
     mat = scipy.io.loadmat(exported / "controller.mat", squeeze_me=False, struct_as_record=False)
@@ -384,7 +418,6 @@ def test_cli_force_limit_zero_is_none(modal_path, tmp_path):
 
 
 @pytest.mark.parametrize("extra, message", [
-    (["--design", "compensated"], "--design compensated is not available yet"),
     (["--rate", "20"], "Nyquist"),
     (["--actuated-dofs", "4"], "DOF 4 is not in the modal model"),
 ])

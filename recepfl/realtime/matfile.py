@@ -30,7 +30,9 @@ def _mat(value, key: str = ""):
     if value is None:
         return np.zeros((0, 0))
     if isinstance(value, dict):
-        if _complex(value):
+        if _complex(value):  # a complex number, or a complex matrix stored as its real and imaginary parts
+            if isinstance(value["re"], list):
+                return np.asarray(value["re"], float) + 1j * np.asarray(value["im"], float)
             return complex(value["re"], value["im"])
         return {k: _mat(v, k) for k, v in value.items()}
     if isinstance(value, list):
