@@ -38,7 +38,48 @@ from .uff import ACCELERATION, DISPLACEMENT, FORCE, FUNC_COHERENCE, FUNC_FRF, FU
 #: measured quantity per ordinate specific data type
 QUANTITY = {DISPLACEMENT: "receptance", VELOCITY: "mobility", ACCELERATION: "accelerance"}
 #: window decay written by recepfl synth into the id2 line of a windowed FRF set
-_SIGMA_TAG = re.compile(r"sigma_w\s*=\s*([0-9.eE+-]+)")
+_SIGMA_TAG = re.compile(r"sigma_w\s*=\s*(\S*)")
+#: the largest sample of a time record that H1 can square and sum without overflow
+_MAX_SAMPLE = 1e150
+
+
+def strict_number(text, where: str, field: str, *, minimum: float | None = None) -> float:
+    """A finite number parsed strictly from ``text``; an :class:`InputFileError` naming ``where``
+    and ``field`` otherwise (``0,0936``, ``abc``, ``inf``; below ``minimum``)."""
+    try:
+        value = float(str(text).strip())
+    except ValueError:
+        hint = " (use a decimal point)" if "," in str(text) else ""
+        raise InputFileError(f"{where}: {field} = {str(text)!r} is not a number{hint}") from None
+    if not np.isfinite(value):
+        raise InputFileError(f"{where}: {field} = {str(text)!r} is not a finite number")
+    if minimum is not None and value < minimum:
+        raise InputFileError(f"{where}: {field} = {value:g} must be at least {minimum:g}")
+    return value
+
+
+def _check_frequency_axis(r: Record) -> None:
+    """An FRF record's abscissa: finite, ≥ 0, strictly increasing (no repeated or unsorted lines)."""
+    from .validate import check_axis
+
+    try:
+        check_axis(r.x, r.where, "the frequency axis", min_lines=2)
+    except InputFileError as exc:
+        raise DataError(str(exc)) from None
+
+
+def _check_values(r: Record, data, coherence) -> None:
+    """Coherence in [0, 1] and no implausible FRF magnitude (:func:`recepfl.validate.implausible_magnitude`)."""
+    from .validate import implausible_magnitude
+
+    if coherence is not None and np.any((coherence < 0) | (coherence > 1)):
+        k = int(np.argmax((coherence < 0) | (coherence > 1)))
+        raise DataError(f"{r.where}: coherence {coherence[k]:.6g} at {r.x[k]:g} Hz is outside [0, 1]")
+    hit = implausible_magnitude(data)
+    if hit is not None:
+        line, _, value, ref = hit
+        raise DataError(f"{r.where}: implausible magnitude {value:.3g} at {r.x[line]:g} Hz, {value / ref:.3g} × "
+                        "the neighbouring lines (a corrupt value, not a resonance); fix or drop that line")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -405,10 +446,12 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
             if coh.data.size != data.size:
                 raise DataError(f"{coh.where}: {coh.data.size} lines, its FRF has {data.size}")
             coherence = np.asarray(coh.data.real, dtype=float)
+        _check_frequency_axis(r)
+        _check_values(r, data, coherence)
         sigma = options.window_decay
         if sigma is None:
             match = _SIGMA_TAG.search(r.extra.get("id2", "") or "")
-            sigma = float(match[1]) if match else 0.0
+            sigma = strict_number(match[1], r.where, "id2 field sigma_w", minimum=0.0) if match else 0.0
         entries.append(Entry(out[0], inp[0], np.asarray(r.x, float), data, r.ordinate, coherence,
                              r.where, sigma))
     return entries
@@ -556,6 +599,13 @@ def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) 
     for hit in hits:
         force_rec = hit[0]
         dt, n = force_rec.dx, force_rec.data.size
+        if not (np.isfinite(dt) and dt > 0) or n < 2:
+            raise DataError(f"{force_rec.where}: the time axis needs at least 2 samples and a positive "
+                            f"increment (dt = {dt:g} s, {n} samples)")
+        for r in hit:
+            peak = float(np.max(np.abs(r.data)))
+            if peak >= _MAX_SAMPLE:
+                raise DataError(f"{r.where}: a sample of {peak:.3g} is implausible (the H1 sums would overflow)")
         for r in hit[1:]:
             if r.data.size != n or not np.isclose(r.dx, dt, rtol=1e-6):
                 raise DataError(f"{r.where}: {r.data.size} samples at dt = {r.dx:g} s, but its force record "
@@ -591,6 +641,10 @@ def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) 
         names = [f"{f.where} (hit {k + 1} at DOF {in_dof})" for k, (_, f, _) in enumerate(group)]
         warnings.extend(hit_warnings(force, responses, dt, names, decayed_check=options.exp_window == 0.0))
         freq, H1, coherence = h1_estimate(force, responses, dt, options.exp_window, options.force_window)
+        if not (np.all(np.isfinite(H1)) and np.all(np.isfinite(coherence))):
+            lines = int(np.count_nonzero(~np.isfinite(H1).all(axis=1)))
+            raise DataError(f"{group[0][1].where}: the H1 estimate at DOF {in_dof} is not finite on {lines} line(s): "
+                            "the force spectrum is zero there or the samples overflow; check the force channel")
         for c, (out_dof, ordinate) in enumerate(layout):
             entries.append(Entry(out_dof, in_dof, freq, H1[:, c], ordinate, coherence[:, c],
                                  f"{group[0][1].path} (H1 of {len(group)} hit(s) at DOF {in_dof})",
@@ -807,13 +861,15 @@ def read_csv(path) -> list[Record]:
         parts.setdefault(key, {})[match[1]] = table[:, k]
     freq = table[:, 0]
     sigma = meta.get("window_decay")
+    if sigma is not None:
+        sigma = strict_number(sigma, str(path), "header field window_decay", minimum=0.0)
     records = []
     for index, (key, cols) in enumerate(parts.items()):
         if "re" not in cols or "im" not in cols:
             raise InputFileError(f"{path}: FRF {key} needs both re(...) and im(...) columns")
         common = dict(path=path, index=index, rsp_node=key[0], rsp_dir=key[1], ref_node=key[2], ref_dir=key[3],
                       x=freq, extra={"abscissa_type": uff.FREQUENCY_AXIS,
-                                     "id2": f"sigma_w={sigma}" if sigma else ""})
+                                     "id2": f"sigma_w={sigma!r}" if sigma else ""})
         records.append(Record(func_type=FUNC_FRF, ordinate=ordinate, denominator=FORCE,
                               data=cols["re"] + 1j * cols["im"], **common))
         if "coh" in cols:

@@ -50,6 +50,8 @@ class DatasetSpec:
     dims: tuple[str, ...]
     kind: str = "real"
     required: bool = True
+    #: real and complex values must be finite (NaN marks "not identified" only where False)
+    finite: bool = True
 
 
 @dataclass(frozen=True)
@@ -61,8 +63,8 @@ class FileSpec:
     groups: tuple[str, ...] = ()
 
 
-def _ds(path, dims, kind="real", required=True):
-    return DatasetSpec(path, tuple(dims), kind, required)
+def _ds(path, dims, kind="real", required=True, finite=True):
+    return DatasetSpec(path, tuple(dims), kind, required, finite)
 
 
 _MODAL_DATASETS = (
@@ -72,9 +74,9 @@ _MODAL_DATASETS = (
     _ds("modal/zeta", ["P"]),
     _ds("modal/dofs", ["n"], "int"),
     _ds("modal/freq", ["Fm"]),
-    _ds("modal/dynamic_stiffness/m", ["n", "n"], required=False),
-    _ds("modal/dynamic_stiffness/c", ["n", "n"], required=False),
-    _ds("modal/dynamic_stiffness/k", ["n", "n"], required=False),
+    _ds("modal/dynamic_stiffness/m", ["n", "n"], required=False, finite=False),   # NaN: rows not fitted
+    _ds("modal/dynamic_stiffness/c", ["n", "n"], required=False, finite=False),   # NaN: rows not fitted
+    _ds("modal/dynamic_stiffness/k", ["n", "n"], required=False, finite=False),   # NaN: rows not fitted
 )
 
 SPECS: dict[str, FileSpec] = {
@@ -103,7 +105,7 @@ SPECS: dict[str, FileSpec] = {
         "zerodyn",
         (
             _ds("zerodyn/amplitude", ["A"]),
-            _ds("zerodyn/poles", ["A", "P"], "complex"),
+            _ds("zerodyn/poles", ["A", "P"], "complex", finite=False),   # NaN: a branch lost
             _ds("zerodyn/freq", ["F"]),
             _ds("zerodyn/H", ["A", "F", "p", "p"], "complex"),
         ),
@@ -114,10 +116,10 @@ SPECS: dict[str, FileSpec] = {
         (
             _ds("sim/summary/fn_assigned", ["C"]),
             _ds("sim/summary/zeta_assigned", ["C"]),
-            _ds("sim/summary/fn_identified", ["C"]),
-            _ds("sim/summary/zeta_identified", ["C"]),
+            _ds("sim/summary/fn_identified", ["C"], finite=False),       # NaN: a diverged case
+            _ds("sim/summary/zeta_identified", ["C"], finite=False),
             _ds("sim/summary/saturated", ["C"], "any"),
-            _ds("sim/summary/max_abs_u", ["C"]),
+            _ds("sim/summary/max_abs_u", ["C"], finite=False),
         ),
         groups=("sim/cases",),
     ),
@@ -216,6 +218,10 @@ def check(kind: str, datasets: Mapping[str, np.ndarray], group_attrs: Mapping[st
             raise ContractError(
                 f"{where}: group /{group} lacks the attribute(s) {', '.join(missing)}"
             )
+    from .validate import check_values
+
+    loaded = datasets._loaded if isinstance(datasets, _ShapeView) else datasets
+    check_values(kind, loaded, group_attrs or {}, tuple(ds.path for ds in spec.datasets if ds.finite), where)
     return sizes
 
 
@@ -277,6 +283,18 @@ def write(
                 for key, value in attrs.items():
                     target.attrs[key] = _attr_value(value)
     return path
+
+
+def model_fingerprint(stored) -> str:
+    """SHA-256 of a modal model's poles, residues and DOF labels (``/modal`` of modal.h5 or sweep.h5).
+
+    sweep copies ``/modal`` unchanged, so a zerodyn.h5 records the fingerprint of the model it was
+    made from and ``simulate`` can refuse one made for another model.
+    """
+    digest = hashlib.sha256()
+    for name, dtype in (("modal/dofs", "<i8"), ("modal/poles", "<c16"), ("modal/residues", "<c16")):
+        digest.update(np.ascontiguousarray(np.asarray(stored[name]), dtype=dtype).tobytes())
+    return digest.hexdigest()
 
 
 class StoredFile:

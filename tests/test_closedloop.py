@@ -331,17 +331,39 @@ def test_cli_usage_errors(files):
     assert res.exit_code == 2
 
 
-def test_cli_zerodyn_verdict_is_stored(files):
-    zd = files["dir"] / "zerodyn.h5"
-    store.write(zd, "zerodyn", {"zerodyn/amplitude": np.array([1e-5, 1e-4]),
-                                "zerodyn/poles": np.full((2, 2), -1 + 60j),
-                                "zerodyn/freq": np.array([1.0, 2.0]),
-                                "zerodyn/H": np.zeros((2, 2, 2, 2), complex)},
-                group_attrs={"zerodyn": {"stable": True, "max_real_part": -1.0, "worst_amplitude": 1e-4,
-                                         "actuated_dofs": [1]}})
-    out = files["dir"] / "sim_zd.h5"
+def _zerodyn_file(path, modal_path, actuated=(1,), stable=True, fingerprint=None):
+    attrs = {"stable": stable, "max_real_part": -1.0, "worst_amplitude": 1e-4, "actuated_dofs": list(actuated),
+             "model_fingerprint": fingerprint or store.model_fingerprint(store.read(modal_path, "modal"))}
+    return store.write(path, "zerodyn", {"zerodyn/amplitude": np.array([1e-5, 1e-4]),
+                                         "zerodyn/poles": np.full((2, 2), -1 + 60j),
+                                         "zerodyn/freq": np.array([1.0, 2.0]),
+                                         "zerodyn/H": np.zeros((2, 2, 2, 2), complex)},
+                       group_attrs={"zerodyn": attrs}, validate=not isinstance(stable, str))
+
+
+@pytest.mark.parametrize("kind, message", [
+    ("actuated", "made for actuated DOFs [2], the simulation actuates [1]"),
+    ("model", "made from another modal model"),
+    ("text", "attribute stable = 'no' is not a boolean"),
+])
+def test_cli_zerodyn_of_another_model_or_dofs_is_refused(files, kind, message):
+    zd = files["dir"] / f"zerodyn_{kind}.h5"
+    _zerodyn_file(zd, files["modal"], actuated=(2,) if kind == "actuated" else (1,),
+                  stable="no" if kind == "text" else True, fingerprint="0" * 64 if kind == "model" else None)
+    out = files["dir"] / "sim_bad.h5"
     res = _run([files["rig"], "--controller", files["modal"], "-o", out, "--fn", "19", "--zeta", "0.1",
                 "--zerodyn", zd, "--no-open-loop", "--continuous"])
+    assert res.exit_code == 1, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
+    assert not out.exists()
+
+
+def test_cli_zerodyn_verdict_is_stored(files):
+    zd = _zerodyn_file(files["dir"] / "zerodyn.h5", files["modal"])
+    out = files["dir"] / "sim_zd.h5"
+    res = _run([files["rig"], "--controller", files["modal"], "-o", out, "--fn", "19", "--zeta", "0.1",
+                "--zerodyn", zd, "--no-open-loop", "--continuous", "--actuated-dofs", "1"])
     assert res.exit_code == 0, res.output
     assert "zero dynamics stable" in res.stdout
     data = store.read(out, "sim")

@@ -15,10 +15,10 @@ from recepfl.modal import from_stored
 FREQ = np.linspace(0.0, 30.0, 1201)
 
 
-def write_frf(path, H, out_dofs=(1, 2, 3), in_dofs=(1,), window_decay=None):
+def write_frf(path, H, out_dofs=(1, 2, 3), in_dofs=(1,), window_decay=None, validate=True):
     attrs = {"frf": {"window_decay": window_decay}} if window_decay is not None else None
     return store.write(path, "frf", {"frf/freq": FREQ, "frf/H": H, "frf/out_dofs": np.array(out_dofs),
-                                     "frf/in_dofs": np.array(in_dofs)}, group_attrs=attrs)
+                                     "frf/in_dofs": np.array(in_dofs)}, group_attrs=attrs, validate=validate)
 
 
 @pytest.fixture
@@ -97,20 +97,22 @@ def test_bad_options_exit_1_without_output(frf_path, tmp_path, args, message):
     assert not out.exists() and not list(tmp_path.glob(".modal.h5.*"))
 
 
-@pytest.mark.parametrize("damage, message", [("zero", "H2,1 is zero on every line"), ("nan", "H3,1 holds NaN or inf")])
+@pytest.mark.parametrize("damage, message", [
+    ("zero", "the FRF H2,1 is zero on every line"),
+    ("nan", "dataset /frf/H holds 1 NaN or Inf value(s) of 3603; it must be finite"),   # store.read refuses
+])
 def test_bad_frf_exit_1_without_output(tmp_path, rig, damage, message):
     H = rig.receptance(FREQ)[:, :, :1]
     if damage == "zero":
         H[:, 1] = 0
     else:
         H[100, 2] = np.nan
-    path = write_frf(tmp_path / "frf.h5", H)
+    path = write_frf(tmp_path / "frf.h5", H, validate=False)   # a file written by another program
     out = tmp_path / "modal.h5"
     proc = subprocess.run([sys.executable, "-m", "recepfl", "fit", str(path), "-o", str(out)],
                           capture_output=True, text=True)
     assert proc.returncode == 1
-    assert proc.stderr.strip().splitlines()[-1] == f"error: {path}: the FRF {message}" + (
-        " values" if damage == "nan" else "")
+    assert proc.stderr.strip().splitlines()[-1].startswith(f"error: {path}: {message}")
     assert "Traceback" not in proc.stderr and not out.exists()
 
 

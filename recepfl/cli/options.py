@@ -92,6 +92,9 @@ class Grid(click.ParamType):
 
     name = "GRID"
 
+    #: a grid of more points than this is a typing error, not a request (refused before allocating)
+    MAX_POINTS = 1_000_000
+
     def __init__(self, unit: str = "", minimum: float | None = None, increasing: bool = False, min_points: int = 1):
         self.unit, self.minimum, self.increasing, self.min_points = unit, minimum, increasing, min_points
 
@@ -110,6 +113,8 @@ class Grid(click.ParamType):
             count = int(parts[2])
             if count < 1:
                 self.fail(f"{text!r}: N must be at least 1", param, ctx)
+            if count > self.MAX_POINTS:
+                self.fail(f"{text!r}: N = {count} is above the limit of {self.MAX_POINTS} points", param, ctx)
             if count > 1 and not stop > start:
                 self.fail(f"{text!r}: STOP must be above START", param, ctx)
             grid = np.linspace(start, stop, count) if count > 1 else np.array([start])

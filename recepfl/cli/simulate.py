@@ -5,9 +5,10 @@ from __future__ import annotations
 import sys
 
 import click
+import numpy as np
 
 from ..outputs import check_output
-from .options import FiniteFloat, emit_json, json_option, loop_options, output_option, progress, stage, warn
+from .options import DofList, FiniteFloat, emit_json, json_option, loop_options, output_option, progress, stage, warn
 
 
 def _bar(done: int, total: int) -> None:
@@ -18,6 +19,40 @@ def _bar(done: int, total: int) -> None:
         click.echo("\r" + line, err=True, nl=done == total)
     elif done == total or done % max(total // 10, 1) == 0:
         progress(line)
+
+
+def _check_size(setup, n_cases: int, open_loop: bool) -> None:
+    """Refuse before any simulation when the records or the loop's state matrices would not fit in memory."""
+    from ..limits import check_memory
+
+    loop, n, na = setup.loop, setup.rig.n, setup.actuated.size
+    rate = 1e4 if loop.continuous else loop.rate
+    samples = rate * setup.hammer.record * len(setup.hammer.peak_forces)
+    runs = n_cases + (1 if open_loop else 0)
+    check_memory(f"{runs} run(s) of {samples:.3g} samples at {rate:g} Hz", runs * samples * (3 * n + 6) * 8.0,
+                 "--rate or the [hammer] record length")
+    states = 2 * n + loop.delay_samples * na + 2 * loop.filter_order * n + 4
+    check_memory(f"the loop's state matrices ({states} states with --delay {loop.delay_samples})",
+                 6.0 * states * states * 8, "--delay")
+
+
+def _zerodyn_verdict(path, modal, actuated: list[int]) -> bool:
+    """The stability verdict of a zerodyn.h5, refused unless it was made for this model and these actuated DOFs."""
+    from .. import store
+    from ..errors import DataError
+
+    attrs = store.read(path, "zerodyn").group_attrs("zerodyn")   # `stable` is checked to be a boolean
+    made_for = [int(d) for d in np.atleast_1d(attrs["actuated_dofs"])]
+    if made_for != actuated:
+        raise DataError(f"{path}: made for actuated DOFs {made_for}, the simulation actuates {actuated}; "
+                        "run zerodyn with --actuated-dofs " + ",".join(map(str, actuated)))
+    fingerprint = attrs.get("model_fingerprint")
+    if fingerprint is None:
+        raise DataError(f"{path}: records no model fingerprint (made by an older recepfl); re-run zerodyn")
+    if fingerprint != store.model_fingerprint(modal):
+        raise DataError(f"{path}: made from another modal model than the controller {modal.path}; "
+                        "re-run sweep and zerodyn on this modal.h5")
+    return bool(attrs["stable"])
 
 
 @click.command(name="simulate")
@@ -32,14 +67,17 @@ def _bar(done: int, total: int) -> None:
 @click.option("--continuous", is_flag=True, help="Continuous controller folded into the plant (no sampling).")
 @loop_options
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Cases in parallel (default: the available cores).")
+@click.option("--actuated-dofs", type=DofList(), metavar="D1,D2,...",
+              help="Actuated DOFs, as numbered in the controller file (default: the rig's [loop] actuated_dofs, else 1).")
 @click.option("--zerodyn", "zerodyn_path", type=click.Path(dir_okay=False),
-              help="zerodyn.h5: show its stability verdict beside the results (stored as zerodyn_stable).")
+              help="zerodyn.h5 of the same model and actuated DOFs (refused otherwise): its stability verdict "
+                   "is shown beside the results (stored as zerodyn_stable).")
 @click.option("--open-loop/--no-open-loop", default=True, show_default=True,
               help="Also run the same hits with the controller off (/sim/open_loop).")
 @json_option
 @stage
-def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous, loop, workers, zerodyn_path,
-            open_loop, as_json):
+def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous, loop, workers, actuated_dofs,
+            zerodyn_path, open_loop, as_json):
     """Closed-loop virtual hammer tests of the gap rig with the receptance-based controller.
 
     Gains of eqs (22)–(25) from the controller file's dynamic-stiffness fit; five hits at DOF 1
@@ -60,11 +98,12 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     check_output(output, [rig_path, controller_path, matrix_path, zerodyn_path])
     rig = load_rig(rig_path)
     modal = store.read(controller_path, "modal")
+    cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
+    setup = closedloop.setup_from_rig(rig, modal, actuated_dofs=actuated_dofs, continuous=continuous or None, **loop)
     zerodyn_stable = None
     if zerodyn_path is not None:
-        zerodyn_stable = bool(store.read(zerodyn_path, "zerodyn").group_attrs("zerodyn")["stable"])
-    cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
-    setup = closedloop.setup_from_rig(rig, modal, continuous=continuous or None, **loop)
+        zerodyn_stable = _zerodyn_verdict(zerodyn_path, modal, [int(d) for d in modal["modal/dofs"][setup.actuated]])
+    _check_size(setup, len(cases), open_loop)
     workers = workers or closedloop.default_workers()
     results = closedloop.run_matrix(setup, cases, workers=workers, on_done=_bar)
     open_run = closedloop.run_open_loop(setup) if open_loop else None

@@ -13,6 +13,7 @@ from ..errors import ConfigError, DataError, InputFileError
 from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance, nonlinearity_from_settings
 from ..rig import load_rig
 from ..steppedsine import check_describing_function
+from ..limits import check_memory
 from ..outputs import check_output
 from .options import FiniteFloat, Grid, command_line, emit_json, json_option, output_option, progress, stage
 
@@ -79,6 +80,8 @@ def command(modal_file, output, config, nl_dof, gap, k2, eps, amplitudes, freq_g
                                     where=str(config) if config else "sweep")
     X = check_amplitudes(amplitudes, "--amplitudes") if amplitudes is not None else default_amplitudes(nl.gap)
     freq = freq_grid if freq_grid is not None else np.asarray(data["modal/freq"], float)
+    check_memory(f"sweep of {X.size} amplitudes × {freq.size} lines × {n}² DOFs", 3.0 * X.size * freq.size * n * n * 16,
+                 "the number of --amplitudes or --freq lines")
     progress(f"sweep: {X.size} amplitudes × {freq.size} lines, nonlinearity at DOF {nl.label}")
     H_nl = nonlinear_receptance(model, freq, nl, X)
     N = nl.describing_function(X, 1.0)

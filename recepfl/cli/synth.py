@@ -5,7 +5,7 @@ import click
 from .. import synth
 from ..outputs import atomic_folder, check_folder_output
 from ..rig import load_rig
-from .options import emit_json, json_option, progress, stage
+from .options import FiniteFloat, emit_json, json_option, progress, stage
 
 
 @click.command(name="synth")
@@ -15,7 +15,7 @@ from .options import emit_json, json_option, progress, stage
                    "only when all are complete).")
 @click.option("--seed", type=int, help="Random seed (default: [synth] seed, else 1).")
 @click.option("--hits", type=click.IntRange(1, 100), help="Hits per hammer DOF (default: [synth] hits, else 5).")
-@click.option("--noise", type=click.FloatRange(0.0), help="Noise std of every channel (accelerometers and "
+@click.option("--noise", type=FiniteFloat(min=0), help="Noise std of every channel (accelerometers and "
               "force) as a fraction of its peak (default: [synth] noise and force_noise, else 3e-6).")
 @json_option
 @stage

@@ -8,6 +8,7 @@ import numpy as np
 from .. import modal, store
 from ..nonlinear import nonlinearity_from_settings
 from ..zerodyn import METHODS, analyse_zero_dynamics
+from ..limits import check_rfp_modes
 from ..outputs import check_output
 from .options import Band, DofList, command_line, emit_json, json_option, output_option, progress, stage, warn
 
@@ -33,6 +34,7 @@ AGREEMENT = 0.005
 def command(sweep_file, output, actuated_dofs, method, rfp_modes, band, fail_unstable, as_json):
     """Zero dynamics of eq (26) over amplitude: FRFs, poles and whether they are stable for all X."""
     check_output(output, [sweep_file])
+    check_rfp_modes(rfp_modes)
     data = store.read(sweep_file, "sweep")
     model = modal.from_stored(data)
     attrs = data.group_attrs("sweep")
@@ -45,7 +47,8 @@ def command(sweep_file, output, actuated_dofs, method, rfp_modes, band, fail_uns
         warn(f"fit and exact zero-dynamics poles differ by {100 * result.rfp_frequency_difference:.2f} % "
              f"in frequency (more than {100 * AGREEMENT:.1f} %): check the fit band and order")
     group = result.attributes()
-    group.update({"nl_dof": nl.label, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps})
+    group.update({"model_dofs": [int(d) for d in model.dofs], "model_fingerprint": store.model_fingerprint(data),
+                  "nl_dof": nl.label, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps})
     store.write(output, "zerodyn", result.to_datasets(), group_attrs={"zerodyn": group},
                 inputs=[sweep_file], command=command_line())
     v = result.verdict

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import control
-from ..errors import ConfigError
+from ..errors import ConfigError, DataError
 
 #: |q| beyond this (m) means the loop diverged (the rig's gaps are tens of µm, a hit moves it ≲ 1 mm)
 DIVERGENCE_BOUND = 0.05
@@ -159,18 +159,31 @@ def load_matrix(path) -> list[tuple[float, float]]:
     return cases
 
 
-def setup_from_rig(rig, modal_stored, **loop_overrides) -> SimSetup:
+def setup_from_rig(rig, modal_stored, actuated_dofs=None, **loop_overrides) -> SimSetup:
     """A :class:`SimSetup` from the rig (its [hammer], [sensors], [loop] tables) and a read modal.h5.
 
-    ``loop_overrides`` (rate, continuous, filter, force_limit, actuator, …; None = keep the
-    rig file's value) win over [loop]. Raises a clear error when the controller file has no
-    dynamic-stiffness fit or the rate is below the rig's Nyquist rate.
+    ``actuated_dofs`` : DOF labels (default the rig's [loop] actuated_dofs, else [1]); the
+    controller file's DOFs (``/modal/dofs``) must be the rig's own, 1..n. ``loop_overrides``
+    (rate, continuous, filter, force_limit, actuator, …; None = keep the rig file's value) win
+    over [loop]. Raises a clear error when the controller file has no dynamic-stiffness fit or
+    the rate is below the rig's Nyquist rate.
     """
+    from ..dofs import index_of
+
     where = str(rig.path) if rig.path else "rig"
     table = rig.section("loop")
-    actuated = np.atleast_1d(np.asarray(table.pop("actuated_dofs", [1]), dtype=int)) - 1
-    if np.any(actuated < 0) or np.any(actuated >= rig.n) or np.unique(actuated).size != actuated.size:
-        raise ConfigError(f"{where}: [loop] actuated_dofs must be distinct DOFs in 1..{rig.n}")
+    from_table = table.pop("actuated_dofs", [1])
+    labels = np.atleast_1d(from_table if actuated_dofs is None else actuated_dofs)
+    if labels.dtype.kind not in "iu" or labels.size == 0 or np.unique(labels).size != labels.size:
+        raise ConfigError(f"{where}: [loop] actuated_dofs = {from_table!r} must be distinct whole DOF numbers")
+    model_dofs = [int(d) for d in np.atleast_1d(modal_stored["modal/dofs"])]
+    if model_dofs != list(range(1, rig.n + 1)):
+        raise ConfigError(f"{getattr(modal_stored, 'path', 'the controller file')}: the controller's DOFs {model_dofs} are not the rig's 1..{rig.n} "
+                          f"({where}): the simulated plant needs a controller fitted on its own DOFs")
+    try:
+        actuated = index_of(labels, model_dofs, "actuated DOF")
+    except DataError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
     loop = control.loop_from_table(table, where=f"{where} [loop]", **loop_overrides)
     dyn = control.dynamic_stiffness_from_stored(modal_stored, rig.n)
     hammer = hammer_from_table(rig.section("hammer"), rig.n, where=f"{where} [hammer]")
