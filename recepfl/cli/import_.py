@@ -2,7 +2,8 @@
 
 import click
 
-from .. import io, store, units
+from .. import io, units
+from ..api.frf import from_import
 from ..outputs import check_output
 from .options import (DofList, FiniteFloat, command_line, emit_json, json_option, output_option, progress, stage,
                       warn)
@@ -65,8 +66,7 @@ def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample
         flip_force_at=flip_force_at,
     )
     matrix = io.import_files(files, options, progress=progress)
-    store.write(output, "frf", matrix.datasets(), group_attrs=matrix.group_attrs(), inputs=files,
-                command=command_line())
+    from_import(matrix, where=str(files[0])).to_h5(output, inputs=files, command=command_line())
     for message in matrix.warnings:
         warn(message)
     summary = matrix.summary()

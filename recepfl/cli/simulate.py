@@ -5,10 +5,10 @@ from __future__ import annotations
 import sys
 
 import click
-import numpy as np
 
 from ..outputs import check_output
-from .options import DofList, FiniteFloat, emit_json, json_option, loop_options, output_option, progress, stage, warn
+from .options import (DofList, FiniteFloat, command_line, emit_json, json_option, loop_options, output_option,
+                      progress, stage, warn)
 
 
 def _bar(done: int, total: int) -> None:
@@ -19,40 +19,6 @@ def _bar(done: int, total: int) -> None:
         click.echo("\r" + line, err=True, nl=done == total)
     elif done == total or done % max(total // 10, 1) == 0:
         progress(line)
-
-
-def _check_size(setup, n_cases: int, open_loop: bool) -> None:
-    """Refuse before any simulation when the records or the loop's state matrices would not fit in memory."""
-    from ..limits import check_memory
-
-    loop, n, na = setup.loop, setup.rig.n, setup.actuated.size
-    rate = 1e4 if loop.continuous else loop.rate
-    samples = rate * setup.hammer.record * len(setup.hammer.peak_forces)
-    runs = n_cases + (1 if open_loop else 0)
-    check_memory(f"{runs} run(s) of {samples:.3g} samples at {rate:g} Hz", runs * samples * (3 * n + 6) * 8.0,
-                 "--rate or the [hammer] record length")
-    states = 2 * n + loop.delay_samples * na + 2 * loop.filter_order * n + 4
-    check_memory(f"the loop's state matrices ({states} states with --delay {loop.delay_samples})",
-                 6.0 * states * states * 8, "--delay")
-
-
-def _zerodyn_verdict(path, modal, actuated: list[int]) -> bool:
-    """The stability verdict of a zerodyn.h5, refused unless it was made for this model and these actuated DOFs."""
-    from .. import store
-    from ..errors import DataError
-
-    attrs = store.read(path, "zerodyn").group_attrs("zerodyn")   # `stable` is checked to be a boolean
-    made_for = [int(d) for d in np.atleast_1d(attrs["actuated_dofs"])]
-    if made_for != actuated:
-        raise DataError(f"{path}: made for actuated DOFs {made_for}, the simulation actuates {actuated}; "
-                        "run zerodyn with --actuated-dofs " + ",".join(map(str, actuated)))
-    fingerprint = attrs.get("model_fingerprint")
-    if fingerprint is None:
-        raise DataError(f"{path}: records no model fingerprint (made by an older recepfl); re-run zerodyn")
-    if fingerprint != store.model_fingerprint(modal):
-        raise DataError(f"{path}: made from another modal model than the controller {modal.path}; "
-                        "re-run sweep and zerodyn on this modal.h5")
-    return bool(attrs["stable"])
 
 
 @click.command(name="simulate")
@@ -84,7 +50,8 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     per case, H1 of the closed loop, identified f_n and ζ against the assigned and the
     sampled-data prediction. Writes sim.h5.
     """
-    from .. import closedloop, store
+    from .. import closedloop
+    from ..api import ModalFit, ZeroDynamics, design, simulate
     from ..rig import load_rig
 
     if (fn is None) != (zeta is None):
@@ -97,22 +64,19 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
         raise click.UsageError("--workers must be at least 1")
     check_output(output, [rig_path, controller_path, matrix_path, zerodyn_path])
     rig = load_rig(rig_path)
-    modal = store.read(controller_path, "modal")
+    modal = ModalFit.from_h5(controller_path)
+    zd = ZeroDynamics.from_h5(zerodyn_path) if zerodyn_path is not None else None
+    zerodyn_stable = None if zd is None else zd.stable
     cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
-    setup = closedloop.setup_from_rig(rig, modal, actuated_dofs=actuated_dofs, continuous=continuous or None, **loop)
-    zerodyn_stable = None
-    if zerodyn_path is not None:
-        zerodyn_stable = _zerodyn_verdict(zerodyn_path, modal, [int(d) for d in modal["modal/dofs"][setup.actuated]])
-    _check_size(setup, len(cases), open_loop)
-    workers = workers or closedloop.default_workers()
-    results = closedloop.run_matrix(setup, cases, workers=workers, on_done=_bar)
-    open_run = closedloop.run_open_loop(setup) if open_loop else None
-    datasets, attrs = closedloop.sim_datasets(results, open_run)
-    attrs["sim"] = closedloop.loop_attrs(setup)
+    actuated = actuated_dofs or rig.section("loop").get("actuated_dofs", [1])
+    controller = design(modal, *cases[0], loop={"continuous": continuous or None, **loop}, actuated=actuated)
+    run = simulate(rig, controller, matrix=cases, workers=workers, open_loop=open_loop, zerodyn=zd, on_done=_bar)
+    results, setup = run.results, run.setup
+    attrs = {"sim": closedloop.loop_attrs(setup)}
     if zerodyn_stable is not None:
         attrs["sim"]["zerodyn_stable"] = zerodyn_stable
     inputs = [rig_path, controller_path] + [p for p in (matrix_path, zerodyn_path) if p]
-    store.write(output, "sim", datasets, group_attrs=attrs, inputs=inputs)
+    run.to_h5(output, inputs=inputs, command=command_line())
 
     table = closedloop.summary_table(results)
     n_div = int(table["diverged"].sum())
