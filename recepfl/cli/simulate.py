@@ -32,6 +32,13 @@ def _bar(done: int, total: int) -> None:
               help="Test-matrix TOML ([matrix] fn, zeta lists), e.g. pipelines/test_matrix.toml.")
 @click.option("--continuous", is_flag=True, help="Continuous controller folded into the plant (no sampling).")
 @loop_options
+@click.option("--design", "design_kind", type=click.Choice(["paper", "compensated"]), default="paper", show_default=True,
+              help="paper: eqs 22-25 (continuous-time cancellation); compensated: the gains on the actuated DOF "
+                   "solved so that the sampled loop as built (ZOH, differences, filter, delay, shaker) has the "
+                   "assigned pole exactly (on the controller's modal model).")
+@click.option("--below-gap", type=FiniteFloat(min=0, max=1, max_open=True), default=0.0, show_default=True,
+              help="Also hit with the peak forces scaled by this factor (e.g. 0.01), small enough to keep the gaps "
+                   "open: the linear loop's identified pole, beside the gap-closing hits' (0 = no second series).")
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Cases in parallel (default: the available cores).")
 @click.option("--actuated-dofs", type=DofList(), metavar="D1,D2,...",
               help="Actuated DOFs, as numbered in the controller file (default: the rig's [loop] actuated_dofs, else 1).")
@@ -42,8 +49,8 @@ def _bar(done: int, total: int) -> None:
               help="Also run the same hits with the controller off (/sim/open_loop).")
 @json_option
 @stage
-def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous, loop, workers, actuated_dofs,
-            zerodyn_path, open_loop, as_json):
+def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous, loop, design_kind, below_gap,
+            workers, actuated_dofs, zerodyn_path, open_loop, as_json):
     """Closed-loop virtual hammer tests of the gap rig with the receptance-based controller.
 
     Gains of eqs (22)–(25) from the controller file's dynamic-stiffness fit; five hits at DOF 1
@@ -52,6 +59,7 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     """
     from .. import closedloop
     from ..api import ModalFit, ZeroDynamics, design, simulate
+    from ..modal import require_controller_data
     from ..rig import load_rig
 
     if (fn is None) != (zeta is None):
@@ -65,12 +73,23 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     check_output(output, [rig_path, controller_path, matrix_path, zerodyn_path])
     rig = load_rig(rig_path)
     modal = ModalFit.from_h5(controller_path)
+    require_controller_data(modal.file, "simulate")
     zd = ZeroDynamics.from_h5(zerodyn_path) if zerodyn_path is not None else None
     zerodyn_stable = None if zd is None else zd.stable
     cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
     actuated = actuated_dofs or rig.section("loop").get("actuated_dofs", [1])
-    controller = design(modal, *cases[0], loop={"continuous": continuous or None, **loop}, actuated=actuated)
-    run = simulate(rig, controller, matrix=cases, workers=workers, open_loop=open_loop, zerodyn=zd, on_done=_bar)
+    controller = design(modal, *cases[0], loop={"continuous": continuous or None, **loop}, actuated=actuated,
+                        kind=design_kind)
+
+    def named_before_simulation(controllers):
+        unstable = closedloop.unstable_cases(controllers)
+        if unstable:
+            named = ", ".join(f"{f:g} Hz / ζ {z:g}" for f, z in unstable)
+            warn(f"the {design_kind} design cannot stabilise {len(unstable)} {'case' if len(unstable) == 1 else 'cases'} "
+                 f"on the controller's model (gaps open): {named} — simulated and flagged, no ζ is reported for them")
+
+    run = simulate(rig, controller, matrix=cases, workers=workers, open_loop=open_loop, zerodyn=zd, on_done=_bar,
+                   below_gap=below_gap, on_designed=named_before_simulation)
     results, setup = run.results, run.setup
     attrs = {"sim": closedloop.loop_attrs(setup)}
     if zerodyn_stable is not None:
@@ -93,7 +112,7 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
         return
     click.echo(f"{output}: {len(results)} case(s), {setup.loop.rate:g} Hz"
                f"{' continuous' if setup.loop.continuous else ''}, actuator {setup.loop.actuator}, "
-               f"filter {attrs['sim']['filter']}, saturated {n_sat}, diverged {n_div}"
+               f"filter {attrs['sim']['filter']}, design {design_kind}, saturated {n_sat}, diverged {n_div}"
                + ("" if zerodyn_stable is None else f", zero dynamics {'stable' if zerodyn_stable else 'UNSTABLE'}"))
     click.echo("  fn_ass  zeta_ass |  fn_pred zeta_pred |   fn_id  zeta_id  dzeta/zeta  zeta_logdec | sat  max|u| N")
     for i in range(len(results)):
