@@ -44,6 +44,9 @@ __all__ = [
     "GapStiffness",
     "GapFriction",
     "GapDescribingFunction",
+    "gap_stiffness_force",
+    "gap_friction_force",
+    "sliding_regions",
     "alpha",
     "beta",
     "describing_function_gap",
@@ -66,6 +69,44 @@ def beta(chi):
     return np.clip(np.asarray(chi, dtype=float), -1.0, 1.0)
 
 
+def gap_stiffness_force(x, gap_left, gap_right, k2):
+    """f_K(x) of eq (8), N: k2 (x − g2) for x ≥ g2, k2 (x + g1) for x ≤ −g1, zero in the gap.
+
+    The one force law of the setting spring (``GapStiffness``, ``rig.GapNonlinearity`` and the
+    describing functions' references call it; ``closedloop.compiled._gap_force`` is its numba
+    copy for the sampled loop, held equal to it by ``tests/test_nonlinear.py``).
+
+    Parameters
+    ----------
+    x : array_like
+        Displacement at the nonlinear DOF, m.
+    gap_left, gap_right : float
+        g1, g2, m (equal for the describing function).
+    k2 : float
+        N/m.
+    """
+    x = np.asarray(x, dtype=float)
+    return k2 * (np.maximum(x - gap_right, 0.0) + np.minimum(x + gap_left, 0.0))
+
+
+def gap_friction_force(x, v, gap_left, gap_right, k2, eps):
+    """f_C(x, ẋ) = ε |f_K(x)| sign(ẋ) of eq (7), N: Coulomb friction while a gap is closed."""
+    return eps * np.abs(gap_stiffness_force(x, gap_left, gap_right, k2)) * np.sign(v)
+
+
+def sliding_regions(k2, eps, gap_left, gap_right) -> dict:
+    """Eqs (7)–(8) piecewise linear while the mass slides: (side, sign of ẋ) → (k_eff, x0) with
+    f_K + f_C = k_eff (x − x0); side 0 the gap open, +1 in contact beyond g2, −1 beyond −g1.
+
+    The region form the event-driven integrators use (:mod:`recepfl.simulation`,
+    :mod:`recepfl.steppedsine`), held equal to :func:`gap_stiffness_force` +
+    :func:`gap_friction_force` by ``tests/test_nonlinear.py``.
+    """
+    return {(0, 1.0): (0.0, 0.0), (0, -1.0): (0.0, 0.0),
+            (1, 1.0): (k2 * (1 + eps), gap_right), (1, -1.0): (k2 * (1 - eps), gap_right),
+            (-1, 1.0): (k2 * (1 - eps), -gap_left), (-1, -1.0): (k2 * (1 + eps), -gap_left)}
+
+
 def _chi(X, gap):
     X = np.asarray(X, dtype=float)
     with np.errstate(divide="ignore"):
@@ -86,9 +127,8 @@ class GapStiffness:
         self.k2 = float(k2)
 
     def __call__(self, x):
-        """f_K(x) of eq (8), N."""
-        x = np.asarray(x, dtype=float)
-        return self.k2 * (np.maximum(x - self.gap, 0.0) + np.minimum(x + self.gap, 0.0))
+        """f_K(x) of eq (8), N (:func:`gap_stiffness_force`)."""
+        return gap_stiffness_force(x, self.gap, self.gap, self.k2)
 
     def describing_function(self, X):
         """N_K(X) = k2 [1 − α(g/X)] of eqs (5)–(6), N/m; 0 for X ≤ g.
@@ -124,8 +164,8 @@ class GapFriction:
         return self.stiffness.k2
 
     def __call__(self, x, v):
-        """f_C(x, ẋ) of eq (7), N."""
-        return self.eps * np.abs(self.stiffness(x)) * np.sign(v)
+        """f_C(x, ẋ) of eq (7), N (:func:`gap_friction_force`)."""
+        return gap_friction_force(x, v, self.gap, self.gap, self.k2, self.eps)
 
     def hysteretic_stiffness(self, X):
         """h(X) = (2 ε k2 / π)(1 − β(g/X))² of eqs (9)–(10) (dissipative sign), N/m; 0 for X ≤ g."""

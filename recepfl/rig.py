@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError
+from .nonlinear import gap_friction_force, gap_stiffness_force
 
 
 
@@ -63,13 +64,13 @@ class GapNonlinearity:
         return self.gap_left
 
     def stiffness_force(self, x):
-        """f_K of eq (8): k2 (x − g2) for x ≥ g2, k2 (x + g1) for x ≤ −g1, else 0."""
-        x = np.asarray(x, dtype=float)
-        return self.k2 * (np.maximum(x - self.gap_right, 0.0) + np.minimum(x + self.gap_left, 0.0))
+        """f_K of eq (8): k2 (x − g2) for x ≥ g2, k2 (x + g1) for x ≤ −g1, else 0
+        (:func:`recepfl.nonlinear.gap_stiffness_force`)."""
+        return gap_stiffness_force(x, self.gap_left, self.gap_right, self.k2)
 
     def friction_force(self, x, v):
-        """f_C of eq (7): eps |f_K| sign(ẋ)."""
-        return self.eps * np.abs(self.stiffness_force(x)) * np.sign(v)
+        """f_C of eq (7): eps |f_K| sign(ẋ) (:func:`recepfl.nonlinear.gap_friction_force`)."""
+        return gap_friction_force(x, v, self.gap_left, self.gap_right, self.k2, self.eps)
 
 
 @dataclass

@@ -68,6 +68,7 @@ import numpy as np
 import scipy.linalg
 
 from .errors import ConfigError, DataError
+from .nonlinear import sliding_regions
 
 # The kernel reads numba.get_thread_id() (one scratch row per thread); a function loaded from
 # the on-disk cache needs the threading layer's symbols to be registered first.
@@ -134,9 +135,9 @@ def _region_matrices(M, C, K, dof, k2, eps, g1, g2, Gx, Gv):
     B = np.zeros((N_REGIONS, N, n))
     c = np.zeros((N_REGIONS, N))
     # sliding regions: f_nl = kk (x − x0)
-    sliding = {OPEN: (0.0, 0.0),
-               RIGHT_POS: (k2 * (1 + eps), g2), RIGHT_NEG: (k2 * (1 - eps), g2),
-               LEFT_POS: (k2 * (1 - eps), -g1), LEFT_NEG: (k2 * (1 + eps), -g1)}
+    law = sliding_regions(k2, eps, g1, g2)  # the one force law, eqs (7)–(8), in region form
+    sliding = {OPEN: law[0, 1.0], RIGHT_POS: law[1, 1.0], RIGHT_NEG: law[1, -1.0],
+               LEFT_POS: law[-1, 1.0], LEFT_NEG: law[-1, -1.0]}
     for r, (kk, x0) in sliding.items():
         Kr = Kf + kk * np.outer(e, e)
         A[r, :n, n:] = np.eye(n)

@@ -29,7 +29,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
 from .errors import DataError, UnstableError
-from .nonlinear import GapDescribingFunction, nonlinear_receptance, sherman_morrison_update
+from .nonlinear import GapDescribingFunction, nonlinear_receptance, sherman_morrison_update, sliding_regions
 from .rig import receptance_mck
 
 __all__ = ["SteppedSineResult", "GapRigSine", "df_receptance", "df_resonance", "stepped_sine",
@@ -91,13 +91,9 @@ class GapRigSine:
 
     def _system(self, region: int, sign: float):
         """Linear RHS of one region: f_nl = k_eff x_d + offset at DOF d."""
-        k2, eps, g = self.nl.k2, self.nl.eps, self.nl.gap
-        if region == _OPEN:
-            k_eff, offset = 0.0, 0.0
-        elif region == _RIGHT:                  # f_K = k2 (x − g) ≥ 0, f_C = ε f_K sign(v)
-            k_eff, offset = k2 * (1 + eps * sign), -k2 * g * (1 + eps * sign)
-        else:                                   # f_K = k2 (x + g) ≤ 0, f_C = −ε f_K sign(v)
-            k_eff, offset = k2 * (1 - eps * sign), k2 * g * (1 - eps * sign)
+        side = {_OPEN: 0, _RIGHT: 1, _LEFT: -1}[region]
+        k_eff, x0 = sliding_regions(self.nl.k2, self.nl.eps, self.nl.gap, self.nl.gap)[side, 1.0 if sign > 0 else -1.0]
+        offset = -k_eff * x0                    # f_K + f_C = k_eff (x − x0), eqs (7)–(8)
         K = self.K.copy()
         K[self.d, self.d] += k_eff
         stiff = self.Minv @ K

@@ -172,13 +172,20 @@ def _noisy_dynamic_stiffness(rig, level=0.02, seed=3):
 
 
 @pytest.mark.slow
+def _check_matrix(results):
+    """Every case of the matrix checked: the ideal loop has no force limit, so a saturated or
+    diverged case is a failure, not a case to skip."""
+    assert len(results) == len(MATRIX)
+    for result in results:
+        case = (result["fn_assigned"], result["zeta_assigned"])
+        assert not result["saturated"] and not result["diverged"], case
+        _check_sampled(result, f_tol=1e-2, z_tol=1e-1)
+
+
 def test_controller_from_noisy_receptances(rig):
     dyn = _noisy_dynamic_stiffness(rig)
     setup = _setup(rig, dyn)
-    for result in cl.run_matrix(setup, MATRIX, workers=2):
-        if result["saturated"] or result["diverged"]:
-            continue
-        _check_sampled(result, f_tol=1e-2, z_tol=1e-1)
+    _check_matrix(cl.run_matrix(setup, MATRIX, workers=2))
 
 
 @pytest.fixture(scope="module")
@@ -205,10 +212,7 @@ def test_controller_from_sample_data_fit(rig, sample_data_dyn):
 @pytest.mark.slow
 def test_controller_from_sample_data_fit_matrix(rig, sample_data_dyn):
     setup = _setup(rig, sample_data_dyn)
-    for result in cl.run_matrix(setup, MATRIX, workers=2):
-        if result["saturated"] or result["diverged"]:
-            continue
-        _check_sampled(result, f_tol=1e-2, z_tol=1e-1)
+    _check_matrix(cl.run_matrix(setup, MATRIX, workers=2))
 
 
 def test_force_limit_saturates_and_is_flagged(rig, exact_dyn):

@@ -17,14 +17,23 @@ def exact_dyn(rig):
     return fit_dynamic_stiffness(FREQ, rig.receptance(FREQ))
 
 
-def test_gains_eq25_against_poles():
-    # eq (25): f̄ = −(μ + μ*), ḡ = μ μ*, with μ from modal.poles_from_fn_zeta (independent formula)
+def test_gains_eq25_assign_fn_and_zeta():
+    """Eq (25): the actuated DOF's closed loop m(s² + f̄ s + ḡ) has the assigned f_n and ζ. The
+    reference is python-control's damp() of 1/(s² + f̄ s + ḡ) (natural frequency and damping of its
+    poles), not a pole formula of recepfl."""
+    import control as ct
+
     fn, zeta = np.array([13.5, 16.0, 19.0]), np.array([0.025, 0.2, 0.5])
-    mu = poles_from_fn_zeta(fn, zeta)
     fbar, gbar = control.pole_assignment_gains(fn, zeta)
+    for k in range(fn.size):
+        wn, z, poles = ct.damp(ct.tf([1.0], [1.0, fbar[k], gbar[k]]), doprint=False)
+        np.testing.assert_allclose(wn, 2 * np.pi * fn[k], rtol=1e-12)
+        np.testing.assert_allclose(z, zeta[k], rtol=1e-12)
+        upper = poles[np.argmax(poles.imag)]
+        np.testing.assert_allclose(control.assigned_poles(fn[k], zeta[k])[0], upper, rtol=1e-12)
+    mu = poles_from_fn_zeta(fn, zeta)  # and eq (25) as printed: f̄ = −(μ + μ*), ḡ = μ μ*
     np.testing.assert_allclose(fbar, -(mu + mu.conj()).real, rtol=1e-12)
     np.testing.assert_allclose(gbar, (mu * mu.conj()).real, rtol=1e-12)
-    np.testing.assert_allclose(control.assigned_poles(fn, zeta), mu, rtol=1e-12)
 
 
 @pytest.mark.parametrize("fn, zeta", [(0.0, 0.1), (-3.0, 0.1), (16.0, -0.01), (float("nan"), 0.1)])

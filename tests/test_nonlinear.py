@@ -111,6 +111,49 @@ def test_laplace_form_equals_the_df_on_the_imaginary_axis():
     assert describing_function_gap(X, GAP, K2, EPS) == pytest.approx(nl.describing_function(X))
 
 
+def test_force_law_is_eqs_7_and_8_written_out():
+    """f_K, f_C at chosen points against eqs (7)–(8) evaluated by hand (g1 = 20 µm, g2 = 35 µm)."""
+    from recepfl.nonlinear import gap_friction_force, gap_stiffness_force
+
+    g1, g2, k2, eps = 20e-6, 35e-6, 1000.0, 0.4
+    x = np.array([-50e-6, -20e-6, 0.0, 34e-6, 35e-6, 45e-6])
+    np.testing.assert_allclose(gap_stiffness_force(x, g1, g2, k2), [-0.03, 0, 0, 0, 0, 0.01], atol=1e-15)
+    v = np.array([1.0, -1.0, 1.0, 1.0, 0.0, -2.0])
+    np.testing.assert_allclose(gap_friction_force(x, v, g1, g2, k2, eps), [0.012, 0, 0, 0, 0, -0.004], atol=1e-15)
+
+
+def test_compiled_force_law_is_the_force_law():
+    """The numba copy in the sampled loop (closedloop.compiled._gap_force, a documented speed
+    specialisation) equals gap_stiffness_force + gap_friction_force, at and around the gap edges."""
+    from recepfl.closedloop.compiled import _gap_force
+    from recepfl.nonlinear import gap_friction_force, gap_stiffness_force
+    from recepfl.rig import GapNonlinearity
+
+    g1, g2, k2, eps = 20e-6, 35e-6, 1722.6, 0.3954
+    rng = np.random.default_rng(7)
+    x = np.concatenate([rng.uniform(-1e-4, 1e-4, 400), [-g1, g2, -g1 - 1e-12, g2 + 1e-12, 0.0]])
+    v = np.concatenate([rng.normal(size=400), [0.0, 0.0, 1.0, -1.0, 0.0]])
+    expected = gap_stiffness_force(x, g1, g2, k2) + gap_friction_force(x, v, g1, g2, k2, eps)
+    compiled = np.array([_gap_force(a, b, g1, g2, k2, eps) for a, b in zip(x, v)])
+    np.testing.assert_allclose(compiled, expected, rtol=1e-15, atol=0)
+    law = GapNonlinearity(3, g1, g2, k2, eps)  # the rig's law is the same function
+    np.testing.assert_array_equal(law.stiffness_force(x) + law.friction_force(x, v), expected)
+
+
+def test_region_form_is_the_force_law():
+    """sliding_regions (the form the event-driven integrators use) equals f_K + f_C in every region."""
+    from recepfl.nonlinear import gap_friction_force, gap_stiffness_force, sliding_regions
+
+    g1, g2, k2, eps = 20e-6, 35e-6, 1722.6, 0.3954
+    regions = sliding_regions(k2, eps, g1, g2)
+    points = {0: np.linspace(-g1, g2, 7)[1:-1], 1: np.linspace(g2, 3 * g2, 5), -1: np.linspace(-3 * g1, -g1, 5)}
+    for (side, sign), (k_eff, x0) in regions.items():
+        x = points[side]
+        np.testing.assert_allclose(k_eff * (x - x0), gap_stiffness_force(x, g1, g2, k2)
+                                   + gap_friction_force(x, sign, g1, g2, k2, eps), atol=1e-15)
+    assert len(regions) == 6
+
+
 def test_sherman_morrison_equals_brute_force_inverse_on_every_line(exact_modal):
     freq = np.linspace(1, 30, 600)
     H = exact_modal.receptance(freq)

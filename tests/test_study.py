@@ -106,10 +106,7 @@ def test_reference_study_options_are_accepted_by_the_stage(table):
     """Each table of study.toml parses as options of its click command (stages not merged yet: skipped)."""
     study = load_study(STUDY)
     stage = stage_command(study, table, where=str(STUDY))
-    try:
-        module = importlib.import_module(COMMANDS[stage][0])
-    except ModuleNotFoundError:
-        pytest.skip(f"recepfl {stage} is not on this branch yet")
+    module = importlib.import_module(COMMANDS[stage][0])  # every stage of the study has its command: no skip
     args = stage_arguments(study, table, where=str(STUDY))
     chain = {"fit": ["in.h5"], "sweep": ["in.h5"], "zerodyn": ["in.h5"], "simulate": ["--controller", "m.h5"]}
     ctx = module.command.make_context(stage, args + chain[stage] + ["-o", "out.h5"])

@@ -47,7 +47,10 @@ def _gain(D, inp, out):
 
 @numba.njit(cache=True, inline="always")
 def _gap_force(x, v, gap_left, gap_right, k2, eps):
-    """f_K + f_C of eqs (7)–(8)."""
+    """f_K + f_C of eqs (7)–(8): the numba copy of :func:`recepfl.nonlinear.gap_stiffness_force` +
+    :func:`~recepfl.nonlinear.gap_friction_force` for the sampled loop's kernels (a speed
+    specialisation: a numpy call per step costs ~10 µs), held equal to them by
+    ``tests/test_nonlinear.py::test_compiled_force_law_is_the_force_law``."""
     if x >= gap_right:
         fk = k2 * (x - gap_right)
     elif x <= -gap_left:
