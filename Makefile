@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 PYTEST := $(BIN)/python -m pytest
 
-.PHONY: venv test test-slow test-all bench report clean distclean
+.PHONY: venv test test-slow test-all test-pythons bench report clean distclean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -25,6 +25,19 @@ test-slow: $(STAMP)
 
 test-all: $(STAMP)
 	$(PYTEST) -q
+
+## make test-pythons: a smoke test (import, TOML, read, fit, zero dynamics) under each Python of
+## PYTHONS that this machine has (python3.10 or a pyenv 3.10.x …), in its own .venv-X.Y
+PYTHONS ?= 3.10 3.12
+test-pythons:
+	@for v in $(PYTHONS); do \
+	  py=""; for c in $$(command -v python$$v) $$(ls -d $${PYENV_ROOT:-$$HOME/.pyenv}/versions/$$v*/bin/python$$v 2>/dev/null); do \
+	    if $$c -c pass 2>/dev/null; then py=$$c; break; fi; done; \
+	  if [ -z "$$py" ]; then echo "test-pythons: no python$$v on this machine, not tested"; continue; fi; \
+	  if [ ! .venv-$$v/.installed-stamp -nt pyproject.toml ]; then \
+	    $$py -m venv .venv-$$v && .venv-$$v/bin/python -m pip install -q -e . && touch .venv-$$v/.installed-stamp || exit 1; fi; \
+	  .venv-$$v/bin/python tests/python_smoke.py || exit 1; \
+	done
 
 ## make bench: benchmarks, ratios against in-process baselines -> benchmarks/RESULTS.md
 bench: $(STAMP)

@@ -21,6 +21,7 @@ counted, not modelled: the describing function assumes it does not happen.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,7 +41,8 @@ _OPEN, _RIGHT, _LEFT = 0, 1, 2
 
 @dataclass
 class SteppedSineResult:
-    """Amplitude-controlled stepped-sine receptances.
+    """Amplitude-controlled stepped-sine receptances: the one stepped-sine result type (the
+    simulation's, :func:`stepped_sine`, and the check stored in sweep.h5 that the report reads).
 
     Attributes
     ----------
@@ -48,20 +50,42 @@ class SteppedSineResult:
     freq : (A,) excitation frequency, Hz
     force : (A,) force amplitude reached by the amplitude control, N
     H : (A, n) complex, measured receptance column of the driven DOF, m/N
-    achieved : (A,) first-harmonic amplitude reached at the nonlinear DOF, m
-    settling : (A,) relative change of that amplitude over the measuring periods
     sticks : (A,) number of velocity reversals in contact where friction would stick
-    force_dof : driven DOF (from 0)
+    force_dof : driven DOF, its index (from 0) in ``dofs``
+    achieved : (A,) first-harmonic amplitude reached at the nonlinear DOF, m (None when read from a file)
+    settling : (A,) relative change of that amplitude over the measuring periods (None when read)
+    H_df : (A, n) complex or None, the describing-function column H_nl(X, iω)[:, force_dof] there (eq 13)
+    magnitude_error : (A,) or None, max over the column of | |H| / |H_df| − 1 |
+    dofs : (n,) int or None, the DOF numbers (labels) of the columns; default 1..n
+    rig : the rig file the check ran on, or None
     """
 
     amplitude: np.ndarray
     freq: np.ndarray
     force: np.ndarray
     H: np.ndarray
-    achieved: np.ndarray
-    settling: np.ndarray
+    achieved: np.ndarray | None
+    settling: np.ndarray | None
     sticks: np.ndarray
     force_dof: int
+    H_df: np.ndarray | None = None
+    magnitude_error: np.ndarray | None = None
+    dofs: np.ndarray | None = None
+    rig: str | None = None
+
+    def __post_init__(self):
+        if self.dofs is None:
+            self.dofs = np.arange(1, self.H.shape[-1] + 1)
+
+    @property
+    def column(self) -> int:
+        """The index of the driven DOF (the column of the receptance matrix that ``H`` is)."""
+        return int(self.force_dof)
+
+    @property
+    def force_label(self) -> int:
+        """The driven DOF as the user numbers it."""
+        return int(np.asarray(self.dofs)[self.force_dof])
 
 
 class GapRigSine:
@@ -273,7 +297,7 @@ def default_check_amplitudes(gap: float) -> np.ndarray:
 
 
 def check_describing_function(M, C, K, model, nonlinearity: GapDescribingFunction, amplitudes=None,
-                              force_dof: int | None = None, progress=None) -> dict:
+                              force_dof: int | None = None, progress=None) -> SteppedSineResult:
     """Stepped sine at the DF resonance of the nonlinear mode against the swept H_nl(X) (eq 13).
 
     The describing-function receptance is that of ``model`` (the modal model of the sweep);
@@ -281,9 +305,9 @@ def check_describing_function(M, C, K, model, nonlinearity: GapDescribingFunctio
 
     Returns
     -------
-    dict of arrays: ``amplitude`` (S,), ``freq`` (S,), ``force`` (S,), ``H`` (S, n) measured column,
-    ``H_df`` (S, n) the sweep's column, ``magnitude_error`` (S,) max over the column of
-    | |H| / |H_df| − 1 |, ``sticks`` (S,), ``force_dof`` (from 0)
+    SteppedSineResult
+        With ``H_df`` (S, n), the sweep's column at each (X, f), and ``magnitude_error`` (S,), the
+        max over the column of | |H| / |H_df| − 1 |.
     """
     X = default_check_amplitudes(nonlinearity.gap) if amplitudes is None else np.asarray(amplitudes, float)
     band = nonlinear_mode_band(M, K, nonlinearity)
@@ -292,5 +316,4 @@ def check_describing_function(M, C, K, model, nonlinearity: GapDescribingFunctio
     j = result.force_dof
     H_df = np.array([nonlinear_receptance(model, [f], nonlinearity, [x])[0, 0, :, j] for x, f in zip(X, freqs)])
     error = np.max(np.abs(np.abs(result.H) / np.abs(H_df) - 1), axis=1)
-    return {"amplitude": X, "freq": freqs, "force": result.force, "H": result.H, "H_df": H_df,
-            "magnitude_error": error, "sticks": result.sticks, "force_dof": j}
+    return dataclasses.replace(result, H_df=H_df, magnitude_error=error, dofs=np.asarray(model.dofs).astype(int))

@@ -228,6 +228,6 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
                                                                                "stepped-sine amplitudes")
         check = check_describing_function(rig.M, rig.C, rig.K, model, law, points, progress=progress)
         for key in ("amplitude", "freq", "force", "H", "H_df", "magnitude_error", "sticks"):
-            datasets[f"sweep/stepped_sine/{key}"] = check[key]
-        attrs["sweep/stepped_sine"] = {"force_dof": int(modal.dofs[check["force_dof"]]), "rig": str(where)}
+            datasets[f"sweep/stepped_sine/{key}"] = getattr(check, key)
+        attrs["sweep/stepped_sine"] = {"force_dof": check.force_label, "rig": str(where)}
     return Sweep(in_memory("sweep", datasets, attrs), modal=modal)

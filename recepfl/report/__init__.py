@@ -31,7 +31,8 @@ from .figures_closedloop import (figure_assigned_vs_achieved, figure_closed_loop
                                  figure_closed_loop_phase, figure_internal_dynamics, figure_loop_as_built,
                                  figure_time_responses, loop_settings)
 from .figures_fit import QUANTITY_POWER, figure_dynamic_stiffness, figure_frf_fit, figure_stabilisation, window_decay
-from .figures_nonlinear import (STEPPED_SINE_MARGIN_HZ, STEPPED_SINE_TOLERANCE, SteppedSine, figure_stepped_sine,
+from ..steppedsine import SteppedSineResult
+from .figures_nonlinear import (STEPPED_SINE_MARGIN_HZ, STEPPED_SINE_TOLERANCE, figure_stepped_sine,
                                 figure_sweep, stepped_sine_check)
 from .figures_zerodyn import figure_zero_dynamics_frf, figure_zero_dynamics_poles
 from .index import render_index
@@ -47,7 +48,7 @@ from .write import Built, ReportResult, build_report, write_report
 __all__ = [
     "FIGURES", "TABLES", "KINDS", "EXTRA_FILES", "MAX_AMPLITUDE_CURVES", "MAX_TIME_POINTS", "QUANTITY_POWER",
     "STEPPED_SINE_TOLERANCE", "STEPPED_SINE_MARGIN_HZ", "PAPER_FIG13", "PAPER_ACCURATE_UP_TO",
-    "Study", "load_study", "ClosedLoop", "closed_loop_cases", "Series", "Panel", "FigureSpec", "SteppedSine",
+    "Study", "load_study", "ClosedLoop", "closed_loop_cases", "Series", "Panel", "FigureSpec", "SteppedSineResult",
     "Verdict", "ReportResult", "window_decay", "stepped_sine_check", "loop_settings",
     "figure_frf_fit", "figure_dynamic_stiffness", "figure_stabilisation", "figure_sweep", "figure_stepped_sine",
     "figure_zero_dynamics_frf", "figure_zero_dynamics_poles", "figure_closed_loop_frf",

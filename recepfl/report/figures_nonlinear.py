@@ -3,11 +3,11 @@ of the describing function (``/sweep/stepped_sine`` of sweep.h5)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import numpy as np
 
 from ..modal import from_stored
+from ..steppedsine import SteppedSineResult
 from .spec import MAX_AMPLITUDE_CURVES, FigureSpec, Panel, Series, _dof_index, _family_colour, _log_position, _subset
 from .study import Study
 
@@ -48,28 +48,7 @@ STEPPED_SINE_TOLERANCE = 0.05
 STEPPED_SINE_MARGIN_HZ = 1.5
 
 
-@dataclass
-class SteppedSine:
-    """The stepped-sine check stored by ``recepfl sweep --stepped-sine`` (one row per checked amplitude).
-
-    ``H`` and ``H_df`` are (S, n) complex m/N: the measured receptance column of the driven DOF and
-    the sweep's H_nl(X, iω) column at the same (X, f); ``column`` is the index of the driven DOF.
-    """
-
-    amplitude: np.ndarray
-    freq: np.ndarray
-    force: np.ndarray
-    H: np.ndarray
-    H_df: np.ndarray
-    magnitude_error: np.ndarray
-    sticks: np.ndarray
-    dofs: np.ndarray
-    force_dof: int
-    column: int
-    rig: str | None
-
-
-def stepped_sine_check(study: Study) -> SteppedSine:
+def stepped_sine_check(study: Study) -> SteppedSineResult:
     """The ``/sweep/stepped_sine`` group of sweep.h5; ValueError when the sweep was run without it."""
     sw = study.sweep
     if sw is None or "sweep/stepped_sine/H" not in sw:
@@ -78,14 +57,15 @@ def stepped_sine_check(study: Study) -> SteppedSine:
     dofs = np.asarray(sw["modal/dofs"]).astype(int)
     force_dof = int(attrs.get("force_dof", sw.group_attrs("sweep").get("nl_dof")))
     key = "sweep/stepped_sine/"
-    return SteppedSine(np.asarray(sw[key + "amplitude"], float), np.asarray(sw[key + "freq"], float),
-                       np.asarray(sw[key + "force"], float), np.asarray(sw[key + "H"], complex),
-                       np.asarray(sw[key + "H_df"], complex), np.asarray(sw[key + "magnitude_error"], float),
-                       np.asarray(sw[key + "sticks"]).astype(int), dofs, force_dof, _dof_index(dofs, force_dof),
-                       attrs.get("rig"))
+    return SteppedSineResult(
+        np.asarray(sw[key + "amplitude"], float), np.asarray(sw[key + "freq"], float),
+        np.asarray(sw[key + "force"], float), np.asarray(sw[key + "H"], complex), None, None,
+        np.asarray(sw[key + "sticks"]).astype(int), _dof_index(dofs, force_dof),
+        H_df=np.asarray(sw[key + "H_df"], complex), magnitude_error=np.asarray(sw[key + "magnitude_error"], float),
+        dofs=dofs, rig=attrs.get("rig"))
 
 
-def _stepped_sine_df_curves(study: Study, check: SteppedSine):
+def _stepped_sine_df_curves(study: Study, check: SteppedSineResult):
     """|H_nl(X, iω)| (S, F') of the driven entry at each checked X on the sweep's lines near the resonance.
 
     The sweep's own model (its copy of the modal model, eq 2) with its describing function (eqs 5–12)
@@ -108,7 +88,7 @@ def figure_stepped_sine(study: Study) -> FigureSpec:
     """The describing-function receptance against the amplitude-controlled stepped sine (issue 4, item 6)."""
     check = stepped_sine_check(study)
     freq, curves, gap = _stepped_sine_df_curves(study, check)
-    j, d = check.column, check.force_dof
+    j, d = check.column, check.force_label
     entry = f"H{d}{d}"
     series = []
     for s, X in enumerate(check.amplitude):

@@ -119,7 +119,7 @@ def table_stepped_sine(study: Study):
 
     check = stepped_sine_check(study)
     gap = float(study.sweep.group_attrs("sweep").get("gap", np.nan))
-    d = check.force_dof
+    d = check.force_label
     table = pd.DataFrame({"amplitude_m": check.amplitude, "amplitude_over_gap": check.amplitude / gap,
                           "freq_Hz": check.freq, "force_N": check.force})
     for k, dof in enumerate(check.dofs):

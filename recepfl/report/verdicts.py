@@ -178,7 +178,7 @@ def stepped_sine_text(study: Study) -> tuple[bool, str]:
     """(within the bar, one line): the relative magnitude differences of the check at each amplitude."""
     check = stepped_sine_check(study)
     gap = float(study.sweep.group_attrs("sweep").get("gap", np.nan))
-    j, d = check.column, check.force_dof
+    j, d = check.column, check.force_label
     driven = np.abs(np.abs(check.H[:, j]) / np.abs(check.H_df[:, j]) - 1)
     ok = bool(np.all(check.magnitude_error < STEPPED_SINE_TOLERANCE))
     points = "; ".join(f"X = {x / gap:.3g} g at {f:.3f} Hz: {100 * e:.2f} % (H{d}{d} {100 * h:.2f} %)"
