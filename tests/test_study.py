@@ -123,8 +123,7 @@ def test_second_make_report_runs_nothing(tmp_path):
     """
     where = [f"BUILD={tmp_path / 'build'}", f"REPORT={tmp_path / 'report'}"]
     subprocess.run(["make", "report", *where], cwd=ROOT, check=True, capture_output=True, text=True)
-    if not (tmp_path / "report" / "index.html").is_file():
-        pytest.skip("no pipeline stage is available on this branch yet")
+    assert (tmp_path / "report" / "index.html").is_file()  # every stage exists: a missing report is a failure
     assert subprocess.run(["make", "-q", *where, str(tmp_path / "report" / "index.html")], cwd=ROOT).returncode == 0
     dry = subprocess.run(["make", "-n", "report", *where], cwd=ROOT, check=True, capture_output=True,
                          text=True).stdout
