@@ -84,7 +84,7 @@ class ClosedLoopResult(StageResult):
 
 
 def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop: bool = True, zerodyn=None,
-             on_done=None) -> ClosedLoopResult:
+             on_done=None, below_gap: float = 0.0, on_designed=None) -> ClosedLoopResult:
     """Closed-loop virtual hammer tests of the rig with the controller (``recepfl simulate``).
 
     Five hits at the rig's hammer DOF per case, the H1 estimate of the closed loop, the
@@ -108,6 +108,12 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
         Its verdict is stored beside the results (``zerodyn_stable``).
     on_done : callable(done, total), optional
         Called as cases finish.
+    below_gap : float
+        > 0: a second series of the hits with the peak forces scaled by it, to keep the gaps open
+        (``fn_below_gap``, ``zeta_below_gap``: the linear loop's pole).
+    on_designed : callable(list of recepfl.control.Controller), optional
+        Called with every case's gains (design ``controller.kind``, predicted poles, margin)
+        before any hit: e.g. to name the cases the design cannot stabilise.
 
     Returns
     -------
@@ -121,7 +127,8 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
     if not isinstance(controller, Controller):
         raise TypeError(f"simulate() takes a Controller (recepfl.design), not {type(controller).__name__}")
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
-    setup = closedloop.setup_from_rig(rig, controller.modal.file, **controller.loop)
+    setup = closedloop.setup_from_rig(rig, controller.modal.file, design=controller.kind, below_gap=below_gap,
+                                      **controller.loop)
     actuated = controller.modal.dofs[setup.actuated]
     if not np.array_equal(np.sort(actuated), np.sort(controller.actuated_dofs)):
         raise ConfigError(f"{rig.path or 'rig'}: [loop] actuates DOF(s) {actuated.tolist()}, the controller "
@@ -135,7 +142,11 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
     else:
         cases = closedloop.load_matrix(matrix)
     workers = workers or closedloop.default_workers()
-    results = closedloop.run_matrix(setup, cases, workers=workers, on_done=on_done)
+    closedloop.check_cases(setup, cases)
+    gains = closedloop.design_cases(setup, cases)   # before any hit: an unreachable assignment fails here
+    if on_designed is not None:
+        on_designed(gains)
+    results = closedloop.run_matrix(setup, cases, workers=workers, on_done=on_done, controllers=gains)
     open_run = closedloop.run_open_loop(setup) if open_loop else None
     datasets, attrs = closedloop.sim_datasets(results, open_run)
     attrs["sim"] = closedloop.loop_attrs(setup)
