@@ -83,6 +83,40 @@ class ClosedLoopResult(StageResult):
         return draw_spec_panel(figures[quantity](self._study()), 0, ax)
 
 
+def _check_size(setup, n_cases: int, open_loop: bool) -> None:
+    """Refuse before any simulation when the records or the loop's state matrices would not fit in memory."""
+    from ..limits import check_memory
+
+    loop, n, na = setup.loop, setup.rig.n, setup.actuated.size
+    rate = 1e4 if loop.continuous else loop.rate
+    samples = rate * setup.hammer.record * len(setup.hammer.peak_forces)
+    runs = n_cases + (1 if open_loop else 0)
+    check_memory(f"{runs} run(s) of {samples:.3g} samples at {rate:g} Hz", runs * samples * (3 * n + 6) * 8.0,
+                 "the rate (--rate) or the [hammer] record length")
+    states = 2 * n + loop.delay_samples * na + 2 * loop.filter_order * n + 4
+    check_memory(f"the loop's state matrices ({states} states with --delay {loop.delay_samples})",
+                 6.0 * states * states * 8, "the delay (--delay)")
+
+
+def _check_zerodyn(zerodyn, modal, actuated: list[int]) -> None:
+    """Refuse zero dynamics made for other actuated DOFs or from another modal model than the controller's."""
+    from .. import store
+    from ..errors import DataError
+
+    attrs = zerodyn.attrs                      # `stable` is checked to be a boolean when the file is read
+    path = getattr(zerodyn.file, "path", "the zero dynamics")
+    made_for = [int(d) for d in np.atleast_1d(attrs["actuated_dofs"])]
+    if made_for != actuated:
+        raise DataError(f"{path}: made for actuated DOFs {made_for}, the simulation actuates {actuated}; "
+                        "run zerodyn with --actuated-dofs " + ",".join(map(str, actuated)))
+    fingerprint = attrs.get("model_fingerprint")
+    if fingerprint is None:
+        raise DataError(f"{path}: records no model fingerprint (made by an older recepfl); re-run zerodyn")
+    if fingerprint != store.model_fingerprint(modal):
+        raise DataError(f"{path}: made from another modal model than the controller {modal.path}; "
+                        "re-run sweep and zerodyn on this modal.h5")
+
+
 def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop: bool = True, zerodyn=None,
              on_done=None, below_gap: float = 0.0, on_designed=None) -> ClosedLoopResult:
     """Closed-loop virtual hammer tests of the rig with the controller (``recepfl simulate``).
@@ -105,7 +139,8 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
     open_loop : bool
         Also run the same hits with the controller off (``/sim/open_loop``).
     zerodyn : ZeroDynamics, optional
-        Its verdict is stored beside the results (``zerodyn_stable``).
+        Its verdict is stored beside the results (``zerodyn_stable``); refused unless made for the
+        controller's actuated DOFs and from its modal model (``model_fingerprint``).
     on_done : callable(done, total), optional
         Called as cases finish.
     below_gap : float
@@ -127,7 +162,8 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
     if not isinstance(controller, Controller):
         raise TypeError(f"simulate() takes a Controller (recepfl.design), not {type(controller).__name__}")
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
-    setup = closedloop.setup_from_rig(rig, controller.modal.file, design=controller.kind, below_gap=below_gap,
+    setup = closedloop.setup_from_rig(rig, controller.modal.file, actuated_dofs=controller.actuated_dofs,
+                                      design=controller.kind, below_gap=below_gap,
                                       **controller.loop)
     actuated = controller.modal.dofs[setup.actuated]
     if not np.array_equal(np.sort(actuated), np.sort(controller.actuated_dofs)):
@@ -141,6 +177,9 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
         cases = [(float(f), float(z)) for f, z in matrix]
     else:
         cases = closedloop.load_matrix(matrix)
+    if zerodyn is not None:
+        _check_zerodyn(zerodyn, controller.modal.file, [int(d) for d in actuated])
+    _check_size(setup, len(cases), open_loop)
     workers = workers or closedloop.default_workers()
     closedloop.check_cases(setup, cases)
     gains = closedloop.design_cases(setup, cases)   # before any hit: an unreachable assignment fails here

@@ -192,6 +192,7 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
     Sweep
     """
     from ..errors import DataError
+    from ..limits import check_memory
     from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance
     from .modal import ModalFit
 
@@ -203,6 +204,9 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
     law = nonlinearity.law(modal.dofs)
     X = check_amplitudes(amplitudes, "amplitudes") if amplitudes is not None else default_amplitudes(law.gap)
     freq = np.asarray(modal.file["modal/freq"] if freq is None else freq, float)
+    n = modal.dofs.size
+    check_memory(f"sweep of {X.size} amplitudes × {freq.size} lines × {n}² DOFs", 3.0 * X.size * freq.size * n * n * 16,
+                 "the number of amplitudes or frequency lines (--amplitudes, --freq)")
     if progress:
         progress(f"sweep: {X.size} amplitudes × {freq.size} lines, nonlinearity at DOF {nonlinearity.dof}")
     datasets = {k: v for k, v in modal.file.datasets.items() if k.startswith("modal/")}
@@ -228,6 +232,6 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
                                                                                "stepped-sine amplitudes")
         check = check_describing_function(rig.M, rig.C, rig.K, model, law, points, progress=progress)
         for key in ("amplitude", "freq", "force", "H", "H_df", "magnitude_error", "sticks"):
-            datasets[f"sweep/stepped_sine/{key}"] = check[key]
-        attrs["sweep/stepped_sine"] = {"force_dof": int(modal.dofs[check["force_dof"]]), "rig": str(where)}
+            datasets[f"sweep/stepped_sine/{key}"] = getattr(check, key)
+        attrs["sweep/stepped_sine"] = {"force_dof": check.force_label, "rig": str(where)}
     return Sweep(in_memory("sweep", datasets, attrs), modal=modal)
