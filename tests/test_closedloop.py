@@ -172,13 +172,20 @@ def _noisy_dynamic_stiffness(rig, level=0.02, seed=3):
 
 
 @pytest.mark.slow
+def _check_matrix(results):
+    """Every case of the matrix checked: the ideal loop has no force limit, so a saturated or
+    diverged case is a failure, not a case to skip."""
+    assert len(results) == len(MATRIX)
+    for result in results:
+        case = (result["fn_assigned"], result["zeta_assigned"])
+        assert not result["saturated"] and not result["diverged"], case
+        _check_sampled(result, f_tol=1e-2, z_tol=1e-1)
+
+
 def test_controller_from_noisy_receptances(rig):
     dyn = _noisy_dynamic_stiffness(rig)
     setup = _setup(rig, dyn)
-    for result in cl.run_matrix(setup, MATRIX, workers=2):
-        if result["saturated"] or result["diverged"]:
-            continue
-        _check_sampled(result, f_tol=1e-2, z_tol=1e-1)
+    _check_matrix(cl.run_matrix(setup, MATRIX, workers=2))
 
 
 @pytest.fixture(scope="module")
@@ -205,10 +212,7 @@ def test_controller_from_sample_data_fit(rig, sample_data_dyn):
 @pytest.mark.slow
 def test_controller_from_sample_data_fit_matrix(rig, sample_data_dyn):
     setup = _setup(rig, sample_data_dyn)
-    for result in cl.run_matrix(setup, MATRIX, workers=2):
-        if result["saturated"] or result["diverged"]:
-            continue
-        _check_sampled(result, f_tol=1e-2, z_tol=1e-1)
+    _check_matrix(cl.run_matrix(setup, MATRIX, workers=2))
 
 
 def test_force_limit_saturates_and_is_flagged(rig, exact_dyn):
@@ -331,17 +335,39 @@ def test_cli_usage_errors(files):
     assert res.exit_code == 2
 
 
-def test_cli_zerodyn_verdict_is_stored(files):
-    zd = files["dir"] / "zerodyn.h5"
-    store.write(zd, "zerodyn", {"zerodyn/amplitude": np.array([1e-5, 1e-4]),
-                                "zerodyn/poles": np.full((2, 2), -1 + 60j),
-                                "zerodyn/freq": np.array([1.0, 2.0]),
-                                "zerodyn/H": np.zeros((2, 2, 2, 2), complex)},
-                group_attrs={"zerodyn": {"stable": True, "max_real_part": -1.0, "worst_amplitude": 1e-4,
-                                         "actuated_dofs": [1]}})
-    out = files["dir"] / "sim_zd.h5"
+def _zerodyn_file(path, modal_path, actuated=(1,), stable=True, fingerprint=None):
+    attrs = {"stable": stable, "max_real_part": -1.0, "worst_amplitude": 1e-4, "actuated_dofs": list(actuated),
+             "model_fingerprint": fingerprint or store.model_fingerprint(store.read(modal_path, "modal"))}
+    return store.write(path, "zerodyn", {"zerodyn/amplitude": np.array([1e-5, 1e-4]),
+                                         "zerodyn/poles": np.full((2, 2), -1 + 60j),
+                                         "zerodyn/freq": np.array([1.0, 2.0]),
+                                         "zerodyn/H": np.zeros((2, 2, 2, 2), complex)},
+                       group_attrs={"zerodyn": attrs}, validate=not isinstance(stable, str))
+
+
+@pytest.mark.parametrize("kind, message", [
+    ("actuated", "made for actuated DOFs [2], the simulation actuates [1]"),
+    ("model", "made from another modal model"),
+    ("text", "attribute stable = 'no' is not a boolean"),
+])
+def test_cli_zerodyn_of_another_model_or_dofs_is_refused(files, kind, message):
+    zd = files["dir"] / f"zerodyn_{kind}.h5"
+    _zerodyn_file(zd, files["modal"], actuated=(2,) if kind == "actuated" else (1,),
+                  stable="no" if kind == "text" else True, fingerprint="0" * 64 if kind == "model" else None)
+    out = files["dir"] / "sim_bad.h5"
     res = _run([files["rig"], "--controller", files["modal"], "-o", out, "--fn", "19", "--zeta", "0.1",
                 "--zerodyn", zd, "--no-open-loop", "--continuous"])
+    assert res.exit_code == 1, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
+    assert not out.exists()
+
+
+def test_cli_zerodyn_verdict_is_stored(files):
+    zd = _zerodyn_file(files["dir"] / "zerodyn.h5", files["modal"])
+    out = files["dir"] / "sim_zd.h5"
+    res = _run([files["rig"], "--controller", files["modal"], "-o", out, "--fn", "19", "--zeta", "0.1",
+                "--zerodyn", zd, "--no-open-loop", "--continuous", "--actuated-dofs", "1"])
     assert res.exit_code == 0, res.output
     assert "zero dynamics stable" in res.stdout
     data = store.read(out, "sim")

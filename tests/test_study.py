@@ -106,10 +106,7 @@ def test_reference_study_options_are_accepted_by_the_stage(table):
     """Each table of study.toml parses as options of its click command (stages not merged yet: skipped)."""
     study = load_study(STUDY)
     stage = stage_command(study, table, where=str(STUDY))
-    try:
-        module = importlib.import_module(COMMANDS[stage][0])
-    except ModuleNotFoundError:
-        pytest.skip(f"recepfl {stage} is not on this branch yet")
+    module = importlib.import_module(COMMANDS[stage][0])  # every stage of the study has its command: no skip
     args = stage_arguments(study, table, where=str(STUDY))
     chain = {"fit": ["in.h5"], "sweep": ["in.h5"], "zerodyn": ["in.h5"], "simulate": ["--controller", "m.h5"]}
     ctx = module.command.make_context(stage, args + chain[stage] + ["-o", "out.h5"])
@@ -126,8 +123,7 @@ def test_second_make_report_runs_nothing(tmp_path):
     """
     where = [f"BUILD={tmp_path / 'build'}", f"REPORT={tmp_path / 'report'}"]
     subprocess.run(["make", "report", *where], cwd=ROOT, check=True, capture_output=True, text=True)
-    if not (tmp_path / "report" / "index.html").is_file():
-        pytest.skip("no pipeline stage is available on this branch yet")
+    assert (tmp_path / "report" / "index.html").is_file()  # every stage exists: a missing report is a failure
     assert subprocess.run(["make", "-q", *where, str(tmp_path / "report" / "index.html")], cwd=ROOT).returncode == 0
     dry = subprocess.run(["make", "-n", "report", *where], cwd=ROOT, check=True, capture_output=True,
                          text=True).stdout

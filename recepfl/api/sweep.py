@@ -175,7 +175,12 @@ def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, step
     (computed block by block when written or materialised); arguments of :func:`sweep`."""
     from .. import store
     from ..errors import DataError
+<<<<<<< HEAD
     from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance_blocks
+=======
+    from ..limits import check_memory
+    from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance
+>>>>>>> main
     from .modal import ModalFit
 
     if not isinstance(modal, ModalFit):
@@ -186,6 +191,9 @@ def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, step
     law = nonlinearity.law(modal.dofs)
     X = check_amplitudes(amplitudes, "amplitudes") if amplitudes is not None else default_amplitudes(law.gap)
     freq = np.asarray(modal.file["modal/freq"] if freq is None else freq, float)
+    n = modal.dofs.size
+    check_memory(f"sweep of {X.size} amplitudes × {freq.size} lines × {n}² DOFs", 3.0 * X.size * freq.size * n * n * 16,
+                 "the number of amplitudes or frequency lines (--amplitudes, --freq)")
     if progress:
         progress(f"sweep: {X.size} amplitudes × {freq.size} lines, nonlinearity at DOF {nonlinearity.dof}")
     datasets = {k: v for k, v in modal.file.datasets.items() if k.startswith("modal/")}
@@ -213,6 +221,7 @@ def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, step
                                                                                "stepped-sine amplitudes")
         check = check_describing_function(rig.M, rig.C, rig.K, model, law, points, progress=progress)
         for key in ("amplitude", "freq", "force", "H", "H_df", "magnitude_error", "sticks"):
+<<<<<<< HEAD
             datasets[f"sweep/stepped_sine/{key}"] = check[key]
         attrs["sweep/stepped_sine"] = {"force_dof": int(modal.dofs[check["force_dof"]]), "rig": str(where)}
     return datasets, attrs
@@ -246,6 +255,10 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
     for index, block in datasets["sweep/H"].blocks:
         H[index] = block
     datasets["sweep/H"] = H
+=======
+            datasets[f"sweep/stepped_sine/{key}"] = getattr(check, key)
+        attrs["sweep/stepped_sine"] = {"force_dof": check.force_label, "rig": str(where)}
+>>>>>>> main
     return Sweep(in_memory("sweep", datasets, attrs), modal=modal)
 
 
