@@ -5,9 +5,14 @@
    every sample (``reference_loop`` of tests/reference_ivp.py) — timed over a shorter window and
    scaled per step, their trajectories compared over it (equal accuracy) — and against the
    loop stepped in Python with numpy calling the compiled plant step.
+   The yardstick of the kernel: ``benchmarks/stepper.py``, an independent numba stepper of the
+   same closed loop written from docs/simulation.md (binary subdivision of the step), on the
+   same case, CPU time per step, best of interleaved repeats.
 2. The whole test matrix (3 × 13 cases × 5 hits, 10 s each, H1 and fits included) on the
    available cores, excluding the numba compile (``cache=True``, warmed up first): its wall
    time, and the ratio against the numpy-stepped loop's time for the same number of steps.
+3. Peak memory (RSS) of a matrix of 20 and of 200 cases on one worker, written to sim.h5,
+   each in a fresh process.
 """
 
 from __future__ import annotations
@@ -21,9 +26,37 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from reference_ivp import reference_loop  # noqa: E402
-from timing import best_of  # noqa: E402
+import stepper  # noqa: E402
+from timing import best_of, load, peak_rss  # noqa: E402
+
+
+def _cpu_per_step(func, steps, repeat=5):
+    best = float("inf")
+    for _ in range(repeat):
+        start = time.process_time()
+        func()
+        best = min(best, time.process_time() - start)
+    return best / steps * 1e9
+
+
+RSS_CODE = """
+import numpy as np, tempfile, os
+from recepfl import closedloop as cl, control, store
+from recepfl.modal import fit_dynamic_stiffness
+from recepfl.rig import load_rig
+rig = load_rig({rig!r})
+freq = np.linspace(0.5, 40.0, 400)
+dyn = fit_dynamic_stiffness(freq, rig.receptance(freq))
+cases = [(fn, z) for fn in np.linspace(13.0, 19.0, {nf}) for z in np.linspace(0.025, 0.5, 20)]
+setup = cl.prepare(cl.SimSetup(rig, dyn, control.LoopConfig()))
+results = cl.run_matrix(setup, cases, workers=1)
+data, attrs = cl.sim_datasets(results)
+with tempfile.TemporaryDirectory() as tmp:
+    store.write(os.path.join(tmp, "sim.h5"), "sim", data, group_attrs=attrs, command="bench")
+"""
 
 
 def main() -> str:
@@ -33,61 +66,94 @@ def main() -> str:
     from recepfl.rig import load_rig
 
     rig = load_rig(ROOT / "pipelines" / "gap_rig.toml")
+    nl = rig.nonlinearity
     freq = np.linspace(0.5, 40.0, 400)
     dyn = fit_dynamic_stiffness(freq, rig.receptance(freq))
     one_hit = cl.HammerConfig(peak_forces=(20.0,))
     setup = cl.prepare(cl.SimSetup(rig, dyn, control.LoopConfig(), hammer=one_hit))
     ctl = control.design_controller(*dyn, [0], 16.0, 0.025, rig.nonlinearity)
     cl.simulate_hits(setup, ctl)  # compile / load the cache
-
     steps = setup.samples
-    t_hit = best_of(lambda: cl.simulate_hits(setup, ctl), repeat=3)
+    dt = setup.loop.dt
+
+    P, Q, Mi = stepper.tables(rig.M, rig.C, rig.K, nl.dof - 1, nl.k2, nl.eps, nl.gap_left, nl.gap_right, dt)
+    f_ext = setup.forces()[0]
+    x_own = np.zeros((steps, rig.n))
+
+    def own():
+        stepper.run(P, Q, Mi, rig.K, rig.C, nl.dof - 1, nl.gap_left, nl.gap_right, nl.k2, nl.eps, dt,
+                    ctl.Kx[0], ctl.Kv[0], ctl.cancel_row >= 0, f_ext, setup.hammer.dof, x_own)
+
+    own()  # compile / load the cache
+    ns_kernel = ns_own = float("inf")
+    load_kernel = load()
+    for _ in range(3):  # interleaved
+        ns_kernel = min(ns_kernel, _cpu_per_step(lambda: cl.simulate_hits(setup, ctl), steps, 3))
+        ns_own = min(ns_own, _cpu_per_step(own, steps, 3))
+    x_kernel = cl.simulate_hits(setup, ctl)["x"][0]
+    agree = float(np.abs(x_kernel - x_own).max() / np.abs(x_kernel).max())
+
+    t_hit = ns_kernel * 1e-9 * steps
     window_ivp, window_np = 300, 3000
     start = time.perf_counter()
     ref = reference_loop(setup, ctl, 20.0, window_ivp)
     t_ivp = (time.perf_counter() - start) / window_ivp * steps
     t_np = best_of(lambda: reference_loop(setup, ctl, 20.0, window_np, plant_advance="numpy"), repeat=2) \
         / window_np * steps
-    x = cl.simulate_hits(setup, ctl)["x"][0, :window_ivp]
-    err = float(np.abs(x - ref["x"]).max() / np.abs(x).max())
+    err = float(np.abs(x_kernel[:window_ivp] - ref["x"]).max() / np.abs(x_kernel[:window_ivp]).max())
 
     matrix = cl.load_matrix(ROOT / "pipelines" / "test_matrix.toml")
     full = cl.prepare(cl.SimSetup(rig, dyn, control.LoopConfig()))
     workers = cl.default_workers()
     cpu0 = os.times()
+    load_matrix = load()
     start = time.perf_counter()
     results = cl.run_matrix(full, matrix, workers=workers)
     t_matrix = time.perf_counter() - start
     cpu1 = os.times()
     cpu = sum(getattr(cpu1, a) - getattr(cpu0, a) for a in ("user", "system", "children_user", "children_system"))
-    load = os.getloadavg()[0]
     hits = len(full.hammer.peak_forces)
     total_steps = len(matrix) * hits * full.samples
     t_matrix_np = t_np / steps * total_steps
-    per_step = t_hit / steps * 1e9
     diverged = sum(r["diverged"] for r in results)
 
+    rss = []
+    for nf in (1, 10):
+        load_rss = load()
+        wall, mb = peak_rss(RSS_CODE.format(rig=str(ROOT / "pipelines" / "gap_rig.toml"), nf=nf), cwd=ROOT)
+        rss.append(f"| {20 * nf} cases, 1 worker, + sim.h5 | {wall:.1f} s | **{mb:.0f} MB** | {load_rss:.1f} |")
+
     lines = [
-        "## simulate: compiled closed loop (numba) vs Python-stepped loops",
+        "## simulate: compiled closed loop (numba) vs an independent stepper and Python-stepped loops",
         "",
         "One 10 s hit at 10 kHz (20 N, gaps closing), sampled loop with ideal actuator, f_n = 16 Hz, ζ = 2.5 %.",
-        f"solve_ivp restarted at every sample timed over {window_ivp} samples, numpy-stepped over {window_np}, "
-        "both scaled to the 10 s record.",
+        "CPU time per step, best of interleaved repeats (the machine is shared: the load average is beside "
+        "each figure).",
         "",
-        "| run | time (10 s record) | ratio recepfl / baseline |",
-        "| --- | --- | --- |",
-        f"| recepfl compiled kernel | {t_hit * 1e3:.0f} ms ({per_step:.0f} ns/step) | 1 |",
-        f"| loop in Python, plant by solve_ivp per sample (DOP853, rtol 1e-12) | {t_ivp:.1f} s | "
-        f"{t_hit / t_ivp:.2e} ({t_ivp / t_hit:.0f}× faster) |",
-        f"| loop in Python with numpy, compiled plant step | {t_np:.2f} s | {t_hit / t_np:.3f} ({t_np / t_hit:.0f}× faster) |",
+        "| run | per step | ratio recepfl / baseline | load |",
+        "| --- | --- | --- | --- |",
+        f"| recepfl compiled kernel (`closedloop.simulate_hits`) | **{ns_kernel:.0f} ns** | 1 | {load_kernel:.1f} |",
+        f"| independent numba stepper (`benchmarks/stepper.py`) | {ns_own:.0f} ns | **{ns_kernel / ns_own:.2f}** "
+        f"(aim ≤ 1.5) | {load_kernel:.1f} |",
+        f"| loop in Python, plant by solve_ivp per sample (DOP853, rtol 1e-12) | {t_ivp / steps * 1e9:.3g} ns | "
+        f"{t_hit / t_ivp:.2e} | {load_kernel:.1f} |",
+        f"| loop in Python with numpy, compiled plant step | {t_np / steps * 1e9:.3g} ns | {t_hit / t_np:.3f} | "
+        f"{load_kernel:.1f} |",
         "",
-        f"Equal accuracy: max |x − x_solve_ivp| / max |x| = {err:.1e} over the compared window.",
+        f"Kernel against the independent stepper: max |Δx| / max |x| = {agree:.1e} over the 10 s; against "
+        f"solve_ivp {err:.1e} over the first {window_ivp} samples.",
         "",
         f"Whole test matrix: {len(matrix)} cases × {hits} hits × {full.hammer.record:g} s "
         f"({total_steps:.2e} steps) with H1 and fits, {workers} worker(s) on {os.cpu_count()} cores: "
-        f"**{t_matrix:.1f} s** wall, {cpu:.1f} s CPU (aim < 5 s wall; numba compile excluded; load average "
-        f"{load:.1f} from other jobs on the machine); the numpy-stepped loop would take "
+        f"**{t_matrix:.1f} s** wall, {cpu:.1f} s CPU (aim ≤ 1 s wall at low load; numba compile excluded, "
+        f"kernels compiled before the fork; load average {load_matrix:.1f}); the numpy-stepped loop would take "
         f"{t_matrix_np:.0f} s (ratio {t_matrix / t_matrix_np:.4f}). Diverged cases: {diverged}.",
+        "",
+        "Peak memory of `run_matrix` + sim.h5 in a fresh process (aim: 200 cases on 1 worker ≤ 1.2 GB):",
+        "",
+        "| run | wall | peak RSS | load |",
+        "| --- | --- | --- | --- |",
+        *rss,
     ]
     return "\n".join(lines)
 

@@ -5,6 +5,11 @@
 ``numpy.linalg.inv(Z[f] + N[a, f] e eᵀ)`` with the dynamic stiffness Z = H⁻¹ formed once per line,
 and (b) one batched ``numpy.linalg.inv`` over the whole (A, F) stack. Both baselines give the
 same matrices (checked).
+
+Then ``recepfl sweep``'s own path at two sizes, 200 amplitudes × 5,000 and × 50,000 lines (1.44 GB
+of output), each in a fresh process: H_nl streamed to sweep.h5 in blocks of amplitudes
+(``api.sweep.write_sweep``, what the command does) against the in-memory ``api.sweep`` and
+``Sweep.to_h5``: wall time and peak RSS.
 """
 
 from __future__ import annotations
@@ -17,13 +22,32 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from timing import best_of  # noqa: E402
+from timing import best_of, load, peak_rss  # noqa: E402
 
 from recepfl.modal import modal_from_mck  # noqa: E402
 from recepfl.nonlinear import GapDescribingFunction, default_amplitudes, sherman_morrison_update  # noqa: E402
 from recepfl.rig import load_rig  # noqa: E402
 
 A_COUNT, F_COUNT = 200, 4000
+ROOT = Path(__file__).resolve().parents[1]
+_SETUP = """
+import tempfile, os
+import numpy as np
+from recepfl import api
+from recepfl.api.sweep import write_sweep
+modal = api.ModalFit.from_h5(os.path.join({root!r}, "build", "modal.h5"))
+law = api.GapFriction(dof=3, gap=3.5e-5, k2=1722.6, eps=0.3954)
+freq = np.linspace(3.0, 25.0, {lines})
+tmp = tempfile.mkdtemp()
+"""
+STREAM = _SETUP + """
+write_sweep(os.path.join(tmp, "sweep.h5"), modal, law, freq=freq, command="bench")
+os.unlink(os.path.join(tmp, "sweep.h5"))
+"""
+IN_MEMORY = _SETUP + """
+api.sweep(modal, law, freq=freq).to_h5(os.path.join(tmp, "sweep.h5"), command="bench")
+os.unlink(os.path.join(tmp, "sweep.h5"))
+"""
 
 
 def main() -> str:
@@ -58,6 +82,15 @@ def main() -> str:
     tc = best_of(candidate, repeat=5)
     tb = best_of(batched, repeat=3)
     tl = best_of(per_line, repeat=1)
+    stream_rows = []
+    for lines in (5_000, 50_000):
+        for label, code in (("streamed to sweep.h5 (`write_sweep`, the command)", STREAM),
+                            ("in memory, then written (`sweep` + `to_h5`)", IN_MEMORY)):
+            load_now = load()
+            wall, mb = peak_rss(code.format(lines=lines, root=str(ROOT)), cwd=ROOT)
+            out_mb = A_COUNT * lines * 9 * 16 / 1e6
+            stream_rows.append(f"| {A_COUNT} × {lines:,} ({out_mb:.0f} MB) | {label} | {wall:.1f} s | "
+                               f"**{mb:.0f} MB** | {load_now:.1f} |")
     return "\n".join([
         "## sweep: Sherman–Morrison update (eq 13)",
         "",
@@ -69,6 +102,13 @@ def main() -> str:
         f"| `sherman_morrison_update` (vectorised rank-one update) | {tc * 1e3:.0f} ms | 1 |",
         f"| per-line loop of `numpy.linalg.inv(Z + N e eᵀ)` | {tl:.2f} s | **{tl / tc:.0f}×** |",
         f"| one batched `numpy.linalg.inv` over (A, F) | {tb * 1e3:.0f} ms | {tb / tc:.1f}× |",
+        "",
+        "The sweep with its file, fresh process each (aim: 200 × 50,000 in ≤ 6 s and ≤ 1.6 GB peak; "
+        "the wall time includes the imports and the write of the output, on a shared machine):",
+        "",
+        "| size (output) | path | wall | peak RSS | load |",
+        "| --- | --- | --- | --- | --- |",
+        *stream_rows,
     ])
 
 

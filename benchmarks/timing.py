@@ -23,3 +23,26 @@ def ratio(candidate, baseline, repeat: int = 5, number: int = 1) -> tuple[float,
         tc = min(tc, best_of(candidate, 1, number))
         tb = min(tb, best_of(baseline, 1, number))
     return tc, tb, tc / tb
+
+
+def load() -> float:
+    """The 1-minute load average (the machine is shared: every figure is reported beside it)."""
+    import os
+
+    return os.getloadavg()[0]
+
+
+def peak_rss(code: str, cwd=None) -> tuple[float, float]:
+    """(wall s, peak RSS MB) of ``code`` run by a fresh Python (this venv) in a subprocess.
+
+    The child reports its own ``ru_maxrss`` after running ``code``, so each figure is the peak
+    of that run alone (imports included).
+    """
+    import subprocess
+    import sys
+
+    wrapper = ("import resource, time\nt0 = time.perf_counter()\n" + code +
+               "\nprint('RSS', time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+    out = subprocess.run([sys.executable, "-c", wrapper], capture_output=True, text=True, cwd=cwd, check=True)
+    line = [ln for ln in out.stdout.splitlines() if ln.startswith("RSS ")][-1].split()
+    return float(line[1]), float(line[2]) / 1024.0

@@ -280,8 +280,12 @@ def sherman_morrison_update(H, N, dof: int, out=None):
     return np.subtract(H[None], out, out=out)
 
 
+#: bytes of one block of amplitudes of a streamed sweep (:func:`nonlinear_receptance_blocks`)
+BLOCK_BYTES = 1 << 27
+
+
 def nonlinear_receptance_blocks(model, freq, nonlinearity: GapDescribingFunction, amplitudes,
-                                max_bytes: int = 1 << 27):
+                                max_bytes: int = BLOCK_BYTES):
     """:func:`nonlinear_receptance` in blocks of amplitudes, for a sweep streamed to its file.
 
     Yields (slice of the amplitudes, H_nl block (a, F, n, n)); each block at most ``max_bytes``

@@ -170,17 +170,13 @@ class Sweep(StageResult):
 
 
 def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
-              stepped_sine_amplitudes=None, progress=None) -> tuple[dict, dict]:
+              stepped_sine_amplitudes=None, progress=None, streamed=False) -> tuple[dict, dict]:
     """The datasets and group attributes of sweep.h5, H_nl as :class:`recepfl.store.Blocks`
     (computed block by block when written or materialised); arguments of :func:`sweep`."""
     from .. import store
     from ..errors import DataError
-<<<<<<< HEAD
-    from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance_blocks
-=======
     from ..limits import check_memory
-    from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance
->>>>>>> main
+    from ..nonlinear import BLOCK_BYTES, check_amplitudes, default_amplitudes, nonlinear_receptance_blocks
     from .modal import ModalFit
 
     if not isinstance(modal, ModalFit):
@@ -192,7 +188,11 @@ def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, step
     X = check_amplitudes(amplitudes, "amplitudes") if amplitudes is not None else default_amplitudes(law.gap)
     freq = np.asarray(modal.file["modal/freq"] if freq is None else freq, float)
     n = modal.dofs.size
-    check_memory(f"sweep of {X.size} amplitudes × {freq.size} lines × {n}² DOFs", 3.0 * X.size * freq.size * n * n * 16,
+    # streamed: one block of amplitudes (and its describing function) and the model's receptance;
+    # in memory: the output besides
+    block = min(X.size * freq.size * n * n * 16, max(BLOCK_BYTES, freq.size * n * n * 16))
+    need = 1.2 * block + 3 * freq.size * n * n * 16 + (0 if streamed else X.size * freq.size * n * n * 16)
+    check_memory(f"sweep of {X.size} amplitudes × {freq.size} lines × {n}² DOFs", need,
                  "the number of amplitudes or frequency lines (--amplitudes, --freq)")
     if progress:
         progress(f"sweep: {X.size} amplitudes × {freq.size} lines, nonlinearity at DOF {nonlinearity.dof}")
@@ -221,9 +221,8 @@ def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, step
                                                                                "stepped-sine amplitudes")
         check = check_describing_function(rig.M, rig.C, rig.K, model, law, points, progress=progress)
         for key in ("amplitude", "freq", "force", "H", "H_df", "magnitude_error", "sticks"):
-<<<<<<< HEAD
-            datasets[f"sweep/stepped_sine/{key}"] = check[key]
-        attrs["sweep/stepped_sine"] = {"force_dof": int(modal.dofs[check["force_dof"]]), "rig": str(where)}
+            datasets[f"sweep/stepped_sine/{key}"] = getattr(check, key)
+        attrs["sweep/stepped_sine"] = {"force_dof": check.force_label, "rig": str(where)}
     return datasets, attrs
 
 
@@ -255,11 +254,6 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
     for index, block in datasets["sweep/H"].blocks:
         H[index] = block
     datasets["sweep/H"] = H
-=======
-            datasets[f"sweep/stepped_sine/{key}"] = getattr(check, key)
-        attrs["sweep/stepped_sine"] = {"force_dof": check.force_label, "rig": str(where)}
->>>>>>> main
-    return Sweep(in_memory("sweep", datasets, attrs), modal=modal)
 
 
 def write_sweep(path, modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
@@ -276,7 +270,7 @@ def write_sweep(path, modal, nonlinearity: GapFriction, amplitudes=None, freq=No
     from .. import store
 
     datasets, attrs = _contents(modal, nonlinearity, amplitudes, freq, stepped_sine, stepped_sine_amplitudes,
-                                progress)
+                                progress, streamed=True)
     store.write(path, "sweep", datasets, group_attrs=attrs, inputs=inputs,
                 command=command or "recepfl (python API) write_sweep")
     return {k: v for k, v in datasets.items() if k != "sweep/H"}
