@@ -254,6 +254,7 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
     for index, block in datasets["sweep/H"].blocks:
         H[index] = block
     datasets["sweep/H"] = H
+    return Sweep(in_memory("sweep", datasets, attrs), modal=modal)
 
 
 def write_sweep(path, modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
@@ -269,8 +270,20 @@ def write_sweep(path, modal, nonlinearity: GapFriction, amplitudes=None, freq=No
     """
     from .. import store
 
+    import shutil
+    from pathlib import Path
+
+    from ..limits import LimitError
+
     datasets, attrs = _contents(modal, nonlinearity, amplitudes, freq, stepped_sine, stepped_sine_amplitudes,
                                 progress, streamed=True)
+    size = int(np.prod(datasets["sweep/H"].shape)) * 16
+    folder = Path(path).parent if str(Path(path).parent) else Path(".")
+    free = shutil.disk_usage(folder).free if folder.is_dir() else None
+    if free is not None and size > 0.9 * free:
+        raise LimitError(f"{path}: the sweep's H_nl takes {size / 1e9:.3g} GB, more than the {free / 1e9:.3g} GB "
+                         f"free in {folder}; reduce the number of amplitudes or frequency lines "
+                         "(--amplitudes, --freq) or write elsewhere")
     store.write(path, "sweep", datasets, group_attrs=attrs, inputs=inputs,
                 command=command or "recepfl (python API) write_sweep")
     return {k: v for k, v in datasets.items() if k != "sweep/H"}
