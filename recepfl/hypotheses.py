@@ -130,7 +130,7 @@ def verdict(scores: list[Score]) -> str:
     failed = [s.key for s in scores if s.consistent is False]
     unknown = [s.key for s in scores if s.consistent is None]
     if failed:
-        return "ruled out by " + ", ".join(failed)
+        return "ruled out by " + ", ".join(failed) + (f" (not judged: {', '.join(unknown)})" if unknown else "")
     if unknown:
         return "consistent where it can be judged (not judged: " + ", ".join(unknown) + ")"
     return "consistent"

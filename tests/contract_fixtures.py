@@ -27,7 +27,7 @@ from scipy import linalg
 from recepfl import store
 from recepfl.modal import fit_dynamic_stiffness, natural_frequency_damping, to_datasets
 
-KINDS = ("frf", "modal", "sweep", "zerodyn", "sim", "sim_loop")  # sim_loop: a second sim file, the loop as built
+KINDS = ("frf", "modal", "sweep", "zerodyn", "sim", "sim_loop", "sim_comp")  # sim_loop, sim_comp: the loop as built, the compensated design
 FREQ = np.round(np.arange(1.0, 30.0 + 1e-9, 0.05), 6)  # Hz
 BAND = (3.0, 25.0)
 AMPLITUDES = np.geomspace(1e-5, 1e-3, 16)  # m, below and above the 35 µm gap
@@ -175,13 +175,18 @@ def write_study(folder, rig, model, kinds=KINDS, zetas=ZETAS, fn_groups=FN_GROUP
     if "sim_loop" in kinds:
         paths["sim_loop"] = _write_sim(folder / "sim_loop.h5", rig, model, modal_data, zetas, fn_groups, rate,
                                        duration, as_built=True)
+    if "sim_comp" in kinds:
+        paths["sim_comp"] = _write_sim(folder / "sim_comp.h5", rig, model, modal_data, zetas, fn_groups, rate,
+                                       duration, compensated=True)
     return paths
 
 
-def _write_sim(path, rig, model, modal_data, zetas, fn_groups, rate, duration, as_built=False):
+def _write_sim(path, rig, model, modal_data, zetas, fn_groups, rate, duration, as_built=False, compensated=False):
     """sim.h5 of single-mode cases; ``as_built``: the loop as built (sim_loop.h5) — saturated at
     ζ < 5 % for f_n ≥ 16 Hz, diverged (nothing identified) at 16 Hz, ζ < 5 %, and the identified ζ
-    short by ζ/2 (relative: −1.25 % at 2.5 %, −15 % at 30 %), f_n 2 % high."""
+    short by ζ/2 (relative: −1.25 % at 2.5 %, −15 % at 30 %), f_n 2 % high. ``compensated``
+    (sim_comp.h5): the compensated design — predicted = assigned, below-gap hits within 0.1 % / 1 %,
+    the gap-closing hits 0.2 % low in f_n and 2 % high in ζ, 16 Hz ζ 2.5 % predicted unstable."""
     m11 = float(modal_data["modal/dynamic_stiffness/m"][0, 0])
     freq = np.arange(0.1, 40.0, 0.1)
     s = 2j * np.pi * freq
@@ -212,7 +217,18 @@ def _write_sim(path, rig, model, modal_data, zetas, fn_groups, rate, duration, a
             attrs[name] = {"fn_assigned": fn, "zeta_assigned": zeta}
             summary["fn_assigned"].append(fn)
             summary["zeta_assigned"].append(zeta)
-            if as_built:
+            if compensated:
+                unstable = 15 < fn < 17 and zeta < 0.03
+                saturated = diverged = False
+                summary.setdefault("design_stable", []).append(not unstable)
+                summary.setdefault("stable_predicted", []).append(not unstable)
+                summary.setdefault("fn_below_gap", []).append(np.nan if unstable else fn * 1.001)
+                summary.setdefault("zeta_below_gap", []).append(np.nan if unstable else zeta * 1.01)
+                summary["fn_identified"].append(np.nan if unstable else fn * 0.998)
+                summary["zeta_identified"].append(np.nan if unstable else zeta * 1.02)
+                omega = 2 * np.pi * fn
+                datasets[f"{name}/poles_model"] = np.array([complex(-zeta * omega, omega * np.sqrt(1 - zeta**2))])
+            elif as_built:
                 summary["fn_identified"].append(np.nan if diverged else fn * 1.02)
                 summary["zeta_identified"].append(np.nan if diverged else zeta * (1 - zeta / 2))
             else:
@@ -226,13 +242,15 @@ def _write_sim(path, rig, model, modal_data, zetas, fn_groups, rate, duration, a
             summary["diverged"].append(diverged)
             k += 1
     for key, value in summary.items():
-        datasets[f"sim/summary/{key}"] = np.asarray(value, dtype=bool if key in ("saturated", "diverged") else float)
+        boolean = key in ("saturated", "diverged", "design_stable", "stable_predicted")
+        datasets[f"sim/summary/{key}"] = np.asarray(value, dtype=bool if boolean else float)
     H_open = model.receptance(freq)
     datasets.update({"sim/open_loop/t": t, "sim/open_loop/x": np.zeros((t.size, 3)), "sim/open_loop/f_ext": 0 * t,
                      "sim/open_loop/freq": freq, "sim/open_loop/H11": H_open[:, 0, 0], "sim/open_loop/H13": H_open[:, 2, 0]})
     attrs["sim"] = {"rate": rate, "actuator": "shaker", "filter": "butter2:21", "force_limit": 20.0,
                     "zerodyn_stable": True}
-    if as_built:
+    if as_built or compensated:
         attrs["sim"].update({"actuator": "ideal", "filter": "butter1@21Hz", "filter_place": "velocity",
-                             "force_limit": 3.0})
+                             "filter_order": 1, "filter_cutoff": 21.0, "force_limit": 3.0 if as_built else 0.0,
+                             "design": "compensated" if compensated else "paper"})
     return store.write(path, "sim", datasets, group_attrs=attrs, command=f"fixture {path.stem}")

@@ -70,7 +70,10 @@ def test_every_figure_and_table_is_written(written):
     for name in report.TABLES:
         assert (out / f"{name}.csv").is_file()
     index = (out / "index.html").read_text()
-    assert index.index("Verdicts") < index.index("<h2>Figures")
+    assert index.index("Verdicts") < index.index("What to do next") < index.index("<h2>Figures") < index.index("<h2>Tables")
+    assert "safe to switch the controller on at DOF 1" in index
+    for raw in (">True<", ">False<", "case(s)", "@", "issue 4"):
+        assert raw not in index, raw
     for name in report.FIGURES:
         assert f"src='{name}.png'" in index
     assert written.notes == []
@@ -249,14 +252,24 @@ def test_synthesis_error_detects_a_wrong_model(study, tmp_path, rig, exact_modal
 
 def test_verdicts_lead_with_fit_stability_and_assignment(built):
     topics = [v.topic for v in built.verdicts]
-    assert topics == ["modal fit", "zero dynamics", "assigned dynamics", "loop as built"]
-    assert all(v.ok for v in built.verdicts[:3])
-    assert built.verdicts[3].ok is None  # the loop as built is set beside the paper, no pass/fail
+    assert topics == ["modal fit", "zero dynamics", "assigned dynamics", "loop as built", "compensated design"]
+    # the compensated fixture: predicted = assigned, below the gap within 0.1 % / 1 %, one case predicted unstable
+    comp = built.verdicts[4]
+    assert comp.ok is True and "16 Hz / ζ 2.5 %" in comp.text and "Closing the gaps shifts" in comp.text
+    assert all(v.ok for v in built.verdicts[:2])
+    # the fixture's identified values scatter 0.5 % in f_n and 5 % in ζ: beyond the stated thresholds
+    assigned = built.verdicts[2]
+    assert assigned.ok is False and "(threshold 0.3 %)" in assigned.text and "(threshold 3 %)" in assigned.text
+    assert built.verdicts[3].ok is None  # the loop as built is a hypothesis scored against the paper, no pass/fail
+    assert "ruled out by" in built.verdicts[3].text or "consistent" in built.verdicts[3].text
     assert "STABLE" in built.verdicts[1].text and "margin" in built.verdicts[1].text
     assert "RFP poles agree with the exact ones" in built.verdicts[1].text
     assert sorted(built.figures) == sorted(report.FIGURES) and built.notes == []
     index = built.index
-    assert index.index("Verdicts") < index.index("<h2>Figures")
+    assert index.index("Verdicts") < index.index("What to do next") < index.index("<h2>Figures") < index.index("<h2>Tables")
+    assert "safe to switch the controller on at DOF 1" in index
+    for raw in (">True<", ">False<", "case(s)", "@", "issue 4"):
+        assert raw not in index, raw
     for name in report.FIGURES:
         assert f"src='{name}.png'" in index
 
@@ -364,7 +377,7 @@ def test_index_quotes_the_file_verdict_and_provenance(built, study_dir):
 def test_loop_as_built_figure_draws_the_sim_loop_file(study, study_dir):
     spec = report.figure_loop_as_built(study)
     assert spec.name == "fig13_loop_as_built" and "force limit 3 N" in spec.caption
-    assert "filter butter1@21Hz on the differentiated velocities" in spec.caption
+    assert "first-order 21 Hz Butterworth on the differentiated velocities" in spec.caption
     lines = _lines(report.plot(spec))
     path = study_dir / "sim_loop.h5"
     fa, za = _h5(path, "sim/summary/fn_assigned"), _h5(path, "sim/summary/zeta_assigned")
@@ -414,10 +427,10 @@ def test_index_sets_the_loop_as_built_beside_the_paper(built):
     section = index[index.index("id='loop_as_built'"):index.index("<h2>Provenance")]
     assert "force limit 3 N" in section
     assert "<td>16 Hz</td><td>2.5 %</td><td>2.5 %</td>" in section
-    assert ("13.5 Hz: none saturated; 16 Hz: saturated at ζ = 2.5 % (diverged at 2.5 %); "
-            "19 Hz: saturated at ζ = 2.5 %.") in section
-    assert "19 Hz: -5 % for ζ ≤ 25 %, -15 % above" in section
-    assert "minimum achievable damping ratio is ζ_n = 3.5 %" in section
+    # each run scored against the paper's observations: consistent / ruled out, never "reproduced"
+    assert "O3 16 Hz: lowest workable ζ 3.5 %" in section and "reproduced" not in section
+    assert "<b>ruled out by O3, O5, O6</b>" in section   # the fixture's loop as built
+    assert "lowest workable 2.5 % (paper 7.5 %)" in section
     assert "fixture sim_loop" in index  # provenance
     assert "src='fig13_loop_as_built.png'" in index
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .figures_closedloop import (figure_assigned_vs_achieved, figure_closed_loop_assigned, figure_closed_loop_frf,
+from .figures_closedloop import (figure_assigned_vs_achieved, figure_compensated, figure_closed_loop_assigned, figure_closed_loop_frf,
                                  figure_closed_loop_phase, figure_internal_dynamics, figure_loop_as_built,
                                  figure_time_responses)
 from .figures_fit import figure_dynamic_stiffness, figure_frf_fit, figure_stabilisation
@@ -25,6 +25,7 @@ FIGURES = {
     "fig12_closed_loop_frf_assigned": (figure_closed_loop_assigned, ("sim", "modal")),
     "fig13_assigned_vs_achieved": (figure_assigned_vs_achieved, ("sim",)),
     "fig13_loop_as_built": (figure_loop_as_built, ("sim_loop",)),
+    "fig13_compensated": (figure_compensated, ("sim_comp",)),
     "fig14_closed_loop_phase": (figure_closed_loop_phase, ("sim",)),
     "fig15_time_responses": (figure_time_responses, ("sim",)),
     "fig16_internal_dynamics_H13": (figure_internal_dynamics, ("sim",)),

@@ -19,7 +19,39 @@ def _zeta_colorbar(cases: ClosedLoop) -> dict:
     return {"label": "assigned ζ (%)", "vmin": 100 * finite.min(), "vmax": 100 * finite.max(), "log": False}
 
 
-def _group_panels(sim, cases: ClosedLoop, quantity, ylabel, yscale, open_loop_key=None, phase=False):
+#: the sim files of a study drawn side by side: (file, short label)
+VARIANTS = (("sim", "ideal loop, paper's design"), ("sim_loop", "loop as built, paper's design"),
+            ("sim_comp", "loop as built, compensated design"))
+#: the same, short enough for a panel title
+_SHORT = {"sim": "ideal", "sim_loop": "as built, paper", "sim_comp": "as built, compensated"}
+
+
+def variants(study: Study) -> list[tuple[str, str, object]]:
+    """(file name, short label, read sim file) of the closed-loop runs present, ideal loop first."""
+    return [(key, label, study.files[key]) for key, label in VARIANTS if study.files.get(key) is not None]
+
+
+def _variant_note(study: Study) -> str:
+    rows = [f"{label} ({key}.h5: {loop_settings(sim)})" for key, label, sim in variants(study)]
+    return "Rows: " + "; ".join(rows) + "." if len(rows) > 1 else f"Loop: {loop_settings(study.sim)}."
+
+
+def _variant_panels(study: Study, quantity, ylabel, yscale, open_loop_key=None, phase=False):
+    """The panels of every variant, one row each (one column per assigned f_n)."""
+    panels = []
+    many = len(variants(study)) > 1
+    for key, _, sim in variants(study):
+        cases = closed_loop_cases(sim)
+        for fn, panel in zip((g[0] for g in cases.groups),
+                             _group_panels(sim, cases, quantity, ylabel, yscale, open_loop_key, phase, open_sim=study.sim)):
+            if many:
+                panel.title = f"{_SHORT[key]}: f_n = {fn:g} Hz"
+            panels.append(panel)
+    return panels
+
+
+def _group_panels(sim, cases: ClosedLoop, quantity, ylabel, yscale, open_loop_key=None, phase=False, open_sim=None):
+    open_sim = sim if open_sim is None else open_sim
     panels = []
     for fn, members in cases.groups:
         series = []
@@ -32,26 +64,32 @@ def _group_panels(sim, cases: ClosedLoop, quantity, ylabel, yscale, open_loop_ke
             y = np.degrees(np.unwrap(np.angle(H))) if phase else np.abs(H)
             series.append(Series(f"case_{name}", freq, y, f"ζ = {100 * cases.zeta[idx]:.3g} %",
                                  _family_colour(pos)))
-        if open_loop_key and "sim/open_loop/freq" in sim and f"sim/open_loop/{open_loop_key}" in sim:
-            H = sim[f"sim/open_loop/{open_loop_key}"]
+        if open_loop_key and "sim/open_loop/freq" in open_sim and f"sim/open_loop/{open_loop_key}" in open_sim:
+            H = open_sim[f"sim/open_loop/{open_loop_key}"]
             y = np.degrees(np.unwrap(np.angle(H))) if phase else np.abs(H)
-            series.insert(0, Series(f"open_loop_{fn:g}", sim["sim/open_loop/freq"], y, "open loop",
+            series.insert(0, Series(f"open_loop_{fn:g}", open_sim["sim/open_loop/freq"], y, "open loop",
                                     {"color": "0.5", "ls": "--", "lw": 1.0}))
         panels.append(Panel(f"assigned f_n = {fn:g} Hz", "frequency (Hz)", ylabel, series, yscale=yscale,
-                            vlines=[(fn, "")], hlines=[(-90.0, "")] if phase else [],
+                            vlines=[(fn, "assigned f_n")], hlines=[(-90.0, "−90°")] if phase else [],
                             legend=len(series) <= 8))
     return panels
 
 
 def figure_closed_loop_frf(study: Study) -> FigureSpec:
     """Fig 11 analogue: the H1 estimates of H11 from the virtual closed-loop hammer tests."""
-    sim = study.sim
-    cases = closed_loop_cases(sim)
-    panels = _group_panels(sim, cases, "H11", "|H11| (m/N)", "log", open_loop_key="H11")
+    cases = closed_loop_cases(study.sim)
+    panels = _variant_panels(study, "H11", "|H11| (m/N)", "log", open_loop_key="H11")
     return FigureSpec("fig11_closed_loop_frf", "Figure 11", "Closed-loop FRFs of the linearised DOF",
-                      "H1 estimates of the closed-loop receptance H11 (five hammer hits at DOF 1 of the simulated "
-                      "gap rig with the sampled controller), one panel per assigned f_n.",
-                      panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
+                      "What it shows: H1 estimates of the closed-loop receptance H11 from five hammer hits at DOF 1 "
+                      "of the simulated gap rig (the hits close the gaps), one column per assigned f_n, the open "
+                      "loop dashed. " + _variant_note(study) + " What to look for: one peak at the assigned f_n "
+                      "(vertical line) that widens as ζ rises. A second, sharp peak near 15.3 Hz is the internal "
+                      "(zero-dynamics) mode leaking into H11 because the sampled and filtered coupling "
+                      "cancellation lags; with the 21 Hz filter the paper's gains also move the peak itself "
+                      "(f_n up, ζ short), which the compensated design puts back. With the compensated design at high ζ "
+                      "|H11| rises below the assigned f_n: the assigned pair is exact, but the filter's real "
+                      "closed-loop pole (5–17 Hz, predicted) is left where it falls and shows there.",
+                      panels, ncols=len(cases.groups), colorbar=_zeta_colorbar(cases))
 
 
 def _mass_m11(study: Study) -> float:
@@ -80,30 +118,37 @@ def figure_closed_loop_assigned(study: Study) -> FigureSpec:
                                  f"ζ = {100 * cases.zeta[idx]:.3g} %", _family_colour(pos)))
         panels.append(Panel(f"assigned f_n = {fn:g} Hz", "frequency (Hz)", "|H11| (m/N)", series, yscale="log",
                             vlines=[(fn, "")], legend=len(series) <= 8))
-    return FigureSpec("fig12_closed_loop_frf_assigned", "Figure 12", "Assigned closed-loop FRFs",
-                      f"The single-mode receptance 1/(m(s² + 2ζω_n s + ω_n²)) that eqs (23)–(25) assign, "
-                      f"m = m11 = {m:.4g} kg of the dynamic-stiffness fit (modal.h5).", panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
+    return FigureSpec("fig12_closed_loop_frf_assigned", "Figure 12", "The assigned target (analytic, not a simulation)",
+                      f"What it shows: the single-mode receptance 1/(m(s² + 2ζω_n s + ω_n²)) that eqs (23)–(25) "
+                      f"assign, m = m11 = {m:.4g} kg of the dynamic-stiffness fit (modal.h5) — the target, computed, "
+                      "not the paper's numerical simulation (its Fig. 12; the simulations here are Figure 11). "
+                      "What to look for: set Figure 11 beside it; where they differ, the loop missed the target.",
+                      panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
 
 
 def figure_closed_loop_phase(study: Study) -> FigureSpec:
     """Fig 14 analogue: phase of the closed-loop H11; the assigned f_n sits near −90°."""
-    sim = study.sim
-    cases = closed_loop_cases(sim)
-    panels = _group_panels(sim, cases, "H11", "phase of H11 (deg)", "linear",
-                           open_loop_key="H11", phase=True)
+    cases = closed_loop_cases(study.sim)
+    panels = _variant_panels(study, "H11", "phase of H11 (deg)", "linear", open_loop_key="H11", phase=True)
     return FigureSpec("fig14_closed_loop_phase", "Figure 14", "Closed-loop FRF phases",
-                      "Unwrapped phase of the closed-loop H11; the assigned natural frequency (vertical line) "
-                      "should sit at −90°, and the slope there falls as ζ rises.", panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
+                      "What it shows: the unwrapped phase of the closed-loop H11. " + _variant_note(study) +
+                      " What to look for: the phase crosses −90° (horizontal line) at the assigned natural "
+                      "frequency (vertical line) and its slope there falls as ζ rises; a crossing elsewhere is a "
+                      "missed f_n, a local wiggle near 15.3 Hz the leaked internal mode.",
+                      panels, ncols=len(cases.groups), colorbar=_zeta_colorbar(cases))
 
 
 def figure_internal_dynamics(study: Study) -> FigureSpec:
     """Figs 16–17 analogue: closed-loop H13, the internal (un-actuated) dynamics."""
-    sim = study.sim
-    cases = closed_loop_cases(sim)
-    panels = _group_panels(sim, cases, "H13", "|H13| (m/N)", "log", open_loop_key="H13")
+    cases = closed_loop_cases(study.sim)
+    panels = _variant_panels(study, "H13", "|H13| (m/N)", "log", open_loop_key="H13")
     return FigureSpec("fig16_internal_dynamics_H13", "Figures 16–17", "Closed-loop internal dynamics H13",
-                      "Receptance from the hammer at DOF 1 to DOF 3 with the controller on: two fixed peaks "
-                      "near open-loop modes 1 and 3 and one at the assigned dynamics.", panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
+                      "What it shows: the receptance from the hammer at DOF 1 to DOF 3 with the controller on. "
+                      + _variant_note(study) + " What to look for: two peaks that stay put whatever the "
+                      "assignment — the zero-dynamics frequencies (the rig with DOF 1 held: 10.4–12.1 Hz, "
+                      "moving with the gap state, and 15.3 Hz), not open-loop modes — and one that follows the "
+                      "assigned f_n. Fixed peaks that grow or sharpen from row to row mean a less damped internal "
+                      "mode.", panels, ncols=len(cases.groups), colorbar=_zeta_colorbar(cases))
 
 
 def _assigned_vs_achieved(sim, name: str, title: str, caption: str) -> FigureSpec:
@@ -115,28 +160,40 @@ def _assigned_vs_achieved(sim, name: str, title: str, caption: str) -> FigureSpe
     saturated = np.asarray(_summary(sim, "saturated")).astype(bool)
     diverged = _summary(sim, "diverged")
     diverged = np.zeros_like(saturated) if diverged is None else np.asarray(diverged).astype(bool)
-    fn_series, zeta_series = [], []
-    for g, value in enumerate(np.unique(np.round(fa, 6))):
-        sel = np.isclose(fa, value)
-        x = 100 * za[sel]
-        colour = f"C{g}"
-        tag = f"{value:g}"
-        fn_series += [
-            Series(f"fn_assigned_{tag}", x, fa[sel], f"{tag} Hz assigned", {"color": colour, "ls": ":", "lw": 1}),
-            Series(f"fn_identified_{tag}", x, fi[sel], f"{tag} Hz identified",
-                   {"color": colour, "marker": "o", "ls": "none"}),
-        ]
-        zeta_series += [
-            Series(f"zeta_assigned_{tag}", x, 100 * za[sel], f"{tag} Hz assigned", {"color": colour, "ls": ":", "lw": 1}),
-            Series(f"zeta_identified_{tag}", x, 100 * zi[sel], f"{tag} Hz identified",
-                   {"color": colour, "marker": "o", "ls": "none"}),
-        ]
-        if fp is not None:
-            fn_series.append(Series(f"fn_predicted_{tag}", x, fp[sel], f"{tag} Hz predicted",
-                                    {"color": colour, "marker": "x", "ls": "none"}))
-        if zp is not None:
-            zeta_series.append(Series(f"zeta_predicted_{tag}", x, 100 * zp[sel], f"{tag} Hz predicted",
-                                      {"color": colour, "marker": "x", "ls": "none"}))
+    fb, zb = _summary(sim, "fn_below_gap"), _summary(sim, "zeta_below_gap")
+    fn_series, zeta_series, fn_err, zeta_err = [], [], [], []
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for g, value in enumerate(np.unique(np.round(fa, 6))):
+            sel = np.isclose(fa, value)
+            x = 100 * za[sel]
+            colour = f"C{g}"
+            tag = f"{value:g}"
+            for key, f, z, label, mark in (("identified", fi, zi, "identified", "o"), ("predicted", fp, zp, "predicted", "x"),
+                                            ("below_gap", fb, zb, "identified, hits below the gap", "D")):
+                if f is None or z is None or not np.isfinite(f[sel]).any():
+                    continue
+                style = {"color": colour, "marker": mark, "ls": "none", "ms": 4 if mark == "D" else 6}
+                if mark == "D":
+                    style["mfc"] = "none"
+                fn_err.append(Series(f"fn_error_{key}_{tag}", x, 100 * (f[sel] / value - 1), f"{tag} Hz {label}", style))
+                zeta_err.append(Series(f"zeta_error_{key}_{tag}", x, 100 * (z[sel] / za[sel] - 1),
+                                       f"{tag} Hz {label}", style))
+            fn_series += [
+                Series(f"fn_assigned_{tag}", x, fa[sel], f"{tag} Hz assigned", {"color": colour, "ls": ":", "lw": 1}),
+                Series(f"fn_identified_{tag}", x, fi[sel], f"{tag} Hz identified",
+                       {"color": colour, "marker": "o", "ls": "none"}),
+            ]
+            zeta_series += [
+                Series(f"zeta_assigned_{tag}", x, 100 * za[sel], f"{tag} Hz assigned", {"color": colour, "ls": ":", "lw": 1}),
+                Series(f"zeta_identified_{tag}", x, 100 * zi[sel], f"{tag} Hz identified",
+                       {"color": colour, "marker": "o", "ls": "none"}),
+            ]
+            if fp is not None:
+                fn_series.append(Series(f"fn_predicted_{tag}", x, fp[sel], f"{tag} Hz predicted",
+                                        {"color": colour, "marker": "x", "ls": "none"}))
+            if zp is not None:
+                zeta_series.append(Series(f"zeta_predicted_{tag}", x, 100 * zp[sel], f"{tag} Hz predicted",
+                                          {"color": colour, "marker": "x", "ls": "none"}))
     if saturated.any():
         ring = {"color": "r", "marker": "o", "ms": 11, "mfc": "none", "ls": "none", "mew": 1.2}
         fn_sat = np.where(np.isfinite(fi), fi, fa)[saturated]
@@ -149,19 +206,40 @@ def _assigned_vs_achieved(sim, name: str, title: str, caption: str) -> FigureSpe
         zeta_series.append(Series("zeta_diverged", 100 * za[diverged], 100 * za[diverged],
                                   "diverged (not identified)", cross))
     panels = [Panel("natural frequency", "assigned ζ (%)", "f_n (Hz)", fn_series, legend=False),
-              Panel("damping ratio", "assigned ζ (%)", "ζ (%)", zeta_series, legend=True)]
+              Panel("damping ratio", "assigned ζ (%)", "ζ (%)", zeta_series, legend=True),
+              Panel("f_n error", "assigned ζ (%)", "f_n / assigned − 1 (%)", fn_err, legend=False,
+                    hlines=[(0.0, ""), (100 * FN_THRESHOLD, f"±{100 * FN_THRESHOLD:g} %"), (-100 * FN_THRESHOLD, "")]),
+              Panel("ζ error", "assigned ζ (%)", "ζ / assigned − 1 (%)", zeta_err, legend=False,
+                    hlines=[(0.0, ""), (100 * ZETA_THRESHOLD, f"±{100 * ZETA_THRESHOLD:g} %"), (-100 * ZETA_THRESHOLD, "")])]
     return FigureSpec(name, "Figure 13", title, caption, panels, ncols=2)
 
 
-_FIG13_MARKS = ("Dotted: assigned; ×: predicted (sampled loop, filter and actuator included); ●: identified "
-                "from the closed-loop H11; red rings: the actuator saturated; black X (on the assigned value): "
-                "the case diverged. NaN (not identified) is not drawn.")
+#: the thresholds of the verdicts (issue 15): identified against assigned, below the gap
+FN_THRESHOLD = 0.003
+ZETA_THRESHOLD = 0.03
+
+
+_FIG13_MARKS = ("Dotted: assigned; ×: predicted (the sampled loop as built, gaps open); ●: identified from the "
+                "closed-loop H11 of the gap-closing hits; ◇: identified from hits small enough to keep the gaps "
+                "open (when run); red rings: the actuator saturated; black X (on the assigned value): the case "
+                "diverged. A case predicted unstable has no identified value. Lower panels: the relative errors, "
+                "with the verdict thresholds (f_n ±0.3 %, ζ ±3 %). What to look for: × on the dotted line "
+                "means the design hits its target in the loop as built; ● on × means the simulation agrees "
+                "with the prediction; the gap between ◇ and ● is what the nonlinearity adds.")
 
 
 def figure_assigned_vs_achieved(study: Study) -> FigureSpec:
     """Fig 13 analogue: assigned, predicted and identified f_n and ζ, per f_n group; saturation marked."""
     return _assigned_vs_achieved(study.sim, "fig13_assigned_vs_achieved", "Assigned against achieved f_n and ζ",
                                  f"Loop of sim.h5 ({loop_settings(study.sim)}). " + _FIG13_MARKS)
+
+
+def figure_compensated(study: Study) -> FigureSpec:
+    """Fig 13 analogue for the compensated design in the loop as built (``sim_comp.h5``)."""
+    return _assigned_vs_achieved(study.sim_comp, "fig13_compensated", "Assigned against achieved f_n and ζ, "
+                                 "the compensated design", f"Loop of sim_comp.h5 ({loop_settings(study.sim_comp)}), "
+                                 "gains on DOF 1 solved from the sampled characteristic equation of that loop. "
+                                 + _FIG13_MARKS)
 
 
 def figure_loop_as_built(study: Study) -> FigureSpec:
@@ -184,9 +262,19 @@ def loop_settings(sim) -> str:
     if attrs.get("actuator") is not None:
         words.append(f"{attrs['actuator']} actuator")
     filt = str(attrs.get("filter", "none"))
-    words.append("no filter" if filt == "none" else
-                 f"filter {filt}" + (f" on the {_FILTER_PLACE.get(str(attrs['filter_place']), attrs['filter_place'])}"
-                                         if attrs.get("filter_place") else ""))
+    if filt == "none":
+        words.append("no filter")
+    else:
+        import re
+
+        parsed = re.match(r"[a-z]+(\d+)\D+([\d.]+)", filt)   # "butter1@21Hz" of older files
+        order = int(attrs.get("filter_order", parsed.group(1) if parsed else 1))
+        ordinal = {1: "first", 2: "second", 3: "third", 4: "fourth"}.get(order, f"order-{order}")
+        cutoff = float(attrs.get("filter_cutoff", parsed.group(2) if parsed else np.nan))
+        place = _FILTER_PLACE.get(str(attrs.get("filter_place", "")), str(attrs.get("filter_place", "")))
+        words.append(f"{ordinal}-order {cutoff:g} Hz Butterworth" + (f" on the {place}" if place else ""))
+    if attrs.get("design") is not None:
+        words.append(f"{attrs['design']} design")
     limit = float(attrs.get("force_limit", 0.0) or 0.0)
     words.append(f"force limit {limit:g} N" if limit > 0 else "no force limit")
     return ", ".join(words)
@@ -216,6 +304,11 @@ def figure_time_responses(study: Study, near_hz: float = 16.0) -> FigureSpec:
             panels.append(Panel(f"ζ = {100 * cases.zeta[idx]:.3g} %: z{d + 1}", "time (s)", f"z{d + 1} (µm)",
                                 series, legend=False))
     return FigureSpec("fig15_time_responses", "Figure 15", f"Time responses for f_n = {fn:g} Hz",
-                      "Displacements of DOFs 1–3 (z = x, T = I) after the strongest hammer hit at DOF 1, for the "
-                      "lowest, a middle and the highest assigned ζ: the controlled z1 rings at the assigned mode, "
-                      "z2 and z3 carry the internal dynamics.", panels, ncols=max(1, n))
+                      "What it shows: displacements of DOFs 1–3 (z = x, T = I) after the strongest hammer hit at "
+                      "DOF 1 (ideal loop), for the lowest, a middle and the highest assigned ζ. What to look for: z1 "
+                      "rings at the assigned mode and decays at the assigned ζ. z2 and z3 are larger than z1 here, "
+                      "the opposite of the paper's Fig. 15: the controller acts at DOF 1 only, so z1 drives z2 and "
+                      "z3 through the rig's own springs (k12 = 6000 N/m) into the lightly damped zero dynamics "
+                      "(10.4 and 15.3 Hz, ζ ≈ 0.5–1 % on this assumed rig), close to the assigned 16 Hz; they ring "
+                      "longer and larger than the controlled DOF. Decaying z2, z3 show stable zero dynamics.",
+                      panels, ncols=max(1, n))

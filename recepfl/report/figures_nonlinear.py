@@ -105,7 +105,7 @@ def _stepped_sine_df_curves(study: Study, check: SteppedSine):
 
 
 def figure_stepped_sine(study: Study) -> FigureSpec:
-    """The describing-function receptance against the amplitude-controlled stepped sine (issue 4, item 6)."""
+    """The describing-function receptance against the amplitude-controlled stepped sine (eqs 5–13 checked in time)."""
     check = stepped_sine_check(study)
     freq, curves, gap = _stepped_sine_df_curves(study, check)
     j, d = check.column, check.force_dof
@@ -140,7 +140,7 @@ def figure_stepped_sine(study: Study) -> FigureSpec:
               hlines=[(limit, ""), (-limit, ""), (0.0, "")], ylim=(-span, span)),
     ]
     return FigureSpec(
-        "stepped_sine_check", "issue 4, item 6", "Describing function against a stepped sine in time",
+        "stepped_sine_check", "Check of eqs (5)–(13)", "Describing function against a stepped sine in time",
         f"Left: |{entry}| of the describing-function model (eqs 5–13, the sweep's modal model) at each checked "
         f"amplitude X, and the amplitude-controlled stepped sine of the open-loop nonlinear rig "
         f"({check.rig or 'rig file'}, force at DOF {d}) at the DF resonance of the nonlinear mode (●; + the "

@@ -73,7 +73,7 @@ def figure_zero_dynamics_poles(study: Study, zoom: bool = False) -> FigureSpec:
             re_series.append(Series(f"re_{tag}_{p}", X, poles[:, p].real, f"pole {p + 1} ({tag})", {**style, **colour}))
             im_series.append(Series(f"im_{tag}_{p}", X, poles[:, p].imag / (2 * np.pi), f"pole {p + 1} ({tag})",
                                     {**style, **colour}))
-    vlines = [(1e3 * gap, "gap g")] if gap is not None else []
+    vlines = [(1e3 * gap, "gap g")] if gap is not None else []  # labelled on the plot
     xscale = "linear" if zoom else "log"
     panels = [
         Panel("real part", "amplitude X (mm)", "Re λ (rad/s)", re_series, xscale=xscale, vlines=vlines,
@@ -81,9 +81,20 @@ def figure_zero_dynamics_poles(study: Study, zoom: bool = False) -> FigureSpec:
         Panel("imaginary part", "amplitude X (mm)", "Im λ / 2π (Hz)", im_series, xscale=xscale, vlines=vlines,
               legend=False),
     ]
-    if zoom:
+    if zoom:  # one row per pole, so that each axis spans only that pole's motion
+        n_poles = max((poles.shape[1] for _, poles, _ in sets), default=0)
+        panels = []
+        for p in range(n_poles):
+            for part, unit, series in (("real part", "Re λ (rad/s)", re_series),
+                                       ("imaginary part", "Im λ / 2π (Hz)", im_series)):
+                mine = [s for s in series if s.key.endswith(f"_{p}")]
+                panels.append(Panel(f"pole {p + 1}: {part}", "amplitude X (mm)", unit, mine, xscale="linear",
+                                    vlines=vlines, legend=part == "real part"))
         return FigureSpec("fig10_zero_dynamics_poles_zoom", "Figure 10", "Zero-dynamics poles near the gap",
-                          "Figure 9 for 0.8 g ≤ X ≤ 4 g, where the gap starts to close.", panels, ncols=2)
+                          "What it shows: Figure 9 zoomed to 0.8 g ≤ X ≤ 4 g (g the gap, vertical line), one row "
+                          "per zero-dynamics pole so that each axis spans that pole's own motion. What to look for: "
+                          "the poles start to move where the gap closes; the real parts must stay below zero.",
+                          panels, ncols=2)
     attrs = zd.group_attrs("zerodyn")
     return FigureSpec("fig09_zero_dynamics_poles", "Figure 9", "Poles of the zero dynamics",
                       f"Real (left) and imaginary (right) parts of the zero-dynamics poles against X; method "

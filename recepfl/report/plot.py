@@ -63,8 +63,14 @@ def draw_panel(ax, panel: Panel, cmap=None) -> list:
         drawn.append(line)
     for value, label in panel.vlines:
         ax.axvline(value, color="0.7", lw=0.8, ls="-.", zorder=0)
+        if label:  # the line says what it is (the gap, the assigned f_n …)
+            ax.text(value, 0.98, f" {label}", transform=ax.get_xaxis_transform(), rotation=90, va="top",
+                    ha="right", fontsize=6, color="0.35")
     for value, label in panel.hlines:
         ax.axhline(value, color="0.7", lw=0.8, ls="-.", zorder=0)
+        if label:
+            ax.text(0.01, value, f" {label}", transform=ax.get_yaxis_transform(), va="bottom", ha="left",
+                    fontsize=6, color="0.35")
     ax.set_xscale(panel.xscale)
     ax.set_yscale(panel.yscale)
     ax.set_title(panel.title, fontsize=9)

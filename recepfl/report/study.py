@@ -1,7 +1,8 @@
 """Data of a report: the stage files of a study folder, read once (:class:`Study`).
 
 A study folder holds any of ``frf.h5``, ``modal.h5``, ``sweep.h5``, ``zerodyn.h5``, ``sim.h5``;
-``sim_loop.h5`` (a second ``sim`` file: the loop as built) is read for its summary only. Also the
+``sim_loop.h5`` and ``sim_comp.h5`` (further ``sim`` files: the loop as built with the paper's and the
+compensated design) are read like sim.h5. Also the
 small readers of stored attributes and the grouping of the closed-loop cases of a sim file, which
 decides which time histories are loaded.
 """
@@ -22,7 +23,7 @@ from .spec import _subset
 #: the stage files of a study folder, in pipeline order
 KINDS = ("frf", "modal", "sweep", "zerodyn", "sim")
 #: further stage files a study folder may hold: name → contract kind
-EXTRA_FILES = {"sim_loop": "sim"}
+EXTRA_FILES = {"sim_loop": "sim", "sim_comp": "sim"}
 
 
 @dataclass
@@ -63,8 +64,8 @@ def load_study(folder: str | os.PathLike) -> Study:
             study.files[kind] = store.read(path, kind)
     for name, kind in EXTRA_FILES.items():
         path = folder / f"{name}.h5"
-        # the loop-as-built run: only its summary is drawn and tabulated
-        study.files[name] = store.read(path, kind, load=["sim/summary"]) if path.exists() else None
+        # the loop as built and the compensated design: drawn beside the ideal loop (Figs 11–16)
+        study.files[name] = _read_sim(path) if path.exists() else None
     from .exported import read_exported  # recepfl export's ctl/controller.json (not an HDF5 stage file)
 
     study.files["controller"] = read_exported(folder)
@@ -91,7 +92,8 @@ def _read_sim(path: Path):
         raise InputFileError(f"{path}: not an HDF5 file or unreadable ({exc})") from None
     load = ["sim/summary", "sim/open_loop/freq", "sim/open_loop/H1"]
     for name in names:
-        load += [f"sim/cases/{name}/freq", f"sim/cases/{name}/H1", f"sim/cases/{name}/coherence"]
+        load += [f"sim/cases/{name}/freq", f"sim/cases/{name}/H1", f"sim/cases/{name}/coherence",
+                 f"sim/cases/{name}/poles"]
     if names:
         cases = _group_cases(names, np.array([attrs[n][0] for n in names]), np.array([attrs[n][1] for n in names]))
         load += [f"sim/cases/{cases.names[i]}/" for i in _time_group(cases)[1]]

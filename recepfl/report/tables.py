@@ -91,24 +91,40 @@ def table_loop_as_built(study: Study):
     return _closed_loop_table(study.sim_loop)
 
 
+def table_compensated(study: Study):
+    """:func:`table_closed_loop` of the compensated design (``sim_comp.h5``)."""
+    return _closed_loop_table(study.sim_comp)
+
+
+_BOOL = ("saturated", "diverged", "stable_predicted", "identification_agrees")
+
+
 def _closed_loop_table(sim):
     import pandas as pd
 
     columns = {"fn_assigned_Hz": "fn_assigned", "zeta_assigned": "zeta_assigned",
+               "stable_predicted": "stable_predicted",
                "fn_predicted_Hz": "fn_predicted", "zeta_predicted": "zeta_predicted",
                "fn_identified_Hz": "fn_identified", "zeta_identified": "zeta_identified",
-               "zeta_logdec": "zeta_logdec", "max_abs_u_N": "max_abs_u",
-               "saturated": "saturated", "diverged": "diverged"}
+               "zeta_onemode": "zeta_onemode", "zeta_logdec": "zeta_logdec",
+               "identification_agrees": "identification_agrees",
+               "fn_below_gap_Hz": "fn_below_gap", "zeta_below_gap": "zeta_below_gap",
+               "max_abs_u_N": "max_abs_u", "saturated": "saturated", "diverged": "diverged"}
     data = {}
     for title, name in columns.items():
         value = _summary(sim, name)
         if value is None:
             continue
-        data[title] = np.asarray(value).astype(bool) if name in ("saturated", "diverged") else value
+        data[title] = np.asarray(value).astype(bool) if name in _BOOL else value
     table = pd.DataFrame(data)
     with np.errstate(invalid="ignore", divide="ignore"):
         table["fn_error_percent"] = 100 * (table["fn_identified_Hz"] / table["fn_assigned_Hz"] - 1)
         table["zeta_error_percent"] = 100 * (table["zeta_identified"] / table["zeta_assigned"] - 1)
+        if "fn_below_gap_Hz" in table and np.isfinite(table["fn_below_gap_Hz"]).any():
+            table["gap_shift_fn_percent"] = 100 * (table["fn_identified_Hz"] / table["fn_below_gap_Hz"] - 1)
+            table["gap_shift_zeta_percent"] = 100 * (table["zeta_identified"] / table["zeta_below_gap"] - 1)
+        else:
+            table = table.drop(columns=[c for c in ("fn_below_gap_Hz", "zeta_below_gap") if c in table])
     return table
 
 
@@ -140,6 +156,7 @@ TABLES = {
     "zero_dynamics_per_amplitude": (table_zero_dynamics, ("zerodyn",)),
     "closed_loop_assigned_vs_achieved": (table_closed_loop, ("sim",)),
     "closed_loop_as_built_assigned_vs_achieved": (table_loop_as_built, ("sim_loop",)),
+    "closed_loop_compensated_assigned_vs_achieved": (table_compensated, ("sim_comp",)),
 }
 
 

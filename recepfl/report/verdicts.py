@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .figures_closedloop import loop_settings
+from .figures_closedloop import FN_THRESHOLD, ZETA_THRESHOLD, loop_settings
 from .figures_nonlinear import STEPPED_SINE_TOLERANCE, stepped_sine_check
 from .study import Study, _attr_list_text
 from .tables import compute_tables, synthesis_error, table_loop_as_built
@@ -86,15 +86,157 @@ def paper_comparison(groups: list[dict]) -> list[tuple[str, str, str]]:
              "identified f_n / assigned − 1 (unsaturated cases): " + freq + ".")]
 
 
+def _cases(n: int) -> str:
+    return f"{n} case" if n == 1 else f"{n} cases"
+
+
 def _loop_as_built_verdict(study: Study) -> "Verdict":
+    from ..hypotheses import score, summary_of, verdict
+
     groups = loop_as_built(study)
     n_sat = sum(len(g["saturated"]) for g in groups)
     n_div = sum(len(g["diverged"]) for g in groups)
     short = np.concatenate([np.r_[g["zeta_error_low"], g["zeta_error_high"]] for g in groups])
-    text = (f"{loop_settings(study.sim_loop)}: {n_sat} case(s) saturated, {n_div} diverged; identified ζ "
-            f"{_range_text(short)} of the assigned (unsaturated cases). Beside the paper's Figure 13 below; "
-            "no pass/fail.")
+    scores = score(summary_of(study.sim_loop))
+    text = (f"{loop_settings(study.sim_loop)}: {_cases(n_sat)} saturated, {n_div} diverged; identified ζ "
+            f"{_range_text(short)} of the assigned (unsaturated cases). As a hypothesis for the paper's loop, "
+            f"scored against its Figure 13 observations point by point: {verdict(scores)} (table below).")
     return Verdict("loop as built", None, text)
+
+
+def _errors(sim, fn_key: str, zeta_key: str, mask=None):
+    """|f_n / assigned − 1| and |ζ / assigned − 1| (fractions) of the cases with finite values."""
+    fa, za = np.asarray(sim["sim/summary/fn_assigned"], float), np.asarray(sim["sim/summary/zeta_assigned"], float)
+    f = sim.get(f"sim/summary/{fn_key}")
+    z = sim.get(f"sim/summary/{zeta_key}")
+    if f is None or z is None:
+        return np.zeros(0), np.zeros(0)
+    ok = np.isfinite(f) & np.isfinite(z) & (za > 0)
+    if mask is not None:
+        ok &= mask
+    return np.abs(np.asarray(f)[ok] / fa[ok] - 1), np.abs(np.asarray(z)[ok] / za[ok] - 1)
+
+
+def _within(fe, ze, fn_tol, zeta_tol) -> tuple[bool | None, str]:
+    if not fe.size:
+        return None, "no case identified"
+    ok = bool(np.max(fe) <= fn_tol and np.max(ze) <= zeta_tol)
+    return ok, (f"f_n within {100 * np.max(fe):.3g} % (threshold {100 * fn_tol:g} %), ζ within "
+                f"{100 * np.max(ze):.3g} % (threshold {100 * zeta_tol:g} %) over {_cases(fe.size)}")
+
+
+def _model_errors(sim):
+    """Errors of the design's own prediction (poles_model, the controller's model) against the assignment."""
+    from ..modal import natural_frequency_damping
+
+    fa, za = np.asarray(sim["sim/summary/fn_assigned"], float), np.asarray(sim["sim/summary/zeta_assigned"], float)
+    fe, ze = [], []
+    for k in range(fa.size):
+        poles = sim.get(f"sim/cases/{k}/poles_model")
+        if poles is None or not np.size(poles):
+            continue
+        omega = 2 * np.pi * fa[k]
+        mu = complex(-za[k] * omega, omega * np.sqrt(max(1 - za[k] ** 2, 0.0)))
+        f, z = natural_frequency_damping(poles[np.argmin(np.abs(poles - mu))])
+        fe.append(abs(f / fa[k] - 1))
+        ze.append(abs(z / za[k] - 1))
+    return np.asarray(fe), np.asarray(ze)
+
+
+def _unstable_named(sim) -> list[str]:
+    stable = sim.get("sim/summary/design_stable")
+    if stable is None:
+        stable = sim.get("sim/summary/stable_predicted")
+    if stable is None:
+        return []
+    fa, za = sim["sim/summary/fn_assigned"], sim["sim/summary/zeta_assigned"]
+    return [f"{f:g} Hz / ζ {100 * z:g} %" for f, z, s in zip(fa, za, np.asarray(stable, bool)) if not s]
+
+
+def _closed_loop_verdict(sim, topic: str) -> "Verdict":
+    """Identified against assigned (thresholds :data:`FN_THRESHOLD`, :data:`ZETA_THRESHOLD`) and against the
+    sampled-data prediction, over the cases that neither saturated nor diverged."""
+    sat = np.asarray(sim["sim/summary/saturated"], bool)
+    div = sim.get("sim/summary/diverged")
+    bad = sat | (np.zeros_like(sat) if div is None else np.asarray(div, bool))
+    ok, text = _within(*_errors(sim, "fn_identified", "zeta_identified", ~bad), FN_THRESHOLD, ZETA_THRESHOLD)
+    text = f"{loop_settings(sim)}. Identified (gap-closing hits) against assigned: {text}"
+    fe, ze = _errors(sim, "fn_predicted", "zeta_predicted")
+    if fe.size:
+        text += (f"; the sampled-data prediction itself is off the assignment by up to {100 * np.max(fe):.3g} % in "
+                 f"f_n and {100 * np.max(ze):.3g} % in ζ")
+    below_gap = sim.get("sim/summary/fn_below_gap")
+    if below_gap is not None and np.isfinite(below_gap).any():
+        below_ok, below = _within(*_errors(sim, "fn_below_gap", "zeta_below_gap", ~bad), FN_THRESHOLD, ZETA_THRESHOLD)
+        text += f"; hits below the gap: {below}"
+        ok = below_ok if below_ok is not None else ok
+    unstable = _unstable_named(sim)
+    if unstable:
+        text += f"; predicted unstable (no ζ reported): {', '.join(unstable)}"
+    if sat.any():
+        text += f"; {_cases(int(sat.sum()))} saturated"
+    return Verdict(topic, ok, text + ".")
+
+
+def _compensated_verdict(study: Study) -> "Verdict":
+    sim = study.sim_comp
+    fe, ze = _model_errors(sim)
+    v = _closed_loop_verdict(sim, "compensated design")
+    if fe.size:
+        pred_ok = bool(np.max(fe) <= 1e-4 and np.max(ze) <= 1e-3)
+        def pct(x):
+            return "< 10⁻⁷ %" if x < 1e-9 else f"{100 * x:.2g} %"
+
+        v.text = (f"Predicted pole on the controller's model against the assignment: f_n within {pct(np.max(fe))} "
+                  f"(threshold 0.01 %), ζ within {pct(np.max(ze))} (threshold 0.1 %) in every case. " + v.text)
+        v.ok = bool(pred_ok and v.ok is not False)
+    shift = _gap_shift(sim)
+    if shift:
+        v.text += " " + shift
+    return v
+
+
+def _gap_shift(sim) -> str:
+    """The shift of the identified pole that the gap-closing hits cause (against the hits below the gap)."""
+    fb, zb = sim.get("sim/summary/fn_below_gap"), sim.get("sim/summary/zeta_below_gap")
+    fi, zi = sim.get("sim/summary/fn_identified"), sim.get("sim/summary/zeta_identified")
+    if fb is None or fi is None:
+        return ""
+    ok = np.isfinite(fb) & np.isfinite(fi)
+    if not ok.any():
+        return ""
+    df = 100 * (np.asarray(fi)[ok] / np.asarray(fb)[ok] - 1)
+    dz = 100 * (np.asarray(zi)[ok] / np.asarray(zb)[ok] - 1)
+    return (f"Closing the gaps shifts the identified pole by {df.min():+.2g} … {df.max():+.2g} % in f_n and "
+            f"{dz.min():+.2g} … {dz.max():+.2g} % in ζ (per case in Figure 13 and the table): the filtered coupling "
+            "cancellation is not exact, so DOF 1 feels the gap.")
+
+
+def next_step(study: Study) -> str:
+    """One short paragraph: what to do next, from the verdicts."""
+    words = []
+    if study.zerodyn is not None:
+        attrs = study.zerodyn.group_attrs("zerodyn")
+        dofs = ", ".join(str(d) for d in _attr_list_text(attrs.get("actuated_dofs"))) or "1"
+        if bool(attrs.get("stable")):
+            words.append(f"Zero dynamics stable over every amplitude: safe to switch the controller on at DOF {dofs}.")
+        else:
+            words.append(f"Zero dynamics UNSTABLE: do not switch the controller on at DOF {dofs}; actuate another DOF "
+                         "(recepfl zerodyn --actuated-dofs) or add damping to the internal dynamics first.")
+    if study.sim is not None:
+        fe, ze = _errors(study.sim, "fn_predicted", "zeta_predicted")
+        if ze.size and np.max(ze) > ZETA_THRESHOLD:
+            words.append(f"The paper's gains miss ζ by up to {100 * np.max(ze):.3g} % once sampled (and far more with "
+                         "the 21 Hz filter): run the loop with recepfl simulate --design compensated.")
+    if study.sim_comp is not None:
+        unstable = _unstable_named(study.sim_comp)
+        if unstable:
+            words.append(f"The compensated design cannot stabilise {', '.join(unstable)} in that loop (the filtered "
+                         "coupling cancellation destabilises the 15.3 Hz internal mode): assign more damping there, "
+                         "or take the filter off the coupling channels.")
+        else:
+            words.append("Every case of the compensated design is predicted stable.")
+    return " ".join(words)
 
 
 @dataclass
@@ -144,28 +286,13 @@ def verdicts(study: Study, tables: dict | None = None) -> list[Verdict]:
     else:
         out.append(Verdict("zero dynamics", None, "zerodyn.h5 missing: no stability verdict."))
     if study.sim is not None and "closed_loop_assigned_vs_achieved" in tables:
-        t = tables["closed_loop_assigned_vs_achieved"]
-        sat = t["saturated"].to_numpy(bool)
-        identified = np.isfinite(t["fn_identified_Hz"].to_numpy(float)) & ~sat
-        fn_err = np.abs(t["fn_error_percent"].to_numpy(float))[identified]
-        z_err = np.abs(t["zeta_error_percent"].to_numpy(float))[identified]
-        text = f"{len(t)} closed-loop cases, {int(sat.sum())} saturated, {int(identified.sum())} identified without saturation"
-        ok = None
-        if identified.any():
-            text += (f": f_n within {np.max(fn_err):.2f} % (median {np.median(fn_err):.2f} %), "
-                     f"ζ within {np.max(z_err):.1f} % (median {np.median(z_err):.1f} %) of the assigned values")
-            ok = bool(np.median(fn_err) < 2)
-        if "diverged" in t and t["diverged"].any():
-            text += f"; {int(t['diverged'].sum())} diverged"
-            ok = False
-        zs = study.sim.group_attrs("sim").get("zerodyn_stable")
-        if zs is not None:
-            text += f"; zero dynamics checked stable by simulate: {bool(zs)}"
-        out.append(Verdict("assigned dynamics", ok, text + "."))
+        out.append(_closed_loop_verdict(study.sim, "assigned dynamics"))
     else:
         out.append(Verdict("assigned dynamics", None, "sim.h5 missing: no closed-loop results."))
     if study.sim_loop is not None:
         out.append(_loop_as_built_verdict(study))
+    if study.sim_comp is not None:
+        out.append(_compensated_verdict(study))
     if study.files.get("controller") is not None:
         from .exported import exported_verdict
 

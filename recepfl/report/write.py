@@ -58,7 +58,7 @@ def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, pro
     with atomic_folder(output, "report", [study.folder]) as tmp:   # refuses a folder it did not write
         built = build_report(study)
         for name, table in built.tables.items():
-            table.to_csv(tmp / f"{name}.csv", index=False)
+            table.to_csv(tmp / f"{name}.csv", index=False, float_format="%.5g")   # 5 significant digits
         for spec in built.specs:
             if progress:
                 progress(f"report: {spec.name}")
