@@ -43,4 +43,4 @@ def test_tutorial_runs(monkeypatch, capsys, tmp_path):
     assert (tmp_path / "modal.h5").is_file()
     for name in ("frf", "modal", "zd", "res"):  # the reprs the page shows are the objects' own
         assert repr(namespace[name]) in TUTORIAL.read_text(), name
-    assert "ClosedLoopResult: 2 case(s)" in printed and "filter butter1@21Hz" in printed
+    assert "ClosedLoopResult: 2 case(s)" in printed and "first-order 21 Hz Butterworth" in printed

@@ -273,7 +273,7 @@ def loop_settings(sim) -> str:
         cutoff = float(attrs.get("filter_cutoff", parsed.group(2) if parsed else np.nan))
         place = _FILTER_PLACE.get(str(attrs.get("filter_place", "")), str(attrs.get("filter_place", "")))
         words.append(f"{ordinal}-order {cutoff:g} Hz Butterworth" + (f" on the {place}" if place else ""))
-    if attrs.get("design") is not None:
+    if str(attrs.get("design", "paper")) != "paper":   # the paper's design goes without saying
         words.append(f"{attrs['design']} design")
     limit = float(attrs.get("force_limit", 0.0) or 0.0)
     words.append(f"force limit {limit:g} N" if limit > 0 else "no force limit")
