@@ -28,6 +28,7 @@ import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -123,6 +124,9 @@ class ImportOptions:
     window_decay: float | None = None   #: σ_w (1/s) of windowed FRF files (declared by the user)
     exp_window: float = 0.0             #: σ_w (1/s) that H1 applies to time records
     force_window: float | None = None   #: force window length after the pulse, s; None = automatic
+    #: time records: (excitation DOF, number of hits) → indices of the hits to average, with
+    #: repetition (a bootstrap resample, :mod:`recepfl.robust`); None = every hit once
+    hit_selection: Callable[[int, int], Sequence[int]] | None = None
 
 
 @dataclass
@@ -263,9 +267,11 @@ def _describe_sets(set_types):
     return ", ".join(str(t) for t in names) if names else "none"
 
 
-def import_files(paths, options: ImportOptions | None = None, progress=None) -> FrfMatrix:
+def import_files(paths, options: ImportOptions | None = None, progress=None, read=None) -> FrfMatrix:
     """Read UFF/CSV files and assemble the receptance matrix (module docstring for the rules).
 
+    ``read`` (optional) returns ``(records, scan)`` of a path in place of reading the file: the
+    records read once and reused (:mod:`recepfl.robust` resamples the hits of time records).
     Raises :class:`InputFileError` / :class:`DataError` naming the file and the problem.
     """
     options = options or ImportOptions()
@@ -279,7 +285,7 @@ def import_files(paths, options: ImportOptions | None = None, progress=None) -> 
     for path in paths:
         if progress:
             progress(f"reading {path}")
-        records, info = _read(path)
+        records, info = (read or _read)(path)
         if not records:
             model = uff.model_info(path, info) if info.set_types else {}
             held = [f"{model['nodes']} nodes"] if model.get("nodes") else []
@@ -544,6 +550,8 @@ def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) 
         by_input.setdefault(inp[0], []).append((inp[1], force_rec, outs))
     entries = []
     for in_dof, group in sorted(by_input.items()):
+        if options.hit_selection is not None:
+            group = [group[int(k)] for k in options.hit_selection(in_dof, len(group))]
         layout = [(o[0], r.ordinate) for o, r in group[0][2]]
         n, dt = group[0][1].data.size, group[0][1].dx
         for sign, force_rec, outs in group[1:]:

@@ -122,6 +122,26 @@ SPECS: dict[str, FileSpec] = {
         ),
         groups=("sim/cases",),
     ),
+    # recepfl robust (docs/robust.md): S samples, P modes, A amplitudes, Q quantile levels
+    "robust": FileSpec(
+        "robust",
+        (
+            _ds("robust/samples/index", ["S"], "int"),
+            _ds("robust/samples/ok", ["S"], "any"),
+            _ds("robust/modal/fn", ["S", "P"]),
+            _ds("robust/modal/zeta", ["S", "P"]),
+            _ds("robust/zerodyn/amplitude", ["A"]),
+            _ds("robust/zerodyn/margin", ["S", "A"]),
+            _ds("robust/zerodyn/stable", ["S"], "any"),
+            _ds("robust/summary/levels", ["Q"]),
+            _ds("robust/summary/fn", ["Q", "P"]),
+            _ds("robust/summary/zeta", ["Q", "P"]),
+            _ds("robust/summary/margin", ["Q", "A"]),
+            _ds("robust/closed_loop/zeta", ["S", "C"], required=False),
+            _ds("robust/closed_loop/fn", ["S", "C"], required=False),
+        ),
+        group_attrs={"robust": ("method", "samples", "seed", "p_unstable", "p_unstable_low", "p_unstable_high")},
+    ),
 }
 
 
@@ -478,5 +498,11 @@ def _summary_sim(data: StoredFile) -> list[str]:
     return lines
 
 
-_SUMMARIES = {"frf": _summary_frf, "modal": _summary_modal, "sweep": _summary_sweep,
+def _summary_robust(data: StoredFile) -> list[str]:
+    a = data.group_attrs("robust")
+    return [f"{a.get('samples')} samples ({a.get('method')}, seed {a.get('seed')}): P(zero dynamics unstable) = "
+            f"{_short(a.get('p_unstable'))} [{_short(a.get('p_unstable_low'))}, {_short(a.get('p_unstable_high'))}]"]
+
+
+_SUMMARIES = {"robust": _summary_robust, "frf": _summary_frf, "modal": _summary_modal, "sweep": _summary_sweep,
               "zerodyn": _summary_zerodyn, "sim": _summary_sim}

@@ -1,0 +1,137 @@
+"""``recepfl robust frf.h5 --config RIG.toml -o robust.h5``: how sure is the verdict (docs/robust.md)."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from .fit import _frequencies  # the --near parser of recepfl fit, shared
+from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
+
+
+def _scheduler(ctx, param, value):
+    if value is not None and "://" not in value:
+        raise click.BadParameter(f"give the scheduler's address as tcp://HOST:PORT, got {value!r}")
+    return value
+
+
+@click.command(name="robust")
+@click.argument("frf_file", metavar="FRF.h5", type=click.Path(dir_okay=False))
+@output_option
+@click.option("--config", "config", type=click.Path(dir_okay=False),
+              help="Rig TOML: its [nonlinearity] table (the zero dynamics over amplitude) and, for --closed-loop, "
+                   "the rig ([rig], [loop]) the prediction closes the loop around.")
+@click.option("--samples", type=click.IntRange(min=1), default=200, show_default=True, help="Population size.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Root seed: sample i uses numpy SeedSequence(SEED, spawn_key=(i,)).")
+@click.option("--method", type=click.Choice(["auto", "coherence", "bootstrap"]), default="auto", show_default=True,
+              help="coherence: perturb the FRFs by the H1 noise model (1-γ²)/(2nγ²)|H|²; bootstrap: resample the "
+                   "hits of the time records and recompute H1; auto: bootstrap when frf.h5 is an H1 of time records.")
+@click.option("--averages", type=click.IntRange(min=1), help="n of the noise model: hits averaged per FRF "
+              "[the /frf attribute averages].")
+@click.option("--time-records", multiple=True, type=click.Path(dir_okay=False),
+              help="Time-record files to bootstrap [the inputs frf.h5 was imported from].")
+@click.option("--dof-map", metavar="NODE:DIR=DOF,...", help="The import's --dof-map, for the bootstrap.")
+@click.option("--band", nargs=2, type=float, metavar="FMIN FMAX", help="Fitted band in Hz (as recepfl fit).")
+@click.option("--modes", type=click.IntRange(min=1), help="Modes of the nominal fit (as recepfl fit).")
+@click.option("--near", callback=_frequencies, metavar="F1,F2,...", help="Modes near these frequencies (Hz).")
+@click.option("--max-order", type=click.IntRange(min=1), help="Highest model order (as recepfl fit).")
+@click.option("--refine/--no-refine", default=True, show_default=True, help="Nonlinear refinement of the poles.")
+@click.option("--amplitudes", help="Zero-dynamics amplitudes X1,X2,... or START:STOP:N in m "
+              "[24 points 0.2 g–20 g, dense above the gap].")
+@click.option("--actuated-dofs", default="1", show_default=True, help="Actuated (collocated) DOFs: 1 or 1,2.")
+@click.option("--fn", type=float, help="Assigned f_n (Hz) of one case (with --zeta).")
+@click.option("--zeta", type=float, help="Assigned ζ of one case (with --fn).")
+@click.option("--matrix", "matrix_path", type=click.Path(dir_okay=False),
+              help="Test-matrix TOML of the assigned cases (pipelines/test_matrix.toml).")
+@click.option("--closed-loop", is_flag=True, help="Sampled-data prediction of every case's closed loop on the "
+              "--config rig ([loop] table: rate, filter, actuator).")
+@click.option("--simulate", is_flag=True, help="Also the virtual closed-loop hammer tests of every case "
+              "(expensive: for a cluster).")
+@click.option("--workers", type=click.IntRange(min=1), help="Processes of the local Dask cluster [the available cores].")
+@click.option("--scheduler", callback=_scheduler, metavar="tcp://HOST:PORT",
+              help="Run on an existing Dask scheduler instead of a local cluster.")
+@click.option("--batch", type=click.IntRange(min=1), help="Samples per Dask task [≥ 1 s of work, ≥ 4 tasks per worker].")
+@json_option
+@stage
+def command(frf_file, output, config, samples, seed, method, averages, time_records, dof_map, band, modes, near,
+            max_order, refine, amplitudes, actuated_dofs, fn, zeta, matrix_path, closed_loop, simulate, workers,
+            scheduler, batch, as_json):
+    """A population of plausible modal models of one hammer test, and what it says about the verdict.
+
+    Per sample: the fit of eq (2), the zero-dynamics poles of eq (26) over amplitude, the gains of
+    eqs (22)–(25) and, with --closed-loop, the sampled-data prediction of each assigned case.
+    Writes per-sample values, quantiles and P(zero dynamics unstable) with its interval.
+    """
+    from .. import closedloop, control, store
+    from ..nonlinear import check_amplitudes, nonlinearity_from_settings
+    from ..rig import load_rig
+    from ..robust import robust
+    from .sweep import parse_grid, read_nonlinearity_table
+    from .zerodyn import parse_dofs
+
+    if (fn is None) != (zeta is None):
+        raise click.UsageError("--fn and --zeta go together")
+    if fn is not None and matrix_path is not None:
+        raise click.UsageError("give one case (--fn HZ --zeta Z) or a test matrix (--matrix FILE), not both")
+    simulate_loop = closed_loop or simulate
+    if simulate_loop and config is None:
+        raise click.UsageError("--closed-loop needs --config RIG.toml (the plant)")
+    if simulate_loop and fn is None and matrix_path is None:
+        raise click.UsageError("--closed-loop needs the assigned cases: --fn HZ --zeta Z or --matrix FILE")
+    if scheduler and workers:
+        warn("--workers is ignored with --scheduler (the cluster has its own workers)")
+    nl = None
+    if config:
+        nl = nonlinearity_from_settings(read_nonlinearity_table(config), where=str(config))
+    X = check_amplitudes(parse_grid(amplitudes, "--amplitudes"), "--amplitudes") if amplitudes else None
+    cases = [(fn, zeta)] if fn is not None else (closedloop.load_matrix(matrix_path) if matrix_path else [])
+    setup = None
+    if simulate_loop:
+        rig = load_rig(config)
+        setup = closedloop.setup_from_rig(rig, _NominalStiffness(rig.n))
+        control.check_rate(setup.loop, closedloop.rig_modes_hz(rig), max(c[0] for c in cases))
+        if simulate:
+            closedloop.prepare(setup)
+    progress(f"robust: {frf_file}: {samples} samples, "
+             + (f"scheduler {scheduler}" if scheduler else f"local cluster of {workers or 'all'} worker(s)"))
+    result = robust(frf_file, samples=samples, workers=workers or closedloop.default_workers(), scheduler=scheduler,
+                    batch=batch, progress=True, method=method, averages=averages, time_records=time_records or None,
+                    dof_map=dof_map, band=band, modes=modes, near=near, max_order=max_order, refine=refine,
+                    nonlinearity=nl, amplitudes=X, actuated_dofs=parse_dofs(actuated_dofs), cases=cases,
+                    setup=setup, simulate=simulate, seed=seed)
+    for message in result.warnings:
+        warn(message)
+    datasets, attrs = result.to_datasets()
+    inputs = [frf_file] + [p for p in (config, matrix_path) if p] + list(time_records)
+    attrs[""] = {"robust_run": json.dumps(result.info.as_dict())}   # how it ran: provenance, not results
+    store.write(output, "robust", datasets, group_attrs=attrs, inputs=inputs, command=command_line())
+    if as_json:
+        emit_json(result.summary())
+        return
+    u = result.unstable
+    info = result.info
+    click.echo(f"{output}: {result.samples} samples ({attrs['robust']['method']}), {u.n} fitted; "
+               f"{info.tasks} tasks of {info.batch} on {info.workers} worker(s) in {info.wall_seconds:.1f} s")
+    q = datasets
+    for j, f0 in enumerate(result.nominal["fn"]):
+        click.echo(f"  mode {j + 1}: f_n = {f0:.4f} Hz [{q['robust/summary/fn'][0, j]:.4f}, "
+                   f"{q['robust/summary/fn'][-1, j]:.4f}], zeta = {100 * result.nominal['zeta'][j]:.3f} % "
+                   f"[{100 * q['robust/summary/zeta'][0, j]:.3f}, {100 * q['robust/summary/zeta'][-1, j]:.3f}] (5–95 %)")
+    click.echo(f"  zero dynamics {'stable' if result.nominal['zd_stable'] else 'UNSTABLE'} for the measured FRF; "
+               f"P(unstable at some amplitude) = {u.text()}")
+    for c, p in zip(cases, result.closed_loop_unstable()):
+        if p.k:
+            click.echo(f"  closed loop {c[0]:g} Hz, zeta {c[1]:g}: P(predicted unstable) = {p.text()}")
+
+
+class _NominalStiffness(dict):
+    """Placeholder for setup_from_rig's controller file: every sample brings its own m, c, k."""
+
+    def __init__(self, n: int):
+        import numpy as np
+
+        super().__init__({f"modal/dynamic_stiffness/{name}": np.eye(n) for name in "mck"})
+        self["modal/dofs"] = np.arange(1, n + 1)
+

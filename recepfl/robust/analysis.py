@@ -1,0 +1,253 @@
+"""``recepfl.robust(...)``: how sure is the verdict? (issue 13, docs/robust.md)
+
+From one frf.h5, a population of plausible modal models — the coherence noise model of the
+H1 estimate for FRF files, or the bootstrap over hits for time records
+(:mod:`.population`) — and, for each, the fit of eq (2), the zero-dynamics poles of eq (26)
+over amplitude with the describing function of eqs (11)–(12) fed back, the gains of eqs
+(22)–(25) for the assigned cases and, with a rig, the sampled-data prediction of the closed
+loop (:mod:`.evaluate`), run on Dask (:mod:`.engine`). The result holds every sample, the
+quantiles and the probability that the zero dynamics are unstable at some amplitude with its
+Clopper–Pearson interval (:mod:`.summary`).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .. import store
+from ..errors import DataError, FitError
+from ..fit import fit_frf
+from ..nonlinear import check_amplitudes, default_amplitudes
+from ..zerodyn import check_actuated, exact_zero_dynamics_poles
+from . import engine
+from .evaluate import FitSettings, Problem, evaluate_sample, fields, oscillatory_branches
+from .population import coherence_noise_of, hit_bootstrap_of
+from .summary import CONFIDENCE, LEVELS, Probability, quantiles
+
+METHODS = ("auto", "coherence", "bootstrap")
+#: default amplitude grid of the zero dynamics, points (dense above the gap, as ``sweep``)
+DEFAULT_AMPLITUDES = 24
+#: warn when more than this share of the samples could not be fitted
+FAILED_SHARE = 0.05
+
+
+@dataclass
+class RobustResult:
+    """A population of samples and its statistics (``to_datasets`` gives robust.h5).
+
+    table : per-sample arrays (S, ...) ordered by sample index (names of
+        :func:`recepfl.robust.evaluate.fields`, plus ``index`` and ``error``)
+    nominal : the same fields for the measured FRF itself (no perturbation)
+    problem : the :class:`~recepfl.robust.evaluate.Problem` every sample was computed from
+    info : :class:`~recepfl.robust.engine.RunInfo` (how it ran; provenance, not results)
+    """
+
+    table: dict
+    nominal: dict
+    problem: Problem
+    info: engine.RunInfo | None = None
+
+    @property
+    def ok(self) -> np.ndarray:
+        return np.asarray(self.table["ok"], bool)
+
+    @property
+    def samples(self) -> int:
+        return int(self.table["index"].size)
+
+    @property
+    def unstable(self) -> Probability:
+        """P(zero dynamics unstable at some amplitude of the grid), over the fitted samples."""
+        return Probability.of(~np.asarray(self.table["zd_stable"], bool), self.ok)
+
+    def closed_loop_unstable(self) -> list[Probability]:
+        """P(predicted closed loop unstable), one per case (empty without a closed loop)."""
+        if "cl_stable" not in self.table:
+            return []
+        return [Probability.of(~self.table["cl_stable"][:, c], self.ok) for c in range(len(self.problem.cases))]
+
+    @property
+    def warnings(self) -> list[str]:
+        failed = int(np.count_nonzero(~self.ok))
+        out = []
+        if failed > FAILED_SHARE * self.samples:
+            first = next(e for e in self.table["error"] if e)
+            out.append(f"{failed} of {self.samples} samples could not be fitted (first: {first}); "
+                       "the probabilities are over the others and may be biased")
+        return out
+
+    def to_datasets(self) -> tuple[dict, dict]:
+        """(datasets, group attributes) of robust.h5 (docs/robust.md)."""
+        t, p = self.table, self.problem
+        ok = self.ok
+        d = {
+            "robust/samples/index": t["index"], "robust/samples/ok": ok,
+            "robust/samples/error": np.array([str(e) for e in t["error"]], dtype=str),
+            "robust/modal/fn": t["fn"], "robust/modal/zeta": t["zeta"], "robust/modal/poles": t["poles"],
+            "robust/modal/fit_error": t["fit_error"],
+            "robust/modal/nominal_fn": self.nominal["fn"], "robust/modal/nominal_zeta": self.nominal["zeta"],
+            "robust/dynamic_stiffness/m": t["m"], "robust/dynamic_stiffness/c": t["c"],
+            "robust/dynamic_stiffness/k": t["k"],
+            "robust/zerodyn/amplitude": p.amplitudes, "robust/zerodyn/poles": t["zd_poles"],
+            "robust/zerodyn/margin": t["zd_margin"], "robust/zerodyn/zeta_min": t["zd_zeta_min"],
+            "robust/zerodyn/stable": t["zd_stable"], "robust/zerodyn/real_zeros_dropped": t["zd_real_dropped"], "robust/zerodyn/nominal_margin": self.nominal["zd_margin"],
+            "robust/summary/levels": np.asarray(LEVELS),
+            "robust/summary/fn": quantiles(t["fn"], ok), "robust/summary/zeta": quantiles(t["zeta"], ok),
+            "robust/summary/margin": quantiles(t["zd_margin"], ok),
+            "robust/summary/zeta_min": quantiles(t["zd_zeta_min"], ok),
+        }
+        if p.cases:
+            d.update({"robust/control/fn_assigned": np.array([c[0] for c in p.cases]),
+                      "robust/control/zeta_assigned": np.array([c[1] for c in p.cases]),
+                      "robust/control/Kx": t["Kx"], "robust/control/Kv": t["Kv"]})
+        if "cl_stable" in t:
+            probs = self.closed_loop_unstable()
+            d.update({"robust/closed_loop/pole": t["cl_pole"], "robust/closed_loop/fn": t["cl_fn"],
+                      "robust/closed_loop/zeta": t["cl_zeta"], "robust/closed_loop/stable": t["cl_stable"],
+                      "robust/closed_loop/spectral_radius": t["cl_radius"],
+                      "robust/closed_loop/nominal_fn": self.nominal["cl_fn"],
+                      "robust/closed_loop/nominal_zeta": self.nominal["cl_zeta"],
+                      "robust/closed_loop/p_unstable": np.array([q.value for q in probs]),
+                      "robust/closed_loop/p_unstable_interval": np.array([[q.low, q.high] for q in probs]),
+                      "robust/summary/cl_fn": quantiles(t["cl_fn"], ok),
+                      "robust/summary/cl_zeta": quantiles(t["cl_zeta"], ok)})
+        if "sim_fn" in t:
+            d.update({"robust/simulation/fn": t["sim_fn"], "robust/simulation/zeta": t["sim_zeta"],
+                      "robust/simulation/diverged": t["sim_diverged"],
+                      "robust/summary/sim_zeta": quantiles(t["sim_zeta"], ok)})
+        u = self.unstable
+        nl = p.nonlinearity
+        attrs = {
+            "method": p.source.method, "samples": self.samples, "seed": int(p.seed),
+            "rng": "numpy PCG64 seeded by SeedSequence(seed, spawn_key=(index,)) (+ (index, dof) per DOF "
+                   "for the bootstrap)",
+            "valid": u.n, "failed": int(np.count_nonzero(~ok)),
+            "p_unstable": u.value, "p_unstable_low": u.low, "p_unstable_high": u.high, "n_unstable": u.k,
+            "confidence": CONFIDENCE, "interval": "Clopper-Pearson (exact binomial)",
+            "nominal_stable": bool(self.nominal["zd_stable"]),
+            "actuated_dofs": [int(v) for v in np.asarray(self._dofs())[p.actuated]],
+            "fit": json.dumps({"band": p.fit.band, "near": p.fit.near, "max_order": p.fit.max_order,
+                               "refine": p.fit.refine, "residuals": p.fit.residuals}),
+        }
+        if nl is not None:
+            attrs.update({"nl_dof": nl.dof + 1, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps})
+        if p.source.method == "coherence":
+            attrs["averages"] = int(p.source.averages)
+        else:
+            attrs["hits"] = json.dumps({str(k): v for k, v in p.source.hits.items()})
+        return d, {"robust": attrs}
+
+    def _dofs(self) -> np.ndarray:
+        return np.union1d(self.problem.out_dofs, self.problem.in_dofs)
+
+    def summary(self) -> dict:
+        """The ``--json`` summary."""
+        t, ok = self.table, self.ok
+        q_fn, q_zeta = quantiles(t["fn"], ok), quantiles(t["zeta"], ok)
+        u = self.unstable
+        out = {"method": self.problem.source.method, "samples": self.samples, "valid": u.n, "seed": self.problem.seed,
+               "p_unstable": u.value, "p_unstable_interval": [u.low, u.high], "confidence": CONFIDENCE,
+               "nominal_stable": bool(self.nominal["zd_stable"]),
+               "modes": [{"fn": float(self.nominal["fn"][j]), "fn_5_95": [q_fn[0, j], q_fn[-1, j]],
+                          "zeta": float(self.nominal["zeta"][j]), "zeta_5_95": [q_zeta[0, j], q_zeta[-1, j]]}
+                         for j in range(q_fn.shape[1])],
+               "min_margin_5": float(np.nanmin(quantiles(t["zd_margin"], ok)[0])),
+               "warnings": self.warnings}
+        if self.closed_loop_unstable():
+            out["closed_loop_p_unstable"] = [q.value for q in self.closed_loop_unstable()]
+        if self.info is not None:
+            out["run"] = self.info.as_dict()
+        return out
+
+
+def build_problem(frf, *, method: str = "auto", averages: int | None = None, time_records=None,
+                  dof_map: str | None = None, band=None, modes: int | None = None, near=None,
+                  max_order: int | None = None, refine: bool = True, nonlinearity=None, amplitudes=None,
+                  actuated_dofs=(1,), cases=(), setup=None, simulate: bool = False, seed: int = 0):
+    """The :class:`Problem` and the nominal row (the measured FRF's own fit and analysis).
+
+    ``frf`` is a path or a read frf.h5. The nominal fit takes ``band``/``modes``/``near``/
+    ``max_order`` as ``recepfl fit`` does; every sample then picks the stable poles nearest the
+    nominal f_n (so mode j is the same mode in every sample). See :func:`robust` for the rest.
+    """
+    data = frf if isinstance(frf, store.StoredFile) else store.read(frf, "frf")
+    where = f"{data.path}: "
+    if method not in METHODS:
+        raise DataError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    attrs = data.group_attrs("frf")
+    if method == "auto":
+        method = "bootstrap" if (attrs.get("estimator") == "H1" or time_records) else "coherence"
+    source = hit_bootstrap_of(data, time_records, dof_map) if method == "bootstrap" else coherence_noise_of(data, averages)
+    out_dofs, in_dofs = (np.asarray(data[k]).astype(int) for k in ("frf/out_dofs", "frf/in_dofs"))
+    dofs = np.union1d(out_dofs, in_dofs)
+    actuated = check_actuated(list(actuated_dofs), dofs.size, dofs)
+    window_decay = float(attrs.get("window_decay", 0.0))
+    quantity = str(attrs.get("quantity_measured", "receptance"))
+    settings = FitSettings(band=None if band is None else (float(band[0]), float(band[1])), modes=modes,
+                           near=None if near is None else tuple(float(f) for f in near), max_order=max_order,
+                           refine=refine)
+    H0 = source.nominal()
+    nominal_fit = fit_frf(source.freq, H0, out_dofs, in_dofs, band=settings.band, max_order=max_order, modes=modes,
+                          near=settings.near, tolerances=settings.tolerances, window_decay=window_decay,
+                          window_quantity=quantity, refine=refine, where=where)
+    if nominal_fit.dynamic_stiffness is None:
+        raise FitError(f"{where}the nominal fit has no dynamic stiffness (fit more modes)")
+    X = (default_amplitudes(nonlinearity.gap, DEFAULT_AMPLITUDES) if amplitudes is None and nonlinearity is not None
+         else check_amplitudes(amplitudes if amplitudes is not None else [0.0], "amplitudes"))
+    zd, _ = oscillatory_branches(exact_zero_dynamics_poles(nominal_fit.model, nonlinearity, X, actuated))
+    problem = Problem(source=source, out_dofs=out_dofs, in_dofs=in_dofs, window_decay=window_decay, quantity=quantity,
+                      fit=replace(settings, near=tuple(float(f) for f in nominal_fit.model.fn), modes=None),
+                      nonlinearity=nonlinearity, amplitudes=X, actuated=actuated, cases=tuple(cases), setup=setup,
+                      simulate=bool(simulate), seed=int(seed), n_modes=int(nominal_fit.model.poles.size),
+                      n_zero=int(zd.shape[1]))
+    nominal, error = evaluate_sample(problem, -1, H=H0)
+    if error:
+        raise FitError(f"{where}the measured FRF itself fails the analysis: {error}")
+    again, _ = evaluate_sample(problem, -1, H=H0)   # warm: the time of a sample, for the batch size
+    nominal["seconds"] = again["seconds"]
+    return problem, nominal
+
+
+def robust(frf, *, samples: int = 200, workers: int = 1, scheduler: str | None = None, batch: int | None = None,
+           client=None, serial: bool = False, progress: bool = False, **settings) -> RobustResult:
+    """How sure is the verdict: a population of plausible modal models of one hammer test.
+
+    Parameters
+    ----------
+    frf : path of frf.h5 (or a read one)
+    samples : population size S
+    workers : processes of the local Dask cluster (ignored with ``scheduler`` or ``client``)
+    scheduler : ``tcp://HOST:PORT`` of an existing Dask scheduler
+    batch : samples per Dask task (default: enough work per task for < 10 % overhead)
+    client : an existing :class:`distributed.Client` to use
+    serial : compute in this process, without Dask (same numbers)
+    progress : Dask's progress bar on stderr
+    **settings : of :func:`build_problem` — ``method`` ("auto": bootstrap for H1 of time
+        records, else coherence), ``averages``, ``time_records``, ``dof_map``, ``band``,
+        ``modes``, ``near``, ``max_order``, ``refine``, ``nonlinearity``
+        (:class:`~recepfl.nonlinear.GapDescribingFunction`), ``amplitudes`` (m),
+        ``actuated_dofs`` (DOF numbers), ``cases`` ((f_n, ζ) pairs), ``setup`` (a
+        :class:`~recepfl.closedloop.SimSetup` for the closed-loop prediction), ``simulate``,
+        ``seed``
+    """
+    if samples < 1:
+        raise DataError(f"samples must be at least 1, got {samples}")
+    problem, nominal = build_problem(frf, **settings)
+    if serial:
+        return RobustResult(engine.run_serial(problem, samples), nominal, problem)
+    table, info = engine.run(problem, samples, workers=workers, scheduler=scheduler, batch=batch,
+                             seconds_per_sample=float(nominal["seconds"]), progress=progress, client=client)
+    return RobustResult(table, nominal, problem, info)
+
+
+def reproduce(problem: Problem, index: int) -> dict:
+    """Sample ``index`` again, in this process (bit for bit what the run stored)."""
+    values, error = evaluate_sample(problem, index)
+    values["error"] = error
+    return values
+
+
+__all__ = ["METHODS", "RobustResult", "build_problem", "fields", "reproduce", "robust"]

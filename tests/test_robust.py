@@ -1,0 +1,158 @@
+"""recepfl.robust: noise model, bootstrap, seeds, intervals, the per-sample pipeline (fast part).
+
+The cluster tests (local process clusters, a scheduler started as its own process, a worker
+killed mid-run) and the coverage of the intervals over 200 repeated experiments are in
+tests/test_robust_cluster.py (slow).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from conftest import PIPELINES, SAMPLE_DATA
+from recepfl import store
+from recepfl.robust import build_problem, clopper_pearson
+from recepfl.robust.engine import batch_size, run_serial
+from recepfl.robust.population import CoherenceNoise, h1_standard_deviation, sample_seed
+
+BAND = (3.0, 25.0)
+
+def synthetic_frf(path, rig, coherence=0.9999, averages=5, seed=1, lines=np.arange(3.0, 25.0, 0.05)):
+    """frf.h5 of the exact rig receptance plus H1 noise drawn from the coherence model itself."""
+    H_true = rig.receptance(lines)
+    sigma = h1_standard_deviation(H_true, np.full(H_true.shape, coherence), averages)
+    z = np.random.default_rng(seed).standard_normal((2,) + H_true.shape)
+    H = H_true + sigma * (z[0] + 1j * z[1])
+    store.write(path, "frf", {"frf/freq": lines, "frf/H": H, "frf/out_dofs": np.arange(1, 4),
+                              "frf/in_dofs": np.arange(1, 4), "frf/coherence": np.full(H.shape, coherence)},
+                group_attrs={"frf": {"averages": averages, "window_decay": 0.0, "quantity_measured": "receptance",
+                                     "estimator": "imported", "reciprocity_filled": "[]"}},
+                command="test")
+    return path
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory, rig):
+    """A small problem: the rig's FRFs, 5 amplitudes of the zero dynamics, two assigned cases."""
+    from recepfl.nonlinear import GapDescribingFunction
+
+    path = synthetic_frf(tmp_path_factory.mktemp("robust") / "frf.h5", rig)
+    nl = GapDescribingFunction.from_rig(rig.nonlinearity)
+    return build_problem(path, modes=3, band=BAND, max_order=8, nonlinearity=nl,
+                         amplitudes=[2e-5, 4e-5, 1e-4, 3e-4, 1e-3], cases=[(16.0, 0.05), (19.0, 0.2)], seed=7)
+
+def test_h1_standard_deviation_matches_brute_force_h1_estimates():
+    """Real and imaginary parts of H1 of n averages with output noise each have the variance
+    (1 − γ²)/(2nγ²)|H|² (Bendat & Piersol 9.52/9.53); checked by 40 000 simulated H1 estimates."""
+    rng = np.random.default_rng(3)
+    H, n, trials, noise = 2.0 - 1.0j, 8, 40_000, 0.35
+    F = rng.standard_normal((trials, n)) + 1j * rng.standard_normal((trials, n))
+    X = H * F + noise * (rng.standard_normal((trials, n)) + 1j * rng.standard_normal((trials, n)))
+    H1 = np.sum(X * F.conj(), axis=1) / np.sum(np.abs(F) ** 2, axis=1)
+    gamma2 = np.abs(H) ** 2 * 2 / (np.abs(H) ** 2 * 2 + 2 * noise**2)   # true coherence |H|²Gff/Gxx
+    sigma = h1_standard_deviation(np.array([H]), np.array([gamma2]), n)[0]
+    # the large-n formula; at n = 8 the exact variance is larger by n/(n − 1) (complex F-statistics)
+    assert np.std(H1.real) == pytest.approx(sigma * np.sqrt(n / (n - 1)), rel=0.03)
+    assert np.std(H1.imag) == pytest.approx(sigma * np.sqrt(n / (n - 1)), rel=0.03)
+
+def test_clopper_pearson_equals_scipys_exact_binomial_interval():
+    from scipy.stats import binomtest
+
+    for k, n in ((0, 200), (3, 200), (17, 50), (50, 50), (1, 1)):
+        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="exact")
+        assert clopper_pearson(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
+
+def test_a_sample_draw_is_a_pure_function_of_seed_and_index():
+    H = np.ones((4, 2, 2), complex)
+    noise = CoherenceNoise(np.arange(4.0), H, np.full(H.shape, 0.1), np.array([1, 2]), np.array([1, 2]),
+                           filled=((1, 2),))
+    a, b, c = noise.draw(5, 3), noise.draw(5, 3), noise.draw(5, 4)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    assert np.array_equal(a[:, 0, 1], a[:, 1, 0])      # a reciprocity-filled entry is its mirror
+    # the i-th child of SeedSequence(seed).spawn(): any worker, any order, the same stream
+    assert sample_seed(5, 3).generate_state(4).tolist() == np.random.SeedSequence(5).spawn(4)[3].generate_state(4).tolist()
+
+def test_batches_hold_enough_work_and_every_worker_several_tasks():
+    assert batch_size(200, 2, 0.25) == 4          # ≥ 1 s of work per task
+    assert batch_size(200, 2, 0.001) == 25        # ≥ 4 tasks per worker
+    assert batch_size(3, 8, 5.0) == 1
+
+def test_samples_scatter_around_the_nominal_fit_and_are_reproducible(small):
+    problem, nominal = small
+    table = run_serial(problem, 4)
+    assert table["ok"].all() and table["index"].tolist() == [0, 1, 2, 3]
+    # reference rig modes (DESIGN.md): 7.59, 11.16, 17.73 Hz
+    assert nominal["fn"] == pytest.approx([7.59, 11.16, 17.73], abs=0.01)
+    spread = np.abs(table["fn"] / nominal["fn"] - 1)
+    assert 0 < spread.max() < 1e-3
+    assert nominal["zd_stable"] and table["zd_stable"].all()
+    # the gains of eq (25) on the actuated column: Kx11 = k11 − m11 ω², per case and sample
+    omega = 2 * np.pi * np.array([16.0, 19.0])
+    np.testing.assert_allclose(table["Kx"][:, :, 0, 0], table["k"][:, None, 0, 0] - table["m"][:, None, 0, 0] * omega**2)
+    again = run_serial(problem, 4)
+    for name in ("fn", "zeta", "zd_poles", "Kx"):
+        assert np.array_equal(table[name], again[name], equal_nan=True)
+
+def test_threads_cluster_gives_the_serial_result_bit_for_bit(small):
+    """Two in-process workers, batches of one, tasks finishing in any order: the same table."""
+    from distributed import Client, LocalCluster
+
+    from recepfl.robust import engine
+
+    problem, _ = small
+    serial = run_serial(problem, 3)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None,
+                      scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}) as cluster, Client(cluster) as client:
+        table, info = engine.run(problem, 3, batch=1, progress=False, client=client)
+    assert info.tasks == 3 and info.workers == 2
+    for name in serial:
+        if name != "seconds":
+            assert np.array_equal(serial[name], table[name], equal_nan=serial[name].dtype.kind in "fc"), name
+
+def test_hit_bootstrap_reproduces_the_import_and_resamples_hits(tmp_path):
+    from recepfl import io
+    from recepfl.robust.population import hit_bootstrap_of
+
+    matrix = io.import_files([SAMPLE_DATA / "time_bin.uff"], io.ImportOptions(exp_window=0.0936166))
+    path = tmp_path / "frf.h5"
+    store.write(path, "frf", matrix.datasets(), group_attrs=matrix.group_attrs(),
+                inputs=[SAMPLE_DATA / "time_bin.uff"], command="test")
+    source = hit_bootstrap_of(store.read(path, "frf"))
+    assert source.hits == {1: 5, 2: 5, 3: 5}
+    assert np.array_equal(source.nominal(), matrix.H)
+    a, b = source.draw(0, 1), source.draw(0, 1)
+    assert np.array_equal(a, b) and not np.array_equal(a, matrix.H)
+    # the H1 of the chosen hits, by hand at DOF 1 for sample 1
+    chosen = np.random.default_rng(sample_seed(0, 1, 1)).integers(0, 5, 5)
+    picked = io.import_files([SAMPLE_DATA / "time_bin.uff"], io.ImportOptions(
+        exp_window=0.0936166, hit_selection=lambda dof, n: chosen if dof == 1 else range(n)))
+    assert np.array_equal(a[:, :, 0], picked.H[:, :, 0])
+
+def test_robust_result_datasets_follow_the_contract(small, tmp_path):
+    from recepfl.robust import RobustResult
+
+    problem, nominal = small
+    result = RobustResult(run_serial(problem, 3), nominal, problem)
+    datasets, attrs = result.to_datasets()
+    path = store.write(tmp_path / "robust.h5", "robust", datasets, group_attrs=attrs, command="test")
+    back = store.read(path, "robust")
+    assert back["robust/modal/fn"].shape == (3, 3)
+    a = back.group_attrs("robust")
+    assert a["p_unstable"] == 0.0 and a["p_unstable_low"] == 0.0
+    assert a["p_unstable_high"] == pytest.approx(1 - 0.025 ** (1 / 3))      # Clopper–Pearson, k = 0
+    assert back["robust/summary/fn"].shape == (5, 3)
+
+def test_cli_refuses_an_frf_without_noise_information(tmp_path, rig):
+    from recepfl.cli import main
+
+    path = tmp_path / "frf.h5"
+    H = rig.receptance(np.arange(3.0, 25.0, 0.1))
+    store.write(path, "frf", {"frf/freq": np.arange(3.0, 25.0, 0.1), "frf/H": H, "frf/out_dofs": np.arange(1, 4),
+                              "frf/in_dofs": np.arange(1, 4)}, command="test")
+    result = CliRunner().invoke(main, ["robust", str(path), "-o", str(tmp_path / "r.h5"), "--samples", "2",
+                                       "--config", str(PIPELINES / "gap_rig.toml")])
+    assert result.exit_code == 1 and "no /frf/coherence" in result.output
+    assert not (tmp_path / "r.h5").exists()
+    bad = CliRunner().invoke(main, ["robust", str(path), "-o", str(tmp_path / "r.h5"), "--scheduler", "localhost"])
+    assert bad.exit_code == 2 and "tcp://HOST:PORT" in bad.output
