@@ -75,7 +75,7 @@ def test_a_sample_draw_is_a_pure_function_of_seed_and_index():
 
 def test_batches_hold_enough_work_and_every_worker_several_tasks():
     assert batch_size(200, 2, 0.25) == 4          # ≥ 1 s of work per task
-    assert batch_size(200, 2, 0.001) == 25        # ≥ 4 tasks per worker
+    assert batch_size(200, 2, 0.001) == 13        # ≥ 8 tasks per worker
     assert batch_size(3, 8, 5.0) == 1
 
 def test_samples_scatter_around_the_nominal_fit_and_are_reproducible(small):

@@ -52,7 +52,7 @@ def _scheduler(ctx, param, value):
 @click.option("--workers", type=click.IntRange(min=1), help="Processes of the local Dask cluster [the available cores].")
 @click.option("--scheduler", callback=_scheduler, metavar="tcp://HOST:PORT",
               help="Run on an existing Dask scheduler instead of a local cluster.")
-@click.option("--batch", type=click.IntRange(min=1), help="Samples per Dask task [≥ 1 s of work, ≥ 4 tasks per worker].")
+@click.option("--batch", type=click.IntRange(min=1), help="Samples per Dask task [≥ 1 s of work, ≥ 8 tasks per worker].")
 @json_option
 @stage
 def command(frf_file, output, config, samples, seed, method, averages, time_records, dof_map, band, modes, near,

@@ -23,8 +23,8 @@ from .evaluate import Problem, concatenate, evaluate_batch
 
 #: a task should hold at least this much work (s) so that Dask's per-task cost stays < 10 %
 TASK_SECONDS = 1.0
-#: tasks per worker at least (load balance, and a lost worker costs little)
-TASKS_PER_WORKER = 4
+#: tasks per worker at least (load balance: the idle tail is ≤ 1/8 of a worker's share; a lost worker costs little)
+TASKS_PER_WORKER = 8
 
 
 def batch_size(samples: int, workers: int, seconds_per_sample: float) -> int:
