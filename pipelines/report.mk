@@ -36,12 +36,15 @@ HAVE_SWEEP   := $(and $(HAVE_FIT),$(call have,sweep,sweep))
 HAVE_ZERODYN := $(and $(HAVE_SWEEP),$(call have,zerodyn,zerodyn))
 HAVE_SIM     := $(and $(HAVE_FIT),$(call have,simulate,simulate))
 HAVE_SIM_LOOP := $(and $(HAVE_FIT),$(call have,simulate,simulate_loop))
+HAVE_ROBUST  := $(and $(HAVE_IMPORT),$(call have,robust,robust))
 
 STAGE_FILES := $(if $(HAVE_IMPORT),$(BUILD)/frf.h5) $(if $(HAVE_FIT),$(BUILD)/modal.h5) \
                $(if $(HAVE_SWEEP),$(BUILD)/sweep.h5) $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) \
-               $(if $(HAVE_SIM),$(BUILD)/sim.h5) $(if $(HAVE_SIM_LOOP),$(BUILD)/sim_loop.h5)
+               $(if $(HAVE_SIM),$(BUILD)/sim.h5) $(if $(HAVE_SIM_LOOP),$(BUILD)/sim_loop.h5) \
+               $(if $(HAVE_ROBUST),$(BUILD)/robust.h5)
 SKIPPED := $(if $(HAVE_IMPORT),,import) $(if $(HAVE_FIT),,fit) $(if $(HAVE_SWEEP),,sweep) \
-           $(if $(HAVE_ZERODYN),,zerodyn) $(if $(HAVE_SIM),,simulate) $(if $(HAVE_SIM_LOOP),,simulate_loop)
+           $(if $(HAVE_ZERODYN),,zerodyn) $(if $(HAVE_SIM),,simulate) $(if $(HAVE_SIM_LOOP),,simulate_loop) \
+           $(if $(HAVE_ROBUST),,robust)
 SKIP_MESSAGE = make report: skipped (no command, no table in $(STUDY), or no input yet): $(strip $(SKIPPED))
 # run a stage: `recepfl $(1)` with the options of study table $(3) (default: the table named like
 # the stage; a table named otherwise must say `command = "$(1)"`, checked before the run), then
@@ -78,3 +81,7 @@ $(BUILD)/sim.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(R
 
 $(BUILD)/sim_loop.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@,simulate_loop)
+
+# how sure the verdict is (docs/robust.md): a population of plausible tests from frf.h5
+$(BUILD)/robust.h5: $(BUILD)/frf.h5 $(RIG) $(MATRIX) $(STAGE_DEPS)
+	$(call run_stage,robust,$< -o $@)

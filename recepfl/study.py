@@ -25,6 +25,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from .cli import COMMANDS
 from .errors import ConfigError, InputFileError, RecepflError
 
 if sys.version_info >= (3, 11):
@@ -35,7 +36,8 @@ else:  # pragma: no cover
 #: options that take several separate values (click ``nargs``)
 MULTI_VALUE = frozenset({"band", "dynamic_stiffness_band"})
 
-STAGES = ("synth", "import", "fit", "sweep", "zerodyn", "simulate", "report")
+#: the commands a study table can run: every command of recepfl.cli.COMMANDS but inspect
+STAGES = tuple(name for name in COMMANDS if name != "inspect")
 
 
 def load_study(path: str | Path) -> dict:

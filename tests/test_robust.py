@@ -156,3 +156,22 @@ def test_cli_refuses_an_frf_without_noise_information(tmp_path, rig):
     assert not (tmp_path / "r.h5").exists()
     bad = CliRunner().invoke(main, ["robust", str(path), "-o", str(tmp_path / "r.h5"), "--scheduler", "localhost"])
     assert bad.exit_code == 2 and "tcp://HOST:PORT" in bad.output
+
+
+def test_the_report_draws_the_stored_bands_and_states_the_probability(small, tmp_path):
+    from recepfl.report import compute_figures, load_study, verdicts
+    from recepfl.robust import RobustResult
+
+    problem, nominal = small
+    datasets, attrs = RobustResult(run_serial(problem, 5), nominal, problem).to_datasets()
+    store.write(tmp_path / "robust.h5", "robust", datasets, group_attrs=attrs, command="test")
+    study = load_study(tmp_path)
+    specs, notes = compute_figures(study)
+    by_name = {spec.name: spec for spec in specs}
+    band = {s.key: s for s in by_name["fig09_robust_zero_dynamics_margin"].panels[0].series}
+    np.testing.assert_array_equal(band["margin_q05"].y, datasets["robust/summary/margin"][0])
+    np.testing.assert_array_equal(band["margin_q95"].y, datasets["robust/summary/margin"][-1])
+    assert "robust_modal_spread" in by_name
+    assert any("fig13_robust_closed_loop_zeta" in note for note in notes)   # no --closed-loop in this file
+    found = [v for v in verdicts(study, {}) if v.topic == "robustness of the zero dynamics"]
+    assert found[0].ok is True and "0 of 5" in found[0].text

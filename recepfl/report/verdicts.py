@@ -143,6 +143,10 @@ def verdicts(study: Study, tables: dict | None = None) -> list[Verdict]:
         out.append(Verdict("zero dynamics", stable, text + "."))
     else:
         out.append(Verdict("zero dynamics", None, "zerodyn.h5 missing: no stability verdict."))
+    if study.robust is not None:
+        from .figures_robust import robust_verdict
+
+        out.append(robust_verdict(study))
     if study.sim is not None and "closed_loop_assigned_vs_achieved" in tables:
         t = tables["closed_loop_assigned_vs_achieved"]
         sat = t["saturated"].to_numpy(bool)

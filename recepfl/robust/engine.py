@@ -92,16 +92,30 @@ def run(problem: Problem, samples: int, *, workers: int = 1, scheduler: str | No
         futures = [client.submit(evaluate_batch, shared, list(chunk), key=f"robust-{problem.seed}-{chunk.start}-{id(shared)}",
                                  retries=retries, pure=False) for chunk in chunks]
         if progress:
-            from distributed import progress as dask_progress
-
-            with contextlib.redirect_stdout(sys.stderr):   # Dask's text bar writes to stdout
-                dask_progress(futures)
-                sys.stderr.write("\n")
+            _show_progress(futures)
         batches = client.gather(futures)
         label = scheduler or f"LocalCluster({n_workers} processes, 127.0.0.1)"
     table = concatenate(batches)
     info = RunInfo(label, n_workers, size, len(chunks), time.perf_counter() - start, float(table["seconds"].sum()))
     return table, info
+
+
+def _show_progress(futures) -> None:
+    """Dask's progress bar on stderr when it is a terminal; else a line at every tenth of the tasks
+    (a log file would get a bar redrawn ten times a second)."""
+    if sys.stderr.isatty():
+        from distributed import progress as dask_progress
+
+        with contextlib.redirect_stdout(sys.stderr):   # Dask's text bar writes to stdout
+            dask_progress(futures)
+        sys.stderr.write("\n")
+        return
+    from distributed import as_completed
+
+    step = max(len(futures) // 10, 1)
+    for done, _ in enumerate(as_completed(futures), 1):
+        if done % step == 0 or done == len(futures):
+            print(f"robust: {done}/{len(futures)} tasks done", file=sys.stderr)
 
 
 def run_serial(problem: Problem, samples: int) -> dict:
