@@ -25,7 +25,7 @@ def _problem(folder: Path):
     from recepfl import io, store
     from recepfl.cli.sweep import read_nonlinearity_table
     from recepfl.nonlinear import nonlinearity_from_settings
-    from recepfl.robust import build_problem
+    from recepfl.uncertainty import build_problem
 
     matrix = io.import_files([ROOT / "sample_data" / "frf_bin.uff"])
     path = store.write(folder / "frf.h5", "frf", matrix.datasets(), group_attrs=matrix.group_attrs(), command="bench")
@@ -36,7 +36,7 @@ def _problem(folder: Path):
 def main() -> str:
     from distributed import Client
 
-    from recepfl.robust.engine import batch_size, local_cluster, run, run_serial
+    from recepfl.uncertainty.engine import batch_size, local_cluster, run, run_serial
 
     load_before = os.getloadavg()
     rows = []
@@ -50,7 +50,7 @@ def main() -> str:
         for workers, batch in ((1, None), (1, 1), (2, None)):
             start = time.perf_counter()
             with local_cluster(workers) as cluster, Client(cluster) as client:
-                client.run(lambda: __import__("recepfl.robust.analysis") and None)
+                client.run(lambda: __import__("recepfl.uncertainty.analysis") and None)
                 startup = time.perf_counter() - start
                 run(problem, 2 * workers, batch=1, progress=False, client=client)   # warm the workers
                 table, info = run(problem, SAMPLES, batch=batch, seconds_per_sample=per_sample, progress=False,

@@ -10,8 +10,19 @@ A library first, a thin CLI on top. One module per pipeline stage:
 - :mod:`recepfl.control` — the control law (eqs 22–25)
 - :mod:`recepfl.simulation` — time-domain model of the gap rig in closed loop
 - :mod:`recepfl.report` — figures and tables
+- :mod:`recepfl.uncertainty` — how sure the verdict is: populations of plausible tests on Dask (:func:`robust`)
 - :mod:`recepfl.store` — the HDF5 contract files
 - :mod:`recepfl.rig` — the reference rig (TOML) as M, C, K and its exact receptance
 """
 
 __version__ = "0.1.0"
+
+
+def robust(frf, **settings):
+    """How sure is the verdict: a population of plausible modal models of the test in ``frf``
+    (frf.h5), each fitted and analysed (zero dynamics over amplitude, gains, closed loop), on
+    Dask (:func:`recepfl.uncertainty.robust`; docs/robust.md). Returns a
+    :class:`~recepfl.uncertainty.RobustResult`."""
+    from .uncertainty import robust as _robust
+
+    return _robust(frf, **settings)

@@ -126,7 +126,7 @@ class ImportOptions:
     flip_force: bool = False            #: change the sign of every force (reference) channel
     flip_force_at: list[int] | None = None     #: … of the force channels at these DOFs only
     #: time records: (excitation DOF, number of hits) → indices of the hits to average, with
-    #: repetition (a bootstrap resample, :mod:`recepfl.robust`); None = every hit once
+    #: repetition (a bootstrap resample, :mod:`recepfl.uncertainty`); None = every hit once
     hit_selection: Callable[[int, int], Sequence[int]] | None = None
 
 
@@ -304,7 +304,7 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
     """Read UFF/CSV files and assemble the receptance matrix (module docstring for the rules).
 
     ``read`` (optional) returns ``(records, scan)`` of a path in place of reading the file: the
-    records read once and reused (:mod:`recepfl.robust` resamples the hits of time records).
+    records read once and reused (:mod:`recepfl.uncertainty` resamples the hits of time records).
     Raises :class:`InputFileError` / :class:`DataError` naming the file and the problem.
     """
     options = options or ImportOptions()

@@ -55,6 +55,15 @@ def _h5_attr(path, group, name):
         return h5[group].attrs[name]
 
 
+#: the figures of the contract-fixture study: every one but those of robust.h5, which the fixture
+#: study does not hold (they are drawn and checked in tests/test_robust.py)
+DRAWN = sorted(name for name, (_, needs) in report.FIGURES.items() if "robust" not in needs)
+
+
+def _robust_notes_only(notes) -> bool:
+    return all("robust.h5 missing" in note for note in notes)
+
+
 def _h5(path, name):
     with h5py.File(path, "r") as h5:
         return h5[name][()]
@@ -63,17 +72,17 @@ def _h5(path, name):
 @pytest.mark.slow
 def test_every_figure_and_table_is_written(written):
     out = written.folder
-    assert sorted(written.figures) == sorted(report.FIGURES)
-    for name in report.FIGURES:
+    assert sorted(written.figures) == DRAWN
+    for name in DRAWN:
         assert (out / f"{name}.png").stat().st_size > 10_000
         assert (out / f"{name}.pdf").read_bytes()[:4] == b"%PDF"
     for name in report.TABLES:
         assert (out / f"{name}.csv").is_file()
     index = (out / "index.html").read_text()
     assert index.index("Verdicts") < index.index("<h2>Figures")
-    for name in report.FIGURES:
+    for name in DRAWN:
         assert f"src='{name}.png'" in index
-    assert written.notes == []
+    assert _robust_notes_only(written.notes)
 
 
 def test_frf_figure_draws_measured_file_and_exact_synthesis(study, study_dir, rig):
@@ -254,10 +263,10 @@ def test_verdicts_lead_with_fit_stability_and_assignment(built):
     assert built.verdicts[3].ok is None  # the loop as built is set beside the paper, no pass/fail
     assert "STABLE" in built.verdicts[1].text and "margin" in built.verdicts[1].text
     assert "RFP poles agree with the exact ones" in built.verdicts[1].text
-    assert sorted(built.figures) == sorted(report.FIGURES) and built.notes == []
+    assert sorted(built.figures) == DRAWN and _robust_notes_only(built.notes)
     index = built.index
     assert index.index("Verdicts") < index.index("<h2>Figures")
-    for name in report.FIGURES:
+    for name in DRAWN:
         assert f"src='{name}.png'" in index
 
 

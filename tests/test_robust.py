@@ -1,4 +1,4 @@
-"""recepfl.robust: noise model, bootstrap, seeds, intervals, the per-sample pipeline (fast part).
+"""recepfl.uncertainty (recepfl robust): noise model, bootstrap, seeds, intervals, the per-sample pipeline (fast part).
 
 The cluster tests (local process clusters, a scheduler started as its own process, a worker
 killed mid-run) and the coverage of the intervals over 200 repeated experiments are in
@@ -13,9 +13,9 @@ from click.testing import CliRunner
 
 from conftest import PIPELINES, SAMPLE_DATA
 from recepfl import store
-from recepfl.robust import build_problem, clopper_pearson
-from recepfl.robust.engine import batch_size, run_serial
-from recepfl.robust.population import CoherenceNoise, h1_standard_deviation, sample_seed
+from recepfl.uncertainty import build_problem, clopper_pearson
+from recepfl.uncertainty.engine import batch_size, run_serial
+from recepfl.uncertainty.population import CoherenceNoise, h1_standard_deviation, sample_seed
 
 BAND = (3.0, 25.0)
 
@@ -98,7 +98,7 @@ def test_threads_cluster_gives_the_serial_result_bit_for_bit(small):
     """Two in-process workers, batches of one, tasks finishing in any order: the same table."""
     from distributed import Client, LocalCluster
 
-    from recepfl.robust import engine
+    from recepfl.uncertainty import engine
 
     problem, _ = small
     serial = run_serial(problem, 3)
@@ -112,7 +112,7 @@ def test_threads_cluster_gives_the_serial_result_bit_for_bit(small):
 
 def test_hit_bootstrap_reproduces_the_import_and_resamples_hits(tmp_path):
     from recepfl import io
-    from recepfl.robust.population import hit_bootstrap_of
+    from recepfl.uncertainty.population import hit_bootstrap_of
 
     matrix = io.import_files([SAMPLE_DATA / "time_bin.uff"], io.ImportOptions(exp_window=0.0936166))
     path = tmp_path / "frf.h5"
@@ -130,7 +130,7 @@ def test_hit_bootstrap_reproduces_the_import_and_resamples_hits(tmp_path):
     assert np.array_equal(a[:, :, 0], picked.H[:, :, 0])
 
 def test_robust_result_datasets_follow_the_contract(small, tmp_path):
-    from recepfl.robust import RobustResult
+    from recepfl.uncertainty import RobustResult
 
     problem, nominal = small
     result = RobustResult(run_serial(problem, 3), nominal, problem)
@@ -160,7 +160,7 @@ def test_cli_refuses_an_frf_without_noise_information(tmp_path, rig):
 
 def test_the_report_draws_the_stored_bands_and_states_the_probability(small, tmp_path):
     from recepfl.report import compute_figures, load_study, verdicts
-    from recepfl.robust import RobustResult
+    from recepfl.uncertainty import RobustResult
 
     problem, nominal = small
     datasets, attrs = RobustResult(run_serial(problem, 5), nominal, problem).to_datasets()

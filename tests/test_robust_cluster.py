@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from conftest import PIPELINES
-from recepfl.robust import build_problem
-from recepfl.robust.engine import local_cluster, run, run_serial
+from recepfl.uncertainty import build_problem
+from recepfl.uncertainty.engine import local_cluster, run, run_serial
 from test_robust import BAND, small, synthetic_frf  # noqa: F401  (the fixture)
 
 pytestmark = pytest.mark.slow

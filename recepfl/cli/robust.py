@@ -67,7 +67,7 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     from .. import closedloop, control, store
     from ..nonlinear import check_amplitudes, nonlinearity_from_settings
     from ..rig import load_rig
-    from ..robust import robust
+    from ..uncertainty import robust
     from .sweep import parse_grid, read_nonlinearity_table
     from .zerodyn import parse_dofs
 

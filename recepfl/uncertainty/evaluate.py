@@ -3,7 +3,7 @@
 :func:`evaluate_batch` is the unit of work a Dask task runs: a pure function of the
 :class:`Problem` (the data, the noise model and every setting) and the sample indices, the
 seed of each sample being derived from the root seed and its index
-(:func:`recepfl.robust.population.sample_seed`). BLAS is pinned to one thread inside it, so a
+(:func:`recepfl.uncertainty.population.sample_seed`). BLAS is pinned to one thread inside it, so a
 sample gives the same bits on any worker, with any number of workers.
 """
 
@@ -43,7 +43,7 @@ class FitSettings:
 class Problem:
     """Everything a sample needs (picklable, shipped once to every worker).
 
-    source : :class:`~recepfl.robust.population.CoherenceNoise` or ``HitBootstrap``
+    source : :class:`~recepfl.uncertainty.population.CoherenceNoise` or ``HitBootstrap``
     out_dofs, in_dofs : DOF numbers of the FRF matrix; window_decay, quantity : of frf.h5
     fit : :class:`FitSettings`
     nonlinearity : :class:`~recepfl.nonlinear.GapDescribingFunction` (dof from 0) or None

@@ -186,8 +186,8 @@ def hit_bootstrap_of(frf: store.StoredFile, time_records=None, dof_map: str | No
     H = source._import(count)
     if H.shape != frf["frf/H"].shape or not np.allclose(H, frf["frf/H"], rtol=1e-9, atol=0):
         raise DataError(f"{where}: the H1 of its time records ({', '.join(map(str, paths))}) does not reproduce "
-                        "/frf/H (import options not recorded, e.g. --dof-map): give --dof-map, or use "
-                        "--method coherence")
+                        "/frf/H (an import option frf.h5 does not record, e.g. --dof-map, --units, --flip-force): "
+                        "give --dof-map, or use --method coherence")
     if min(counts.values()) < 2:
         raise DataError(f"{where}: a bootstrap over hits needs at least 2 hits per excitation DOF "
                         f"(hits per DOF: {counts})")

@@ -39,10 +39,10 @@ class RobustResult:
     """A population of samples and its statistics (``to_datasets`` gives robust.h5).
 
     table : per-sample arrays (S, ...) ordered by sample index (names of
-        :func:`recepfl.robust.evaluate.fields`, plus ``index`` and ``error``)
+        :func:`recepfl.uncertainty.evaluate.fields`, plus ``index`` and ``error``)
     nominal : the same fields for the measured FRF itself (no perturbation)
-    problem : the :class:`~recepfl.robust.evaluate.Problem` every sample was computed from
-    info : :class:`~recepfl.robust.engine.RunInfo` (how it ran; provenance, not results)
+    problem : the :class:`~recepfl.uncertainty.evaluate.Problem` every sample was computed from
+    info : :class:`~recepfl.uncertainty.engine.RunInfo` (how it ran; provenance, not results)
     """
 
     table: dict
@@ -184,6 +184,9 @@ def build_problem(frf, *, method: str = "auto", averages: int | None = None, tim
     out_dofs, in_dofs = (np.asarray(data[k]).astype(int) for k in ("frf/out_dofs", "frf/in_dofs"))
     dofs = np.union1d(out_dofs, in_dofs)
     actuated = check_actuated(list(actuated_dofs), dofs.size, dofs)
+    if nonlinearity is not None and not 0 <= nonlinearity.dof < dofs.size:
+        raise DataError(f"{where}the nonlinear DOF {nonlinearity.dof + 1} is outside the FRF matrix's DOFs "
+                        f"{dofs.tolist()}")
     window_decay = float(attrs.get("window_decay", 0.0))
     quantity = str(attrs.get("quantity_measured", "receptance"))
     settings = FitSettings(band=None if band is None else (float(band[0]), float(band[1])), modes=modes,

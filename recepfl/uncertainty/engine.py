@@ -1,7 +1,7 @@
 """Running the samples on Dask: a local process cluster by default, or an existing scheduler.
 
 The samples are cut into batches (one Dask task each, :func:`batch_size`); each task is
-:func:`~recepfl.robust.evaluate.evaluate_batch`, a pure function of the problem and its sample
+:func:`~recepfl.uncertainty.evaluate.evaluate_batch`, a pure function of the problem and its sample
 indices, so the result does not depend on where, in which order or how often a task ran. The
 problem is scattered once to every worker. A task lost with its worker is rerun by the
 scheduler (``distributed.scheduler.allowed-failures``); a task that raised is retried
