@@ -11,6 +11,7 @@ A library first, a thin CLI on top. One module per pipeline stage:
 - :mod:`recepfl.simulation` — time-domain model of the gap rig in closed loop
 - :mod:`recepfl.report` — figures and tables
 - :mod:`recepfl.uncertainty` — how sure the verdict is: populations of plausible tests on Dask (:func:`robust`)
+- :mod:`recepfl.realtime` — the controller exported for a real-time target (JSON, C99, MATLAB)
 - :mod:`recepfl.store` — the HDF5 contract files
 - :mod:`recepfl.rig` — the reference rig (TOML) as M, C, K and its exact receptance
 """
@@ -26,3 +27,12 @@ def robust(frf, **settings):
     from .uncertainty import robust as _robust
 
     return _robust(frf, **settings)
+
+
+def export(target, folder, **options):
+    """Write the controller ``target`` for a real-time target into ``folder``:
+    controller.json, controller.h, controller.c, controller.mat (:func:`recepfl.realtime.export`;
+    ``target`` from :func:`recepfl.realtime.design_target` or :func:`recepfl.realtime.load`)."""
+    from .realtime import export as _export
+
+    return _export(target, folder, **options)

@@ -1,0 +1,97 @@
+"""Writing the exported controller: all files or none.
+
+:func:`export` refuses a design predicted unstable (:class:`~recepfl.errors.UnstableError`)
+unless ``force``; it renders every file in memory first, then writes each to a temporary file in
+the target folder and renames them, so that a failed export leaves no partial set.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError, InputFileError, UnstableError
+from . import c99
+from .design import TargetController
+from .document import to_document
+from .matfile import write_mat
+
+#: the files of an export, in the order they are written
+FILES = ("controller.json", "controller.h", "controller.c", "controller.mat")
+
+
+def unstable_message(target: TargetController) -> str:
+    pred = target.prediction
+    worst = pred.poles[np.argmax(pred.poles.real)] if pred.poles.size else np.nan
+    return (f"the design is predicted unstable (max |z| = {pred.spectral_radius:.6f} > 1, pole "
+            f"{worst.real:+.3g}{worst.imag:+.3g}j rad/s at {abs(worst) / (2 * np.pi):.3g} Hz); "
+            "export refused — change f_n, ζ or the loop, or pass --force to export it anyway")
+
+
+def render(target: TargetController, command: str | None = None, verification: dict | None = None) -> dict:
+    """The bytes of every exported file (:data:`FILES`), and the JSON document under ``"doc"``."""
+    doc = to_document(target, command)
+    if verification is not None:
+        doc["verification"] = verification
+    mat = io.BytesIO()
+    write_mat(mat, doc)
+    return {"controller.json": (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode(),
+            "controller.h": c99.header(target, doc).encode(),
+            "controller.c": c99.source(target, doc).encode(),
+            "controller.mat": mat.getvalue(), "doc": doc}
+
+
+def export(target: TargetController, folder, *, force: bool = False, command: str | None = None,
+           verification: dict | None = None) -> dict[str, Path]:
+    """Write controller.json, controller.h, controller.c and controller.mat into ``folder``.
+
+    Parameters
+    ----------
+    target : from :func:`recepfl.realtime.design_target` (or :func:`recepfl.realtime.load`)
+    folder : created if missing (its parent must exist)
+    force : export a design predicted unstable (the JSON says ``"stable": false``)
+    command : the command line recorded in the files (default ``recepfl`` + ``sys.argv[1:]``)
+    verification : the result of :func:`recepfl.realtime.verify_against_sim`, stored as the
+        document's ``verification``
+
+    Returns
+    -------
+    {file name: path} of the written files
+    """
+    if not target.prediction.stable and not force:
+        raise UnstableError(unstable_message(target))
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise InputFileError(f"{folder}: exists and is not a folder")
+    if not folder.parent.is_dir():
+        raise InputFileError(f"{folder}: the parent folder {folder.parent} does not exist")
+    try:
+        files = render(target, command, verification)
+    except ValueError as exc:  # a non-finite number on its way into JSON or C
+        raise ConfigError(f"cannot export: {exc}") from None
+    folder.mkdir(exist_ok=True)
+    temps: dict[str, str] = {}
+    umask = os.umask(0)
+    os.umask(umask)
+    try:
+        for name in FILES:
+            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
+            temps[name] = tmp
+            with os.fdopen(fd, "wb") as handle:
+                handle.write(files[name])
+            os.chmod(tmp, 0o666 & ~umask)
+        for name in FILES:
+            os.replace(temps.pop(name), folder / name)
+    finally:
+        for tmp in temps.values():
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    return {name: folder / name for name in FILES}
+
+
+__all__ = ["FILES", "export", "render", "unstable_message"]
