@@ -175,3 +175,14 @@ def test_the_report_draws_the_stored_bands_and_states_the_probability(small, tmp
     assert any("fig13_robust_closed_loop_zeta" in note for note in notes)   # no --closed-loop in this file
     found = [v for v in verdicts(study, {}) if v.topic == "robustness of the zero dynamics"]
     assert found[0].ok is True and "0 of 5" in found[0].text
+
+
+def test_unknown_averages_take_the_widest_noise_model_and_warn(tmp_path, rig):
+    from recepfl.uncertainty.population import coherence_noise_of
+
+    path = synthetic_frf(tmp_path / "frf.h5", rig, averages=1)
+    noise = coherence_noise_of(store.read(path, "frf"))
+    assert noise.averages == 2 and "assumed n = 2" in noise.assumed
+    given = coherence_noise_of(store.read(path, "frf"), averages=5)
+    np.testing.assert_allclose(noise.sigma, given.sigma * np.sqrt(5 / 2))
+    assert given.assumed == ""

@@ -7,7 +7,8 @@ import json
 import click
 
 from .fit import _frequencies  # the --near parser of recepfl fit, shared
-from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
+from .options import (DofList, FiniteFloat, Grid, command_line, emit_json, json_option, output_option, progress,
+                      stage, warn)
 
 
 def _scheduler(ctx, param, value):
@@ -38,11 +39,11 @@ def _scheduler(ctx, param, value):
 @click.option("--near", callback=_frequencies, metavar="F1,F2,...", help="Modes near these frequencies (Hz).")
 @click.option("--max-order", type=click.IntRange(min=1), help="Highest model order (as recepfl fit).")
 @click.option("--refine/--no-refine", default=True, show_default=True, help="Nonlinear refinement of the poles.")
-@click.option("--amplitudes", help="Zero-dynamics amplitudes X1,X2,... or START:STOP:N in m "
+@click.option("--amplitudes", type=Grid("m", minimum=0.0), help="Zero-dynamics amplitudes X1,X2,... or START:STOP:N in m "
               "[24 points 0.2 g–20 g, dense above the gap].")
-@click.option("--actuated-dofs", default="1", show_default=True, help="Actuated (collocated) DOFs: 1 or 1,2.")
-@click.option("--fn", type=float, help="Assigned f_n (Hz) of one case (with --zeta).")
-@click.option("--zeta", type=float, help="Assigned ζ of one case (with --fn).")
+@click.option("--actuated-dofs", type=DofList(), default="1", show_default=True, help="Actuated (collocated) DOFs: 1 or 1,2.")
+@click.option("--fn", type=FiniteFloat(min=0, min_open=True), help="Assigned f_n (Hz) of one case (with --zeta).")
+@click.option("--zeta", type=FiniteFloat(min=0), help="Assigned ζ of one case (with --fn).")
 @click.option("--matrix", "matrix_path", type=click.Path(dir_okay=False),
               help="Test-matrix TOML of the assigned cases (pipelines/test_matrix.toml).")
 @click.option("--closed-loop", is_flag=True, help="Sampled-data prediction of every case's closed loop on the "
@@ -64,12 +65,14 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     eqs (22)–(25) and, with --closed-loop, the sampled-data prediction of each assigned case.
     Writes per-sample values, quantiles and P(zero dynamics unstable) with its interval.
     """
+    import numpy as np
+
     from .. import closedloop, control, store
     from ..nonlinear import check_amplitudes, nonlinearity_from_settings
+    from ..outputs import check_output
     from ..rig import load_rig
     from ..uncertainty import robust
-    from .sweep import parse_grid, read_nonlinearity_table
-    from .zerodyn import parse_dofs
+    from .sweep import read_nonlinearity_table
 
     if (fn is None) != (zeta is None):
         raise click.UsageError("--fn and --zeta go together")
@@ -82,10 +85,13 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
         raise click.UsageError("--closed-loop needs the assigned cases: --fn HZ --zeta Z or --matrix FILE")
     if scheduler and workers:
         warn("--workers is ignored with --scheduler (the cluster has its own workers)")
+    check_output(output, [frf_file, config, matrix_path, *time_records])
+    frf = store.read(frf_file, "frf")
+    dofs = np.union1d(frf["frf/out_dofs"], frf["frf/in_dofs"]).astype(int)
     nl = None
     if config:
-        nl = nonlinearity_from_settings(read_nonlinearity_table(config), where=str(config))
-    X = check_amplitudes(parse_grid(amplitudes, "--amplitudes"), "--amplitudes") if amplitudes else None
+        nl = nonlinearity_from_settings(read_nonlinearity_table(config), dofs=dofs, where=str(config))
+    X = check_amplitudes(amplitudes, "--amplitudes") if amplitudes is not None else None
     cases = [(fn, zeta)] if fn is not None else (closedloop.load_matrix(matrix_path) if matrix_path else [])
     setup = None
     if simulate_loop:
@@ -96,10 +102,10 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
             closedloop.prepare(setup)
     progress(f"robust: {frf_file}: {samples} samples, "
              + (f"scheduler {scheduler}" if scheduler else f"local cluster of {workers or 'all'} worker(s)"))
-    result = robust(frf_file, samples=samples, workers=workers or closedloop.default_workers(), scheduler=scheduler,
+    result = robust(frf, samples=samples, workers=workers or closedloop.default_workers(), scheduler=scheduler,
                     batch=batch, progress=True, method=method, averages=averages, time_records=time_records or None,
                     dof_map=dof_map, band=band, modes=modes, near=near, max_order=max_order, refine=refine,
-                    nonlinearity=nl, amplitudes=X, actuated_dofs=parse_dofs(actuated_dofs), cases=cases,
+                    nonlinearity=nl, amplitudes=X, actuated_dofs=actuated_dofs, cases=cases,
                     setup=setup, simulate=simulate, seed=seed)
     for message in result.warnings:
         warn(message)

@@ -72,7 +72,7 @@ class RobustResult:
     @property
     def warnings(self) -> list[str]:
         failed = int(np.count_nonzero(~self.ok))
-        out = []
+        out = [self.problem.source.assumed] if getattr(self.problem.source, "assumed", "") else []
         if failed > FAILED_SHARE * self.samples:
             first = next(e for e in self.table["error"] if e)
             out.append(f"{failed} of {self.samples} samples could not be fitted (first: {first}); "
@@ -133,7 +133,7 @@ class RobustResult:
                                "refine": p.fit.refine, "residuals": p.fit.residuals}),
         }
         if nl is not None:
-            attrs.update({"nl_dof": nl.dof + 1, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps})
+            attrs.update({"nl_dof": int(nl.label), "gap": nl.gap, "k2": nl.k2, "eps": nl.eps})
         if p.source.method == "coherence":
             attrs["averages"] = int(p.source.averages)
         else:
@@ -185,7 +185,7 @@ def build_problem(frf, *, method: str = "auto", averages: int | None = None, tim
     dofs = np.union1d(out_dofs, in_dofs)
     actuated = check_actuated(list(actuated_dofs), dofs.size, dofs)
     if nonlinearity is not None and not 0 <= nonlinearity.dof < dofs.size:
-        raise DataError(f"{where}the nonlinear DOF {nonlinearity.dof + 1} is outside the FRF matrix's DOFs "
+        raise DataError(f"{where}the nonlinear DOF {nonlinearity.label} is outside the FRF matrix's DOFs "
                         f"{dofs.tolist()}")
     window_decay = float(attrs.get("window_decay", 0.0))
     quantity = str(attrs.get("quantity_measured", "receptance"))

@@ -72,6 +72,7 @@ class CoherenceNoise:
     in_dofs: np.ndarray
     filled: tuple = ()
     averages: int = 1
+    assumed: str = ""     #: what was assumed for lack of information (a warning of the run)
     method = "coherence"
 
     def draw(self, seed: int, index: int) -> np.ndarray:
@@ -125,11 +126,14 @@ def coherence_noise_of(frf: store.StoredFile, averages: int | None = None) -> Co
                         "coherence, or the time records (bootstrap)")
     attrs = frf.group_attrs("frf")
     coherence = np.asarray(frf["frf/coherence"], float)
+    assumed = ""
     if averages is None:
         averages = int(attrs.get("averages", 1) or 1)
         if averages < 2 and np.any(coherence < 1 - 1e-9):
-            raise DataError(f"{where}: the number of averages behind the coherence is not recorded "
-                            "(/frf attribute averages = 1 with γ² < 1): give --averages N")
+            # γ² < 1 needs n ≥ 2 (one hit has γ² ≡ 1); n = 2 is the widest noise model the data allow
+            averages = 2
+            assumed = (f"{where}: the number of averages behind /frf/coherence is not recorded (a UFF FRF file does "
+                       "not say it): assumed n = 2, the widest noise model γ² < 1 allows; give --averages N")
     if not np.all(np.isfinite(coherence)) or np.any((coherence < 0) | (coherence > 1)):
         raise DataError(f"{where}: /frf/coherence holds values outside [0, 1]")
     H = np.asarray(frf["frf/H"], complex)
@@ -139,7 +143,7 @@ def coherence_noise_of(frf: store.StoredFile, averages: int | None = None) -> Co
         filled = ()
     return CoherenceNoise(np.asarray(frf["frf/freq"], float), H, h1_standard_deviation(H, coherence, averages),
                           np.asarray(frf["frf/out_dofs"]).astype(int), np.asarray(frf["frf/in_dofs"]).astype(int),
-                          filled, int(averages))
+                          filled, int(averages), assumed)
 
 
 def hit_bootstrap_of(frf: store.StoredFile, time_records=None, dof_map: str | None = None) -> HitBootstrap:
