@@ -25,29 +25,22 @@ import shlex
 import sys
 from pathlib import Path
 
+from . import tomlfile
 from .cli import COMMANDS
 from .errors import ConfigError, InputFileError, RecepflError
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 #: options that take several separate values (click ``nargs``)
 MULTI_VALUE = frozenset({"band", "dynamic_stiffness_band"})
 
 #: the commands a study table can run: every command of recepfl.cli.COMMANDS but inspect
+#: (synth, import, fit, sweep, zerodyn, simulate, robust, export, report, …)
 STAGES = tuple(name for name in COMMANDS if name != "inspect")
 
 
 def load_study(path: str | Path) -> dict:
     path = Path(path)
-    if not path.is_file():
-        raise InputFileError(f"{path}: no such study file")
-    try:
-        return tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    return tomlfile.load(path, "study")
 
 
 def _word(value, where: str) -> str:

@@ -5,16 +5,10 @@ from __future__ import annotations
 import click
 import numpy as np
 
-from .. import modal, store
-from ..nonlinear import nonlinearity_from_settings
-from ..zerodyn import METHODS, analyse_zero_dynamics
+from ..api import Sweep, zero_dynamics
+from ..zerodyn import METHODS
 from ..outputs import check_output
 from .options import Band, DofList, command_line, emit_json, json_option, output_option, progress, stage, warn
-
-#: fit and exact poles must agree within this relative frequency difference (issue 4)
-AGREEMENT = 0.005
-
-
 
 
 @click.command(name="zerodyn")
@@ -33,21 +27,11 @@ AGREEMENT = 0.005
 def command(sweep_file, output, actuated_dofs, method, rfp_modes, band, fail_unstable, as_json):
     """Zero dynamics of eq (26) over amplitude: FRFs, poles and whether they are stable for all X."""
     check_output(output, [sweep_file])
-    data = store.read(sweep_file, "sweep")
-    model = modal.from_stored(data)
-    attrs = data.group_attrs("sweep")
-    nl = nonlinearity_from_settings(attrs, dof=attrs.get("nl_dof"), dofs=model.dofs,
-                                    where=f"{sweep_file}: /sweep attributes")
-    result = analyse_zero_dynamics(
-        model, nl, data["sweep/freq"], data["sweep/H"], data["sweep/amplitude"], actuated_dofs,
-        method=method, n_modes=rfp_modes, band=band, progress=progress)
-    if method == "both" and not result.rfp_frequency_difference <= AGREEMENT:
-        warn(f"fit and exact zero-dynamics poles differ by {100 * result.rfp_frequency_difference:.2f} % "
-             f"in frequency (more than {100 * AGREEMENT:.1f} %): check the fit band and order")
+    zd = zero_dynamics(Sweep.from_h5(sweep_file), actuated_dofs, method=method, modes=rfp_modes, band=band,
+                       progress=progress, warn=warn)
+    zd.to_h5(output, inputs=[sweep_file], command=command_line())
+    result = zd.result
     group = result.attributes()
-    group.update({"nl_dof": nl.label, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps})
-    store.write(output, "zerodyn", result.to_datasets(), group_attrs={"zerodyn": group},
-                inputs=[sweep_file], command=command_line())
     v = result.verdict
     fn = np.abs(result.poles) / (2 * np.pi)
     summary = {"output": str(output), "stable": v["stable"], "max_real_part": v["max_real_part"],

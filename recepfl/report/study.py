@@ -67,6 +67,9 @@ def load_study(folder: str | os.PathLike) -> Study:
         load = ["sim/summary"] if kind == "sim" else ["robust/modal", "robust/zerodyn", "robust/summary",
                                                       "robust/control/fn", "robust/control/zeta", "robust/closed_loop"]
         study.files[name] = store.read(path, kind, load=load) if path.exists() else None
+    from .exported import read_exported  # recepfl export's ctl/controller.json (not an HDF5 stage file)
+
+    study.files["controller"] = read_exported(folder)
     if all(v is None for v in study.files.values()):
         raise InputFileError(f"{folder}: holds none of {', '.join(k + '.h5' for k in KINDS)}")
     return study
