@@ -40,8 +40,13 @@ class Controller:
     loop : dict
         How the loop is built (``rate``, ``filter``, ``filter_cutoff``, ``force_limit``,
         ``actuator`` …); what it leaves out comes from the rig's ``[loop]`` table at :func:`recepfl.simulate`.
+    kind : str
+        ``"paper"`` (eqs 22–25) or ``"compensated"`` (:func:`recepfl.compensated.design_compensated`: the
+        gains on the actuated DOF solved from the sampled characteristic equation of the loop as
+        built; computed per case at :func:`recepfl.simulate`, where the rig's [loop] completes
+        ``loop``, and stored in sim.h5 ``/sim/cases/<k>/{Kx, Kv}``).
     gains : recepfl.control.Controller
-        Kx, Kv (na, n), the fitted mass m_AA and the assigned poles.
+        Kx, Kv (na, n) of the paper's law, the fitted mass m_AA and the assigned poles.
 
     Examples
     --------
@@ -54,8 +59,14 @@ class Controller:
     (1, 3)
     """
 
-    def __init__(self, modal, actuated_dofs, fn, zeta, loop=None):
+    def __init__(self, modal, actuated_dofs, fn, zeta, loop=None, kind: str = "paper"):
         from ..control import design_controller, dynamic_stiffness_from_stored
+        from ..compensated import DESIGNS
+        from ..errors import ConfigError
+
+        if kind not in DESIGNS:
+            raise ConfigError(f"the design is one of {', '.join(DESIGNS)}, not {kind!r}")
+        self.kind = kind
 
         self.modal = modal
         self.actuated_dofs = np.atleast_1d(np.asarray(actuated_dofs, int))
@@ -77,7 +88,8 @@ class Controller:
         dofs = self.actuated_dofs
         mass = "m" + "".join(f"{d}{d}" for d in dofs) if dofs.size == 1 else "diag m_AA"
         loop = ", ".join(f"{k} = {v}" for k, v in self.loop.items() if v is not None) or "the rig's [loop]"
-        return (f"Controller: DOF {join(dofs, 'd')} assigned f_n = {join(self.fn, '.4g')} Hz, "
+        kind = "" if self.kind == "paper" else f" ({self.kind} design)"
+        return (f"Controller{kind}: DOF {join(dofs, 'd')} assigned f_n = {join(self.fn, '.4g')} Hz, "
                 f"ζ = {join(100 * self.zeta, '.3g')} %, {mass} = {join(np.diag(self.gains.mass), '.3g')} kg; "
                 f"loop: {loop}")
 
@@ -116,7 +128,8 @@ class Controller:
         """The controller file: the modal.h5 its gains come from, with a ``/controller`` group
         (assigned f_n, ζ, actuated DOFs, loop settings) that :meth:`from_h5` reads back."""
         group = {"fn": [float(f) for f in self.fn], "zeta": [float(z) for z in self.zeta],
-                 "actuated_dofs": [int(d) for d in self.actuated_dofs], "loop": json.dumps(self.loop)}
+                 "actuated_dofs": [int(d) for d in self.actuated_dofs], "loop": json.dumps(self.loop),
+                 "design": self.kind}
         groups = {**self.modal._written_groups(), "controller": group}
         from .. import store
 
@@ -134,10 +147,11 @@ class Controller:
         if not group:
             raise ContractError(f"{path}: a modal file without a /controller group: use recepfl.design(ModalFit"
                                 f".from_h5({str(path)!r}), fn=…, zeta=…)")
-        return cls(modal, group["actuated_dofs"], group["fn"], group["zeta"], json.loads(group.get("loop", "{}")))
+        return cls(modal, group["actuated_dofs"], group["fn"], group["zeta"], json.loads(group.get("loop", "{}")),
+                   kind=group.get("design", "paper"))
 
 
-def design(modal, fn, zeta, loop=None, actuated=(1,)) -> Controller:
+def design(modal, fn, zeta, loop=None, actuated=(1,), kind: str = "paper") -> Controller:
     """The controller of eqs (22)–(25) for an assigned natural frequency and damping ratio.
 
     Parameters
@@ -154,6 +168,9 @@ def design(modal, fn, zeta, loop=None, actuated=(1,)) -> Controller:
         (N), ``actuator`` (``"ideal"``/``"shaker"``); unset keys come from the rig at simulation.
     actuated : list of int
         Actuated DOF numbers (default DOF 1).
+    kind : str
+        ``"paper"`` (default, eqs 22–25) or ``"compensated"`` (the loop as built in the sampled
+        characteristic equation, docs/control.md; one actuated DOF).
 
     Returns
     -------
@@ -163,5 +180,5 @@ def design(modal, fn, zeta, loop=None, actuated=(1,)) -> Controller:
 
     if not isinstance(modal, ModalFit):
         raise TypeError(f"design() takes a ModalFit (recepfl.fit), not {type(modal).__name__}")
-    return Controller(modal, actuated, fn, zeta, loop)
+    return Controller(modal, actuated, fn, zeta, loop, kind=kind)
 

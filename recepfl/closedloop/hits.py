@@ -12,7 +12,7 @@ from .. import control
 from ..errors import FitError
 from ..simulation import build_plant, region_of
 from .config import DIVERGENCE_BOUND, SimSetup
-from .identify import h1_estimate, identify_assigned_mode, log_decrement_damping
+from .identify import fit_order, h1_estimate, identification_agrees, identify_assigned_mode, log_decrement_damping
 from .compiled import _is_differentiation, _static_kernel, kernels
 
 
@@ -38,19 +38,20 @@ def _grows(x, T) -> bool:
     return bool(np.max(np.abs(x[-tenth:])) > np.max(np.abs(x[:tenth])))
 
 
-def simulate_hits(setup: SimSetup, controller: control.Controller | None) -> dict:
+def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale: float = 1.0) -> dict:
     """Five (``peak_forces``) hits of the loop (or the open rig with ``controller=None``).
 
     Returns
     -------
     dict with x (hits, T, n) m, u (hits, T) N (applied actuator force), f_ext (hits, T) N,
     saturated (bool), max_abs_u (N, peak applied force), max_demand (N, peak commanded force
-    before the saturator), diverged (bool), steps (hits,) steps completed
+    before the saturator), diverged (bool), steps (hits,) steps completed, gap_closed (bool:
+    the nonlinear DOF moved beyond its gap in some hit); ``scale`` multiplies the peak forces
     """
     loop = setup.loop
     n = setup.rig.n
     T = setup.samples
-    forces = setup.forces()
+    forces = setup.forces(scale)
     hits = forces.shape[0]
     sampled_kernel, continuous_kernel = kernels()
     x = np.zeros((hits, T, n))
@@ -105,23 +106,37 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None) -> dic
             saturated |= bool(sat)
             demand = max(demand, float(dem))
     diverged = bool(np.any(steps < T)) or any(_grows(x[h, :, i], T) for h in range(hits) for i in range(n))
-    return {"x": x, "u": u, "f_ext": forces, "saturated": bool(saturated),
+    nl = setup.rig.nonlinearity
+    gap_closed = bool(nl is not None and (np.max(x[:, :, nl.dof - 1]) > nl.gap_right
+                                          or np.min(x[:, :, nl.dof - 1]) < -nl.gap_left))
+    return {"x": x, "u": u, "f_ext": forces, "saturated": bool(saturated), "gap_closed": gap_closed,
             "max_abs_u": float(np.max(np.abs(u))) if controller is not None else 0.0,
             "max_demand": demand, "diverged": diverged, "steps": steps}
 
 
-def run_case(setup: SimSetup, fn: float, zeta: float) -> dict:
+def run_case(setup: SimSetup, fn: float, zeta: float, controller: control.Controller | None = None) -> dict:
     """A virtual closed-loop hammer test for one assigned (f_n, ζ): gains, prediction, hits, H1, fit.
 
     Returns a dict of the per-case datasets (t, x, u, f_ext of the strongest hit; freq, H11,
-    H13, coherence11) and the summary row (fn/zeta assigned, predicted, identified, one-mode,
-    log-decrement, saturated, max_abs_u, diverged, stable_predicted).
+    H13, coherence11; Kx, Kv, poles_model) and the summary row (fn/zeta assigned, predicted,
+    identified, one-mode, log-decrement, saturated, max_abs_u, diverged, stable_predicted,
+    design_stable, design_margin, gap_closed, identification_agrees, and with
+    ``setup.below_gap`` the pole identified from hits that keep the gaps open).
     """
-    m, c, k = setup.dyn_stiffness
-    controller = control.design_controller(m, c, k, setup.actuated, fn, zeta, setup.rig.nonlinearity)
+    controller = controller if controller is not None else setup.controller(fn, zeta)
     pred = control.predict(setup.rig.M, setup.rig.C, setup.rig.K, controller, setup.loop)
     run = simulate_hits(setup, controller)
-    return _analyse(setup, run, fn, zeta, pred)
+    result = _analyse(setup, run, fn, zeta, pred)
+    stable_model = controller.stable_predicted
+    result.update(Kx=controller.Kx, Kv=controller.Kv, poles_model=controller.predicted_poles,
+                  design_margin=controller.margin,
+                  design_stable=pred.stable if stable_model is None else stable_model)
+    below = {"fn_identified": np.nan, "zeta_identified": np.nan, "gap_closed": False}
+    if setup.below_gap > 0:
+        below = _analyse(setup, simulate_hits(setup, controller, setup.below_gap), fn, zeta, pred)
+    result.update(fn_below_gap=below["fn_identified"], zeta_below_gap=below["zeta_identified"],
+                  below_gap_closed=bool(below["gap_closed"]))
+    return result
 
 
 def _analyse(setup, run, fn, zeta, pred=None) -> dict:
@@ -134,7 +149,7 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
     result = {
         "t": np.arange(T) * dt, "x": x[strongest], "u": run["u"][strongest], "f_ext": run["f_ext"][strongest],
         "saturated": run["saturated"], "max_abs_u": run["max_abs_u"], "max_demand": run["max_demand"],
-        "diverged": run["diverged"], "fn_assigned": fn, "zeta_assigned": zeta,
+        "diverged": run["diverged"], "fn_assigned": fn, "zeta_assigned": zeta, "gap_closed": run["gap_closed"],
     }
     if run["diverged"]:
         last = int(np.min(run["steps"]))
@@ -158,13 +173,19 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
             internal = control.zero_dynamics_poles(*setup.dyn_stiffness, setup.actuated)
             if internal.size != n_internal:  # a fit of the actuated rows only: nearest-μ rule
                 internal = ()
-            ident = identify_assigned_mode(freq, H[:, d], fn, zeta, n_internal, hammer.band, internal)
+            target = pred.assigned[0] if pred is not None and np.isfinite(pred.assigned[0]) else None
+            order = fit_order(pred.poles, hammer.band[1]) if pred is not None else None
+            ident = identify_assigned_mode(freq, H[:, d], fn, zeta, n_internal, hammer.band, internal,
+                                           target=target, order=order)
         except FitError:
             pass
         pulse_end = int(math.ceil(hammer.duration / dt))
         logdec = log_decrement_damping(x[strongest, :, d], dt, start=pulse_end)
+    if pred is not None and not pred.stable:  # no ζ for a loop predicted unstable: there is none to claim
+        ident = dict.fromkeys(ident, np.nan)
     result.update(fn_identified=ident["fn"], zeta_identified=ident["zeta"],
                   fn_onemode=ident["fn_onemode"], zeta_onemode=ident["zeta_onemode"], zeta_logdec=logdec)
+    result["identification_agrees"] = identification_agrees(result)
     if pred is not None:
         result.update(fn_predicted=float(pred.fn[0]), zeta_predicted=float(pred.zeta[0]),
                       stable_predicted=pred.stable, poles_predicted=pred.poles)
