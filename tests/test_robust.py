@@ -40,7 +40,7 @@ def small(tmp_path_factory, rig):
     path = synthetic_frf(tmp_path_factory.mktemp("robust") / "frf.h5", rig)
     nl = GapDescribingFunction.from_rig(rig.nonlinearity)
     return build_problem(path, modes=3, band=BAND, max_order=8, nonlinearity=nl,
-                         amplitudes=[2e-5, 4e-5, 1e-4, 3e-4, 1e-3], cases=[(16.0, 0.05), (19.0, 0.2)], seed=7)
+                         amplitudes=[2e-5, 4e-5, 1e-4, 3e-4, 1e-3], cases=[(16.0, 0.05), (19.0, 0.2)], rig=rig, seed=7)
 
 def test_h1_standard_deviation_matches_brute_force_h1_estimates():
     """Real and imaginary parts of H1 of n averages with output noise each have the variance
@@ -90,6 +90,12 @@ def test_samples_scatter_around_the_nominal_fit_and_are_reproducible(small):
     # the gains of eq (25) on the actuated column: Kx11 = k11 − m11 ω², per case and sample
     omega = 2 * np.pi * np.array([16.0, 19.0])
     np.testing.assert_allclose(table["Kx"][:, :, 0, 0], table["k"][:, None, 0, 0] - table["m"][:, None, 0, 0] * omega**2)
+    # the sampled-data prediction of the loop as built (the rig's [loop]: 10 kHz) puts the assigned
+    # mode near the assignment; its stability is |z| < 1 of every pole (the 16 Hz, 5 % case is
+    # marginal: an internal mode sits at |z| ≈ 1 ± 4e-5 and some samples tip it over)
+    np.testing.assert_allclose(table["cl_fn"], [[16.0, 19.0]] * 4, rtol=0.02)
+    np.testing.assert_allclose(table["cl_zeta"], [[0.05, 0.2]] * 4, rtol=0.25)
+    assert np.array_equal(table["cl_stable"], table["cl_radius"] < 1) and table["cl_stable"][:, 1].all()
     again = run_serial(problem, 4)
     for name in ("fn", "zeta", "zd_poles", "Kx"):
         assert np.array_equal(table[name], again[name], equal_nan=True)
@@ -172,7 +178,8 @@ def test_the_report_draws_the_stored_bands_and_states_the_probability(small, tmp
     np.testing.assert_array_equal(band["margin_q05"].y, datasets["robust/summary/margin"][0])
     np.testing.assert_array_equal(band["margin_q95"].y, datasets["robust/summary/margin"][-1])
     assert "robust_modal_spread" in by_name
-    assert any("fig13_robust_closed_loop_zeta" in note for note in notes)   # no --closed-loop in this file
+    zeta = {s.key: s for s in by_name["fig13_robust_closed_loop_zeta"].panels[0].series}
+    np.testing.assert_array_equal(zeta["zeta_median_16"].y, 100 * datasets["robust/summary/cl_zeta"][2, :1])
     found = [v for v in verdicts(study, {}) if v.topic == "robustness of the zero dynamics"]
     assert found[0].ok is True and "0 of 5" in found[0].text
 

@@ -67,7 +67,7 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     """
     import numpy as np
 
-    from .. import closedloop, control, store
+    from .. import closedloop, store
     from ..nonlinear import check_amplitudes, nonlinearity_from_settings
     from ..outputs import check_output
     from ..rig import load_rig
@@ -93,20 +93,14 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
         nl = nonlinearity_from_settings(read_nonlinearity_table(config), dofs=dofs, where=str(config))
     X = check_amplitudes(amplitudes, "--amplitudes") if amplitudes is not None else None
     cases = [(fn, zeta)] if fn is not None else (closedloop.load_matrix(matrix_path) if matrix_path else [])
-    setup = None
-    if simulate_loop:
-        rig = load_rig(config)
-        setup = closedloop.setup_from_rig(rig, _NominalStiffness(rig.n))
-        control.check_rate(setup.loop, closedloop.rig_modes_hz(rig), max(c[0] for c in cases))
-        if simulate:
-            closedloop.prepare(setup)
+    rig = load_rig(config) if simulate_loop else None
     progress(f"robust: {frf_file}: {samples} samples, "
              + (f"scheduler {scheduler}" if scheduler else f"local cluster of {workers or 'all'} worker(s)"))
     result = robust(frf, samples=samples, workers=workers or closedloop.default_workers(), scheduler=scheduler,
                     batch=batch, progress=True, method=method, averages=averages, time_records=time_records or None,
                     dof_map=dof_map, band=band, modes=modes, near=near, max_order=max_order, refine=refine,
                     nonlinearity=nl, amplitudes=X, actuated_dofs=actuated_dofs, cases=cases,
-                    setup=setup, simulate=simulate, seed=seed)
+                    rig=rig, simulate=simulate, seed=seed)
     for message in result.warnings:
         warn(message)
     datasets, attrs = result.to_datasets()
@@ -130,14 +124,3 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     for c, p in zip(cases, result.closed_loop_unstable()):
         if p.k:
             click.echo(f"  closed loop {c[0]:g} Hz, zeta {c[1]:g}: P(predicted unstable) = {p.text()}")
-
-
-class _NominalStiffness(dict):
-    """Placeholder for setup_from_rig's controller file: every sample brings its own m, c, k."""
-
-    def __init__(self, n: int):
-        import numpy as np
-
-        super().__init__({f"modal/dynamic_stiffness/{name}": np.eye(n) for name in "mck"})
-        self["modal/dofs"] = np.arange(1, n + 1)
-

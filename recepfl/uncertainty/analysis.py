@@ -166,12 +166,14 @@ class RobustResult:
 def build_problem(frf, *, method: str = "auto", averages: int | None = None, time_records=None,
                   dof_map: str | None = None, band=None, modes: int | None = None, near=None,
                   max_order: int | None = None, refine: bool = True, nonlinearity=None, amplitudes=None,
-                  actuated_dofs=(1,), cases=(), setup=None, simulate: bool = False, seed: int = 0):
+                  actuated_dofs=(1,), cases=(), rig=None, setup=None, simulate: bool = False, seed: int = 0):
     """The :class:`Problem` and the nominal row (the measured FRF's own fit and analysis).
 
     ``frf`` is a path or a read frf.h5. The nominal fit takes ``band``/``modes``/``near``/
     ``max_order`` as ``recepfl fit`` does; every sample then picks the stable poles nearest the
-    nominal f_n (so mode j is the same mode in every sample). See :func:`robust` for the rest.
+    nominal f_n (so mode j is the same mode in every sample). ``rig`` (a
+    :class:`~recepfl.rig.Rig`, its [loop] table) sets up the closed-loop prediction of the
+    ``cases`` around the nominal fit (or give a ready ``setup``). See :func:`robust` for the rest.
     """
     data = frf if isinstance(frf, store.StoredFile) else store.read(frf, "frf")
     where = f"{data.path}: "
@@ -198,6 +200,15 @@ def build_problem(frf, *, method: str = "auto", averages: int | None = None, tim
                           window_quantity=quantity, refine=refine, where=where)
     if nominal_fit.dynamic_stiffness is None:
         raise FitError(f"{where}the nominal fit has no dynamic stiffness (fit more modes)")
+    if rig is not None and setup is None:
+        from .. import closedloop, control
+
+        if not cases:
+            raise DataError("the closed-loop prediction needs assigned cases (f_n, ζ)")
+        setup = closedloop.setup_from_rig(rig, nominal_fit.datasets()[0])
+        control.check_rate(setup.loop, closedloop.rig_modes_hz(rig), max(fn for fn, _ in cases))
+        if simulate:
+            closedloop.prepare(setup)
     X = (default_amplitudes(nonlinearity.gap, DEFAULT_AMPLITUDES) if amplitudes is None and nonlinearity is not None
          else check_amplitudes(amplitudes if amplitudes is not None else [0.0], "amplitudes"))
     zd, _ = oscillatory_branches(exact_zero_dynamics_poles(nominal_fit.model, nonlinearity, X, actuated))
@@ -232,8 +243,9 @@ def robust(frf, *, samples: int = 200, workers: int = 1, scheduler: str | None =
         records, else coherence), ``averages``, ``time_records``, ``dof_map``, ``band``,
         ``modes``, ``near``, ``max_order``, ``refine``, ``nonlinearity``
         (:class:`~recepfl.nonlinear.GapDescribingFunction`), ``amplitudes`` (m),
-        ``actuated_dofs`` (DOF numbers), ``cases`` ((f_n, ζ) pairs), ``setup`` (a
-        :class:`~recepfl.closedloop.SimSetup` for the closed-loop prediction), ``simulate``,
+        ``actuated_dofs`` (DOF numbers), ``cases`` ((f_n, ζ) pairs), ``rig`` (the plant of the
+        closed-loop prediction, with its [loop]) or ``setup`` (a ready
+        :class:`~recepfl.closedloop.SimSetup`), ``simulate``,
         ``seed``
     """
     if samples < 1:

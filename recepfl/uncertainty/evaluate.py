@@ -179,7 +179,7 @@ def _evaluate(problem: Problem, H, out: dict) -> None:
         if problem.simulate:
             from .. import closedloop
 
-            run = closedloop.run_case(replace(problem.setup, dyn_stiffness=(m, c, k)), fn, zeta)
+            run = closedloop.run_case(replace(problem.setup, dyn_stiffness=(m, c, k), model=model), fn, zeta)
             out["sim_fn"][ci], out["sim_zeta"][ci] = run["fn_identified"], run["zeta_identified"]
             out["sim_diverged"][ci] = bool(run["diverged"])
 
