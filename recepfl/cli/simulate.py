@@ -7,7 +7,8 @@ import sys
 import click
 
 from ..outputs import check_output
-from .options import FiniteFloat, command_line, emit_json, json_option, loop_options, output_option, progress, stage, warn
+from .options import (DofList, FiniteFloat, command_line, emit_json, json_option, loop_options, output_option,
+                      progress, stage, warn)
 
 
 def _bar(done: int, total: int) -> None:
@@ -35,18 +36,21 @@ def _bar(done: int, total: int) -> None:
               help="paper: eqs 22-25 (continuous-time cancellation); compensated: the gains on the actuated DOF "
                    "solved so that the sampled loop as built (ZOH, differences, filter, delay, shaker) has the "
                    "assigned pole exactly (on the controller's modal model).")
-@click.option("--below-gap", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.0, show_default=True,
+@click.option("--below-gap", type=FiniteFloat(min=0, max=1, max_open=True), default=0.0, show_default=True,
               help="Also hit with the peak forces scaled by this factor (e.g. 0.01), small enough to keep the gaps "
                    "open: the linear loop's identified pole, beside the gap-closing hits' (0 = no second series).")
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Cases in parallel (default: the available cores).")
+@click.option("--actuated-dofs", type=DofList(), metavar="D1,D2,...",
+              help="Actuated DOFs, as numbered in the controller file (default: the rig's [loop] actuated_dofs, else 1).")
 @click.option("--zerodyn", "zerodyn_path", type=click.Path(dir_okay=False),
-              help="zerodyn.h5: show its stability verdict beside the results (stored as zerodyn_stable).")
+              help="zerodyn.h5 of the same model and actuated DOFs (refused otherwise): its stability verdict "
+                   "is shown beside the results (stored as zerodyn_stable).")
 @click.option("--open-loop/--no-open-loop", default=True, show_default=True,
               help="Also run the same hits with the controller off (/sim/open_loop).")
 @json_option
 @stage
 def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous, loop, design_kind, below_gap,
-            workers, zerodyn_path, open_loop, as_json):
+            workers, actuated_dofs, zerodyn_path, open_loop, as_json):
     """Closed-loop virtual hammer tests of the gap rig with the receptance-based controller.
 
     Gains of eqs (22)–(25) from the controller file's dynamic-stiffness fit; five hits at DOF 1
@@ -73,7 +77,7 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     zd = ZeroDynamics.from_h5(zerodyn_path) if zerodyn_path is not None else None
     zerodyn_stable = None if zd is None else zd.stable
     cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
-    actuated = rig.section("loop").get("actuated_dofs", [1])
+    actuated = actuated_dofs or rig.section("loop").get("actuated_dofs", [1])
     controller = design(modal, *cases[0], loop={"continuous": continuous or None, **loop}, actuated=actuated,
                         kind=design_kind)
 
