@@ -168,3 +168,18 @@ def test_the_90_percent_intervals_cover_the_truth_in_about_90_percent_of_experim
     coverage = hits / repeats
     # binomial sd at 0.9 over 200 repeats is 0.021; a 60-sample percentile interval runs a little short
     assert np.all((coverage > 0.83) & (coverage < 0.96)), coverage
+
+
+def test_simulated_closed_loop_of_each_sample_agrees_with_its_prediction(tmp_path, rig):
+    """--simulate: the virtual closed-loop hammer tests (time domain, exact plant, identified by the
+    closed-loop fit) of every sample land where that sample's sampled-data prediction says."""
+    from recepfl.nonlinear import GapDescribingFunction
+
+    path = synthetic_frf(tmp_path / "frf.h5", rig)
+    problem, _ = build_problem(path, modes=3, band=BAND, max_order=8, amplitudes=[2e-5, 1e-3],
+                               nonlinearity=GapDescribingFunction.from_rig(rig.nonlinearity),
+                               cases=[(16.0, 0.1)], rig=rig, simulate=True, seed=3)
+    table = run_serial(problem, 2)
+    assert table["ok"].all() and not table["sim_diverged"].any()
+    np.testing.assert_allclose(table["sim_fn"], table["cl_fn"], rtol=0.01)
+    np.testing.assert_allclose(table["sim_zeta"], table["cl_zeta"], rtol=0.1)
