@@ -33,6 +33,7 @@ import numpy as np
 
 from . import uff, units
 from .errors import DataError, InputFileError
+from .spectra import h1_from_spectra
 from .uff import ACCELERATION, DISPLACEMENT, FORCE, FUNC_COHERENCE, FUNC_FRF, FUNC_TIME, VELOCITY, Record
 
 #: measured quantity per ordinate specific data type
@@ -517,7 +518,8 @@ def hit_warnings(force: np.ndarray, responses: np.ndarray, dt: float, names: lis
 
 def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window: float = 0.0,
                 force_window_length: float | None = None, with_force_spectrum: bool = False):
-    """H1 estimate and coherence from several hits at one excitation DOF.
+    """H1 estimate and coherence from several hits at one excitation DOF (windows, then
+    :func:`recepfl.spectra.h1_from_spectra`).
 
     Parameters
     ----------
@@ -544,17 +546,12 @@ def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window:
     resp_w = responses * exp
     F = np.fft.rfft(force_w, axis=-1)                     # (h, F)
     X = np.fft.rfft(resp_w, axis=-1)                      # (h, c, F)
-    Gff = np.sum(np.abs(F) ** 2, axis=0)                  # (F,)
-    Gxf = np.sum(X * np.conj(F)[:, None, :], axis=0)      # (c, F)
-    Gxx = np.sum(np.abs(X) ** 2, axis=0)                  # (c, F)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        H1 = Gxf / Gff
-        coherence = np.abs(Gxf) ** 2 / (Gff * Gxx)
-    coherence = np.nan_to_num(coherence, nan=0.0)
+    H1, coherence, Gff = h1_from_spectra(F, np.swapaxes(X, 1, 2))
+    coherence = np.clip(np.nan_to_num(coherence, nan=0.0), 0.0, 1.0)
     freq = np.fft.rfftfreq(N, dt)
     if with_force_spectrum:
-        return freq, H1.T, np.clip(coherence.T, 0.0, 1.0), Gff
-    return freq, H1.T, np.clip(coherence.T, 0.0, 1.0)
+        return freq, H1, coherence, Gff
+    return freq, H1, coherence
 
 
 def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) -> list[Entry]:

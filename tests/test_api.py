@@ -15,7 +15,7 @@ import pytest
 from conftest import ROOT
 
 API_MODULES = ["recepfl.api.frf", "recepfl.api.modal", "recepfl.api.sweep", "recepfl.api.zerodyn",
-               "recepfl.api.control", "recepfl.api.simulate", "recepfl.tomlfile"]
+               "recepfl.api.control", "recepfl.api.simulate", "recepfl.tomlfile", "recepfl.spectra"]
 
 
 @pytest.mark.parametrize("name", API_MODULES)

@@ -31,9 +31,9 @@ class ZeroDynamics(StageResult):
     Examples
     --------
     >>> import recepfl
-    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
-    >>> sw = recepfl.sweep(modal, recepfl.GapFriction(dof=3, gap=35e-6, k2=1722.6, eps=0.3954),
-    ...                    amplitudes=[20e-6, 70e-6, 1e-3])
+    >>> frf = recepfl.read_frf("sample_data/frf_bin.uff")
+    >>> nl = recepfl.GapFriction.from_toml("pipelines/gap_rig.toml")    # its [nonlinearity] table
+    >>> sw = recepfl.sweep(recepfl.fit(frf, band=(3, 25), modes=3), nl, amplitudes=[20e-6, 70e-6, 1e-3])
     >>> zd = recepfl.zero_dynamics(sw, actuated=[1])
     >>> zd.stable, bool(zd.margin > 0)
     (True, True)

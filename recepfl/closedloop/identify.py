@@ -11,10 +11,13 @@ import numpy as np
 from .. import control
 from ..errors import FitError
 from ..modal import natural_frequency_damping
+from ..ratfit import rational_fraction_fit
+from ..spectra import h1_from_spectra
 
 
 def h1_estimate(x, f, dt, fmax, force_spectrum=None):
-    """H1 estimate of the receptances from the hits, vectorised over hits and lines.
+    """H1 estimate of the receptances from the hits, vectorised over hits and lines
+    (:func:`recepfl.spectra.h1_from_spectra` on the spectra of the sampled records).
 
     H1_j(ω) = Σ_h F_h* X_hj / Σ_h |F_h|²,  γ²_j = |Σ F* X_j|² / (Σ|F|² Σ|X_j|²).
 
@@ -36,19 +39,15 @@ def h1_estimate(x, f, dt, fmax, force_spectrum=None):
     freq = np.fft.rfftfreq(T, dt)
     keep = freq <= fmax
     X, Fk, freq = X[:, keep], Fk[:, keep], freq[keep]
-    Sfx = np.einsum("hf,hfj->fj", Fk.conj(), X)
-    Sff = np.sum(np.abs(Fk) ** 2, axis=0)
-    Sxx = np.sum(np.abs(X) ** 2, axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        H = Sfx / Sff[:, None]
-        coherence = np.abs(Sfx) ** 2 / (Sff[:, None] * Sxx)
+    H, coherence, _ = h1_from_spectra(Fk, X)
     # the force is held over each sample and x sampled at its start: a half-sample advance
     H = H * np.exp(1j * np.pi * freq * dt)[:, None]
     return freq, H, np.nan_to_num(coherence)
 
 
 def fit_common_poles(freq, H, order: int, iterations: int = 20) -> np.ndarray:
-    """Poles of a common-denominator rational fit of several FRFs (Sanathanan–Koerner).
+    """Poles of a common-denominator rational fit of several FRFs (Sanathanan–Koerner,
+    :func:`recepfl.ratfit.rational_fraction_fit`, every FRF scaled to unit rms first).
 
     H_r(s) ≈ b_r(s)/a(s), deg a = ``order`` (monic), deg b_r = order − 1, in the scaled
     variable s/ω_max; each iteration solves one real linear least-squares problem weighted by
@@ -65,35 +64,8 @@ def fit_common_poles(freq, H, order: int, iterations: int = 20) -> np.ndarray:
     freq = np.asarray(freq, dtype=float)
     H = np.asarray(H, dtype=complex).reshape(freq.size, -1)
     H = H / np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
-    w0 = 2 * np.pi * freq.max()
-    s = 2j * np.pi * freq / w0
-    F, r = H.shape
-    powers = s[:, None] ** np.arange(order + 1)[None, :]        # (F, order+1)
-    weight = np.ones(F)
-    a = None
-    for _ in range(iterations):
-        rows = []
-        rhs = []
-        nb = order
-        for col in range(r):
-            block = np.zeros((F, order + r * nb), dtype=complex)
-            block[:, :order] = -H[:, col, None] * powers[:, :order]
-            block[:, order + col * nb: order + (col + 1) * nb] = powers[:, :nb]
-            rows.append(block * weight[:, None])
-            rhs.append(H[:, col] * powers[:, order] * weight)
-        A = np.vstack(rows)
-        b = np.concatenate(rhs)
-        A = np.vstack([A.real, A.imag])
-        b = np.concatenate([b.real, b.imag])
-        sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-        a_new = np.concatenate([sol[:order], [1.0]])
-        denom = powers @ a_new
-        weight = 1.0 / np.maximum(np.abs(denom), 1e-300)
-        roots = np.sort_complex(np.roots(a_new[::-1]))
-        if a is not None and np.max(np.abs(roots - previous)) <= 1e-9 * np.max(np.abs(roots)):
-            break
-        a, previous = a_new, roots
-    return roots * w0
+    fit = rational_fraction_fit(freq, H[:, :, None], None, iterations=iterations, order=order)
+    return np.sort_complex(fit.all_roots)
 
 
 def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band, internal=(),

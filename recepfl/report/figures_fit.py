@@ -105,7 +105,11 @@ def figure_dynamic_stiffness(study: Study) -> FigureSpec:
             order_o = [_dof_index(out, d) for d in mdofs]
             order_i = [_dof_index(inp, d) for d in mdofs]
             Hm = frf["frf/H"][in_band][:, order_o][:, :, order_i]
-            Z_meas = np.linalg.inv(Hm)
+            from ..fit import inverse_receptances
+            from ..lsfd import measured_layout
+
+            # Figure 6's inverse of the measured matrix: the fit's own function (the matrix is complete here)
+            Z_meas = inverse_receptances(Hm, from_stored(modal), freq, measured_layout(mdofs, mdofs))[0]
         else:
             note = (" frf.h5 holds part of the matrix (outputs "
                     f"{list(out)} × inputs {list(inp)}), so only the synthesised matrix can be inverted.")
