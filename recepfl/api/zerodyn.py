@@ -117,6 +117,7 @@ def zero_dynamics(sweep, actuated=(1,), method: str = "both", modes: int | None 
     -------
     ZeroDynamics
     """
+    from ..store import model_fingerprint
     from ..zerodyn import analyse_zero_dynamics
     from .sweep import Sweep
 
@@ -137,5 +138,6 @@ def zero_dynamics(sweep, actuated=(1,), method: str = "both", modes: int | None 
         else:
             warn(message)
     group = result.attributes()
-    group.update({"nl_dof": nl.dof, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps})
+    group.update({"nl_dof": nl.dof, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps,
+                  "model_dofs": [int(d) for d in sweep.dofs], "model_fingerprint": model_fingerprint(sweep.file)})
     return ZeroDynamics(in_memory("zerodyn", result.to_datasets(), {"zerodyn": group}), result=result)
