@@ -239,7 +239,7 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
     def evaluate(x):
         """Projected residual r (2F, K), cost ‖r‖², and what the Jacobian needs."""
         A = lsfd_design(freq, unpack(x), residuals=residuals) * rows
-        Q, Rq = np.linalg.qr(A)
+        Q, Rq = _orthonormal(A)
         Qh = Q.T @ rhs
         r = rhs - Q @ Qh
         return r, float(np.sum(r**2)), (Q, Rq, Qh)
@@ -295,6 +295,25 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
     return np.where(rejected, poles, refined), rejected
 
 
+def _orthonormal(A):
+    """A = Q R with orthonormal Q (2F, n): from the Cholesky factor of the column-scaled Gram matrix
+    (a tall QR costs 10× more), by QR when that factor is ill conditioned (close or weak poles)."""
+    from scipy.linalg import solve_triangular
+
+    scale = np.linalg.norm(A, axis=0)
+    scale[scale == 0] = 1.0
+    As = A / scale
+    try:
+        L = np.linalg.cholesky(As.T @ As)
+        d = np.diag(L)
+        if d.min() > 1e-4 * d.max():
+            Q = solve_triangular(L, As.T, lower=True).T
+            return Q, L.T * scale[None, :]
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.qr(A)
+
+
 def _mode_errors(freq, H, H_fit, poles, weight=None) -> np.ndarray:
     """Normalised error (measured quantity) of all FRFs within ±3 half-power bandwidths (≥ 2 lines) of each mode."""
     fn, zeta = natural_frequency_damping(poles)
@@ -325,13 +344,14 @@ def below_noise(freq, Q, Q_fit, poles, residues, power: int) -> np.ndarray:
 
 def count_peaks(freq, Q) -> int:
     """Resonance peaks of the RMS measured quantity (F, K): local maxima standing 6 dB above their
-    surroundings (prominence) on a 3-line smoothed log spectrum. Sets the default model order."""
+    surroundings (prominence 10 dB) on a 3-line smoothed log spectrum (close modes count once: the
+    default order allows six modes per peak). Sets the default model order."""
     from scipy.signal import find_peaks
 
     level = np.sqrt(np.mean(np.abs(Q) ** 2, axis=1))
     level = np.convolve(np.pad(level, 1, mode="edge"), np.ones(3) / 3, mode="valid")
     db = 20 * np.log10(np.maximum(level, np.finfo(float).tiny))
-    peaks, _ = find_peaks(db, prominence=6.0)
+    peaks, _ = find_peaks(db, prominence=10.0)
     return int(peaks.size)
 
 
@@ -350,7 +370,7 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
     out_dofs, in_dofs : DOF numbers from 1
     band : (fmin, fmax) Hz; default chosen from the data (:func:`recepfl.band.automatic_band`)
     max_order : highest model order, in modes (denominator degree 2N); default
-        max(12, 2 × (``modes`` or len(``near``)) + 6, 2 × peaks in the band + 10), at most 60,
+        max(12, 2 × (``modes`` or len(``near``)) + 6, 6 × peaks in the band + 10), at most 80,
         lowered to what the lines support
     modes : keep this many modes (the most stable clusters)
     near : frequencies (Hz): pick the stable poles nearest to them (overrides ``modes``)
@@ -437,7 +457,7 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
     check_supported(fb.size, n_frf, 1, residuals, where=f"{where}band {band[0]:g}–{band[1]:g} Hz: ", power=power)
     if max_order is None:
         wanted = len(near) if near is not None else (modes or 0)
-        max_order = min(max(DEFAULT_MAX_ORDER, 2 * wanted + 6, 5 * count_peaks(fb, Qk) + 10), MAX_DEFAULT_ORDER)
+        max_order = min(max(DEFAULT_MAX_ORDER, 2 * wanted + 6, 6 * count_peaks(fb, Qk) + 10), MAX_DEFAULT_ORDER)
         max_order = max(max_order, 2 * wanted + 6)
         while max_order > 1:
             try:

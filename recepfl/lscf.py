@@ -80,7 +80,10 @@ def lscf_poles(freq, Q, orders, *, weight=None) -> OrderPoles:
         diag = np.sqrt(np.abs(np.diag(M)))
         diag[diag == 0] = 1.0
         scaled = M / np.outer(diag, diag)
-        alpha = np.linalg.lstsq(scaled[:n, :n], -scaled[:n, n], rcond=None)[0] * diag[n] / diag[:n]
+        try:
+            alpha = np.linalg.solve(scaled[:n, :n], -scaled[:n, n]) * diag[n] / diag[:n]
+        except np.linalg.LinAlgError:
+            alpha = np.linalg.lstsq(scaled[:n, :n], -scaled[:n, n], rcond=None)[0] * diag[n] / diag[:n]
         # roots of D(Ω) = Σ α_j Ω^j (α_n = 1): eigenvalues of the companion matrix
         companion = np.zeros((n, n))
         companion[0, :] = -alpha[::-1]

@@ -88,19 +88,22 @@ def modal_constants(freq, H, poles, *, residuals: bool = False, fast: bool = Fal
     A = lsfd_design(freq, poles, residuals=residuals)
     if A.shape[0] <= A.shape[1]:
         raise FitError(f"{freq.size} lines cannot determine {A.shape[1]} real modal constants per FRF")
-    rows = np.ones(2 * freq.size) if weight is None else np.concatenate([weight, weight])
+    F = freq.size
+    rows = np.ones(2 * F) if weight is None else np.concatenate([weight, weight])
     column_scale = np.linalg.norm(A * rows[:, None], axis=0)
     column_scale[column_scale == 0] = 1.0
-    rhs = np.vstack([H.real, H.imag]) * rows[:, None]
-    A_scaled = A * rows[:, None] / column_scale
+    A_scaled = A * (rows[:, None] / column_scale)
     coef = None
     if fast:
+        # Aᵀ[Re H; Im H] as two products: the stacked right-hand side (2F, K) is never formed
+        q = rows[:F, None]
         try:
-            coef = np.linalg.solve(A_scaled.T @ A_scaled, A_scaled.T @ rhs)
+            coef = np.linalg.solve(A_scaled.T @ A_scaled,
+                                   A_scaled[:F].T @ (q * H.real) + A_scaled[F:].T @ (q * H.imag))
         except np.linalg.LinAlgError:
             coef = None
     if coef is None:
-        coef, *_ = np.linalg.lstsq(A_scaled, rhs, rcond=None)
+        coef, *_ = np.linalg.lstsq(A_scaled, np.vstack([H.real, H.imag]) * rows[:, None], rcond=None)
     coef = coef / column_scale[:, None]
     P = np.asarray(poles).size
     residues = coef[0 : 2 * P : 2] + 1j * coef[1 : 2 * P : 2]
@@ -109,7 +112,6 @@ def modal_constants(freq, H, poles, *, residuals: bool = False, fast: bool = Fal
     synthesised = None
     if synthesise:
         fitted = A @ coef
-        F = freq.size
         synthesised = fitted[:F] + 1j * fitted[F:]
     return Constants(residues=residues, lower=lower, upper=upper, synthesised=synthesised)
 
