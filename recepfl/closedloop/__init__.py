@@ -47,13 +47,22 @@ from .config import (
     sensors_from_table,
     setup_from_rig,
 )
-from .identify import fit_common_poles, h1_estimate, identify_assigned_mode, log_decrement_damping
+from .identify import (
+    AGREEMENT,
+    fit_common_poles,
+    fit_order,
+    h1_estimate,
+    identification_agrees,
+    identify_assigned_mode,
+    log_decrement_damping,
+)
 from .hits import prepare, run_case, run_open_loop, simulate_hits
-from .matrix import default_workers, run_matrix
-from .simfile import CASE_DATASETS, SUMMARY_COLUMNS, loop_attrs, sim_datasets, summary_table
+from .matrix import check_cases, default_workers, design_cases, run_matrix, unstable_cases
+from .simfile import BOOL_COLUMNS, CASE_DATASETS, SUMMARY_COLUMNS, loop_attrs, sim_datasets, summary_table
 
 __all__ = [
-    "CASE_DATASETS", "DIVERGENCE_BOUND", "SUMMARY_COLUMNS", "HammerConfig", "SensorConfig", "SimSetup",
+    "AGREEMENT", "BOOL_COLUMNS", "check_cases", "design_cases", "fit_order", "identification_agrees",
+    "unstable_cases", "CASE_DATASETS", "DIVERGENCE_BOUND", "SUMMARY_COLUMNS", "HammerConfig", "SensorConfig", "SimSetup",
     "default_workers", "fit_common_poles", "h1_estimate", "half_sine_force", "hammer_from_table",
     "identify_assigned_mode", "kernels", "load_matrix", "log_decrement_damping", "loop_attrs", "prepare",
     "rig_modes_hz", "run_case", "run_matrix", "run_open_loop", "sensors_from_table", "setup_from_rig",

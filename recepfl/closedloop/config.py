@@ -111,6 +111,19 @@ class SimSetup:
     sensors: SensorConfig = field(default_factory=SensorConfig)
     actuated: np.ndarray = field(default_factory=lambda: np.array([0]))
     plant: object = None
+    design: str = "paper"
+    model: object = None
+    below_gap: float = 0.0
+
+    def controller(self, fn: float, zeta: float) -> control.Controller:
+        """The case's controller: design ``design`` ("paper" or "compensated",
+        :func:`recepfl.compensated.design_for_loop`) for this loop, its prediction made on the
+        controller's own plant model (``model``, a ModalModel; default the dynamic stiffness)."""
+        from ..compensated import design_for_loop
+
+        model = self.model if self.model is not None else self.dyn_stiffness
+        return design_for_loop(self.design, self.dyn_stiffness, model, self.actuated, fn, zeta, self.loop,
+                               self.rig.nonlinearity)
     #: (key, f_ext, rfft of f_ext) of the last H1 estimate (:func:`recepfl.closedloop.hits._force_spectrum`)
     force_spectra: tuple | None = field(default=None, repr=False, compare=False)
 
@@ -118,13 +131,13 @@ class SimSetup:
     def samples(self) -> int:
         return int(round(self.hammer.record * self.loop.rate))
 
-    def forces(self) -> np.ndarray:
-        """(hits, T) N, the held hammer force of every hit."""
+    def forces(self, scale: float = 1.0) -> np.ndarray:
+        """(hits, T) N, the held hammer force of every hit (peak forces × ``scale``)."""
         T = self.samples
         pulse = min(T, int(math.ceil(self.hammer.duration / self.loop.dt)) + 1)
         out = np.zeros((len(self.hammer.peak_forces), T))
         for h, peak in enumerate(self.hammer.peak_forces):
-            out[h, :pulse] = half_sine_force(peak, self.hammer.duration, self.loop.dt, pulse)
+            out[h, :pulse] = half_sine_force(peak * scale, self.hammer.duration, self.loop.dt, pulse)
         return out
 
 
@@ -150,13 +163,24 @@ def load_matrix(path) -> list[tuple[float, float]]:
     return cases
 
 
-def setup_from_rig(rig, modal_stored, **loop_overrides) -> SimSetup:
+def setup_from_rig(rig, modal_stored, design: str = "paper", below_gap: float = 0.0, peak_forces=None,
+                   **loop_overrides) -> SimSetup:
     """A :class:`SimSetup` from the rig (its [hammer], [sensors], [loop] tables) and a read modal.h5.
 
     ``loop_overrides`` (rate, continuous, filter, force_limit, actuator, …; None = keep the
-    rig file's value) win over [loop]. Raises a clear error when the controller file has no
-    dynamic-stiffness fit or the rate is below the rig's Nyquist rate.
+    rig file's value) win over [loop]. ``design`` is "paper" or "compensated" (the plant model
+    of the compensated design and of every prediction the controller makes is the file's modal
+    model); ``below_gap`` > 0 adds a second series of hits scaled by it that should keep the
+    gaps open; ``peak_forces`` (N) overrides [hammer]. Raises a clear error when the controller
+    file has no dynamic-stiffness fit or the rate is below the rig's Nyquist rate.
     """
+    from ..compensated import DESIGNS
+    from ..modal import from_stored
+
+    if design not in DESIGNS:
+        raise ConfigError(f"the design must be one of {', '.join(DESIGNS)}, got {design!r}")
+    if not (np.isfinite(below_gap) and 0 <= below_gap < 1):
+        raise ConfigError(f"the below-gap scale of the hits must lie in [0, 1), got {below_gap}")
     where = str(rig.path) if rig.path else "rig"
     table = rig.section("loop")
     actuated = np.atleast_1d(np.asarray(table.pop("actuated_dofs", [1]), dtype=int)) - 1
@@ -164,9 +188,13 @@ def setup_from_rig(rig, modal_stored, **loop_overrides) -> SimSetup:
         raise ConfigError(f"{where}: [loop] actuated_dofs must be distinct DOFs in 1..{rig.n}")
     loop = control.loop_from_table(table, where=f"{where} [loop]", **loop_overrides)
     dyn = control.dynamic_stiffness_from_stored(modal_stored, rig.n)
-    hammer = hammer_from_table(rig.section("hammer"), rig.n, where=f"{where} [hammer]")
+    hammer_table = rig.section("hammer")
+    if peak_forces is not None:
+        hammer_table = {**hammer_table, "peak_forces": list(peak_forces)}
+    hammer = hammer_from_table(hammer_table, rig.n, where=f"{where} [hammer]")
     sensors = sensors_from_table(rig.section("sensors"), where=f"{where} [sensors]")
-    return SimSetup(rig, dyn, loop, hammer, sensors, actuated)
+    return SimSetup(rig, dyn, loop, hammer, sensors, actuated, design=design, model=from_stored(modal_stored),
+                    below_gap=float(below_gap))
 
 
 def rig_modes_hz(rig) -> np.ndarray:
