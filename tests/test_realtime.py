@@ -49,6 +49,7 @@ int main(int argc, char **argv)
     double x[CONTROLLER_N_MEASURED], out[CONTROLLER_N_ACTUATED + 1];
     controller_init(&s);
     for (k = 0; k < T; ++k) {
+        if (k == 0) fprintf(stderr, "%s\n", controller_provenance);
         if (fread(x, sizeof(double), CONTROLLER_N_MEASURED, stdin) != CONTROLLER_N_MEASURED) return 2;
         out[CONTROLLER_N_ACTUATED] = (double)controller_step(&s, x, out);
         fwrite(out, sizeof(double), CONTROLLER_N_ACTUATED + 1, stdout);
@@ -103,6 +104,7 @@ def _run_c(compiled, x_measured, na=1):
     x = np.ascontiguousarray(x_measured, dtype=np.float64)
     res = subprocess.run([str(compiled["exe"]), str(x.shape[0])], input=x.tobytes(), capture_output=True)
     assert res.returncode == 0, res.stderr
+    assert res.stderr.decode().startswith("recepfl ") and "sha256" in res.stderr.decode()  # controller_provenance
     out = np.frombuffer(res.stdout, dtype=np.float64).reshape(x.shape[0], na + 1)
     return out[:, :na], out[:, na]
 
@@ -131,10 +133,9 @@ def test_c_compiles_warning_free_without_libraries(compiled):
         assert [s for s in undefined if not s.startswith("_GLOBAL_OFFSET_TABLE_")] == [], undefined
 
 
-@pytest.mark.parametrize("kind", ["recorded hit", "random"])
-def test_c_commands_equal_the_simulator_kernel(compiled, target, rig, kind):
-    noise = 3e-5 if kind == "random" else 0.0
-    measured, u_kernel, x = _kernel_run(target, rig, noise_rms=noise)
+@pytest.mark.parametrize("kind, noise, seed", [("recorded hit", 0.0, 0), ("random", 3e-5, 3), ("random", 1e-6, 11)])
+def test_c_commands_equal_the_simulator_kernel(compiled, target, rig, kind, noise, seed):
+    measured, u_kernel, x = _kernel_run(target, rig, noise_rms=noise, seed=seed)
     u_c, code = _run_c(compiled, measured)
     assert measured.shape == (STEPS, 3)
     saturated = np.abs(u_kernel) == LOOP.force_limit
@@ -270,6 +271,40 @@ def test_cli_verify_sim(sim_case):
     assert res.exit_code == 1 and "no case with" in res.stderr
 
 
+def test_compensated_design_export_reproduces_its_simulation(sim_case, tmp_path):
+    """--design compensated (issue 15): the gains solved on the modal model for the sampled loop;
+    the JSON carries that model, load rechecks the gains, and the export reruns the case of
+    ``recepfl simulate --design compensated`` from the JSON alone bit for bit."""
+    runner = CliRunner()
+    args = ["--fn", str(FN), "--zeta", str(ZETA), *sim_case["loop"], "--design", "compensated"]
+    sim = runner.invoke(main, ["simulate", str(sim_case["rig"]), "--controller", str(sim_case["modal"]), *args,
+                               "--no-open-loop", "--workers", "1", "-o", str(tmp_path / "sim.h5")])
+    assert sim.exit_code == 0, sim.output
+    exp = runner.invoke(main, ["export", str(sim_case["modal"]), *args, "--config", str(sim_case["rig"]),
+                               "--verify-sim", str(tmp_path / "sim.h5"), "-o", str(tmp_path / "ctl")])
+    assert exp.exit_code == 0, exp.output
+    doc = json.loads((tmp_path / "ctl" / "controller.json").read_text())
+    jsonschema.validate(doc, SCHEMA, cls=jsonschema.Draft202012Validator)
+    assert doc["design"] == "compensated" and doc["verification"]["bit_identical"]
+    target = realtime.load(tmp_path / "ctl" / "controller.json")
+    paper = realtime.load(sim_case["json"])
+    # the coupling gains are the paper's, the actuated DOF's two gains are solved for the loop
+    np.testing.assert_array_equal(target.controller.Kx[0, 1:], paper.controller.Kx[0, 1:])
+    assert target.controller.Kx[0, 0] != paper.controller.Kx[0, 0]
+    # and its predicted assigned pole (around the measured dynamic stiffness) sits at μ
+    assert target.prediction.fn[0] == pytest.approx(FN, rel=1e-3)
+    assert target.prediction.zeta[0] == pytest.approx(ZETA, rel=1e-2)
+    doc["design_model"]["poles"][0]["re"] *= 1.001  # another modal model: not these gains
+    path = tmp_path / "edited.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(DataError, match="compensated design"):
+        realtime.load(path)
+    # a paper export does not reproduce the compensated simulation: refused, one line
+    res = _export([sim_case["modal"], "--fn", FN, "--zeta", ZETA, *sim_case["loop"], "--config", sim_case["rig"],
+                   "--verify-sim", tmp_path / "sim.h5", "-o", tmp_path / "paper"])
+    assert res.exit_code == 1 and "design" in res.stderr and not (tmp_path / "paper").exists()
+
+
 def test_mat_file_holds_the_json_fields(exported):
     doc = json.loads((exported / "controller.json").read_text())
     mat = scipy.io.loadmat(exported / "controller.mat", squeeze_me=False, struct_as_record=False)
@@ -383,7 +418,6 @@ def test_cli_force_limit_zero_is_none(modal_path, tmp_path):
 
 
 @pytest.mark.parametrize("extra, message", [
-    (["--design", "compensated"], "--design compensated is not available yet"),
     (["--rate", "20"], "Nyquist"),
     (["--actuated-dofs", "4"], "DOF 4 is not in the modal model"),
 ])
@@ -393,6 +427,13 @@ def test_cli_bad_input(modal_path, tmp_path, extra, message):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], res.stderr
     assert not (tmp_path / "ctl").exists()
+
+
+def test_cli_refuses_a_nonlinearity_on_the_actuated_dof(modal_path, tmp_path):
+    rig_path = tmp_path / "rig.toml"
+    rig_path.write_text((PIPELINES / "gap_rig.toml").read_text().replace("dof = 3 ", "dof = 1 "))
+    res = _export([modal_path, "--fn", 16, "--zeta", 0.1, "--config", rig_path, "-o", tmp_path / "ctl"])
+    assert res.exit_code == 1 and "sits on the actuated DOF 1" in res.stderr and not (tmp_path / "ctl").exists()
 
 
 def test_cli_modal_file_without_dynamic_stiffness(tmp_path, rig):

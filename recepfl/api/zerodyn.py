@@ -31,9 +31,9 @@ class ZeroDynamics(StageResult):
     Examples
     --------
     >>> import recepfl
-    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
-    >>> sw = recepfl.sweep(modal, recepfl.GapFriction(dof=3, gap=35e-6, k2=1722.6, eps=0.3954),
-    ...                    amplitudes=[20e-6, 70e-6, 1e-3])
+    >>> frf = recepfl.read_frf("sample_data/frf_bin.uff")
+    >>> nl = recepfl.GapFriction.from_toml("pipelines/gap_rig.toml")    # its [nonlinearity] table
+    >>> sw = recepfl.sweep(recepfl.fit(frf, band=(3, 25), modes=3), nl, amplitudes=[20e-6, 70e-6, 1e-3])
     >>> zd = recepfl.zero_dynamics(sw, actuated=[1])
     >>> zd.stable, bool(zd.margin > 0)
     (True, True)
@@ -117,6 +117,7 @@ def zero_dynamics(sweep, actuated=(1,), method: str = "both", modes: int | None 
     -------
     ZeroDynamics
     """
+    from ..store import model_fingerprint
     from ..zerodyn import analyse_zero_dynamics
     from .sweep import Sweep
 
@@ -137,5 +138,6 @@ def zero_dynamics(sweep, actuated=(1,), method: str = "both", modes: int | None 
         else:
             warn(message)
     group = result.attributes()
-    group.update({"nl_dof": nl.dof, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps})
+    group.update({"nl_dof": nl.dof, "gap": nl.gap, "k2": nl.k2, "eps": nl.eps,
+                  "model_dofs": [int(d) for d in sweep.dofs], "model_fingerprint": model_fingerprint(sweep.file)})
     return ZeroDynamics(in_memory("zerodyn", result.to_datasets(), {"zerodyn": group}), result=result)

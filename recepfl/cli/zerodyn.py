@@ -6,6 +6,7 @@ import click
 import numpy as np
 
 from ..api import Sweep, zero_dynamics
+from ..limits import check_rfp_modes
 from ..zerodyn import METHODS
 from ..outputs import check_output
 from .options import Band, DofList, command_line, emit_json, json_option, output_option, progress, stage, warn
@@ -27,6 +28,7 @@ from .options import Band, DofList, command_line, emit_json, json_option, output
 def command(sweep_file, output, actuated_dofs, method, rfp_modes, band, fail_unstable, as_json):
     """Zero dynamics of eq (26) over amplitude: FRFs, poles and whether they are stable for all X."""
     check_output(output, [sweep_file])
+    check_rfp_modes(rfp_modes)
     zd = zero_dynamics(Sweep.from_h5(sweep_file), actuated_dofs, method=method, modes=rfp_modes, band=band,
                        progress=progress, warn=warn)
     zd.to_h5(output, inputs=[sweep_file], command=command_line())

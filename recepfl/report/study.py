@@ -23,7 +23,7 @@ from .spec import _subset
 #: the stage files of a study folder, in pipeline order
 KINDS = ("frf", "modal", "sweep", "zerodyn", "sim")
 #: further stage files a study folder may hold: name → contract kind
-EXTRA_FILES = {"sim_loop": "sim", "sim_comp": "sim"}
+EXTRA_FILES = {"sim_loop": "sim", "sim_comp": "sim", "robust": "robust"}
 
 
 @dataclass
@@ -65,7 +65,12 @@ def load_study(folder: str | os.PathLike) -> Study:
     for name, kind in EXTRA_FILES.items():
         path = folder / f"{name}.h5"
         # the loop as built and the compensated design: drawn beside the ideal loop (Figs 11–16)
-        study.files[name] = _read_sim(path) if path.exists() else None
+        if kind == "sim":
+            study.files[name] = _read_sim(path) if path.exists() else None
+            continue
+        load = ["robust/modal", "robust/zerodyn", "robust/summary", "robust/control/fn", "robust/control/zeta",
+                "robust/closed_loop"]
+        study.files[name] = store.read(path, kind, load=load) if path.exists() else None
     from .exported import read_exported  # recepfl export's ctl/controller.json (not an HDF5 stage file)
 
     study.files["controller"] = read_exported(folder)

@@ -285,6 +285,10 @@ def verdicts(study: Study, tables: dict | None = None) -> list[Verdict]:
         out.append(Verdict("zero dynamics", stable, text + "."))
     else:
         out.append(Verdict("zero dynamics", None, "zerodyn.h5 missing: no stability verdict."))
+    if study.robust is not None:
+        from .figures_robust import robust_verdict
+
+        out.append(robust_verdict(study))
     if study.sim is not None and "closed_loop_assigned_vs_achieved" in tables:
         out.append(_closed_loop_verdict(study.sim, "assigned dynamics"))
     else:
@@ -305,7 +309,7 @@ def stepped_sine_text(study: Study) -> tuple[bool, str]:
     """(within the bar, one line): the relative magnitude differences of the check at each amplitude."""
     check = stepped_sine_check(study)
     gap = float(study.sweep.group_attrs("sweep").get("gap", np.nan))
-    j, d = check.column, check.force_dof
+    j, d = check.column, check.force_label
     driven = np.abs(np.abs(check.H[:, j]) / np.abs(check.H_df[:, j]) - 1)
     ok = bool(np.all(check.magnitude_error < STEPPED_SINE_TOLERANCE))
     points = "; ".join(f"X = {x / gap:.3g} g at {f:.3f} Hz: {100 * e:.2f} % (H{d}{d} {100 * h:.2f} %)"
