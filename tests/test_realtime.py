@@ -258,6 +258,7 @@ def test_cli_verify_sim(sim_case):
     jsonschema.validate(doc, SCHEMA, cls=jsonschema.Draft202012Validator)
     check = doc["verification"]
     assert check["case"] == 0 and check["bit_identical"] and check["max_abs_du_n"] == 0.0
+    assert check["gains_equal"] is True  # sim.h5 stores the case's gains: the same doubles
     assert check["sha256"] == store.sha256_of(sim_case["sim"])
     # another loop than the simulated one: refused, one line naming the difference, no output
     out = sim_case["dir"] / "other"
@@ -507,3 +508,11 @@ def test_load_never_accepts_a_changed_controller(exported):
             np.testing.assert_array_equal(getattr(got.controller, name), getattr(ref.controller, name), err_msg=str(path))
         assert got.loop == ref.loop, path
     assert refused > 10
+
+
+def test_inspect_a_controller_file(exported):
+    res = CliRunner().invoke(main, ["inspect", str(exported / "controller.json")])
+    assert res.exit_code == 0, res.output
+    assert "paper design" in res.stdout and "force limit 0.8 N" in res.stdout and "predicted stable" in res.stdout
+    res = CliRunner().invoke(main, ["inspect", str(exported / "controller.json"), "--json"])
+    assert res.exit_code == 0 and json.loads(res.stdout)["schema"] == "recepfl/controller/1"

@@ -291,4 +291,32 @@ def load(path) -> TargetController:
     return from_document(doc, where=str(path))
 
 
-__all__ = ["CONVENTIONS", "SCHEMA", "filter_sections", "from_document", "load", "to_document"]
+def describe(path) -> list[str]:
+    """What a controller.json holds, in a few lines (``recepfl inspect controller.json``); checked
+    on the way (:func:`load`)."""
+    target = load(path)
+    doc = json.loads(Path(path).read_text())
+    ctl, loop, pred, mar = target.controller, target.loop, target.prediction, target.margins
+    filt = "none" if loop.filter == "none" else f"butter{loop.filter_order}@{loop.filter_cutoff:g}Hz on the {loop.filter_place}"
+    lines = [f"{path}: controller ({SCHEMA}), {target.design} design, exported {doc.get('created')} by recepfl "
+             f"{doc.get('recepfl_version')}",
+             f"  measured DOFs {list(target.dofs)} (m), actuated DOFs {target.actuated_dofs} (N), {loop.rate:g} Hz, "
+             f"filter {filt}, delay {loop.delay_samples}, force limit "
+             f"{'none' if loop.force_limit is None else f'{loop.force_limit:g} N'}, actuator {loop.actuator}"]
+    for r, dof in enumerate(target.actuated_dofs):
+        lines.append(f"  DOF {dof}: f_n {ctl.fn[r]:g} Hz, ζ {ctl.zeta[r]:g}; Kx {np.array2string(ctl.Kx[r], precision=6)} N/m, "
+                     f"Kv {np.array2string(ctl.Kv[r], precision=6)} N s/m")
+    lines.append(f"  predicted {'stable' if pred.stable else 'UNSTABLE'}: assigned {pred.fn[0]:.5g} Hz, ζ {pred.zeta[0]:.5g}; "
+                 f"max |z| {mar.spectral_radius:.9f}; gain margin "
+                 f"{'< 0.01' if mar.gain_lower is None else f'{mar.gain_lower:.4g}'} … "
+                 f"{'> 100' if mar.gain_upper is None else f'{mar.gain_upper:.4g}'}; delay margin "
+                 f"{'≥ 32' if mar.delay_margin is None else mar.delay_margin} sample(s)")
+    check = doc.get("verification")
+    if check:
+        lines.append(f"  verified: case {check['case']} of {check['sim_path']} "
+                     f"{'bit for bit' if check['bit_identical'] else 'to 1e-12'} from the JSON alone")
+    lines.append(f"  source: {target.source.get('path')} (sha256 {target.source.get('sha256')})")
+    return lines
+
+
+__all__ = ["CONVENTIONS", "SCHEMA", "describe", "filter_sections", "from_document", "load", "to_document"]

@@ -109,6 +109,13 @@ def verify_against_sim(target: TargetController, rig, sim_path) -> dict:
         raise ConfigError(f"{where}: no case with f_n = {rebuilt.controller.fn[0]:g} Hz, ζ = "
                           f"{rebuilt.controller.zeta[0]:g}")
     case = int(hit[0])
+    gains_equal = None
+    if f"sim/cases/{case}/Kx" in sim:  # sim files that store the case's gains: the very same doubles
+        gains_equal = bool(np.array_equal(np.asarray(sim[f"sim/cases/{case}/Kx"]), rebuilt.controller.Kx)
+                           and np.array_equal(np.asarray(sim[f"sim/cases/{case}/Kv"]), rebuilt.controller.Kv))
+        if not gains_equal:
+            raise DataError(f"{where}: case {case} was simulated with other gains than the exported ones "
+                            "(another modal.h5 or design?)")
     run = closedloop.simulate_hits(setup, rebuilt.controller)
     strongest = int(np.argmax(setup.hammer.peak_forces))
     x_ref, u_ref = np.asarray(sim[f"sim/cases/{case}/x"]), np.asarray(sim[f"sim/cases/{case}/u"])
@@ -121,7 +128,7 @@ def verify_against_sim(target: TargetController, rig, sim_path) -> dict:
                         f"(max |Δx| = {dx:.3g} m, max |Δu| = {du:.3g} N)")
     return {"sim_path": str(sim_path), "sha256": store.sha256_of(Path(sim_path)), "case": case,
             "fn_hz": float(fn[case]), "zeta": float(zeta[case]), "samples": int(T),
-            "max_abs_dx_m": dx, "max_abs_du_n": du,
+            "max_abs_dx_m": dx, "max_abs_du_n": du, "gains_equal": gains_equal,
             "bit_identical": bool(np.array_equal(x, x_ref) and np.array_equal(u, u_ref)),
             "within_1e-12": bool(close)}
 

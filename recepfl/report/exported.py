@@ -62,8 +62,9 @@ def _verification_text(doc: dict) -> str:
     if v is None:
         return "not rerun against a sim.h5 (export without --verify-sim)"
     how = "bit for bit" if v["bit_identical"] else "to 1e-12"
+    gains = ", with the very gains stored for that case" if v.get("gains_equal") else ""
     return (f"the controller rebuilt from controller.json alone reproduces case {v['case']} of "
-            f"{Path(v['sim_path']).name} {how} (max |Δx| = {v['max_abs_dx_m']:.3g} m, "
+            f"{Path(v['sim_path']).name} {how}{gains} (max |Δx| = {v['max_abs_dx_m']:.3g} m, "
             f"max |Δu| = {v['max_abs_du_n']:.3g} N over {v['samples']} samples)")
 
 
