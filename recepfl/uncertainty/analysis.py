@@ -21,9 +21,9 @@ from .. import store
 from ..errors import DataError, FitError
 from ..fit import fit_frf
 from ..nonlinear import check_amplitudes, default_amplitudes
-from ..zerodyn import check_actuated, exact_zero_dynamics_poles
+from ..zerodyn import check_actuated
 from . import engine
-from .evaluate import FitSettings, Problem, evaluate_sample, fields, oscillatory_branches
+from .evaluate import FitSettings, Problem, evaluate_sample, fields
 from .population import coherence_noise_of, hit_bootstrap_of
 from .summary import CONFIDENCE, LEVELS, Probability, quantiles
 
@@ -93,7 +93,7 @@ class RobustResult:
             "robust/dynamic_stiffness/k": t["k"],
             "robust/zerodyn/amplitude": p.amplitudes, "robust/zerodyn/poles": t["zd_poles"],
             "robust/zerodyn/margin": t["zd_margin"], "robust/zerodyn/zeta_min": t["zd_zeta_min"],
-            "robust/zerodyn/stable": t["zd_stable"], "robust/zerodyn/real_zeros_dropped": t["zd_real_dropped"], "robust/zerodyn/nominal_margin": self.nominal["zd_margin"],
+            "robust/zerodyn/stable": t["zd_stable"], "robust/zerodyn/zeros_dropped": t["zd_dropped"], "robust/zerodyn/nominal_margin": self.nominal["zd_margin"],
             "robust/summary/levels": np.asarray(LEVELS),
             "robust/summary/fn": quantiles(t["fn"], ok), "robust/summary/zeta": quantiles(t["zeta"], ok),
             "robust/summary/margin": quantiles(t["zd_margin"], ok),
@@ -211,12 +211,15 @@ def build_problem(frf, *, method: str = "auto", averages: int | None = None, tim
             closedloop.prepare(setup)
     X = (default_amplitudes(nonlinearity.gap, DEFAULT_AMPLITUDES) if amplitudes is None and nonlinearity is not None
          else check_amplitudes(amplitudes if amplitudes is not None else [0.0], "amplitudes"))
-    zd, _ = oscillatory_branches(exact_zero_dynamics_poles(nominal_fit.model, nonlinearity, X, actuated))
     problem = Problem(source=source, out_dofs=out_dofs, in_dofs=in_dofs, window_decay=window_decay, quantity=quantity,
                       fit=replace(settings, near=tuple(float(f) for f in nominal_fit.model.fn), modes=None),
                       nonlinearity=nonlinearity, amplitudes=X, actuated=actuated, cases=tuple(cases), setup=setup,
                       simulate=bool(simulate), seed=int(seed), n_modes=int(nominal_fit.model.poles.size),
-                      n_zero=int(zd.shape[1]))
+                      n_zero=2 * int(nominal_fit.model.poles.size))
+    nominal, error = evaluate_sample(problem, -1, H=H0)
+    # the branches stored per sample: as many as the measured FRF's model has (a sample with more
+    # keeps its first, by |λ|; its margin still counts all)
+    problem = replace(problem, n_zero=max(int(np.isfinite(nominal["zd_poles"]).any(axis=0).sum()), 1))
     nominal, error = evaluate_sample(problem, -1, H=H0)
     if error:
         raise FitError(f"{where}the measured FRF itself fails the analysis: {error}")

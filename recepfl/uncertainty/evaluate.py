@@ -79,7 +79,7 @@ def fields(problem: Problem) -> dict:
         "ok": ((), bool), "fn": ((P,), float), "zeta": ((P,), float), "poles": ((P,), complex),
         "fit_error": ((), float), "m": ((n, n), float), "c": ((n, n), float), "k": ((n, n), float),
         "zd_poles": ((A, Z), complex), "zd_margin": ((A,), float), "zd_zeta_min": ((A,), float),
-        "zd_stable": ((), bool), "zd_real_dropped": ((), int), "Kx": ((C, na, n), float), "Kv": ((C, na, n), float), "seconds": ((), float),
+        "zd_stable": ((), bool), "zd_dropped": ((), int), "Kx": ((C, na, n), float), "Kv": ((C, na, n), float), "seconds": ((), float),
     }
     if problem.setup is not None:
         out.update({"cl_pole": ((C,), complex), "cl_fn": ((C,), float), "cl_zeta": ((C,), float),
@@ -89,20 +89,26 @@ def fields(problem: Problem) -> dict:
     return out
 
 
-def oscillatory_branches(poles) -> tuple[np.ndarray, int]:
-    """The zero-dynamics branches (A, Z) that are modes (Im λ > 10⁻⁶ |λ|), and how many real ones were dropped.
+def oscillatory_branches(poles, band) -> tuple[np.ndarray, int]:
+    """The zero-dynamics branches (A, Z) that are modes the fitted model can speak for, and how
+    many other zeros were dropped (the most at any amplitude).
 
-    A fitted modal model whose residues do not sum to zero (Σ R_j + R_j* ≠ 0, i.e. H11 falls off
-    as 1/s instead of 1/s² above the band) has one more invariant zero: real and far outside the
-    band (10⁴–10⁵ rad/s for the rig), on either side of the axis depending on the noise. It is
-    an artefact of the truncated model, not a zero-dynamics mode; with Im λ ≈ 10⁻⁸ from
-    round-off it would otherwise pass for one (docs/robust.md).
+    Kept: oscillatory (|Im λ| > 10⁻⁶ |λ|) and within the fitted ``band`` (Hz, |λ|/2π). A fitted
+    modal model whose residues do not sum to zero (Σ R_j + R_j* ≠ 0: H11 falls off as 1/s above
+    the band) has one more invariant zero, real and far out (10⁴–10⁵ rad/s on the rig), on either
+    side of the axis as the noise falls; residues that are not exactly rank one add zeros near 0
+    and far above the band. They are artefacts of the truncated model, not zero-dynamics modes,
+    and with Im λ from round-off they would pass for ones (docs/robust.md).
     """
     poles = np.asarray(poles, complex)
-    real = np.isfinite(poles) & ~(np.abs(poles.imag) > OSCILLATORY * np.abs(poles))
-    kept = np.where(real, np.nan + 0j, poles)
+    fmin, fmax = band
+    with np.errstate(invalid="ignore"):
+        hz = np.abs(poles) / (2 * np.pi)
+        mode = (np.abs(poles.imag) > OSCILLATORY * np.abs(poles)) & (hz >= fmin) & (hz <= fmax)
+    other = np.isfinite(poles) & ~mode
+    kept = np.where(mode, poles, np.nan + 0j)
     columns = np.isfinite(kept).any(axis=0)
-    return kept[:, columns], int(real.sum(axis=1).max()) if poles.size else 0
+    return kept[:, columns], int(other.sum(axis=1).max()) if poles.size else 0
 
 
 def _empty(problem: Problem) -> dict:
@@ -154,8 +160,9 @@ def _evaluate(problem: Problem, H, out: dict) -> None:
     out["m"][:], out["c"][:], out["k"][:] = m, c, k
     if problem.nonlinearity is not None or problem.n_zero:
         zd, dropped = oscillatory_branches(
-            exact_zero_dynamics_poles(model, problem.nonlinearity, problem.amplitudes, problem.actuated))
-        out["zd_real_dropped"] = np.array(dropped)
+            exact_zero_dynamics_poles(model, problem.nonlinearity, problem.amplitudes, problem.actuated),
+            problem.fit.band or (problem.source.freq[0], problem.source.freq[-1]))
+        out["zd_dropped"] = np.array(dropped)
         Z = min(zd.shape[1], problem.n_zero)
         out["zd_poles"][:, :Z] = zd[:, :Z]
         found = np.isfinite(zd)
