@@ -26,13 +26,16 @@ import sys
 from pathlib import Path
 
 from . import tomlfile
+from .cli import COMMANDS
 from .errors import ConfigError, InputFileError, RecepflError
 
 
 #: options that take several separate values (click ``nargs``)
 MULTI_VALUE = frozenset({"band", "dynamic_stiffness_band"})
 
-STAGES = ("synth", "import", "fit", "sweep", "zerodyn", "simulate", "export", "report")
+#: the commands a study table can run: every command of recepfl.cli.COMMANDS but inspect
+#: (synth, import, fit, sweep, zerodyn, simulate, robust, export, report, …)
+STAGES = tuple(name for name in COMMANDS if name != "inspect")
 
 
 def load_study(path: str | Path) -> dict:

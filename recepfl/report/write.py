@@ -102,7 +102,7 @@ def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, pro
     with atomic_folder(output, "report", [study.folder]) as tmp:   # refuses a folder it did not write
         built = build_report(study, pdf=pdf)
         for name, table in built.tables.items():
-            table.to_csv(tmp / f"{name}.csv", index=False)
+            table.to_csv(tmp / f"{name}.csv", index=False, float_format="%.5g")   # 5 significant digits
         workers = max(1, min(default_workers() if workers is None else int(workers), len(built.specs)))
         if workers > 1 and "fork" in mp.get_all_start_methods():
             _draw_in_parallel(built.specs, tmp, pdf, progress, workers)
