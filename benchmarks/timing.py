@@ -35,14 +35,17 @@ def load() -> float:
 def peak_rss(code: str, cwd=None) -> tuple[float, float]:
     """(wall s, peak RSS MB) of ``code`` run by a fresh Python (this venv) in a subprocess.
 
-    The child reports its own ``ru_maxrss`` after running ``code``, so each figure is the peak
-    of that run alone (imports included).
+    The child reports its own peak (``VmHWM``, Linux) after running ``code``, so each figure is
+    the peak of that run alone (imports included).
     """
     import subprocess
     import sys
 
-    wrapper = ("import resource, time\nt0 = time.perf_counter()\n" + code +
-               "\nprint('RSS', time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+    # VmHWM of /proc/self/status: the peak of this process image (ru_maxrss survives exec on Linux
+    # and would report the parent's peak)
+    wrapper = ("import time\nt0 = time.perf_counter()\n" + code +
+               "\nhwm = [ln for ln in open('/proc/self/status') if ln.startswith('VmHWM')][0].split()[1]"
+               "\nprint('RSS', time.perf_counter() - t0, hwm)\n")
     out = subprocess.run([sys.executable, "-c", wrapper], capture_output=True, text=True, cwd=cwd, check=True)
     line = [ln for ln in out.stdout.splitlines() if ln.startswith("RSS ")][-1].split()
     return float(line[1]), float(line[2]) / 1024.0
