@@ -33,7 +33,7 @@ from .errors import DataError, UnstableError
 from .nonlinear import GapDescribingFunction, nonlinear_receptance, sherman_morrison_update, sliding_regions
 from .rig import receptance_mck
 
-__all__ = ["SteppedSineResult", "GapRigSine", "df_receptance", "df_resonance", "stepped_sine",
+__all__ = ["SteppedSineResult", "stored_check", "GapRigSine", "df_receptance", "df_resonance", "stepped_sine",
            "nonlinear_mode_band", "default_check_amplitudes", "check_describing_function"]
 
 _OPEN, _RIGHT, _LEFT = 0, 1, 2
@@ -317,3 +317,23 @@ def check_describing_function(M, C, K, model, nonlinearity: GapDescribingFunctio
     H_df = np.array([nonlinear_receptance(model, [f], nonlinearity, [x])[0, 0, :, j] for x, f in zip(X, freqs)])
     error = np.max(np.abs(np.abs(result.H) / np.abs(H_df) - 1), axis=1)
     return dataclasses.replace(result, H_df=H_df, magnitude_error=error, dofs=np.asarray(model.dofs).astype(int))
+
+
+def stored_check(sweep_file) -> SteppedSineResult:
+    """The check stored in ``/sweep/stepped_sine`` of a read sweep.h5 (``recepfl sweep --stepped-sine``).
+
+    Raises ValueError when the sweep was run without it.
+    """
+    sw = sweep_file
+    if "sweep/stepped_sine/H" not in sw:
+        raise ValueError("sweep.h5 has no /sweep/stepped_sine group (run sweep --stepped-sine RIG.toml)")
+    attrs = sw.group_attrs("sweep/stepped_sine")
+    dofs = np.asarray(sw["modal/dofs"]).astype(int)
+    force_dof = int(attrs.get("force_dof", sw.group_attrs("sweep").get("nl_dof")))
+    key = "sweep/stepped_sine/"
+    return SteppedSineResult(
+        np.asarray(sw[key + "amplitude"], float), np.asarray(sw[key + "freq"], float),
+        np.asarray(sw[key + "force"], float), np.asarray(sw[key + "H"], complex), None, None,
+        np.asarray(sw[key + "sticks"]).astype(int), int(np.flatnonzero(dofs == force_dof)[0]),
+        H_df=np.asarray(sw[key + "H_df"], complex), magnitude_error=np.asarray(sw[key + "magnitude_error"], float),
+        dofs=dofs, rig=attrs.get("rig"))

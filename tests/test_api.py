@@ -184,3 +184,20 @@ def test_wrong_objects_are_type_errors(chain):
         recepfl.zero_dynamics(chain["modal"])
     with pytest.raises(TypeError, match="simulate\\(\\) takes a Controller"):
         recepfl.simulate(ROOT / "pipelines" / "gap_rig.toml", chain["modal"])
+
+
+def test_sweep_carries_its_stepped_sine_check(tmp_path, rig, chain):
+    """Sweep.stepped_sine is the file's /sweep/stepped_sine group as the one stepped-sine type; the
+    fixture's invented deviations of |H33| come back (tests/contract_fixtures.py)."""
+    import contract_fixtures as cf
+    import recepfl
+    from recepfl.modal import modal_from_mck
+    from recepfl.steppedsine import SteppedSineResult
+
+    cf.write_study(tmp_path, rig, modal_from_mck(rig.M, rig.C, rig.K), kinds=("modal", "sweep"))
+    check = recepfl.Sweep.from_h5(tmp_path / "sweep.h5").stepped_sine
+    assert isinstance(check, SteppedSineResult) and check.force_label == 3 and check.column == 2
+    np.testing.assert_allclose(check.amplitude, cf.STEPPED_SINE_AMPLITUDES)
+    np.testing.assert_allclose(np.abs(check.H[:, 2]) / np.abs(check.H_df[:, 2]) - 1, cf.STEPPED_SINE_DEVIATION,
+                               rtol=1e-9)
+    assert chain["sweep"].stepped_sine is None

@@ -143,6 +143,14 @@ class Sweep(StageResult):
             self._modal = ModalFit(in_memory("modal", data, groups, where=str(self.file.path)))
         return self._modal
 
+    @property
+    def stepped_sine(self):
+        """The time-domain check of the describing function (:class:`recepfl.steppedsine.SteppedSineResult`:
+        stepped sine against H_nl at the nonlinear resonance), or None when the sweep ran without it."""
+        from ..steppedsine import stored_check
+
+        return stored_check(self.file) if "sweep/stepped_sine/H" in self.file else None
+
     def entry(self, out_dof: int, in_dof: int) -> np.ndarray:
         """H_nl,{out,in}(X, f) (A, F) by DOF numbers."""
         return self.H[:, :, dof_position(self.dofs, out_dof), dof_position(self.dofs, in_dof)]

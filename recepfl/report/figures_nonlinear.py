@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..modal import from_stored
-from ..steppedsine import SteppedSineResult
-from .spec import MAX_AMPLITUDE_CURVES, FigureSpec, Panel, Series, _dof_index, _family_colour, _log_position, _subset
+from ..steppedsine import SteppedSineResult, stored_check
+from .spec import MAX_AMPLITUDE_CURVES, FigureSpec, Panel, Series, _family_colour, _log_position, _subset
 from .study import Study
 
 def _family_over_amplitude(name, paper, title, caption, freq, amplitude, H, dofs, symbol):
@@ -50,19 +50,9 @@ STEPPED_SINE_MARGIN_HZ = 1.5
 
 def stepped_sine_check(study: Study) -> SteppedSineResult:
     """The ``/sweep/stepped_sine`` group of sweep.h5; ValueError when the sweep was run without it."""
-    sw = study.sweep
-    if sw is None or "sweep/stepped_sine/H" not in sw:
-        raise ValueError("sweep.h5 has no /sweep/stepped_sine group (run sweep --stepped-sine RIG.toml)")
-    attrs = sw.group_attrs("sweep/stepped_sine")
-    dofs = np.asarray(sw["modal/dofs"]).astype(int)
-    force_dof = int(attrs.get("force_dof", sw.group_attrs("sweep").get("nl_dof")))
-    key = "sweep/stepped_sine/"
-    return SteppedSineResult(
-        np.asarray(sw[key + "amplitude"], float), np.asarray(sw[key + "freq"], float),
-        np.asarray(sw[key + "force"], float), np.asarray(sw[key + "H"], complex), None, None,
-        np.asarray(sw[key + "sticks"]).astype(int), _dof_index(dofs, force_dof),
-        H_df=np.asarray(sw[key + "H_df"], complex), magnitude_error=np.asarray(sw[key + "magnitude_error"], float),
-        dofs=dofs, rig=attrs.get("rig"))
+    if study.sweep is None:
+        raise ValueError("no sweep.h5")
+    return stored_check(study.sweep)
 
 
 def _stepped_sine_df_curves(study: Study, check: SteppedSineResult):
