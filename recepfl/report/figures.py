@@ -9,7 +9,7 @@ from .figures_fit import figure_dynamic_stiffness, figure_frf_fit, figure_stabil
 from .figures_nonlinear import figure_stepped_sine, figure_sweep
 from .figures_zerodyn import figure_zero_dynamics_frf, figure_zero_dynamics_poles
 from .spec import FigureSpec
-from .study import Study
+from .study import Study, compute_available
 
 #: figure name → (compute function, stage files it needs)
 FIGURES = {
@@ -33,14 +33,5 @@ FIGURES = {
 
 def compute_figures(study: Study) -> tuple[list[FigureSpec], list[str]]:
     """Every figure whose stage files are present, and a note for each one dropped."""
-    specs, notes = [], []
-    for name, (compute, needs) in FIGURES.items():
-        missing = [k + ".h5" for k in needs if not study.has(k)]
-        if missing:
-            notes.append(f"{name}: not drawn, {', '.join(missing)} missing")
-            continue
-        try:
-            specs.append(compute(study))
-        except (KeyError, ValueError) as exc:
-            notes.append(f"{name}: not drawn ({exc})")
-    return specs, notes
+    specs, notes = compute_available(FIGURES, study, "{name}", "drawn", errors=(KeyError, ValueError))
+    return list(specs.values()), notes

@@ -43,15 +43,21 @@ def _group_panels(sim, cases: ClosedLoop, quantity, ylabel, yscale, open_loop_ke
     return panels
 
 
-def figure_closed_loop_frf(study: Study) -> FigureSpec:
-    """Fig 11 analogue: the H1 estimates of H11 from the virtual closed-loop hammer tests."""
+def _case_figure(study: Study, quantity: str, ylabel: str, yscale: str, spec: tuple, phase: bool = False):
+    """A figure of one case dataset (``H11``, ``H13``) per f_n group, against the open loop.
+    ``spec`` is (name, paper, title, caption) of the :class:`FigureSpec`."""
     sim = study.sim
     cases = closed_loop_cases(sim)
-    panels = _group_panels(sim, cases, "H11", "|H11| (m/N)", "log", open_loop_key="H11")
-    return FigureSpec("fig11_closed_loop_frf", "Figure 11", "Closed-loop FRFs of the linearised DOF",
-                      "H1 estimates of the closed-loop receptance H11 (five hammer hits at DOF 1 of the simulated "
-                      "gap rig with the sampled controller), one panel per assigned f_n.",
-                      panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
+    panels = _group_panels(sim, cases, quantity, ylabel, yscale, open_loop_key=quantity, phase=phase)
+    return FigureSpec(*spec, panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
+
+
+def figure_closed_loop_frf(study: Study) -> FigureSpec:
+    """Fig 11 analogue: the H1 estimates of H11 from the virtual closed-loop hammer tests."""
+    return _case_figure(study, "H11", "|H11| (m/N)", "log", (
+        "fig11_closed_loop_frf", "Figure 11", "Closed-loop FRFs of the linearised DOF",
+        "H1 estimates of the closed-loop receptance H11 (five hammer hits at DOF 1 of the simulated "
+        "gap rig with the sampled controller), one panel per assigned f_n."))
 
 
 def _mass_m11(study: Study) -> float:
@@ -87,23 +93,18 @@ def figure_closed_loop_assigned(study: Study) -> FigureSpec:
 
 def figure_closed_loop_phase(study: Study) -> FigureSpec:
     """Fig 14 analogue: phase of the closed-loop H11; the assigned f_n sits near −90°."""
-    sim = study.sim
-    cases = closed_loop_cases(sim)
-    panels = _group_panels(sim, cases, "H11", "phase of H11 (deg)", "linear",
-                           open_loop_key="H11", phase=True)
-    return FigureSpec("fig14_closed_loop_phase", "Figure 14", "Closed-loop FRF phases",
-                      "Unwrapped phase of the closed-loop H11; the assigned natural frequency (vertical line) "
-                      "should sit at −90°, and the slope there falls as ζ rises.", panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
+    return _case_figure(study, "H11", "phase of H11 (deg)", "linear", (
+        "fig14_closed_loop_phase", "Figure 14", "Closed-loop FRF phases",
+        "Unwrapped phase of the closed-loop H11; the assigned natural frequency (vertical line) "
+        "should sit at −90°, and the slope there falls as ζ rises."), phase=True)
 
 
 def figure_internal_dynamics(study: Study) -> FigureSpec:
     """Figs 16–17 analogue: closed-loop H13, the internal (un-actuated) dynamics."""
-    sim = study.sim
-    cases = closed_loop_cases(sim)
-    panels = _group_panels(sim, cases, "H13", "|H13| (m/N)", "log", open_loop_key="H13")
-    return FigureSpec("fig16_internal_dynamics_H13", "Figures 16–17", "Closed-loop internal dynamics H13",
-                      "Receptance from the hammer at DOF 1 to DOF 3 with the controller on: two fixed peaks "
-                      "near open-loop modes 1 and 3 and one at the assigned dynamics.", panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
+    return _case_figure(study, "H13", "|H13| (m/N)", "log", (
+        "fig16_internal_dynamics_H13", "Figures 16–17", "Closed-loop internal dynamics H13",
+        "Receptance from the hammer at DOF 1 to DOF 3 with the controller on: two fixed peaks "
+        "near open-loop modes 1 and 3 and one at the assigned dynamics."))
 
 
 def _assigned_vs_achieved(sim, name: str, title: str, caption: str) -> FigureSpec:

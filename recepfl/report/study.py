@@ -168,3 +168,24 @@ def _case(sim, name, what):
 
 def _summary(sim, name):
     return sim.get(f"sim/summary/{name}")
+
+
+def compute_available(registry: dict, study: Study, label: str, verb: str, errors=(ValueError,)):
+    """Run every ``name: (compute, stage files it needs)`` of ``registry`` whose files ``study`` holds.
+
+    Returns ``({name: result}, notes)``: a note ``"<label>: not <verb>, X.h5 missing"`` for each
+    left out, ``"<label>: not <verb> (why)"`` for each whose compute raised one of ``errors`` (an
+    optional group the stage file does not hold); ``label`` is formatted with ``name``.
+    """
+    done, notes = {}, []
+    for name, (compute, needs) in registry.items():
+        missing = [k + ".h5" for k in needs if not study.has(k)]
+        what = label.format(name=name)
+        if missing:
+            notes.append(f"{what}: not {verb}, {', '.join(missing)} missing")
+            continue
+        try:
+            done[name] = compute(study)
+        except errors as exc:
+            notes.append(f"{what}: not {verb} ({exc})")
+    return done, notes

@@ -10,7 +10,7 @@ from .exported import exported_tables
 from .figures_fit import _synthesised_on
 from .figures_nonlinear import stepped_sine_check
 from .spec import _dof_index
-from .study import Study, _summary
+from .study import Study, _summary, compute_available
 
 def table_modal(study: Study):
     """Modal parameters: f_n, ζ, pole, and the synthesis error per mode's band when frf.h5 is given."""
@@ -144,15 +144,7 @@ TABLES = {
 
 
 def compute_tables(study: Study):
-    tables, notes = {}, []
-    for name, (compute, needs) in TABLES.items():
-        missing = [k + ".h5" for k in needs if not study.has(k)]
-        if missing:
-            notes.append(f"{name}.csv: not written, {', '.join(missing)} missing")
-            continue
-        try:
-            tables[name] = compute(study)
-        except ValueError as exc:  # an optional group the stage file does not hold
-            notes.append(f"{name}.csv: not written ({exc})")
+    """Every table whose stage files are present ({name: DataFrame}), and a note for each one left out."""
+    tables, notes = compute_available(TABLES, study, "{name}.csv", "written")
     tables.update(exported_tables(study))  # with recepfl export's ctl/controller.json only
     return tables, notes
