@@ -295,6 +295,23 @@ def refine_poles(freq, H, poles, *, residuals: bool = False, max_shift: float = 
     return np.where(rejected, poles, refined), rejected
 
 
+def _signal_subspace(Q, H, rank: int):
+    """More FRFs than ``rank`` (2 × the highest order + 4, all a model of that order can represent):
+    their leading real singular combinations, for the pole estimator and the diagram.
+
+    Real combinations of FRFs are FRFs of the same poles; each FRF is scaled to unit RMS first so
+    that a weak one is not lost. The modal constants are fitted to every FRF afterwards.
+    Returns (Q, H) compressed alike (F, rank), or the inputs when there are not more than ``rank``.
+    """
+    if Q.shape[1] <= rank:
+        return Q, H
+    scale = np.sqrt(np.mean(np.abs(Q) ** 2, axis=0))
+    scale[scale == 0] = 1.0
+    Qn, Hn = Q / scale, H / scale
+    _, _, vt = np.linalg.svd(np.vstack([Qn.real, Qn.imag]), full_matrices=False)
+    return Qn @ vt[:rank].T, Hn @ vt[:rank].T
+
+
 def _orthonormal(A):
     """A = Q R with orthonormal Q (2F, n): from the Cholesky factor of the column-scaled Gram matrix
     (a tall QR costs 10× more), by QR when that factor is ill conditioned (close or weak poles)."""
@@ -474,10 +491,12 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
         raise FitError(f"{where}--modes {modes} exceeds the highest model order {max_order}")
 
     if method == "lscf":
-        orders = lscf_poles(fb, Qk, range(1, max_order + 1))
+        Qd, Hd = _signal_subspace(Qk, Hk, 2 * max_order + 4)
+        orders = lscf_poles(fb, Qd, range(1, max_order + 1), scale_frfs=Qd is Qk)
     else:
+        Qd, Hd = Qk, Hk
         orders = global_rfp(fb, Qk, range(1, max_order + 1), residuals=residuals, power=power)
-    diagram = build_diagram(fb, Hk, orders, band, tolerances, residuals=residuals, weight=weight)
+    diagram = build_diagram(fb, Hd, orders, band, tolerances, residuals=residuals, weight=weight)
     try:
         poles, chosen, chosen_notes = choose_poles(diagram, tolerances, modes=modes, near=near, where=where,
                                                    resolution=float(np.median(np.diff(fb))))

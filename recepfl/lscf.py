@@ -31,15 +31,17 @@ import numpy as np
 from .rfp import OrderPoles, model_orders
 
 
-def lscf_poles(freq, Q, orders, *, weight=None) -> OrderPoles:
+def lscf_poles(freq, Q, orders, *, weight=None, scale_frfs: bool = True) -> OrderPoles:
     """LSCF poles of every order in ``orders`` (numbers of modes N, denominator degree 2N).
 
     Parameters
     ----------
     freq : (F,) Hz, the band lines
-    Q : (F, K) complex FRFs in the measured quantity (each is scaled to unit RMS here)
+    Q : (F, K) complex FRFs in the measured quantity
     orders : iterable of int, numbers of modes N
     weight : (F,) real line weight W (default 1)
+    scale_frfs : scale each FRF to unit RMS (off for FRFs already combined into their singular subspace,
+        whose sizes are their weights)
 
     Returns
     -------
@@ -51,7 +53,7 @@ def lscf_poles(freq, Q, orders, *, weight=None) -> OrderPoles:
     F, K = Q.shape
     top = 2 * int(orders[-1])
     dt = 1.0 / (2.0 * freq[-1])
-    Qn = Q / np.sqrt(np.mean(np.abs(Q) ** 2, axis=0))[None, :]
+    Qn = Q / np.sqrt(np.mean(np.abs(Q) ** 2, axis=0))[None, :] if scale_frfs else Q
     w2 = np.ones(F) if weight is None else np.asarray(weight, dtype=float) ** 2
     lags = np.arange(-top, top + 1)
     E = np.exp(1j * np.outer(2 * np.pi * freq * dt, lags))           # (F, 2·top + 1)
