@@ -490,20 +490,31 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
     if modes is not None and modes > max_order:
         raise FitError(f"{where}--modes {modes} exceeds the highest model order {max_order}")
 
-    if method == "lscf":
-        Qd, Hd = _signal_subspace(Qk, Hk, 2 * max_order + 4)
-        orders = lscf_poles(fb, Qd, range(1, max_order + 1), scale_frfs=Qd is Qk)
-    else:
-        Qd, Hd = Qk, Hk
-        orders = global_rfp(fb, Qk, range(1, max_order + 1), residuals=residuals, power=power)
-    diagram = build_diagram(fb, Hd, orders, band, tolerances, residuals=residuals, weight=weight)
+    def diagram_and_choice(estimator):
+        if estimator == "lscf":
+            Qd, Hd = _signal_subspace(Qk, Hk, 2 * max_order + 4)
+            orders = lscf_poles(fb, Qd, range(1, max_order + 1), scale_frfs=Qd is Qk)
+        else:
+            Hd = Hk
+            orders = global_rfp(fb, Qk, range(1, max_order + 1), residuals=residuals, power=power)
+        diagram = build_diagram(fb, Hd, orders, band, tolerances, residuals=residuals, weight=weight)
+        return diagram, choose_poles(diagram, tolerances, modes=modes, near=near, where=where,
+                                     resolution=float(np.median(np.diff(fb))))
+
     try:
-        poles, chosen, chosen_notes = choose_poles(diagram, tolerances, modes=modes, near=near, where=where,
-                                                   resolution=float(np.median(np.diff(fb))))
+        diagram, (poles, chosen, chosen_notes) = diagram_and_choice(method)
     except FitError as exc:
-        if notes and near is None:
-            raise FitError(f"{exc} [{notes[0].split(' (')[0]}]") from None
-        raise
+        # the z-domain model needs more orders than a Laplace-domain one for the same modes: at a
+        # low --max-order the RFP may still find them
+        try:
+            if method != "lscf":
+                raise
+            diagram, (poles, chosen, chosen_notes) = diagram_and_choice("rfp")
+            method = "rfp"
+        except FitError:
+            if notes and near is None:
+                raise FitError(f"{exc} [{notes[0].split(' (')[0]}]") from None
+            raise exc from None
     warnings = list(chosen_notes)
     if refine:
         poles, rejected = refine_poles(fb, Hk, poles, residuals=residuals, weight=weight)
