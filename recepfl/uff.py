@@ -20,6 +20,8 @@ UFF58 fields used here (record 6 and records 8–10 of the dataset)::
 
 from __future__ import annotations
 
+import contextlib
+import io
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -216,7 +218,8 @@ def read(path: str | Path) -> tuple[list[Record], ScanResult]:
         found = list(uff.get_set_types())
         if found != info.set_types:
             raise _fail(path, f"pyuff sees the sets {found}, the structure check {info.set_types}")
-        sets = uff.read_sets(indices)
+        with contextlib.redirect_stdout(io.StringIO()):    # pyuff prints some of its complaints
+            sets = uff.read_sets(indices)
     except InputFileError:
         raise
     except Exception as exc:  # pyuff raises bare Exception

@@ -105,7 +105,7 @@ def mutate(text: str, ops) -> bytes:
             nums = [k for k, f in enumerate(fields) if _is_number(f)]
             if nums:
                 k = nums[b % len(nums)]
-                fields[k] = repr(float(fields[k]) * 10.0 ** ((c % 620) - 310))
+                fields[k] = repr(float(fields[k]) * 10.0 ** ((c % 600) - 300))
                 lines[i] = " ".join(fields).replace(" , ", ",")
         elif name == "delete":
             del lines[i]

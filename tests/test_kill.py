@@ -61,7 +61,7 @@ def _complete(stage: str, target: Path) -> bool:
         return (target / "index.html").is_file()
     if stage == "synth":
         return (target / "synth.json").is_file()
-    kind = {"import": "frf", "simulate": "sim"}.get(stage, stage)
+    kind = {"import": "frf", "fit": "modal", "simulate": "sim"}.get(stage, stage)
     store.read(target, kind)          # raises on a half-written file
     return True
 

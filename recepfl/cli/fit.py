@@ -3,7 +3,7 @@
 import click
 
 from ..outputs import check_output
-from .options import FiniteFloat, command_line, emit_json, json_option, output_option, progress, stage, warn
+from .options import FiniteFloat, command_line, emit_json, json_option, output_option, progress, stage, warn_all
 
 
 def _frequencies(ctx, param, value):
@@ -73,8 +73,7 @@ def command(path, output, band, max_order, modes, near, tol_freq, tol_damping, t
     result = modal.result
     if result.band_note:
         progress(f"fit: {result.band_note}")
-    for message in result.warnings:
-        warn(message)
+    warn_all(result.warnings)
     modal.to_h5(output, inputs=[path], command=command_line())
     if as_json:
         emit_json(result.summary())

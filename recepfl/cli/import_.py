@@ -6,7 +6,7 @@ from .. import io, units
 from ..api.frf import from_import
 from ..outputs import check_output
 from .options import (DofList, FiniteFloat, command_line, emit_json, json_option, output_option, progress, stage,
-                      warn)
+                      warn_all)
 
 
 @click.command(name="import")
@@ -67,8 +67,7 @@ def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample
     )
     matrix = io.import_files(files, options, progress=progress)
     from_import(matrix, where=str(files[0])).to_h5(output, inputs=files, command=command_line())
-    for message in matrix.warnings:
-        warn(message)
+    warn_all(matrix.warnings)
     summary = matrix.summary()
     summary["output"] = output
     if as_json:

@@ -8,6 +8,7 @@ import os
 import re
 import sys
 import traceback
+import warnings
 
 import click
 import numpy as np
@@ -202,45 +203,93 @@ def stage(func):
     @functools.wraps(func)
     def wrapper(*args, debug=False, **kwargs):
         debug = debug or os.environ.get("RECEPFL_DEBUG") == "1"
-        try:
-            return func(*args, **kwargs)
-        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):
-            raise
-        except RecepflError as exc:
-            if debug:
-                traceback.print_exc()
-            click.echo(f"error: {exc}", err=True)
-            raise SystemExit(1)
-        except BrokenPipeError:  # `recepfl inspect f.h5 | head`: the reader left, not an error
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-            raise SystemExit(0)
-        except OSError as exc:
-            if debug:
-                traceback.print_exc()
-            where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
-            click.echo(f"error: {where}{exc.strerror or exc}", err=True)
-            raise SystemExit(1)
-        except KeyboardInterrupt:
-            click.echo("error: interrupted (nothing was written)", err=True)
-            raise SystemExit(130)
-        except Terminated as exc:
-            click.echo(f"error: terminated by signal {exc.signum} (nothing was written)", err=True)
-            raise SystemExit(128 + exc.signum)
-        except Exception as exc:  # a bug: still one line unless --debug
-            if debug:
-                traceback.print_exc()
-            click.echo(
-                f"error: internal error {type(exc).__name__}: {exc} (run with --debug for the traceback)", err=True
-            )
-            raise SystemExit(1)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                result = func(*args, **kwargs)
+            except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):
+                raise
+            except RecepflError as exc:
+                if debug:
+                    traceback.print_exc()
+                click.echo(f"error: {one_line(exc)}", err=True)
+                raise SystemExit(1)
+            except BrokenPipeError:  # `recepfl inspect f.h5 | head`: the reader left, not an error
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, sys.stdout.fileno())
+                raise SystemExit(0)
+            except OSError as exc:
+                if debug:
+                    traceback.print_exc()
+                where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+                click.echo(f"error: {where}{one_line(exc.strerror or exc)}", err=True)
+                raise SystemExit(1)
+            except KeyboardInterrupt:
+                click.echo("error: interrupted (nothing was written)", err=True)
+                raise SystemExit(130)
+            except Terminated as exc:
+                click.echo(f"error: terminated by signal {exc.signum} (nothing was written)", err=True)
+                raise SystemExit(128 + exc.signum)
+            except Exception as exc:  # a bug: still one line unless --debug
+                if debug:
+                    traceback.print_exc()
+                click.echo(f"error: internal error {type(exc).__name__}: {one_line(exc)} "
+                           "(run with --debug for the traceback)", err=True)
+                raise SystemExit(1)
+        for line in library_warnings(caught):
+            warn(line)
+        return result
 
     return wrapper
 
 
+def one_line(text) -> str:
+    """A message on one line (a library's multi-line text joined with single spaces)."""
+    return " ".join(str(text).split())
+
+
+def library_warnings(caught) -> list[str]:
+    """Python warnings raised by numpy, scipy, pyuff … during a command: one line per kind, counted.
+
+    They come after the command's own checks passed (every stored number is validated), so
+    they are reported, not fatal.
+    """
+    counts: dict[tuple, int] = {}
+    for w in caught:
+        key = (w.category.__name__, one_line(w.message))
+        counts[key] = counts.get(key, 0) + 1
+    return [f"{category}: {message}" + (f" ({count}×)" if count > 1 else "") + " — the results were checked"
+            for (category, message), count in counts.items()]
+
+
 def warn(message: str) -> None:
-    """A warning for the user on stderr (``warning: …``)."""
-    click.echo(f"warning: {message}", err=True)
+    """A warning for the user on stderr (``warning: …``), on one line."""
+    click.echo(f"warning: {one_line(message)}", err=True)
+
+
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?%?")
+
+
+def warn_all(messages, limit: int = 1) -> None:
+    """Warnings grouped: messages alike but for their location and numbers print once, counted.
+
+    ``"f.uff, set 3 (…): response channel 1 has not decayed …"`` ×15 becomes one line
+    ``15 alike: response channel 1 has not decayed … (first: f.uff, set 3 (…)); see --json``.
+    """
+    groups: dict[str, list[str]] = {}
+    for message in messages:
+        text = one_line(message)
+        where, sep, rest = text.partition(": ")
+        key = _NUMBER.sub("#", rest if sep and len(where) < 200 else text)
+        groups.setdefault(key, []).append(text)
+    for items in groups.values():
+        if len(items) <= limit:
+            for text in items:
+                warn(text)
+            continue
+        where, sep, rest = items[0].partition(": ")
+        warn(f"{len(items)} alike: {rest if sep else items[0]} (first: {where if sep else 'see --json'}); "
+             "all in --json")
 
 
 def progress(message: str) -> None:
