@@ -33,6 +33,8 @@ from .errors import InputFileError
 
 #: file written into every output folder: which command made it and which files it holds
 MARKER = ".recepfl-output.json"
+#: commands that add their files to a folder (keeping the others) and the file that marks it as theirs
+ADDING_MARKS = {"synth": "synth.json", "export": "controller.json"}
 
 
 class Terminated(BaseException):
@@ -85,7 +87,7 @@ def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = 
         if same or resolved == target:
             raise OutputError(f"{path}: {option} names the input {item}; write the output to another path")
         if folder and target in resolved.parents:
-            raise OutputError(f"{path}: {option} holds the input {item}; write the report to another folder")
+            raise OutputError(f"{path}: {option} holds the input {item}; write the output to another folder")
     return path
 
 
@@ -252,8 +254,8 @@ def check_folder_output(path: str | os.PathLike, command: str, inputs: Iterable 
     ours = _marker_files(path, command)
     if ours is None and command == "report":
         ours = _legacy_report(path)
-    if ours is None and command == "synth" and not replace and (path / "synth.json").is_file():
-        ours = set()            # an earlier synth folder (before the marker): its other files are kept
+    if ours is None and not replace and command in ADDING_MARKS and (path / ADDING_MARKS[command]).is_file():
+        ours = set()            # an earlier synth/export folder: its other files are kept
     if ours is None:
         raise OutputError(f"{path}: {option} is a folder that is neither empty nor an earlier recepfl {command} "
                           f"output (it holds {entries[0]!r}{' …' if len(entries) > 1 else ''}); "

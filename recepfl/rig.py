@@ -178,6 +178,9 @@ def rig_from_config(config: dict[str, Any], where: str = "<config>") -> Rig:
         raise ConfigError(f"{where}: [rig] holds a value that is not a number ({exc})") from None
     if K.shape != M.shape:
         raise ConfigError(f"{where}: [rig] M is {M.shape[0]}×{M.shape[0]} but K is {K.shape[0]}×{K.shape[0]}")
+    for name, matrix in (("masses (M)", M), ("stiffnesses (K)", K), ("damping (C)", C)):
+        if not np.all(np.isfinite(matrix)):
+            raise ConfigError(f"{where}: [rig] {name} hold NaN or Inf: every value must be a finite number")
     if np.any(np.diag(M) <= 0):
         raise ConfigError(f"{where}: [rig] masses must be positive")
     if not np.allclose(K, K.T) or not np.allclose(M, M.T) or not np.allclose(C, C.T):
@@ -186,6 +189,14 @@ def rig_from_config(config: dict[str, Any], where: str = "<config>") -> Rig:
     nonlinearity = None
     nl = config.get("nonlinearity")
     if nl:
+        raw = nl.get("dof")
+        if isinstance(raw, bool) or not isinstance(raw, (int, float)) or not float(raw).is_integer():
+            raise ConfigError(f"{where}: [nonlinearity] dof = {raw!r} is not a DOF number (a whole number, e.g. dof = 3)")
+        for key in ("gap", "gap_left", "gap_right", "k2", "eps"):
+            value = nl.get(key)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                      or not np.isfinite(value)):
+                raise ConfigError(f"{where}: [nonlinearity] {key} = {value!r} is not a finite number")
         try:
             dof = int(nl["dof"])
             gap_left = float(nl.get("gap_left", nl.get("gap")))

@@ -202,6 +202,9 @@ def files(tmp_path_factory, rig, exact_modal):
                        "toml_nl_dof_text": RIG.read_text().replace("dof = 3 ", 'dof = "3" '),
                        "toml_nl_dof_float": RIG.read_text().replace("dof = 3 ", "dof = 3.5 "),
                        "toml_gap_text": RIG.read_text().replace("gap = 3.5e-5", 'gap = "3.5e-5"'),
+                       "rig_nan_beta": RIG.read_text().replace("damping_beta = 2.0e-4", "damping_beta = nan"),
+                       "rig_negative_mass": RIG.read_text().replace("masses = [1.4, 1.2, 0.9]", "masses = [1.4, -1.2, 0.9]"),
+                       "rig_inf_spring": RIG.read_text().replace("grounding_springs = [2500.0", "grounding_springs = [inf"),
                        "matrix_bad": "[matrix]\nfn = [16.0]\nzeta = ['x']\n",
                        "matrix_missing_zeta": "[matrix]\nfn = [16.0]\n"}.items():
         paths[name] = folder / f"{name}.toml"
@@ -330,6 +333,19 @@ case("simulate-controller-nan", ["simulate", "{rig}", "--controller", "{modal_na
 case("simulate-output-is-input", ["simulate", "{rig}", "--controller", "{modal}", "-o", "{modal}"] + ONE, 1,
      "names the input")
 
+for name in ("rig_nan_beta", "rig_negative_mass", "rig_inf_spring", "toml_nl_dof_text", "toml_gap_text"):
+    case(f"simulate-{name}", ["simulate", "{%s}" % name, "--controller", "{modal}", "-o", "{out}"] + ONE, 1)
+    case(f"synth-{name}", ["synth", "{%s}" % name, "-o", "{out}"], 1)
+
+EXPORT = ["export", "{modal}", "-o", "{out}"]
+case("export-output-holding-input", ["export", "{modal}", "-o", "{build}"] + ONE, 1, "holds the input")
+case("export-output-parent-of-input", ["export", "{modal}", "-o", "{build}/../empty_dir/.."] + ONE, 1, "holds the input")
+case("export-output-file", ["export", "{modal}", "-o", "{good_csv}"] + ONE, 2)
+for extra, code in [(["--fn", "nan", "--zeta", "0.1"], 2), (["--fn", "16", "--zeta", "-1"], 2), (["--fn", "16"], 2),
+                    (ONE + ["--actuated-dofs", "5"], 1), (ONE + ["--actuated-dofs", "x"], 2), (ONE + ["--rate", "0"], 2)]:
+    case(f"export-opt{' '.join(extra)}", EXPORT + extra, code)
+case("export-controller-nan", ["export", "{modal_nan_pole}", "-o", "{out}"] + ONE, 1)
+
 case("report-output-study-folder", ["report", "{build}", "-o", "{build}"], 1)
 case("report-output-holds-study", ["report", "{build}", "-o", "{build}/.."], 1)
 case("report-output-file", ["report", "{build}", "-o", "{good_csv}"], 2)
@@ -361,7 +377,7 @@ def test_catalogue_is_large_enough():
 @pytest.mark.parametrize("cid, argv, code, words", CASES, ids=[c[0] for c in CASES])
 def test_bad_input_is_refused_cleanly(files, tmp_path, cid, argv, code, words):
     out = tmp_path / "out.h5"
-    if cid.startswith(("report", "synth")):
+    if cid.startswith(("report", "synth", "export")):
         out = tmp_path / "outdir"
     names = {k: str(v) for k, v in files.items()}
     args = [a.format(out=out, **names) for a in argv]

@@ -15,12 +15,13 @@ import numpy as np
 from .. import store
 
 
-def in_memory(kind: str, datasets: dict, group_attrs: dict | None = None, where: str = "<memory>") -> store.StoredFile:
+def in_memory(kind: str, datasets: dict, group_attrs: dict | None = None, where: str | None = None) -> store.StoredFile:
     """A validated :class:`~recepfl.store.StoredFile` that was never written.
 
     The attributes are encoded and decoded as ``store.write`` and ``store.read`` would (lists
     as arrays, JSON strings kept), so in-memory and read-back objects behave the same.
     """
+    where = where or f"the computed {kind} result (nothing written)"
     datasets = {k.strip("/"): np.asarray(v) for k, v in datasets.items()}
     groups = {"": {}}
     for group, attrs in (group_attrs or {}).items():

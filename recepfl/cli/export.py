@@ -38,6 +38,9 @@ def command(modal_path, output, fn, zeta, design, actuated_dofs, config_path, lo
 
     from ..rig import load_rig
 
+    from ..outputs import check_folder_output
+
+    check_folder_output(output, "export", [modal_path, config_path, sim_path], replace=False)  # before any work
     if sim_path is not None and config_path is None:
         raise click.UsageError("--verify-sim needs --config RIG.toml (the rig the simulation ran on)")
     rig = load_rig(config_path) if config_path is not None else None

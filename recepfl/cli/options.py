@@ -204,7 +204,9 @@ def stage(func):
     def wrapper(*args, debug=False, **kwargs):
         debug = debug or os.environ.get("RECEPFL_DEBUG") == "1"
         with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
+            warnings.simplefilter("always")        # numerical warnings counted, not deduplicated
+            for quiet in (ResourceWarning, DeprecationWarning, PendingDeprecationWarning, ImportWarning):
+                warnings.simplefilter("ignore", quiet)   # for developers, not users (Python hides them too)
             try:
                 result = func(*args, **kwargs)
             except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):

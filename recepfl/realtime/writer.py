@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, InputFileError, UnstableError
+from ..errors import ConfigError, UnstableError
+from ..outputs import atomic_folder, check_folder_output
 from . import c99
 from .design import TargetController, as_target
 from .document import to_document
@@ -67,32 +66,14 @@ def export(target: TargetController, folder, *, force: bool = False, command: st
     target = as_target(target)
     if not target.prediction.stable and not force:
         raise UnstableError(unstable_message(target))
-    folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise InputFileError(f"{folder}: exists and is not a folder")
-    if not folder.parent.is_dir():
-        raise InputFileError(f"{folder}: the parent folder {folder.parent} does not exist")
+    folder = check_folder_output(folder, "export", replace=False)   # refuses a folder of others' files
     try:
         files = render(target, command, verification)
     except ValueError as exc:  # a non-finite number on its way into JSON or C
         raise ConfigError(f"cannot export: {exc}") from None
-    folder.mkdir(exist_ok=True)
-    temps: dict[str, str] = {}
-    umask = os.umask(0)
-    os.umask(umask)
-    try:
+    with atomic_folder(folder, "export", replace=False) as tmp:
         for name in FILES:
-            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
-            temps[name] = tmp
-            with os.fdopen(fd, "wb") as handle:
-                handle.write(files[name])
-            os.chmod(tmp, 0o666 & ~umask)
-        for name in FILES:
-            os.replace(temps.pop(name), folder / name)
-    finally:
-        for tmp in temps.values():
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+            (tmp / name).write_bytes(files[name])
     return {name: folder / name for name in FILES}
 
 
