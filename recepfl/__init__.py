@@ -21,7 +21,9 @@ Modules, one per stage: :mod:`recepfl.io` (import), :mod:`recepfl.modal` (eq 2),
 :mod:`recepfl.closedloop` and :mod:`recepfl.simulation` (the gap rig in closed loop),
 :mod:`recepfl.report` (figures and tables), :mod:`recepfl.realtime` (the controller exported
 for a real-time target: JSON, C99, MATLAB; ``recepfl.export``), :mod:`recepfl.store` (the HDF5 contract files),
-:mod:`recepfl.rig` (the reference rig), :mod:`recepfl.tomlfile` (the TOML reader).
+:mod:`recepfl.rig` (the reference rig), :mod:`recepfl.tomlfile` (the TOML reader),
+:mod:`recepfl.uncertainty` (how sure the verdict is: populations of plausible tests on Dask;
+``recepfl.robust``).
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ PUBLIC: dict[str, str] = {
     "simulate": "recepfl.api.simulate",
     "ClosedLoopResult": "recepfl.api.simulate",
     "export": "recepfl.realtime",
+    "robust": "recepfl.uncertainty",
 }
 
 __all__ = ["__version__", *PUBLIC]

@@ -28,11 +28,13 @@ import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable, Sequence
 
 import numpy as np
 
 from . import uff, units
 from .errors import DataError, InputFileError
+from .spectra import h1_from_spectra
 from .uff import ACCELERATION, DISPLACEMENT, FORCE, FUNC_COHERENCE, FUNC_FRF, FUNC_TIME, VELOCITY, Record
 
 #: measured quantity per ordinate specific data type
@@ -165,6 +167,9 @@ class ImportOptions:
     response_sensitivity: float | None = None  #: SI unit per V of a response channel recorded in V or mV
     flip_force: bool = False            #: change the sign of every force (reference) channel
     flip_force_at: list[int] | None = None     #: … of the force channels at these DOFs only
+    #: time records: (excitation DOF, number of hits) → indices of the hits to average, with
+    #: repetition (a bootstrap resample, :mod:`recepfl.uncertainty`); None = every hit once
+    hit_selection: Callable[[int, int], Sequence[int]] | None = None
 
 
 @dataclass
@@ -341,9 +346,11 @@ def _describe_sets(set_types):
     return ", ".join(str(t) for t in names) if names else "none"
 
 
-def import_files(paths, options: ImportOptions | None = None, progress=None) -> FrfMatrix:
+def import_files(paths, options: ImportOptions | None = None, progress=None, read=None) -> FrfMatrix:
     """Read UFF/CSV files and assemble the receptance matrix (module docstring for the rules).
 
+    ``read`` (optional) returns ``(records, scan)`` of a path in place of reading the file: the
+    records read once and reused (:mod:`recepfl.uncertainty` resamples the hits of time records).
     Raises :class:`InputFileError` / :class:`DataError` naming the file and the problem.
     """
     options = options or ImportOptions()
@@ -357,7 +364,7 @@ def import_files(paths, options: ImportOptions | None = None, progress=None) -> 
     for path in paths:
         if progress:
             progress(f"reading {path}")
-        records, info = _read(path)
+        records, info = (read or _read)(path)
         if not records:
             model = uff.model_info(path, info) if info.set_types else {}
             held = [f"{model['nodes']} nodes"] if model.get("nodes") else []
@@ -560,7 +567,8 @@ def hit_warnings(force: np.ndarray, responses: np.ndarray, dt: float, names: lis
 
 def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window: float = 0.0,
                 force_window_length: float | None = None, with_force_spectrum: bool = False):
-    """H1 estimate and coherence from several hits at one excitation DOF.
+    """H1 estimate and coherence from several hits at one excitation DOF (windows, then
+    :func:`recepfl.spectra.h1_from_spectra`).
 
     Parameters
     ----------
@@ -587,17 +595,12 @@ def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window:
     resp_w = responses * exp
     F = np.fft.rfft(force_w, axis=-1)                     # (h, F)
     X = np.fft.rfft(resp_w, axis=-1)                      # (h, c, F)
-    Gff = np.sum(np.abs(F) ** 2, axis=0)                  # (F,)
-    Gxf = np.sum(X * np.conj(F)[:, None, :], axis=0)      # (c, F)
-    Gxx = np.sum(np.abs(X) ** 2, axis=0)                  # (c, F)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        H1 = Gxf / Gff
-        coherence = np.abs(Gxf) ** 2 / (Gff * Gxx)
-    coherence = np.nan_to_num(coherence, nan=0.0)
+    H1, coherence, Gff = h1_from_spectra(F, np.swapaxes(X, 1, 2))
+    coherence = np.clip(np.nan_to_num(coherence, nan=0.0), 0.0, 1.0)
     freq = np.fft.rfftfreq(N, dt)
     if with_force_spectrum:
-        return freq, H1.T, np.clip(coherence.T, 0.0, 1.0), Gff
-    return freq, H1.T, np.clip(coherence.T, 0.0, 1.0)
+        return freq, H1, coherence, Gff
+    return freq, H1, coherence
 
 
 def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) -> list[Entry]:
@@ -634,6 +637,8 @@ def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) 
         by_input.setdefault(inp[0], []).append((inp[1], force_rec, outs))
     entries = []
     for in_dof, group in sorted(by_input.items()):
+        if options.hit_selection is not None:
+            group = [group[int(k)] for k in options.hit_selection(in_dof, len(group))]
         layout = [(o[0], r.ordinate) for o, r in group[0][2]]
         n, dt = group[0][1].data.size, group[0][1].dx
         for sign, force_rec, outs in group[1:]:
