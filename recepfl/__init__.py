@@ -15,3 +15,21 @@ A library first, a thin CLI on top. One module per pipeline stage:
 """
 
 __version__ = "0.1.0"
+
+
+def identify(modal, stepped, nl_dof, law="gap", **options):
+    """Identify the nonlinearity at ``nl_dof`` from stepped-sine tests (``recepfl identify``).
+
+    ``modal``: a :class:`recepfl.modal.ModalModel` or the path of a modal.h5; ``stepped``: a
+    :class:`recepfl.steppeddata.SteppedSineData` or the path(s) of stepped-sine UFF58/CSV files;
+    ``nl_dof``: a DOF label of the model; ``options``: those of :func:`recepfl.nlident.identify`
+    (``bootstrap``, ``confidence``, ``seed``, ``harmonics``). Returns a
+    :class:`recepfl.nlident.Identification` (``.values``, ``.fit``, ``.points``, ``.warnings``).
+    """
+    from . import modal as _modal, nlident, steppeddata, store
+
+    if isinstance(modal, (str, bytes)) or hasattr(modal, "__fspath__"):
+        modal = _modal.from_stored(store.read(modal, "modal"))
+    if not isinstance(stepped, steppeddata.SteppedSineData):
+        stepped = steppeddata.read_stepped(stepped)
+    return nlident.identify(modal, stepped, nl_dof, law, **options)

@@ -57,8 +57,8 @@ class SteppedSineConfig:
     max_settle_periods: int = 400           #: and at most (a step not settled by then is dropped)
     settle_tol: float = 1e-7                #: settled: the state repeats over a period within this (× gap)
     measure_periods: int = 4
-    noise: float = 1e-3                     #: sensor noise std / channel amplitude, per sample
-    force_noise: float = 1e-3               #: force channel noise std / its amplitude
+    noise: float = 1e-2                     #: sensor noise std / channel amplitude, per sample
+    force_noise: float = 1e-2               #: force channel noise std / its amplitude
     seed: int = 1
 
     @classmethod

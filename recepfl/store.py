@@ -110,6 +110,24 @@ SPECS: dict[str, FileSpec] = {
         ),
         group_attrs={"zerodyn": ("stable", "max_real_part", "worst_amplitude", "actuated_dofs")},
     ),
+    "nl": FileSpec(
+        "nl",
+        (
+            _ds("nl/freq", ["S"]),
+            _ds("nl/force", ["S"], "complex"),
+            _ds("nl/response", ["S", "m"], "complex"),
+            _ds("nl/dofs", ["m"], "int"),
+            _ds("nl/amplitude", ["S"]),
+            _ds("nl/N", ["S", "m"], "complex"),
+            _ds("nl/N_step", ["S"], "complex"),
+            _ds("nl/param_names", ["P"], "any"),
+            _ds("nl/params", ["P"]),
+            _ds("nl/ci_jacobian", ["P", "two"]),
+            _ds("nl/ci_bootstrap", ["P", "two"]),
+            _ds("nl/check/H_model", ["S", "m"], "complex"),
+        ),
+        group_attrs={"nl": ("law", "nl_dof", "force_dof", "identified", "gap", "k2", "eps")},
+    ),
     "sim": FileSpec(
         "sim",
         (
@@ -478,5 +496,14 @@ def _summary_sim(data: StoredFile) -> list[str]:
     return lines
 
 
-_SUMMARIES = {"frf": _summary_frf, "modal": _summary_modal, "sweep": _summary_sweep,
+def _summary_nl(data: StoredFile) -> list[str]:
+    attrs = data.group_attrs("nl")
+    names = data["nl/param_names"]
+    values = ", ".join(f"{n} = {v:.6g}" for n, v in zip(names, data["nl/params"]))
+    state = "identified" if attrs.get("identified") else "NOT identified"
+    return [f"{data['nl/freq'].size} stepped-sine steps; {attrs.get('law')} law at DOF {attrs.get('nl_dof')} "
+            f"{state}: {values}"]
+
+
+_SUMMARIES = {"nl": _summary_nl, "frf": _summary_frf, "modal": _summary_modal, "sweep": _summary_sweep,
               "zerodyn": _summary_zerodyn, "sim": _summary_sim}

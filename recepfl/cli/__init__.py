@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("recepfl.cli.sweep", "Describing-function receptances over amplitude: sweep.h5."),
     "zerodyn": ("recepfl.cli.zerodyn", "Zero-dynamics poles over amplitude and a stability verdict."),
     "simulate": ("recepfl.cli.simulate", "Closed-loop simulation of the gap rig with the controller."),
+    "identify": ("recepfl.cli.identify", "Gap, k2 and eps from stepped-sine tests: nl.h5 and a TOML snippet."),
     "report": ("recepfl.cli.report", "Figures, tables and index.html from the stage files."),
     "inspect": ("recepfl.cli.inspect", "What a recepfl HDF5 file holds, in a few lines."),
 }
