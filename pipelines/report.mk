@@ -42,6 +42,12 @@ STAGE_FILES := $(if $(HAVE_IMPORT),$(BUILD)/frf.h5) $(if $(HAVE_FIT),$(BUILD)/mo
                $(if $(HAVE_SIM),$(BUILD)/sim.h5) $(if $(HAVE_SIM_LOOP),$(BUILD)/sim_loop.h5)
 SKIPPED := $(if $(HAVE_IMPORT),,import) $(if $(HAVE_FIT),,fit) $(if $(HAVE_SWEEP),,sweep) \
            $(if $(HAVE_ZERODYN),,zerodyn) $(if $(HAVE_SIM),,simulate) $(if $(HAVE_SIM_LOOP),,simulate_loop)
+# the identification of the nonlinearity (issue 14, docs/nonlinear.md): a virtual stepped-sine test
+# of the rig ([synth_stepped] → build/stepped/), then identify with the fitted modal model
+# ([identify] → build/nl.h5 and the [nonlinearity] snippet build/nl.toml)
+HAVE_IDENTIFY := $(and $(HAVE_FIT),$(call have,synth,synth_stepped),$(call have,identify,identify))
+STAGE_FILES += $(if $(HAVE_IDENTIFY),$(BUILD)/nl.h5)
+SKIPPED += $(if $(HAVE_IDENTIFY),,identify)
 SKIP_MESSAGE = make report: skipped (no command, no table in $(STUDY), or no input yet): $(strip $(SKIPPED))
 # run a stage: `recepfl $(1)` with the options of study table $(3) (default: the table named like
 # the stage; a table named otherwise must say `command = "$(1)"`, checked before the run), then
@@ -78,3 +84,9 @@ $(BUILD)/sim.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(R
 
 $(BUILD)/sim_loop.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@,simulate_loop)
+
+$(BUILD)/stepped/stepped.uff: $(RIG) $(STAGE_DEPS) | $(BUILD)
+	$(call run_stage,synth,-o $(BUILD)/stepped,synth_stepped)
+
+$(BUILD)/nl.h5: $(BUILD)/modal.h5 $(BUILD)/stepped/stepped.uff $(STAGE_DEPS)
+	$(call run_stage,identify,$< $(BUILD)/stepped/stepped.uff -o $@)

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.optimize
-import scipy.stats
+import scipy.special
 
 from .errors import DataError
 from .nonlinear import GapFriction, GapStiffness, alpha, sherman_morrison_update
@@ -295,27 +295,33 @@ def harmonic_correction(law: Law, params, X, freq, H_dd, harmonics=tuple(range(3
         return np.zeros(np.size(X), dtype=complex)
     X = np.asarray(X, float)[:, None]
     omega = 2 * np.pi * np.asarray(freq, float)[:, None]
-    theta = 2 * np.pi * np.arange(samples) / samples                       # (M,)
-    h = np.asarray(harmonics, float)
-    basis = np.exp(1j * h[:, None] * theta[None, :])                        # (H, M)
-    project = 1j * np.exp(-1j * np.concatenate([[1.0], h])[:, None] * theta[None, :]) * (2 / samples)
+    h = np.asarray(harmonics, dtype=int)
+    theta = 2 * np.pi * np.arange(samples) / samples
     x1 = X * np.sin(theta)[None, :]
     v1 = X * omega * np.cos(theta)[None, :]
-    f0 = law.force(x1, v1, params)
-    phi1_0 = f0 @ project[0]
+
+    def first_harmonics(f):
+        """(S, 1 + H): Φ_h = (2/M) Σ f i e^{−ihθ} for h = 1 and the harmonics (by FFT)."""
+        spectrum = np.fft.rfft(f, axis=-1)
+        return 1j * (2 / samples) * spectrum[:, np.concatenate([[1], h])]
+
+    def motion(P):
+        """x and ẋ on the grid for x = Im(X e^{iθ}) + Σ_h Im(P_h e^{ihθ}) (by inverse FFT)."""
+        Y = np.zeros((P.shape[0], samples // 2 + 1), dtype=complex)
+        Y[:, h] = -0.5j * samples * P
+        V = np.zeros_like(Y)
+        V[:, h] = Y[:, h] * 1j * h[None, :] * omega
+        return x1 + np.fft.irfft(Y, n=samples, axis=-1), v1 + np.fft.irfft(V, n=samples, axis=-1)
+
+    phi1_0 = first_harmonics(law.force(x1, v1, params))[:, 0]
     P = np.zeros((X.shape[0], h.size), dtype=complex)
     for _ in range(iterations):
-        x = x1 + (P @ basis).imag
-        v = v1 + ((1j * omega * h[None, :] * P) @ basis).imag
-        phi = law.force(x, v, params) @ project.T                           # (S, 1 + H)
-        P_new = -H_dd * phi[:, 1:]
-        if np.max(np.abs(P_new - P)) <= 1e-12 * np.max(X):
-            P = P_new
-            break
+        P_new = -H_dd * first_harmonics(law.force(*motion(P), params))[:, 1:]
+        converged = np.max(np.abs(P_new - P)) <= 1e-12 * np.max(X)
         P = P_new
-    x = x1 + (P @ basis).imag
-    v = v1 + ((1j * omega * h[None, :] * P) @ basis).imag
-    phi1 = law.force(x, v, params) @ project[0]
+        if converged:
+            break
+    phi1 = first_harmonics(law.force(*motion(P), params))[:, 0]
     return (phi1 - phi1_0) / X[:, 0]
 
 
@@ -348,6 +354,7 @@ class FitResult:
     dof: int
     used: np.ndarray
     model_error: np.ndarray | None = None
+    point_std: np.ndarray | None = None     #: (S,) the standard deviation of each N_s, N/m (scale / weight)
 
     def value(self, name: str) -> float:
         return float(self.params[self.law.params.index(name)])
@@ -367,14 +374,14 @@ def _solve(law, X, N, w, p0):
     lo, hi = law.bounds
     lo = np.asarray(lo, float) / scale
     hi = np.asarray(hi, float) / scale
-    start = np.clip(p0 / scale, lo + 1e-12 * np.abs(lo) + 1e-15, hi)
+    start = np.clip(p0 / scale, lo, hi)
     sol = scipy.optimize.least_squares(residual, start, jac=jac, bounds=(lo, hi), method="trf",
                                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
     return sol.x * scale, sol
 
 
 def fit_law(law: Law | str, X, N, sigma=None, *, bootstrap: int = 200, confidence: float = 0.95,
-            seed: int = 0, groups=None, model_error=None) -> FitResult:
+            seed: int = 0, groups=None, model_error=None, sigma_x=None) -> FitResult:
     """Fit a law's describing function to the points (X, N) (module docstring).
 
     Parameters
@@ -387,6 +394,8 @@ def fit_law(law: Law | str, X, N, sigma=None, *, bootstrap: int = 200, confidenc
     seed : of the bootstrap draws
     groups : (S,) labels of the units resampled together (default every point its own)
     model_error : (P,) a bound on the parameters' error from the model (added to both intervals)
+    sigma_x : (S,) standard deviations of X in the units of ``sigma`` (errors in X: the effective
+        variance σ² + |∂N/∂X|² σ_x² weighs each point, with the slope at the estimate)
 
     Returns
     -------
@@ -396,8 +405,9 @@ def fit_law(law: Law | str, X, N, sigma=None, *, bootstrap: int = 200, confidenc
     X = np.asarray(X, float)
     N = np.asarray(N, complex)
     sigma = np.ones(X.size) if sigma is None else np.asarray(sigma, float)
+    sigma_x = np.zeros(X.size) if sigma_x is None else np.asarray(sigma_x, float)
     used = np.isfinite(X) & np.isfinite(N) & (X > 0) & np.isfinite(sigma) & (sigma > 0)
-    X, N, sigma = X[used], N[used], sigma[used]
+    X, N, sigma, sigma_x = X[used], N[used], sigma[used], sigma_x[used]
     P = len(law.params)
     m = 2 * X.size
     if m <= P:
@@ -408,6 +418,13 @@ def fit_law(law: Law | str, X, N, sigma=None, *, bootstrap: int = 200, confidenc
     if p0 is None:
         raise DataError("no starting point for the fit: the amplitudes never exceed a gap (all N = 0?)")
     params, sol = _solve(law, X, N, w, p0)
+    if np.any(sigma_x > 0):
+        norm = np.median(1 / sigma)
+        for _ in range(2):
+            h = 1e-6
+            slope = (law(X * (1 + h), params) - law(X * (1 - h), params)) / (2 * h * X)
+            w = 1 / np.sqrt(sigma**2 + np.abs(slope) ** 2 * sigma_x**2) / norm
+            params, sol = _solve(law, X, N, w, params)
     r = w * (law(X, params) - N)
     dof = m - P
     s2 = float(np.sum(np.abs(r) ** 2) / dof)
@@ -418,7 +435,7 @@ def fit_law(law: Law | str, X, N, sigma=None, *, bootstrap: int = 200, confidenc
     except np.linalg.LinAlgError:
         covariance = np.full((P, P), np.nan)
     stderr = np.sqrt(np.clip(np.diag(covariance), 0, None))
-    t = scipy.stats.t.ppf(0.5 + confidence / 2, dof)
+    t = scipy.special.stdtrit(dof, 0.5 + confidence / 2)     # Student t quantile
     model_error = np.zeros(P) if model_error is None else np.asarray(model_error, float)
     ci_jac = np.column_stack([params - t * stderr - model_error, params + t * stderr + model_error])
     boots = np.full((0, P), np.nan)
@@ -443,11 +460,13 @@ def fit_law(law: Law | str, X, N, sigma=None, *, bootstrap: int = 200, confidenc
             ci_boot = ci_boot + np.column_stack([-model_error, model_error])
     residual = np.full(used.size, np.nan + 0j)
     residual[used] = law(X, params) - N
+    point_std = np.full(used.size, np.nan)
+    point_std[used] = math.sqrt(s2) / w
     active = np.abs(N) > 0
     rms_rel = float(np.sqrt(np.mean(np.abs(r[active]) ** 2) / np.mean(np.abs(w[active] * N[active]) ** 2))) \
         if np.any(active) else math.nan
     return FitResult(law, params, stderr, covariance, ci_jac, ci_boot, boots, residual, rms_rel, math.sqrt(s2),
-                     confidence, dof, used, model_error)
+                     confidence, dof, used, model_error, point_std)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -508,7 +527,11 @@ def identify(model, data, nl_dof: int, law: str = "gap", *, bootstrap: int = 200
     if law not in LAWS:
         raise DataError(f"unknown law {law!r}; known: {', '.join(LAWS)}")
     points = df_points(model, data, nl_dof)
-    X, N, sigma = points.amplitude, points.N_step, points.sigma_step
+    # noise model: every phasor carries noise of a common relative level σ_r; then N_s (from the
+    # ratios P/F: response and force noise) has σ_N = √2 sigma_step σ_r and X = |P_d| has σ_X = X σ_r
+    X, N = points.amplitude, points.N_step
+    sigma = math.sqrt(2.0) * points.sigma_step
+    sigma_x = X if points.x_source == "measured" else np.zeros(X.size)
     warnings = []
     harmonics = tuple(int(h) for h in harmonics)
     d = points.index["d"]
@@ -516,30 +539,29 @@ def identify(model, data, nl_dof: int, law: str = "gap", *, bootstrap: int = 200
             else np.zeros((X.size, 0), dtype=complex))
     correction = np.zeros(X.size, dtype=complex)
     try:
-        fit = fit_law(law, X, N, sigma, bootstrap=0, confidence=confidence)
+        fit = fit_law(law, X, N, sigma, bootstrap=0, confidence=confidence, sigma_x=sigma_x)
         for _ in range(6 if harmonics else 0):      # the correction depends a little on the parameters
             correction = harmonic_correction(LAWS[law], fit.params, X, points.freq, H_dd, harmonics)
             previous = fit.params
-            fit = fit_law(law, X, N - correction, sigma, bootstrap=0, confidence=confidence)
+            fit = fit_law(law, X, N - correction, sigma, bootstrap=0, confidence=confidence, sigma_x=sigma_x)
             if np.all(np.abs(fit.params - previous) <= 1e-7 * np.maximum(np.abs(previous), 1e-300)):
                 break
         if harmonics:
             # the numerical uncertainty of the correction: the same fit with half the harmonics
             coarse = harmonics[:max(1, len(harmonics) // 2)]
             rough = harmonic_correction(LAWS[law], fit.params, X, points.freq, H_dd[:, :len(coarse)], coarse)
-            model_error = np.abs(fit_law(law, X, N - rough, sigma, bootstrap=0).params - fit.params)
+            model_error = np.abs(fit_law(law, X, N - rough, sigma, bootstrap=0, sigma_x=sigma_x).params - fit.params)
         else:
             model_error = np.zeros(len(LAWS[law].params))
         fit = fit_law(law, X, N - correction, sigma, bootstrap=bootstrap, confidence=confidence, seed=seed,
-                      model_error=model_error)
+                      model_error=model_error, sigma_x=sigma_x)
         points.correction = correction
     except DataError:
         if law not in ("gap", "deadzone"):
             raise
         fit = None
     if fit is not None:
-        s = fit.scale * sigma * np.median(1 / sigma)      # the standard deviation of each N_s (fit_law's weights)
-        detected = np.abs(N) > DETECTION_SIGMAS * s
+        detected = np.abs(N) > DETECTION_SIGMAS * fit.point_std
         values = {name: float(v) for name, v in zip(LAWS[law].params, fit.params)}
     else:
         detected = np.zeros(X.size, dtype=bool)

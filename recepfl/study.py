@@ -35,7 +35,7 @@ else:  # pragma: no cover
 #: options that take several separate values (click ``nargs``)
 MULTI_VALUE = frozenset({"band", "dynamic_stiffness_band"})
 
-STAGES = ("synth", "import", "fit", "sweep", "zerodyn", "simulate", "report")
+STAGES = ("synth", "import", "fit", "sweep", "zerodyn", "simulate", "identify", "report")
 
 
 def load_study(path: str | Path) -> dict:

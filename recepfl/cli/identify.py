@@ -44,11 +44,15 @@ def write_text_atomically(path: Path, text: str) -> None:
               help="Highest odd harmonic of the nonlinear DOF's motion the fit allows for (0 or 1: the plain "
                    "describing function).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the bootstrap.")
+@click.option("--reference", "reference", type=click.Path(dir_okay=False),
+              help="A TOML with a [nonlinearity] table (the rig file) to compare the identified values with; "
+                   "stored in nl.h5 and shown by the report.")
 @click.option("--toml", "toml_path", type=click.Path(dir_okay=False),
               help="Where to write the [nonlinearity] TOML snippet for sweep --config [OUTPUT with .toml].")
 @json_option
 @stage
-def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, harmonics, seed, toml_path, as_json):
+def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, harmonics, seed, reference, toml_path,
+            as_json):
     """Identify the nonlinearity at --nl-dof from stepped-sine tests (docs/nonlinear.md).
 
     The describing function N(X) of every step comes from the receptance identity (eq 13 solved
@@ -64,6 +68,17 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
     for line in result.warnings:
         warn(line)
     datasets, attrs = nlident.to_datasets(result)
+    if reference:
+        from .sweep import read_nonlinearity_table
+
+        table = read_nonlinearity_table(reference)
+        ref = {key: float(table[key]) for key in ("gap", "k2", "eps") if key in table}
+        if "gap" not in ref and "gap_right" in table:
+            ref["gap"] = float(table["gap_right"])
+        attrs["nl"].update({f"reference_{k}": v for k, v in ref.items()})
+        attrs["nl"]["reference"] = str(reference)
+        if int(table.get("dof", nl_dof)) != nl_dof:
+            warn(f"{reference}: its nonlinearity is at DOF {table.get('dof')}, identified at DOF {nl_dof}")
     out = Path(output)
     snippet_path = Path(toml_path) if toml_path else out.with_suffix(".toml")
     snippet = None
@@ -73,7 +88,8 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
         except DataError as exc:
             warn(f"no TOML snippet written: {exc}")
     attrs["nl"]["toml"] = str(snippet_path) if snippet else ""
-    store.write(output, "nl", datasets, group_attrs=attrs, inputs=[modal_file, *stepped], command=command_line())
+    inputs = [modal_file, *stepped] + ([reference] if reference else [])
+    store.write(output, "nl", datasets, group_attrs=attrs, inputs=inputs, command=command_line())
     if snippet:
         write_text_atomically(snippet_path, snippet)
     fit = result.fit
@@ -95,7 +111,9 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
         pct = int(round(100 * confidence))
         for k, (name, unit) in enumerate(zip(fit.law.params, fit.law.units)):
             lo, hi = fit.ci_bootstrap[k]
-            click.echo(f"  {name} = {fit.params[k]:.6g} {unit}  ({pct} % bootstrap [{lo:.6g}, {hi:.6g}])")
+            ref = attrs["nl"].get(f"reference_{name}")
+            versus = f"; {reference}: {ref:.6g} ({100 * (fit.params[k] / ref - 1):+.2f} %)" if ref else ""
+            click.echo(f"  {name} = {fit.params[k]:.6g} {unit}  ({pct} % bootstrap [{lo:.6g}, {hi:.6g}]{versus})")
         click.echo(f"  predicted H_nl(X) against the measured steps: max {100 * result.check['max']:.2f} %, "
                    f"rms {100 * result.check['rms']:.2f} %")
     if snippet:

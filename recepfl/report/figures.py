@@ -6,6 +6,7 @@ from .figures_closedloop import (figure_assigned_vs_achieved, figure_closed_loop
                                  figure_closed_loop_phase, figure_internal_dynamics, figure_loop_as_built,
                                  figure_time_responses)
 from .figures_fit import figure_dynamic_stiffness, figure_frf_fit, figure_stabilisation
+from .figures_identify import figure_identified
 from .figures_nonlinear import figure_stepped_sine, figure_sweep
 from .figures_zerodyn import figure_zero_dynamics_frf, figure_zero_dynamics_poles
 from .spec import FigureSpec
@@ -18,6 +19,7 @@ FIGURES = {
     "stabilisation_diagram": (figure_stabilisation, ("modal",)),
     "fig07_frf_matrix_over_amplitude": (figure_sweep, ("sweep",)),
     "stepped_sine_check": (figure_stepped_sine, ("sweep",)),
+    "identified_nonlinearity": (figure_identified, ("nl",)),
     "fig08_zero_dynamics_frf": (figure_zero_dynamics_frf, ("zerodyn",)),
     "fig09_zero_dynamics_poles": (figure_zero_dynamics_poles, ("zerodyn",)),
     "fig10_zero_dynamics_poles_zoom": (lambda s: figure_zero_dynamics_poles(s, zoom=True), ("zerodyn",)),

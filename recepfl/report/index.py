@@ -6,6 +6,7 @@ from __future__ import annotations
 import html
 
 from .figures_closedloop import loop_settings
+from .figures_identify import identify_section
 from .study import EXTRA_FILES, KINDS, Study
 from .verdicts import (PAPER_ACCURATE_UP_TO, Verdict, _percent_list, _range_text, loop_as_built, paper_comparison,
                        stepped_sine_text)
@@ -31,6 +32,8 @@ def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[
     parts.append("</ul>")
     if study.sweep is not None:
         parts += _stepped_sine_section(study)
+    if study.nl is not None:
+        parts += identify_section(study)
     if study.sim_loop is not None:
         parts += _loop_as_built_section(study)
     if notes:

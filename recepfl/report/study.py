@@ -22,7 +22,9 @@ from .spec import _subset
 #: the stage files of a study folder, in pipeline order
 KINDS = ("frf", "modal", "sweep", "zerodyn", "sim")
 #: further stage files a study folder may hold: name → contract kind
-EXTRA_FILES = {"sim_loop": "sim"}
+EXTRA_FILES = {"sim_loop": "sim", "nl": "nl"}
+#: what of an extra file is read (None: everything)
+EXTRA_LOAD = {"sim_loop": ["sim/summary"]}
 
 
 @dataclass
@@ -64,7 +66,7 @@ def load_study(folder: str | os.PathLike) -> Study:
     for name, kind in EXTRA_FILES.items():
         path = folder / f"{name}.h5"
         # the loop-as-built run: only its summary is drawn and tabulated
-        study.files[name] = store.read(path, kind, load=["sim/summary"]) if path.exists() else None
+        study.files[name] = store.read(path, kind, load=EXTRA_LOAD.get(name)) if path.exists() else None
     if all(v is None for v in study.files.values()):
         raise InputFileError(f"{folder}: holds none of {', '.join(k + '.h5' for k in KINDS)}")
     return study

@@ -7,6 +7,7 @@ import numpy as np
 
 from ..modal import natural_frequency_damping
 from .figures_fit import _synthesised_on
+from .figures_identify import table_identified
 from .figures_nonlinear import stepped_sine_check
 from .spec import _dof_index
 from .study import Study, _summary
@@ -136,6 +137,7 @@ def table_stepped_sine(study: Study):
 TABLES = {
     "modal_parameters": (table_modal, ("modal",)),
     "stepped_sine_check": (table_stepped_sine, ("sweep",)),
+    "identified_nonlinearity": (table_identified, ("nl",)),
     "zero_dynamics_per_amplitude": (table_zero_dynamics, ("zerodyn",)),
     "closed_loop_assigned_vs_achieved": (table_closed_loop, ("sim",)),
     "closed_loop_as_built_assigned_vs_achieved": (table_loop_as_built, ("sim_loop",)),

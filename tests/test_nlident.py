@@ -1,0 +1,250 @@
+"""Identification of the nonlinearity from stepped-sine data (recepfl.nlident, recepfl.steppeddata,
+recepfl.steppedsynth, ``recepfl identify``, ``recepfl synth --stepped-sine``).
+
+References: closed-form describing functions (eqs 5–10 and the cubic/Coulomb laws) for the fit;
+data made by eq (13) from the exact receptance of the rig for the inversion; the exact
+piecewise-linear plant in time (recepfl.simulation) for the slow end-to-end tests.
+"""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from recepfl import nlident, store
+from recepfl.errors import DataError
+from recepfl.modal import modal_from_mck, to_datasets
+from recepfl.nonlinear import GapDescribingFunction, sherman_morrison_update
+from recepfl.rig import load_rig
+from recepfl.steppeddata import SteppedSineData, read_stepped, write_stepped_csv, write_stepped_uff
+
+ROOT = Path(__file__).resolve().parents[1]
+RIG2 = ROOT / "tests" / "rigs" / "gap_rig_dof2.toml"
+GAP, K2, EPS = 3.5e-5, 1722.6, 0.3954
+
+
+def df_data(rig, X, freq, dofs=(1, 2, 3), noise=0.0, seed=0, force_dof=None, eps=None):
+    """Amplitude-controlled steps made by eq (13) with the analytic DF (no harmonics): |P_d| = X."""
+    nl = rig.nonlinearity
+    d = nl.dof - 1
+    j = (force_dof or nl.dof) - 1
+    H = rig.receptance(freq)
+    N = GapDescribingFunction(nl.gap, nl.k2, 0.0).describing_function(X) + 1j * (
+        2 * (nl.eps if eps is None else eps) * nl.k2 / np.pi) * (1 - np.clip(nl.gap / X, 0, 1)) ** 2
+    H_nl = sherman_morrison_update(H, N[None, :], d)[0]
+    F = X / np.abs(H_nl[:, d, j]) * np.exp(0.3j)
+    P = H_nl[:, np.asarray(dofs) - 1, j] * F[:, None]
+    rng = np.random.default_rng(seed)
+    P = P + noise * np.abs(P) * (rng.standard_normal(P.shape) + 1j * rng.standard_normal(P.shape))
+    return SteppedSineData(freq, F, P, list(dofs), j + 1, np.ones(freq.size, int))
+
+
+def grid(rig, lo=0.4, hi=10.0, count=30):
+    gap = rig.nonlinearity.gap
+    X = gap * np.geomspace(lo, hi, count)
+    f = np.linspace(9.5, 14.5, 9)
+    return np.repeat(X, f.size), np.tile(f, X.size)
+
+
+@pytest.fixture(scope="module")
+def exact(rig):
+    return modal_from_mck(rig.M, rig.C, rig.K)
+
+
+@pytest.mark.parametrize("law, params", [("gap", [GAP, K2, EPS]), ("deadzone", [GAP, K2]),
+                                         ("cubic", [3.0e11]), ("friction", [0.02])])
+def test_closed_form_points_are_recovered_exactly(law, params):
+    X = GAP * np.geomspace(0.3, 20, 60)
+    N = nlident.LAWS[law](X, np.array(params))
+    fit = nlident.fit_law(law, X, N, bootstrap=20)
+    np.testing.assert_allclose(fit.params, params, rtol=1e-8)
+    assert np.all(fit.ci_jacobian[:, 0] <= np.array(params) * (1 + 1e-8))
+    assert np.all(fit.ci_jacobian[:, 1] >= np.array(params) * (1 - 1e-8))
+
+
+def test_gap_jacobian_equals_finite_differences():
+    X = GAP * np.geomspace(1.05, 20, 40)
+    p = np.array([GAP, K2, EPS])
+    J = nlident.LAWS["gap"].jacobian(X, p)
+    for c in range(3):
+        h = 1e-6 * p[c]
+        dp = np.zeros(3)
+        dp[c] = h
+        fd = (nlident.LAWS["gap"](X, p + dp) - nlident.LAWS["gap"](X, p - dp)) / (2 * h)
+        np.testing.assert_allclose(J[:, c], fd, rtol=1e-5, atol=1e-9 * np.abs(fd).max())
+
+
+def test_eq13_inversion_recovers_the_describing_function(rig, exact):
+    X, f = grid(rig)
+    data = df_data(rig, X, f)
+    points = nlident.df_points(exact, data, 3)
+    true = GapDescribingFunction(GAP, K2, EPS).describing_function(X)
+    # every FRF gives the same N (the cross-check), equal to the analytic DF
+    np.testing.assert_allclose(points.N, np.repeat(true[:, None], 3, axis=1), atol=1e-7 * K2)
+    np.testing.assert_allclose(points.amplitude, X, rtol=1e-12)
+    result = nlident.identify(exact, data, 3, bootstrap=30, harmonics=())
+    assert result.identified and not result.warnings
+    np.testing.assert_allclose([result.values[k] for k in ("gap", "k2", "eps")], [GAP, K2, EPS], rtol=1e-7)
+    assert result.check["max"] < 1e-8
+
+
+def test_amplitude_is_reconstructed_when_the_nonlinear_dof_is_not_measured(rig, exact):
+    X, f = grid(rig, count=12)
+    data = df_data(rig, X, f, dofs=(1, 2))
+    points = nlident.df_points(exact, data, 3)
+    assert points.x_source == "reconstructed"
+    np.testing.assert_allclose(points.amplitude, X, rtol=1e-9)
+    result = nlident.identify(exact, data, 3, bootstrap=0, harmonics=())
+    np.testing.assert_allclose(result.values["k2"], K2, rtol=1e-7)
+
+
+def test_dof_labels_not_positions(rig):
+    """A model on DOFs 10, 20, 30: the nonlinear DOF and the data are named by those labels."""
+    model = modal_from_mck(rig.M, rig.C, rig.K, dofs=[10, 20, 30])
+    X, f = grid(rig, count=10)
+    base = df_data(rig, X, f)
+    data = SteppedSineData(base.freq, base.force, base.response, [10, 20, 30], 30, base.sweep)
+    result = nlident.identify(model, data, 30, bootstrap=0, harmonics=())
+    np.testing.assert_allclose(result.values["gap"], GAP, rtol=1e-7)
+    with pytest.raises(DataError, match="not a DOF of the modal model"):
+        nlident.identify(model, data, 3, bootstrap=0)
+
+
+def test_data_below_the_gap_refuse_k2_and_eps(rig, exact):
+    X, f = grid(rig, lo=0.05, hi=0.9, count=12)
+    data = df_data(rig, X, f, noise=1e-3)
+    result = nlident.identify(exact, data, 3, bootstrap=0, harmonics=())
+    assert not result.identified
+    assert any("never reach the gap" in w for w in result.warnings)
+    assert math.isnan(result.values["k2"]) and math.isnan(result.values["eps"])
+    assert result.values["gap"] == pytest.approx(X.max(), rel=0.01)   # the largest measured amplitude
+    with pytest.raises(DataError, match="not identified"):
+        result.snippet()
+
+
+def test_negative_friction_is_flagged(rig, exact):
+    X, f = grid(rig, count=12)
+    result = nlident.identify(exact, df_data(rig, X, f, eps=-0.2), 3, bootstrap=0, harmonics=())
+    assert result.values["eps"] == pytest.approx(-0.2, rel=1e-6)
+    assert any("not dissipative" in w for w in result.warnings)
+    with pytest.raises(DataError, match="not dissipative"):
+        result.snippet()
+
+
+def test_intervals_widen_with_noise(rig, exact):
+    X, f = grid(rig, count=20)
+    widths = {}
+    for noise in (1e-3, 1e-2):
+        fit = nlident.identify(exact, df_data(rig, X, f, noise=noise, seed=3), 3, bootstrap=100, harmonics=()).fit
+        widths[noise] = fit.ci_jacobian[:, 1] - fit.ci_jacobian[:, 0]
+        boot = fit.ci_bootstrap[:, 1] - fit.ci_bootstrap[:, 0]
+        assert np.all((boot / widths[noise] > 0.5) & (boot / widths[noise] < 2)), (boot, widths[noise])
+    ratio = widths[1e-2] / widths[1e-3]
+    assert np.all((ratio > 5) & (ratio < 20)), ratio
+
+
+def test_95_percent_intervals_cover_the_truth_over_noise_draws(rig, exact):
+    """Coverage over 24 noise draws: each parameter's 95 % interval holds the truth in ≥ 80 % of them
+    (binomial: a true 95 % interval falls below 80 % in 0.6 % of such runs)."""
+    X, f = grid(rig, count=12)
+    truth = np.array([GAP, K2, EPS])
+    hits = np.zeros(3)
+    for seed in range(24):
+        ci = nlident.identify(exact, df_data(rig, X, f, noise=1e-2, seed=seed), 3, bootstrap=0,
+                              harmonics=()).fit.ci_jacobian
+        hits += (ci[:, 0] <= truth) & (truth <= ci[:, 1])
+    assert np.all(hits / 24 >= 0.8), hits / 24
+
+
+def test_stepped_files_round_trip(tmp_path, rig):
+    X, f = grid(rig, count=3)
+    data = df_data(rig, X, f, noise=1e-3)
+    data.sweep = np.repeat([1, 2, 3], X.size // 3)
+    for path in (write_stepped_uff(tmp_path / "s.uff", data), write_stepped_csv(tmp_path / "s.csv", data)):
+        back = read_stepped(path)
+        np.testing.assert_allclose(back.freq, data.freq, rtol=1e-15)
+        np.testing.assert_allclose(back.response, data.response, rtol=1e-14)
+        np.testing.assert_allclose(back.force, data.force, rtol=1e-14)
+        assert back.dofs.tolist() == [1, 2, 3] and back.force_dof == 3
+        assert back.sweep.tolist() == data.sweep.tolist()
+
+
+def test_csv_accelerance_and_signed_direction(tmp_path):
+    path = tmp_path / "a.csv"
+    path.write_text("# recepfl-stepped-csv 1\n# quantity = acceleration\n# force = 3:-3\n"
+                    "sweep,freq_hz,re(F),im(F),re(3:+3),im(3:+3)\n1,2.0,1.0,0.0,-4.0,0.0\n")
+    data = read_stepped(path)
+    omega = 2 * np.pi * 2.0
+    assert data.force[0] == -1.0
+    assert data.response[0, 0] == pytest.approx(4.0 / omega**2)
+    (tmp_path / "b.csv").write_text("freq_hz,re(F)\n1,2\n")
+    with pytest.raises(Exception, match="stepped-sine CSV"):
+        read_stepped(tmp_path / "b.csv")
+
+
+# ---- slow: the exact plant in time -----------------------------------------------------------
+
+
+def synth_test(rig_path):
+    from recepfl.steppedsynth import SteppedSineConfig, run_stepped_sine
+
+    rig = load_rig(rig_path)
+    config = SteppedSineConfig.from_table(rig.section("stepped_sine"))
+    test = run_stepped_sine(rig, config)
+    return rig, SteppedSineData(test.freq, test.force, test.response, test.sensor_dofs, test.force_dof, test.sweep)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rig_path", [ROOT / "pipelines" / "gap_rig.toml", RIG2])
+def test_synth_stepped_sine_identifies_the_rig(rig_path):
+    rig, data = synth_test(rig_path)
+    nl = rig.nonlinearity
+    model = modal_from_mck(rig.M, rig.C, rig.K)
+    result = nlident.identify(model, data, nl.dof, bootstrap=100)
+    assert result.identified and not result.warnings, result.warnings
+    truth = np.array([nl.gap, nl.k2, nl.eps])
+    est = np.array([result.values[k] for k in ("gap", "k2", "eps")])
+    assert np.all(np.abs(est / truth - 1) <= [0.02, 0.02, 0.05]), est / truth - 1
+    for ci in (result.fit.ci_jacobian, result.fit.ci_bootstrap):
+        assert np.all((ci[:, 0] <= truth) & (truth <= ci[:, 1])), ci
+    # the plain describing function (no harmonics) is biased beyond its own intervals: the
+    # correction is what puts the truth inside them
+    plain = nlident.identify(model, data, nl.dof, bootstrap=0, harmonics=())
+    assert np.any((plain.fit.ci_jacobian[:, 0] > truth) | (truth > plain.fit.ci_jacobian[:, 1]))
+    assert result.check["rms"] < 0.03
+
+
+@pytest.mark.slow
+def test_cli_synth_identify_then_sweep_on_the_snippet(tmp_path):
+    from click.testing import CliRunner
+
+    from recepfl.cli import main
+
+    def run_cli(args):
+        return CliRunner().invoke(main, args)
+
+    rig_path = ROOT / "pipelines" / "gap_rig.toml"
+    rig = load_rig(rig_path)
+    modal_path = tmp_path / "modal.h5"
+    model = modal_from_mck(rig.M, rig.C, rig.K)
+    store.write(modal_path, "modal", to_datasets(model, np.linspace(3, 25, 500)))
+    out = tmp_path / "ss"
+    result = run_cli(["synth", str(rig_path), "--stepped-sine", "-o", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    nl_path = tmp_path / "nl.h5"
+    result = run_cli(["identify", str(modal_path), str(out / "stepped.uff"), "--nl-dof", "3", "-o", str(nl_path),
+                      "--bootstrap", "50", "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["identified"] and summary["values"]["k2"] == pytest.approx(K2, rel=0.02)
+    stored = store.read(nl_path, "nl")
+    assert stored.group_attrs("nl")["nl_dof"] == 3
+    sweep_path = tmp_path / "sweep.h5"
+    result = run_cli(["sweep", str(modal_path), "-o", str(sweep_path), "--config", str(tmp_path / "nl.toml")])
+    assert result.exit_code == 0, result.output
+    attrs = store.read(sweep_path, "sweep").group_attrs("sweep")
+    assert attrs["nl_dof"] == 3
+    assert attrs["k2"] == pytest.approx(summary["values"]["k2"], rel=1e-12)
+    assert attrs["eps"] == pytest.approx(summary["values"]["eps"], rel=1e-12)
