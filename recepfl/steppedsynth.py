@@ -3,14 +3,15 @@
 The data that :mod:`recepfl.nlident` identifies the gap, k2 and ε from: a shaker at one DOF drives
 the open-loop gap rig with F sin ωt at a few force levels; at every level the frequency is
 stepped up through a band and back down (the state carries over from step to step, as on a real
-rig, so the hardening mode shows its jump and its two branches). At each step the rig settles
-until the first harmonics change by less than ``settle_tol`` per period (at least
-``min_settle_periods``, at most ``max_settle_periods``; a step that does not settle is dropped, as
-an analyser would) and the first harmonics of the force and of the displacements at the sensor
-DOFs are taken over ``measure_periods``.
+rig, so the hardening mode shows its jump and its two branches). At each step the rig reaches its
+periodic steady state: by shooting (Newton on the period map, from the previous step's state,
+kept only when the orbit is stable), else — near a jump, where the branch ends — by settling in
+time until the state repeats within ``settle_tol`` (at most ``max_settle_periods``; a step that
+does not settle is dropped, as an analyser would). The first harmonics of the force and of the
+displacements at the sensor DOFs are then taken over ``measure_periods``.
 
 The plant is the exact piecewise-linear model of :mod:`recepfl.simulation` (eqs 7–8, gap events
-and sticking located exactly), advanced in a compiled loop (:func:`_sine_step`, no Python loop per
+and sticking located exactly), advanced in a compiled loop (:func:`_periods`, :func:`_shoot`; no Python loop per
 time step). The force is held over each sample (zero-order hold) with ``samples_per_period``
 samples per period, the sample rate chosen per step so that a period is a whole number of samples;
 the held value is the sine at the middle of the sample. The first harmonic of that staircase force

@@ -248,3 +248,61 @@ def test_cli_synth_identify_then_sweep_on_the_snippet(tmp_path):
     assert attrs["nl_dof"] == 3
     assert attrs["k2"] == pytest.approx(summary["values"]["k2"], rel=1e-12)
     assert attrs["eps"] == pytest.approx(summary["values"]["eps"], rel=1e-12)
+
+
+def _nl_file(tmp_path, rig, exact, X, f, **kw):
+    result = nlident.identify(exact, df_data(rig, X, f, noise=1e-3, seed=1), 3, bootstrap=20, harmonics=(), **kw)
+    datasets, attrs = nlident.to_datasets(result)
+    attrs["nl"].update({"reference_gap": GAP, "reference_k2": K2, "reference_eps": EPS})
+    path = tmp_path / "nl.h5"
+    store.write(path, "nl", datasets, group_attrs=attrs)
+    return result, path
+
+
+def test_report_draws_the_identified_nonlinearity(tmp_path, rig, exact):
+    from recepfl.report.figures_identify import figure_identified, identify_section, table_identified
+    from recepfl.report.study import load_study
+
+    X, f = grid(rig, count=10)
+    result, path = _nl_file(tmp_path, rig, exact, X, f)
+    study = load_study(tmp_path)
+    spec = figure_identified(study)
+    points = next(s for s in spec.panels[0].series if s.key.startswith("points"))
+    np.testing.assert_allclose(points.y, result.points.N_step.real)          # the stored points, not a copy
+    table = table_identified(study)
+    ci = result.fit.ci_bootstrap
+    truth = np.array([GAP, K2, EPS])
+    assert table["rig_file_inside_bootstrap_ci"].tolist() == ((ci[:, 0] <= truth) & (truth <= ci[:, 1])).tolist()
+    np.testing.assert_allclose(table["error_percent"], 100 * (table["identified"] / truth - 1))
+    np.testing.assert_allclose(table["identified"], [result.values[k] for k in ("gap", "k2", "eps")])
+    assert "✔" in "".join(identify_section(study))          # all within 2 % / 2 % / 5 % of the rig file
+
+
+def test_report_says_when_nothing_was_identified(tmp_path, rig, exact):
+    from recepfl.report.figures_identify import identify_section
+    from recepfl.report.study import load_study
+
+    X, f = grid(rig, lo=0.05, hi=0.9, count=8)
+    _nl_file(tmp_path, rig, exact, X, f)
+    text = "".join(identify_section(load_study(tmp_path)))
+    assert "not identified" in text and "never reach the gap" in text
+
+
+def test_cli_refuses_a_dof_outside_the_model(tmp_path, rig, exact):
+    from click.testing import CliRunner
+
+    from recepfl.cli import main
+
+    modal_path = tmp_path / "modal.h5"
+    store.write(modal_path, "modal", to_datasets(exact, np.linspace(3, 25, 50)))
+    X, f = grid(rig, count=3)
+    write_stepped_csv(tmp_path / "s.csv", df_data(rig, X, f))
+    result = CliRunner().invoke(main, ["identify", str(modal_path), str(tmp_path / "s.csv"), "--nl-dof", "7",
+                                       "-o", str(tmp_path / "nl.h5")])
+    assert result.exit_code == 1
+    assert "error: the nonlinear DOF 7 is not a DOF of the modal model" in result.output
+    assert not (tmp_path / "nl.h5").exists()
+    result = CliRunner().invoke(main, ["identify", str(modal_path), str(tmp_path / "s.csv"), "--nl-dof", "3",
+                                       "-o", str(tmp_path / "nl.h5"), "--harmonics", "0", "--bootstrap", "20"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "nl.toml").read_text().count("[nonlinearity]") == 2    # the comment line and the table
