@@ -351,6 +351,13 @@ class Identification:
         """The ``[nonlinearity]`` TOML table that ``recepfl sweep --config`` reads (gap laws only)."""
         return toml_snippet(self, comment)
 
+    def to_h5(self, path, inputs=(), command: str | None = None):
+        """Write nl.h5 (the contract of docs/nonlinear.md)."""
+        from . import store
+
+        datasets, attrs = to_datasets(self)
+        return store.write(path, "nl", datasets, group_attrs=attrs, inputs=inputs, command=command)
+
 
 #: a step "shows the nonlinearity" when |N_s| exceeds this many of its standard deviations
 DETECTION_SIGMAS = 5.0

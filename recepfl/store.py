@@ -22,7 +22,6 @@ import hashlib
 import json
 import os
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -68,7 +67,7 @@ def _ds(path, dims, kind="real", required=True):
 
 _MODAL_DATASETS = (
     _ds("modal/poles", ["P"], "complex"),
-    _ds("modal/residues", ["P", "n", "n"], "complex"),
+    _ds("modal/residues", ["P", "n", "n"], "complex", required=False),   # absent: poles-only fit (issue 9)
     _ds("modal/fn", ["P"]),
     _ds("modal/zeta", ["P"]),
     _ds("modal/dofs", ["n"], "int"),
@@ -87,6 +86,7 @@ SPECS: dict[str, FileSpec] = {
             _ds("frf/out_dofs", ["n_out"], "int"),
             _ds("frf/in_dofs", ["n_in"], "int"),
             _ds("frf/coherence", ["F", "n_out", "n_in"], required=False),
+            _ds("frf/force_spectrum", ["F", "n_in"], required=False),   # H1 imports: Σ|F|² per input (issue 9)
         ),
     ),
     "modal": FileSpec("modal", _MODAL_DATASETS),
@@ -275,12 +275,9 @@ def write(
     group_attrs = {k.strip("/"): v for k, v in (group_attrs or {}).items()}
     if validate:
         check(kind, datasets, group_attrs, where=str(path))
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InputFileError(f"{path}: the output folder {folder} does not exist")
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    os.close(fd)
-    try:
+    from .outputs import atomic_file
+
+    with atomic_file(path, inputs) as tmp_name:
         with h5py.File(tmp_name, "w") as h5:
             for key, value in provenance(inputs, command).items():
                 h5.attrs[key] = value
@@ -298,14 +295,6 @@ def write(
                 target = h5 if group in ("", "/") else h5.require_group(group)
                 for key, value in attrs.items():
                     target.attrs[key] = _attr_value(value)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp_name, 0o666 & ~umask)  # mkstemp makes 0600; a result file is as readable as any other
-        os.replace(tmp_name, path)
-    except BaseException:
-        if os.path.exists(tmp_name):
-            os.unlink(tmp_name)
-        raise
     return path
 
 

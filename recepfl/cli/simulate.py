@@ -6,7 +6,8 @@ import sys
 
 import click
 
-from .options import emit_json, json_option, output_option, progress, stage, warn
+from ..outputs import check_output
+from .options import FiniteFloat, command_line, emit_json, json_option, loop_options, output_option, progress, stage, warn
 
 
 def _bar(done: int, total: int) -> None:
@@ -24,29 +25,20 @@ def _bar(done: int, total: int) -> None:
 @click.option("--controller", "controller_path", required=True, type=click.Path(dir_okay=False),
               help="modal.h5 with the dynamic-stiffness fit (/modal/dynamic_stiffness) the gains come from.")
 @output_option
-@click.option("--fn", type=float, help="Assigned natural frequency of the actuated DOF, Hz (one case; with --zeta).")
-@click.option("--zeta", type=float, help="Assigned damping ratio (one case; with --fn).")
+@click.option("--fn", type=FiniteFloat(min=0, min_open=True), help="Assigned natural frequency of the actuated DOF, Hz (one case; with --zeta).")
+@click.option("--zeta", type=FiniteFloat(min=0, min_open=True), help="Assigned damping ratio (one case; with --fn).")
 @click.option("--matrix", "matrix_path", type=click.Path(dir_okay=False),
               help="Test-matrix TOML ([matrix] fn, zeta lists), e.g. pipelines/test_matrix.toml.")
-@click.option("--rate", type=float, help="Controller sampling rate, Hz (default [loop] rate, 10 kHz).")
 @click.option("--continuous", is_flag=True, help="Continuous controller folded into the plant (no sampling).")
-@click.option("--actuator", type=click.Choice(["ideal", "shaker"]), help="Ideal force or PD-controlled shaker.")
-@click.option("--filter", "filter_kind", type=click.Choice(["none", "butter"]), help="Low-pass in the loop.")
-@click.option("--filter-order", type=int, help="Butterworth order (default [loop], 1).")
-@click.option("--filter-cutoff", type=float, help="Butterworth cut-off, Hz (default 21).")
-@click.option("--filter-place", type=click.Choice(["velocity", "sensors", "command"]),
-              help="Where the filter sits: differentiated velocities, all sensor signals, or the command.")
-@click.option("--delay", "delay_samples", type=int, help="Computation delay of the command, samples (default 0).")
-@click.option("--force-limit", type=float, help="Actuator force limit, N (saturation; 0 = none).")
-@click.option("--workers", type=int, default=None, help="Cases in parallel (default: the available cores).")
+@loop_options
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Cases in parallel (default: the available cores).")
 @click.option("--zerodyn", "zerodyn_path", type=click.Path(dir_okay=False),
               help="zerodyn.h5: show its stability verdict beside the results (stored as zerodyn_stable).")
 @click.option("--open-loop/--no-open-loop", default=True, show_default=True,
               help="Also run the same hits with the controller off (/sim/open_loop).")
 @json_option
 @stage
-def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, continuous, actuator, filter_kind,
-            filter_order, filter_cutoff, filter_place, delay_samples, force_limit, workers, zerodyn_path,
+def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous, loop, workers, zerodyn_path,
             open_loop, as_json):
     """Closed-loop virtual hammer tests of the gap rig with the receptance-based controller.
 
@@ -54,36 +46,35 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, rate, cont
     per case, H1 of the closed loop, identified f_n and ζ against the assigned and the
     sampled-data prediction. Writes sim.h5.
     """
-    from .. import closedloop, store
+    from .. import closedloop
+    from ..api import ModalFit, ZeroDynamics, design, simulate
+    from ..modal import require_controller_data
     from ..rig import load_rig
 
     if (fn is None) != (zeta is None):
         raise click.UsageError("--fn and --zeta go together")
     if (fn is None) == (matrix_path is None):
         raise click.UsageError("give one case (--fn HZ --zeta Z) or a test matrix (--matrix FILE)")
-    if continuous and rate is not None:
+    if continuous and loop["rate"] is not None:
         raise click.UsageError("--rate and --continuous exclude each other")
     if workers is not None and workers < 1:
         raise click.UsageError("--workers must be at least 1")
+    check_output(output, [rig_path, controller_path, matrix_path, zerodyn_path])
     rig = load_rig(rig_path)
-    modal = store.read(controller_path, "modal")
-    zerodyn_stable = None
-    if zerodyn_path is not None:
-        zerodyn_stable = bool(store.read(zerodyn_path, "zerodyn").group_attrs("zerodyn")["stable"])
+    modal = ModalFit.from_h5(controller_path)
+    require_controller_data(modal.file, "simulate")
+    zd = ZeroDynamics.from_h5(zerodyn_path) if zerodyn_path is not None else None
+    zerodyn_stable = None if zd is None else zd.stable
     cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
-    setup = closedloop.setup_from_rig(
-        rig, modal, rate=rate, continuous=continuous or None, actuator=actuator, filter=filter_kind,
-        filter_order=filter_order, filter_cutoff=filter_cutoff, filter_place=filter_place,
-        delay_samples=delay_samples, force_limit=force_limit)
-    workers = workers or closedloop.default_workers()
-    results = closedloop.run_matrix(setup, cases, workers=workers, on_done=_bar)
-    open_run = closedloop.run_open_loop(setup) if open_loop else None
-    datasets, attrs = closedloop.sim_datasets(results, open_run)
-    attrs["sim"] = closedloop.loop_attrs(setup)
+    actuated = rig.section("loop").get("actuated_dofs", [1])
+    controller = design(modal, *cases[0], loop={"continuous": continuous or None, **loop}, actuated=actuated)
+    run = simulate(rig, controller, matrix=cases, workers=workers, open_loop=open_loop, zerodyn=zd, on_done=_bar)
+    results, setup = run.results, run.setup
+    attrs = {"sim": closedloop.loop_attrs(setup)}
     if zerodyn_stable is not None:
         attrs["sim"]["zerodyn_stable"] = zerodyn_stable
     inputs = [rig_path, controller_path] + [p for p in (matrix_path, zerodyn_path) if p]
-    store.write(output, "sim", datasets, group_attrs=attrs, inputs=inputs)
+    run.to_h5(output, inputs=inputs, command=command_line())
 
     table = closedloop.summary_table(results)
     n_div = int(table["diverged"].sum())

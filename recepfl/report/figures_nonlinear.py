@@ -99,7 +99,7 @@ def _stepped_sine_df_curves(study: Study, check: SteppedSine):
     freq = freq[(freq >= lo) & (freq <= hi)]
     attrs = sw.group_attrs("sweep")
     nl = nonlinearity_from_settings(dof=attrs.get("nl_dof"), gap=attrs.get("gap"), k2=attrs.get("k2"),
-                                    eps=attrs.get("eps", 0.0), n=check.dofs.size, where="sweep.h5")
+                                    eps=attrs.get("eps", 0.0), dofs=check.dofs, where="sweep.h5")
     H = nonlinear_receptance(from_stored(sw), freq, nl, check.amplitude)
     return freq, np.abs(H[:, :, check.column, check.column]), nl.gap
 
