@@ -27,7 +27,7 @@ from scipy import linalg
 from recepfl import store
 from recepfl.modal import fit_dynamic_stiffness, natural_frequency_damping, to_datasets
 
-KINDS = ("frf", "modal", "sweep", "zerodyn", "sim", "sim_loop")  # sim_loop: a second sim file, the loop as built
+KINDS = ("frf", "modal", "sweep", "zerodyn", "sim", "sim_loop", "nl")  # sim_loop: a second sim file, the loop as built
 FREQ = np.round(np.arange(1.0, 30.0 + 1e-9, 0.05), 6)  # Hz
 BAND = (3.0, 25.0)
 AMPLITUDES = np.geomspace(1e-5, 1e-3, 16)  # m, below and above the 35 µm gap
@@ -175,7 +175,31 @@ def write_study(folder, rig, model, kinds=KINDS, zetas=ZETAS, fn_groups=FN_GROUP
     if "sim_loop" in kinds:
         paths["sim_loop"] = _write_sim(folder / "sim_loop.h5", rig, model, modal_data, zetas, fn_groups, rate,
                                        duration, as_built=True)
+    if "nl" in kinds:
+        paths["nl"] = _write_nl(folder / "nl.h5", rig, model)
     return paths
+
+
+def _write_nl(path, rig, model):
+    """nl.h5 of ``recepfl identify`` on steps made by eq (13) from the rig's describing function
+    (amplitude-controlled, noise-free, no harmonics), compared with the rig's values."""
+    from recepfl import nlident
+    from recepfl.nonlinear import GapDescribingFunction, sherman_morrison_update
+    from recepfl.steppeddata import SteppedSineData
+
+    nl = rig.nonlinearity
+    d = nl.dof - 1
+    X = nl.gap * np.repeat(np.geomspace(0.4, 10.0, 12), 5)
+    f = np.tile(np.linspace(9.5, 14.5, 5), 12)
+    N = GapDescribingFunction.from_rig(nl).describing_function(X)
+    H_nl = sherman_morrison_update(rig.receptance(f), N[None, :], d)[0]
+    F = X / np.abs(H_nl[:, d, d])
+    data = SteppedSineData(f, F, H_nl[:, :, d] * F[:, None], [1, 2, 3], nl.dof, np.ones(X.size, int))
+    result = nlident.identify(model, data, nl.dof, bootstrap=20, harmonics=())
+    datasets, attrs = nlident.to_datasets(result)
+    attrs["nl"].update({"reference": "pipelines/gap_rig.toml", "reference_gap": nl.gap, "reference_k2": nl.k2,
+                        "reference_eps": nl.eps})
+    return store.write(path, "nl", datasets, group_attrs=attrs, command="fixture nl")
 
 
 def _write_sim(path, rig, model, modal_data, zetas, fn_groups, rate, duration, as_built=False):

@@ -3,7 +3,7 @@
 import click
 
 from .. import synth
-from ..outputs import atomic_folder, check_folder_output
+from ..outputs import MARKER, atomic_folder, check_folder_output
 from ..rig import load_rig
 from .options import emit_json, json_option, progress, stage
 
@@ -62,24 +62,6 @@ def command(rig_file, output, seed, hits, noise, stepped, as_json):
         click.echo(f"  {path}")
 
 
-def _move_into(out: Path, write):
-    """Run ``write(tmp_folder) -> [paths]`` in a temporary folder beside ``out``, then move the files in."""
-    if out.exists() and not out.is_dir():
-        raise InputFileError(f"{out}: exists and is not a folder")
-    parent = out.resolve().parent
-    if not parent.is_dir():
-        raise InputFileError(f"{out}: the parent folder {parent} does not exist")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    try:
-        written = write(tmp)
-        out.mkdir(exist_ok=True)
-        for path in written:
-            os.replace(path, out / path.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return [str(out / p.name) for p in written]
-
-
 def _stepped(rig, rig_file, output, seed, noise, as_json):
     import json
 
@@ -91,6 +73,7 @@ def _stepped(rig, rig_file, output, seed, noise, as_json):
     if noise is not None:
         config.noise = config.force_noise = noise
     config.validate(rig.n, f"{rig_file}: [stepped_sine]")
+    out = check_folder_output(output, "synth", [rig_file], replace=False)
     test = steppedsynth.run_stepped_sine(rig, config, progress=progress)
     data = steppeddata.SteppedSineData(test.freq, test.force, test.response, test.sensor_dofs, test.force_dof,
                                        test.sweep, "synth")
@@ -106,11 +89,16 @@ def _stepped(rig, rig_file, output, seed, noise, as_json):
                          "eps": rig.nonlinearity.eps}}
         path = folder / "stepped.json"
         path.write_text(json.dumps(info, indent=2) + "\n")
-        return [steppeddata.write_stepped_uff(folder / "stepped.uff", data, labels),
-                steppeddata.write_stepped_csv(folder / "stepped.csv", data, comment=f"recepfl synth --stepped-sine {rig_file}"),
-                path]
+        written = [steppeddata.write_stepped_uff(folder / "stepped.uff", data, labels),
+                   steppeddata.write_stepped_csv(folder / "stepped.csv", data,
+                                                 comment=f"recepfl synth --stepped-sine {rig_file}"), path]
+        # the folder's marker (recepfl.outputs): a later run may overwrite what this one wrote
+        (folder / MARKER).write_text(json.dumps({"command": "synth", "files": [p.name for p in written]}) + "\n")
+        return written
 
-    files = _move_into(Path(output), write)
+    with atomic_folder(out, "synth", [rig_file], replace=False) as tmp:
+        written = write(tmp)
+    files = [str(out / p.name) for p in written]
     summary = {"output": str(output), "files": files, "steps": int(test.freq.size), "dropped_steps": test.dropped,
                "force_dof": test.force_dof, "sensor_dofs": test.sensor_dofs, "noise": config.noise,
                "levels": sorted(set(test.level.tolist())), "seed": config.seed}
