@@ -12,8 +12,12 @@ from .config import SimSetup
 #: summary columns of sim.h5 (contract first, then the agreed extras, then this module's own)
 SUMMARY_COLUMNS = ("fn_assigned", "zeta_assigned", "fn_identified", "zeta_identified", "saturated", "max_abs_u",
                    "fn_predicted", "zeta_predicted", "zeta_logdec", "diverged",
-                   "fn_onemode", "zeta_onemode", "stable_predicted", "max_demand")
-CASE_DATASETS = ("t", "x", "u", "f_ext", "freq", "H11", "H13", "coherence11")
+                   "fn_onemode", "zeta_onemode", "stable_predicted", "max_demand",
+                   "design_stable", "design_margin", "gap_closed", "identification_agrees",
+                   "fn_below_gap", "zeta_below_gap", "below_gap_closed")
+BOOL_COLUMNS = ("saturated", "diverged", "stable_predicted", "design_stable", "gap_closed",
+                "identification_agrees", "below_gap_closed")
+CASE_DATASETS = ("t", "x", "u", "f_ext", "freq", "H11", "H13", "coherence11", "Kx", "Kv")
 
 
 def summary_table(results: Sequence[dict]) -> dict[str, np.ndarray]:
@@ -21,7 +25,7 @@ def summary_table(results: Sequence[dict]) -> dict[str, np.ndarray]:
     table = {}
     for name in SUMMARY_COLUMNS:
         values = [r[name] for r in results]
-        dtype = bool if name in ("saturated", "diverged", "stable_predicted") else float
+        dtype = bool if name in BOOL_COLUMNS else float
         table[name] = np.asarray(values, dtype=dtype)
     return table
 
@@ -36,7 +40,9 @@ def loop_attrs(setup: SimSetup) -> dict:
             "force_limit": loop.force_limit if loop.force_limit is not None else 0.0,
             "actuated_dofs": (setup.actuated + 1).tolist(), "hammer_dof": setup.hammer.dof + 1,
             "peak_forces": list(setup.hammer.peak_forces), "pulse_duration": setup.hammer.duration,
-            "record": setup.hammer.record, "noise_rms": setup.sensors.noise_rms}
+            "record": setup.hammer.record, "noise_rms": setup.sensors.noise_rms,
+            "design": setup.design, "below_gap_scale": setup.below_gap,
+            "plant_model": "modal model" if setup.model is not None else "dynamic stiffness"}
 
 
 def sim_datasets(results: Sequence[dict], open_loop: dict | None = None) -> tuple[dict, dict]:
@@ -46,8 +52,9 @@ def sim_datasets(results: Sequence[dict], open_loop: dict | None = None) -> tupl
     for k, r in enumerate(results):
         for name in CASE_DATASETS:
             data[f"sim/cases/{k}/{name}"] = np.asarray(r[name])
-        if "poles_predicted" in r:
-            data[f"sim/cases/{k}/poles_predicted"] = np.asarray(r["poles_predicted"], complex)
+        for name in ("poles_predicted", "poles_model"):
+            if name in r:
+                data[f"sim/cases/{k}/{name}"] = np.asarray(r[name], complex)
         attrs[f"sim/cases/{k}"] = {"fn_assigned": float(r["fn_assigned"]), "zeta_assigned": float(r["zeta_assigned"])}
     if not results:
         attrs["sim/cases"] = {}
