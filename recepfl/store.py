@@ -123,10 +123,10 @@ SPECS: dict[str, FileSpec] = {
             _ds("nl/N", ["S", "m"], "complex"),
             _ds("nl/N_step", ["S"], "complex"),
             _ds("nl/param_names", ["P"], "any"),
-            _ds("nl/params", ["P"]),
-            _ds("nl/ci_jacobian", ["P", "two"]),
-            _ds("nl/ci_bootstrap", ["P", "two"]),
-            _ds("nl/check/H_model", ["S", "m"], "complex"),
+            _ds("nl/params", ["P"], finite=False),                    # NaN: k2, eps not identified
+            _ds("nl/ci_jacobian", ["P", "two"], finite=False),        # NaN: not identified
+            _ds("nl/ci_bootstrap", ["P", "two"], finite=False),       # NaN: not identified, no bootstrap
+            _ds("nl/check/H_model", ["S", "m"], "complex", finite=False),   # NaN: no model identified
         ),
         group_attrs={"nl": ("law", "nl_dof", "force_dof", "identified", "gap", "k2", "eps")},
     ),
