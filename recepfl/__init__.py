@@ -22,7 +22,9 @@ Modules, one per stage: :mod:`recepfl.io` (import), :mod:`recepfl.modal` (eq 2),
 :mod:`recepfl.closedloop` and :mod:`recepfl.simulation` (the gap rig in closed loop),
 :mod:`recepfl.report` (figures and tables), :mod:`recepfl.realtime` (the controller exported
 for a real-time target: JSON, C99, MATLAB; ``recepfl.export``), :mod:`recepfl.store` (the HDF5 contract files),
-:mod:`recepfl.rig` (the reference rig), :mod:`recepfl.tomlfile` (the TOML reader).
+:mod:`recepfl.rig` (the reference rig), :mod:`recepfl.tomlfile` (the TOML reader),
+:mod:`recepfl.uncertainty` (how sure the verdict is: populations of plausible tests on Dask;
+``recepfl.robust``).
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ PUBLIC: dict[str, str] = {
     "ClosedLoopResult": "recepfl.api.simulate",
     "export": "recepfl.realtime",
     "identify": "recepfl.api.identify",
+    "robust": "recepfl.uncertainty",
 }
 
 __all__ = ["__version__", *PUBLIC]
