@@ -23,7 +23,7 @@ from .spec import _subset
 #: the stage files of a study folder, in pipeline order
 KINDS = ("frf", "modal", "sweep", "zerodyn", "sim")
 #: further stage files a study folder may hold: name → contract kind
-EXTRA_FILES = {"sim_loop": "sim", "sim_comp": "sim", "robust": "robust"}
+EXTRA_FILES = {"sim_loop": "sim", "sim_comp": "sim", "robust": "robust", "nl": "nl"}
 
 
 @dataclass
@@ -68,8 +68,8 @@ def load_study(folder: str | os.PathLike) -> Study:
         if kind == "sim":
             study.files[name] = _read_sim(path) if path.exists() else None
             continue
-        load = ["robust/modal", "robust/zerodyn", "robust/summary", "robust/control/fn", "robust/control/zeta",
-                "robust/closed_loop"]
+        load = None if kind == "nl" else ["robust/modal", "robust/zerodyn", "robust/summary", "robust/control/fn",
+                                          "robust/control/zeta", "robust/closed_loop"]
         study.files[name] = store.read(path, kind, load=load) if path.exists() else None
     from .exported import read_exported  # recepfl export's ctl/controller.json (not an HDF5 stage file)
 
