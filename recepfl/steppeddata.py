@@ -8,6 +8,10 @@ identification uses only ratios P_k / F and the modulus |P_d|, so x = Im(P e^{i�
 
 Layouts (docs/import.md, "Stepped-sine data"):
 
+* **UFF58 time records** (whole records per step): function type 1, one load case per step holding
+  the force record (ordinate 13) and the response records; the step frequency and the phasors are
+  least-squares sines of the records (:func:`sine_frequency`, :func:`sine_phasor`).
+
 * **UFF58** (``stepped.uff``): per sweep (one force level, one direction) one complex record of
   function type 12 (spectrum) or 0 (general; what recepfl writes, in 58b) for the force (ordinate 13, response node = the driven DOF) and one per
   measured DOF (ordinate 8 displacement, 11 velocity or 12 acceleration, converted to
@@ -118,9 +122,88 @@ def _check_units(record, where):
                              f"({_SI[record.ordinate][0]}); convert the file to SI units")
 
 
+def sine_phasor(t, x, freq):
+    """First harmonic a + i b of x ≈ a sin ωt + b cos ωt + c by least squares (any record length)."""
+    omega = 2 * np.pi * freq
+    A = np.column_stack([np.sin(omega * t), np.cos(omega * t), np.ones_like(t)])
+    coef = np.linalg.lstsq(A, np.asarray(x, float).T, rcond=None)[0]
+    return coef[0] + 1j * coef[1]
+
+
+def sine_frequency(t, x) -> float:
+    """The frequency (Hz) of the sine in a record: the FFT peak, refined by the least-squares fit."""
+    import scipy.optimize
+
+    x = np.asarray(x, float) - np.mean(x)
+    dt = float(t[1] - t[0])
+    pad = 8 * x.size
+    spectrum = np.abs(np.fft.rfft(x * np.hanning(x.size), n=pad))
+    spectrum[0] = 0.0
+    peak = np.argmax(spectrum) / (pad * dt)
+    df = 1.0 / (x.size * dt)
+
+    def misfit(f):
+        omega = 2 * np.pi * f
+        A = np.column_stack([np.sin(omega * t), np.cos(omega * t), np.ones_like(t)])
+        return float(np.sum((A @ np.linalg.lstsq(A, x, rcond=None)[0] - x) ** 2))
+
+    return float(scipy.optimize.minimize_scalar(misfit, bounds=(peak - df, peak + df), method="bounded",
+                                                options={"xatol": 1e-10 * max(peak, 1.0)}).x)
+
+
+def _from_time_records(path: Path, records) -> SteppedSineData:
+    """One step per load case of UFF58 time records: the force and the responses of that step.
+
+    The step frequency is the force record's (FFT peak refined by least squares); every channel's
+    phasor is the least-squares sine at that frequency (with an offset), in the record's time base.
+    The version number of the records, when set, is the sweep number.
+    """
+    steps: dict[int, list] = {}
+    for record in records:
+        steps.setdefault(record.load_case, []).append(record)
+    freq, force, response, sweep = [], [], [], []
+    dofs = force_dof = None
+    for number, group in sorted(steps.items()):
+        forces = [r for r in group if r.ordinate == uff.FORCE]
+        if len(forces) != 1:
+            raise InputFileError(f"{path}: step (load case) {number} has {len(forces)} force time records, needs one")
+        fr = forces[0]
+        responses = sorted((r for r in group if r.ordinate != uff.FORCE), key=lambda r: r.rsp_node)
+        for r in responses:
+            if r.ordinate not in _RESPONSE_TYPES:
+                raise InputFileError(f"{r.where}: ordinate type {r.ordinate} is not displacement, velocity or "
+                                     "acceleration")
+            if r.x.shape != fr.x.shape or not np.allclose(r.x, fr.x, rtol=1e-9, atol=1e-12):
+                raise InputFileError(f"{r.where}: its time axis differs from the step's force record")
+            _check_units(r, r.where)
+        _check_units(fr, fr.where)
+        nodes = [r.rsp_node for r in responses]
+        if not nodes:
+            raise InputFileError(f"{path}: step {number} has no response time records")
+        if dofs is None:
+            dofs, force_dof = nodes, fr.rsp_node
+        elif nodes != dofs or fr.rsp_node != force_dof:
+            raise InputFileError(f"{path}: step {number} measures DOFs {nodes} driven at {fr.rsp_node}, "
+                                 f"the first step DOFs {dofs} driven at {force_dof}")
+        t = np.asarray(fr.x, float)
+        f = sine_frequency(t, fr.data)
+        freq.append(f)
+        force.append(sine_phasor(t, fr.data, f) * np.sign(fr.rsp_dir or 1))
+        P = sine_phasor(t, np.stack([r.data for r in responses]), f)
+        factor = np.array([receptance_factor(np.array([f]), r.ordinate)[0] * np.sign(r.rsp_dir or 1)
+                           for r in responses])
+        response.append(P * factor)
+        sweep.append(fr.version or 1)
+    return SteppedSineData(np.array(freq), np.array(force), np.array(response), np.asarray(dofs), int(force_dof),
+                           np.array(sweep), str(path))
+
+
 def _read_uff(path: Path) -> SteppedSineData:
     records, _ = uff.read(path)
     spectra = [r for r in records if r.func_type in (FUNC_SPECTRUM, FUNC_GENERAL) and np.iscomplexobj(r.data)]
+    times = [r for r in records if r.func_type == uff.FUNC_TIME]
+    if not spectra and times:
+        return _from_time_records(path, times)
     if not spectra:
         raise InputFileError(f"{path}: no stepped-sine phasors (complex UFF58 records of function type 0 or 12) "
                              "in the file; see docs/import.md for the layout")

@@ -306,3 +306,32 @@ def test_cli_refuses_a_dof_outside_the_model(tmp_path, rig, exact):
                                        "-o", str(tmp_path / "nl.h5"), "--harmonics", "0", "--bootstrap", "20"])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "nl.toml").read_text().count("[nonlinearity]") == 2    # the comment line and the table
+
+
+def test_time_records_per_step_give_the_phasors(tmp_path):
+    """UFF58 time records (one load case per step, not whole periods, an offset, 1e-4 noise)
+    → frequency and phasors of the sines written (least squares: the reference is the input)."""
+    from recepfl import uff
+
+    rng = np.random.default_rng(5)
+    fs, T = 2000.0, 1.37
+    t = np.arange(int(T * fs)) / fs
+    freqs = [10.123, 12.5]
+    F = [0.3 - 0.1j, 0.05j + 0.2]
+    P = [[1e-5 + 2e-6j, -3e-5j], [4e-6 - 1e-6j, 2e-5 + 1e-5j]]
+    sets = []
+    for step, (f, Fs, Ps) in enumerate(zip(freqs, F, P), start=1):
+        w = 2 * np.pi * f
+        channels = [(3, uff.FORCE, Fs)] + [(dof, uff.DISPLACEMENT, p) for dof, p in zip((1, 3), Ps)]
+        for node, ordinate, phasor in channels:
+            x = phasor.real * np.sin(w * t) + phasor.imag * np.cos(w * t) + 1e-7
+            x = x + 1e-4 * abs(phasor) * rng.standard_normal(t.size)
+            sets.append(uff.dataset_58(func_type=uff.FUNC_TIME, data=x, abscissa_min=0.0, abscissa_inc=1 / fs,
+                                       rsp_node=node, rsp_dir=3, ref_node=3, ref_dir=3, ordinate=ordinate,
+                                       binary=True, load_case=step, version=1))
+    path = uff.write(tmp_path / "time.uff", sets)
+    data = read_stepped(path)
+    np.testing.assert_allclose(data.freq, freqs, rtol=1e-6)
+    np.testing.assert_allclose(data.force, F, rtol=2e-4)
+    np.testing.assert_allclose(data.response, P, rtol=2e-4, atol=0)
+    assert data.dofs.tolist() == [1, 3] and data.force_dof == 3
