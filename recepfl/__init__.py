@@ -10,6 +10,7 @@ A library first, a thin CLI on top. The public API (objects in, objects out; the
     zd = recepfl.zero_dynamics(sw, actuated=[1])               # ZeroDynamics: .stable, .margin (eq 26)
     ctl = recepfl.design(modal, fn=16, zeta=0.1)               # Controller (eqs 22–25)
     res = recepfl.simulate("pipelines/gap_rig.toml", ctl)      # ClosedLoopResult
+    nlid = recepfl.identify(modal, "build/stepped/stepped.uff", nl_dof=3)   # gap, k2, eps from stepped sines
 
 Every result has a short repr, ``.plot(ax=None)`` and ``.to_h5(path)`` / ``Type.from_h5(path)``
 (the stage files of the contract). ``import recepfl`` stays light: the names are imported on
@@ -51,6 +52,7 @@ PUBLIC: dict[str, str] = {
     "simulate": "recepfl.api.simulate",
     "ClosedLoopResult": "recepfl.api.simulate",
     "export": "recepfl.realtime",
+    "identify": "recepfl.api.identify",
     "robust": "recepfl.uncertainty",
 }
 
