@@ -21,7 +21,7 @@ Laplace-domain polynomial basis loses the small modes; the numerators have the d
 denominator, so out-of-band modes are absorbed without residual terms.
 
 The poles feed the stabilisation diagram (:mod:`recepfl.stabilisation`); their damping, biased
-by the linearisation, is corrected by the refinement of :func:`recepfl.fit.refine_poles`.
+by the linearisation, is corrected by the refinement of :func:`recepfl.refine.refine_poles`.
 """
 
 from __future__ import annotations
