@@ -519,12 +519,16 @@ def test_stepped_sine_curves_are_the_sweeps_receptance(study, study_dir):
 def test_stepped_sine_table_and_index_line(written, study_dir):
     table = __import__("pandas").read_csv(written.folder / "stepped_sine_check.csv")
     path = study_dir / "sweep.h5"
-    np.testing.assert_allclose(table["amplitude_m"], _h5(path, "sweep/stepped_sine/amplitude"))
-    np.testing.assert_allclose(table["freq_Hz"], _h5(path, "sweep/stepped_sine/freq"))
-    np.testing.assert_allclose(table["H33_magnitude_diff_percent"], 100 * cf.STEPPED_SINE_DEVIATION, rtol=1e-9)
+    five = 5e-5  # the CSVs hold 5 significant digits
+    assert all(len(v.replace("-", "").replace(".", "").split("e")[0].lstrip("0")) <= 5
+               for v in (written.folder / "stepped_sine_check.csv").read_text().split("\n")[1].split(",")
+               if v.replace("-", "").replace(".", "").replace("e", "").isdigit())
+    np.testing.assert_allclose(table["amplitude_m"], _h5(path, "sweep/stepped_sine/amplitude"), rtol=five)
+    np.testing.assert_allclose(table["freq_Hz"], _h5(path, "sweep/stepped_sine/freq"), rtol=five)
+    np.testing.assert_allclose(table["H33_magnitude_diff_percent"], 100 * cf.STEPPED_SINE_DEVIATION, rtol=five)
     np.testing.assert_allclose(table["max_magnitude_diff_percent"],
-                               100 * _h5(path, "sweep/stepped_sine/magnitude_error"), rtol=1e-12)
-    np.testing.assert_allclose(table["H33_phase_diff_deg"], np.degrees(0.01 * cf.STEPPED_SINE_DEVIATION), rtol=1e-6)
+                               100 * _h5(path, "sweep/stepped_sine/magnitude_error"), rtol=five)
+    np.testing.assert_allclose(table["H33_phase_diff_deg"], np.degrees(0.01 * cf.STEPPED_SINE_DEVIATION), rtol=five)
     index = (written.folder / "index.html").read_text()
     section = index[index.index("<h2 id='stepped_sine'>"):]
     section = section[: section.index("</p>")]
