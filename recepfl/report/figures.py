@@ -6,6 +6,7 @@ from .figures_closedloop import (figure_assigned_vs_achieved, figure_compensated
                                  figure_closed_loop_phase, figure_internal_dynamics, figure_loop_as_built,
                                  figure_time_responses)
 from .figures_fit import figure_dynamic_stiffness, figure_frf_fit, figure_stabilisation
+from .figures_identify import figure_identified
 from .figures_nonlinear import figure_stepped_sine, figure_sweep
 from .figures_robust import figure_robust_closed_loop, figure_robust_margin, figure_robust_modal
 from .figures_zerodyn import figure_zero_dynamics_frf, figure_zero_dynamics_poles
@@ -20,6 +21,7 @@ FIGURES = {
     "robust_modal_spread": (figure_robust_modal, ("robust",)),
     "fig07_frf_matrix_over_amplitude": (figure_sweep, ("sweep",)),
     "stepped_sine_check": (figure_stepped_sine, ("sweep",)),
+    "identified_nonlinearity": (figure_identified, ("nl",)),
     "fig08_zero_dynamics_frf": (figure_zero_dynamics_frf, ("zerodyn",)),
     "fig09_zero_dynamics_poles": (figure_zero_dynamics_poles, ("zerodyn",)),
     "fig09_robust_zero_dynamics_margin": (figure_robust_margin, ("robust",)),

@@ -8,6 +8,7 @@ import html
 
 from .exported import exported_section
 from .figures_closedloop import loop_settings
+from .figures_identify import identify_section
 from .study import EXTRA_FILES, KINDS, Study
 from .verdicts import PAPER_ACCURATE_UP_TO, Verdict, _percent_list, _range_text, loop_as_built, next_step, stepped_sine_text
 
@@ -73,6 +74,8 @@ def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[
             f"(<a href='{spec.name}.pdf'>PDF</a>)</figcaption></figure>")
     if study.sweep is not None:
         parts += _stepped_sine_section(study)
+    if study.nl is not None:
+        parts += identify_section(study)
     if study.sim_loop is not None:
         parts += _loop_as_built_section(study)
     if study.files.get("controller") is not None:
