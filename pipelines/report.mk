@@ -53,6 +53,12 @@ STAGE_FILES := $(if $(HAVE_IMPORT),$(BUILD)/frf.h5) $(if $(HAVE_FIT),$(BUILD)/mo
 SKIPPED := $(if $(HAVE_IMPORT),,import) $(if $(HAVE_FIT),,fit) $(if $(HAVE_SWEEP),,sweep) \
            $(if $(HAVE_ZERODYN),,zerodyn) $(if $(HAVE_SIM),,simulate) $(if $(HAVE_SIM_LOOP),,simulate_loop) \
            $(if $(HAVE_SIM_COMP),,simulate_compensated) $(if $(HAVE_ROBUST),,robust) $(if $(HAVE_EXPORT),,export)
+# the identification of the nonlinearity (issue 14, docs/nonlinear.md): a virtual stepped-sine test
+# of the rig ([synth_stepped] → build/stepped/), then identify with the fitted modal model
+# ([identify] → build/nl.h5 and the [nonlinearity] snippet build/nl.toml)
+HAVE_IDENTIFY := $(and $(HAVE_FIT),$(call have,synth,synth_stepped),$(call have,identify,identify))
+STAGE_FILES += $(if $(HAVE_IDENTIFY),$(BUILD)/nl.h5)
+SKIPPED += $(if $(HAVE_IDENTIFY),,identify)
 SKIP_MESSAGE = make report: skipped (no command, no table in $(STUDY), or no input yet): $(strip $(SKIPPED))
 # run a stage: `recepfl $(1)` with the options of study table $(3) (default: the table named like
 # the stage; a table named otherwise must say `command = "$(1)"`, checked before the run), then
@@ -110,3 +116,9 @@ $(BUILD)/sim_comp.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5
 # the controller of one case for a real-time target; rerun from its JSON against sim_loop.h5 when there is one
 $(BUILD)/ctl/controller.json: $(BUILD)/modal.h5 $(if $(HAVE_SIM_LOOP),$(BUILD)/sim_loop.h5) $(RIG) $(STAGE_DEPS)
 	$(call run_stage,export,$< $(if $(HAVE_SIM_LOOP),--verify-sim $(BUILD)/sim_loop.h5) -o $(BUILD)/ctl)
+
+$(BUILD)/stepped/stepped.uff: $(RIG) $(STAGE_DEPS) | $(BUILD)
+	$(call run_stage,synth,-o $(BUILD)/stepped,synth_stepped)
+
+$(BUILD)/nl.h5: $(BUILD)/modal.h5 $(BUILD)/stepped/stepped.uff $(STAGE_DEPS)
+	$(call run_stage,identify,$< $(BUILD)/stepped/stepped.uff -o $@)

@@ -23,7 +23,7 @@ from .spec import _subset
 #: the stage files of a study folder, in pipeline order
 KINDS = ("frf", "modal", "sweep", "zerodyn", "sim")
 #: further stage files a study folder may hold: name → contract kind
-EXTRA_FILES = {"sim_loop": "sim", "sim_comp": "sim", "robust": "robust"}
+EXTRA_FILES = {"sim_loop": "sim", "sim_comp": "sim", "robust": "robust", "nl": "nl"}
 
 
 @dataclass
@@ -68,8 +68,8 @@ def load_study(folder: str | os.PathLike) -> Study:
         if kind == "sim":
             study.files[name] = _read_sim(path) if path.exists() else None
             continue
-        load = ["robust/modal", "robust/zerodyn", "robust/summary", "robust/control/fn", "robust/control/zeta",
-                "robust/closed_loop"]
+        load = None if kind == "nl" else ["robust/modal", "robust/zerodyn", "robust/summary", "robust/control/fn",
+                                          "robust/control/zeta", "robust/closed_loop"]
         study.files[name] = store.read(path, kind, load=load) if path.exists() else None
     from .exported import read_exported  # recepfl export's ctl/controller.json (not an HDF5 stage file)
 
@@ -175,3 +175,24 @@ def _case(sim, name, what):
 
 def _summary(sim, name):
     return sim.get(f"sim/summary/{name}")
+
+
+def compute_available(registry: dict, study: Study, label: str, verb: str, errors=(ValueError,)):
+    """Run every ``name: (compute, stage files it needs)`` of ``registry`` whose files ``study`` holds.
+
+    Returns ``({name: result}, notes)``: a note ``"<label>: not <verb>, X.h5 missing"`` for each
+    left out, ``"<label>: not <verb> (why)"`` for each whose compute raised one of ``errors`` (an
+    optional group the stage file does not hold); ``label`` is formatted with ``name``.
+    """
+    done, notes = {}, []
+    for name, (compute, needs) in registry.items():
+        missing = [k + ".h5" for k in needs if not study.has(k)]
+        what = label.format(name=name)
+        if missing:
+            notes.append(f"{what}: not {verb}, {', '.join(missing)} missing")
+            continue
+        try:
+            done[name] = compute(study)
+        except errors as exc:
+            notes.append(f"{what}: not {verb} ({exc})")
+    return done, notes
