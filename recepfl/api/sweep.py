@@ -143,6 +143,14 @@ class Sweep(StageResult):
             self._modal = ModalFit(in_memory("modal", data, groups, where=str(self.file.path)))
         return self._modal
 
+    @property
+    def stepped_sine(self):
+        """The time-domain check of the describing function (:class:`recepfl.steppedsine.SteppedSineResult`:
+        stepped sine against H_nl at the nonlinear resonance), or None when the sweep ran without it."""
+        from ..steppedsine import stored_check
+
+        return stored_check(self.file) if "sweep/stepped_sine/H" in self.file else None
+
     def entry(self, out_dof: int, in_dof: int) -> np.ndarray:
         """H_nl,{out,in}(X, f) (A, F) by DOF numbers."""
         return self.H[:, :, dof_position(self.dofs, out_dof), dof_position(self.dofs, in_dof)]
@@ -169,31 +177,14 @@ class Sweep(StageResult):
         return draw_spec_panel(spec, panel_index(spec, f"H{int(out)}{int(inp)}"), ax)
 
 
-def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
-          stepped_sine_amplitudes=None, progress=None) -> Sweep:
-    """H_nl(X, iω) of eqs (5)–(13) from a modal model and the gap nonlinearity (``recepfl sweep``).
-
-    Parameters
-    ----------
-    modal : ModalFit
-    nonlinearity : GapFriction
-    amplitudes : array_like, optional
-        X, m; default 200 points 0.2 g–20 g, dense above g.
-    freq : array_like, optional
-        Hz; default the modal file's grid.
-    stepped_sine : str, path or recepfl.rig.Rig, optional
-        A rig (TOML file) to check the describing function on in time: an amplitude-controlled
-        stepped sine at the DF resonance of the nonlinear mode, stored in ``/sweep/stepped_sine``.
-    stepped_sine_amplitudes : array_like, optional
-        X of that check, m; default 1.5 g, 3 g, 8 g.
-
-    Returns
-    -------
-    Sweep
-    """
+def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
+              stepped_sine_amplitudes=None, progress=None, streamed=False) -> tuple[dict, dict]:
+    """The datasets and group attributes of sweep.h5, H_nl as :class:`recepfl.store.Blocks`
+    (computed block by block when written or materialised); arguments of :func:`sweep`."""
+    from .. import store
     from ..errors import DataError
     from ..limits import check_memory
-    from ..nonlinear import check_amplitudes, default_amplitudes, nonlinear_receptance
+    from ..nonlinear import BLOCK_BYTES, check_amplitudes, default_amplitudes, nonlinear_receptance_blocks
     from .modal import ModalFit
 
     if not isinstance(modal, ModalFit):
@@ -205,12 +196,18 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
     X = check_amplitudes(amplitudes, "amplitudes") if amplitudes is not None else default_amplitudes(law.gap)
     freq = np.asarray(modal.file["modal/freq"] if freq is None else freq, float)
     n = modal.dofs.size
-    check_memory(f"sweep of {X.size} amplitudes × {freq.size} lines × {n}² DOFs", 3.0 * X.size * freq.size * n * n * 16,
+    # streamed: one block of amplitudes (and its describing function) and the model's receptance;
+    # in memory: the output besides
+    block = min(X.size * freq.size * n * n * 16, max(BLOCK_BYTES, freq.size * n * n * 16))
+    need = 1.2 * block + 3 * freq.size * n * n * 16 + (0 if streamed else X.size * freq.size * n * n * 16)
+    check_memory(f"sweep of {X.size} amplitudes × {freq.size} lines × {n}² DOFs", need,
                  "the number of amplitudes or frequency lines (--amplitudes, --freq)")
     if progress:
         progress(f"sweep: {X.size} amplitudes × {freq.size} lines, nonlinearity at DOF {nonlinearity.dof}")
     datasets = {k: v for k, v in modal.file.datasets.items() if k.startswith("modal/")}
-    datasets.update({"sweep/amplitude": X, "sweep/freq": freq, "sweep/H": nonlinear_receptance(model, freq, law, X),
+    shape = (X.size, freq.size, modal.dofs.size, modal.dofs.size)
+    H = store.Blocks(shape, complex, nonlinear_receptance_blocks(model, freq, law, X))
+    datasets.update({"sweep/amplitude": X, "sweep/freq": freq, "sweep/H": H,
                      "sweep/describing_function": law.describing_function(X, 1.0)})
     attrs = {"sweep": {"nl_dof": nonlinearity.dof, "k2": law.k2, "eps": law.eps, "gap": law.gap,
                        "friction_sign": "dissipative: N = N_K + i (2 eps k2 / pi)(1 - g/X)^2 (paper eqs 9, 12: -i)"}}
@@ -234,4 +231,67 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
         for key in ("amplitude", "freq", "force", "H", "H_df", "magnitude_error", "sticks"):
             datasets[f"sweep/stepped_sine/{key}"] = getattr(check, key)
         attrs["sweep/stepped_sine"] = {"force_dof": check.force_label, "rig": str(where)}
+    return datasets, attrs
+
+
+def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
+          stepped_sine_amplitudes=None, progress=None) -> Sweep:
+    """H_nl(X, iω) of eqs (5)–(13) from a modal model and the gap nonlinearity (``recepfl sweep``).
+
+    Parameters
+    ----------
+    modal : ModalFit
+    nonlinearity : GapFriction
+    amplitudes : array_like, optional
+        X, m; default 200 points 0.2 g–20 g, dense above g.
+    freq : array_like, optional
+        Hz; default the modal file's grid.
+    stepped_sine : str, path or recepfl.rig.Rig, optional
+        A rig (TOML file) to check the describing function on in time: an amplitude-controlled
+        stepped sine at the DF resonance of the nonlinear mode, stored in ``/sweep/stepped_sine``.
+    stepped_sine_amplitudes : array_like, optional
+        X of that check, m; default 1.5 g, 3 g, 8 g.
+
+    Returns
+    -------
+    Sweep
+    """
+    datasets, attrs = _contents(modal, nonlinearity, amplitudes, freq, stepped_sine, stepped_sine_amplitudes,
+                                progress)
+    H = np.empty(datasets["sweep/H"].shape, dtype=complex)
+    for index, block in datasets["sweep/H"].blocks:
+        H[index] = block
+    datasets["sweep/H"] = H
     return Sweep(in_memory("sweep", datasets, attrs), modal=modal)
+
+
+def write_sweep(path, modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
+                stepped_sine_amplitudes=None, progress=None, inputs=(), command=None) -> dict:
+    """:func:`sweep` streamed to the file ``path``: H_nl computed and written in blocks of
+    amplitudes (128 MiB each, :func:`recepfl.nonlinear.nonlinear_receptance_blocks`), never
+    held whole — a sweep larger than memory runs in one block and the model's receptance.
+    What ``recepfl sweep`` does.
+
+    Returns
+    -------
+    dict of the datasets written except ``sweep/H`` (amplitude, freq, the stepped-sine check …)
+    """
+    from .. import store
+
+    import shutil
+    from pathlib import Path
+
+    from ..limits import LimitError
+
+    datasets, attrs = _contents(modal, nonlinearity, amplitudes, freq, stepped_sine, stepped_sine_amplitudes,
+                                progress, streamed=True)
+    size = int(np.prod(datasets["sweep/H"].shape)) * 16
+    folder = Path(path).parent if str(Path(path).parent) else Path(".")
+    free = shutil.disk_usage(folder).free if folder.is_dir() else None
+    if free is not None and size > 0.9 * free:
+        raise LimitError(f"{path}: the sweep's H_nl takes {size / 1e9:.3g} GB, more than the {free / 1e9:.3g} GB "
+                         f"free in {folder}; reduce the number of amplitudes or frequency lines "
+                         "(--amplitudes, --freq) or write elsewhere")
+    store.write(path, "sweep", datasets, group_attrs=attrs, inputs=inputs,
+                command=command or "recepfl (python API) write_sweep")
+    return {k: v for k, v in datasets.items() if k != "sweep/H"}

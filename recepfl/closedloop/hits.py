@@ -5,12 +5,13 @@ and the identification of the assigned mode (:func:`run_case`), the open-loop hi
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from .. import control
 from ..errors import FitError
-from ..simulation import build_plant, region_of
+from ..simulation import build_plant, region_of, size_tokens
 from .config import DIVERGENCE_BOUND, SimSetup
 from .identify import fit_order, h1_estimate, identification_agrees, identify_assigned_mode, log_decrement_damping
 from .compiled import _is_differentiation, _static_kernel, kernels
@@ -30,6 +31,14 @@ def prepare(setup: SimSetup) -> SimSetup:
         setup.plant = _build_plant(setup.rig, setup.loop.dt)
     kernels()
     return setup
+
+
+def warm_up(setup: SimSetup, fn: float, zeta: float) -> None:
+    """Compile (or load from numba's cache) the kernel the cases of ``setup`` will use, on a
+    record of a few samples of the case (f_n, ζ): called before the matrix forks its workers,
+    so that they inherit the compiled code instead of each compiling or loading it again."""
+    short = replace(setup, hammer=replace(setup.hammer, record=8 * setup.loop.dt), force_spectra=None)
+    simulate_hits(short, setup.controller(fn, zeta))
 
 
 def _grows(x, T) -> bool:
@@ -54,6 +63,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
     forces = setup.forces(scale)
     hits = forces.shape[0]
     sampled_kernel, continuous_kernel = kernels()
+    tokens = size_tokens(n)  # the rig size as compile-time constants of the kernels
     x = np.zeros((hits, T, n))
     u = np.zeros((hits, T))
     steps = np.zeros(hits, dtype=int)
@@ -70,7 +80,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
         for h in range(hits):
             y = np.zeros((T, 2 * n))
             region = _region(plant, np.zeros(2 * n))
-            steps[h] = continuous_kernel(plant, region, forces[h], setup.hammer.dof, loop.dt, DIVERGENCE_BOUND, y)
+            steps[h] = continuous_kernel(plant, region, forces[h], setup.hammer.dof, loop.dt, DIVERGENCE_BOUND, y, *tokens)
             x[h] = y[:, :n]
             if gains is not None:
                 uu = y @ np.hstack([gains.Kx, gains.Kv]).T
@@ -97,7 +107,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
                      else np.zeros((1, n)))
             region = _region(setup.plant, np.zeros(2 * n))
             common = (setup.plant, region, forces[h], setup.hammer.dof, actuated)
-            tail = (controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h])
+            tail = (controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h], *tokens)
             if static:
                 steps[h], sat, dem = _static_kernel(*common, blocks.Cp, blocks.Dp, blocks.law, blocks.Dq,
                                                     blocks.Ds, *tail)
@@ -146,25 +156,29 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
     strongest = int(np.argmax(hammer.peak_forces))
     T = setup.samples
     x = run["x"]
+    # copies, not views: a stored hit must not keep all the hits of the run alive
     result = {
-        "t": np.arange(T) * dt, "x": x[strongest], "u": run["u"][strongest], "f_ext": run["f_ext"][strongest],
+        "t": np.arange(T) * dt, "x": x[strongest].copy(), "u": run["u"][strongest].copy(),
+        "f_ext": run["f_ext"][strongest].copy(),
         "saturated": run["saturated"], "max_abs_u": run["max_abs_u"], "max_demand": run["max_demand"],
         "diverged": run["diverged"], "fn_assigned": fn, "zeta_assigned": zeta, "gap_closed": run["gap_closed"],
     }
     if run["diverged"]:
         last = int(np.min(run["steps"]))
-        for key in ("t", "u", "f_ext"):
-            result[key] = result[key][:last]
-        result["x"] = result["x"][:last]
+        for key in ("t", "x", "u", "f_ext"):
+            result[key] = result[key][:last].copy()
     n = setup.rig.n
     third = min(2, n - 1)
+    kept = sorted({d, third})  # only the stored responses are transformed (the FFTs are the work)
     if run["diverged"]:
         freq = np.zeros(0)
-        H = np.zeros((0, n), complex)
-        coh = np.zeros((0, n))
+        H = np.zeros((0, len(kept)), complex)
+        coh = np.zeros((0, len(kept)))
     else:
-        freq, H, coh = h1_estimate(x, run["f_ext"], dt, hammer.fmax, _force_spectrum(setup, run["f_ext"]))
-    result.update(freq=freq, H11=H[:, d], H13=H[:, third], coherence11=coh[:, d])
+        freq, H, coh = h1_estimate(x[:, :, kept], run["f_ext"], dt, hammer.fmax,
+                                   _force_spectrum(setup, run["f_ext"]))
+    i_d, i_third = kept.index(d), kept.index(third)
+    result.update(freq=freq, H11=H[:, i_d], H13=H[:, i_third], coherence11=coh[:, i_d])
     ident = {"fn": np.nan, "zeta": np.nan, "fn_onemode": np.nan, "zeta_onemode": np.nan}
     logdec = np.nan
     if fn is not None and not run["diverged"]:
@@ -175,7 +189,7 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
                 internal = ()
             target = pred.assigned[0] if pred is not None and np.isfinite(pred.assigned[0]) else None
             order = fit_order(pred.poles, hammer.band[1]) if pred is not None else None
-            ident = identify_assigned_mode(freq, H[:, d], fn, zeta, n_internal, hammer.band, internal,
+            ident = identify_assigned_mode(freq, H[:, i_d], fn, zeta, n_internal, hammer.band, internal,
                                            target=target, order=order)
         except FitError:
             pass

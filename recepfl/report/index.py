@@ -43,7 +43,7 @@ def table_html(table) -> str:
     return f"<table class='data'><tr>{head}</tr>{body}</table>"
 
 
-def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[str]) -> str:
+def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[str], pdf: bool = True) -> str:
     """index.html: verdicts first, then tables and figures (PNG embedded by relative link, PDF linked)."""
     esc = html.escape
     mark = {True: ("ok", "✔"), False: ("bad", "✘"), None: ("none", "–")}
@@ -68,10 +68,11 @@ def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[
         parts.append(f"<h2>What to do next</h2><p class='next'>{esc(step)}</p>")
     parts.append("<h2>Figures</h2>")
     for spec in specs:
+        target = f"{spec.name}.pdf" if pdf else f"{spec.name}.png"
         parts.append(
-            f"<figure id='{spec.name}'><a href='{spec.name}.pdf'><img src='{spec.name}.png' alt='{esc(spec.title)}'>"
-            f"</a><figcaption><b>{esc(spec.paper)} — {esc(spec.title)}.</b> {esc(spec.caption)} "
-            f"(<a href='{spec.name}.pdf'>PDF</a>)</figcaption></figure>")
+            f"<figure id='{spec.name}'><a href='{target}'><img src='{spec.name}.png' alt='{esc(spec.title)}'>"
+            f"</a><figcaption><b>{esc(spec.paper)} — {esc(spec.title)}.</b> {esc(spec.caption)}"
+            + (f" (<a href='{spec.name}.pdf'>PDF</a>)" if pdf else "") + "</figcaption></figure>")
     if study.sweep is not None:
         parts += _stepped_sine_section(study)
     if study.nl is not None:
