@@ -8,8 +8,10 @@ folder, the synth folder):
   symbolic link, a folder or a device), its folder must exist;
 * the data go to a temporary ``.NAME.<pid>.<random>.tmp`` beside the output and are renamed
   over it only when complete;
-* SIGTERM (and SIGHUP) are turned into a :class:`Terminated` exception while a temporary
-  exists, so that the temporary is removed as on SIGINT; after a SIGKILL, the next run on the
+* SIGTERM (and SIGHUP) while a temporary exists: the signal handler removes the temporary
+  itself, prints ``error: terminated by signal N (nothing was written)`` and ends the process
+  with 128 + N (an exception raised from a handler can land in a finaliser or a weakref
+  callback, where Python prints it and carries on); after a SIGKILL, the next run on the
   same output removes the temporaries of dead processes (:func:`remove_stale`);
 * a folder output replaces only an empty folder or an earlier output of the same command,
   marked by the file :data:`MARKER` that lists what it wrote (a synth folder by its
@@ -35,14 +37,6 @@ from .errors import InputFileError
 MARKER = ".recepfl-output.json"
 #: commands that add their files to a folder (keeping the others) and the file that marks it as theirs
 ADDING_MARKS = {"synth": "synth.json", "export": "controller.json"}
-
-
-class Terminated(BaseException):
-    """SIGTERM/SIGHUP arrived while an output was being written (the CLI exits 143)."""
-
-    def __init__(self, signum: int):
-        super().__init__(f"terminated by signal {signum}")
-        self.signum = signum
 
 
 class OutputError(InputFileError):
@@ -146,14 +140,29 @@ def temp_prefix(path: Path) -> str:
 
 
 @contextlib.contextmanager
-def terminate_as_exception() -> Iterator[None]:
-    """While inside, SIGTERM and SIGHUP raise :class:`Terminated` (cleanup runs as on Ctrl-C)."""
+def removed_on_termination(cleanup) -> Iterator[None]:
+    """While inside, SIGTERM and SIGHUP call ``cleanup()`` and end the process with 128 + N.
+
+    The handler does the cleanup itself rather than raising an exception: one
+    raised from a signal handler can land in a finaliser or a weakref callback, where Python
+    prints "Exception ignored …" and the run goes on. An enclosing block's handler (a file
+    written inside a temporary folder) is called after ours, so every temporary goes.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum, frame):
-        raise Terminated(signum)
+        with contextlib.suppress(BaseException):
+            cleanup()
+        outer = previous.get(signum)
+        if callable(outer) and getattr(outer, "_recepfl_cleanup", False):
+            outer(signum, frame)
+        with contextlib.suppress(OSError):
+            os.write(2, f"error: terminated by signal {signum} (nothing was written)\n".encode())
+        os._exit(128 + signum)
+
+    handler._recepfl_cleanup = True
 
     previous = {}
     for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
@@ -187,9 +196,9 @@ def atomic_file(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (
     path = check_output(path, inputs)
     remove_stale(path)
     parent = path.parent if str(path.parent) else Path(".")
-    with terminate_as_exception():
-        fd, tmp_name = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".tmp", dir=parent)
-        os.close(fd)
+    fd, tmp_name = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".tmp", dir=parent)
+    os.close(fd)
+    with removed_on_termination(lambda: os.unlink(tmp_name)):
         try:
             yield Path(tmp_name)
             _readable(tmp_name)
@@ -282,9 +291,18 @@ def atomic_folder(path: str | os.PathLike, command: str, inputs: Iterable = (), 
     path = check_folder_output(path, command, inputs, replace=replace)
     remove_stale(path)
     parent = path.parent if str(path.parent) else Path(".")
-    with terminate_as_exception():
-        tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(path), suffix=".tmp", dir=parent))
-        old = None
+    tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(path), suffix=".tmp", dir=parent))
+    swap = {"old": None}      # the earlier folder while it is set aside (put back if terminated)
+
+    def cleanup():
+        shutil.rmtree(tmp, ignore_errors=True)
+        old = swap["old"]
+        if old is not None:
+            if not path.exists() and (old / path.name).exists():
+                os.replace(old / path.name, path)
+            shutil.rmtree(old, ignore_errors=True)
+
+    with removed_on_termination(cleanup):
         try:
             yield tmp
             names = sorted(e.name for e in tmp.iterdir())
@@ -293,14 +311,12 @@ def atomic_folder(path: str | os.PathLike, command: str, inputs: Iterable = (), 
                 (tmp / MARKER).write_text(json.dumps({"command": command, "files": names}, indent=1) + "\n")
                 _readable(tmp)
                 if path.exists():
-                    old = Path(tempfile.mkdtemp(prefix=temp_prefix(path), suffix=".old.tmp", dir=parent))
-                    os.replace(path, old / path.name)
+                    swap["old"] = Path(tempfile.mkdtemp(prefix=temp_prefix(path), suffix=".old.tmp", dir=parent))
+                    os.replace(path, swap["old"] / path.name)
                 os.replace(tmp, path)
             else:
                 path.mkdir(exist_ok=True)
                 for name in names:
                     os.replace(tmp / name, path / name)
         finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
+            cleanup()

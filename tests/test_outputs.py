@@ -132,12 +132,11 @@ def test_sigterm_during_the_write_leaves_no_temporary(tmp_path):
         from pathlib import Path
         from recepfl import outputs
         out = Path({str(tmp_path / 'out.h5')!r})
-        try:
-            with outputs.atomic_file(out) as tmp:
-                tmp.write_text("partial")
-                os.kill(os.getpid(), signal.SIGTERM)
-        except outputs.Terminated:
-            sys.exit(143)
+        with outputs.atomic_file(out) as tmp:
+            tmp.write_text("partial")
+            os.kill(os.getpid(), signal.SIGTERM)
+            signal.pause()          # the handler ends the process; nothing after this runs
+        sys.exit(0)
     """)
     proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 143, proc.stderr
@@ -150,3 +149,23 @@ def test_check_output_library_errors_are_input_file_errors(tmp_path):
     with pytest.raises(InputFileError, match="names the input"):
         outputs.check_output(tmp_path / "a.h5", [tmp_path / "." / "a.h5"])
     np.testing.assert_equal(outputs.check_output(tmp_path / "a.h5", [tmp_path / "b.h5"]), tmp_path / "a.h5")
+
+
+def test_sigterm_while_a_report_folder_is_rewritten_keeps_the_earlier_one(tmp_path):
+    earlier = tmp_path / "report"
+    script = textwrap.dedent(f"""
+        import os, signal
+        from pathlib import Path
+        from recepfl import outputs
+        out = Path({str(earlier)!r})
+        with outputs.atomic_folder(out, "report") as tmp:
+            (tmp / "index.html").write_text("first")
+        with outputs.atomic_folder(out, "report") as tmp:
+            (tmp / "index.html").write_text("second, never finished")
+            os.kill(os.getpid(), signal.SIGTERM)
+            signal.pause()
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 143 and proc.stderr.startswith("error: terminated by signal 15"), proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
+    assert (earlier / "index.html").read_text() == "first"

@@ -14,7 +14,6 @@ import click
 import numpy as np
 
 from ..errors import RecepflError
-from ..outputs import Terminated
 
 # ---------------------------------------------------------------------------------------------
 # parameter types: one syntax for every command (a malformed value exits 2 with click's message)
@@ -229,9 +228,6 @@ def stage(func):
             except KeyboardInterrupt:
                 click.echo("error: interrupted (nothing was written)", err=True)
                 raise SystemExit(130)
-            except Terminated as exc:
-                click.echo(f"error: terminated by signal {exc.signum} (nothing was written)", err=True)
-                raise SystemExit(128 + exc.signum)
             except Exception as exc:  # a bug: still one line unless --debug
                 if debug:
                     traceback.print_exc()

@@ -199,12 +199,14 @@ def evaluate_batch(problem: Problem, indices) -> dict:
     """Samples ``indices`` (one Dask task): stacked values (B, ...) plus ``index`` and ``error``.
 
     BLAS is limited to one thread (bit-identical results on any worker; many small solves).
+    Inside a Dask worker the limit is set for the whole worker process and never restored:
+    a per-task ``with threadpool_limits(...)`` would race between the threads of a
+    multi-threaded worker (one task's exit restores the old limit while another still
+    computes), and the thread count changes the last bits of the LAPACK results.
     """
-    from threadpoolctl import threadpool_limits
-
     indices = [int(i) for i in indices]
     rows, errors = [], []
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _one_blas_thread():
         for i in indices:
             values, error = evaluate_sample(problem, i)
             rows.append(values)
@@ -213,6 +215,22 @@ def evaluate_batch(problem: Problem, indices) -> dict:
     batch["index"] = np.asarray(indices, dtype=np.int64)
     batch["error"] = np.asarray(errors, dtype=object)
     return batch
+
+
+def _one_blas_thread():
+    """Context in which BLAS runs on one thread (process-wide and lasting inside a Dask worker)."""
+    import contextlib
+
+    from threadpoolctl import threadpool_limits
+
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):
+        return threadpool_limits(limits=1, user_api="blas")
+    threadpool_limits(limits=1, user_api="blas")      # kept: every thread of the worker wants it
+    return contextlib.nullcontext()
 
 
 def concatenate(batches: list[dict]) -> dict:
