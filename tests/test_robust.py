@@ -193,3 +193,22 @@ def test_unknown_averages_take_the_widest_noise_model_and_warn(tmp_path, rig):
     given = coherence_noise_of(store.read(path, "frf"), averages=5)
     np.testing.assert_allclose(noise.sigma, given.sigma * np.sqrt(5 / 2))
     assert given.assumed == ""
+
+
+@pytest.mark.parametrize("samples, env, message", [
+    (100_000_000, {}, "above the limit"),                               # the table alone: memory
+    (20_000, {"RECEPFL_MAX_CORE_HOURS": "1e-6"}, "core-hours"),         # the work: time
+])
+def test_a_population_too_large_is_refused_before_any_task(tmp_path, monkeypatch, rig, samples, env, message):
+    from recepfl.cli import main
+
+    for key, value in env.items():
+        monkeypatch.setenv(key, value)
+    path = synthetic_frf(tmp_path / "frf.h5", rig, lines=np.arange(3.0, 25.0, 0.1))
+    result = CliRunner().invoke(main, ["robust", str(path), "-o", str(tmp_path / "r.h5"), "--samples", str(samples),
+                                       "--config", str(PIPELINES / "gap_rig.toml"), "--band", "3", "25",
+                                       "--amplitudes", "2e-5,1e-4"])
+    assert result.exit_code == 1, result.output
+    lines = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and message in lines[0] and "--samples" in lines[0]
+    assert not (tmp_path / "r.h5").exists()

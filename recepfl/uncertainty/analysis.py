@@ -13,12 +13,13 @@ Clopper–Pearson interval (:mod:`.summary`).
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .. import store
-from ..errors import DataError, FitError
+from .. import limits, store
+from ..errors import ConfigError, DataError, FitError
 from ..fit import fit_frf
 from ..nonlinear import check_amplitudes, default_amplitudes
 from ..zerodyn import check_actuated
@@ -254,11 +255,34 @@ def robust(frf, *, samples: int = 200, workers: int = 1, scheduler: str | None =
     if samples < 1:
         raise DataError(f"samples must be at least 1, got {samples}")
     problem, nominal = build_problem(frf, **settings)
+    _check_size(problem, samples, float(nominal["seconds"]))
     if serial:
         return RobustResult(engine.run_serial(problem, samples), nominal, problem)
     table, info = engine.run(problem, samples, workers=workers, scheduler=scheduler, batch=batch,
                              seconds_per_sample=float(nominal["seconds"]), progress=progress, client=client)
     return RobustResult(table, nominal, problem, info)
+
+
+def _check_size(problem: Problem, samples: int, seconds_per_sample: float) -> None:
+    """Refuse, before any task starts, a population whose table would not fit the memory limit
+    or whose work (the nominal sample's time × samples) exceeds ``RECEPFL_MAX_CORE_HOURS``
+    (default 24 core-hours)."""
+    per_sample = sum(int(np.prod(shape, dtype=np.int64)) * np.dtype(kind).itemsize
+                     for shape, kind in fields(problem).values())
+    limits.check_memory(f"the table of {samples} samples ({limits.format_size(per_sample)} each)",
+                        2.0 * samples * per_sample, "--samples")
+    text = os.environ.get("RECEPFL_MAX_CORE_HOURS", "24")
+    try:
+        hours = float(text)
+    except ValueError:
+        raise ConfigError(f"RECEPFL_MAX_CORE_HOURS = {text!r} is not a number") from None
+    estimate = samples * max(seconds_per_sample, 0.0) / 3600.0
+    if not np.isfinite(hours) or hours <= 0:
+        raise ConfigError(f"RECEPFL_MAX_CORE_HOURS = {text!r} must be a positive number")
+    if estimate > hours:
+        raise DataError(f"{samples} samples need about {estimate:.3g} core-hours ({seconds_per_sample:.3g} s each), "
+                        f"more than the limit of {hours:g}; lower --samples, or raise the limit with "
+                        f"RECEPFL_MAX_CORE_HOURS")
 
 
 def reproduce(problem: Problem, index: int) -> dict:
