@@ -159,17 +159,26 @@ def _closed_loop_verdict(sim, topic: str) -> "Verdict":
     sat = np.asarray(sim["sim/summary/saturated"], bool)
     div = sim.get("sim/summary/diverged")
     bad = sat | (np.zeros_like(sat) if div is None else np.asarray(div, bool))
-    ok, text = _within(*_errors(sim, "fn_identified", "zeta_identified", ~bad), FN_THRESHOLD, ZETA_THRESHOLD)
-    text = f"{loop_settings(sim)}. Identified (gap-closing hits) against assigned: {text}"
+    closing = _errors(sim, "fn_identified", "zeta_identified", ~bad)
+    below_gap = sim.get("sim/summary/fn_below_gap")
+    judged_below = below_gap is not None and np.isfinite(below_gap).any()
+    if judged_below:
+        # the thresholds judge the linear loop (hits below the gap); closing the gaps changes the
+        # plant, so what those hits show is reported beside it, not judged against the same bar
+        ok, below = _within(*_errors(sim, "fn_below_gap", "zeta_below_gap", ~bad), FN_THRESHOLD, ZETA_THRESHOLD)
+        if ok is None:
+            ok = _within(*closing, FN_THRESHOLD, ZETA_THRESHOLD)[0]
+        text = f"{loop_settings(sim)}. Identified against assigned, hits below the gap: {below}"
+        if closing[0].size:
+            text += (f"; gap-closing hits (reported, not judged: the closed gaps change the plant): f_n within "
+                     f"{100 * np.max(closing[0]):.3g} %, ζ within {100 * np.max(closing[1]):.3g} %")
+    else:
+        ok, text = _within(*closing, FN_THRESHOLD, ZETA_THRESHOLD)
+        text = f"{loop_settings(sim)}. Identified (gap-closing hits) against assigned: {text}"
     fe, ze = _errors(sim, "fn_predicted", "zeta_predicted")
     if fe.size:
         text += (f"; the sampled-data prediction itself is off the assignment by up to {100 * np.max(fe):.3g} % in "
                  f"f_n and {100 * np.max(ze):.3g} % in ζ")
-    below_gap = sim.get("sim/summary/fn_below_gap")
-    if below_gap is not None and np.isfinite(below_gap).any():
-        below_ok, below = _within(*_errors(sim, "fn_below_gap", "zeta_below_gap", ~bad), FN_THRESHOLD, ZETA_THRESHOLD)
-        text += f"; hits below the gap: {below}"
-        ok = below_ok if below_ok is not None else ok
     unstable = _unstable_named(sim)
     if unstable:
         text += f"; predicted unstable (no ζ reported): {', '.join(unstable)}"
