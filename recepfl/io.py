@@ -837,24 +837,27 @@ def write_csv(path, freq, frfs: dict, coherence: dict | None = None, quantity: s
     return path
 
 
-def read_csv(path) -> list[Record]:
-    """FRF records from a CSV file in recepfl's layout (docs/import.md)."""
-    path = Path(path)
+def csv_header(path: Path) -> tuple[list[str], dict[str, str], int]:
+    """The lines of a recepfl CSV file, its ``# key = value`` fields (keys lower case) and the
+    index of its column-name row (the first line that is not a comment)."""
     try:
-        text = path.read_text()
+        lines = path.read_text().splitlines()
     except UnicodeDecodeError:
         raise InputFileError(f"{path}: not a text CSV file") from None
-    lines = text.splitlines()
     meta = {}
-    body_start = 0
     for body_start, line in enumerate(lines):
         if not line.startswith("#"):
-            break
+            return lines, meta, body_start
         key, sep, value = line[1:].partition("=")
         if sep:
             meta[key.strip().lower()] = value.strip()
-    else:
-        raise InputFileError(f"{path}: CSV has no header row")
+    raise InputFileError(f"{path}: CSV has no header row")
+
+
+def read_csv(path) -> list[Record]:
+    """FRF records from a CSV file in recepfl's layout (docs/import.md)."""
+    path = Path(path)
+    lines, meta, body_start = csv_header(path)
     columns = [c.strip() for c in lines[body_start].split(",")]
     if not columns or columns[0].lower() not in ("freq_hz", "freq", "frequency"):
         raise InputFileError(f"{path}: not a recepfl CSV file (the first column must be freq_hz; see docs/import.md)")

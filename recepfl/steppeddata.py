@@ -33,7 +33,7 @@ import numpy as np
 
 from . import uff
 from .errors import DataError, InputFileError
-from .io import receptance_factor
+from .io import csv_header, receptance_factor
 
 __all__ = ["SteppedSineData", "FUNC_SPECTRUM", "read_stepped", "write_stepped_uff", "write_stepped_csv",
            "concatenate"]
@@ -250,20 +250,7 @@ _CSV_QUANTITY = {"displacement": uff.DISPLACEMENT, "velocity": uff.VELOCITY, "ac
 
 
 def _read_csv(path: Path) -> SteppedSineData:
-    try:
-        lines = path.read_text().splitlines()
-    except UnicodeDecodeError:
-        raise InputFileError(f"{path}: not a text CSV file") from None
-    meta = {}
-    body = 0
-    for body, line in enumerate(lines):
-        if not line.startswith("#"):
-            break
-        key, sep, value = line[1:].partition("=")
-        if sep:
-            meta[key.strip().lower()] = value.strip()
-    else:
-        raise InputFileError(f"{path}: CSV has no header row")
+    lines, meta, body = csv_header(path)
     columns = [c.strip().replace(" ", "") for c in lines[body].split(",")]
     if columns[:4] != ["sweep", "freq_hz", "re(F)", "im(F)"]:
         raise InputFileError(f"{path}: not a recepfl stepped-sine CSV (columns must start "

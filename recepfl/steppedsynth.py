@@ -35,6 +35,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .simulation import build_plant, plant_step, region_of, region_of_compiled
+from .tomlfile import dataclass_from_table
 
 __all__ = ["SteppedSineConfig", "SteppedSineTest", "run_stepped_sine", "default_levels"]
 
@@ -64,15 +65,7 @@ class SteppedSineConfig:
 
     @classmethod
     def from_table(cls, table: dict, where: str = "[stepped_sine]") -> "SteppedSineConfig":
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-        try:
-            config = cls(**table)
-        except TypeError as exc:
-            raise ConfigError(f"{where}: {exc}") from None
-        return config
+        return dataclass_from_table(cls, table, where)
 
     def validate(self, n_dofs: int, where: str = "[stepped_sine]"):
         checks = [

@@ -41,6 +41,7 @@ import numpy as np
 from . import io, uff
 from .errors import ConfigError
 from .rig import Rig
+from .tomlfile import dataclass_from_table
 
 
 @dataclass
@@ -73,14 +74,7 @@ class SynthConfig:
 
     @classmethod
     def from_table(cls, table: dict, where: str = "[synth]") -> "SynthConfig":
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-        try:
-            config = cls(**table)
-        except TypeError as exc:
-            raise ConfigError(f"{where}: {exc}") from None
+        config = dataclass_from_table(cls, table, where)
         config.validate(where)
         return config
 

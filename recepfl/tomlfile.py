@@ -19,7 +19,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised by the python3.10 import test when that interpreter exists
     import tomli as tomllib
 
-__all__ = ["load", "read_table", "tomllib"]
+__all__ = ["dataclass_from_table", "load", "read_table", "tomllib"]
 
 
 def load(path: str | os.PathLike, what: str = "TOML") -> dict:
@@ -59,3 +59,16 @@ def read_table(path: str | os.PathLike, name: str, what: str = "config") -> dict
     if not isinstance(table, dict) or not table:
         raise ConfigError(f"{path}: no [{name}] table")
     return table
+
+
+def dataclass_from_table(cls, table: dict, where: str):
+    """``cls(**table)`` for a settings dataclass, with a ConfigError naming ``where`` for an
+    unknown key (and the known ones) or a missing/mistyped argument."""
+    known = set(cls.__dataclass_fields__)
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    try:
+        return cls(**table)
+    except TypeError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
