@@ -1,0 +1,396 @@
+"""The compiled exact step of the gap rig (:mod:`recepfl.simulation` builds what it reads).
+
+Between events the rig is affine in one of seven regions; a step y ← Φ y + Γ (B f + c) is exact
+for a held force. This module holds the numba side of it: the event-free fixed step
+(:func:`fixed_step`, for compiled loops), the full step locating every gap closure, opening,
+velocity reversal, sticking and release inside a step (:func:`plant_step`), the analytic event
+functions and their bracketed roots, and the region decisions at an event. docs/simulation.md
+describes the method; :func:`recepfl.simulation.build_plant` the arrays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+# The kernel reads numba.get_thread_id() (one scratch row per thread); a function loaded from
+# the on-disk cache needs the threading layer's symbols to be registered first.
+numba.np.ufunc.parallel._launch_threads()
+
+OPEN, RIGHT_POS, RIGHT_NEG, LEFT_POS, LEFT_NEG, STUCK_RIGHT, STUCK_LEFT = range(7)
+REGION_NAMES = ("open", "right, moving +", "right, moving −", "left, moving +", "left, moving −",
+                "stuck right", "stuck left")
+N_REGIONS = 7
+MAX_EVENTS_PER_STEP = 64
+MAX_PHASE_PER_STEP = 0.5      # rad: the fastest mode turns at most this far in one fixed step
+
+# Layout of the packed arrays of a Plant (N = 2n states, n forces). Every affine map of
+# z = [y (N), f (n), 1] is a column m of ``aff`` (stored transposed, aff[r, :, m], so that the
+# fixed step evaluates all its outputs in one vectorisable pass):
+#   m = 0..N−1      y(dt) = Φ y + Γ B f + Γ c      (the fixed step)
+#   m = N+k         h_k(0)   event functions, valid while ≥ 0, k = 0, 1
+#   m = N+2+k       h_k(dt)
+#   m = N+4+k       ḣ_k(0)
+#   m = N+6+k       ḣ_k(dt)
+#   m = N+8..2N+7   ẏ = A y + B f + c                (the rate)
+# modal rows 0..N−1: V (eigenvectors as columns), N..2N−1: V⁻¹, 2N: eigenvalues λ,
+#                   2N+1+k: ev_c_k V (the event functions in modal coordinates)
+
+
+@numba.njit(cache=True)
+def _phi(lam, t):
+    """(e^{λt} − 1)/λ, accurate for small |λt| (t when λ = 0)."""
+    if lam == 0:
+        return complex(t)
+    x = lam.real * t
+    y = lam.imag * t
+    s = math.sin(0.5 * y)
+    em1 = complex(math.expm1(x) * math.cos(y) - 2.0 * s * s, math.exp(x) * math.sin(y))
+    return em1 / lam
+
+
+@numba.njit(cache=True, inline="always")
+def _affine(p, r, m, y, f):
+    """Affine map m of region r (see the layout above) applied to [y, f, 1]."""
+    N = y.shape[0]
+    n = f.shape[0]
+    s = p.aff[r, N + n, m]
+    for i in range(N):
+        s += p.aff[r, i, m] * y[i]
+    for i in range(n):
+        s += p.aff[r, N + i, m] * f[i]
+    return s
+
+
+@numba.njit(cache=True)
+def _h_analytic(lam, beta, h0, t, order):
+    """h(t) (order 0), ḣ(t) (1) or ḧ(t) (2) of h(t) = h0 + Re Σ β_j φ_j(t)."""
+    s = 0.0
+    if order == 0:
+        for j in range(lam.shape[0]):
+            s += (beta[j] * _phi(lam[j], t)).real
+        return h0 + s
+    for j in range(lam.shape[0]):
+        term = beta[j] * np.exp(lam[j] * t)
+        if order == 2:
+            term = term * lam[j]
+        s += term.real
+    return s
+
+
+@numba.njit(cache=True)
+def _stays_positive(lam, beta, h0, d0, T):
+    """True when h(t) = h0 + Re Σ β_j φ_j(t) certainly stays > 0 on [0, T] (a cheap proof).
+
+    |ḧ(t)| ≤ B = Σ |β_j λ_j| max(1, e^{Re λ_j T}), so h(t) ≥ h0 + ḣ(0) t − B t²/2, a concave
+    bound whose minimum on [0, T] is at an end. Most dips of an event function inside a step
+    (a velocity reversal far from a gap) are settled by it without locating the minimum of h
+    (the root of ḣ, :func:`_root`): the decision and the step are the same as with the root,
+    only cheaper.
+    """
+    bound = 0.0
+    for j in range(lam.shape[0]):
+        bound += abs(beta[j] * lam[j]) * max(1.0, math.exp(lam[j].real * T))
+    return h0 > 0 and h0 + d0 * T - 0.5 * bound * T * T > 0
+
+
+@numba.njit(cache=True)
+def _root(lam, beta, h0, a, b, order, sign):
+    """Bracketed root of g = sign·h^(order)(t), g(a) ≥ 0 > g(b) (Illinois regula falsi).
+
+    Returns the end of the final bracket on the g < 0 side (the event has happened there),
+    the bracket being a few ulp of t wide.
+    """
+    ga = sign * _h_analytic(lam, beta, h0, a, order)
+    gb = sign * _h_analytic(lam, beta, h0, b, order)
+    if ga < 0:
+        return a
+    tol_abs = 1e-8 * (b - a)
+    side = 0
+    for _ in range(300):
+        t = (a * gb - b * ga) / (gb - ga)
+        if not (a < t < b):
+            t = 0.5 * (a + b)
+        g = sign * _h_analytic(lam, beta, h0, t, order)
+        if g >= 0:
+            if g == 0:
+                return t
+            if side == 1:
+                gb *= 0.5
+            a = t
+            ga = g
+            side = 1
+        else:
+            if side == -1:
+                ga *= 0.5
+            b = t
+            gb = g
+            side = -1
+        if b - a <= 4e-16 * max(abs(b), tol_abs):
+            break
+    return b
+
+
+@numba.njit(cache=True)
+def _decide(p, y, f, stuck, pos, neg):
+    """At ẋ = 0 with the gap closed: stuck while the friction band holds, else slide off."""
+    N = y.shape[0]
+    h0 = _affine(p, stuck, N, y, f)       # ε|f_K| − λ
+    h1 = _affine(p, stuck, N + 1, y, f)   # λ + ε|f_K|
+    if h0 >= 0 and h1 >= 0:
+        return stuck
+    if h0 < 0:
+        return pos
+    return neg
+
+
+@numba.njit(cache=True)
+def _switch(p, y, r, k, f):
+    """New region after event k of region r; sets the switched quantity exactly."""
+    xi = p.dof
+    vi = p.n + p.dof
+    if r == OPEN:
+        if k == 0:
+            y[xi] = p.gap_right
+            if y[vi] > 0:
+                return RIGHT_POS
+            y[vi] = 0.0
+            return _decide(p, y, f, STUCK_RIGHT, RIGHT_POS, RIGHT_NEG)
+        y[xi] = -p.gap_left
+        if y[vi] < 0:
+            return LEFT_NEG
+        y[vi] = 0.0
+        return _decide(p, y, f, STUCK_LEFT, LEFT_POS, LEFT_NEG)
+    if r == RIGHT_POS or r == RIGHT_NEG:
+        if k == 0:
+            y[vi] = 0.0
+            return _decide(p, y, f, STUCK_RIGHT, RIGHT_POS, RIGHT_NEG)
+        y[xi] = p.gap_right
+        return OPEN
+    if r == LEFT_POS or r == LEFT_NEG:
+        if k == 0:
+            y[vi] = 0.0
+            return _decide(p, y, f, STUCK_LEFT, LEFT_POS, LEFT_NEG)
+        y[xi] = -p.gap_left
+        return OPEN
+    if r == STUCK_RIGHT:
+        return RIGHT_POS if k == 0 else RIGHT_NEG
+    return LEFT_POS if k == 0 else LEFT_NEG
+
+
+@numba.njit(cache=True)
+def _region_of(p, y, f):
+    if p.nonlinear == 0:
+        return OPEN
+    x = y[p.dof]
+    v = y[p.n + p.dof]
+    if x > p.gap_right or (x == p.gap_right and v > 0):
+        if v > 0:
+            return RIGHT_POS
+        if v < 0:
+            return RIGHT_NEG
+        return _decide(p, y, f, STUCK_RIGHT, RIGHT_POS, RIGHT_NEG)
+    if x < -p.gap_left or (x == -p.gap_left and v < 0):
+        if v > 0:
+            return LEFT_POS
+        if v < 0:
+            return LEFT_NEG
+        return _decide(p, y, f, STUCK_LEFT, LEFT_POS, LEFT_NEG)
+    return OPEN
+
+
+@numba.njit(cache=True)
+def _advance(p, y, r, f, T):
+    """Advance y in place over T with constant f, locating every event; returns the region."""
+    N = y.shape[0]
+    n = p.n
+    tid = numba.get_thread_id()
+    ydot = p.work[tid, 0]
+    gamma = p.cwork[tid, 0]
+    beta = p.cwork[tid, 1]
+    t_left = T
+    for count in range(MAX_EVENTS_PER_STEP + 1):
+        lam = p.modal[r, 2 * N]
+        for i in range(N):
+            ydot[i] = _affine(p, r, N + 8 + i, y, f)
+        for i in range(N):
+            g = 0j
+            for j in range(N):
+                g += p.modal[r, N + i, j] * ydot[j]
+            gamma[i] = g
+        t_ev = math.inf
+        k_ev = -1
+        if p.nonlinear and count < MAX_EVENTS_PER_STEP:
+            for k in range(2):
+                h0 = _affine(p, r, N + k, y, f)
+                d0 = _affine(p, r, N + 4 + k, y, f)
+                for j in range(N):
+                    beta[j] = p.modal[r, 2 * N + 1 + k, j] * gamma[j]
+                t_hit = math.inf
+                if h0 < 0:
+                    # invalid at the start: the held force has just changed and the friction
+                    # band no longer holds the stuck mass (or the caller's region was wrong)
+                    t_hit = 0.0
+                else:
+                    h1 = _h_analytic(lam, beta, h0, t_left, 0)
+                    if h1 < 0:
+                        t_hit = _root(lam, beta, h0, 0.0, t_left, 0, 1.0)
+                    elif d0 < 0:
+                        d1 = _h_analytic(lam, beta, h0, t_left, 1)
+                        if d1 > 0 and not _stays_positive(lam, beta, h0, d0, t_left):
+                            # h dips and recovers: find its minimum, see whether it crosses
+                            tm = _root(lam, beta, h0, 0.0, t_left, 1, -1.0)
+                            hm = _h_analytic(lam, beta, h0, tm, 0)
+                            tol = 1e-10 * max(abs(h0), abs(h1), abs(d0) * t_left)
+                            if hm < -tol:
+                                t_hit = _root(lam, beta, h0, 0.0, tm, 0, 1.0)
+                if t_hit < t_ev:
+                    t_ev = t_hit
+                    k_ev = k
+        t_go = t_left if k_ev < 0 else min(t_ev, t_left)
+        if t_go > 0:
+            xd = y[p.dof]
+            vd = y[n + p.dof]
+            for i in range(N):
+                s = 0.0
+                for j in range(N):
+                    s += (p.modal[r, i, j] * (_phi(lam[j], t_go) * gamma[j])).real
+                y[i] += s
+            if r == STUCK_RIGHT or r == STUCK_LEFT:
+                y[p.dof] = xd
+                y[n + p.dof] = vd
+        if k_ev < 0:
+            return r
+        if t_go > 0:
+            r = _switch(p, y, r, k_ev, f)
+        else:
+            # invalid from the start (a force change released a stuck mass, or the state and the
+            # region disagree after an event overflow or a wrong region from the caller):
+            # classify the state as it is, without setting anything
+            r_new = _region_of(p, y, f)
+            r = r_new if r_new != r else _switch(p, y, r, k_ev, f)
+        t_left -= t_go
+        if t_left <= 0:
+            return r
+    return r
+
+
+@numba.njit(cache=True, inline="always")
+def fixed_step(aff, nonlinear, r, y, force, out, N, n):
+    """One event-free step of the precomputed length ``plant.h``, on the unpacked arrays.
+
+    For compiled loops that step the plant many times. Before the loop::
+
+        aff, nonlinear, fast, out = stepper_arrays(plant, dt)
+        N, n = len(ytok), len(ftok)          # ytok, ftok = size_tokens(n), passed from Python
+
+    and each step::
+
+        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n)):
+            region = plant_step_called(plant, y, region, force, dt)
+
+    No :class:`Plant` tuple is bound in the step: numba reference-counts every array of a
+    tuple it binds, and of an inlined function's array arguments when the function is more
+    than one level deep (~14 atomic operations a step); the sizes as compile-time constants
+    let LLVM unroll the loops. A 10 s closed-loop hit, loaded machine: 100–120 ns a step
+    through :func:`plant_step`, 70–78 ns this way. All outputs of the step are evaluated at
+    once, y(h) and the event values h(0), h(h), ḣ(0), ḣ(h) (``aff`` layout above), the same
+    products in the same order as :func:`plant_step` (bit-identical results).
+
+    Returns
+    -------
+    True when y was advanced (no event can happen inside the step), False when the step has a
+    crossing, an invalid start or a dip and return of an event function: y is left as it
+    was, for :func:`plant_step` to advance it locating the events.
+    """
+    M = N + 8      # for a linear plant the event columns are constants, computed but not read
+    for m in range(M):
+        out[m] = aff[r, N + n, m]
+    for i in range(N):
+        yi = y[i]
+        for m in range(M):
+            out[m] += aff[r, i, m] * yi
+    for i in range(n):
+        fi = force[i]
+        for m in range(M):
+            out[m] += aff[r, N + i, m] * fi
+    if nonlinear:
+        for k in range(2):
+            # a crossing, an invalid start, or a dip and return inside the step
+            if out[N + 2 + k] < 0 or out[N + k] < 0 or (out[N + 4 + k] < 0 and out[N + 6 + k] > 0):
+                return False
+    for i in range(N):
+        y[i] = out[i]
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def _fixed_step(p, y, r, force):
+    """One step of the precomputed length p.h (see :func:`plant_step`)."""
+    if fixed_step(p.aff, p.nonlinear, r, y, force, p.work[numba.get_thread_id(), 0], y.shape[0], force.shape[0]):
+        return r
+    return _advance(p, y, r, force, p.h)
+
+
+@numba.njit(cache=True, inline="always")
+def plant_step(plant, y, region, force, dt):
+    """Advance the rig exactly over ``dt`` with a constant force (zero-order hold).
+
+    Every gap closure or opening, velocity reversal, sticking and release inside the step is
+    located and handled. Compiled callers get it inlined; it allocates nothing (it uses the
+    plant's scratch rows, one per numba thread, so one plant may serve a ``prange`` loop but not
+    several Python threads at once — give each its own :func:`build_plant`).
+
+    Parameters
+    ----------
+    plant : :class:`Plant` from :func:`build_plant`
+    y : (2n,) float, [q (m), q̇ (m/s)], advanced in place
+    region : int, the region code of ``y`` (``REGION_NAMES``; :func:`region_of` for a new state)
+    force : (n,) float, N, everything on the right-hand side, f_ext + u, held over the step
+    dt : float, s. ``plant.dt`` uses the precomputed transition matrices; any other value the
+        eigendecomposition (the same solution, a little slower).
+
+    Returns
+    -------
+    region : int, the region code at the end of the step.
+    """
+    p = plant
+    r = region
+    if dt != p.dt:
+        m = max(1, int(math.ceil(dt / p.h * (1.0 - 1e-12))))
+        for _ in range(m):
+            r = _advance(p, y, r, force, dt / m)
+        return r
+    if p.substeps == 1:
+        return _fixed_step(p, y, r, force)
+    for _ in range(p.substeps):
+        r = _fixed_step(p, y, r, force)
+    return r
+
+
+@numba.njit(cache=True)
+def plant_step_called(plant, y, region, force, dt):
+    """:func:`plant_step` as a call, not inlined (the slow path beside :func:`fixed_step`)."""
+    return plant_step(plant, y, region, force, dt)
+
+
+@numba.njit(cache=True)
+def stepper_arrays(plant, dt):
+    """(aff, nonlinear, fast, out) of :func:`fixed_step`, unpacked once before a loop: ``fast`` is
+    True when steps of ``dt`` are the precomputed step without substeps, ``out`` the scratch."""
+    return plant.aff, plant.nonlinear, dt == plant.dt and plant.substeps == 1, np.empty(plant.aff.shape[2])
+
+
+def size_tokens(n: int) -> tuple[tuple, tuple]:
+    """(ytok, ftok) for a rig of ``n`` DOFs: tuples of 2n and n zeros passed to a compiled loop,
+    whose lengths numba compiles in as constants (``N, n = len(ytok), len(ftok)``: one
+    specialisation of the loop per rig size, the loops of :func:`fixed_step` unrolled)."""
+    return (0,) * (2 * n), (0,) * n
+
+
+
+region_of_compiled = _region_of
+"""The region code of a state for compiled callers: ``region_of_compiled(plant, y, force)``."""
