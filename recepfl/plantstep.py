@@ -202,15 +202,33 @@ def _region_of(p, y, f):
     return OPEN
 
 
+@numba.njit(cache=True, inline="always")
+def _h_at(beta, h0, phis):
+    """h(t) of :func:`_h_analytic` (order 0) from φ_j(t) computed once for both event functions."""
+    s = 0.0
+    for j in range(phis.shape[0]):
+        s += (beta[j] * phis[j]).real
+    return h0 + s
+
+
 @numba.njit(cache=True)
 def _advance(p, y, r, f, T):
-    """Advance y in place over T with constant f, locating every event; returns the region."""
+    """Advance y in place over T with constant f, locating every event; returns the region.
+
+    φ_j(t), e^{λ_j t} and the growth bound of :func:`_stays_positive` at the end of the
+    (remaining) step are computed once for both event functions and the advance (the same
+    numbers :func:`_h_analytic` computes, so the same results: 6 instead of 48 evaluations of
+    φ on a rig of 3 DOFs, most of the time of a step with a turning point).
+    """
     N = y.shape[0]
     n = p.n
     tid = numba.get_thread_id()
     ydot = p.work[tid, 0]
+    grow = p.work[tid, 1]
     gamma = p.cwork[tid, 0]
     beta = p.cwork[tid, 1]
+    phis = p.cwork[tid, 2]
+    exps = p.cwork[tid, 3]
     t_left = T
     for count in range(MAX_EVENTS_PER_STEP + 1):
         lam = p.modal[r, 2 * N]
@@ -223,7 +241,12 @@ def _advance(p, y, r, f, T):
             gamma[i] = g
         t_ev = math.inf
         k_ev = -1
+        have_phi = False
+        have_exp = False
         if p.nonlinear and count < MAX_EVENTS_PER_STEP:
+            for j in range(N):
+                phis[j] = _phi(lam[j], t_left)
+            have_phi = True
             for k in range(2):
                 h0 = _affine(p, r, N + k, y, f)
                 d0 = _affine(p, r, N + 4 + k, y, f)
@@ -235,12 +258,22 @@ def _advance(p, y, r, f, T):
                     # band no longer holds the stuck mass (or the caller's region was wrong)
                     t_hit = 0.0
                 else:
-                    h1 = _h_analytic(lam, beta, h0, t_left, 0)
+                    h1 = _h_at(beta, h0, phis)
                     if h1 < 0:
                         t_hit = _root(lam, beta, h0, 0.0, t_left, 0, 1.0)
                     elif d0 < 0:
-                        d1 = _h_analytic(lam, beta, h0, t_left, 1)
-                        if d1 > 0 and not _stays_positive(lam, beta, h0, d0, t_left):
+                        if not have_exp:
+                            for j in range(N):
+                                exps[j] = np.exp(lam[j] * t_left)
+                                grow[j] = max(1.0, math.exp(lam[j].real * t_left))
+                            have_exp = True
+                        d1 = 0.0                       # ḣ(t_left), :func:`_h_analytic` order 1
+                        bound = 0.0                    # :func:`_stays_positive`
+                        for j in range(N):
+                            d1 += (beta[j] * exps[j]).real
+                            bound += abs(beta[j] * lam[j]) * grow[j]
+                        stays = h0 > 0 and h0 + d0 * t_left - 0.5 * bound * t_left * t_left > 0
+                        if d1 > 0 and not stays:
                             # h dips and recovers: find its minimum, see whether it crosses
                             tm = _root(lam, beta, h0, 0.0, t_left, 1, -1.0)
                             hm = _h_analytic(lam, beta, h0, tm, 0)
@@ -254,10 +287,17 @@ def _advance(p, y, r, f, T):
         if t_go > 0:
             xd = y[p.dof]
             vd = y[n + p.dof]
+            # φ_j(t_go) γ_j once per mode (beta is free again)
+            if have_phi and t_go == t_left:
+                for j in range(N):
+                    beta[j] = phis[j] * gamma[j]
+            else:
+                for j in range(N):
+                    beta[j] = _phi(lam[j], t_go) * gamma[j]
             for i in range(N):
                 s = 0.0
                 for j in range(N):
-                    s += (p.modal[r, i, j] * (_phi(lam[j], t_go) * gamma[j])).real
+                    s += (p.modal[r, i, j] * beta[j]).real
                 y[i] += s
             if r == STUCK_RIGHT or r == STUCK_LEFT:
                 y[p.dof] = xd
@@ -279,7 +319,7 @@ def _advance(p, y, r, f, T):
 
 
 @numba.njit(cache=True, inline="always")
-def fixed_step(aff, nonlinear, r, y, force, out, N, n):
+def fixed_step(aff, nonlinear, r, y, force, out, N, n, forced):
     """One event-free step of the precomputed length ``plant.h``, on the unpacked arrays.
 
     For compiled loops that step the plant many times. Before the loop::
@@ -289,8 +329,13 @@ def fixed_step(aff, nonlinear, r, y, force, out, N, n):
 
     and each step::
 
-        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n)):
+        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n, forced)):
             region = plant_step_called(plant, y, region, force, dt)
+
+    ``forced``: the indices of the entries of ``force`` that may be non-zero, in increasing
+    order (a tuple from Python, e.g. the hammer and the actuated DOFs; ``range(n)`` for any
+    force): the others are exact zeros, whose products add nothing (skipping them leaves every
+    sum as it was; on the reference rig with hammer and shaker at DOF 1, 48 of 56 ns a step).
 
     No :class:`Plant` tuple is bound in the step: numba reference-counts every array of a
     tuple it binds, and of an inlined function's array arguments when the function is more
@@ -313,7 +358,7 @@ def fixed_step(aff, nonlinear, r, y, force, out, N, n):
         yi = y[i]
         for m in range(M):
             out[m] += aff[r, i, m] * yi
-    for i in range(n):
+    for i in forced:
         fi = force[i]
         for m in range(M):
             out[m] += aff[r, N + i, m] * fi
@@ -330,7 +375,8 @@ def fixed_step(aff, nonlinear, r, y, force, out, N, n):
 @numba.njit(cache=True, inline="always")
 def _fixed_step(p, y, r, force):
     """One step of the precomputed length p.h (see :func:`plant_step`)."""
-    if fixed_step(p.aff, p.nonlinear, r, y, force, p.work[numba.get_thread_id(), 0], y.shape[0], force.shape[0]):
+    n = force.shape[0]
+    if fixed_step(p.aff, p.nonlinear, r, y, force, p.work[numba.get_thread_id(), 0], y.shape[0], n, range(n)):
         return r
     return _advance(p, y, r, force, p.h)
 
@@ -382,6 +428,12 @@ def stepper_arrays(plant, dt):
     """(aff, nonlinear, fast, out) of :func:`fixed_step`, unpacked once before a loop: ``fast`` is
     True when steps of ``dt`` are the precomputed step without substeps, ``out`` the scratch."""
     return plant.aff, plant.nonlinear, dt == plant.dt and plant.substeps == 1, np.empty(plant.aff.shape[2])
+
+
+def forced_dofs(*indices) -> tuple:
+    """The ``forced`` argument of :func:`fixed_step`: the sorted distinct 0-based force indices
+    (ints or arrays of them) that may be non-zero."""
+    return tuple(sorted({int(i) for group in indices for i in np.atleast_1d(group)}))
 
 
 def size_tokens(n: int) -> tuple[tuple, tuple]:

@@ -74,8 +74,8 @@ from .errors import ConfigError, DataError
 from .nonlinear import sliding_regions
 from .plantstep import (  # noqa: F401  (the step's names, re-exported: recepfl.simulation is the face)
     LEFT_NEG, LEFT_POS, MAX_EVENTS_PER_STEP, MAX_PHASE_PER_STEP, N_REGIONS, OPEN, REGION_NAMES, RIGHT_NEG,
-    RIGHT_POS, STUCK_LEFT, STUCK_RIGHT, fixed_step, plant_step, plant_step_called, region_of_compiled,
-    size_tokens, stepper_arrays,
+    RIGHT_POS, STUCK_LEFT, STUCK_RIGHT, fixed_step, forced_dofs, plant_step, plant_step_called,
+    region_of_compiled, size_tokens, stepper_arrays,
 )
 from .plantstep import _region_of
 
@@ -94,7 +94,7 @@ Plant = namedtuple("Plant", [
     "aff",        # (R, N + n + 1, 2N + 8) float, affine maps per region, transposed
     "modal",      # (R, 2N + 3, N) complex, eigendecomposition per region
     "work",       # (threads, 2, 2N + 8) float scratch, one row per numba thread (no allocation per step)
-    "cwork",      # (threads, 2, N) complex scratch
+    "cwork",      # (threads, 4, N) complex scratch
 ])
 """The rig prepared for exact stepping; built by :func:`build_plant`, read by the compiled kernel.
 
@@ -297,7 +297,7 @@ def build_plant(rig, dt, feedback=None) -> Plant:
     modal[:, 2 * N + 1:] = np.einsum("rkj,rji->rki", ev_c.astype(complex), V)
     threads = max(int(numba.config.NUMBA_NUM_THREADS), 1)
     work = np.zeros((threads, 2, 2 * N + 8))
-    cwork = np.zeros((threads, 2, N), dtype=complex)
+    cwork = np.zeros((threads, 4, N), dtype=complex)
     return Plant(int(n), int(dof), int(nonlinear), dt, h, int(substeps), float(g1f), float(g2f),
                  float(k2), float(eps), aff, modal, work, cwork)
 
@@ -339,7 +339,7 @@ def _run(p, y0, r0, F, dt, ytok, ftok):
     for k in range(T):
         for i in range(n):  # a copy, not a view F[k]: a view is reference-counted every step
             f[i] = F[k, i]
-        if not (fast and fixed_step(aff, nonlinear, r, y, f, out, N, n)):
+        if not (fast and fixed_step(aff, nonlinear, r, y, f, out, N, n, range(n))):
             r = plant_step_called(p, y, r, f, dt)
         Y[k + 1] = y
         R[k + 1] = r

@@ -62,7 +62,7 @@ def _gap_force(x, v, gap_left, gap_right, k2, eps):
 
 @numba.njit(cache=True)
 def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, law, Aq, Bq, Cq, Dq,
-                    As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out, ytok, ftok):
+                    As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out, forced, ytok, ftok):
     """One hit of the sampled loop; returns (steps done, saturated, max |demand|)."""
     N = len(ytok)  # 2n and n as compile-time constants (simulation.size_tokens)
     n = len(ftok)
@@ -126,7 +126,7 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
                 force[hammer_dof] += fact[r]
             else:
                 force[actuated[r]] = fact[r]
-        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n)):
+        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n, forced)):
             region = plant_step_called(plant, y, region, force, dt)
         for i in range(n):
             if not (abs(y[i]) < bound):  # also catches NaN
@@ -149,7 +149,7 @@ def _is_differentiation(blocks, n: int) -> bool:
 
 @numba.njit(cache=True)
 def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, Ds, cancel_row, nl,
-                   force_limit, noise, dt, bound, x_out, u_out, ytok, ftok):
+                   force_limit, noise, dt, bound, x_out, u_out, forced, ytok, ftok):
     """:func:`_sampled_kernel` for a loop without filter, delay or actuator dynamics.
 
     The pre block is the plain backward difference (:func:`_is_differentiation`): x̂ = x_k,
@@ -212,7 +212,7 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
                 force[hammer_dof] += fact[r]
             else:
                 force[actuated[r]] = fact[r]
-        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n)):
+        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n, forced)):
             region = plant_step_called(plant, y, region, force, dt)
         for i in range(n):
             if not (abs(y[i]) < bound):  # also catches NaN
@@ -221,7 +221,7 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
 
 
 @numba.njit(cache=True)
-def _continuous_kernel(plant, region, f_ext, hammer_dof, dt, bound, y_out, ytok, ftok):
+def _continuous_kernel(plant, region, f_ext, hammer_dof, dt, bound, y_out, forced, ytok, ftok):
     """One hit of a plant with the feedback folded in; returns the steps done."""
     N = len(ytok)  # 2n and n as compile-time constants (simulation.size_tokens)
     n = len(ftok)
@@ -233,7 +233,7 @@ def _continuous_kernel(plant, region, f_ext, hammer_dof, dt, bound, y_out, ytok,
         for i in range(2 * n):
             y_out[k, i] = y[i]
         force[hammer_dof] = f_ext[k]
-        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n)):
+        if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n, forced)):
             region = plant_step_called(plant, y, region, force, dt)
         for i in range(n):
             if not (abs(y[i]) < bound):

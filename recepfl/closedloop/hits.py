@@ -11,7 +11,7 @@ import numpy as np
 
 from .. import control
 from ..errors import FitError
-from ..simulation import build_plant, region_of, size_tokens
+from ..simulation import build_plant, forced_dofs, region_of, size_tokens
 from .config import DIVERGENCE_BOUND, SimSetup
 from .identify import fit_order, h1_estimate, identification_agrees, identify_assigned_mode, log_decrement_damping
 from .compiled import _is_differentiation, _static_kernel, kernels
@@ -80,7 +80,8 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
         for h in range(hits):
             y = np.zeros((T, 2 * n))
             region = _region(plant, np.zeros(2 * n))
-            steps[h] = continuous_kernel(plant, region, forces[h], setup.hammer.dof, loop.dt, DIVERGENCE_BOUND, y, *tokens)
+            steps[h] = continuous_kernel(plant, region, forces[h], setup.hammer.dof, loop.dt, DIVERGENCE_BOUND, y,
+                                         forced_dofs(setup.hammer.dof), *tokens)
             x[h] = y[:, :n]
             if gains is not None:
                 uu = y @ np.hstack([gains.Kx, gains.Kv]).T
@@ -107,7 +108,8 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
                      else np.zeros((1, n)))
             region = _region(setup.plant, np.zeros(2 * n))
             common = (setup.plant, region, forces[h], setup.hammer.dof, actuated)
-            tail = (controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h], *tokens)
+            tail = (controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h],
+                    forced_dofs(setup.hammer.dof, actuated), *tokens)
             if static:
                 steps[h], sat, dem = _static_kernel(*common, blocks.Cp, blocks.Dp, blocks.law, blocks.Dq,
                                                     blocks.Ds, *tail)
