@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import units
 from .errors import InputFileError
 
 #: UFF58 function types
@@ -258,6 +259,7 @@ def _record(path: Path, index: int, dset: dict) -> Record:
     data = np.asarray(dset.get("data"))
     x = np.asarray(dset.get("x"), dtype=float)
     where = f"{path}, set {index + 1}"
+    func_type = int(dset.get("func_type", 0))
     if data.size == 0:
         raise _fail(where, "zero-length record (0 values)")
     if data.size != int(dset.get("num_pts", data.size)):
@@ -265,8 +267,9 @@ def _record(path: Path, index: int, dset: dict) -> Record:
     if not np.all(np.isfinite(data)) or not np.all(np.isfinite(x)):
         bad = int(np.count_nonzero(~np.isfinite(data)))
         raise _fail(where, f"holds {bad} NaN or Inf value(s)")
+    x = x * units.axis_factor(str(dset.get("abscissa_axis_units_lab", "")), func_type == FUNC_TIME, where)
     return Record(
-        path=path, index=index, func_type=int(dset.get("func_type", 0)),
+        path=path, index=index, func_type=func_type,
         rsp_node=int(dset.get("rsp_node", 0)), rsp_dir=int(dset.get("rsp_dir", 0)),
         ref_node=int(dset.get("ref_node", 0)), ref_dir=int(dset.get("ref_dir", 0)),
         ordinate=int(dset.get("ordinate_spec_data_type", 0)),

@@ -23,6 +23,7 @@ the length and force factors of records that carry only unit exponents.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 
@@ -133,6 +134,33 @@ def parse_ratio(label: str) -> Ratio | None:
 def known_labels() -> str:
     """A short list of accepted labels for messages."""
     return "m, mm, um, in, m/s, in/s, m/s2, g, cm/s2, mm/s2, in/s2, ft/s2, N, kN, lbf, V, mV (and ratios like g/N)"
+
+
+#: abscissa labels of frequency functions (FRF, coherence) → factor to Hz
+FREQUENCY_AXIS_UNITS = {"hz": 1.0, "1/s": 1.0, "s-1": 1.0, "cps": 1.0, "khz": 1e3, "rad/s": 1.0 / (2.0 * math.pi),
+                        "rads-1": 1.0 / (2.0 * math.pi), "rpm": 1.0 / 60.0, "cpm": 1.0 / 60.0, "rev/min": 1.0 / 60.0}
+#: abscissa labels of time records → factor to s
+TIME_AXIS_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "min": 60.0}
+
+
+def axis_factor(label: str, time: bool, where: str) -> float:
+    """Factor that turns an abscissa labelled ``label`` into Hz (``time`` False) or s (``time`` True).
+
+    An absent label counts as Hz or s. A time label on a frequency axis (or the reverse) and an
+    unknown label are a :class:`DataError`: read as Hz, ``rad/s`` would put every mode 2π too
+    high and ``kHz`` 1000× too low.
+    """
+    if is_absent(label):
+        return 1.0
+    key = normalise(label)
+    wanted, other = (TIME_AXIS_UNITS, FREQUENCY_AXIS_UNITS) if time else (FREQUENCY_AXIS_UNITS, TIME_AXIS_UNITS)
+    if key in wanted:
+        return wanted[key]
+    kind, expected = ("a time record", "s, ms") if time else ("a frequency function", "Hz, kHz, rad/s, rpm")
+    if key in other:
+        raise DataError(f"{where}: the abscissa of {kind} is labelled {label!r}, a {'frequency' if time else 'time'}"
+                        f" unit: the file is inconsistent (expected {expected})")
+    raise DataError(f"{where}: abscissa unit {label!r} is not known (expected {expected})")
 
 
 def channel_factor(unit: Unit, quantity: str, sensitivity: float | None, where: str, option: str) -> float:

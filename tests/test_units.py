@@ -135,3 +135,35 @@ def test_time_force_channel_in_volts(tmp_path):
                                                                sets[1]])])
     converted = io.import_files([path], io.ImportOptions(force_sensitivity=200.0))
     np.testing.assert_allclose(converted.H, newtons.H, rtol=1e-9)
+
+
+@pytest.mark.parametrize("label, factor", [
+    ("Hz", 1.0), ("", 1.0), ("NONE", 1.0), ("kHz", 1e3), ("rad/s", 1 / (2 * np.pi)), ("RPM", 1 / 60), ("cpm", 1 / 60),
+])
+def test_frequency_axis_label_is_converted_to_hz(tmp_path, label, factor):
+    # the same oscillator written on an abscissa in `label`: after import its resonance is where it
+    # was in Hz (read as Hz, rad/s put every mode 2π too high, kHz 1000× too low)
+    df = 0.5
+    freq = df * np.arange(1, 101)
+    A, H = sdof_frf(freq, 12)
+    dset = pyuff_frf_set(A, df / factor, 1, 3, 1, 3, 12, f0=df / factor)
+    dset["abscissa_axis_units_lab"] = label
+    path = write_pyuff(tmp_path / "a.uff", [dset])
+    stored, _ = imported(tmp_path, path)
+    # the abscissa is written with 6-7 significant digits (UFF record 8), hence rtol 1e-6 / 1e-5
+    np.testing.assert_allclose(stored["frf/freq"], freq, rtol=1e-6)
+    np.testing.assert_allclose(stored["frf/H"][:, 0, 0], H, rtol=1e-5)
+
+
+@pytest.mark.parametrize("label, needle", [("s", "time unit"), ("furlongs", "not known")])
+def test_frequency_axis_label_that_is_not_a_frequency_is_refused(tmp_path, label, needle):
+    freq = 0.5 * np.arange(1, 101)
+    dset = pyuff_frf_set(sdof_frf(freq, 12)[0], 0.5, 1, 3, 1, 3, 12, f0=0.5)
+    dset["abscissa_axis_units_lab"] = label
+    assert_cli_error(tmp_path, [write_pyuff(tmp_path / "a.uff", [dset])], repr(label), needle)
+
+
+def test_axis_factor_of_time_records():
+    assert units.axis_factor("ms", True, "x") == 1e-3 and units.axis_factor("s", True, "x") == 1.0
+    with pytest.raises(DataError, match="frequency unit"):
+        units.axis_factor("Hz", True, "x")
