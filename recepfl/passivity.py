@@ -90,8 +90,9 @@ def polarity_message(check: DrivingPointCheck, where: str = "") -> str:
     """One line for an inverted driving point: cause and fix."""
     points = ", ".join(f"H{d},{d}" for d in check.inverted)
     return (f"{where}the driving point {points} is not passive (Im H > 0 at its resonances, negative modal masses): "
-            "the force or response sign is inverted (a charge amplifier?); re-import with --flip-force "
-            f"(or --flip-force-at {','.join(map(str, check.inverted))})")
+            "the force or response sign is inverted (a charge amplifier?), or the file names the wrong quantity "
+            "(accelerance read as receptance has the opposite sign); check the quantity, else re-import with "
+            f"--flip-force (or --flip-force-at {','.join(map(str, check.inverted))})")
 
 
 def not_passive_message(check: DrivingPointCheck) -> str:

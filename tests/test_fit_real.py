@@ -175,7 +175,7 @@ def test_inverted_polarity_is_refused(tmp_path, rig):
     path = store.write(tmp_path / "frf.h5", "frf", {"frf/freq": freq, "frf/H": H, "frf/out_dofs": np.array([1, 2, 3]),
                                                      "frf/in_dofs": np.array([1])})
     out = tmp_path / "modal.h5"
-    assert_one_error_line(run("fit", path, "-o", out, "--band", 1, 30), out, "H1,1", "not passive", "--flip-force")
+    assert_one_error_line(run("fit", path, "-o", out, "--band", 1, 30), out, "H1,1", "not passive", "quantity", "--flip-force")
 
 
 def test_a_band_with_no_mode_is_refused(tmp_path, rig):
