@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, SHARED
 
 API_MODULES = ["recepfl.api.frf", "recepfl.api.modal", "recepfl.api.sweep", "recepfl.api.zerodyn",
                "recepfl.api.control", "recepfl.api.simulate", "recepfl.tomlfile", "recepfl.spectra"]
@@ -201,3 +201,15 @@ def test_sweep_carries_its_stepped_sine_check(tmp_path, rig, chain):
     np.testing.assert_allclose(np.abs(check.H[:, 2]) / np.abs(check.H_df[:, 2]) - 1, cf.STEPPED_SINE_DEVIATION,
                                rtol=1e-9)
     assert chain["sweep"].stepped_sine is None
+
+
+def test_sweep_refuses_a_fit_without_controller_data():
+    # the real beam: one output row, a driving point with a negative modal mass at 142 Hz — the fit
+    # gives modes but no dynamic stiffness; the library refuses as `recepfl sweep` does (it used to
+    # return a Sweep built on the unmeasured rows)
+    import recepfl
+    from recepfl.errors import DataError
+
+    modal = recepfl.fit(recepfl.read_frf(SHARED / "real_frf" / "beam_accelerance.uff"))
+    with pytest.raises(DataError, match="no controller data"):
+        recepfl.sweep(modal, recepfl.GapFriction(dof=3, gap=1e-4, k2=1e4, eps=1e-3), amplitudes=[1e-5])

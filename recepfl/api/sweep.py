@@ -191,6 +191,9 @@ def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, step
         raise TypeError(f"sweep() takes a ModalFit (recepfl.fit), not {type(modal).__name__}")
     if not isinstance(nonlinearity, GapFriction):
         raise TypeError(f"sweep() takes a GapFriction, not {type(nonlinearity).__name__}")
+    from ..modal import require_controller_data
+
+    require_controller_data(modal.file, "sweep")     # a poles-only or non-passive fit: no H_L to update
     model = modal.model
     law = nonlinearity.law(modal.dofs)
     X = check_amplitudes(amplitudes, "amplitudes") if amplitudes is not None else default_amplitudes(law.gap)

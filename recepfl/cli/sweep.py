@@ -9,7 +9,6 @@ import click
 from .. import tomlfile
 from ..api import GapFriction, ModalFit
 from ..api.sweep import write_sweep
-from ..modal import require_controller_data
 from ..nonlinear import check_amplitudes, nonlinearity_from_settings
 from ..outputs import check_output
 from .options import FiniteFloat, Grid, command_line, emit_json, json_option, output_option, progress, stage
@@ -51,7 +50,6 @@ def command(modal_file, output, config, nl_dof, gap, k2, eps, amplitudes, freq_g
     """
     check_output(output, [modal_file, config, rig_file])
     fitted = ModalFit.from_h5(modal_file)
-    require_controller_data(fitted.file, "sweep")
     if config is None and None in (nl_dof, gap, k2) and DEFAULT_CONFIG.is_file():
         config = str(DEFAULT_CONFIG)
         progress(f"sweep: nonlinearity from {config} (the default --config)")
