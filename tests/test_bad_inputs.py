@@ -264,8 +264,8 @@ FIT = ["fit", "{frf}", "-o", "{out}"]
 for name in ("frf_nan_H", "frf_unsorted", "frf_coherence", "frf_decay_text", "frf_decay_negative", "frf_dofs_zero",
              "frf_schema", "frf_missing_H", "frf_wrong_shape", "not_h5", "modal"):
     case(f"fit-{name}", ["fit", "{%s}" % name, "-o", "{out}"], 1)
-for extra, code in [(["--band", "30", "3"], 1), (["--band", "nan", "5"], 2), (["--band", "-1", "5"], 2),
-                    (["--band", "3"], 2), (["--modes", "0"], 2), (["--max-order", "0"], 2), (["--near", "abc"], 2),
+for extra, code in [(["--band", "30", "3"], 2), (["--band", "nan", "5"], 2), (["--band", "-1", "5"], 2),
+                    (["--band", "3"], 2), (["--band", "3:25"], 2), (["--modes", "0"], 2), (["--max-order", "0"], 2), (["--near", "abc"], 2),
                     (["--near", "-1"], 2), (["--tol-freq", "0"], 2), (["--tol-freq", "nan"], 2),
                     (["--max-error", "-1"], 2), (["--min-stable", "0"], 2), (["--band", "40", "50"], 1),
                     (["--tol-damping", "inf"], 2)]:
@@ -301,8 +301,9 @@ for name in ("sweep_nan_H", "sweep_nl_dof_absent", "sweep_gap_text", "modal", "n
     case(f"zerodyn-{name}", ["zerodyn", "{%s}" % name, "-o", "{out}"], 1)
 for extra, code in [(["--actuated-dofs", "0"], 2), (["--actuated-dofs", "x"], 2), (["--actuated-dofs", "1,1"], 2),
                     (["--actuated-dofs", "4"], 1), (["--actuated-dofs", "1,2,3"], 1), (["--actuated-dofs", ""], 2),
-                    (["--actuated-dofs", "1.5"], 2), (["--band", "20:8"], 2), (["--band", "x"], 2),
-                    (["--band", "8"], 2), (["--band", "nan:20"], 2), (["--band", "40:50", "--method", "rfp"], 1),
+                    (["--actuated-dofs", "1.5"], 2), (["--band", "20", "8"], 2), (["--band", "x", "8"], 2),
+                    (["--band", "8"], 2), (["--band", "nan", "20"], 2), (["--band", "8:20"], 2),
+                    (["--band", "40", "50", "--method", "rfp"], 1),
                     (["--rfp-modes", "0"], 2), (["--rfp-modes", "x"], 2), (["--rfp-modes", "100"], 1),
                     (["--method", "magic"], 2)]:
     case(f"zerodyn-opt{' '.join(extra)}", ZERODYN + extra, code)

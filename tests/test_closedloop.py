@@ -292,6 +292,7 @@ def test_cli_matrix_writes_contract_file(files):
     assert res.exit_code == 0, res.output
     summary = json.loads(res.stdout)
     assert summary["cases"] == 2 and len(summary["summary"]) == 2
+    assert "simulate: 1/2 cases" in res.stderr and "simulate: 2/2 cases" in res.stderr   # progress, not a tty
     data = store.read(out, "sim")
     np.testing.assert_allclose(data["sim/summary/zeta_assigned"], [0.05, 0.3])
     for name in ("fn_predicted", "zeta_predicted", "zeta_logdec", "diverged"):

@@ -1,5 +1,6 @@
 """The shared click types and message helpers of recepfl/cli/options.py."""
 
+import io
 import warnings
 
 import click
@@ -7,7 +8,9 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from recepfl.cli.options import Band, DofList, FiniteFloat, Grid, stage, warn_all
+from recepfl.cli import options
+from recepfl.cli.options import (Band, DofList, FiniteFloat, FrequencyList, Grid, StageCommand, band_option,
+                                 progress_bar, stage, warn_all)
 
 
 @pytest.mark.parametrize("text, expected", [("1", [1]), ("1,3,5", [1, 3, 5]), (" 2 , 4", [2, 4])])
@@ -35,8 +38,9 @@ def test_grid_forms_and_limits():
 
 
 def test_band_and_finite_float():
-    assert Band().convert("3:25", None, None) == (3.0, 25.0)
-    for bad in ("25:3", "3", "a:b", "-1:3", "nan:3", "3:inf"):
+    assert Band().convert(("3", "25"), None, None) == (3.0, 25.0)
+    assert Band().convert((0.0, 25.0), None, None) == (0.0, 25.0)
+    for bad in (("25", "3"), ("3", "3"), ("a", "b"), ("-1", "3"), ("nan", "3"), ("3", "inf"), ("3:25", "--x"), "3:25"):
         with pytest.raises(click.BadParameter):
             Band().convert(bad, None, None)
     assert FiniteFloat(min=0).convert("0", None, None) == 0.0
@@ -44,6 +48,82 @@ def test_band_and_finite_float():
                       ("1", FiniteFloat(max=1, max_open=True)), ("abc", FiniteFloat())):
         with pytest.raises(click.BadParameter):
             kind.convert(bad, None, None)
+
+
+def test_frequency_list():
+    assert FrequencyList().convert("7.6, 11.2,17.7", None, None) == [7.6, 11.2, 17.7]
+    for bad in ("abc", "-1", "0", "7,,8", "", "nan", "7:8"):
+        with pytest.raises(click.BadParameter):
+            FrequencyList().convert(bad, None, None)
+
+
+@click.command(cls=StageCommand)
+@band_option(help="a band")
+def _band_command(band):
+    click.echo(repr(band))
+
+
+@pytest.mark.parametrize("args, code, message", [
+    (["--band", "3", "25"], 0, "(3.0, 25.0)"),
+    (["--band", "3:25"], 2, "--band takes two values, FMIN FMAX in Hz (e.g. --band 3 25; not FMIN:FMAX)"),
+    (["--band", "3"], 2, "--band takes two values"),
+    (["--band", "3:25", "8"], 2, "'3:25': give FMIN FMAX as two values"),
+    (["--band", "25", "3"], 2, "need FMIN < FMAX"),
+    (["--band", "nan", "3"], 2, "not a finite number"),
+    (["--band", "-1", "3"], 2, "not in [0, inf)"),
+])
+def test_band_option_one_syntax(args, code, message):
+    """--band FMIN FMAX of every command: exit 2 with a message that gives the syntax (the old
+    zerodyn FMIN:FMAX form included)."""
+    result = CliRunner().invoke(_band_command, args)
+    assert result.exit_code == code, result.output
+    assert message in result.output
+
+
+def test_every_band_option_is_the_shared_one():
+    """fit, zerodyn, robust: their band options are the one declaration of options.py."""
+    from recepfl.cli import main
+
+    ctx = click.Context(main)
+    seen = []
+    for name in main.list_commands(ctx):
+        command = main.get_command(ctx, name)
+        for param in command.params:
+            if any("band" in opt for opt in getattr(param, "opts", ())):
+                assert isinstance(param.type, Band), (name, param.opts)
+                assert isinstance(command, StageCommand), name
+                seen.append((name, param.opts[0]))
+    assert {("fit", "--band"), ("fit", "--dynamic-stiffness-band"), ("zerodyn", "--band"),
+            ("robust", "--band")} <= set(seen)
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_bar_on_a_terminal_is_clicks(monkeypatch):
+    terminal = _Terminal()
+    monkeypatch.setattr(options.sys, "stderr", terminal)
+    with progress_bar("simulate", "cases") as on_done:
+        for done in range(1, 4):
+            on_done(done, 3)
+    text = terminal.getvalue()
+    assert "simulate: 3 cases" in text and "3/3" in text and "\r" in text   # redrawn in place
+    assert "#" in text                                                      # click's bar characters
+
+
+def test_progress_bar_in_a_log_is_a_line_per_tenth():
+    @click.command()
+    def run():
+        with progress_bar("simulate", "cases") as on_done:
+            for done in range(1, 40):
+                on_done(done, 39)
+
+    result = CliRunner().invoke(run, [])
+    lines = result.stderr.splitlines()
+    assert lines[0] == "simulate: 3/39 cases" and lines[-1] == "simulate: 39/39 cases"
+    assert len(lines) == 13 and "\r" not in result.stderr
 
 
 def _command(body):

@@ -325,14 +325,14 @@ def test_branches_do_not_depend_on_the_order_of_the_amplitude_grid(exact_modal, 
 def test_cli_zerodyn_rfp_only_and_band(tmp_path, rig):
     sweep = _sweep_file(tmp_path, rig, amplitudes="1e-5,1e-4")
     out = tmp_path / "zerodyn.h5"
-    result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(out), "--method", "rfp", "--band", "8:20"])
+    result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(out), "--method", "rfp", "--band", "8", "20"])
     assert result.exit_code == 0, result.output
     data = store.read(out, "zerodyn")
     assert data.group_attrs("zerodyn")["method"] == "rfp"
     np.testing.assert_allclose(np.abs(data["zerodyn/poles"][0]) / (2 * np.pi), OPEN_HZ, rtol=1e-3)
-    for band, code in (("20:8", 2), ("x", 2), ("40:50", 1)):
+    for band, code in ((["20", "8"], 2), (["x", "8"], 2), (["8:20"], 2), (["40", "50"], 1)):
         bad = tmp_path / "bad.h5"
-        result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(bad), "--method", "rfp", "--band", band])
+        result = CliRunner().invoke(main, ["zerodyn", str(sweep), "-o", str(bad), "--method", "rfp", "--band", *band])
         assert result.exit_code == code, (band, result.output)
         assert code == 2 or result.stderr.startswith("error: ") and len(result.stderr.strip().splitlines()) == 1
         assert not bad.exists()

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import click
 
-from .options import DofList, FiniteFloat, command_line, emit_json, json_option, loop_options, stage, warn
+from .options import (FiniteFloat, StageCommand, actuated_dofs_option, command_line, config_option, emit_json,
+                      input_argument, json_option, loop_options, stage, warn)
 
 
-@click.command(name="export")
-@click.argument("modal_path", metavar="modal.h5", type=click.Path(dir_okay=False))
+@click.command(name="export", cls=StageCommand)
+@input_argument("modal_path", "MODAL.h5")
 @click.option("-o", "--output", "output", required=True, type=click.Path(file_okay=False),
               help="Folder for controller.json, controller.h, controller.c and controller.mat (created).")
 @click.option("--fn", required=True, type=FiniteFloat(min=0, min_open=True),
@@ -16,10 +17,9 @@ from .options import DofList, FiniteFloat, command_line, emit_json, json_option,
 @click.option("--zeta", required=True, type=FiniteFloat(min=0), help="Assigned damping ratio.")
 @click.option("--design", type=click.Choice(["paper", "compensated"]), default="paper", show_default=True,
               help="paper: eqs (22)-(25); compensated: the sampled-loop compensated design (issue 15).")
-@click.option("--actuated-dofs", type=DofList(), help="Actuated DOFs (labels), e.g. 1 or 1,2 (default [loop] "
-              "actuated_dofs of --config, else 1).")
-@click.option("--config", "config_path", type=click.Path(dir_okay=False),
-              help="Rig file whose [loop] table gives the defaults of the loop options (as simulate reads it).")
+@actuated_dofs_option("Actuated DOFs (labels), e.g. 1 or 1,2 (default [loop] actuated_dofs of --config, else 1).",
+                      default=None)
+@config_option(dest="config_path", help="Rig file whose [loop] table gives the defaults of the loop options (as simulate reads it).")
 @loop_options
 @click.option("--verify-sim", "sim_path", type=click.Path(dir_okay=False),
               help="sim.h5 of recepfl simulate (the same loop, plant the --config rig): rerun its case of the same "

@@ -3,33 +3,19 @@
 import click
 
 from ..outputs import check_output
-from .options import FiniteFloat, command_line, emit_json, json_option, output_option, progress, stage, warn_all
+from .options import (FiniteFloat, StageCommand, band_option, command_line, emit_json, input_argument, json_option,
+                      max_order_option, modes_option, near_option, output_option, progress, stage, warn_all)
 
 
-def _frequencies(ctx, param, value):
-    if value is None:
-        return None
-    try:
-        freqs = [float(v) for v in value.split(",") if v.strip()]
-    except ValueError:
-        raise click.BadParameter(f"expected F1,F2,... in Hz, got {value!r}") from None
-    if not freqs or any(f <= 0 for f in freqs):
-        raise click.BadParameter("give positive frequencies in Hz, comma-separated")
-    return freqs
-
-
-@click.command(name="fit")
-@click.argument("path", type=click.Path(dir_okay=False))
+@click.command(name="fit", cls=StageCommand)
+@input_argument("path", "FRF.h5")
 @output_option
-@click.option("--band", nargs=2, type=FiniteFloat(min=0), metavar="FMIN FMAX",
-              help="Fitted band in Hz (default: chosen from the data, from half the first resonance to where the "
-                   "force spectrum or coherence falls off; printed).")
-@click.option("--max-order", type=click.IntRange(min=1), metavar="N",
-              help="Highest model order, in modes (denominator degree 2N); default max(12, 2×(--modes or the "
-                   "number of --near)+6), lowered to what the lines support. Raise it for bands with many modes.")
-@click.option("--modes", type=click.IntRange(min=1), metavar="N", help="Keep the N most stable modes.")
-@click.option("--near", callback=_frequencies, metavar="F1,F2,...",
-              help="Pick the stable poles nearest to these frequencies (Hz); overrides the automatic choice.")
+@band_option(help="Fitted band in Hz (default: chosen from the data, from half the first resonance to where the "
+                  "force spectrum or coherence falls off; printed).")
+@max_order_option("Highest model order, in modes (denominator degree 2N); default max(12, 2×(--modes or the "
+                  "number of --near)+6), lowered to what the lines support. Raise it for bands with many modes.")
+@modes_option
+@near_option
 @click.option("--tol-freq", type=FiniteFloat(min=0, min_open=True), default=0.01, show_default=True,
               help="Stabilisation: relative change of f_n between orders.")
 @click.option("--tol-damping", type=FiniteFloat(min=0, min_open=True), default=0.05, show_default=True,
@@ -41,8 +27,8 @@ def _frequencies(ctx, param, value):
 @click.option("--residuals/--no-residuals", default=None,
               help="Lower and upper residual terms (for bands that do not hold every mode); default: on for the "
                    "automatic band, off with --band.")
-@click.option("--dynamic-stiffness-band", nargs=2, type=FiniteFloat(min=0), metavar="FMIN FMAX",
-              help="Band of the m s² + c s + k fit of the inverse receptance (default: the fit band).")
+@band_option("--dynamic-stiffness-band",
+             help="Band of the m s² + c s + k fit of the inverse receptance (default: the fit band).")
 @click.option("--refine/--no-refine", default=True, show_default=True,
               help="Refine the chosen poles by nonlinear least squares of eq (2).")
 @click.option("--max-error", type=FiniteFloat(min=0, min_open=True), default=0.2, show_default=True,
@@ -60,10 +46,6 @@ def command(path, output, band, max_order, modes, near, tol_freq, tol_damping, t
     from ..api import FRFMatrix, fit
     from ..stabilisation import Tolerances
 
-    for name, value in (("--tol-freq", tol_freq), ("--tol-damping", tol_damping), ("--tol-residue", tol_residue),
-                        ("--max-error", max_error)):
-        if not value > 0:
-            raise click.BadParameter(f"{name} must be positive, got {value}")
     check_output(output, [path])
     frf = FRFMatrix.from_h5(path)
     frf.window_decay  # a window decay that is not a number is refused before the fit

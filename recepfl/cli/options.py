@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import os
@@ -134,21 +135,129 @@ class Grid(click.ParamType):
         return grid
 
 
-class Band(click.ParamType):
-    """``FMIN:FMAX`` in Hz, 0 ≤ FMIN < FMAX, finite → (fmin, fmax)."""
+class Band(click.types.CompositeParamType):
+    """``--band FMIN FMAX``: two values in Hz, finite, 0 ≤ FMIN < FMAX → (fmin, fmax).
 
-    name = "FMIN:FMAX"
+    The one band syntax of every command (DESIGN.md: ``fit --band FMIN FMAX``); the old
+    ``FMIN:FMAX`` form of zerodyn is refused with a message that gives the new one.
+    """
+
+    name = "band"
+    arity = 2
+    _value = FiniteFloat(min=0)
 
     def convert(self, value, param, ctx):
-        if isinstance(value, tuple):
-            return value
-        parts = str(value).split(":")
-        if len(parts) != 2:
-            self.fail(f"{value!r}: give FMIN:FMAX in Hz, e.g. 3:25", param, ctx)
-        fmin, fmax = (_number(p.strip(), self, param, ctx) for p in parts)
-        if fmin < 0 or not fmin < fmax:
-            self.fail(f"{value!r}: need 0 ≤ FMIN < FMAX", param, ctx)
+        if isinstance(value, str) or len(value) != 2:
+            self.fail(f"{value!r}: give two values FMIN FMAX in Hz, e.g. --band 3 25", param, ctx)
+        colon = next((str(v) for v in value if ":" in str(v)), None)
+        if colon is not None:
+            self.fail(f"{colon!r}: give FMIN FMAX as two values, e.g. --band 3 25 (not FMIN:FMAX)", param, ctx)
+        fmin, fmax = (self._value.convert(v, param, ctx) for v in value)
+        if not fmin < fmax:
+            self.fail(f"{fmin:g} {fmax:g}: need FMIN < FMAX (Hz)", param, ctx)
         return fmin, fmax
+
+
+class FrequencyList(click.ParamType):
+    """``F1,F2,...``: positive finite frequencies in Hz → list of float."""
+
+    name = "F1,F2,..."
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, list):
+            return value
+        items = [v.strip() for v in str(value).split(",")]
+        if not items or any(not v for v in items):
+            self.fail(f"{value!r}: give positive frequencies in Hz, comma-separated (no empty items)", param, ctx)
+        freqs = [_number(v, self, param, ctx, "a frequency in Hz") for v in items]
+        if any(f <= 0 for f in freqs):
+            self.fail(f"{value!r}: give positive frequencies in Hz, comma-separated", param, ctx)
+        return freqs
+
+
+class StageCommand(click.Command):
+    """A stage command whose usage errors say the option's syntax: ``--band 3:25`` (one value where
+    ``--band`` takes two) gets "--band takes two values, FMIN FMAX …", not only click's count."""
+
+    def parse_args(self, ctx, args):
+        try:
+            return super().parse_args(ctx, args)
+        except click.BadOptionUsage as exc:
+            option = next((p for p in self.params if exc.option_name in getattr(p, "opts", ())), None)
+            if option is not None and isinstance(option.type, Band):
+                exc.message = (f"{exc.option_name} takes two values, FMIN FMAX in Hz (e.g. {exc.option_name} 3 25; "
+                               "not FMIN:FMAX)")
+            raise
+
+
+def band_option(name: str = "--band", help: str = "Band in Hz."):
+    """The one ``--band FMIN FMAX`` declaration (fit, zerodyn, robust; ``--dynamic-stiffness-band``)."""
+    return click.option(name, type=Band(), default=None, metavar="FMIN FMAX", help=help)
+
+
+def input_argument(name: str, metavar: str):
+    """The stage's input file (``recepfl <stage> INPUT -o OUTPUT``)."""
+    return click.argument(name, metavar=metavar, type=click.Path(dir_okay=False))
+
+
+def config_option(help: str, dest: str = "config"):
+    """``--config RIG.toml``: the rig file a command reads tables of."""
+    return click.option("--config", dest, type=click.Path(dir_okay=False), metavar="RIG.toml", help=help)
+
+
+#: the modal-fit choices of ``fit`` that ``robust`` repeats for its nominal fit
+near_option = click.option("--near", type=FrequencyList(), metavar="F1,F2,...",
+                           help="Pick the stable poles nearest to these frequencies (Hz); overrides the automatic "
+                                "choice.")
+modes_option = click.option("--modes", type=click.IntRange(min=1), metavar="N", help="Keep the N most stable modes.")
+
+
+def max_order_option(help: str = "Highest model order, in modes (denominator degree 2N)."):
+    return click.option("--max-order", type=click.IntRange(min=1), metavar="N", help=help)
+
+
+def amplitudes_option(help: str):
+    """``--amplitudes X1,X2,... | START:STOP:N`` in m (sweep, robust)."""
+    return click.option("--amplitudes", type=Grid("m", minimum=0.0), metavar="X1,X2,...|START:STOP:N", help=help)
+
+
+def actuated_dofs_option(help: str = "Actuated (= measured, collocated) DOFs: 1 or 1,2.", default: str | None = "1"):
+    """``--actuated-dofs D1,D2,...``: DOF labels (zerodyn, robust, simulate, export)."""
+    return click.option("--actuated-dofs", type=DofList(), default=default, show_default=default is not None,
+                        metavar="D1,D2,...", help=help)
+
+
+def case_options(zero_damping: bool = False):
+    """``--fn HZ --zeta Z`` (one assigned case) or ``--matrix FILE`` (a test matrix): simulate, robust.
+
+    The callback receives ``fn``, ``zeta``, ``matrix_path``; :func:`check_cases_given` checks them.
+    ``zero_damping``: ζ = 0 is allowed (a prediction; a simulated hammer test needs ζ > 0).
+    """
+    options = (
+        click.option("--fn", type=FiniteFloat(min=0, min_open=True),
+                     help="Assigned natural frequency of the actuated DOF, Hz (one case; with --zeta)."),
+        click.option("--zeta", type=FiniteFloat(min=0, min_open=not zero_damping),
+                     help="Assigned damping ratio (one case; with --fn)."),
+        click.option("--matrix", "matrix_path", type=click.Path(dir_okay=False), metavar="FILE",
+                     help="Test-matrix TOML of the assigned cases ([matrix] fn, zeta lists; "
+                          "pipelines/test_matrix.toml)."))
+
+    def decorate(func):
+        for option in reversed(options):
+            func = option(func)
+        return func
+
+    return decorate
+
+
+def check_cases_given(fn, zeta, matrix_path, required: bool) -> None:
+    """--fn and --zeta together, not with --matrix; one of them when ``required`` (usage errors, exit 2)."""
+    if (fn is None) != (zeta is None):
+        raise click.UsageError("--fn and --zeta go together")
+    if fn is not None and matrix_path is not None:
+        raise click.UsageError("give one case (--fn HZ --zeta Z) or a test matrix (--matrix FILE), not both")
+    if required and fn is None and matrix_path is None:
+        raise click.UsageError("give one case (--fn HZ --zeta Z) or a test matrix (--matrix FILE)")
 
 
 output_option = click.option(
@@ -293,6 +402,41 @@ def warn_all(messages, limit: int = 1) -> None:
 def progress(message: str) -> None:
     """A progress line on stderr (stdout stays clean for ``--json``)."""
     click.echo(message, err=True)
+
+
+@contextlib.contextmanager
+def progress_bar(label: str, unit: str):
+    """Progress of counted work on stderr, as ``on_done(done, total)`` callbacks report it.
+
+    On a terminal: click's progress bar (``click.progressbar``), redrawn in place. Else (a log
+    file, a pipe, ``make``): a line ``label: done/total unit`` at every tenth and at the end, as
+    ``recepfl robust`` does, not a bar redrawn into the log. The bar is made at the first call
+    (the total is known then) and finished when the block ends.
+
+    Yields
+    ------
+    callable(done, total)
+    """
+    stream = sys.stderr
+    state: dict = {}
+
+    def on_done(done: int, total: int) -> None:
+        if not stream.isatty():
+            if done == total or done % max(total // 10, 1) == 0:
+                progress(f"{label}: {done}/{total} {unit}")
+            return
+        if "bar" not in state:
+            state["bar"] = click.progressbar(length=total, label=f"{label}: {total} {unit}", file=stream,
+                                             show_pos=True, show_percent=False)
+            state["bar"].__enter__()
+        bar = state["bar"]
+        bar.update(done - bar.pos)
+
+    try:
+        yield on_done
+    finally:
+        if "bar" in state:
+            state["bar"].__exit__(None, None, None)
 
 
 #: the loop-as-built options of simulate and export: (``recepfl.control.LoopConfig`` field, option);

@@ -6,9 +6,9 @@ import json
 
 import click
 
-from .fit import _frequencies  # the --near parser of recepfl fit, shared
-from .options import (DofList, FiniteFloat, Grid, command_line, emit_json, json_option, output_option, progress,
-                      stage, warn)
+from .options import (StageCommand, actuated_dofs_option, amplitudes_option, band_option, case_options,
+                      check_cases_given, command_line, config_option, emit_json, input_argument, json_option,
+                      max_order_option, modes_option, near_option, output_option, progress, stage, warn)
 
 
 def _scheduler(ctx, param, value):
@@ -17,12 +17,11 @@ def _scheduler(ctx, param, value):
     return value
 
 
-@click.command(name="robust")
-@click.argument("frf_file", metavar="FRF.h5", type=click.Path(dir_okay=False))
+@click.command(name="robust", cls=StageCommand)
+@input_argument("frf_file", "FRF.h5")
 @output_option
-@click.option("--config", "config", type=click.Path(dir_okay=False),
-              help="Rig TOML: its [nonlinearity] table (the zero dynamics over amplitude) and, for --closed-loop, "
-                   "the rig ([rig], [loop]) the prediction closes the loop around.")
+@config_option(help="Rig TOML: its [nonlinearity] table (the zero dynamics over amplitude) and, for --closed-loop, "
+                     "the rig ([rig], [loop]) the prediction closes the loop around.")
 @click.option("--samples", type=click.IntRange(min=1), default=200, show_default=True, help="Population size.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Root seed: sample i uses numpy SeedSequence(SEED, spawn_key=(i,)).")
@@ -34,18 +33,15 @@ def _scheduler(ctx, param, value):
 @click.option("--time-records", multiple=True, type=click.Path(dir_okay=False),
               help="Time-record files to bootstrap [the inputs frf.h5 was imported from].")
 @click.option("--dof-map", metavar="NODE:DIR=DOF,...", help="The import's --dof-map, for the bootstrap.")
-@click.option("--band", nargs=2, type=float, metavar="FMIN FMAX", help="Fitted band in Hz (as recepfl fit).")
-@click.option("--modes", type=click.IntRange(min=1), help="Modes of the nominal fit (as recepfl fit).")
-@click.option("--near", callback=_frequencies, metavar="F1,F2,...", help="Modes near these frequencies (Hz).")
-@click.option("--max-order", type=click.IntRange(min=1), help="Highest model order (as recepfl fit).")
+@band_option(help="Fitted band in Hz (as recepfl fit).")
+@modes_option
+@near_option
+@max_order_option("Highest model order (as recepfl fit).")
 @click.option("--refine/--no-refine", default=True, show_default=True, help="Nonlinear refinement of the poles.")
-@click.option("--amplitudes", type=Grid("m", minimum=0.0), help="Zero-dynamics amplitudes X1,X2,... or START:STOP:N in m "
-              "[24 points 0.2 g–20 g, dense above the gap].")
-@click.option("--actuated-dofs", type=DofList(), default="1", show_default=True, help="Actuated (collocated) DOFs: 1 or 1,2.")
-@click.option("--fn", type=FiniteFloat(min=0, min_open=True), help="Assigned f_n (Hz) of one case (with --zeta).")
-@click.option("--zeta", type=FiniteFloat(min=0), help="Assigned ζ of one case (with --fn).")
-@click.option("--matrix", "matrix_path", type=click.Path(dir_okay=False),
-              help="Test-matrix TOML of the assigned cases (pipelines/test_matrix.toml).")
+@amplitudes_option("Zero-dynamics amplitudes X1,X2,... or START:STOP:N in m [24 points 0.2 g–20 g, dense above "
+                   "the gap].")
+@actuated_dofs_option()
+@case_options(zero_damping=True)
 @click.option("--closed-loop", is_flag=True, help="Sampled-data prediction of every case's closed loop on the "
               "--config rig ([loop] table: rate, filter, actuator).")
 @click.option("--simulate", is_flag=True, help="Also the virtual closed-loop hammer tests of every case "
@@ -74,10 +70,7 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     from ..uncertainty import robust
     from .sweep import read_nonlinearity_table
 
-    if (fn is None) != (zeta is None):
-        raise click.UsageError("--fn and --zeta go together")
-    if fn is not None and matrix_path is not None:
-        raise click.UsageError("give one case (--fn HZ --zeta Z) or a test matrix (--matrix FILE), not both")
+    check_cases_given(fn, zeta, matrix_path, required=False)
     simulate_loop = closed_loop or simulate
     if simulate_loop and config is None:
         raise click.UsageError("--closed-loop needs --config RIG.toml (the plant)")

@@ -2,34 +2,19 @@
 
 from __future__ import annotations
 
-import sys
-
 import click
 
 from ..outputs import check_output
-from .options import (DofList, FiniteFloat, command_line, emit_json, json_option, loop_options, output_option,
-                      progress, stage, warn)
+from .options import (FiniteFloat, StageCommand, actuated_dofs_option, case_options, check_cases_given, command_line, emit_json,
+                      input_argument, json_option, loop_options, output_option, progress_bar, stage, warn)
 
 
-def _bar(done: int, total: int) -> None:
-    width = 30
-    filled = int(width * done / max(total, 1))
-    line = f"simulate [{'#' * filled}{'.' * (width - filled)}] {done}/{total} cases"
-    if sys.stderr.isatty():
-        click.echo("\r" + line, err=True, nl=done == total)
-    elif done == total or done % max(total // 10, 1) == 0:
-        progress(line)
-
-
-@click.command(name="simulate")
-@click.argument("rig_path", metavar="RIG.toml", type=click.Path(dir_okay=False))
+@click.command(name="simulate", cls=StageCommand)
+@input_argument("rig_path", "RIG.toml")
 @click.option("--controller", "controller_path", required=True, type=click.Path(dir_okay=False),
               help="modal.h5 with the dynamic-stiffness fit (/modal/dynamic_stiffness) the gains come from.")
 @output_option
-@click.option("--fn", type=FiniteFloat(min=0, min_open=True), help="Assigned natural frequency of the actuated DOF, Hz (one case; with --zeta).")
-@click.option("--zeta", type=FiniteFloat(min=0, min_open=True), help="Assigned damping ratio (one case; with --fn).")
-@click.option("--matrix", "matrix_path", type=click.Path(dir_okay=False),
-              help="Test-matrix TOML ([matrix] fn, zeta lists), e.g. pipelines/test_matrix.toml.")
+@case_options()
 @click.option("--continuous", is_flag=True, help="Continuous controller folded into the plant (no sampling).")
 @loop_options
 @click.option("--design", "design_kind", type=click.Choice(["paper", "compensated"]), default="paper", show_default=True,
@@ -40,8 +25,8 @@ def _bar(done: int, total: int) -> None:
               help="Also hit with the peak forces scaled by this factor (e.g. 0.01), small enough to keep the gaps "
                    "open: the linear loop's identified pole, beside the gap-closing hits' (0 = no second series).")
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Cases in parallel (default: the available cores).")
-@click.option("--actuated-dofs", type=DofList(), metavar="D1,D2,...",
-              help="Actuated DOFs, as numbered in the controller file (default: the rig's [loop] actuated_dofs, else 1).")
+@actuated_dofs_option("Actuated DOFs, as numbered in the controller file (default: the rig's [loop] actuated_dofs, "
+                      "else 1).", default=None)
 @click.option("--zerodyn", "zerodyn_path", type=click.Path(dir_okay=False),
               help="zerodyn.h5 of the same model and actuated DOFs (refused otherwise): its stability verdict "
                    "is shown beside the results (stored as zerodyn_stable).")
@@ -62,10 +47,7 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     from ..modal import require_controller_data
     from ..rig import load_rig
 
-    if (fn is None) != (zeta is None):
-        raise click.UsageError("--fn and --zeta go together")
-    if (fn is None) == (matrix_path is None):
-        raise click.UsageError("give one case (--fn HZ --zeta Z) or a test matrix (--matrix FILE)")
+    check_cases_given(fn, zeta, matrix_path, required=True)
     if continuous and loop["rate"] is not None:
         raise click.UsageError("--rate and --continuous exclude each other")
     if workers is not None and workers < 1:
@@ -88,8 +70,9 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
             warn(f"the {design_kind} design cannot stabilise {len(unstable)} {'case' if len(unstable) == 1 else 'cases'} "
                  f"on the controller's model (gaps open): {named} — simulated and flagged, no ζ is reported for them")
 
-    run = simulate(rig, controller, matrix=cases, workers=workers, open_loop=open_loop, zerodyn=zd, on_done=_bar,
-                   below_gap=below_gap, on_designed=named_before_simulation)
+    with progress_bar("simulate", "cases") as on_done:
+        run = simulate(rig, controller, matrix=cases, workers=workers, open_loop=open_loop, zerodyn=zd,
+                       on_done=on_done, below_gap=below_gap, on_designed=named_before_simulation)
     results, setup = run.results, run.setup
     attrs = {"sim": closedloop.loop_attrs(setup)}
     if zerodyn_stable is not None:

@@ -12,7 +12,8 @@ from ..api.sweep import write_sweep
 from ..modal import require_controller_data
 from ..nonlinear import check_amplitudes, nonlinearity_from_settings
 from ..outputs import check_output
-from .options import FiniteFloat, Grid, command_line, emit_json, json_option, output_option, progress, stage
+from .options import (FiniteFloat, Grid, StageCommand, amplitudes_option, command_line, config_option, emit_json,
+                      input_argument, json_option, output_option, progress, stage)
 
 #: the natural default source of the [nonlinearity] table, relative to the working folder
 DEFAULT_CONFIG = Path("pipelines/gap_rig.toml")
@@ -23,17 +24,16 @@ def read_nonlinearity_table(path) -> dict:
     return tomlfile.read_table(path, "nonlinearity", "config")
 
 
-@click.command(name="sweep")
-@click.argument("modal_file", metavar="MODAL.h5", type=click.Path(dir_okay=False))
+@click.command(name="sweep", cls=StageCommand)
+@input_argument("modal_file", "MODAL.h5")
 @output_option
-@click.option("--config", "config", type=click.Path(dir_okay=False),
-              help="TOML file with a [nonlinearity] table (dof, gap, k2, eps) "
-                   "[pipelines/gap_rig.toml when it exists here and --nl-dof, --gap, --k2 are not all given].")
+@config_option(help="TOML file with a [nonlinearity] table (dof, gap, k2, eps) "
+                     "[pipelines/gap_rig.toml when it exists here and --nl-dof, --gap, --k2 are not all given].")
 @click.option("--nl-dof", type=click.IntRange(min=1), help="DOF of the gap nonlinearity, as numbered in the modal file (the labels of /frf/out_dofs, /modal/dofs) [config].")
 @click.option("--gap", type=FiniteFloat(min=0, min_open=True), help="Gap g in m [config].")
 @click.option("--k2", type=FiniteFloat(min=0), help="Setting-spring stiffness in N/m [config].")
 @click.option("--eps", type=FiniteFloat(min=0, max=1, max_open=True), help="Friction coefficient ε of eq (7), in [0, 1) [config, else 0].")
-@click.option("--amplitudes", type=Grid("m", minimum=0.0), help="X1,X2,... or START:STOP:N in m; default 200 points 0.2 g–20 g, dense above g.")
+@amplitudes_option("X1,X2,... or START:STOP:N in m; default 200 points 0.2 g–20 g, dense above g.")
 @click.option("--freq", "freq_grid", type=Grid("Hz", minimum=0.0, increasing=True, min_points=2), help="FMIN:FMAX:N in Hz; default the modal file's grid.")
 @click.option("--stepped-sine", "rig_file", type=click.Path(dir_okay=False),
               help="Also run the time-domain check on this rig TOML: amplitude-controlled stepped sine at the "

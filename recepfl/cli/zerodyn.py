@@ -9,19 +9,19 @@ from ..api import Sweep, zero_dynamics
 from ..limits import check_rfp_modes
 from ..zerodyn import METHODS
 from ..outputs import check_output
-from .options import Band, DofList, command_line, emit_json, json_option, output_option, progress, stage, warn
+from .options import (StageCommand, actuated_dofs_option, band_option, command_line, emit_json, input_argument,
+                      json_option, output_option, progress, stage, warn)
 
 
-@click.command(name="zerodyn")
-@click.argument("sweep_file", metavar="SWEEP.h5", type=click.Path(dir_okay=False))
+@click.command(name="zerodyn", cls=StageCommand)
+@input_argument("sweep_file", "SWEEP.h5")
 @output_option
-@click.option("--actuated-dofs", type=DofList(), default="1", show_default=True,
-              help="Actuated (= measured, collocated) DOFs, from 1: 1 or 1,2.")
+@actuated_dofs_option()
 @click.option("--method", type=click.Choice(METHODS), default="both", show_default=True,
               help="exact: invariant zeros of the modal state space with the describing function fed back; "
                    "rfp: rational fraction fit of the zero-dynamics FRF (the paper's); both: both, they must agree.")
 @click.option("--rfp-modes", type=click.IntRange(min=1), default=None, help="Pole pairs of the fit [modes of the model minus actuated DOFs].")
-@click.option("--band", type=Band(), default=None, help="FMIN:FMAX in Hz of the fit [the whole grid].")
+@band_option(help="Band of the rfp fit in Hz [the whole grid].")
 @click.option("--fail-unstable", is_flag=True, help="Exit with status 3 when the zero dynamics are unstable.")
 @json_option
 @stage
