@@ -17,20 +17,10 @@ Times: one complete fit each, best of REPEAT interleaved repeats, BLAS pinned to
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
+import pinned  # noqa: F401  (first: BLAS on one thread; tests/ and the repository importable)
 
 import numpy as np  # noqa: E402
-
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE.parent / "tests"))
+from pinned import HERE  # noqa: E402
 
 from peer_fit import sdypy_lscf  # noqa: E402
 from timing import ratio  # noqa: E402

@@ -64,6 +64,17 @@ def _robust_notes_only(notes) -> bool:
     return all("robust.h5 missing" in note for note in notes)
 
 
+def _assert_index_of_the_full_study(index: str) -> None:
+    """index.html of the full study: verdicts, next step, figures, tables in that order; the stable
+    verdict's advice; no Python reprs or internal words; every drawn figure linked."""
+    assert index.index("Verdicts") < index.index("What to do next") < index.index("<h2>Figures") < index.index("<h2>Tables")
+    assert "safe to switch the controller on at DOF 1" in index
+    for raw in (">True<", ">False<", "case(s)", "@", "issue 4"):
+        assert raw not in index, raw
+    for name in DRAWN:
+        assert f"src='{name}.png'" in index
+
+
 def _h5(path, name):
     with h5py.File(path, "r") as h5:
         return h5[name][()]
@@ -79,12 +90,7 @@ def test_every_figure_and_table_is_written(written):
     for name in report.TABLES:
         assert (out / f"{name}.csv").is_file()
     index = (out / "index.html").read_text()
-    assert index.index("Verdicts") < index.index("What to do next") < index.index("<h2>Figures") < index.index("<h2>Tables")
-    assert "safe to switch the controller on at DOF 1" in index
-    for raw in (">True<", ">False<", "case(s)", "@", "issue 4"):
-        assert raw not in index, raw
-    for name in DRAWN:
-        assert f"src='{name}.png'" in index
+    _assert_index_of_the_full_study(index)
     assert _robust_notes_only(written.notes)
 
 
@@ -275,12 +281,7 @@ def test_verdicts_lead_with_fit_stability_and_assignment(built):
     assert "RFP poles agree with the exact ones" in built.verdicts[1].text
     assert sorted(built.figures) == DRAWN and _robust_notes_only(built.notes)
     index = built.index
-    assert index.index("Verdicts") < index.index("What to do next") < index.index("<h2>Figures") < index.index("<h2>Tables")
-    assert "safe to switch the controller on at DOF 1" in index
-    for raw in (">True<", ">False<", "case(s)", "@", "issue 4"):
-        assert raw not in index, raw
-    for name in DRAWN:
-        assert f"src='{name}.png'" in index
+    _assert_index_of_the_full_study(index)
 
 
 def test_unstable_zero_dynamics_verdict(tmp_path, rig, exact_modal):

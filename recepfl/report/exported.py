@@ -19,6 +19,7 @@ import pandas as pd
 
 from .. import store
 from ..errors import InputFileError
+from .markup import verdict_paragraph
 
 #: where a study folder keeps its exported controller
 CONTROLLER_FILE = Path("ctl") / "controller.json"
@@ -154,13 +155,12 @@ def exported_section(study) -> list[str]:
     """Index section: the exported controller and its predicted poles."""
     esc = html.escape
     ok, text = exported_verdict(study)
-    cls, sym = ("ok", "✔") if ok else ("bad", "✘")
     poles = table_exported_poles(study)
     parts = ["<h2 id='exported_controller'>The exported controller (recepfl export)</h2>",
-             f"<p class='{cls}'><b>{sym}</b> {esc(text)} Files: <code>{esc(str(CONTROLLER_FILE.parent))}/</code>, "
-             "<a href='exported_controller.csv'>table</a>, <a href='exported_controller_poles.csv'>poles</a>; "
-             f"docs/export.md. Exported by <code>{esc(str(study.files['controller']['doc'].get('command')))}</code> "
-             f"({esc(str(study.files['controller']['doc'].get('created')))}).</p>",
+             verdict_paragraph(ok, f"{esc(text)} Files: <code>{esc(str(CONTROLLER_FILE.parent))}/</code>, "
+                               "<a href='exported_controller.csv'>table</a>, <a href='exported_controller_poles.csv'>poles</a>; "
+                               f"docs/export.md. Exported by <code>{esc(str(study.files['controller']['doc'].get('command')))}</code> "
+                               f"({esc(str(study.files['controller']['doc'].get('created')))})."),
              "<table class='exported_poles'><tr><th>f_n (Hz)</th><th>ζ</th><th>Re s (rad/s)</th><th>Im s (rad/s)</th>"
              "<th>assigned</th>" + ("<th>sim.h5 prediction f_n (Hz)</th><th>ζ</th>" if "sim_predicted_fn_Hz" in poles else "")
              + "</tr>"]

@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from ..nlident import LAWS
+from .markup import section, verdict_paragraph
 from .spec import FigureSpec, Panel, Series
 from .study import Study, _attr_values
 
@@ -93,14 +94,13 @@ def table_identified(study: Study):
 def identify_section(study: Study) -> list[str]:
     """Index section: the identified values against the rig file's, the check number and the warnings."""
     esc = html.escape
-    parts = ["<h2 id='identify'>The nonlinearity identified from stepped-sine tests</h2>"]
-    try:
-        nl, attrs = _nl(study)
-    except ValueError as exc:
-        return parts + [f"<p class='none'>– {esc(str(exc))}.</p>"]
+    parts, loaded = section("identify", "The nonlinearity identified from stepped-sine tests", _nl, study)
+    if loaded is None:
+        return parts
+    nl, attrs = loaded
     table = table_identified(study)
     if not attrs.get("identified"):
-        return parts + [f"<p class='bad'><b>✘</b> not identified: {esc('; '.join(map(str, _attr_values(attrs.get('warnings')))))}</p>"]
+        return parts + [verdict_paragraph(False, f"not identified: {esc('; '.join(map(str, _attr_values(attrs.get('warnings')))))}")]
     items = []
     ok = True
     for row in table.itertuples():
@@ -110,11 +110,10 @@ def identify_section(study: Study) -> list[str]:
             ok &= bool(within)
             text += f", rig file {row.rig_file:.5g} ({row.error_percent:+.2f} %)"
         items.append(text)
-    cls, sym = ("ok", "✔") if ok else ("bad", "✘")
-    parts.append(f"<p class='{cls}'><b>{sym}</b> {esc('; '.join(items))}. The identified model predicts the "
-                 f"measured steps' H_nl(X) within {100 * float(attrs.get('prediction_error_rms')):.2f} % rms "
-                 f"({100 * float(attrs.get('prediction_error_max')):.2f} % at most) "
-                 "(<a href='#identified_nonlinearity'>figure</a>, <a href='identified_nonlinearity.csv'>table</a>).</p>")
+    parts.append(verdict_paragraph(ok, f"{esc('; '.join(items))}. The identified model predicts the "
+                                   f"measured steps' H_nl(X) within {100 * float(attrs.get('prediction_error_rms')):.2f} % rms "
+                                   f"({100 * float(attrs.get('prediction_error_max')):.2f} % at most) "
+                                   "(<a href='#identified_nonlinearity'>figure</a>, <a href='identified_nonlinearity.csv'>table</a>)."))
     for w in _attr_values(attrs.get("warnings")):
         parts.append(f"<p class='bad'>warning: {esc(w)}</p>")
     return parts

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..modal import from_stored
 from ..steppedsine import SteppedSineResult, stored_check
-from .spec import MAX_AMPLITUDE_CURVES, FigureSpec, Panel, Series, _family_colour, _log_position, _subset
+from .spec import AMPLITUDE_AXIS, MAX_AMPLITUDE_CURVES, FigureSpec, Panel, Series, _family_colour, _log_position, _subset
 from .study import Study
 
 def _family_over_amplitude(name, paper, title, caption, freq, amplitude, H, dofs, symbol):
@@ -23,7 +23,7 @@ def _family_over_amplitude(name, paper, title, caption, freq, amplitude, H, dofs
             panels.append(Panel(f"{symbol}{int(di)}{int(dj)}", "frequency (Hz)", f"|{symbol}| (m/N)", series,
                                 yscale="log", legend=False))
     return FigureSpec(name, paper, title, caption, panels, ncols=len(dofs),
-                      colorbar={"label": "amplitude X (mm)", "vmin": 1e3 * amplitude.min(),
+                      colorbar={"label": AMPLITUDE_AXIS, "vmin": 1e3 * amplitude.min(),
                                 "vmax": 1e3 * amplitude.max(), "log": True})
 
 

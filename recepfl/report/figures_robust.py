@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .spec import FigureSpec, Panel, Series
+from .spec import AMPLITUDE_AXIS, FigureSpec, Panel, Series, gap_line
 from .study import Study
 
 #: the band drawn: the 5 % and 95 % quantiles (levels of /robust/summary/levels)
@@ -61,16 +61,16 @@ def figure_robust_margin(study: Study) -> FigureSpec:
               Series("margin_nominal", X, r["robust/zerodyn/nominal_margin"], "measured FRF",
                      {"ls": ":", "color": "k"})]
     gap = r.group_attrs("robust").get("gap")
-    vlines = [(1e3 * float(gap), "gap g")] if gap is not None else []
+    vlines = gap_line(gap)
     a = r.group_attrs("robust")
     return FigureSpec(
         "fig09_robust_zero_dynamics_margin", "Figure 9", "Zero-dynamics stability margin over amplitude, with its spread",
         f"−max Re λ of the zero-dynamics poles (rad/s; > 0 is stable) against X over {_method_text(r)}: median and "
         f"5–95 % band, and the measured FRF's own fit. P(unstable at some X) = {float(a.get('p_unstable')):.3g} "
         f"(95 % interval {float(a.get('p_unstable_low')):.3g}–{float(a.get('p_unstable_high')):.3g}).",
-        [Panel("margin of the zero dynamics", "amplitude X (mm)", "−max Re λ (rad/s)", series, xscale="log",
+        [Panel("margin of the zero dynamics", AMPLITUDE_AXIS, "−max Re λ (rad/s)", series, xscale="log",
                vlines=vlines, hlines=[(0.0, "")]),
-         Panel("its spread about the measured FRF's", "amplitude X (mm)", "quantile − measured (rad/s)",
+         Panel("its spread about the measured FRF's", AMPLITUDE_AXIS, "quantile − measured (rad/s)",
                [Series(f"{s.key}_spread", X, s.y - r["robust/zerodyn/nominal_margin"], s.label, s.style)
                 for s in series[:3]], xscale="log", vlines=vlines, hlines=[(0.0, "")])], ncols=2)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .figures_nonlinear import _family_over_amplitude
-from .spec import FigureSpec, Panel, Series
+from .spec import AMPLITUDE_AXIS, FigureSpec, Panel, Series, gap_line
 from .study import Study, _attr_list
 
 def _zerodyn_dofs(zd) -> np.ndarray:
@@ -73,12 +73,12 @@ def figure_zero_dynamics_poles(study: Study, zoom: bool = False) -> FigureSpec:
             re_series.append(Series(f"re_{tag}_{p}", X, poles[:, p].real, f"pole {p + 1} ({tag})", {**style, **colour}))
             im_series.append(Series(f"im_{tag}_{p}", X, poles[:, p].imag / (2 * np.pi), f"pole {p + 1} ({tag})",
                                     {**style, **colour}))
-    vlines = [(1e3 * gap, "gap g")] if gap is not None else []  # labelled on the plot
+    vlines = gap_line(gap)
     xscale = "linear" if zoom else "log"
     panels = [
-        Panel("real part", "amplitude X (mm)", "Re λ (rad/s)", re_series, xscale=xscale, vlines=vlines,
+        Panel("real part", AMPLITUDE_AXIS, "Re λ (rad/s)", re_series, xscale=xscale, vlines=vlines,
               hlines=[(0.0, "")]),
-        Panel("imaginary part", "amplitude X (mm)", "Im λ / 2π (Hz)", im_series, xscale=xscale, vlines=vlines,
+        Panel("imaginary part", AMPLITUDE_AXIS, "Im λ / 2π (Hz)", im_series, xscale=xscale, vlines=vlines,
               legend=False),
     ]
     if zoom:  # one row per pole, so that each axis spans only that pole's motion
@@ -88,7 +88,7 @@ def figure_zero_dynamics_poles(study: Study, zoom: bool = False) -> FigureSpec:
             for part, unit, series in (("real part", "Re λ (rad/s)", re_series),
                                        ("imaginary part", "Im λ / 2π (Hz)", im_series)):
                 mine = [s for s in series if s.key.endswith(f"_{p}")]
-                panels.append(Panel(f"pole {p + 1}: {part}", "amplitude X (mm)", unit, mine, xscale="linear",
+                panels.append(Panel(f"pole {p + 1}: {part}", AMPLITUDE_AXIS, unit, mine, xscale="linear",
                                     vlines=vlines, legend=part == "real part"))
         return FigureSpec("fig10_zero_dynamics_poles_zoom", "Figure 10", "Zero-dynamics poles near the gap",
                           "What it shows: Figure 9 zoomed to 0.8 g ≤ X ≤ 4 g (g the gap, vertical line), one row "

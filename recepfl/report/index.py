@@ -9,6 +9,7 @@ import html
 from .exported import exported_section
 from .figures_closedloop import loop_settings
 from .figures_identify import identify_section
+from .markup import MARKS, section, verdict_paragraph
 from .study import EXTRA_FILES, KINDS, Study
 from .verdicts import PAPER_ACCURATE_UP_TO, Verdict, _percent_list, _range_text, loop_as_built, next_step, stepped_sine_text
 
@@ -46,7 +47,7 @@ def table_html(table) -> str:
 def render_index(study: Study, specs, tables, found: list[Verdict], notes: list[str], pdf: bool = True) -> str:
     """index.html: verdicts first, then tables and figures (PNG embedded by relative link, PDF linked)."""
     esc = html.escape
-    mark = {True: ("ok", "✔"), False: ("bad", "✘"), None: ("none", "–")}
+    mark = MARKS
     parts = [
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
         "<title>recepfl report</title><style>",
@@ -145,11 +146,10 @@ def _hypotheses_table(study: Study) -> list[str]:
 def _stepped_sine_section(study: Study) -> list[str]:
     """Index section: the time-domain check of the describing function, or why there is none."""
     esc = html.escape
-    parts = ["<h2 id='stepped_sine'>Describing function against the time domain</h2>"]
-    try:
-        ok, text = stepped_sine_text(study)
-    except ValueError as exc:
-        return parts + [f"<p class='none'>– No stepped-sine check: {esc(str(exc))}.</p>"]
-    cls, sym = ("ok", "✔") if ok else ("bad", "✘")
-    return parts + [f"<p class='{cls}'><b>{sym}</b> {esc(text)} (<a href='#stepped_sine_check'>figure</a>, "
-                    "<a href='stepped_sine_check.csv'>table</a>)</p>"]
+    parts, loaded = section("stepped_sine", "Describing function against the time domain", stepped_sine_text, study,
+                            none="No stepped-sine check: ")
+    if loaded is None:
+        return parts
+    ok, text = loaded
+    return parts + [verdict_paragraph(ok, f"{esc(text)} (<a href='#stepped_sine_check'>figure</a>, "
+                                          "<a href='stepped_sine_check.csv'>table</a>)")]

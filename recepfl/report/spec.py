@@ -66,6 +66,15 @@ class FigureSpec:
         raise KeyError(key)
 
 
+#: the x axis of every figure over amplitude: X in mm
+AMPLITUDE_AXIS = "amplitude X (mm)"
+
+
+def gap_line(gap) -> list[tuple[float, str]]:
+    """The gap g as a labelled vertical line on an :data:`AMPLITUDE_AXIS` (none when the file has no gap)."""
+    return [] if gap is None else [(1e3 * float(gap), "gap g")]
+
+
 def _family_colour(value: float) -> dict:
     """Style of one member of a family (amplitude, damping): a viridis position in [0, 1]."""
     return {"cmap": float(np.clip(value, 0.0, 1.0)), "lw": 1.0}
