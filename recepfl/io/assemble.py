@@ -1,0 +1,225 @@
+"""Assembly: measured entries (native quantity, SI) → the receptance matrix :class:`FrfMatrix`
+of ``frf.h5`` (H = X/F, Y/(iω), −A/ω²; common frequency axis; reciprocity)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import DataError
+from ..uff import ACCELERATION, DISPLACEMENT, VELOCITY
+from .options import ImportOptions
+
+#: measured quantity per ordinate specific data type
+QUANTITY = {DISPLACEMENT: "receptance", VELOCITY: "mobility", ACCELERATION: "accelerance"}
+
+
+@dataclass
+class Entry:
+    """One measured FRF column entry before assembly (native quantity, file units → SI)."""
+
+    out_dof: int
+    in_dof: int
+    freq: np.ndarray
+    data: np.ndarray          #: complex FRF, SI units, sign applied
+    ordinate: int             #: 8, 11 or 12
+    coherence: np.ndarray | None
+    source: str
+    window_decay: float
+    averages: int = 1
+    force_spectrum: np.ndarray | None = None   #: Σ_h |F|² of an H1 estimate (N²), for the fit's band
+
+
+@dataclass
+class FrfMatrix:
+    """The assembled receptance matrix, as stored in ``frf.h5``.
+
+    freq : (F,) Hz; H : (F, n_out, n_in) complex receptance in m/N; coherence : (F, n_out, n_in)
+    or None; out_dofs, in_dofs : DOF numbers from 1.
+    """
+
+    freq: np.ndarray
+    H: np.ndarray
+    out_dofs: np.ndarray
+    in_dofs: np.ndarray
+    coherence: np.ndarray | None
+    window_decay: float
+    window: dict
+    quantity: str
+    estimator: str
+    filled: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+    sources: list = field(default_factory=list)
+    averages: int = 1
+    force_spectrum: np.ndarray | None = None   #: (F, n_in) Σ|F|² of H1 estimates, or None
+
+    def datasets(self) -> dict:
+        out = {"frf/freq": self.freq, "frf/H": self.H, "frf/out_dofs": self.out_dofs.astype(np.int64),
+               "frf/in_dofs": self.in_dofs.astype(np.int64)}
+        if self.coherence is not None:
+            out["frf/coherence"] = self.coherence
+        if self.force_spectrum is not None:
+            out["frf/force_spectrum"] = self.force_spectrum
+        return out
+
+    def group_attrs(self) -> dict:
+        return {"frf": {
+            "window_decay": float(self.window_decay),
+            "window": json.dumps(self.window),
+            "quantity_measured": self.quantity,
+            "estimator": self.estimator,
+            "averages": int(self.averages),
+            "reciprocity_filled": json.dumps(self.filled),
+            "warnings": json.dumps(self.warnings),
+        }}
+
+    def summary(self) -> dict:
+        return {
+            "lines": int(self.freq.size), "fmin": float(self.freq[0]), "fmax": float(self.freq[-1]),
+            "df": float(self.freq[1] - self.freq[0]) if self.freq.size > 1 else 0.0,
+            "out_dofs": self.out_dofs.tolist(), "in_dofs": self.in_dofs.tolist(),
+            "quantity_measured": self.quantity, "estimator": self.estimator, "averages": self.averages,
+            "window_decay": self.window_decay, "window": self.window,
+            "min_coherence": None if self.coherence is None else float(np.min(self.coherence)),
+            "reciprocity_filled": self.filled, "warnings": self.warnings, "files": self.sources,
+        }
+
+
+
+def receptance_factor(freq: np.ndarray, ordinate: int) -> np.ndarray:
+    """(F,) factor that turns an FRF of the given ordinate type into receptance.
+
+    H = X/F (8, factor 1); H = Y/(iω) from mobility Y (11); H = −A/ω² from accelerance A (12)
+    (DESIGN.md point 1). ``freq`` in Hz, without the 0 Hz line for 11 and 12.
+    """
+    omega = 2 * np.pi * np.asarray(freq, dtype=float)
+    if ordinate == DISPLACEMENT:
+        return np.ones(omega.shape, dtype=complex)
+    if ordinate == VELOCITY:
+        return 1.0 / (1j * omega)
+    if ordinate == ACCELERATION:
+        return (-1.0 / omega ** 2).astype(complex)
+    raise DataError(f"ordinate type {ordinate} is not displacement, velocity or acceleration")
+
+
+def to_receptance(freq: np.ndarray, data: np.ndarray, ordinate: int) -> np.ndarray:
+    """Receptance from an FRF ``data`` (F, ...) complex of ordinate type 8, 11 or 12."""
+    factor = receptance_factor(freq, ordinate)
+    return np.asarray(data) * factor.reshape(factor.shape + (1,) * (np.ndim(data) - 1))
+
+
+def _axis_text(entry: Entry) -> str:
+    f = entry.freq
+    step = f[1] - f[0] if f.size > 1 else 0.0
+    return f"{f.size} lines {f[0]:g}–{f[-1]:g} Hz step {step:g}"
+
+
+def assemble(entries: list[Entry], options: ImportOptions, warnings: list) -> FrfMatrix:
+    """Entries → the receptance matrix over (out_dofs, in_dofs), with reciprocity if asked."""
+    if not entries:
+        raise DataError("no FRF left after mapping the records to DOFs (every record was unmapped)")
+    if options.dofs:
+        wanted = set(options.dofs)
+        present = {e.out_dof for e in entries} | {e.in_dof for e in entries}
+        absent = sorted(wanted - present)
+        if absent:
+            sources = sorted({e.source.split(",")[0] for e in entries})
+            raise DataError(f"{', '.join(sources)}: DOF(s) {', '.join(map(str, absent))} asked for with --dofs "
+                            "are in none of the records")
+        entries = [e for e in entries if e.out_dof in wanted and e.in_dof in wanted]
+    table: dict[tuple[int, int], Entry] = {}
+    for e in entries:
+        key = (e.out_dof, e.in_dof)
+        if key in table:
+            raise DataError(f"H[{key[0]},{key[1]}] is measured twice: {table[key].source} and {e.source}")
+        table[key] = e
+    # frequency axes
+    ref = entries[0]
+    mismatched = [e for e in entries
+                  if e.freq.size != ref.freq.size or not (np.array_equal(e.freq, ref.freq)
+                                                          or np.allclose(e.freq, ref.freq, rtol=1e-9, atol=1e-9))]
+    freq = ref.freq
+    if mismatched:
+        if not options.resample:
+            bad = mismatched[0]
+            raise DataError(f"frequency axes differ: {bad.source} has {_axis_text(bad)}, {ref.source} has "
+                            f"{_axis_text(ref)} (use --resample to interpolate onto a common axis)")
+        fmin = max(e.freq[0] for e in entries)
+        fmax = min(e.freq[-1] for e in entries)
+        finest = min(entries, key=lambda e: (e.freq[-1] - e.freq[0]) / max(e.freq.size - 1, 1))
+        freq = finest.freq[(finest.freq >= fmin - 1e-12) & (finest.freq <= fmax + 1e-12)]
+        if freq.size < 2:
+            raise DataError("frequency axes do not overlap: cannot resample onto a common axis")
+        for e in entries:
+            if e.freq.size != freq.size or not np.allclose(e.freq, freq):
+                e.data = np.interp(freq, e.freq, e.data.real) + 1j * np.interp(freq, e.freq, e.data.imag)
+                if e.coherence is not None:
+                    e.coherence = np.interp(freq, e.freq, e.coherence)
+                e.freq = freq
+        warnings.append(f"frequency axes resampled onto {freq.size} lines {freq[0]:g}–{freq[-1]:g} Hz")
+    sigmas = {round(e.window_decay, 12) for e in entries}
+    if len(sigmas) > 1:
+        raise DataError(f"the FRFs carry different exponential-window decays {sorted(sigmas)} 1/s: import them "
+                        "separately or state one with --window-decay")
+    keep = np.ones(freq.size, bool)
+    if any(e.ordinate != DISPLACEMENT for e in entries):
+        keep = freq > 0.0     # the 0 Hz line has no receptance from A or Y
+    freq_out = freq[keep]
+    out_dofs = sorted({e.out_dof for e in entries})
+    in_dofs = sorted({e.in_dof for e in entries})
+    if options.reciprocity:
+        union = sorted(set(out_dofs) | set(in_dofs))
+        if all((o, i) in table or (i, o) in table for o in union for i in union):
+            out_dofs = in_dofs = union
+    missing = [(o, i) for o in out_dofs for i in in_dofs if (o, i) not in table]
+    filled = []
+    if missing and options.reciprocity:
+        filled = [(o, i) for o, i in missing if (i, o) in table]
+        missing = [(o, i) for o, i in missing if (i, o) not in table]
+    if missing:
+        names = ", ".join(f"H[{o},{i}]" for o, i in missing)
+        hint = "" if options.reciprocity else " (use --reciprocity to fill them from H[j,i] where measured)"
+        sources = sorted({e.source.split(",")[0].split(" (")[0] for e in entries})
+        raise DataError(f"{', '.join(sources)}: the FRF matrix (outputs {out_dofs}, inputs {in_dofs}) lacks "
+                        f"{names}{hint}")
+    chosen = [table.get((o, i)) or table[(i, o)] for o in out_dofs for i in in_dofs]
+    have_coherence = all(e.coherence is not None for e in entries)
+    lines = slice(1, None) if (not keep[0] and keep[1:].all()) else keep     # a slice copies nothing
+    native = np.empty((len(chosen), freq_out.size), dtype=complex)          # (E, F), one copy of the data
+    for k, e in enumerate(chosen):
+        native[k] = e.data[lines]
+    ordinates = np.array([e.ordinate for e in chosen])
+    for ordinate in (ACCELERATION, VELOCITY):      # receptance in place (displacement stays)
+        if np.any(ordinates == ordinate):
+            native[ordinates == ordinate] *= receptance_factor(freq_out, ordinate)
+    H = np.ascontiguousarray(native.T).reshape(freq_out.size, len(out_dofs), len(in_dofs))
+    coherence = None
+    if have_coherence:
+        coherence = np.ascontiguousarray(np.stack([e.coherence[lines] for e in chosen]).T).reshape(H.shape)
+    quantities = {QUANTITY[e.ordinate] for e in chosen}
+    averages = max(e.averages for e in chosen)
+    if any(e.coherence is not None for e in entries) and not have_coherence:
+        warnings.append("coherence is not stored: some FRFs came without it")
+    sigma = entries[0].window_decay
+    estimator = "H1" if any(e.averages > 1 or "H1" in e.source for e in entries) else "imported"
+    window = {"type": "exponential" if sigma > 0 else "none", "decay": sigma,
+              "applies_to": "force and response", "by": "import" if estimator == "H1" else "file"}
+    if estimator == "H1":
+        window["force_window"] = {"type": "rectangular with cosine taper",
+                                  "length_after_pulse_s": options.force_window if options.force_window else "auto"}
+    force_spectrum = None
+    by_input = {}
+    for e in chosen:
+        if e.force_spectrum is not None and e.freq.size == freq.size:
+            by_input.setdefault(e.in_dof, e.force_spectrum[lines])
+    if all(d in by_input for d in in_dofs):
+        force_spectrum = np.column_stack([by_input[d] for d in in_dofs])
+    return FrfMatrix(freq=freq_out, H=H, out_dofs=np.asarray(out_dofs), in_dofs=np.asarray(in_dofs),
+                     force_spectrum=force_spectrum,
+                     coherence=coherence, window_decay=float(sigma), window=window,
+                     quantity="+".join(sorted(quantities)), estimator=estimator,
+                     filled=[list(p) for p in filled], warnings=warnings, averages=averages)
+
+

@@ -1,0 +1,178 @@
+"""The import stage: files (UFF58 or CSV) → records → entries (FRF sets here, time sets through
+:mod:`~recepfl.io.timerecords`) → the assembled matrix (:func:`import_files`)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .. import uff
+from ..errors import DataError, InputFileError
+from ..uff import FORCE, FUNC_COHERENCE, FUNC_FRF, FUNC_TIME, Record
+from .assemble import QUANTITY, Entry, FrfMatrix, assemble
+from .csvfile import read_csv
+from .options import ImportOptions, _default_lookup
+from .record import _check_frequency_axis, _check_values, _force_sign, _unit_factor, strict_number
+from .timerecords import _time_entries
+
+#: window decay written by recepfl synth into the id2 line of a windowed FRF set
+_SIGMA_TAG = re.compile(r"sigma_w\s*=\s*(\S*)")
+
+
+def read_records(path: str | Path) -> tuple[list[Record], list[int]]:
+    """Records of one file (UFF or CSV) and the dataset numbers it holds."""
+    records, info = read_file(path)
+    return records, info.set_types
+
+
+def read_file(path):
+    """``(records, scan)`` of one UFF or CSV file (:func:`recepfl.uff.read`; a CSV through :func:`read_csv`)."""
+    path = Path(path)
+    if not path.exists():
+        raise InputFileError(f"{path}: no such file")
+    if path.suffix.lower() == ".csv":
+        return read_csv(path), uff.ScanResult(path, [58], [])
+    return uff.read(path)
+
+
+def describe_file(path: str | Path) -> dict:
+    """What a UFF/CSV file holds (set types, functions, nodes, units), for messages and tests."""
+    records, info = read_file(path)
+    return {
+        "path": str(path), "set_types": info.set_types, "model": uff.model_info(path, info),
+        "functions": [{"func_type": r.func_type, "node": r.rsp_node, "dir": r.rsp_dir,
+                       "ref_node": r.ref_node, "ref_dir": r.ref_dir, "ordinate": r.ordinate,
+                       "units": r.ordinate_units, "points": int(r.data.size), "dx": r.dx,
+                       "label": r.label} for r in records],
+    }
+
+
+def _describe_sets(set_types):
+    names = sorted(set(set_types))
+    return ", ".join(str(t) for t in names) if names else "none"
+
+
+def import_files(paths, options: ImportOptions | None = None, progress=None, read=None) -> FrfMatrix:
+    """Read UFF/CSV files and assemble the receptance matrix (module docstring for the rules).
+
+    ``read`` (optional) returns ``(records, scan)`` of a path in place of reading the file: the
+    records read once and reused (:mod:`recepfl.uncertainty` resamples the hits of time records).
+    Raises :class:`InputFileError` / :class:`DataError` naming the file and the problem.
+    """
+    options = options or ImportOptions()
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise DataError("no input file given")
+    warnings: list[str] = []
+    frf_records: list[Record] = []
+    coh_records: list[Record] = []
+    time_records: list[Record] = []
+    for path in paths:
+        if progress:
+            progress(f"reading {path}")
+        records, info = (read or read_file)(path)
+        if not records:
+            model = uff.model_info(path, info) if info.set_types else {}
+            held = [f"{model['nodes']} nodes"] if model.get("nodes") else []
+            held += [f"units {model['units']['description'] or 'unnamed'}"] if model.get("units") else []
+            held += [f"{model['trace_lines']} trace lines"] if model.get("trace_lines") else []
+            raise InputFileError(
+                f"{path}: no function data (no dataset 58; the file holds datasets {_describe_sets(info.set_types)}"
+                + (f": {', '.join(held)}" if held else "") + ")")
+        kinds = {r.func_type for r in records}
+        usable = kinds & {FUNC_FRF, FUNC_TIME}
+        if not usable:
+            names = ", ".join(sorted({uff.FUNC_NAMES.get(k, str(k)) for k in kinds}))
+            raise InputFileError(f"{path}: no FRF or time sets (its dataset 58 functions are: {names})")
+        for r in records:
+            if r.func_type == FUNC_FRF:
+                frf_records.append(r)
+            elif r.func_type == FUNC_COHERENCE:
+                coh_records.append(r)
+            elif r.func_type == FUNC_TIME:
+                time_records.append(r)
+            else:
+                warnings.append(f"{r.where}: function type {r.func_type} ignored")
+        if FUNC_TIME in kinds and not any(r.ordinate == FORCE for r in records if r.func_type == FUNC_TIME) \
+                and FUNC_FRF not in kinds:
+            responses = [r for r in records if r.func_type == FUNC_TIME]
+            quantities = sorted({uff.DATA_TYPE_NAMES.get(r.ordinate, str(r.ordinate)) for r in responses})
+            raise DataError(
+                f"{path}: {len(responses)} time record(s) of {', '.join(quantities)} but no force channel "
+                "(ordinate type 13): an FRF needs the hammer force")
+
+    all_records = frf_records + coh_records + time_records
+    lookup = options.dof_map.lookup if options.dof_map else _default_lookup(all_records)
+    seen_dofs: set[int] = set()
+
+    def map_dof(r: Record, node: int, direction: int, role: str):
+        hit = lookup(node, direction)
+        if hit is None:
+            if options.ignore_unmapped:
+                return None
+            raise DataError(
+                f"{r.where}: {role} node {node} direction {direction:+d} is not in the DOF map "
+                "(give --dof-map NODE:DIR=DOF or --ignore-unmapped)")
+        seen_dofs.add(hit[0])
+        return hit
+
+    entries: list[Entry] = []
+    entries += _frf_entries(frf_records, coh_records, map_dof, options, warnings)
+    if time_records:
+        entries += _time_entries(time_records, map_dof, options, warnings, progress)
+    if options.dof_map:
+        absent = sorted({dof for dof, _ in options.dof_map.entries.values()} - seen_dofs)
+        if absent:
+            where = ", ".join(str(p) for p in paths)
+            names = ", ".join(f"DOF {d} (node {n} dir {di})" for (n, di), (d, _) in options.dof_map.entries.items()
+                              if d in absent)
+            raise DataError(f"{where}: --dof-map asks for {names}, which no record holds")
+    matrix = assemble(entries, options, warnings)
+    matrix.sources = [str(p) for p in paths]
+    return matrix
+
+
+def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[Entry]:
+    entries = []
+    coherence_of = {}
+    for r in coh_records:
+        coherence_of[(r.path, r.rsp_node, abs(r.rsp_dir), r.ref_node, abs(r.ref_dir))] = r
+    for r in frf_records:
+        if r.ordinate not in QUANTITY:
+            raise DataError(
+                f"{r.where}: ordinate type {r.ordinate} ({uff.DATA_TYPE_NAMES.get(r.ordinate, 'unknown')}) "
+                "is not displacement (8), velocity (11) or acceleration (12)")
+        if r.denominator not in (FORCE, 0):
+            raise DataError(f"{r.where}: denominator type {r.denominator} is not force (13)")
+        if r.denominator == 0:
+            warnings.append(f"{r.where}: denominator data type unknown (0), taken as force")
+        if r.extra.get("abscissa_type") not in (0, uff.FREQUENCY_AXIS):
+            raise DataError(f"{r.where}: FRF abscissa type {r.extra.get('abscissa_type')} is not frequency (18)")
+        out = map_dof(r, r.rsp_node, r.rsp_dir, "response")
+        inp = map_dof(r, r.ref_node, r.ref_dir, "reference")
+        if out is None or inp is None:
+            continue
+        sign = out[1] * inp[1] * _force_sign(options, inp[0])
+        factor = _unit_factor(r, options)
+        data = np.asarray(r.data, dtype=complex)
+        if sign * factor != 1.0:
+            data = data * (sign * factor)
+        coh = coherence_of.get((r.path, r.rsp_node, abs(r.rsp_dir), r.ref_node, abs(r.ref_dir)))
+        coherence = None
+        if coh is not None:
+            if coh.data.size != data.size:
+                raise DataError(f"{coh.where}: {coh.data.size} lines, its FRF has {data.size}")
+            coherence = np.asarray(coh.data.real, dtype=float)
+        _check_frequency_axis(r)
+        _check_values(r, data, coherence)
+        sigma = options.window_decay
+        if sigma is None:
+            match = _SIGMA_TAG.search(r.extra.get("id2", "") or "")
+            sigma = strict_number(match[1], r.where, "id2 field sigma_w", minimum=0.0) if match else 0.0
+        entries.append(Entry(out[0], inp[0], np.asarray(r.x, float), data, r.ordinate, coherence,
+                             r.where, sigma))
+    return entries
+
+
