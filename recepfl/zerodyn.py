@@ -16,7 +16,9 @@ transmission zeros of H̃11, are found two ways that must agree:
   describing function N(X, s) = N_K + s c_eq (eq 12, dissipative sign) fed back at the
   nonlinear DOF (:func:`invariant_zeros`). The friction term is hysteretic, c_eq = h(X)/|ω|,
   so each pole is solved self-consistently with c_eq taken at its own frequency Im λ and
-  tracked along its branch over amplitude (:func:`exact_zero_dynamics_poles`).
+  tracked along its branch over amplitude (:func:`exact_zero_dynamics_poles`). A zero whose
+  imaginary part is within its round-off error bound is real (:func:`real_within_roundoff`),
+  never a branch with Im > 0.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ __all__ = [
     "residue_rank_defect",
     "RESIDUE_RANK_RTOL",
     "invariant_zeros",
+    "real_within_roundoff",
     "exact_zero_dynamics_poles",
     "RationalFit",
     "rational_fraction_fit",
@@ -222,7 +225,64 @@ def invariant_zeros(realisation, actuated, nl_dof=None, stiffness=0.0, damping=0
     finite = np.abs(beta) > 1e-9 * np.hypot(np.abs(alpha), np.abs(beta))
     zeros = alpha[finite] / beta[finite]
     bound = 1e3 * max(np.abs(np.diag(A)).max(), 1.0)
-    return zeros[np.abs(zeros) < bound]
+    zeros = zeros[np.abs(zeros) < bound]
+    return real_within_roundoff(zeros, M0, -M1)
+
+
+#: backward error of the QZ algorithm, in units of the machine epsilon times the pencil norm
+#: (LAPACK's bound is a modest multiple of the size; 10 × size is a safe multiple of it)
+QZ_BACKWARD_FACTOR = 10.0
+
+
+def real_within_roundoff(zeros, P0, P1):
+    """The zeros whose imaginary part is round-off, made exactly real (Im = 0).
+
+    The pencil P0 − s P1 is that of a real system (H(s*) = H(s)*; the complex realisation of
+    eq (2) holds every mode with its conjugate), so its zeros are real or come in conjugate
+    pairs. QZ returns a real zero with an imaginary part of round-off size and either sign; with
+    Im > 0 it would pass for a zero-dynamics pole (an artefact zero at +5·10⁴ rad/s of a fit
+    whose residues do not sum to zero flips the verdict to unstable). A zero z is taken as real
+    when both hold:
+
+    * it is a candidate: nearer its own mirror than the mirror of any other zero (2 |Im z| less
+      than the distance to every other zero's conjugate: a zero of a conjugate pair has its
+      partner's mirror within round-off, a single real zero has none), or so near the axis that
+      it may be a multiple real zero split by round-off (|Im z| ≤ u^(1/3) (|z| + ‖P0‖/‖P1‖), the
+      split of a zero of multiplicity ≤ 3). This only spares the cost of the bound for the
+      zeros plainly off the axis; the decision is the next test;
+    * |Im z| is within its first-order error bound,
+      u · QZ_BACKWARD_FACTOR · size · (‖P0‖₂ + |z| ‖P1‖₂) / |yᴴ P1 x|,
+      with x, y the unit right and left null vectors of P0 − z P1 (the condition number of a
+      simple generalised eigenvalue, Stewart & Sun, *Matrix Perturbation Theory*, VI.2; the
+      bound grows without limit for a multiple zero, whose split by round-off is then real).
+
+    Parameters
+    ----------
+    zeros : (Z,) complex, rad/s
+    P0, P1 : (N, N) complex, the pencil (zeros are the finite s with det(P0 − s P1) = 0)
+
+    Returns
+    -------
+    zeros : (Z,) complex, the same values with Im = 0 exactly where the zero is real
+    """
+    zeros = np.array(zeros, dtype=complex)
+    if zeros.size == 0:
+        return zeros
+    mirrors = np.abs(zeros[:, None] - np.conj(zeros)[None, :])
+    np.fill_diagonal(mirrors, np.inf)
+    n0, n1 = np.linalg.norm(P0, 2), np.linalg.norm(P1, 2)
+    near_axis = np.abs(zeros.imag) <= np.cbrt(np.finfo(float).eps) * (np.abs(zeros) + n0 / max(n1, np.finfo(float).tiny))
+    candidates = (2.0 * np.abs(zeros.imag) < mirrors.min(axis=1)) | near_axis
+    u = np.finfo(float).eps * QZ_BACKWARD_FACTOR * P0.shape[0]
+    for i in np.flatnonzero(candidates & (zeros.imag != 0)):
+        z = zeros[i]
+        U, _, Vh = np.linalg.svd(P0 - z * P1)
+        y, x = U[:, -1], Vh[-1].conj()
+        gap = abs(y.conj() @ P1 @ x)
+        error = u * (n0 + abs(z) * n1) / gap if gap > 0 else np.inf
+        if abs(z.imag) <= error:
+            zeros[i] = complex(z.real, 0.0)
+    return zeros
 
 
 def _upper_zeros(zeros):

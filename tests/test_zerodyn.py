@@ -336,3 +336,41 @@ def test_cli_zerodyn_rfp_only_and_band(tmp_path, rig):
         assert result.exit_code == code, (band, result.output)
         assert code == 2 or result.stderr.startswith("error: ") and len(result.stderr.strip().splitlines()) == 1
         assert not bad.exists()
+
+
+def test_a_real_artefact_zero_far_out_is_real_and_does_not_flip_the_verdict(exact_modal, nl):
+    """A fitted residue with a phase error (here −0.01 rad on mode 2) makes Σ R_j + R_j* ≠ 0, so
+    H11 falls off as 1/s instead of 1/s² and has one more zero: real and far out (+5.3·10⁴ rad/s).
+    QZ returns it with an imaginary part of round-off size and either sign; with Im > 0 it passed
+    for a zero-dynamics pole and turned the verdict to unstable (seen on noisy fits in robust)."""
+    R = exact_modal.residues.copy()
+    R[1] = R[1] * np.exp(-0.01j)
+    model = modal.ModalModel(exact_modal.poles, R, exact_modal.dofs)
+    zeros = invariant_zeros(state_space(model), [0])
+    far = zeros[np.abs(zeros) > 1e4]
+    # independent reference: the roots of the numerator of H11 = Σ r_k / (s − p_k) over all 2P poles
+    p = np.concatenate([model.poles, model.poles.conj()])
+    r = np.concatenate([R[:, 0, 0], R[:, 0, 0].conj()])
+    numerator = sum(r[k] * np.poly(np.delete(p, k)) for k in range(p.size))
+    roots = np.roots(numerator)
+    reference = roots[np.argmax(np.abs(roots))]
+    assert far.size == 1 and far[0].imag == 0.0
+    assert far[0].real == pytest.approx(reference.real, rel=1e-6) and far[0].real > 5e4
+    X = default_amplitudes(GAP, 24)
+    poles = exact_zero_dynamics_poles(model, nl, X, [0])
+    assert poles.shape == (24, 2) and np.nanmax(np.abs(poles)) < 2 * np.pi * 30
+    verdict = stability_verdict(X, poles)
+    assert verdict["stable"] and -0.5 < verdict["max_real_part"] < -0.4
+
+
+def test_real_within_roundoff_snaps_only_imaginary_parts_inside_the_error_bound():
+    from recepfl.zerodyn import real_within_roundoff
+
+    # a diagonal pencil: each zero's condition number is 1, its error bound u·10·3·(‖P0‖ + |z|) ≈ 7e-14
+    zeros = np.array([5.0 + 1e-14j, 3.0 + 1e-6j, 3.0 - 1e-6j])
+    P0, P1 = np.diag(zeros), np.eye(3, dtype=complex)
+    out = real_within_roundoff(zeros, P0, P1)
+    assert out[0] == 5.0 and out[0].imag == 0.0                 # round-off: real
+    np.testing.assert_array_equal(out[1:], zeros[1:])           # a genuine (well conditioned) pair stays
+    lone = real_within_roundoff(np.array([3.0 + 1e-6j]), np.diag([3.0 + 1e-6j]), np.eye(1, dtype=complex))
+    assert lone[0].imag == 1e-6                                 # no mirror, but far outside its bound: kept

@@ -20,8 +20,6 @@ from ..fit import fit_frf
 from ..stabilisation import Tolerances
 from ..zerodyn import exact_zero_dynamics_poles
 
-#: a zero-dynamics pole with |Im λ| below this times |λ| is real: not one of the oscillatory branches
-OSCILLATORY = 1e-6
 #: a sample whose mode moved farther than this (relative f_n) from the nominal one lost that mode
 MODE_TOLERANCE = 0.05
 
@@ -89,22 +87,22 @@ def fields(problem: Problem) -> dict:
     return out
 
 
-def oscillatory_branches(poles, band) -> tuple[np.ndarray, int]:
-    """The zero-dynamics branches (A, Z) that are modes the fitted model can speak for, and how
-    many other zeros were dropped (the most at any amplitude).
+def in_band_branches(poles, band) -> tuple[np.ndarray, int]:
+    """The zero-dynamics branches (A, Z) that the fitted model can speak for, and how many other
+    zeros were dropped (the most at any amplitude).
 
-    Kept: oscillatory (|Im λ| > 10⁻⁶ |λ|) and within the fitted ``band`` (Hz, |λ|/2π). A fitted
-    modal model whose residues do not sum to zero (Σ R_j + R_j* ≠ 0: H11 falls off as 1/s above
-    the band) has one more invariant zero, real and far out (10⁴–10⁵ rad/s on the rig), on either
-    side of the axis as the noise falls; residues that are not exactly rank one add zeros near 0
-    and far above the band. They are artefacts of the truncated model, not zero-dynamics modes,
-    and with Im λ from round-off they would pass for ones (docs/robust.md).
+    Kept: the branches within the fitted ``band`` (Hz, |λ|/2π). Residues that are not exactly
+    rank one (a fit of all 0–64 Hz of the sample data) and lower residual terms add invariant
+    zeros near 0 and far above the band (≈ 0.05 Hz, 12 kHz): artefacts of the truncated modal
+    model, not zero-dynamics modes. Real zeros (one more, far out, when the residues do not sum
+    to zero) never reach here: :func:`recepfl.zerodyn.real_within_roundoff` makes them real, and
+    the branches are the zeros with Im > 0 (docs/robust.md).
     """
     poles = np.asarray(poles, complex)
     fmin, fmax = band
     with np.errstate(invalid="ignore"):
         hz = np.abs(poles) / (2 * np.pi)
-        mode = (np.abs(poles.imag) > OSCILLATORY * np.abs(poles)) & (hz >= fmin) & (hz <= fmax)
+        mode = (hz >= fmin) & (hz <= fmax)
     other = np.isfinite(poles) & ~mode
     kept = np.where(mode, poles, np.nan + 0j)
     columns = np.isfinite(kept).any(axis=0)
@@ -159,7 +157,7 @@ def _evaluate(problem: Problem, H, out: dict) -> None:
     out["fit_error"] = np.array(float(np.max(result.fit_error)))
     out["m"][:], out["c"][:], out["k"][:] = m, c, k
     if problem.nonlinearity is not None or problem.n_zero:
-        zd, dropped = oscillatory_branches(
+        zd, dropped = in_band_branches(
             exact_zero_dynamics_poles(model, problem.nonlinearity, problem.amplitudes, problem.actuated),
             problem.fit.band or (problem.source.freq[0], problem.source.freq[-1]))
         out["zd_dropped"] = np.array(dropped)
