@@ -282,7 +282,11 @@ def _record(path: Path, index: int, dset: dict) -> Record:
         extra={"abscissa_type": int(dset.get("abscissa_spec_data_type", 0)),
                "ordinate_label": str(dset.get("ordinate_axis_lab", "")).strip(),
                "response_name": str(dset.get("rsp_ent_name", "")).strip(),
-               "id2": str(dset.get("id2", "")).strip()},
+               "id2": str(dset.get("id2", "")).strip(),
+               # record 9/10 unit exponents (length, force), applied with a dataset 164 to unlabelled records
+               "unit_exponents": tuple(int(dset.get(k, 0) or 0) for k in (
+                   "ordinate_len_unit_exp", "ordinate_force_unit_exp", "orddenom_len_unit_exp",
+                   "orddenom_force_unit_exp"))},
     )
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from recepfl import io, uff, units
+from recepfl import io, store, uff, units
 from recepfl.errors import DataError
 
 from test_io import assert_cli_error, imported, pyuff_frf_set, sdof_frf, write_pyuff
@@ -167,3 +167,69 @@ def test_axis_factor_of_time_records():
     assert units.axis_factor("ms", True, "x") == 1e-3 and units.axis_factor("s", True, "x") == 1.0
     with pytest.raises(DataError, match="frequency unit"):
         units.axis_factor("Hz", True, "x")
+
+
+def _unlabelled_file(tmp_path, scale, system=None, exponents=(0, 0, 0, 0)):
+    """An SDOF accelerance record with no unit label, written as `scale` × SI, with an optional
+    dataset 164 (code, description, length factor, force factor) in the UFF convention
+    (SI = file value / factor^exponent)."""
+    import pyuff
+
+    df = 0.5
+    freq = df * np.arange(1, 101)
+    A, H = sdof_frf(freq, 12)
+    dset = pyuff_frf_set(A * scale, df, 1, 3, 1, 3, 12, f0=df)
+    for key, value in zip(("ordinate_len_unit_exp", "ordinate_force_unit_exp", "orddenom_len_unit_exp",
+                           "orddenom_force_unit_exp"), exponents):
+        dset[key] = value
+    sets = [dset]
+    if system is not None:
+        code, description, length, force = system
+        sets.insert(0, pyuff.prepare_164(units_code=code, units_description=description, temp_mode=1, length=length,
+                                         force=force, temp=1.0, temp_offset=273.15))
+    return write_pyuff(tmp_path / "a.uff", sets), H
+
+
+@pytest.mark.parametrize("system, exponents, scale", [
+    ((9, "mm, newton", 1000.0, 1.0), (1, 0, 0, 1), 1000.0),          # (mm/s²)/N
+    ((5, "mm, millinewton", 1000.0, 1000.0), (1, 0, 0, 1), 1.0),       # (mm/s²)/mN = (m/s²)/N
+    ((7, "inch, pound-force", 1 / IN, 1 / LBF), (1, 0, 0, 1), LBF / IN),   # (in/s²)/lbf
+    ((9, "mm, newton", 1000.0, 1.0), (1, -1, 0, 0), 1000.0),         # the whole ratio on the ordinate
+])
+def test_unlabelled_records_in_a_dataset_164_system_are_converted(tmp_path, system, exponents, scale):
+    path, H = _unlabelled_file(tmp_path, scale, system, exponents)
+    from test_io import run
+
+    code, text = run("import", path, "-o", tmp_path / "frf.h5")
+    assert code == 0 and "dataset 164" in text and "warning" in text, text
+    np.testing.assert_allclose(store.read(tmp_path / "frf.h5", "frf")["frf/H"][:, 0, 0], H, rtol=1e-9)
+
+
+def test_unlabelled_records_without_exponents_in_a_non_si_system_are_refused(tmp_path):
+    path, _ = _unlabelled_file(tmp_path, 1000.0, (9, "mm, newton", 1000.0, 1.0))
+    assert_cli_error(tmp_path, [path], "dataset 164", "not SI", "--units")
+
+
+def test_unlabelled_records_are_si_with_a_warning_unless_the_file_says_si(tmp_path):
+    from test_io import run
+
+    path, H = _unlabelled_file(tmp_path, 1.0)
+    code, text = run("import", path, "-o", tmp_path / "frf.h5")
+    assert code == 0 and "no unit label" in text and "taken as SI" in text, text
+    np.testing.assert_allclose(store.read(tmp_path / "frf.h5", "frf")["frf/H"][:, 0, 0], H, rtol=1e-9)
+    path, H = _unlabelled_file(tmp_path, 1.0, (1, "SI", 1.0, 1.0))
+    code, text = run("import", path, "-o", tmp_path / "b.h5")
+    assert code == 0 and "warning" not in text, text
+
+
+def test_csv_units_header_line(tmp_path):
+    from test_io import run
+
+    freq = 0.5 * np.arange(1, 101)
+    A, H = sdof_frf(freq, 12)
+    rows = "\n".join(f"{f:.12e},{a.real:.12e},{a.imag:.12e}" for f, a in zip(freq, A / G))
+    path = tmp_path / "g.csv"
+    path.write_text(f"# recepfl-csv 1\n# quantity = accelerance\n# units = g/N\nfreq_hz,re(1:+3/1:+3),im(1:+3/1:+3)\n{rows}\n")
+    code, text = run("import", path, "-o", tmp_path / "frf.h5")
+    assert code == 0 and "warning" not in text, text
+    np.testing.assert_allclose(store.read(tmp_path / "frf.h5", "frf")["frf/H"][:, 0, 0], H, rtol=1e-9)

@@ -94,6 +94,8 @@ def read_csv(path) -> list[Record]:
     sigma = meta.get("window_decay")
     if sigma is not None:
         sigma = strict_number(sigma, str(path), "header field window_decay", minimum=0.0)
+    # values are SI by the layout's definition unless the header names a unit (``# units = g/N``)
+    label = meta.get("units") or f"{uff.SI_UNITS[ordinate]}/N"
     records = []
     for index, (key, cols) in enumerate(parts.items()):
         if "re" not in cols or "im" not in cols:
@@ -101,7 +103,7 @@ def read_csv(path) -> list[Record]:
         common = dict(path=path, index=index, rsp_node=key[0], rsp_dir=key[1], ref_node=key[2], ref_dir=key[3],
                       x=freq, extra={"abscissa_type": uff.FREQUENCY_AXIS,
                                      "id2": f"sigma_w={sigma!r}" if sigma else ""})
-        records.append(Record(func_type=FUNC_FRF, ordinate=ordinate, denominator=FORCE,
+        records.append(Record(func_type=FUNC_FRF, ordinate=ordinate, denominator=FORCE, ordinate_units=label,
                               data=cols["re"] + 1j * cols["im"], **common))
         if "coh" in cols:
             records.append(Record(func_type=FUNC_COHERENCE, ordinate=0, denominator=0, data=cols["coh"], **common))

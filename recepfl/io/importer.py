@@ -14,7 +14,7 @@ from ..uff import FORCE, FUNC_COHERENCE, FUNC_FRF, FUNC_TIME, Record
 from .assemble import QUANTITY, Entry, FrfMatrix, assemble
 from .csvfile import read_csv
 from .options import ImportOptions, _default_lookup
-from .record import _check_frequency_axis, _check_values, _force_sign, _unit_factor, strict_number
+from .record import _check_frequency_axis, _check_values, _force_sign, _unit_factor, strict_number, unlabelled_units
 from .timerecords import _time_entries
 
 #: window decay written by recepfl synth into the id2 line of a windowed FRF set
@@ -86,6 +86,9 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
         if not usable:
             names = ", ".join(sorted({uff.FUNC_NAMES.get(k, str(k)) for k in kinds}))
             raise InputFileError(f"{path}: no FRF or time sets (its dataset 58 functions are: {names})")
+        note = unlabelled_units(path, records, info, options)
+        if note:
+            warnings.append(note)
         for r in records:
             if r.func_type == FUNC_FRF:
                 frf_records.append(r)

@@ -60,7 +60,8 @@ def _unit_factor(record: Record, options: "ImportOptions") -> float:
     """SI factor of a record's values from its unit labels (:mod:`recepfl.units`, both halves of an FRF).
 
     ``options.units`` (``--units``) replaces the file's labels; an empty or ``NONE`` label counts
-    as SI; an unknown label is a :class:`DataError` that asks for ``--units``; a channel in volts
+    as SI, or as the file's dataset 164 unit system by the record's unit exponents
+    (:func:`unlabelled_units`); an unknown label is a :class:`DataError` that asks for ``--units``; a channel in volts
     needs its sensitivity (``--force-sensitivity`` N/V, ``--response-sensitivity`` SI/V).
     """
     quantity = _QUANTITY_OF_TYPE.get(record.ordinate)
@@ -72,8 +73,10 @@ def _unit_factor(record: Record, options: "ImportOptions") -> float:
             unit = units.lookup(options.units)
         else:
             unit = _file_unit(record, record.ordinate_units, "force")
-        return 1.0 if unit is None else units.channel_factor(unit, units.FORCE, options.force_sensitivity,
-                                                             record.where, "--force-sensitivity N_PER_V")
+        if unit is None:
+            return 1.0 / _system_factor(record, 0)
+        return units.channel_factor(unit, units.FORCE, options.force_sensitivity, record.where,
+                                    "--force-sensitivity N_PER_V")
     if quantity is None:
         return 1.0          # refused elsewhere (not a response quantity)
     force_unit = None
@@ -87,6 +90,8 @@ def _unit_factor(record: Record, options: "ImportOptions") -> float:
             response_unit, force_unit = ratio.response, ratio.force
     factor = 1.0 if response_unit is None else units.channel_factor(
         response_unit, quantity, options.response_sensitivity, record.where, "--response-sensitivity SI_PER_V")
+    if response_unit is None:
+        factor /= _system_factor(record, 0)
     if record.func_type != FUNC_FRF:
         return factor
     if force_unit is None:
@@ -94,7 +99,21 @@ def _unit_factor(record: Record, options: "ImportOptions") -> float:
     if force_unit is not None:
         factor /= units.channel_factor(force_unit, units.FORCE, options.force_sensitivity, record.where,
                                        "--force-sensitivity N_PER_V")
+    elif given is None:
+        factor *= _system_factor(record, 2)
     return factor
+
+
+def _system_factor(record: Record, first: int) -> float:
+    """File units → SI of an unlabelled half of a record (``first`` 0: ordinate, 2: denominator)
+    from its unit exponents and the file's dataset 164 (``record.extra["uff164"]``, set by the
+    importer): SI = value / (L^length_exp · F^force_exp), with L and F the 164 factors. 1 when the
+    file has no non-SI dataset 164."""
+    system = record.extra.get("uff164")
+    if not system:
+        return 1.0
+    length_exp, force_exp = record.extra.get("unit_exponents", (0, 0, 0, 0))[first:first + 2]
+    return float(system["length"]) ** length_exp * float(system["force"]) ** force_exp
 
 
 def _file_unit(record: Record, label: str, quantity: str):
@@ -117,3 +136,35 @@ def _force_sign(options: "ImportOptions", in_dof: int) -> int:
     if options.flip_force or (options.flip_force_at and in_dof in options.flip_force_at):
         return -1
     return 1
+
+
+def unlabelled_units(path, records: list[Record], info, options: ImportOptions) -> str | None:
+    """What the records of one file without a unit label are taken as; a warning line, or None.
+
+    Without ``--units``, an FRF or time record whose ordinate label is empty or ``NONE`` is in SI
+    when the file says so (a dataset 164 of factors 1) — no warning; in the file's dataset 164
+    units by the record's unit exponents (records 9–10) when that system is not SI — converted,
+    with a warning; a non-SI system and all exponents 0 is a :class:`DataError`; no dataset 164 at
+    all: taken as SI, with a warning that names the assumption.
+    """
+    from .. import uff
+
+    if options.units:
+        return None
+    bare = [r for r in records if r.func_type in (FUNC_FRF, FUNC_TIME) and units.is_absent(r.ordinate_units)]
+    if not bare:
+        return None
+    system = uff.model_info(path, info).get("units") if 164 in info.set_types else None
+    if system is None:
+        return (f"{path}: {len(bare)} record(s) carry no unit label and the file no units set (dataset 164): "
+                "taken as SI (m, N; accelerance (m/s²)/N); give --units LABEL (e.g. g/N) if they are not")
+    if np.isclose(system["length"], 1.0) and np.isclose(system["force"], 1.0):
+        return None
+    described = f"{system['description'] or 'unnamed'}, length factor {system['length']:g}, force {system['force']:g}"
+    if not any(any(r.extra.get("unit_exponents", ())) for r in bare):
+        raise DataError(f"{path}: the file's units (dataset 164: {described}) are not SI and its records carry "
+                        "no unit label and no unit exponents: name the unit with --units LABEL (e.g. --units mm/s2/N)")
+    for r in bare:
+        r.extra["uff164"] = system
+    return (f"{path}: {len(bare)} record(s) without a unit label converted to SI from the file's units "
+            f"(dataset 164: {described}) by their unit exponents")
