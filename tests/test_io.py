@@ -708,3 +708,13 @@ def test_crlf_line_ends_and_uneven_abscissa(rig, tmp_path):
     stored, _ = imported(tmp_path, path, name="uneven.h5")
     np.testing.assert_allclose(stored["frf/freq"], f)
     np.testing.assert_allclose(stored["frf/H"][:, 0, 0], rig.receptance(f)[:, 0, 0], rtol=1e-9)
+
+
+@pytest.mark.parametrize("transform", [np.abs, lambda a: 20 * np.log10(np.abs(a)), np.real])
+def test_real_frf_export_is_refused(tmp_path, transform):
+    # a magnitude, dB or real-part export has no phase: fitting it gives poles of nothing
+    freq = 0.5 * np.arange(1, 101)
+    A, _ = sdof_frf(freq, 12)
+    dset = pyuff_frf_set(A, 0.5, 1, 3, 1, 3, 12, f0=0.5)
+    dset["data"] = transform(A).astype(float)
+    assert_cli_error(tmp_path, [write_pyuff(tmp_path / "a.uff", [dset])], "the FRF is real", "imaginary")

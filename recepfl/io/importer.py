@@ -153,6 +153,9 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
             warnings.append(f"{r.where}: denominator data type unknown (0), taken as force")
         if r.extra.get("abscissa_type") not in (0, uff.FREQUENCY_AXIS):
             raise DataError(f"{r.where}: FRF abscissa type {r.extra.get('abscissa_type')} is not frequency (18)")
+        if not np.iscomplexobj(r.data) or not np.any(np.imag(r.data)):
+            raise DataError(f"{r.where}: the FRF is real (no imaginary part: a magnitude or dB export?); a modal fit "
+                            "needs the complex FRF: export it as real and imaginary parts")
         out = map_dof(r, r.rsp_node, r.rsp_dir, "response")
         inp = map_dof(r, r.ref_node, r.ref_dir, "reference")
         if out is None or inp is None:
