@@ -32,3 +32,8 @@ class FitError(DataError):
 
 class UnstableError(RecepflError):
     """A simulation diverged or a closed loop is unstable."""
+
+
+class RecepflWarning(UserWarning):
+    """A result that is valid but doubtful (the library's one-line warnings; the CLI prints them
+    as ``warning: …`` without a category)."""

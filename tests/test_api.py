@@ -213,3 +213,27 @@ def test_sweep_refuses_a_fit_without_controller_data():
     modal = recepfl.fit(recepfl.read_frf(SHARED / "real_frf" / "beam_accelerance.uff"))
     with pytest.raises(DataError, match="no controller data"):
         recepfl.sweep(modal, recepfl.GapFriction(dof=3, gap=1e-4, k2=1e4, eps=1e-3), amplitudes=[1e-5])
+
+
+@pytest.mark.parametrize("settings, needle", [
+    ({"gap": 0.035, "k2": 1722.6}, "no amplitude reaches the gap"),        # 35 mm written for 35 µm
+    ({"gap": 35e-6, "k2": 1722.6e6}, "check its unit"),                    # N/mm × 1e6
+    ({"gap": 35e-6, "k2": 1.7226}, "check its unit"),                      # N/mm given as N/m
+])
+def test_sweep_warns_on_settings_that_are_valid_but_unmeant(chain, settings, needle):
+    import recepfl
+    from recepfl.errors import RecepflWarning
+
+    nl = recepfl.GapFriction(dof=3, eps=0.3954, **settings)
+    with pytest.warns(RecepflWarning, match=needle):
+        recepfl.sweep(chain["modal"], nl, amplitudes=[10e-6, 1e-3])
+
+
+def test_sweep_of_the_rig_settings_warns_nothing(chain):
+    import warnings
+
+    import recepfl
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        recepfl.sweep(chain["modal"], chain["nl"], amplitudes=[10e-6, 1e-3])

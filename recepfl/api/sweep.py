@@ -177,6 +177,34 @@ class Sweep(StageResult):
         return draw_spec_panel(spec, panel_index(spec, f"H{int(out)}{int(inp)}"), ax)
 
 
+#: k2 outside this range × the fitted stiffness k_dd at the nonlinear DOF is taken as a unit slip
+K2_PLAUSIBLE = (1e-3, 1e3)
+
+
+def _warn_implausible(modal, nonlinearity: GapFriction, X) -> None:
+    """One-line warnings (:func:`warnings.warn`) for settings that give a valid but likely unmeant
+    sweep: no amplitude reaching the gap (H_nl = H_L everywhere: a gap in mm given as m?) and a
+    setting spring k2 orders of magnitude off the fitted stiffness at its DOF (N/mm for N/m?)."""
+    import warnings
+
+    from ..errors import RecepflWarning
+
+    if np.max(X) <= nonlinearity.gap:
+        warnings.warn(f"no amplitude reaches the gap (largest X {np.max(X):.3g} m ≤ gap {nonlinearity.gap:.3g} m): "
+                      "H_nl is the linear receptance at every amplitude; check the gap and the amplitudes (m)",
+                      RecepflWarning, stacklevel=3)
+    stiffness = modal.dynamic_stiffness
+    if stiffness is None or nonlinearity.k2 <= 0:
+        return
+    index = [int(d) for d in modal.dofs].index(int(nonlinearity.dof))
+    k_dd = abs(float(stiffness[2][index, index]))
+    ratio = nonlinearity.k2 / k_dd if k_dd > 0 else np.inf
+    if not K2_PLAUSIBLE[0] <= ratio <= K2_PLAUSIBLE[1]:
+        warnings.warn(f"k2 = {nonlinearity.k2:.4g} N/m is {ratio:.3g} × the fitted stiffness k{nonlinearity.dof}"
+                      f"{nonlinearity.dof} = {k_dd:.4g} N/m at the nonlinear DOF: check its unit (N/m)", RecepflWarning,
+                      stacklevel=3)
+
+
 def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
               stepped_sine_amplitudes=None, progress=None, streamed=False) -> tuple[dict, dict]:
     """The datasets and group attributes of sweep.h5, H_nl as :class:`recepfl.store.Blocks`
@@ -197,6 +225,7 @@ def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, step
     model = modal.model
     law = nonlinearity.law(modal.dofs)
     X = check_amplitudes(amplitudes, "amplitudes") if amplitudes is not None else default_amplitudes(law.gap)
+    _warn_implausible(modal, nonlinearity, X)
     freq = np.asarray(modal.file["modal/freq"] if freq is None else freq, float)
     n = modal.dofs.size
     # streamed: one block of amplitudes (and its describing function) and the model's receptance;

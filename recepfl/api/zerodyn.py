@@ -134,7 +134,9 @@ def zero_dynamics(sweep, actuated=(1,), method: str = "both", modes: int | None 
         if warn is None:
             import warnings
 
-            warnings.warn(message, stacklevel=2)
+            from ..errors import RecepflWarning
+
+            warnings.warn(message, RecepflWarning, stacklevel=2)
         else:
             warn(message)
     group = result.attributes()

@@ -361,11 +361,15 @@ def library_warnings(caught) -> list[str]:
     They come after the command's own checks passed (every stored number is validated), so
     they are reported, not fatal.
     """
+    from ..errors import RecepflWarning
+
     counts: dict[tuple, int] = {}
     for w in caught:
-        key = (w.category.__name__, one_line(w.message))
+        ours = issubclass(w.category, RecepflWarning)     # recepfl's own doubt: said as it is
+        key = (None if ours else w.category.__name__, one_line(w.message))
         counts[key] = counts.get(key, 0) + 1
-    return [f"{category}: {message}" + (f" ({count}×)" if count > 1 else "") + " — the results were checked"
+    return [(message if category is None else f"{category}: {message}") + (f" ({count}×)" if count > 1 else "")
+            + ("" if category is None else " — the results were checked")
             for (category, message), count in counts.items()]
 
 
