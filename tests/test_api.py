@@ -237,3 +237,16 @@ def test_sweep_of_the_rig_settings_warns_nothing(chain):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         recepfl.sweep(chain["modal"], chain["nl"], amplitudes=[10e-6, 1e-3])
+
+
+def test_design_warns_when_the_assigned_frequency_is_outside_the_fitted_band(chain):
+    import warnings
+
+    import recepfl
+    from recepfl.errors import RecepflWarning
+
+    with pytest.warns(RecepflWarning, match="outside the fitted band 3–25 Hz"):
+        recepfl.design(chain["modal"], fn=30, zeta=0.1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        recepfl.design(chain["modal"], fn=16, zeta=0.1)

@@ -74,6 +74,7 @@ class Controller:
         stiffness = dynamic_stiffness_from_stored(modal.file)
         self.gains = design_controller(*stiffness, index, fn, zeta)
         self.fn, self.zeta = self.gains.fn, self.gains.zeta
+        warn_outside_band(modal, self.fn)
         self.loop = _loop_overrides(loop)  # checked with the rig's [loop] table at simulate
 
     @property
@@ -149,6 +150,23 @@ class Controller:
                                 f".from_h5({str(path)!r}), fn=…, zeta=…)")
         return cls(modal, group["actuated_dofs"], group["fn"], group["zeta"], json.loads(group.get("loop", "{}")),
                    kind=group.get("design", "paper"))
+
+
+def warn_outside_band(modal, fn) -> None:
+    """A one-line :class:`~recepfl.errors.RecepflWarning` when an assigned natural frequency lies
+    outside the band the modal model was fitted in: the gains then rest on receptances the
+    measurement did not reach (the fitted m s² + c s + k extrapolated)."""
+    band = modal.band
+    fn = np.atleast_1d(np.asarray(fn, float))
+    outside = fn[(fn < band[0]) | (fn > band[1])] if band is not None else fn[:0]
+    if outside.size:
+        import warnings
+
+        from ..errors import RecepflWarning
+
+        warnings.warn(f"assigned f_n {', '.join(f'{f:g}' for f in np.unique(outside))} Hz outside the fitted band "
+                      f"{band[0]:g}–{band[1]:g} Hz: the gains rest on the model extrapolated beyond the measured "
+                      "receptances; fit a band that holds it", RecepflWarning, stacklevel=3)
 
 
 def design(modal, fn, zeta, loop=None, actuated=(1,), kind: str = "paper") -> Controller:

@@ -182,6 +182,10 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
     _check_size(setup, len(cases), open_loop)
     workers = workers or closedloop.default_workers()
     closedloop.check_cases(setup, cases)
+    if matrix is not None:
+        from .control import warn_outside_band
+
+        warn_outside_band(controller.modal, [fn for fn, _ in cases if fn not in controller.fn])  # its own: said
     gains = closedloop.design_cases(setup, cases)   # before any hit: an unreachable assignment fails here
     if on_designed is not None:
         on_designed(gains)
