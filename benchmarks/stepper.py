@@ -7,10 +7,13 @@ controller's gains are taken as data). The method differs on purpose:
 * per region r the step propagators P_r(τ) = e^{A_r τ} and Q_r(τ) = ∫₀^τ e^{A_r s} ds [B_r | c_r]
   are tabulated for τ = dt/2^j, j = 0 … LEVELS (one ``expm`` of an augmented matrix each);
 * a step is y ← P(dt) y + Q(dt) [f; 1]; its end state is tested against the region directly
-  (the sign of x ∓ g, of ẋ, the friction band of a stuck mass); only when the test fails is
-  the step split into halves, recursively (an explicit stack), down to dt/2^(LEVELS − 4) (≈ 1e-16 s
-  at 10 kHz), where the crossing is taken, the switched quantity set exactly (x = ±g or ẋ = 0)
-  and the region decided by the sign of the acceleration it would have;
+  (the sign of x ∓ g, of ẋ, the friction band of a stuck mass), for the sliding regions on the
+  four scalars x, ẋ of DOF d at both ends (inline, no arrays passed: numba reference-counts the
+  arrays passed to a function, which cost ~80 ns a step when the test took the state vectors);
+  only when the test fails is the step split into halves, recursively (an explicit stack, in a
+  function of its own), down to dt/2^(LEVELS − 4) (≈ 1e-16 s at 10 kHz), where the crossing is
+  taken, the switched quantity set exactly (x = ±g or ẋ = 0) and the region decided by the sign
+  of the acceleration it would have;
 * the time left after a crossing is covered by the untaken halves, in the new region.
 
 A turning point of x near a gap inside a step (the gap touched and left within 0.1 ms) is
@@ -73,6 +76,7 @@ def tables(M, C, K, d, k2, eps, g1, g2, dt):
 
 @numba.njit(cache=True, inline="always")
 def _gap(x, v, g1, g2, k2, eps):
+    # eqs (7)–(8) written again on purpose: the yardstick shares no code with recepfl
     if x >= g2:
         fk = k2 * (x - g2)
     elif x <= -g1:
@@ -110,15 +114,18 @@ def _settle(Mi, K, C, y, f, d, right, g1, g2, k2, eps):
 
 
 @numba.njit(cache=True, inline="always")
-def _valid(r, y0, y1, f, d, n, g1, g2, k2, eps, Mi, K, C, span):
-    """True when the piece from y0 to y1 stayed in region r."""
-    x, v = y1[d], y1[n + d]
+def _slides(r, x0, v0, x, v, g1, g2, span):
+    """True when a piece from (x0, v0) to (x, v) of DOF d stayed in the sliding region r.
+
+    Scalars only: it is evaluated every step, and numba reference-counts the arrays passed to a
+    function (~80 ns a step when this test took the state vectors).
+    """
     if r == OPEN:   # on an edge it just left (x = g, moving away) counts as open
         if not (-g1 < x < g2 or (x == g2 and v <= 0) or (x == -g1 and v >= 0)):
             return False
-        if y0[n + d] * v < 0:   # a turning point inside: could it have touched a gap?
-            reach = max(abs(y0[n + d]), abs(v)) * span
-            return max(y0[d], x) + reach < g2 and min(y0[d], x) - reach > -g1
+        if v0 * v < 0:   # a turning point inside: could it have touched a gap?
+            reach = max(abs(v0), abs(v)) * span
+            return max(x0, x) + reach < g2 and min(x0, x) - reach > -g1
         return True
     if r == R_POS:     # moving into the closed gap: it ends when ẋ reverses
         return v > 0
@@ -126,10 +133,15 @@ def _valid(r, y0, y1, f, d, n, g1, g2, k2, eps, Mi, K, C, span):
         return v < 0
     if r == R_NEG:
         return v < 0 and x > g2
-    if r == L_POS:
-        return v > 0 and x < -g1
-    right = r == S_RIGHT
-    return _settle(Mi, K, C, y1, f, d, right, g1, g2, k2, eps) == r
+    return v > 0 and x < -g1     # L_POS
+
+
+@numba.njit(cache=True)
+def _valid(r, y0, y1, f, d, n, g1, g2, k2, eps, Mi, K, C, span):
+    """True when the piece from y0 to y1 stayed in region r."""
+    if r != S_RIGHT and r != S_LEFT:
+        return _slides(r, y0[d], y0[n + d], y1[d], y1[n + d], g1, g2, span)
+    return _settle(Mi, K, C, y1, f, d, r == S_RIGHT, g1, g2, k2, eps) == r
 
 
 @numba.njit(cache=True)
@@ -176,8 +188,49 @@ def _piece(P, Q, r, j, y, f, out):
 
 
 @numba.njit(cache=True)
+def _subdivide(P, Q, Mi, K, C, r, y, y1, f, d, g1, g2, k2, eps, dt, stack):
+    """A step whose end state left region r: halves, recursively, until the crossing is taken.
+
+    Returns the region at the end of the step, or −1 when no region accepts the state.
+    """
+    n = f.shape[0]
+    sp = 0
+    stack[sp] = 1
+    stack[sp + 1] = 1
+    sp += 2
+    pieces = 0
+    while sp > 0:
+        sp -= 1
+        pieces += 1
+        if pieces > 100_000:
+            return -1
+        j = stack[sp]
+        _piece(P, Q, r, j, y, f, y1)
+        span = dt / 2.0**j
+        if r != S_RIGHT and r != S_LEFT:
+            ok = _slides(r, y[d], y[n + d], y1[d], y1[n + d], g1, g2, span)
+        else:
+            ok = _valid(r, y, y1, f, d, n, g1, g2, k2, eps, Mi, K, C, span)
+        if ok:
+            for i in range(y.shape[0]):
+                y[i] = y1[i]
+        elif j >= LEVELS - 4:  # (shorter pieces may not move x by an ulp)
+            for i in range(y.shape[0]):
+                y[i] = y1[i]
+            r = _switch(r, y, f, d, n, g1, g2, k2, eps, Mi, K, C)
+        else:
+            stack[sp] = j + 1
+            stack[sp + 1] = j + 1
+            sp += 2
+    return r
+
+
+@numba.njit(cache=True)
 def run(P, Q, Mi, K, C, d, g1, g2, k2, eps, dt, Kx, Kv, cancel, f_ext, hammer, x_out):
-    """One hit of the sampled closed loop (single actuator at DOF 0); x_out (T, n) filled."""
+    """One hit of the sampled closed loop (single actuator at DOF 0); x_out (T, n) filled.
+
+    Returns the final region, or −1 − k when no region accepts the state in step k.
+    """
     T, n = x_out.shape
     N = 2 * n
     y = np.zeros(N)
@@ -186,36 +239,31 @@ def run(P, Q, Mi, K, C, d, g1, g2, k2, eps, dt, Kx, Kv, cancel, f_ext, hammer, x
     f = np.zeros(n)
     stack = np.zeros(2 * LEVELS + 2, dtype=np.int64)
     r = OPEN
+    inv_dt = 1.0 / dt
     for k in range(T):
         u = 0.0
         for i in range(n):
-            x_out[k, i] = y[i]
-            vi = (y[i] - prev[i]) / dt
-            u += Kx[i] * y[i] + Kv[i] * vi
-            prev[i] = y[i]
+            xi = y[i]
+            x_out[k, i] = xi
+            u += Kx[i] * xi + Kv[i] * ((xi - prev[i]) * inv_dt)
         if cancel:
-            u += _gap(y[d], (y[d] - x_out[k - 1, d]) / dt if k > 0 else 0.0, g1, g2, k2, eps)
-        f[:] = 0.0
+            u += _gap(y[d], (y[d] - prev[d]) * inv_dt, g1, g2, k2, eps)
+        for i in range(n):
+            prev[i] = y[i]
+            f[i] = 0.0
         f[hammer] = f_ext[k]
         f[0] += u
-        sp = 0
-        stack[sp] = 0
-        sp += 1
-        pieces = 0
-        while sp > 0:
-            sp -= 1
-            pieces += 1
-            if pieces > 100_000:  # a state no region accepts: give up on the step
+        # the whole step first; only a step that leaves its region is subdivided
+        _piece(P, Q, r, 0, y, f, y1)
+        if r != S_RIGHT and r != S_LEFT:
+            ok = _slides(r, y[d], y[n + d], y1[d], y1[n + d], g1, g2, dt)
+        else:
+            ok = _valid(r, y, y1, f, d, n, g1, g2, k2, eps, Mi, K, C, dt)
+        if ok:
+            for i in range(N):
+                y[i] = y1[i]
+        else:
+            r = _subdivide(P, Q, Mi, K, C, r, y, y1, f, d, g1, g2, k2, eps, dt, stack)
+            if r < 0:
                 return -1 - k
-            j = stack[sp]
-            _piece(P, Q, r, j, y, f, y1)
-            if _valid(r, y, y1, f, d, n, g1, g2, k2, eps, Mi, K, C, dt / 2.0**j):
-                y[:] = y1
-            elif j >= LEVELS - 4:  # (shorter pieces may not move x by an ulp)
-                y[:] = y1
-                r = _switch(r, y, f, d, n, g1, g2, k2, eps, Mi, K, C)
-            else:
-                stack[sp] = j + 1
-                stack[sp + 1] = j + 1
-                sp += 2
     return r
