@@ -397,6 +397,24 @@ def test_parallel_matrix_equals_serial(rig, exact_dyn):
         assert a["zeta_identified"] == b["zeta_identified"]
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_matrix_hands_each_case_to_on_case(rig, exact_dyn, workers):
+    # on_case sees every case once with its full result; what it returns is what the list keeps
+    setup = _setup(rig, exact_dyn)
+    cases = [(13.5, 0.1), (19.0, 0.05), (16.0, 0.3)]
+    seen = {}
+
+    def take(index, result):
+        seen[index] = result
+        return index * 10
+
+    kept = cl.run_matrix(setup, cases, workers=workers, on_case=take)
+    assert kept == [0, 10, 20] and sorted(seen) == [0, 1, 2]
+    for i, (fn, zeta) in enumerate(cases):
+        assert seen[i]["fn_assigned"] == fn and seen[i]["zeta_assigned"] == zeta
+        assert set(cl.CASE_DATASETS) <= set(seen[i])
+
+
 @pytest.mark.parametrize("text, message", [
     ("[matrix]\nfn = [16.0]\n", "needs a [matrix] table"),
     ("[matrix]\nfn = [16.0, -1]\nzeta = [0.1]\n", "natural frequency"),

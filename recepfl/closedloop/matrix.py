@@ -76,21 +76,29 @@ class _ForkedWorkers:
 
 def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: int = 1,
                on_done: Callable[[int, int], None] | None = None,
-               controllers: Sequence[control.Controller] | None = None) -> list[dict]:
+               controllers: Sequence[control.Controller] | None = None,
+               on_case: Callable[[int, dict], object] | None = None) -> list:
     """Every (f_n, ζ) case, in parallel on ``workers`` processes (fork: the compiled kernels and
-    the plant are inherited), results in the order of ``cases``; ``on_done(done, total)``
-    reports progress; ``controllers`` (from :func:`design_cases`) saves designing them again."""
+    the plant are inherited), results in the order of ``cases``.
+
+    ``on_done(done, total)`` reports progress; ``controllers`` (from :func:`design_cases`) saves
+    designing them again. ``on_case(index, result)``, called in this process as each case
+    finishes (in the order they finish, ``index`` its position in ``cases``), may take the
+    result away (e.g. write it to a file): what it returns is kept in its place in the
+    returned list (the result itself, a summary, or None to keep nothing).
+    """
     prepare(setup)
     check_cases(setup, cases)
     if controllers is None:
         controllers = design_cases(setup, cases)  # an unreachable assignment fails here, before any hit
-    results: list[dict | None] = [None] * len(cases)
+    results: list = [None] * len(cases)
     jobs = [(i, fn, zeta, ctl) for i, ((fn, zeta), ctl) in enumerate(zip(cases, controllers))]
     workers = max(1, min(int(workers), len(cases)))
     if workers == 1 or "fork" not in mp.get_all_start_methods():
         with _one_blas_thread():
             for done, job in enumerate(jobs, 1):
-                results[job[0]] = run_case(setup, job[1], job[2], job[3])
+                res = run_case(setup, job[1], job[2], job[3])
+                results[job[0]] = on_case(job[0], res) if on_case else res
                 if on_done:
                     on_done(done, len(jobs))
         return results
@@ -100,7 +108,7 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
         for done, (i, res) in enumerate(pool.run(jobs), 1):
             last = res["x"].shape[0]  # shorter when the loop diverged
             res["t"], res["f_ext"] = t[:last].copy(), f_ext[:last].copy()
-            results[i] = res
+            results[i] = on_case(i, res) if on_case else res
             if on_done:
                 on_done(done, len(jobs))
     return results
