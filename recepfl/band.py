@@ -14,7 +14,9 @@ frequency, and with it the coherence. Without ``--band`` the band is
 
 * from half the first resonance: the first peak of the RMS measured quantity over the FRFs
   that stands at least 20 dB (a factor 10) above the median level of the lines below it,
-  on a spectrum smoothed over 3 lines;
+  on a spectrum smoothed over 3 lines — looked for, and the band begun, no lower than the
+  first line where the coherence (median over the FRFs, smoothed) reaches 0.8: a hammer
+  test's lowest lines are often noise, and noise has peaks too;
 * to the first line where the force spectrum (frf.h5 ``/frf/force_spectrum``, H1 imports)
   has fallen 20 dB below its level at the lowest lines, or where the coherence (median over
   the FRFs, smoothed over 1 % of the lines) falls below 0.8 for good; else the last line.
@@ -106,7 +108,7 @@ def automatic_band(freq, H, power: int, coherence=None, force_spectrum=None) -> 
     Q = (2 * np.pi * freq)[:, None] ** power * H.reshape(freq.size, -1)
     reasons = []
     fmin, fmax = float(freq[0]), float(freq[-1])
-    top = freq.size - 1
+    bottom, top = 0, freq.size - 1
     if force_spectrum is not None:
         spectrum = np.mean(np.asarray(force_spectrum, dtype=float).reshape(freq.size, -1), axis=1)
         smooth = _smooth(spectrum, max(freq.size // 100, 1))
@@ -123,11 +125,16 @@ def automatic_band(freq, H, power: int, coherence=None, force_spectrum=None) -> 
         if good.size and good[-1] < top:
             top = int(good[-1])
             reasons.append(f"the coherence stays below {MIN_COHERENCE:g} above {freq[top]:.4g} Hz")
+        if good.size and good[0] > 0:
+            bottom = int(good[0])
+            fmin = float(freq[bottom])
     fmax = float(freq[top])
-    first = first_resonance(freq[: top + 1], Q[: top + 1])
-    if first is not None and 0.5 * first > freq[0]:
+    first = first_resonance(freq[bottom: top + 1], Q[bottom: top + 1])
+    if first is not None and 0.5 * first > fmin:
         fmin = float(freq[np.searchsorted(freq, 0.5 * first)])
         reasons.insert(0, f"from half the first resonance ({first:.4g} Hz)")
+    elif bottom > 0:
+        reasons.insert(0, f"from {fmin:.4g} Hz, where the coherence reaches {MIN_COHERENCE:g}")
     if not reasons:
         reasons.append("all lines")
     return AutoBand(band=(fmin, fmax), reasons=reasons)

@@ -202,3 +202,27 @@ def test_lscf_poles_and_the_refined_fit_on_the_rig(rig, exact_modal):
     np.testing.assert_allclose(np.sort_complex(poles), np.sort_complex(exact_modal.poles), rtol=2e-3)
     result = fit_frf(freq, rig.receptance(freq)[:, :, :1], [1, 2, 3], [1], band=(1, 30))
     np.testing.assert_allclose(result.model.poles, exact_modal.poles, rtol=1e-9)
+
+
+def test_automatic_band_starts_where_the_coherence_comes_up():
+    # 2-DOF chain (closed form, modes 7.45 and 24.0 Hz) measured in accelerance with junk below
+    # ~5 Hz that has peaks of its own; the coherence is the H1 one of that noise. Without the
+    # coherence the "first resonance" is a noise peak and the band starts near 0.5 Hz
+    from recepfl.band import automatic_band
+
+    rng = np.random.default_rng(3)
+    m, k = np.diag([1.0, 2.0]), np.array([[2e4, -1e4], [-1e4, 1e4]])
+    freq = np.arange(0.5, 60, 0.25)
+    omega = 2 * np.pi * freq
+    H = np.linalg.inv(k[None] - omega[:, None, None] ** 2 * m[None] + 1j * omega[:, None, None] * 0.002 * k[None])
+    A = -(omega**2)[:, None, None] * H
+    junk = 5 * np.abs(A).max() * np.exp(-freq / 1.5)[:, None, None]
+    noise = junk * (rng.normal(size=A.shape) + 1j * rng.normal(size=A.shape))
+    measured = (A + noise) / -(omega**2)[:, None, None]
+    coherence = np.abs(A) ** 2 / (np.abs(A) ** 2 + 2 * junk**2)
+    crossing = freq[np.flatnonzero(np.median(coherence.reshape(freq.size, -1), axis=1) >= 0.8)[0]]
+    chosen = automatic_band(freq, measured, 2, coherence=coherence)
+    assert 2.0 < crossing < 7.0, crossing
+    assert crossing <= chosen.band[0] < 7.45 and chosen.band[1] >= 24.0 * 1.5, (chosen, crossing)
+    blind = automatic_band(freq, measured, 2)
+    assert blind.band[0] < crossing - 1.0      # the noise misleads the band without the coherence
