@@ -146,7 +146,7 @@ def _pre_chain(controller: Controller, loop: LoopConfig):
 
 def _post_chain(controller: Controller, loop: LoopConfig):
     blk = control.loop_blocks(controller, loop)
-    return control._series((blk.Aq, blk.Bq, blk.Cq, blk.Dq), (blk.As, blk.Bs, blk.Cs, blk.Ds))
+    return control.series_block((blk.Aq, blk.Bq, blk.Cq, blk.Dq), (blk.As, blk.Bs, blk.Cs, blk.Ds))
 
 
 def loop_receptance(plant: PlantModel, controller: Controller, loop: LoopConfig, z) -> np.ndarray:
