@@ -13,7 +13,8 @@ from recepfl.errors import FitError
 from recepfl.fit import fit_frf, inverse_receptances
 from recepfl.lsfd import measured_layout, modal_constants, residue_matrices
 from recepfl.modal import synthesise
-from recepfl.rfp import OrderPoles, denominator_roots, forsythe_basis, global_rfp
+from recepfl.ratfit import denominator_roots, forsythe_basis
+from recepfl.rfp import OrderPoles, global_rfp
 from recepfl.stabilisation import DAMPING, FREQUENCY, NEW, RESIDUE, Tolerances, build_diagram, choose_poles
 
 from conftest import assert_poles_close
