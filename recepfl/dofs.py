@@ -14,7 +14,7 @@ import numpy as np
 from .errors import DataError
 
 
-def index_of(labels, dofs, what: str = "DOF", where: str = "") -> np.ndarray:
+def index_of(labels, dofs, what: str = "DOF", where: str = "", error: type = DataError) -> np.ndarray:
     """Positions of the DOF ``labels`` in ``dofs`` (the model's labels, e.g. ``/modal/dofs``).
 
     Parameters
@@ -22,20 +22,22 @@ def index_of(labels, dofs, what: str = "DOF", where: str = "") -> np.ndarray:
     labels : int or sequence of int, DOF numbers as the user knows them
     dofs : (n,) int, the labels of the model's DOFs in array order
     what : how the DOFs are called in messages ("actuated DOF", "nonlinear DOF")
+    where : prefix of the messages (the file or option, with its ": ")
+    error : the :class:`~recepfl.errors.RecepflError` subclass raised (a bad option: ``ConfigError``)
 
     Returns
     -------
-    index : (k,) int, positions in ``dofs``. Raises :class:`DataError` naming the label and the
-    model's labels when one is not among them.
+    index : (k,) int, positions in ``dofs``. Raises ``error`` (:class:`DataError`) naming the label
+    and the model's labels when one is not among them.
     """
     dofs = [int(d) for d in np.atleast_1d(dofs)]
     index = []
     for label in np.atleast_1d(labels):
         if isinstance(label, (bool, np.bool_)) or not float(label).is_integer():
-            raise DataError(f"{where}{what} {label!r} is not a DOF number")
+            raise error(f"{where}{what} {label!r} is not a DOF number")
         label = int(label)
         if label not in dofs:
-            raise DataError(f"{where}{what} {label} is not one of the model's DOFs {dofs} "
+            raise error(f"{where}{what} {label} is not one of the model's DOFs {dofs} "
                             "(DOFs are numbered as in /frf/out_dofs)")
         index.append(dofs.index(label))
     return np.asarray(index, dtype=int)

@@ -34,6 +34,7 @@ import numpy as np
 import scipy.optimize
 import scipy.special
 
+from .dofs import index_of
 from .errors import DataError
 from .nllaws import LAWS, Law
 from .nonlinear import sherman_morrison_update
@@ -70,16 +71,6 @@ class DFPoints:
     correction: np.ndarray | None = None        # (S,) the harmonics' share of N_step (harmonic_correction)
 
 
-def _positions(model_dofs, labels, what):
-    model_dofs = [int(d) for d in model_dofs]
-    out = []
-    for label in np.atleast_1d(labels):
-        if int(label) not in model_dofs:
-            raise DataError(f"{what} {int(label)} is not a DOF of the modal model (DOFs {model_dofs})")
-        out.append(model_dofs.index(int(label)))
-    return np.asarray(out)
-
-
 def df_points(model, data, nl_dof: int) -> DFPoints:
     """The describing function N(X) of every step from eq (13) solved for N (module docstring).
 
@@ -93,9 +84,9 @@ def df_points(model, data, nl_dof: int) -> DFPoints:
     -------
     DFPoints
     """
-    d = int(_positions(model.dofs, [nl_dof], "the nonlinear DOF")[0])
-    j = int(_positions(model.dofs, [data.force_dof], f"{data.source}: the driven DOF")[0])
-    k = _positions(model.dofs, data.dofs, f"{data.source}: the measured DOF")
+    d = int(index_of(nl_dof, model.dofs, "the nonlinear DOF")[0])
+    j = int(index_of(data.force_dof, model.dofs, "the driven DOF", f"{data.source}: ")[0])
+    k = index_of(data.dofs, model.dofs, "the measured DOF", f"{data.source}: ")
     H = model.receptance(data.freq)                                   # (S, n, n)
     Hnl = data.receptance                                             # (S, m)
     Hkj, Hkd = H[:, k, j], H[:, k, d]

@@ -33,7 +33,7 @@ import numpy as np
 
 from . import uff
 from .errors import DataError, InputFileError
-from .io import csv_header, receptance_factor
+from .io import csv_header, csv_quantity, csv_table, receptance_factor
 
 __all__ = ["SteppedSineData", "FUNC_SPECTRUM", "read_stepped", "write_stepped_uff", "write_stepped_csv",
            "concatenate"]
@@ -151,6 +151,45 @@ def sine_frequency(t, x) -> float:
                                                 options={"xatol": 1e-10 * max(peak, 1.0)}).x)
 
 
+def _load_cases(path: Path, records, what: str, kind: str, axis: str, atol: float):
+    """The steps (time records) or sweeps (phasors) of a stepped-sine UFF: one per load case.
+
+    Each holds one force record and responses of displacement, velocity or acceleration (sorted
+    by node) on the force record's abscissa (``axis``: the message when not), with units recepfl
+    reads, and every case the same DOFs driven at the same one. Returns ([(load case, force
+    record, responses)], DOFs, driven DOF); an :class:`InputFileError` naming what is wrong.
+    """
+    groups: dict[int, list] = {}
+    for record in records:
+        groups.setdefault(record.load_case, []).append(record)
+    cases = []
+    dofs = force_dof = None
+    for number, group in sorted(groups.items()):
+        forces = [r for r in group if r.ordinate == uff.FORCE]
+        if len(forces) != 1:
+            raise InputFileError(f"{path}: {what} (load case) {number} has {len(forces)} force {kind}records, needs one")
+        fr = forces[0]
+        _check_units(fr, fr.where)
+        responses = sorted((r for r in group if r.ordinate != uff.FORCE), key=lambda r: r.rsp_node)
+        for r in responses:
+            if r.ordinate not in _RESPONSE_TYPES:
+                raise InputFileError(f"{r.where}: ordinate type {r.ordinate} is not displacement, velocity or "
+                                     "acceleration")
+            if r.x.shape != fr.x.shape or not np.allclose(r.x, fr.x, rtol=1e-9, atol=atol):
+                raise InputFileError(f"{r.where}: {axis}")
+            _check_units(r, r.where)
+        nodes = [r.rsp_node for r in responses]
+        if not nodes:
+            raise InputFileError(f"{path}: {what} {number} has no response {kind}records")
+        if dofs is None:
+            dofs, force_dof = nodes, fr.rsp_node
+        elif nodes != dofs or fr.rsp_node != force_dof:
+            raise InputFileError(f"{path}: {what} {number} measures DOFs {nodes} driven at {fr.rsp_node}, "
+                                 f"the first {what} DOFs {dofs} driven at {force_dof}")
+        cases.append((number, fr, responses))
+    return cases, dofs, force_dof
+
+
 def _from_time_records(path: Path, records) -> SteppedSineData:
     """One step per load case of UFF58 time records: the force and the responses of that step.
 
@@ -158,33 +197,10 @@ def _from_time_records(path: Path, records) -> SteppedSineData:
     phasor is the least-squares sine at that frequency (with an offset), in the record's time base.
     The version number of the records, when set, is the sweep number.
     """
-    steps: dict[int, list] = {}
-    for record in records:
-        steps.setdefault(record.load_case, []).append(record)
+    cases, dofs, force_dof = _load_cases(path, records, "step", "time ", "its time axis differs from the step's "
+                                         "force record", atol=1e-12)
     freq, force, response, sweep = [], [], [], []
-    dofs = force_dof = None
-    for number, group in sorted(steps.items()):
-        forces = [r for r in group if r.ordinate == uff.FORCE]
-        if len(forces) != 1:
-            raise InputFileError(f"{path}: step (load case) {number} has {len(forces)} force time records, needs one")
-        fr = forces[0]
-        responses = sorted((r for r in group if r.ordinate != uff.FORCE), key=lambda r: r.rsp_node)
-        for r in responses:
-            if r.ordinate not in _RESPONSE_TYPES:
-                raise InputFileError(f"{r.where}: ordinate type {r.ordinate} is not displacement, velocity or "
-                                     "acceleration")
-            if r.x.shape != fr.x.shape or not np.allclose(r.x, fr.x, rtol=1e-9, atol=1e-12):
-                raise InputFileError(f"{r.where}: its time axis differs from the step's force record")
-            _check_units(r, r.where)
-        _check_units(fr, fr.where)
-        nodes = [r.rsp_node for r in responses]
-        if not nodes:
-            raise InputFileError(f"{path}: step {number} has no response time records")
-        if dofs is None:
-            dofs, force_dof = nodes, fr.rsp_node
-        elif nodes != dofs or fr.rsp_node != force_dof:
-            raise InputFileError(f"{path}: step {number} measures DOFs {nodes} driven at {fr.rsp_node}, "
-                                 f"the first step DOFs {dofs} driven at {force_dof}")
+    for _, fr, responses in cases:
         t = np.asarray(fr.x, float)
         f = sine_frequency(t, fr.data)
         freq.append(f)
@@ -207,33 +223,10 @@ def _read_uff(path: Path) -> SteppedSineData:
     if not spectra:
         raise InputFileError(f"{path}: no stepped-sine phasors (complex UFF58 records of function type 0 or 12) "
                              "in the file; see docs/import.md for the layout")
-    sweeps: dict[int, list] = {}
-    for record in spectra:
-        sweeps.setdefault(record.load_case, []).append(record)
+    cases, dofs, force_dof = _load_cases(path, spectra, "sweep", "", "its step frequencies differ from the force "
+                                         "record's", atol=0)
     freq, force, response, sweep_ids = [], [], [], []
-    dofs = force_dof = None
-    for number, group in sorted(sweeps.items()):
-        forces = [r for r in group if r.ordinate == uff.FORCE]
-        if len(forces) != 1:
-            raise InputFileError(f"{path}: sweep (load case) {number} has {len(forces)} force records, needs one")
-        fr = forces[0]
-        _check_units(fr, fr.where)
-        responses = sorted((r for r in group if r.ordinate != uff.FORCE), key=lambda r: r.rsp_node)
-        for r in responses:
-            if r.ordinate not in _RESPONSE_TYPES:
-                raise InputFileError(f"{r.where}: ordinate type {r.ordinate} is not displacement, velocity or "
-                                     "acceleration")
-            if r.x.shape != fr.x.shape or not np.allclose(r.x, fr.x, rtol=1e-9, atol=0):
-                raise InputFileError(f"{r.where}: its step frequencies differ from the force record's")
-            _check_units(r, r.where)
-        nodes = [r.rsp_node for r in responses]
-        if not nodes:
-            raise InputFileError(f"{path}: sweep {number} has no response records")
-        if dofs is None:
-            dofs, force_dof = nodes, fr.rsp_node
-        elif nodes != dofs or fr.rsp_node != force_dof:
-            raise InputFileError(f"{path}: sweep {number} measures DOFs {nodes} driven at {fr.rsp_node}, "
-                                 f"the first sweep DOFs {dofs} driven at {force_dof}")
+    for number, fr, responses in cases:
         f = np.asarray(fr.x, dtype=float)
         freq.append(f)
         force.append(np.asarray(fr.data, complex) * np.sign(fr.rsp_dir or 1))
@@ -255,22 +248,12 @@ def _read_csv(path: Path) -> SteppedSineData:
     if columns[:4] != ["sweep", "freq_hz", "re(F)", "im(F)"]:
         raise InputFileError(f"{path}: not a recepfl stepped-sine CSV (columns must start "
                              "sweep,freq_hz,re(F),im(F); see docs/import.md)")
-    quantity = meta.get("quantity", "displacement").lower()
-    if quantity not in _CSV_QUANTITY:
-        raise InputFileError(f"{path}: quantity {quantity!r} is not one of {', '.join(_CSV_QUANTITY)}")
+    ordinate = csv_quantity(path, meta, _CSV_QUANTITY, "displacement")
     match = re.fullmatch(r"(\d+):([+-]?\d+)", meta.get("force", ""))
     if not match:
         raise InputFileError(f"{path}: the header needs '# force = NODE:DIR' (the driven DOF)")
     force_dof, force_dir = int(match[1]), int(match[2])
-    rows = [line for line in lines[body + 1:] if line.strip()]
-    if not rows:
-        raise InputFileError(f"{path}: no data rows")
-    try:
-        table = np.loadtxt(rows, delimiter=",", ndmin=2)
-    except ValueError as exc:
-        raise InputFileError(f"{path}: unreadable CSV values ({exc})") from None
-    if table.shape[1] != len(columns):
-        raise InputFileError(f"{path}: {table.shape[1]} values per row but {len(columns)} column names")
+    table = csv_table(path, lines, body, columns)
     parts: dict[tuple, dict] = {}
     for k, name in enumerate(columns[4:], start=4):
         m = _CSV_RESPONSE.fullmatch(name)
@@ -280,7 +263,7 @@ def _read_csv(path: Path) -> SteppedSineData:
     if not parts:
         raise InputFileError(f"{path}: no response columns")
     freq = table[:, 1]
-    factor = receptance_factor(freq, _CSV_QUANTITY[quantity]) if np.all(freq > 0) else np.ones(freq.size)
+    factor = receptance_factor(freq, ordinate) if np.all(freq > 0) else np.ones(freq.size)
     keys = sorted(parts)
     for key in keys:
         if set(parts[key]) != {"re", "im"}:

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from recepfl import nlident, store
-from recepfl.errors import DataError
+from recepfl.errors import DataError, InputFileError
 from recepfl.modal import modal_from_mck, to_datasets
 from recepfl.nonlinear import GapDescribingFunction, sherman_morrison_update
 from recepfl.rig import load_rig
@@ -108,7 +108,7 @@ def test_dof_labels_not_positions(rig):
     data = SteppedSineData(base.freq, base.force, base.response, [10, 20, 30], 30, base.sweep)
     result = nlident.identify(model, data, 30, bootstrap=0, harmonics=())
     np.testing.assert_allclose(result.values["gap"], GAP, rtol=1e-7)
-    with pytest.raises(DataError, match="not a DOF of the modal model"):
+    with pytest.raises(DataError, match="is not one of the model.s DOFs"):
         nlident.identify(model, data, 3, bootstrap=0)
 
 
@@ -182,6 +182,10 @@ def test_csv_accelerance_and_signed_direction(tmp_path):
     (tmp_path / "b.csv").write_text("freq_hz,re(F)\n1,2\n")
     with pytest.raises(Exception, match="stepped-sine CSV"):
         read_stepped(tmp_path / "b.csv")
+    # a NaN sweep number is refused where it is read (it became a huge integer sweep id)
+    (tmp_path / "c.csv").write_text(path.read_text().replace("\n1,2.0,", "\nnan,2.0,"))
+    with pytest.raises(InputFileError, match=r"c\.csv: holds 1 NaN or Inf value"):
+        read_stepped(tmp_path / "c.csv")
 
 
 # ---- slow: the exact plant in time -----------------------------------------------------------
@@ -300,7 +304,7 @@ def test_cli_refuses_a_dof_outside_the_model(tmp_path, rig, exact):
     result = CliRunner().invoke(main, ["identify", str(modal_path), str(tmp_path / "s.csv"), "--nl-dof", "7",
                                        "-o", str(tmp_path / "nl.h5")])
     assert result.exit_code == 1
-    assert "error: the nonlinear DOF 7 is not a DOF of the modal model" in result.output
+    assert "error: the nonlinear DOF 7 is not one of the model's DOFs [1, 2, 3]" in result.output
     assert not (tmp_path / "nl.h5").exists()
     result = CliRunner().invoke(main, ["identify", str(modal_path), str(tmp_path / "s.csv"), "--nl-dof", "3",
                                        "-o", str(tmp_path / "nl.h5"), "--harmonics", "0", "--bootstrap", "20"])

@@ -370,7 +370,7 @@ def test_dof_labels_carry_through(tmp_path, rig):
     doc = realtime.to_document(tgt, command="test")
     assert [ch["dof"] for ch in doc["measured"]] == [1, 5, 10] and doc["actuated"][0]["dof"] == 1
     assert "controller_measured_dofs[CONTROLLER_N_MEASURED] = {1, 5, 10}" in realtime.c99.source(tgt, doc)
-    with pytest.raises(ConfigError, match="DOF 2 is not in the modal model"):
+    with pytest.raises(ConfigError, match="--actuated-dofs: DOF 2 is not one of the model's DOFs"):
         realtime.design_target(path, 16.0, 0.1, actuated_dofs=[2])
 
 
@@ -420,7 +420,7 @@ def test_cli_force_limit_zero_is_none(modal_path, tmp_path):
 
 @pytest.mark.parametrize("extra, message", [
     (["--rate", "20"], "Nyquist"),
-    (["--actuated-dofs", "4"], "DOF 4 is not in the modal model"),
+    (["--actuated-dofs", "4"], "--actuated-dofs: DOF 4 is not one of the model's DOFs"),
 ])
 def test_cli_bad_input(modal_path, tmp_path, extra, message):
     res = _export([modal_path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "ctl", *extra])

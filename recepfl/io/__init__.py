@@ -35,14 +35,15 @@ csvfile      recepfl's CSV layout (:func:`write_csv`, :func:`read_csv`, :func:`c
 """
 
 from .assemble import QUANTITY, Entry, FrfMatrix, assemble, receptance_factor, to_receptance
-from .csvfile import csv_header, read_csv, write_csv
+from .csvfile import csv_header, csv_quantity, csv_table, read_csv, write_csv
 from .importer import describe_file, import_files, read_file, read_records
 from .options import DofMap, ImportOptions
 from .record import strict_number
 from .timerecords import force_window, group_hits, h1_estimate, hit_warnings
 
 __all__ = [
-    "QUANTITY", "DofMap", "Entry", "FrfMatrix", "ImportOptions", "assemble", "csv_header", "describe_file",
+    "QUANTITY", "DofMap", "Entry", "FrfMatrix", "ImportOptions", "assemble", "csv_header", "csv_quantity",
+    "csv_table", "describe_file",
     "force_window", "group_hits", "h1_estimate", "hit_warnings", "import_files", "read_csv", "read_file",
     "read_records", "receptance_factor", "strict_number", "to_receptance", "write_csv",
 ]

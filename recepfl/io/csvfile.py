@@ -61,20 +61,22 @@ def csv_header(path: Path) -> tuple[list[str], dict[str, str], int]:
     raise InputFileError(f"{path}: CSV has no header row")
 
 
-def read_csv(path) -> list[Record]:
-    """FRF records from a CSV file in recepfl's layout (docs/import.md)."""
-    path = Path(path)
-    lines, meta, body_start = csv_header(path)
-    columns = [c.strip() for c in lines[body_start].split(",")]
-    if not columns or columns[0].lower() not in ("freq_hz", "freq", "frequency"):
-        raise InputFileError(f"{path}: not a recepfl CSV file (the first column must be freq_hz; see docs/import.md)")
-    quantity = meta.get("quantity", "accelerance").lower()
-    if quantity not in _CSV_QUANTITY:
-        raise InputFileError(f"{path}: quantity {quantity!r} is not one of {', '.join(_CSV_QUANTITY)}")
-    ordinate = _CSV_QUANTITY[quantity]
+def csv_quantity(path: Path, meta: dict[str, str], ordinates: dict[str, int], default: str) -> int:
+    """The UFF58 ordinate type of the ``# quantity = …`` header field (``default`` when absent);
+    an :class:`InputFileError` naming the file unless it is one of ``ordinates``."""
+    quantity = meta.get("quantity", default).lower()
+    if quantity not in ordinates:
+        raise InputFileError(f"{path}: quantity {quantity!r} is not one of {', '.join(ordinates)}")
+    return ordinates[quantity]
+
+
+def csv_table(path: Path, lines: list[str], body_start: int, columns: list[str], empty: str = "no data rows"):
+    """(rows, columns) float array of the data rows after the column-name row ``body_start``: every
+    row read, as many values as ``columns``, all finite; an :class:`InputFileError` naming the file
+    otherwise (``empty``: the message for a file without data rows)."""
     rows = [line for line in lines[body_start + 1:] if line.strip()]
     if not rows:
-        raise InputFileError(f"{path}: zero-length record (no data rows)")
+        raise InputFileError(f"{path}: {empty}")
     try:
         table = np.loadtxt(rows, delimiter=",", ndmin=2)
     except ValueError as exc:
@@ -83,6 +85,18 @@ def read_csv(path) -> list[Record]:
         raise InputFileError(f"{path}: {table.shape[1]} values per row but {len(columns)} column names")
     if not np.all(np.isfinite(table)):
         raise InputFileError(f"{path}: holds {np.count_nonzero(~np.isfinite(table))} NaN or Inf value(s)")
+    return table
+
+
+def read_csv(path) -> list[Record]:
+    """FRF records from a CSV file in recepfl's layout (docs/import.md)."""
+    path = Path(path)
+    lines, meta, body_start = csv_header(path)
+    columns = [c.strip() for c in lines[body_start].split(",")]
+    if not columns or columns[0].lower() not in ("freq_hz", "freq", "frequency"):
+        raise InputFileError(f"{path}: not a recepfl CSV file (the first column must be freq_hz; see docs/import.md)")
+    ordinate = csv_quantity(path, meta, _CSV_QUANTITY, "accelerance")
+    table = csv_table(path, lines, body_start, columns, empty="zero-length record (no data rows)")
     parts: dict[tuple, dict] = {}
     for k, name in enumerate(columns[1:], start=1):
         match = _CSV_COLUMN.fullmatch(name.replace(" ", ""))

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import control, store
+from ..dofs import index_of
 from ..errors import ConfigError, DataError
 from ..modal import natural_frequency_damping
 
@@ -95,16 +96,12 @@ class TargetController:
         return control.loop_blocks(self.controller, self.loop)
 
 
-def _index_of(dofs, labels, where: str) -> np.ndarray:
-    dofs = [int(d) for d in dofs]
-    out = []
-    for label in np.atleast_1d(labels):
-        if int(label) not in dofs:
-            raise ConfigError(f"{where}: DOF {int(label)} is not in the modal model (DOFs {dofs})")
-        out.append(dofs.index(int(label)))
-    if len(set(out)) != len(out):
+def _actuated_index(dofs, labels, where: str) -> np.ndarray:
+    """Positions of the actuated DOF ``labels`` (:func:`recepfl.dofs.index_of`), distinct."""
+    out = index_of(labels, dofs, "DOF", f"{where}: ", error=ConfigError)
+    if len(set(out.tolist())) != out.size:
         raise ConfigError(f"{where}: the actuated DOFs must be distinct, got {list(map(int, np.atleast_1d(labels)))}")
-    return np.array(out, dtype=int)
+    return out
 
 
 def check_plant(m, c, k, where: str) -> None:
@@ -215,7 +212,7 @@ def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, ac
         raise ConfigError("a continuous controller cannot be exported to a sampled target; give a --rate")
     m, c, k = control.dynamic_stiffness_from_stored(modal)
     dofs = tuple(int(d) for d in np.asarray(modal["modal/dofs"]).astype(int))
-    actuated = _index_of(dofs, actuated_dofs, "--actuated-dofs")
+    actuated = _actuated_index(dofs, actuated_dofs, "--actuated-dofs")
     if nonlinearity is not None and int(nonlinearity.dof) in [dofs[i] for i in actuated]:
         raise ConfigError(f"the nonlinearity sits on the actuated DOF {int(nonlinearity.dof)}: its cancellation "
                           "(eq 22) is not exported; actuate another DOF or export without it in the rig file")
