@@ -30,7 +30,8 @@ record       one record's checks (numbers, axis, values), its SI unit factor and
 importer     files → records → entries → matrix (:func:`import_files`), the UFF58 FRF sets
 timerecords  H1 from time records: hits, windows, warnings (:func:`h1_estimate`)
 assemble     entries → the receptance matrix :class:`FrfMatrix` (:func:`assemble`)
-csvfile      recepfl's CSV layout (:func:`write_csv`, :func:`read_csv`, :func:`csv_header`)
+csvfile      recepfl's CSV layout (:func:`write_csv`, :func:`read_csv`; :func:`csv_header`,
+             :func:`csv_quantity`, :func:`csv_table`, shared with the stepped-sine CSV)
 ===========  ==================================================================================
 """
 
