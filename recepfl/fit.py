@@ -471,10 +471,20 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
             if np.all(np.isfinite(condition)) and condition.max() < 1e10:
                 dynamic_stiffness = fit_dynamic_stiffness(freq[ds_sel], H_synth)
                 diag = np.array([np.diag(a) for a in dynamic_stiffness])
+                mass_eigen = np.linalg.eigvalsh(0.5 * (dynamic_stiffness[0] + dynamic_stiffness[0].T))
+                damping_eigen = np.linalg.eigvalsh(0.5 * (dynamic_stiffness[1] + dynamic_stiffness[1].T))
                 if not (np.all(diag[0] > 0) and np.all(diag[2] > 0)):
                     dynamic_stiffness = None
                     controller_note = ("no dynamic stiffness: the m s² + c s + k fit gives a non-positive diagonal mass "
                                        "or stiffness (not a passive structure in this band)")
+                elif mass_eigen.min() <= 0:
+                    dynamic_stiffness = None
+                    controller_note = (f"no dynamic stiffness: the fitted mass matrix is not positive definite "
+                                       f"(eigenvalue {mass_eigen.min():.3g} kg; not a passive structure in this band)")
+                elif damping_eigen.min() < -1e-6 * max(abs(damping_eigen).max(), np.finfo(float).tiny):
+                    warnings.append(f"the fitted damping matrix has a negative eigenvalue ({damping_eigen.min():.3g} "
+                                    "N s/m): the model adds energy along one direction; check the band and the ζ "
+                                    "of the modes")
             else:
                 controller_note = (f"no dynamic stiffness: the synthesised {layout.dofs.size}×{layout.dofs.size} "
                                    f"receptance of {poles.size} mode(s) is singular (fit more modes, or --residuals)")

@@ -61,3 +61,28 @@ def test_sample_data_dynamic_stiffness_row_1(fitted, rig):
     np.testing.assert_allclose(m, rig.M[0], atol=1e-3 * rig.M[0, 0])
     np.testing.assert_allclose(k, rig.K[0], atol=1e-3 * rig.K[0, 0])
     np.testing.assert_allclose(c, rig.C[0], atol=0.02 * rig.C[0, 0])
+
+
+@pytest.mark.parametrize("which, needle", [(0, "not positive definite"), (1, "negative eigenvalue")])
+def test_an_indefinite_fitted_mass_or_damping_matrix_is_caught(monkeypatch, which, needle):
+    # positive diagonals but an indefinite mass (no controller data) or damping (a warning):
+    # the m s² + c s + k fit replaced by one that returns such a matrix
+    import importlib
+
+    import recepfl
+
+    fit_module = importlib.import_module("recepfl.fit")     # recepfl.fit is the API function
+
+    honest = fit_module.fit_dynamic_stiffness
+
+    def indefinite(freq, H):
+        matrices = [np.array(a, float) for a in honest(freq, H)]
+        d = np.diag(matrices[which])
+        matrices[which][0, 1] = matrices[which][1, 0] = 2.0 * np.sqrt(d[0] * d[1])   # det < 0
+        return tuple(matrices)
+
+    monkeypatch.setattr(fit_module, "fit_dynamic_stiffness", indefinite)
+    modal = recepfl.fit(recepfl.read_frf(SAMPLE_DATA / "frf_bin.uff"), band=(3, 25), modes=3)
+    notes = " ".join(modal.warnings)
+    assert needle in notes, notes
+    assert (modal.dynamic_stiffness is None) == (which == 0)
