@@ -175,7 +175,7 @@ def channel_factor(unit: Unit, quantity: str, sensitivity: float | None, where: 
                             f"with {option} (SI {quantity} unit per volt)")
         return unit.factor * float(sensitivity)
     if unit.quantity != quantity:
-        raise DataError(f"{where}: unit {unit.label!r} is a {unit.quantity} unit, but the channel holds "
+        raise DataError(f"{where}: unit {unit.label!r} is {'an' if unit.quantity[0] in 'aeiou' else 'a'} {unit.quantity} unit, but the channel holds "
                         f"{quantity}: give the right unit with --units")
     return unit.factor
 

@@ -233,3 +233,28 @@ def test_csv_units_header_line(tmp_path):
     code, text = run("import", path, "-o", tmp_path / "frf.h5")
     assert code == 0 and "warning" not in text, text
     np.testing.assert_allclose(store.read(tmp_path / "frf.h5", "frf")["frf/H"][:, 0, 0], H, rtol=1e-9)
+
+
+@pytest.mark.parametrize("ordinate, label, scale", [(0, "g/N", 1 / G), (1, "mm/s^2/N", 1e3), (0, "m/s2/N", 1.0)])
+def test_unknown_ordinate_type_takes_the_quantity_from_the_label(tmp_path, ordinate, label, scale):
+    from test_io import run
+
+    path, H = _accelerance_file(tmp_path, scale, label)
+    import pyuff
+
+    dset = pyuff.UFF(str(path)).read_sets(0)
+    dset["ordinate_spec_data_type"] = ordinate
+    write_pyuff(path, [dset])
+    code, text = run("import", path, "-o", tmp_path / "frf.h5")
+    assert code == 0 and "taken as acceleration from the unit label" in text, text
+    np.testing.assert_allclose(store.read(tmp_path / "frf.h5", "frf")["frf/H"][:, 0, 0], H, rtol=1e-9)
+
+
+def test_unknown_ordinate_type_without_a_label_is_refused(tmp_path):
+    path, _ = _accelerance_file(tmp_path, 1.0, "")
+    import pyuff
+
+    dset = pyuff.UFF(str(path)).read_sets(0)
+    dset["ordinate_spec_data_type"] = 0
+    write_pyuff(path, [dset])
+    assert_cli_error(tmp_path, [path], "ordinate type 0", "--units")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import uff
+from .. import uff, units
 from ..errors import DataError, InputFileError
 from ..uff import FORCE, FUNC_COHERENCE, FUNC_FRF, FUNC_TIME, Record
 from .assemble import QUANTITY, Entry, FrfMatrix, assemble
@@ -137,6 +137,26 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
     return matrix
 
 
+#: the UFF58 ordinate type of a response quantity of recepfl.units
+_ORDINATE_OF = {units.DISPLACEMENT: uff.DISPLACEMENT, units.VELOCITY: uff.VELOCITY, units.ACCELERATION: uff.ACCELERATION}
+
+
+def _ordinate_from_label(r: Record, options, warnings) -> None:
+    """An FRF whose ordinate type is 0 (unknown) or 1 (general) takes its quantity from its unit
+    label (``--units`` or the file's ``g/N``, ``mm/s/N`` …), with a warning; without a response
+    label it is refused."""
+    named = uff.DATA_TYPE_NAMES.get(r.ordinate, "unknown")
+    label = options.units or r.ordinate_units
+    ratio = None if units.is_absent(label) else units.parse_ratio(label)
+    if r.ordinate not in (0, 1) or ratio is None or ratio.response.quantity not in _ORDINATE_OF:
+        raise DataError(f"{r.where}: ordinate type {r.ordinate} ({named}) is not displacement (8), velocity (11) or "
+                        "acceleration (12)" + ("; name the unit with --units LABEL (e.g. --units m/s2/N): it gives "
+                                               "the quantity" if r.ordinate in (0, 1) else ""))
+    warnings.append(f"{r.where}: ordinate type {r.ordinate} ({named}) taken as {ratio.response.quantity} from the "
+                    f"unit label {label!r}")
+    r.ordinate = _ORDINATE_OF[ratio.response.quantity]
+
+
 def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[Entry]:
     entries = []
     coherence_of = {}
@@ -144,9 +164,7 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
         coherence_of[(r.path, r.rsp_node, abs(r.rsp_dir), r.ref_node, abs(r.ref_dir))] = r
     for r in frf_records:
         if r.ordinate not in QUANTITY:
-            raise DataError(
-                f"{r.where}: ordinate type {r.ordinate} ({uff.DATA_TYPE_NAMES.get(r.ordinate, 'unknown')}) "
-                "is not displacement (8), velocity (11) or acceleration (12)")
+            _ordinate_from_label(r, options, warnings)
         if r.denominator not in (FORCE, 0):
             raise DataError(f"{r.where}: denominator type {r.denominator} is not force (13)")
         if r.denominator == 0:
