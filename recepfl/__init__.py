@@ -10,7 +10,8 @@ A library first, a thin CLI on top. The public API (objects in, objects out; the
     zd = recepfl.zero_dynamics(sw, actuated=[1])               # ZeroDynamics: .stable, .margin (eq 26)
     ctl = recepfl.design(modal, fn=16, zeta=0.1)               # Controller (eqs 22–25)
     res = recepfl.simulate("pipelines/gap_rig.toml", ctl)      # ClosedLoopResult
-    nlid = recepfl.identify(modal, "build/stepped/stepped.uff", nl_dof=3)   # gap, k2, eps from stepped sines
+    nlid = recepfl.identify(modal, "build/stepped/stepped.uff", nl_dof=3)   # IdentifiedNonlinearity: gap, k2, eps
+    rb = recepfl.robust(frf, nl, samples=200)                  # Robustness: P(zero dynamics unstable)
 
 Every result has a short repr, ``.plot(ax=None)`` and ``.to_h5(path)`` / ``Type.from_h5(path)``
 (the stage files of the contract). ``import recepfl`` stays light: the names are imported on
@@ -53,7 +54,9 @@ PUBLIC: dict[str, str] = {
     "ClosedLoopResult": "recepfl.api.simulate",
     "export": "recepfl.realtime",
     "identify": "recepfl.api.identify",
-    "robust": "recepfl.uncertainty",
+    "IdentifiedNonlinearity": "recepfl.api.identify",
+    "robust": "recepfl.api.robust",
+    "Robustness": "recepfl.api.robust",
 }
 
 __all__ = ["__version__", *PUBLIC]

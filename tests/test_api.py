@@ -14,8 +14,16 @@ import pytest
 
 from conftest import ROOT
 
-API_MODULES = ["recepfl.api.frf", "recepfl.api.modal", "recepfl.api.sweep", "recepfl.api.zerodyn",
-               "recepfl.api.control", "recepfl.api.simulate", "recepfl.tomlfile", "recepfl.spectra"]
+
+
+def _public():
+    import recepfl
+
+    return {name: getattr(recepfl, name) for name in recepfl.PUBLIC}
+
+
+#: every module that defines a public name (so a new API name is doctested too), and two more
+API_MODULES = sorted({obj.__module__ for obj in _public().values()} | {"recepfl.tomlfile", "recepfl.spectra"})
 
 
 @pytest.mark.parametrize("name", API_MODULES)
@@ -26,6 +34,33 @@ def test_docstring_examples(name, monkeypatch):
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0, f"{name} has no examples"
     assert result.failed == 0
+
+
+def test_every_public_function_has_parameters_returns_and_examples():
+    """numpydoc sections on every public function (its Examples run above); result classes say where
+    theirs is."""
+    import inspect
+
+    for name, obj in _public().items():
+        doc = inspect.getdoc(obj) or ""
+        if inspect.isfunction(obj):
+            for section in ("Parameters\n----------", "Returns\n-------", "Examples\n--------"):
+                assert section in doc, (name, section.split()[0])
+            assert ">>> " in doc.split("Examples")[1], name
+
+
+def test_every_public_result_is_a_stage_file_with_repr_and_plot():
+    """Every public result type: its stage file (to_h5 / from_h5), its own short repr and plot."""
+    import inspect
+
+    from recepfl.api.base import StageResult
+
+    results = [obj for obj in _public().values() if inspect.isclass(obj) and issubclass(obj, StageResult)]
+    assert {r.__name__ for r in results} >= {"FRFMatrix", "ModalFit", "Sweep", "ZeroDynamics", "ClosedLoopResult",
+                                             "IdentifiedNonlinearity", "Robustness"}
+    for cls in results:
+        assert cls.KIND and "__repr__" in vars(cls) and "plot" in vars(cls), cls.__name__
+        assert "ax" in inspect.signature(cls.plot).parameters, cls.__name__
 
 
 # ---- one pass through the API on the sample data (shared by the tests below)
@@ -42,7 +77,20 @@ def chain():
     zd = recepfl.zero_dynamics(sw, actuated=[1])
     ctl = recepfl.design(modal, fn=16, zeta=0.1)
     res = recepfl.simulate(ROOT / "pipelines" / "gap_rig.toml", ctl, open_loop=True)
-    return {"frf": frf, "modal": modal, "nl": nl, "sweep": sw, "zerodyn": zd, "controller": ctl, "sim": res}
+    rb = recepfl.robust(frf, nl, samples=3, band=(3, 25), modes=3, max_order=8, amplitudes=[2e-5, 7e-5, 1e-3],
+                        serial=True, seed=2)
+    return {"frf": frf, "modal": modal, "nl": nl, "sweep": sw, "zerodyn": zd, "controller": ctl, "sim": res,
+            "robust": rb, "nl_identified": _identified(modal)}
+
+
+def _identified(modal):
+    """recepfl.identify on stepped sines of the exact plant (a short test: 9 steps up at 4 force levels)."""
+    import recepfl
+    from recepfl.rig import load_rig
+    from recepfl.steppedsynth import SteppedSineConfig, run_stepped_sine
+
+    stepped = run_stepped_sine(load_rig(ROOT / "pipelines" / "gap_rig.toml"), SteppedSineConfig(steps=9, directions=["up"]))
+    return recepfl.identify(modal, stepped, nl_dof=3, bootstrap=20)
 
 
 @pytest.fixture(scope="module")
@@ -88,11 +136,12 @@ def test_window_travels_with_the_frf(chain, rig):
 def test_every_result_round_trips_through_its_stage_file(chain, tmp_path):
     from recepfl import store
 
-    for name in ("frf", "modal", "sweep", "zerodyn", "sim"):
+    for name, kind in (("frf", "frf"), ("modal", "modal"), ("sweep", "sweep"), ("zerodyn", "zerodyn"), ("sim", "sim"),
+                       ("robust", "robust"), ("nl_identified", "nl")):
         obj = chain[name]
         path = obj.to_h5(tmp_path / f"{name}.h5")
         back = type(obj).from_h5(path)
-        assert store.read(path, name).kind == name  # the contract's file, validated on read
+        assert store.read(path, kind).kind == kind  # the contract's file, validated on read
         assert set(back.file.datasets) == set(obj.file.datasets)
         for key, value in obj.file.datasets.items():
             np.testing.assert_array_equal(back.file[key], value, err_msg=key)
@@ -151,6 +200,27 @@ def test_plots_draw_the_objects_numbers(chain):
     ctl_lines = chain["controller"].plot(Figure().subplots())
     assert [line.get_gid() for line in ctl_lines] == ["open_loop_11", "assigned_11"]
     assert len(frf.plot(Figure().subplots())) == 3  # the three driving points
+    rb = chain["robust"]
+    margin = {line.get_gid(): line for line in rb.plot(Figure().subplots())}
+    np.testing.assert_allclose(margin["margin_nominal"].get_ydata(), rb.file["robust/zerodyn/nominal_margin"])
+    nlid = chain["nl_identified"]
+    points = {line.get_gid(): line for line in nlid.plot(Figure().subplots(), part="imag")}
+    np.testing.assert_allclose(points["points_Im"].get_ydata(),
+                               (nlid.file["nl/N_step"] - nlid.file["nl/correction"]).imag)
+
+
+def test_identified_and_robust_results_carry_the_rig(chain):
+    """The identified law is the rig file's within the bar of issue 14 (gap, k2 2 %, ε 5 %) and feeds
+    recepfl.sweep; the population of the sample test agrees with its measured FRF: zero dynamics stable."""
+    import recepfl
+
+    nlid, nl = chain["nl_identified"], chain["nl"]
+    got = nlid.nonlinearity
+    assert isinstance(got, recepfl.GapFriction) and got.dof == 3
+    assert abs(got.gap / nl.gap - 1) < 0.02 and abs(got.k2 / nl.k2 - 1) < 0.02 and abs(got.eps / nl.eps - 1) < 0.05
+    rb = chain["robust"]
+    assert rb.samples == 3 and rb.nominal_stable and rb.p_unstable == 0.0
+    assert rb.margin.shape == (3, 3) and np.all(rb.margin > 0)
 
 
 def test_dof_labels_at_the_boundary(chain):

@@ -48,15 +48,7 @@ class Controller:
     gains : recepfl.control.Controller
         Kx, Kv (na, n) of the paper's law, the fitted mass m_AA and the assigned poles.
 
-    Examples
-    --------
-    >>> import recepfl
-    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
-    >>> ctl = recepfl.design(modal, fn=16, zeta=0.1)
-    >>> ctl
-    Controller: DOF 1 assigned f_n = 16 Hz, ζ = 10 %, m11 = 1.4 kg; loop: the rig's [loop]
-    >>> ctl.gains.Kv.shape
-    (1, 3)
+    Made by :func:`recepfl.design` (an example there).
     """
 
     def __init__(self, modal, actuated_dofs, fn, zeta, loop=None, kind: str = "paper"):
@@ -175,6 +167,16 @@ def design(modal, fn, zeta, loop=None, actuated=(1,), kind: str = "paper") -> Co
     Returns
     -------
     Controller
+
+    Examples
+    --------
+    >>> import recepfl
+    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
+    >>> ctl = recepfl.design(modal, fn=16, zeta=0.1)
+    >>> ctl
+    Controller: DOF 1 assigned f_n = 16 Hz, ζ = 10 %, m11 = 1.4 kg; loop: the rig's [loop]
+    >>> ctl.gains.Kv.shape
+    (1, 3)
     """
     from .modal import ModalFit
 

@@ -1,33 +1,140 @@
-"""``recepfl.identify``: the nonlinearity identified from stepped-sine tests (``recepfl identify``)."""
+"""``recepfl.identify``: a :class:`~recepfl.api.modal.ModalFit` and stepped-sine tests in,
+:class:`IdentifiedNonlinearity` out (nl.h5 of ``recepfl identify``)."""
 
 from __future__ import annotations
 
+import math
 import os
 
+import numpy as np
+
 from .. import modal as _modal, nlident, steppeddata, store
+from .base import StageResult, draw_spec_panel, in_memory
 
 
-def identify(modal, stepped, nl_dof: int, law: str = "gap", **options) -> "nlident.Identification":
+class IdentifiedNonlinearity(StageResult):
+    """The nonlinearity identified from stepped-sine tests: the describing function per step (eq 13
+    solved for N), the fitted law with its intervals, and the check of H_nl against the steps (nl.h5).
+
+    Attributes
+    ----------
+    values : dict
+        The law's parameters (``gap`` m, ``k2`` N/m, ``eps`` for the gap law); NaN where not identified.
+    identified : bool
+        The data reach beyond the gap (else k2 and ε are refused, see ``warnings``).
+    nonlinearity : GapFriction
+        The identified gap law, ready for :func:`recepfl.sweep` (gap law only).
+    warnings : list of str
+
+    Made by :func:`recepfl.identify` (an example there).
+    """
+
+    KIND = "nl"
+
+    def __init__(self, file, result=None):
+        super().__init__(file)
+        self.result = result  #: the :class:`recepfl.nlident.Identification` when computed in this session
+
+    identified = property(lambda self: bool(self.attrs["identified"]))
+    law = property(lambda self: str(self.attrs["law"]))
+    nl_dof = property(lambda self: int(self.attrs["nl_dof"]))
+
+    @property
+    def values(self) -> dict:
+        names = [str(n) for n in self.file["nl/param_names"]]
+        return dict(zip(names, (float(v) for v in self.file["nl/params"])))
+
+    @property
+    def warnings(self) -> list[str]:
+        return [str(w) for w in np.atleast_1d(self.attrs.get("warnings", []))]
+
+    @property
+    def nonlinearity(self):
+        """The identified law as a :class:`~recepfl.api.sweep.GapFriction` (the gap law, identified)."""
+        from ..errors import DataError
+        from .sweep import GapFriction
+
+        if self.law != "gap" or not self.identified:
+            raise DataError(f"no gap law identified ({self.law}, identified {self.identified}): "
+                            + "; ".join(self.warnings))
+        v = self.values
+        return GapFriction(dof=self.nl_dof, gap=v["gap"], k2=v["k2"], eps=v["eps"])
+
+    def snippet(self, comment: str = "") -> str:
+        """The ``[nonlinearity]`` TOML table that ``recepfl sweep --config`` reads (gap laws only)."""
+        if self.result is None:
+            raise ValueError("snippet() needs the identification of this session (recepfl identify writes nl.toml)")
+        return self.result.snippet(comment)
+
+    def __repr__(self) -> str:
+        values = ", ".join(f"{k} = {v:.4g}" + (" m" if k == "gap" else " N/m" if k == "k2" else "")
+                           for k, v in self.values.items() if math.isfinite(v))
+        rms = float(self.attrs.get("prediction_error_rms", math.nan))
+        head = f"IdentifiedNonlinearity: {self.law} law at DOF {self.nl_dof} from {self.file['nl/freq'].size} steps"
+        if not self.identified:
+            return f"{head}: not identified ({len(self.warnings)} warning(s))"
+        return f"{head}: {values}; H_nl within {100 * rms:.2f} % rms of the steps"
+
+    def plot(self, ax=None, part: str = "real") -> list:
+        """The report's identified-nonlinearity figure: Re N (``part="real"``) or Im N (``"imag"``) of
+        every step against X with the fitted law, or the check of H_nl (``"check"``).
+
+        Returns
+        -------
+        list of matplotlib Line2D
+        """
+        from ..report.figures_identify import figure_identified
+
+        parts = {"real": 0, "imag": 1, "check": 2}
+        if part not in parts:
+            raise ValueError(f"part is one of {', '.join(parts)}, not {part!r}")
+        return draw_spec_panel(figure_identified(self._study()), parts[part], ax)
+
+
+def identify(modal, stepped, nl_dof: int, law: str = "gap", **options) -> IdentifiedNonlinearity:
     """Identify the nonlinearity at ``nl_dof`` from stepped-sine tests (docs/nonlinear.md).
 
     Parameters
     ----------
-    modal : a :class:`recepfl.ModalFit`, a :class:`recepfl.modal.ModalModel` or the path of a modal.h5
-        (the linear structure: the hammer test)
-    stepped : a :class:`recepfl.steppeddata.SteppedSineData` or the path(s) of stepped-sine UFF58/CSV files
-    nl_dof : the nonlinear DOF, a DOF label of the model
-    law : ``gap`` (gap, k2, eps), ``deadzone``, ``cubic`` or ``friction``
-    options : ``bootstrap``, ``confidence``, ``seed``, ``harmonics`` of :func:`recepfl.nlident.identify`
+    modal : ModalFit, recepfl.modal.ModalModel or path of a modal.h5
+        The linear structure (the hammer test).
+    stepped : SteppedSineData, SteppedSineTest or path(s) of stepped-sine UFF58/CSV files
+        The first harmonics of force and responses per step.
+    nl_dof : int
+        The nonlinear DOF, a DOF label of the model.
+    law : str
+        ``gap`` (gap, k2, eps), ``deadzone``, ``cubic`` or ``friction``.
+    **options
+        ``bootstrap``, ``confidence``, ``seed``, ``harmonics`` of :func:`recepfl.nlident.identify`.
 
     Returns
     -------
-    :class:`recepfl.nlident.Identification`: ``.values``, ``.fit`` (``.ci_jacobian``,
-    ``.ci_bootstrap``), ``.points``, ``.check``, ``.warnings``, ``.snippet()``, ``.to_h5(path)``.
+    IdentifiedNonlinearity
+
+    Examples
+    --------
+    >>> import recepfl
+    >>> from recepfl.rig import load_rig
+    >>> from recepfl.steppedsynth import SteppedSineConfig, run_stepped_sine
+    >>> stepped = run_stepped_sine(load_rig("pipelines/gap_rig.toml"), SteppedSineConfig(steps=9, directions=["up"]))
+    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
+    >>> nlid = recepfl.identify(modal, stepped, nl_dof=3, bootstrap=50)
+    >>> nlid
+    IdentifiedNonlinearity: gap law at DOF 3 from 30 steps: gap = 3.506e-05 m, k2 = 1725 N/m, eps = 0.3946; H_nl within ...% rms of the steps
+    >>> nlid.nonlinearity   # the rig file's: gap 3.5e-05, k2 1722.6, eps 0.3954
+    GapFriction(dof=3, gap=3.50...e-05, k2=172..., eps=0.394...)
     """
+    from ..steppedsynth import SteppedSineTest
+
     if isinstance(modal, (str, bytes, os.PathLike)):
         modal = _modal.from_stored(store.read(modal, "modal"))
     elif hasattr(modal, "model") and not isinstance(modal, _modal.ModalModel):
         modal = modal.model
-    if not isinstance(stepped, steppeddata.SteppedSineData):
+    if isinstance(stepped, SteppedSineTest):
+        stepped = steppeddata.SteppedSineData(stepped.freq, stepped.force, stepped.response, stepped.sensor_dofs,
+                                              stepped.force_dof, stepped.sweep)
+    elif not isinstance(stepped, steppeddata.SteppedSineData):
         stepped = steppeddata.read_stepped(stepped)
-    return nlident.identify(modal, stepped, nl_dof, law, **options)
+    result = nlident.identify(modal, stepped, nl_dof, law, **options)
+    datasets, attrs = nlident.to_datasets(result)
+    return IdentifiedNonlinearity(in_memory("nl", datasets, attrs), result=result)

@@ -20,15 +20,7 @@ class ClosedLoopResult(StageResult):
     cases : int
         Number of cases.
 
-    Examples
-    --------
-    >>> import recepfl
-    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
-    >>> res = recepfl.simulate("pipelines/gap_rig.toml", recepfl.design(modal, fn=16, zeta=0.1), open_loop=False)
-    >>> res
-    ClosedLoopResult: 1 case(s), 10000 Hz sampled, ideal actuator, no filter, no force limit; identified f_n 16.1 Hz / ζ 10.0 % for assigned 16 Hz / 10 %; 0 saturated, 0 diverged
-    >>> bool(abs(res.summary["fn_identified"][0] / 16 - 1) < 0.01)
-    True
+    Made by :func:`recepfl.simulate` (an example there).
     """
 
     KIND = "sim"
@@ -153,6 +145,16 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
     Returns
     -------
     ClosedLoopResult
+
+    Examples
+    --------
+    >>> import recepfl
+    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
+    >>> res = recepfl.simulate("pipelines/gap_rig.toml", recepfl.design(modal, fn=16, zeta=0.1), open_loop=False)
+    >>> res
+    ClosedLoopResult: 1 case(s), 10000 Hz sampled, ideal actuator, no filter, no force limit; identified f_n 16.1 Hz / ζ 10.0 % for assigned 16 Hz / 10 %; 0 saturated, 0 diverged
+    >>> bool(abs(res.summary["fn_identified"][0] / 16 - 1) < 0.01)
+    True
     """
     from .. import closedloop
     from ..errors import ConfigError

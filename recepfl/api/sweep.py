@@ -94,14 +94,7 @@ class Sweep(StageResult):
     modal : ModalFit
         The linear model the sweep was computed from (its copy of ``/modal``).
 
-    Examples
-    --------
-    >>> import recepfl
-    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
-    >>> sw = recepfl.sweep(modal, recepfl.GapFriction(dof=3, gap=35e-6, k2=1722.6, eps=0.3954),
-    ...                    amplitudes=[20e-6, 70e-6, 1e-3])
-    >>> sw
-    Sweep: H_nl (3 amplitudes 2e-05–0.001 m × 705 lines 3–25 Hz, DOFs [1, 2, 3]), GapFriction(dof=3, gap=3.5e-05, k2=1722.6, eps=0.3954)
+    Made by :func:`recepfl.sweep` (an example there).
     """
 
     KIND = "sweep"
@@ -255,6 +248,15 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
     Returns
     -------
     Sweep
+
+    Examples
+    --------
+    >>> import recepfl
+    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
+    >>> sw = recepfl.sweep(modal, recepfl.GapFriction(dof=3, gap=35e-6, k2=1722.6, eps=0.3954),
+    ...                    amplitudes=[20e-6, 70e-6, 1e-3])
+    >>> sw
+    Sweep: H_nl (3 amplitudes 2e-05–0.001 m × 705 lines 3–25 Hz, DOFs [1, 2, 3]), GapFriction(dof=3, gap=3.5e-05, k2=1722.6, eps=0.3954)
     """
     datasets, attrs = _contents(modal, nonlinearity, amplitudes, freq, stepped_sine, stepped_sine_amplitudes,
                                 progress)

@@ -28,15 +28,7 @@ class ZeroDynamics(StageResult):
     H : (A, F, p, p) ndarray
         Zero-dynamics receptance of eq (26), m/N.
 
-    Examples
-    --------
-    >>> import recepfl
-    >>> frf = recepfl.read_frf("sample_data/frf_bin.uff")
-    >>> nl = recepfl.GapFriction.from_toml("pipelines/gap_rig.toml")    # its [nonlinearity] table
-    >>> sw = recepfl.sweep(recepfl.fit(frf, band=(3, 25), modes=3), nl, amplitudes=[20e-6, 70e-6, 1e-3])
-    >>> zd = recepfl.zero_dynamics(sw, actuated=[1])
-    >>> zd.stable, bool(zd.margin > 0)
-    (True, True)
+    Made by :func:`recepfl.zero_dynamics` (an example there).
     """
 
     KIND = "zerodyn"
@@ -116,6 +108,16 @@ def zero_dynamics(sweep, actuated=(1,), method: str = "both", modes: int | None 
     Returns
     -------
     ZeroDynamics
+
+    Examples
+    --------
+    >>> import recepfl
+    >>> frf = recepfl.read_frf("sample_data/frf_bin.uff")
+    >>> nl = recepfl.GapFriction.from_toml("pipelines/gap_rig.toml")    # its [nonlinearity] table
+    >>> sw = recepfl.sweep(recepfl.fit(frf, band=(3, 25), modes=3), nl, amplitudes=[20e-6, 70e-6, 1e-3])
+    >>> zd = recepfl.zero_dynamics(sw, actuated=[1])
+    >>> zd.stable, bool(zd.margin > 0)
+    (True, True)
     """
     from ..store import model_fingerprint
     from ..zerodyn import analyse_zero_dynamics

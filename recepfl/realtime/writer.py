@@ -62,6 +62,15 @@ def export(target: TargetController, folder, *, force: bool = False, command: st
     Returns
     -------
     {file name: path} of the written files
+
+    Examples
+    --------
+    >>> import tempfile, pathlib, recepfl
+    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
+    >>> ctl = recepfl.design(modal, fn=16, zeta=0.1)
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     sorted(recepfl.export(ctl, pathlib.Path(tmp) / "ctl"))
+    ['controller.c', 'controller.h', 'controller.json', 'controller.mat']
     """
     target = as_target(target)
     if not target.prediction.stable and not force:
