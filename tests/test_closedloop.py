@@ -191,8 +191,6 @@ def test_controller_from_noisy_receptances(rig):
 @pytest.fixture(scope="module")
 def sample_data_dyn(tmp_path_factory, rig):
     """Dynamic stiffness of the modal model fitted to the noisy sample_data/ (recepfl import + fit)."""
-    if not (SAMPLE_DATA / "frf_bin.uff").exists():
-        pytest.skip("no sample_data/frf_bin.uff")
     folder = tmp_path_factory.mktemp("sample")
     runner = CliRunner()
     frf, modal = folder / "frf.h5", folder / "modal.h5"

@@ -16,8 +16,6 @@ from conftest import SAMPLE_DATA
 from recepfl import store
 from recepfl.cli import main
 
-pytestmark = pytest.mark.skipif(not (SAMPLE_DATA / "frf_bin.uff").exists(), reason="no sample_data/frf_bin.uff")
-
 SOURCES = {"frf_bin.uff": [], "time_bin.uff": ["--exp-window", "0.0936"]}
 
 

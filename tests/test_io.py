@@ -172,8 +172,6 @@ def test_ascii_binary_and_csv_of_synth_agree(synth_dir, tmp_path):
 
 def test_committed_sample_data_is_the_synth_output(synth_dir, tmp_path):
     """sample_data/ holds what `recepfl synth pipelines/gap_rig.toml` makes (fixed seed)."""
-    if not (SAMPLE_DATA / "frf_bin.uff").exists():
-        pytest.skip("sample_data/ not present")
     committed, _ = imported(tmp_path, SAMPLE_DATA / "frf_bin.uff", name="committed.h5")
     fresh, _ = imported(tmp_path, synth_dir / "frf_bin.uff", name="fresh.h5")
     np.testing.assert_allclose(committed["frf/H"], fresh["frf/H"], rtol=1e-9)
@@ -532,8 +530,7 @@ def test_usage_error_is_exit_2(tmp_path):
 # ---------------------------------------------------------------------------------------------
 def real(name):
     path = REAL_UFF / name
-    if not path.exists():
-        pytest.skip(f"{path} not present")
+    assert path.is_file(), f"{path} missing: ../shared/real_uff is beside every clone (README)"
     return path
 
 

@@ -85,7 +85,7 @@ def test_friction_dissipates_the_energy_the_df_predicts(ratio):
 
 @pytest.mark.parametrize("ratio", [1.01, 1.3, 2.0, 5.0, 20.0])
 def test_stiffness_df_matches_python_control(ratio):
-    control = pytest.importorskip("control")
+    import control  # a test extra (pyproject.toml): missing is a broken install, not a skip
     spring = GapStiffness(GAP, K2)
     X = ratio * GAP
     # python-control integrates numerically (rectangle rule); 1e5 points reach 1e-6 here

@@ -336,7 +336,7 @@ def test_prediction_around_the_measured_model_equals_the_rigs(target, rig):
 def test_gain_margin_against_python_control(target, rig):
     # the loop assembled independently with python-control: plant (ZOH) and controller as
     # discrete state-space systems, closed with positive feedback (the law adds u as force)
-    ct = pytest.importorskip("control")
+    import control as ct  # a test extra (pyproject.toml)
     dt = target.loop.dt
     Phi, Gam = control.plant_discrete(rig.M, rig.C, rig.K, dt)
     n = rig.n

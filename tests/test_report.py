@@ -452,8 +452,7 @@ def test_paper_quotes_are_the_papers_words():
     paper = ROOT.parent.parent / "shared" / "paper" / "000_e720040f573aa304.txt"
     if not paper.is_file():
         paper = ROOT.parent / "shared" / "paper" / "000_e720040f573aa304.txt"
-    if not paper.is_file():
-        pytest.skip("the paper text is not beside this clone")
+    assert paper.is_file(), "the paper text ../shared/paper/ is beside every clone"
     text = paper.read_text().replace("$", "").replace("\\zeta", "ζ").replace("\\%", "%")
     text = re.sub(r"(\d)%", r"\1 %", text)
     for quote in report.PAPER_FIG13.values():

@@ -293,7 +293,7 @@ def test_noisy_accuracy(rig, exact_modal, kind, seed):
 
 @pytest.mark.parametrize("kind", ["relative", "additive"])
 def test_no_worse_than_sdypy_ema(rig, exact_modal, kind):
-    pytest.importorskip("sdypy.EMA")
+    import sdypy.EMA  # noqa: F401  a test extra (pyproject.toml)
     ours, theirs = [], []
     for seed in range(4):
         Hn = noisy(column(rig), seed, kind)

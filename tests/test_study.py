@@ -146,10 +146,6 @@ def _stages_run(dry: str) -> list[str]:
 
 
 def test_make_runs_the_chain_in_order_from_nothing(tmp_path):
-    available = [s for s in ("import", "fit", "sweep", "zerodyn", "simulate")
-                 if (ROOT / "recepfl" / "cli" / f"{'import_' if s == 'import' else s}.py").is_file()]
-    if len(available) < 5:
-        pytest.skip("not every stage is on this branch yet")
     dry = _dry_run(tmp_path)
     assert _stages_run(dry) == ["import", "fit", "sweep", "zerodyn", "simulate", "report"]
     assert f"--zerodyn {tmp_path / 'build' / 'zerodyn.h5'}" in dry  # simulate gets the verdict file
