@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, SHARED
 
 
 
@@ -271,3 +271,39 @@ def test_sweep_carries_its_stepped_sine_check(tmp_path, rig, chain):
     np.testing.assert_allclose(np.abs(check.H[:, 2]) / np.abs(check.H_df[:, 2]) - 1, cf.STEPPED_SINE_DEVIATION,
                                rtol=1e-9)
     assert chain["sweep"].stepped_sine is None
+
+
+def test_sweep_refuses_a_fit_without_controller_data():
+    # the real beam: one output row, a driving point with a negative modal mass at 142 Hz — the fit
+    # gives modes but no dynamic stiffness; the library refuses as `recepfl sweep` does (it used to
+    # return a Sweep built on the unmeasured rows)
+    import recepfl
+    from recepfl.errors import DataError
+
+    modal = recepfl.fit(recepfl.read_frf(SHARED / "real_frf" / "beam_accelerance.uff"))
+    with pytest.raises(DataError, match="no controller data"):
+        recepfl.sweep(modal, recepfl.GapFriction(dof=3, gap=1e-4, k2=1e4, eps=1e-3), amplitudes=[1e-5])
+
+
+@pytest.mark.parametrize("settings, needle", [
+    ({"gap": 0.035, "k2": 1722.6}, "no amplitude reaches the gap"),        # 35 mm written for 35 µm
+    ({"gap": 35e-6, "k2": 1722.6e6}, "check its unit"),                    # N/mm × 1e6
+    ({"gap": 35e-6, "k2": 1.7226}, "check its unit"),                      # N/mm given as N/m
+])
+def test_sweep_warns_on_settings_that_are_valid_but_unmeant(chain, settings, needle):
+    import recepfl
+    from recepfl.errors import RecepflWarning
+
+    nl = recepfl.GapFriction(dof=3, eps=0.3954, **settings)
+    with pytest.warns(RecepflWarning, match=needle):
+        recepfl.sweep(chain["modal"], nl, amplitudes=[10e-6, 1e-3])
+
+
+def test_sweep_of_the_rig_settings_warns_nothing(chain):
+    import warnings
+
+    import recepfl
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        recepfl.sweep(chain["modal"], chain["nl"], amplitudes=[10e-6, 1e-3])
