@@ -30,19 +30,21 @@ record       one record's checks (numbers, axis, values), its SI unit factor and
 importer     files → records → entries → matrix (:func:`import_files`), the UFF58 FRF sets
 timerecords  H1 from time records: hits, windows, warnings (:func:`h1_estimate`)
 assemble     entries → the receptance matrix :class:`FrfMatrix` (:func:`assemble`)
-csvfile      recepfl's CSV layout (:func:`write_csv`, :func:`read_csv`, :func:`csv_header`)
+csvfile      recepfl's CSV layout (:func:`write_csv`, :func:`read_csv`; :func:`csv_header`,
+             :func:`csv_quantity`, :func:`csv_table`, shared with the stepped-sine CSV)
 ===========  ==================================================================================
 """
 
 from .assemble import QUANTITY, Entry, FrfMatrix, assemble, receptance_factor, to_receptance
-from .csvfile import csv_header, read_csv, write_csv
+from .csvfile import csv_header, csv_quantity, csv_table, read_csv, write_csv
 from .importer import describe_file, import_files, read_file, read_records
 from .options import DofMap, ImportOptions
 from .record import strict_number
 from .timerecords import force_window, group_hits, h1_estimate, hit_warnings
 
 __all__ = [
-    "QUANTITY", "DofMap", "Entry", "FrfMatrix", "ImportOptions", "assemble", "csv_header", "describe_file",
+    "QUANTITY", "DofMap", "Entry", "FrfMatrix", "ImportOptions", "assemble", "csv_header", "csv_quantity",
+    "csv_table", "describe_file",
     "force_window", "group_hits", "h1_estimate", "hit_warnings", "import_files", "read_csv", "read_file",
     "read_records", "receptance_factor", "strict_number", "to_receptance", "write_csv",
 ]
