@@ -44,6 +44,20 @@ def test_forsythe_basis_is_orthonormal_and_recurrence_holds():
     assert basis.recurrence.dtype.kind == "f"
 
 
+def test_forsythe_basis_evaluated_off_its_lines():
+    # ForsytheBasis.evaluate (the recurrence at any s) gives φ back on the lines and, elsewhere,
+    # the polynomials themselves: Σ d_i φ_i(s) of a least-squares expansion of a known cubic
+    omega = 2 * np.pi * np.linspace(1, 30, 300)
+    basis = forsythe_basis(omega, 5)
+    np.testing.assert_allclose(basis.evaluate(1j * omega), basis.phi, atol=1e-12)
+    s = 1j * omega
+    cubic = (s + 3.0) * (s**2 + 2.0 * s + 4.0e4)
+    d = np.linalg.lstsq(basis.stacked[:, :4], np.concatenate([cubic.real, cubic.imag]), rcond=None)[0]
+    elsewhere = np.array([-7.0 + 0.0j, 5.0 + 20.0j, 1j * 2 * np.pi * 45.0])
+    np.testing.assert_allclose(basis.evaluate(elsewhere)[:, :4] @ d,
+                               (elsewhere + 3.0) * (elsewhere**2 + 2.0 * elsewhere + 4.0e4), rtol=1e-9)
+
+
 def test_denominator_roots_of_a_known_polynomial():
     # D(s) = (s − λ)(s − λ*)(s − μ)(s − μ*) expanded in the basis by least squares: its roots back
     omega = 2 * np.pi * np.linspace(1, 30, 300)
