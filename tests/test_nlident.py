@@ -133,6 +133,42 @@ def test_negative_friction_is_flagged(rig, exact):
         result.snippet()
 
 
+@pytest.mark.parametrize("channel, match", [("force", "opposite sign"), ("mm", "1e\\+03 × as large"),
+                                            ("kN", "1e\\+03 × as large")])
+def test_steps_unlike_the_linear_model_are_not_said_to_stay_below_the_gap(rig, exact, channel, match):
+    """An inverted force channel or responses in mm (forces in kN) made every step disagree with the
+    linear model, the gap fit failed and identify answered 'the data never reach the gap — test at
+    higher force levels' (exit 0, gap > 0.245 m for mm). Below the gap H_nl = H (N = 0, eq 13), so
+    the claim is checked against the model and refused with the cause."""
+    X, f = grid(rig, count=12)
+    good = df_data(rig, X, f, noise=1e-3)
+    force, response = {"force": (-good.force, good.response), "mm": (good.force, 1e3 * good.response),
+                       "kN": (1e-3 * good.force, good.response)}[channel]
+    bad = SteppedSineData(good.freq, force, response, good.dofs, good.force_dof, good.sweep)
+    # the reference: the measured receptance P/F against the rig's exact H at the lowest steps
+    low = X < 0.9 * GAP
+    H = rig.receptance(good.freq[low])[:, :, 2]
+    assert np.median(np.abs(bad.receptance[low] - H) / np.abs(H)) > 1.9
+    with pytest.raises(DataError, match=match):
+        nlident.identify(exact, bad, 3, bootstrap=0, harmonics=())
+    assert nlident.identify(exact, good, 3, bootstrap=0, harmonics=()).identified   # the same steps, right
+
+
+def test_a_gap_law_at_the_wrong_dof_is_not_passed_on(rig, exact):
+    """Identified at DOF 1 while the gap is at DOF 3: 'identified', a nl.toml snippet written, with
+    the predicted H_nl off the steps by > 100 % (exit 0). Now no snippet, and the warning names DOF 3."""
+    X, f = grid(rig, count=12)
+    data = df_data(rig, X, f, noise=1e-3)
+    result = nlident.identify(exact, data, 1, bootstrap=0, harmonics=())
+    assert result.check["rms"] > 1.0
+    warning = next(w for w in result.warnings if "reproduces the measured steps" in w)
+    assert "--nl-dof 3" in warning
+    with pytest.raises(DataError, match="no \\[nonlinearity\\] table"):
+        result.snippet()
+    right = nlident.identify(exact, data, 3, bootstrap=0, harmonics=())
+    assert right.check["rms"] < 0.01 and "[nonlinearity]" in right.snippet()
+
+
 def test_intervals_widen_with_noise(rig, exact):
     X, f = grid(rig, count=20)
     widths = {}

@@ -57,6 +57,8 @@ class IdentifiedNonlinearity(StageResult):
         if self.law != "gap" or not self.identified:
             raise DataError(f"no gap law identified ({self.law}, identified {self.identified}): "
                             + "; ".join(self.warnings))
+        if float(self.attrs.get("prediction_error_rms", 0.0)) > nlident.PREDICTION_TOLERANCE:
+            raise DataError("; ".join(w for w in self.warnings if "reproduces the measured steps" in w))
         v = self.values
         return GapFriction(dof=self.nl_dof, gap=v["gap"], k2=v["k2"], eps=v["eps"])
 
