@@ -360,6 +360,12 @@ case("synth-output-foreign-folder", ["synth", "{rig}", "-o", "{build}"], 1, "nei
 case("synth-hits-0", ["synth", "{rig}", "-o", "{out}", "--hits", "0"], 2)
 case("synth-noise-negative", ["synth", "{rig}", "-o", "{out}", "--noise", "-1"], 2)
 case("synth-noise-nan", ["synth", "{rig}", "-o", "{out}", "--noise", "nan"], 2)
+case("synth-seed-negative", ["synth", "{rig}", "-o", "{out}", "--seed", "-1"], 2)
+IDENTIFY = ["identify", "{modal}", "{good_csv}", "-o", "{out}"]
+for extra in (["--nl-dof", "0"], ["--nl-dof", "x"], ["--nl-dof", "3", "--confidence", "nan"],
+              ["--nl-dof", "3", "--confidence", "0.1"], ["--nl-dof", "3", "--seed", "-1"], ["--nl-dof", "3", "--law", "magic"],
+              ["--nl-dof", "3", "--harmonics", "-1"], []):
+    case(f"identify-opt{' '.join(extra)}", IDENTIFY + extra, 2)
 
 case("inspect-missing", ["inspect", "{build}/nope.h5"], 1)
 case("inspect-not-h5", ["inspect", "{not_h5}"], 1)

@@ -8,10 +8,13 @@ stage; each result object holds its stage file of the contract in memory (``to_h
 from .base import StageResult
 from .control import Controller, design
 from .frf import FRFMatrix, read_frf
+from .identify import IdentifiedNonlinearity, identify
 from .modal import ModalFit, fit
+from .robust import Robustness, robust
 from .simulate import ClosedLoopResult, simulate
 from .sweep import GapFriction, Sweep, sweep
 from .zerodyn import ZeroDynamics, zero_dynamics
 
 __all__ = ["StageResult", "FRFMatrix", "read_frf", "ModalFit", "fit", "GapFriction", "Sweep", "sweep",
-           "ZeroDynamics", "zero_dynamics", "Controller", "design", "ClosedLoopResult", "simulate"]
+           "ZeroDynamics", "zero_dynamics", "Controller", "design", "ClosedLoopResult", "simulate",
+           "IdentifiedNonlinearity", "identify", "Robustness", "robust"]

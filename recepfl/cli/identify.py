@@ -8,10 +8,11 @@ from pathlib import Path
 
 import click
 
-from .. import modal, nlident, store
+from .. import nlident, store
 from ..errors import DataError
 from ..steppeddata import read_stepped
-from .options import command_line, emit_json, json_option, output_option, progress, stage, warn
+from .options import (FiniteFloat, StageCommand, command_line, emit_json, input_argument, json_option, output_option,
+                      progress, stage, warn)
 
 
 def write_text_atomically(path: Path, text: str) -> None:
@@ -28,22 +29,22 @@ def write_text_atomically(path: Path, text: str) -> None:
         raise
 
 
-@click.command(name="identify")
-@click.argument("modal_file", metavar="MODAL.h5", type=click.Path(dir_okay=False))
+@click.command(name="identify", cls=StageCommand)
+@input_argument("modal_file", "MODAL.h5")
 @click.argument("stepped", metavar="STEPPED...", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @output_option
-@click.option("--nl-dof", required=True, type=int, help="The nonlinear DOF (a DOF label of the modal model).")
+@click.option("--nl-dof", required=True, type=click.IntRange(min=1), help="The nonlinear DOF (a DOF label of the modal model).")
 @click.option("--law", type=click.Choice(sorted(nlident.LAWS)), default="gap", show_default=True,
               help="Force law fitted to the describing-function points: gap (gap, k2, eps), deadzone (gap, k2), "
                    "cubic (k3), friction (Coulomb mu).")
 @click.option("--bootstrap", type=click.IntRange(0, 100000), default=200, show_default=True,
               help="Refits over steps drawn with replacement, for the bootstrap intervals (0: none).")
-@click.option("--confidence", type=click.FloatRange(0.5, 0.999), default=0.95, show_default=True,
+@click.option("--confidence", type=FiniteFloat(min=0.5, max=0.999), default=0.95, show_default=True,
               help="Level of the intervals.")
 @click.option("--harmonics", type=click.IntRange(0, 49), default=21, show_default=True,
               help="Highest odd harmonic of the nonlinear DOF's motion the fit allows for (0 or 1: the plain "
                    "describing function).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the bootstrap.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the bootstrap.")
 @click.option("--reference", "reference", type=click.Path(dir_okay=False),
               help="A TOML with a [nonlinearity] table (the rig file) to compare the identified values with; "
                    "stored in nl.h5 and shown by the report.")
@@ -59,15 +60,18 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
     for N) with the linear modal model of MODAL.h5; the chosen law is fitted to those points
     with intervals. Writes nl.h5 and, for the gap laws, the [nonlinearity] snippet.
     """
-    model = modal.from_stored(store.read(modal_file, "modal"))
+    from ..api import ModalFit, identify
+
+    fitted = ModalFit.from_h5(modal_file)
     data = read_stepped(stepped)
     progress(f"identify: {data.freq.size} steps driven at DOF {data.force_dof}, measured at DOFs "
              f"{data.dofs.tolist()}; {law} law at DOF {nl_dof}")
-    result = nlident.identify(model, data, nl_dof, law, bootstrap=bootstrap, confidence=confidence, seed=seed,
-                              harmonics=tuple(range(3, harmonics + 1, 2)))
+    identified = identify(fitted, data, nl_dof, law, bootstrap=bootstrap, confidence=confidence, seed=seed,
+                          harmonics=tuple(range(3, harmonics + 1, 2)))
+    result = identified.result
     for line in result.warnings:
         warn(line)
-    datasets, attrs = nlident.to_datasets(result)
+    datasets, attrs = identified.file.datasets, {"nl": dict(identified.attrs)}
     if reference:
         from .sweep import read_nonlinearity_table
 

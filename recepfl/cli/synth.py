@@ -13,7 +13,7 @@ from .options import FiniteFloat, emit_json, json_option, progress, stage
 @click.option("-o", "--output", "output", required=True, type=click.Path(file_okay=False),
               help="Output folder (created; files are written to a temporary folder first and moved in "
                    "only when all are complete).")
-@click.option("--seed", type=int, help="Random seed (default: [synth] seed, else 1).")
+@click.option("--seed", type=click.IntRange(min=0), help="Random seed (default: [synth] seed, else 1).")
 @click.option("--hits", type=click.IntRange(1, 100), help="Hits per hammer DOF (default: [synth] hits, else 5).")
 @click.option("--noise", type=FiniteFloat(min=0), help="Noise std of every channel (accelerometers and "
               "force) as a fraction of its peak (default: [synth] noise and force_noise, else 3e-6).")
