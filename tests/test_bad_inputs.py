@@ -244,8 +244,9 @@ for name in ("uff_dx_zero", "uff_dx_negative", "uff_sigma_w_bad", "uff_sigma_w_t
              "uff_truncated", "uff_no_close", "uff_not_uff", "uff_nan_value", "uff_garbage_value", "uff_huge_value"):
     case(f"import-{name}", ["import", "{%s}" % name, "-o", "{out}"], 1)
 for opt, value, code in [("--dofs", "x", 2), ("--dofs", "0", 2), ("--dofs", "1,1", 2), ("--dofs", "9", 1),
-                         ("--dofs", "", 2), ("--dof-map", "1:3", 1), ("--dof-map", "a:3=1", 1),
-                         ("--dof-map", "1:3=0", 1), ("--dof-map", "1:3=1,1:3=2", 1), ("--dof-map", "7:3=1", 1),
+                         ("--dofs", "", 2), ("--dof-map", "1:3", 2), ("--dof-map", "a:3=1", 2),
+                         ("--dof-map", "1:3=0", 2), ("--dof-map", "1:3=1,1:3=2", 2), ("--dof-map", "", 2),
+                         ("--dof-map", "7:3=1", 1),
                          ("--window-decay", "-1", 2), ("--window-decay", "nan", 2), ("--window-decay", "abc", 2),
                          ("--window-decay", "inf", 2), ("--exp-window", "-1", 2), ("--exp-window", "nan", 2),
                          ("--force-window", "nan", 2), ("--force-window", "-2", 2), ("--units", "furlong", 2),

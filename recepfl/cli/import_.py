@@ -5,17 +5,16 @@ import click
 from .. import io, units
 from ..api.frf import from_import
 from ..outputs import check_output
-from .options import (DofList, FiniteFloat, command_line, emit_json, json_option, output_option, progress, stage,
-                      warn_all)
+from .options import (DofList, FiniteFloat, command_line, dof_map_option, emit_json, json_option, output_option,
+                      progress, stage, warn_all)
 
 
 @click.command(name="import")
 @click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @output_option
-@click.option("--dof-map", "dof_map", metavar="NODE:DIR=DOF,...",
-              help="Which UFF node and direction is which DOF (e.g. 101:3=1,102:3=2; a negative DIR says the "
-                   "DOF points along the negative axis). Default: DOF = node number when all records share "
-                   "one direction.")
+@dof_map_option(help="Which UFF node and direction is which DOF (e.g. 101:3=1,102:3=2; a negative DIR says the "
+                     "DOF points along the negative axis). Default: DOF = node number when all records share "
+                     "one direction.")
 @click.option("--dofs", type=DofList(), metavar="D1,D2,...", help="Keep only these DOFs; each must be in the data.")
 @click.option("--reciprocity", is_flag=True, help="Fill missing entries H[i,j] from measured H[j,i] "
               "(a measured row or column then gives the reciprocal ones).")

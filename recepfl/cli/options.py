@@ -84,6 +84,27 @@ class DofList(click.ParamType):
         return dofs
 
 
+class DofMapText(click.ParamType):
+    """``NODE:DIR=DOF,...`` (``--dof-map`` of import and robust): checked by the one parser,
+    :meth:`recepfl.io.DofMap.parse`, and kept as text for the library that reads it."""
+
+    name = "NODE:DIR=DOF,..."
+
+    def convert(self, value, param, ctx):
+        from ..errors import RecepflError
+        from ..io.options import DofMap
+
+        try:
+            DofMap.parse(str(value))
+        except RecepflError as exc:
+            self.fail(str(exc).removeprefix("--dof-map: "), param, ctx)
+        return str(value)
+
+
+def dof_map_option(help: str):
+    return click.option("--dof-map", "dof_map", type=DofMapText(), metavar="NODE:DIR=DOF,...", help=help)
+
+
 class Grid(click.ParamType):
     """``X1,X2,...`` or ``START:STOP:N`` (N points, linear, N ≥ 1) of finite numbers → (N,) float array.
 

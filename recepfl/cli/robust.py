@@ -7,8 +7,8 @@ import json
 import click
 
 from .options import (StageCommand, actuated_dofs_option, amplitudes_option, band_option, case_options,
-                      check_cases_given, command_line, config_option, emit_json, input_argument, json_option,
-                      max_order_option, modes_option, near_option, output_option, progress, stage, warn)
+                      check_cases_given, command_line, config_option, dof_map_option, emit_json, input_argument,
+                      json_option, max_order_option, modes_option, near_option, output_option, progress, stage, warn)
 
 
 def _scheduler(ctx, param, value):
@@ -32,7 +32,7 @@ def _scheduler(ctx, param, value):
               "[the /frf attribute averages].")
 @click.option("--time-records", multiple=True, type=click.Path(dir_okay=False),
               help="Time-record files to bootstrap [the inputs frf.h5 was imported from].")
-@click.option("--dof-map", metavar="NODE:DIR=DOF,...", help="The import's --dof-map, for the bootstrap.")
+@dof_map_option(help="The import's --dof-map, for the bootstrap.")
 @band_option(help="Fitted band in Hz (as recepfl fit).")
 @modes_option
 @near_option
