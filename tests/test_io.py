@@ -715,3 +715,30 @@ def test_real_frf_export_is_refused(tmp_path, transform):
     dset = pyuff_frf_set(A, 0.5, 1, 3, 1, 3, 12, f0=0.5)
     dset["data"] = transform(A).astype(float)
     assert_cli_error(tmp_path, [write_pyuff(tmp_path / "a.uff", [dset])], "the FRF is real", "imaginary")
+
+
+@pytest.mark.parametrize("flipped", ["force", "response"])
+def test_a_hit_of_opposite_polarity_is_refused(tmp_path, flipped):
+    # three hits of one SDOF oscillator (closed-form impulse response, 0.6-1.4× the force); one
+    # with an inverted channel lowers the H1 by 2/(sum of the others) of its share — refused
+    fs, N = 256.0, 2048
+    t = np.arange(N) / fs
+    wn, zeta = 2 * np.pi * 10, 0.02
+    wd = wn * np.sqrt(1 - zeta**2)
+    impulse = np.exp(-zeta * wn * t) * np.sin(wd * t) / wd      # x per unit impulse (m = 1)
+    records = []
+    for k, scale in enumerate([0.6, 1.0, 1.4], start=1):
+        force = np.zeros(N)
+        force[0] = scale * fs                                      # an impulse of `scale` N s
+        response = scale * impulse
+        if k == 2:
+            force, response = (-force, response) if flipped == "force" else (force, -response)
+        records.append(uff.dataset_58(func_type=1, data=force, abscissa_min=0, abscissa_inc=1 / fs, rsp_node=1,
+                                      rsp_dir=3, ordinate=13, load_case=k))
+        records.append(uff.dataset_58(func_type=1, data=response, abscissa_min=0, abscissa_inc=1 / fs, rsp_node=1,
+                                      rsp_dir=3, ordinate=8, load_case=k))
+    path = uff.write(tmp_path / "hits.uff", records)
+    assert_cli_error(tmp_path, [path], "hit 2 at DOF 1", "opposite polarity")
+    good = uff.write(tmp_path / "good.uff", [r for r in records if r.get("load_case_id") != 2])
+    matrix = io.import_files([good])                             # the two consistent hits: accepted
+    assert matrix.averages == 2

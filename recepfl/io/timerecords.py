@@ -111,6 +111,28 @@ def hit_warnings(force: np.ndarray, responses: np.ndarray, dt: float, names: lis
     return out
 
 
+def opposite_hits(force: np.ndarray, responses: np.ndarray) -> np.ndarray:
+    """Indices of the hits whose cross spectrum X F* points against the sum over the hits.
+
+    For consistent hits each X_k F_k* is a positive multiple of the one H (times |F_k|²), so its
+    normalised correlation with the sum, Re ⟨S_k, S⟩ / (‖S_k‖ ‖S‖), is near +1; a hit with an inverted
+    force or response channel gives near −1 (and an H1 lowered by twice its share). Unwindowed
+    spectra suffice for the sign.
+
+    force : (h, N); responses : (h, c, N). Returns the indices with a negative correlation.
+    """
+    if force.shape[0] < 2:
+        return np.array([], dtype=int)
+    F = np.fft.rfft(force, axis=-1)                           # (h, F)
+    S = np.fft.rfft(responses, axis=-1) * np.conj(F)[:, None, :]   # (h, c, F)
+    total = S.sum(axis=0)
+    inner = np.real(np.sum(S * np.conj(total)[None], axis=(1, 2)))
+    norm = np.sqrt(np.sum(np.abs(S) ** 2, axis=(1, 2)) * np.sum(np.abs(total) ** 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        correlation = np.where(norm > 0, inner / norm, 1.0)
+    return np.flatnonzero(correlation < 0)
+
+
 def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window: float = 0.0,
                 force_window_length: float | None = None, with_force_spectrum: bool = False):
     """H1 estimate and coherence from several hits at one excitation DOF (windows, then
@@ -198,6 +220,11 @@ def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) 
                               for _, _, outs in group])
         names = [f"{f.where} (hit {k + 1} at DOF {in_dof})" for k, (_, f, _) in enumerate(group)]
         warnings.extend(hit_warnings(force, responses, dt, names, decayed_check=options.exp_window == 0.0))
+        opposite = opposite_hits(force, responses)
+        if opposite.size:
+            raise DataError(f"{names[opposite[0]]}: this hit has the opposite polarity to the other hits at DOF "
+                            f"{in_dof} ({opposite.size} of {len(group)} such): its force or response channel is inverted, "
+                            "and averaging it in lowers the H1; fix its sign or leave it out of the file")
         freq, H1, coherence, gff = h1_estimate(force, responses, dt, options.exp_window, options.force_window,
                                                with_force_spectrum=True)
         if not (np.all(np.isfinite(H1)) and np.all(np.isfinite(coherence))):
