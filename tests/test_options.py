@@ -164,3 +164,48 @@ def test_library_warnings_become_one_counted_line_and_errors_stay_one_line():
 
     result = CliRunner().invoke(_command(failing), [])
     assert result.exit_code == 1 and result.stderr.strip().splitlines() == ["error: f.csv: bad value"]
+
+
+# ---- properties of the parsers (hypothesis): accepted values come back exactly, the rest is a usage error
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+_FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=200, deadline=None)
+@given(fmin=_FLOATS, fmax=_FLOATS)
+def test_band_accepts_exactly_the_finite_increasing_non_negative_pairs(fmin, fmax):
+    good = np.isfinite(fmin) and np.isfinite(fmax) and 0 <= fmin < fmax
+    if good:
+        assert Band().convert((repr(fmin), repr(fmax)), None, None) == (fmin, fmax)
+    else:
+        with pytest.raises(click.BadParameter):
+            Band().convert((repr(fmin), repr(fmax)), None, None)
+
+
+@settings(max_examples=200, deadline=None)
+@given(freqs=st.lists(_FLOATS, min_size=1, max_size=6))
+def test_frequency_list_accepts_exactly_positive_finite_lists(freqs):
+    text = ",".join(repr(f) for f in freqs)
+    if all(np.isfinite(f) and f > 0 for f in freqs):
+        assert FrequencyList().convert(text, None, None) == freqs
+    else:
+        with pytest.raises(click.BadParameter):
+            FrequencyList().convert(text, None, None)
+
+
+@settings(max_examples=100, deadline=None)
+@given(text=st.text(alphabet="0123456789:=+-, x", max_size=20))
+def test_dof_map_text_is_a_usage_error_or_the_library_s_map(text):
+    from recepfl.cli.options import DofMapText
+    from recepfl.errors import RecepflError
+    from recepfl.io.options import DofMap
+
+    try:
+        DofMap.parse(text)
+    except RecepflError:
+        with pytest.raises(click.BadParameter):
+            DofMapText().convert(text, None, None)
+    else:
+        assert DofMapText().convert(text, None, None) == text
