@@ -73,7 +73,7 @@ def robust(frf, nonlinearity=None, *, samples: int = 200, actuated=(1,), rig=Non
 
     Parameters
     ----------
-    frf : FRFMatrix or path of an frf.h5
+    frf : FRFMatrix, or the path of an frf.h5 (or one read, :class:`recepfl.store.StoredFile`)
         The hammer test (its coherence gives the noise model; an H1 of time records is bootstrapped).
     nonlinearity : GapFriction, optional
         The zero dynamics over amplitude need it; without it only the modal spread is computed.
@@ -110,7 +110,7 @@ def robust(frf, nonlinearity=None, *, samples: int = 200, actuated=(1,), rig=Non
     from .frf import FRFMatrix
     from .sweep import GapFriction
 
-    data = frf.file if isinstance(frf, FRFMatrix) else store.read(frf, "frf")
+    data = frf.file if isinstance(frf, FRFMatrix) else frf if isinstance(frf, store.StoredFile) else store.read(frf, "frf")
     dofs = np.union1d(data["frf/out_dofs"], data["frf/in_dofs"]).astype(int)
     if isinstance(nonlinearity, GapFriction):
         nonlinearity = nonlinearity.law(dofs)

@@ -67,7 +67,7 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     from ..nonlinear import check_amplitudes, nonlinearity_from_settings
     from ..outputs import check_output
     from ..rig import load_rig
-    from ..uncertainty import robust
+    from ..api import robust
     from .sweep import read_nonlinearity_table
 
     check_cases_given(fn, zeta, matrix_path, required=False)
@@ -89,14 +89,15 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     rig = load_rig(config) if simulate_loop else None
     progress(f"robust: {frf_file}: {samples} samples, "
              + (f"scheduler {scheduler}" if scheduler else f"local cluster of {workers or 'all'} worker(s)"))
-    result = robust(frf, samples=samples, workers=workers or closedloop.default_workers(), scheduler=scheduler,
-                    batch=batch, progress=True, method=method, averages=averages, time_records=time_records or None,
-                    dof_map=dof_map, band=band, modes=modes, near=near, max_order=max_order, refine=refine,
-                    nonlinearity=nl, amplitudes=X, actuated_dofs=actuated_dofs, cases=cases,
-                    rig=rig, simulate=simulate, seed=seed)
+    population = robust(frf, nl, samples=samples, actuated=actuated_dofs, rig=rig, cases=cases,
+                        workers=workers or closedloop.default_workers(), scheduler=scheduler, batch=batch,
+                        progress=True, method=method, averages=averages, time_records=time_records or None,
+                        dof_map=dof_map, band=band, modes=modes, near=near, max_order=max_order, refine=refine,
+                        amplitudes=X, simulate=simulate, seed=seed)
+    result = population.result
     for message in result.warnings:
         warn(message)
-    datasets, attrs = result.to_datasets()
+    datasets, attrs = population.file.datasets, {"robust": dict(population.attrs)}
     inputs = [frf_file] + [p for p in (config, matrix_path) if p] + list(time_records)
     attrs[""] = {"robust_run": json.dumps(result.info.as_dict())}   # how it ran: provenance, not results
     store.write(output, "robust", datasets, group_attrs=attrs, inputs=inputs, command=command_line())
