@@ -316,10 +316,9 @@ def test_cli_report_json(tmp_path, rig, exact_modal):
 
 
 def test_cli_missing_folder_is_one_line_error(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "recepfl", "report", str(tmp_path / "nope"), "-o",
-                           str(tmp_path / "r")], capture_output=True, text=True, cwd=ROOT)
-    assert proc.returncode == 1
-    assert proc.stderr.strip().splitlines() == [f"error: {tmp_path / 'nope'}: no such study folder"]
+    result = CliRunner().invoke(main, ["report", str(tmp_path / "nope"), "-o", str(tmp_path / "r")])
+    assert result.exit_code == 1
+    assert result.stderr.strip().splitlines() == [f"error: {tmp_path / 'nope'}: no such study folder"]
     assert not (tmp_path / "r").exists()
 
 
