@@ -516,3 +516,23 @@ def test_inspect_a_controller_file(exported):
     assert "paper design" in res.stdout and "force limit 0.8 N" in res.stdout and "predicted stable" in res.stdout
     res = CliRunner().invoke(main, ["inspect", str(exported / "controller.json"), "--json"])
     assert res.exit_code == 0 and json.loads(res.stdout)["schema"] == "recepfl/controller/1"
+
+
+def test_export_warns_of_a_thin_gain_margin(target, tmp_path):
+    # this loop goes unstable for a command < 10 % stronger (python-control check above): the
+    # person switching it on is told, in one line
+    from recepfl.errors import RecepflWarning
+
+    with pytest.warns(RecepflWarning, match=r"stronger than designed .* \(gain margin 1\.0\d+, less than 2\)"):
+        realtime.export(target, tmp_path / "ctl", command="recepfl export (test)")
+
+
+@pytest.mark.parametrize("lower, upper, delay, needles", [
+    (None, None, None, []), (0.1, 3.0, 5, []), (None, 1.5, None, ["gain margin 1.5"]),
+    (0.6, None, None, ["weaker"]), (None, None, 0, ["delay margin 0"]),
+])
+def test_margin_doubts(lower, upper, delay, needles):
+    from recepfl.realtime.design import margin_doubts
+
+    doubts = margin_doubts(lower, upper, delay)
+    assert len(doubts) == len(needles) and all(n in d for n, d in zip(needles, doubts))

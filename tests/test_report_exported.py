@@ -57,7 +57,10 @@ def test_report_lists_the_exported_controller_and_its_poles(study_dir):
     assert table["force limit"] == "3.0" and "bit for bit" in table["JSON-driven simulation"]
     assert table["Kx (DOF 1 row)"].split()[0] == f"{doc['gains']['displacement'][0][0]:.6g}"
     verdict = [v for v in built.verdicts if v.topic == "exported controller"]
-    assert len(verdict) == 1 and verdict[0].ok is True and "exported from this study's modal.h5" in verdict[0].text
+    # the paper design's loop as built stays stable only for a command < 1 % stronger (gain margin 1.008,
+    # checked independently in test_realtime): the report says so and does not mark it ok
+    assert len(verdict) == 1 and "exported from this study's modal.h5" in verdict[0].text
+    assert verdict[0].ok is False and "THIN MARGIN" in verdict[0].text and "gain margin 1.0" in verdict[0].text
     assert "id='exported_controller'" in built.index and "16.8" in built.index
 
 

@@ -59,10 +59,6 @@ def command(modal_path, output, fn, zeta, design, actuated_dofs, config_path, lo
     pred, mar = target.prediction, target.margins
     if not pred.stable:
         warn(f"exported a design predicted UNSTABLE (max |z| = {pred.spectral_radius:.6f}) because of --force")
-    elif mar.delay_margin == 0:
-        warn("one more sample of computation delay makes this loop unstable (delay margin 0): the target must "
-             f"apply u within the sample it measured x in, or export with --delay {target.loop.delay_samples + 1} "
-             "and a design that tolerates it")
     if as_json:
         emit_json({"output": str(output), "files": [str(p) for p in paths.values()], "stable": pred.stable,
                    "fn_predicted": pred.fn, "zeta_predicted": pred.zeta, "poles": pred.poles,

@@ -56,6 +56,30 @@ class Margins:
     delay_margin: int | None
 
 
+#: a loop whose command may not be scaled by this factor (6 dB) either way is thin for a real rig:
+#: amplifier gains, shaker force constants and sensor sensitivities are rarely known better
+GAIN_MARGIN_MIN = 2.0
+
+
+def margin_doubts(gain_lower, gain_upper, delay_margin, delay_samples: int = 0) -> list[str]:
+    """One line per thin margin of a predicted-stable loop: a delay margin of 0 samples, a gain
+    margin below :data:`GAIN_MARGIN_MIN` (6 dB) up or down. None for a margin means "beyond the
+    search span" (fine)."""
+    doubts = []
+    if delay_margin == 0:
+        doubts.append("one more sample of computation delay makes this loop unstable (delay margin 0): the target "
+                      f"must apply u within the sample it measured x in, or export with --delay {delay_samples + 1} "
+                      "and a design that tolerates it")
+    if gain_upper is not None and gain_upper < GAIN_MARGIN_MIN:
+        doubts.append(f"a command {100 * (gain_upper - 1):.3g} % stronger than designed (amplifier gain, shaker force "
+                      f"constant) makes this loop unstable (gain margin {gain_upper:.4g}, less than "
+                      f"{GAIN_MARGIN_MIN:g}); calibrate the actuator path or choose a design with more margin")
+    if gain_lower is not None and gain_lower > 1 / GAIN_MARGIN_MIN:
+        doubts.append(f"a command {100 * (1 - gain_lower):.3g} % weaker than designed makes this loop unstable "
+                      f"(lower gain margin {gain_lower:.4g}, above {1 / GAIN_MARGIN_MIN:g})")
+    return doubts
+
+
 @dataclass(frozen=True)
 class TargetController:
     """A controller ready for a target: what :func:`recepfl.realtime.export` writes.

@@ -75,6 +75,15 @@ def export(target: TargetController, folder, *, force: bool = False, command: st
     target = as_target(target)
     if not target.prediction.stable and not force:
         raise UnstableError(unstable_message(target))
+    if target.prediction.stable:
+        import warnings
+
+        from ..errors import RecepflWarning
+        from .design import margin_doubts
+
+        mar = target.margins
+        for doubt in margin_doubts(mar.gain_lower, mar.gain_upper, mar.delay_margin, target.loop.delay_samples):
+            warnings.warn(doubt, RecepflWarning, stacklevel=2)
     folder = check_folder_output(folder, "export", replace=False)   # refuses a folder of others' files
     try:
         files = render(target, command, verification)

@@ -78,14 +78,19 @@ def exported_verdict(study):
     assigned = doc["prediction"]["assigned"][0]
     modal = study.folder / "modal.h5"
     same_source = modal.exists() and doc["source"].get("sha256") == store.sha256_of(modal)
-    ok = bool(doc["prediction"]["stable"] and same_source and
+    from ..realtime.design import margin_doubts
+
+    p = doc["prediction"]
+    doubts = margin_doubts(p["gain_margin"]["lower"], p["gain_margin"]["upper"], p["delay_margin_samples"],
+                           int(doc.get("delay_samples", 0) or 0)) if p["stable"] else []
+    ok = bool(p["stable"] and same_source and not doubts and
               ("verification" not in doc or doc["verification"]["within_1e-12"]))
     text = (f"{CONTROLLER_FILE.parent}/ (controller.json, .h, .c, .mat), DOF {act['dof']}: f_n {act['fn_hz']:g} Hz, "
             f"ζ {100 * act['zeta']:g} %, {_loop_text(doc)}; predicted "
             f"{'stable' if doc['prediction']['stable'] else 'UNSTABLE'}, assigned pole {assigned['fn_hz']:.4f} Hz, "
             f"ζ {100 * assigned['zeta']:.2f} %; {_margin_text(doc)}; {_verification_text(doc)}; "
             + ("exported from this study's modal.h5" if same_source else "NOT exported from this study's modal.h5")
-            + ".")
+            + "." + "".join(f" THIN MARGIN: {d}." for d in doubts))
     return ok, text
 
 
