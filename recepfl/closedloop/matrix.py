@@ -102,7 +102,8 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
                 if on_done:
                     on_done(done, len(jobs))
         return results
-    warm_up(setup, *cases[0])  # compiled once, here, before the fork
+    with _one_blas_thread():
+        warm_up(setup, *cases[0])  # compiled once, here, before the fork
     with _ForkedWorkers(setup, workers) as pool:
         t, f_ext = _histories(setup)
         for done, (i, res) in enumerate(pool.run(jobs), 1):
@@ -125,8 +126,13 @@ def check_cases(setup: SimSetup, cases: Sequence[tuple[float, float]]) -> None:
 def design_cases(setup: SimSetup, cases: Sequence[tuple[float, float]]) -> list[control.Controller]:
     """The controller of every case (``setup.design``), before any simulation: an assignment the
     design cannot reach raises :class:`recepfl.compensated.UnreachableError` naming it; the cases it
-    cannot stabilise are the ones whose ``stable_predicted`` is False (:func:`unstable_cases`)."""
-    return [setup.controller(fn, zeta) for fn, zeta in cases]
+    cannot stabilise are the ones whose ``stable_predicted`` is False (:func:`unstable_cases`).
+
+    BLAS is held to one thread: the designs are small matrices (a 7 × 7 ``expm`` each), which
+    a multi-threaded BLAS on a loaded machine made 5–10× slower (0.45 s → 0.05 s for 39 cases,
+    before any worker starts)."""
+    with _one_blas_thread():
+        return [setup.controller(fn, zeta) for fn, zeta in cases]
 
 
 def unstable_cases(controllers: Sequence[control.Controller]) -> list[tuple[float, float]]:
