@@ -11,6 +11,7 @@ the step (zero-order hold, as the 10 kHz controller drives the plant). The kerne
 
 from __future__ import annotations
 
+import os
 import time
 
 import numba
@@ -67,6 +68,30 @@ def zoh_loop(plant, y0, F_ext, gain_x, gain_v):
 
 
 @numba.njit(cache=True)
+def zoh_loop_fast(plant, y0, F_ext, gain_x, gain_v, forced, ytok, ftok):
+    """:func:`zoh_loop` the way recepfl's compiled loops step the plant (docs/simulation.md): the
+    arrays unpacked before the loop, the event-free ``fixed_step`` on them, ``plant_step_called``
+    on the steps it flags. The same states bit for bit."""
+    steps = F_ext.shape[0]
+    N, n = len(ytok), len(ftok)
+    Y = np.empty((steps + 1, y0.shape[0]))
+    y = y0.copy()
+    f = np.zeros(n)
+    r = sim.region_of_compiled(plant, y, F_ext[0])
+    Y[0] = y
+    aff, nonlinear, fast, out = sim.stepper_arrays(plant, plant.dt)
+    for k in range(steps):
+        for i in range(n):
+            f[i] = F_ext[k, i]
+        f[0] += -gain_x * y[0] - gain_v * y[n]
+        if not (fast and sim.fixed_step(aff, nonlinear, r, y, f, out, N, n, forced)):
+            r = sim.plant_step_called(plant, y, r, f, plant.dt)
+        for i in range(N):
+            Y[k + 1, i] = y[i]
+    return Y
+
+
+@numba.njit(cache=True)
 def open_steps(plant, y0, steps):
     """Steps without events (gaps open), for the cost of a bare step."""
     y = y0.copy()
@@ -113,6 +138,8 @@ def main() -> str:
     F_ext = hammer_force(steps, n)
     y0 = np.zeros(2 * n)
     zoh_loop(plant, y0, F_ext[:10], GAIN_X, GAIN_V)          # compile (or load the cache)
+    args_fast = (plant, y0, F_ext, GAIN_X, GAIN_V, sim.forced_dofs(0), *sim.size_tokens(n))
+    zoh_loop_fast(plant, y0, F_ext[:10], *args_fast[3:])
     quiet = np.zeros(2 * n)
     quiet[0] = 1e-7
     open_steps(plant, quiet, 10)
@@ -122,6 +149,10 @@ def main() -> str:
     t_bare = best_of(lambda: open_steps(plant, quiet, steps), repeat=5)
     cpu_kernel = cpu_time(lambda: zoh_loop(plant, y0, F_ext, GAIN_X, GAIN_V))
     cpu_bare = cpu_time(lambda: open_steps(plant, quiet, steps))
+    t_fast = best_of(lambda: zoh_loop_fast(*args_fast), repeat=5)
+    cpu_fast = cpu_time(lambda: zoh_loop_fast(*args_fast))
+    same = bool(np.array_equal(zoh_loop_fast(*args_fast), Y))
+    load_avg = os.getloadavg()[0]
 
     start = time.perf_counter()
     Y_ref = reference_loop(rig, F_ext, steps_ref)
@@ -133,6 +164,7 @@ def main() -> str:
     err = float((np.abs(Y[:steps_ref + 1] - Y_ref).max(axis=0) / amplitude).max())
     x3_max = float(np.abs(Y[:, 2]).max())
     ratio = t_ref / t_kernel
+    ratio_fast = t_ref / t_fast
 
     lines = [
         "## Plant kernel vs solve_ivp (sampled feedback, gap events)",
@@ -147,14 +179,19 @@ def main() -> str:
         f"| {cpu_kernel / steps * 1e9:.0f} ns |",
         f"| recepfl `plant_step`, gaps open (no events) | {t_bare * 1e3:.1f} ms | {t_bare / steps * 1e9:.0f} ns "
         f"| {cpu_bare / steps * 1e9:.0f} ns |",
+        f"| recepfl `fixed_step` + `plant_step_called` on flagged steps (the closed-loop kernels' idiom), 10 s "
+        f"| {t_fast * 1e3:.1f} ms | {t_fast / steps * 1e9:.0f} ns | **{cpu_fast / steps * 1e9:.0f} ns** |",
         f"| solve_ivp restarted every sample, first {T_REF:g} s timed ({t_ref_short:.2f} s), scaled to 10 s "
         f"| {t_ref:.0f} s | {t_ref / steps * 1e6:.0f} µs | |",
         "",
-        f"**Ratio: the kernel is {ratio:,.0f}× faster than solve_ivp** (aim ≥ 1000×).",
+        f"**Ratio: the kernel is {ratio_fast:,.0f}× faster than solve_ivp** as the compiled loops step it "
+        f"({ratio:,.0f}× through `plant_step` per step; aim ≥ 1000×).",
         "",
         f"Accuracy on the timed {T_REF:g} s ({switches_ref_window} region switches): max |kernel − solve_ivp| "
         f"= {err:.1e} of the response amplitude per state (solve_ivp at rtol 1e-12, atol 1e-15; the "
         "kernel is exact up to rounding, so this is the reference's own error).",
+        f"The `fixed_step` loop gives the `plant_step` loop's states bit for bit: {same}. "
+        f"Load average {load_avg:.1f} on {os.cpu_count()} cores (the machine is shared).",
     ]
     return "\n".join(lines)
 

@@ -53,15 +53,15 @@ def _phi(lam, t):
 
 
 @numba.njit(cache=True, inline="always")
-def _affine(p, r, m, y, f):
+def _affine(aff, r, m, y, f):
     """Affine map m of region r (see the layout above) applied to [y, f, 1]."""
     N = y.shape[0]
     n = f.shape[0]
-    s = p.aff[r, N + n, m]
+    s = aff[r, N + n, m]
     for i in range(N):
-        s += p.aff[r, i, m] * y[i]
+        s += aff[r, i, m] * y[i]
     for i in range(n):
-        s += p.aff[r, N + i, m] * f[i]
+        s += aff[r, N + i, m] * f[i]
     return s
 
 
@@ -138,8 +138,8 @@ def _root(lam, beta, h0, a, b, order, sign):
 def _decide(p, y, f, stuck, pos, neg):
     """At ẋ = 0 with the gap closed: stuck while the friction band holds, else slide off."""
     N = y.shape[0]
-    h0 = _affine(p, stuck, N, y, f)       # ε|f_K| − λ
-    h1 = _affine(p, stuck, N + 1, y, f)   # λ + ε|f_K|
+    h0 = _affine(p.aff, stuck, N, y, f)       # ε|f_K| − λ
+    h1 = _affine(p.aff, stuck, N + 1, y, f)   # λ + ε|f_K|
     if h0 >= 0 and h1 >= 0:
         return stuck
     if h0 < 0:
@@ -223,6 +223,8 @@ def _advance(p, y, r, f, T):
     N = y.shape[0]
     n = p.n
     tid = numba.get_thread_id()
+    aff = p.aff        # bound once: numba reference-counts the arrays of a tuple at every use
+    modal = p.modal
     ydot = p.work[tid, 0]
     grow = p.work[tid, 1]
     gamma = p.cwork[tid, 0]
@@ -231,13 +233,13 @@ def _advance(p, y, r, f, T):
     exps = p.cwork[tid, 3]
     t_left = T
     for count in range(MAX_EVENTS_PER_STEP + 1):
-        lam = p.modal[r, 2 * N]
+        lam = modal[r, 2 * N]
         for i in range(N):
-            ydot[i] = _affine(p, r, N + 8 + i, y, f)
+            ydot[i] = _affine(aff, r, N + 8 + i, y, f)
         for i in range(N):
             g = 0j
             for j in range(N):
-                g += p.modal[r, N + i, j] * ydot[j]
+                g += modal[r, N + i, j] * ydot[j]
             gamma[i] = g
         t_ev = math.inf
         k_ev = -1
@@ -248,10 +250,10 @@ def _advance(p, y, r, f, T):
                 phis[j] = _phi(lam[j], t_left)
             have_phi = True
             for k in range(2):
-                h0 = _affine(p, r, N + k, y, f)
-                d0 = _affine(p, r, N + 4 + k, y, f)
+                h0 = _affine(aff, r, N + k, y, f)
+                d0 = _affine(aff, r, N + 4 + k, y, f)
                 for j in range(N):
-                    beta[j] = p.modal[r, 2 * N + 1 + k, j] * gamma[j]
+                    beta[j] = modal[r, 2 * N + 1 + k, j] * gamma[j]
                 t_hit = math.inf
                 if h0 < 0:
                     # invalid at the start: the held force has just changed and the friction
@@ -297,7 +299,7 @@ def _advance(p, y, r, f, T):
             for i in range(N):
                 s = 0.0
                 for j in range(N):
-                    s += (p.modal[r, i, j] * beta[j]).real
+                    s += (modal[r, i, j] * beta[j]).real
                 y[i] += s
             if r == STUCK_RIGHT or r == STUCK_LEFT:
                 y[p.dof] = xd
