@@ -33,6 +33,41 @@ import stepper  # noqa: E402
 from timing import best_of, load, peak_rss  # noqa: E402
 
 
+def _breakdown(setup, matrix):
+    """CPU seconds of the matrix's parts, run in turn in this process (process time, so that the
+    other jobs on the machine count less): design, kernel (the hits), H1, identification, rest."""
+    from recepfl import closedloop as cl
+    from recepfl.closedloop import hits
+
+    parts = dict.fromkeys(("design", "hits (kernel)", "H1 (FFT)", "identification (fits)"), 0.0)
+
+    def timed(name, func):
+        def wrapper(*args, **kwargs):
+            start = time.process_time()
+            try:
+                return func(*args, **kwargs)
+            finally:
+                parts[name] += time.process_time() - start
+        return wrapper
+
+    originals = {name: getattr(hits, name) for name in ("simulate_hits", "h1_estimate", "identify_assigned_mode")}
+    start = time.process_time()
+    controllers = cl.design_cases(setup, matrix)
+    parts["design"] = time.process_time() - start
+    hits.simulate_hits = timed("hits (kernel)", originals["simulate_hits"])
+    hits.h1_estimate = timed("H1 (FFT)", originals["h1_estimate"])
+    hits.identify_assigned_mode = timed("identification (fits)", originals["identify_assigned_mode"])
+    try:
+        start = time.process_time()
+        cl.run_matrix(setup, matrix, workers=1, controllers=controllers)
+        total = time.process_time() - start + parts["design"]
+    finally:
+        for name, func in originals.items():
+            setattr(hits, name, func)
+    parts["rest (predictions, bookkeeping)"] = total - sum(parts.values())
+    return parts, total
+
+
 def _cpu_per_step(func, steps, repeat=5):
     best = float("inf")
     for _ in range(repeat):
@@ -116,6 +151,9 @@ def main() -> str:
     total_steps = len(matrix) * hits * full.samples
     t_matrix_np = t_np / steps * total_steps
     diverged = sum(r["diverged"] for r in results)
+    load_parts = load()
+    parts, serial = _breakdown(full, matrix)
+    part_rows = [f"| {name} | {sec:.2f} s | {100 * sec / serial:.0f} % |" for name, sec in parts.items()]
 
     rss = []
     for nf in (1, 10):
@@ -134,7 +172,7 @@ def main() -> str:
         "| --- | --- | --- | --- |",
         f"| recepfl compiled kernel (`closedloop.simulate_hits`) | **{ns_kernel:.0f} ns** | 1 | {load_kernel:.1f} |",
         f"| independent numba stepper (`benchmarks/stepper.py`) | {ns_own:.0f} ns | **{ns_kernel / ns_own:.2f}** "
-        f"(aim ≤ 1.5) | {load_kernel:.1f} |",
+        f"(aim ≤ 1.5; kernel aim ≤ 50 ns) | {load_kernel:.1f} |",
         f"| loop in Python, plant by solve_ivp per sample (DOP853, rtol 1e-12) | {t_ivp / steps * 1e9:.3g} ns | "
         f"{t_hit / t_ivp:.2e} | {load_kernel:.1f} |",
         f"| loop in Python with numpy, compiled plant step | {t_np / steps * 1e9:.3g} ns | {t_hit / t_np:.3f} | "
@@ -146,8 +184,17 @@ def main() -> str:
         f"Whole test matrix: {len(matrix)} cases × {hits} hits × {full.hammer.record:g} s "
         f"({total_steps:.2e} steps) with H1 and fits, {workers} worker(s) on {os.cpu_count()} cores: "
         f"**{t_matrix:.1f} s** wall, {cpu:.1f} s CPU (aim ≤ 1 s wall at low load; numba compile excluded, "
-        f"kernels compiled before the fork; load average {load_matrix:.1f}); the numpy-stepped loop would take "
+        f"kernels compiled before the fork; CPU of the parent and the workers; load average {load_matrix:.1f}); "
+        "the numpy-stepped loop would take "
         f"{t_matrix_np:.0f} s (ratio {t_matrix / t_matrix_np:.4f}). Diverged cases: {diverged}.",
+        "",
+        f"What the matrix is made of: its parts run in turn in one process, CPU time (load {load_parts:.1f}; "
+        f"{serial:.2f} s in all; the 2-worker run adds the fork, the pickled results and the parent's "
+        "share of the cores):",
+        "",
+        "| part | CPU | share |",
+        "| --- | --- | --- |",
+        *part_rows,
         "",
         "Peak memory of `run_matrix` + sim.h5 in a fresh process (aim: 200 cases on 1 worker ≤ 1.2 GB):",
         "",

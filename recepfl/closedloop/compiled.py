@@ -1,6 +1,15 @@
 """The compiled loop kernels: one hit of the sampled loop (generic and flat), one hit of a
 plant with the feedback folded in (numba; a numpy call per step costs ~10 µs, a compiled step
 well under a µs).
+
+The three kernels repeat their tails (the force of a sample from the hammer and the actuators,
+the plant's step, the divergence test) and the flat kernel repeats the generic kernel's
+arithmetic, on purpose: a speed specialisation. The shared tail as an inlined numba function
+(``inline="always"``, taking the plant, the arrays and the force) made the flat kernel 52 →
+159 ns a step (numba reference-counts the array arguments of an inlined function at every
+call), and as a called function it costs a call with a dozen arrays per step. Change them
+together; ``tests/test_closedloop.py::test_flat_kernel_equals_generic_kernel`` holds the flat
+and the generic kernel equal bit for bit.
 """
 
 from __future__ import annotations
