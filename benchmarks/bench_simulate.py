@@ -120,11 +120,22 @@ def main() -> str:
                     ctl.Kx[0], ctl.Kv[0], ctl.cancel_row >= 0, f_ext, setup.hammer.dof, x_own)
 
     own()  # compile / load the cache
-    ns_kernel = ns_own = float("inf")
+    # the kernel alone, with the arguments simulate_hits gives it (its outputs written again in
+    # place, as the stepper's are), beside the whole simulate_hits call
+    from recepfl.closedloop import hits as hits_module
+    captured = []
+    real = hits_module._static_kernel
+    hits_module._static_kernel = lambda *args: captured.append(args) or real(*args)
+    try:
+        cl.simulate_hits(setup, ctl)
+    finally:
+        hits_module._static_kernel = real
+    ns_kernel = ns_own = ns_call = float("inf")
     load_kernel = load()
     for _ in range(3):  # interleaved
-        ns_kernel = min(ns_kernel, _cpu_per_step(lambda: cl.simulate_hits(setup, ctl), steps, 3))
+        ns_kernel = min(ns_kernel, _cpu_per_step(lambda: real(*captured[0]), steps, 3))
         ns_own = min(ns_own, _cpu_per_step(own, steps, 3))
+        ns_call = min(ns_call, _cpu_per_step(lambda: cl.simulate_hits(setup, ctl), steps, 3))
     x_kernel = cl.simulate_hits(setup, ctl)["x"][0]
     agree = float(np.abs(x_kernel - x_own).max() / np.abs(x_kernel).max())
 
@@ -170,7 +181,10 @@ def main() -> str:
         "",
         "| run | per step | ratio recepfl / baseline | load |",
         "| --- | --- | --- | --- |",
-        f"| recepfl compiled kernel (`closedloop.simulate_hits`) | **{ns_kernel:.0f} ns** | 1 | {load_kernel:.1f} |",
+        f"| recepfl compiled kernel (`closedloop.compiled._static_kernel`, one hit) | **{ns_kernel:.0f} ns** | 1 | "
+        f"{load_kernel:.1f} |",
+        f"| the same through `closedloop.simulate_hits` (+ its set-up and checks in Python) | {ns_call:.0f} ns | "
+        f"{ns_kernel / ns_call:.2f} | {load_kernel:.1f} |",
         f"| independent numba stepper (`benchmarks/stepper.py`) | {ns_own:.0f} ns | **{ns_kernel / ns_own:.2f}** "
         f"(aim ≤ 1.5; kernel aim ≤ 50 ns) | {load_kernel:.1f} |",
         f"| loop in Python, plant by solve_ivp per sample (DOP853, rtol 1e-12) | {t_ivp / steps * 1e9:.3g} ns | "
