@@ -1,7 +1,7 @@
 """Compile the closed-loop kernels into numba's on-disk cache ahead of ``recepfl simulate``.
 
 ``python -m recepfl.closedloop.warmup RIG.toml`` runs a few samples of every kernel the
-simulate stage uses on the rig's size (the flat kernel of the ideal loop, the generic kernel
+simulate stage uses on the rig's size, hammer DOF and actuated DOFs (the flat kernel of the ideal loop, the generic kernel
 of a loop with a filter, the continuous kernel of the open loop), so that ``make report`` can
 compile them in the background while the first stages (import, fit, sweep) run: the simulate
 stage then loads them from the cache. Nothing is written but numba's cache; the result of the
@@ -24,10 +24,14 @@ def warm(rig) -> None:
 
     freq = np.linspace(0.5, 40.0, 200)
     dyn = fit_dynamic_stiffness(freq, rig.receptance(freq))
-    hammer = HammerConfig(peak_forces=(10.0,), record=1e-3, fmax=50.0, band=(2.0, 40.0))
+    # the rig's own hammer and actuated DOFs: the kernels are compiled for the rig's size and
+    # for the force entries that can be non-zero (simulation.forced_dofs), as simulate runs them
+    dof = int(rig.section("hammer").get("dof", 1)) - 1
+    actuated = np.atleast_1d(np.asarray(rig.section("loop").get("actuated_dofs", [1]), dtype=int)) - 1
+    hammer = HammerConfig(dof=dof, peak_forces=(10.0,), record=1e-3, fmax=50.0, band=(2.0, 40.0))
     for loop in (control.LoopConfig(), control.LoopConfig(filter="butter", force_limit=3.0)):
-        setup = prepare(SimSetup(rig, dyn, loop, hammer=hammer))
-        simulate_hits(setup, control.design_controller(*dyn, [0], 16.0, 0.1, rig.nonlinearity))
+        setup = prepare(SimSetup(rig, dyn, loop, hammer=hammer, actuated=actuated))
+        simulate_hits(setup, setup.controller(16.0, 0.1))
     run_open_loop(prepare(SimSetup(rig, dyn, control.LoopConfig(), hammer=hammer)))
 
 
