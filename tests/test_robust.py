@@ -63,6 +63,27 @@ def test_clopper_pearson_equals_scipys_exact_binomial_interval():
         ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="exact")
         assert clopper_pearson(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
 
+@pytest.mark.parametrize("samples", [19, 60])
+def test_the_basic_interval_covers_exactly_when_the_samples_scatter_as_the_measurement(samples):
+    """θ̂ = θ + b + e and θ̂* = θ̂ + b + e* with e, e* i.i.d. (skewed: exponential) and a bias b of
+    one spread: the basic interval at Weibull positions covers θ in 90 % of 20 000 simulated
+    experiments exactly for S = 19 (rank of e among S + 1 exchangeable values: (S + 1 − 2)/(S + 1))
+    and within 1/(S + 1) for S = 60; the percentile interval, centred at θ + 2b, covers far less."""
+    from recepfl.uncertainty import interval
+
+    rng = np.random.default_rng(11)
+    trials, theta, b = 20_000, 1.0, 1.0
+    e = rng.exponential(1.0, trials) - 1.0
+    nominal = theta + b + e
+    stars = nominal[None] + b + rng.exponential(1.0, (samples, trials)) - 1.0
+    low, high = interval(stars, np.ones(samples, bool), nominal)
+    covered = np.mean((low <= theta) & (theta <= high))
+    sd = np.sqrt(0.9 * 0.1 / trials)                    # binomial sd of the coverage estimate
+    assert abs(covered - 0.9) < 4 * sd + (0 if samples == 19 else 1 / (samples + 1)), covered
+    q_low, q_high = np.quantile(stars, [0.05, 0.95], axis=0)
+    assert np.mean((q_low <= theta) & (theta <= q_high)) < 0.75
+
+
 def test_a_sample_draw_is_a_pure_function_of_seed_and_index():
     H = np.ones((4, 2, 2), complex)
     noise = CoherenceNoise(np.arange(4.0), H, np.full(H.shape, 0.1), np.array([1, 2]), np.array([1, 2]),

@@ -6,7 +6,7 @@
   provenance (the root attributes);
 - a worker killed mid-run: its tasks are rerun, the result is complete and identical;
 - coverage: on synthetic FRFs with a known truth, the 90 % interval of f_n and ζ covers the true
-  value in ≈ 90 % of 200 repeated experiments.
+  value in 90 % of 200 repeated experiments (within the 99.9 % binomial band).
 """
 
 from __future__ import annotations
@@ -145,33 +145,71 @@ def test_a_worker_killed_mid_run_loses_no_sample(small):
     _same(serial, table)
 
 
-def test_the_90_percent_intervals_cover_the_truth_in_about_90_percent_of_experiments(tmp_path, rig):
-    """200 synthetic hammer tests of the rig (exact receptance + H1 noise of γ² = 0.998, n = 5):
-    for each, 60 samples of the coherence noise model and the 5–95 % interval of f_n and ζ of
-    every mode. The truth is the rig's modal model (modal_from_mck)."""
+#: coverage test: repeated synthetic experiments, samples per experiment (α/2 (S + 1) = 1: the basic
+#: interval at Weibull positions then covers with probability 0.9 exactly, recepfl.uncertainty.interval)
+REPEATS, PER_REPEAT = 200, 19
+
+
+def coverage_band(repeats: int, level: float = 0.9, confidence: float = 0.999) -> tuple[int, int]:
+    """The two-sided ``confidence`` band [low, high] of the number of covering repeats
+    K ~ Binomial(repeats, level) of a correct interval: each tail holds at most (1 − c)/2,
+    low = binom.ppf((1 − c)/2) (the least k with P(K ≤ k) ≥ (1 − c)/2, so P(K < low) < (1 − c)/2) and
+    high = binom.ppf((1 + c)/2) (P(K > high) ≤ (1 − c)/2). For 200 repeats at 0.9 and c = 0.999:
+    [165, 192], coverage 0.825–0.96 (mean 180, sd √(200 · 0.9 · 0.1) = 4.24; P(K < 165) = 0.00039,
+    P(K > 192) = 0.00048). A correct method fails one of the six quantities (f_n, ζ of 3 modes)
+    with probability < 6 · 0.087 % ≈ 0.5 %."""
+    from scipy.stats import binom
+
+    return int(binom.ppf((1 - confidence) / 2, repeats, level)), int(binom.ppf((1 + confidence) / 2, repeats, level))
+
+
+def test_coverage_band_is_the_binomial_999_band():
+    from scipy.stats import binom
+
+    low, high = coverage_band(200)
+    assert (low, high) == (165, 192)
+    assert binom.cdf(low - 1, 200, 0.9) < 0.0005 <= binom.cdf(low, 200, 0.9)      # lower tail
+    assert binom.sf(high, 200, 0.9) <= 0.0005 < binom.sf(high - 1, 200, 0.9)       # upper tail
+
+
+def test_the_90_percent_intervals_cover_the_truth_in_90_percent_of_experiments(tmp_path, rig):
+    """200 synthetic hammer tests of the rig (exact receptance + H1 noise of γ² = 0.998, n = 5, the
+    noise model itself): for each, 19 samples of the coherence noise model and the library's 90 %
+    interval (basic bootstrap, recepfl.uncertainty.interval) of f_n and ζ of every mode. The truth is
+    the rig's modal model (modal_from_mck). The number of experiments whose interval covers the
+    truth must lie in the 99.9 % binomial band of a correct 90 % interval (coverage_band).
+    The samples run on a local cluster of 2 processes while this process builds the next problems."""
+    from distributed import Client
+
     from recepfl.modal import modal_from_mck
+    from recepfl.uncertainty import interval
+    from recepfl.uncertainty.evaluate import concatenate, evaluate_batch
 
     truth = modal_from_mck(rig.M, rig.C, rig.K)
-    repeats, samples = 200, 60
-    hits = np.zeros((2, 3))
-    for r in range(repeats):
-        path = synthetic_frf(tmp_path / "frf.h5", rig, coherence=0.998, seed=1000 + r,
-                             lines=np.arange(5.0, 21.0, 0.05))
-        problem, _ = build_problem(path, near=truth.fn, band=(5.0, 21.0), max_order=6, refine=True, seed=r,
-                                   nonlinearity=None, amplitudes=[0.0])
-        table = run_serial(problem, samples)
+    true = np.stack([truth.fn, truth.zeta])
+    nominals, futures = [], []
+    with local_cluster(2) as cluster, Client(cluster) as client:
+        for r in range(REPEATS):
+            path = synthetic_frf(tmp_path / f"frf{r}.h5", rig, coherence=0.998, seed=1000 + r,
+                                 lines=np.arange(5.0, 21.0, 0.05))
+            problem, nominal = build_problem(path, near=truth.fn, band=(5.0, 21.0), max_order=6, refine=True,
+                                             seed=r, nonlinearity=None, amplitudes=[0.0])
+            nominals.append(np.stack([nominal["fn"], nominal["zeta"]]))
+            half = PER_REPEAT // 2
+            futures.append([client.submit(evaluate_batch, problem, list(chunk), pure=False)
+                            for chunk in (range(half), range(half, PER_REPEAT))])
+        tables = [concatenate(client.gather(pair)) for pair in futures]
+    covered = np.zeros((2, 3), int)
+    for nominal, table in zip(nominals, tables):
+        assert table["ok"].all()
         ok = table["ok"]
-        assert ok.mean() > 0.95
-        for q, (name, true) in enumerate((("fn", truth.fn), ("zeta", truth.zeta))):
-            low, high = np.quantile(table[name][ok], [0.05, 0.95], axis=0)
-            hits[q] += (low <= true) & (true <= high)
-    coverage = hits / repeats
-    # Expected ≈ 0.885, not 0.90: the 5–95 % sample quantiles of 60 draws cover ≈ 0.885 of the
-    # sampling distribution. Binomial sd over 200 repeats ≈ 0.022: ± 3 sd around 0.885 → [0.82, 0.95].
-    # Measured 2026-12-15: f_n 0.86 / 0.88 / 0.92, ζ 0.895 / 0.825 / 0.835 (modes 1/2/3): the ζ
-    # intervals of modes 2 and 3 run short by a few points (the percentile interval does not
-    # correct the small bias of ζ under noise; docs/robust.md).
-    assert np.all((coverage > 0.82) & (coverage < 0.95)), coverage
+        low, high = interval(np.stack([table["fn"], table["zeta"]], axis=1), ok, nominal)
+        covered += (low <= true) & (true <= high)
+    low, high = coverage_band(REPEATS)
+    print(f"covering repeats of {REPEATS} (rows f_n, ζ; columns modes 1-3): {covered.tolist()}, band [{low}, {high}]")
+    # Measured 2026-12-15: f_n 186 / 185 / 186, ζ 180 / 174 / 176 of 200 (modes 1/2/3), 209 s at load 4–9.
+    # The percentile interval of 60 samples at numpy's default positions gave ζ 179 / 165 / 167 here.
+    assert np.all((covered >= low) & (covered <= high)), (covered, (low, high))
 
 
 def test_simulated_closed_loop_of_each_sample_agrees_with_its_prediction(tmp_path, rig):

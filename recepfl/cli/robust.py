@@ -115,10 +115,11 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     click.echo(f"{output}: {result.samples} samples ({attrs['robust']['method']}), {u.n} fitted; "
                f"{info.tasks} tasks of {info.batch} on {info.workers} worker(s) in {info.wall_seconds:.1f} s")
     q = datasets
+    level = round(100 * attrs["robust"]["interval_level"])
     for j, f0 in enumerate(result.nominal["fn"]):
-        click.echo(f"  mode {j + 1}: f_n = {f0:.4f} Hz [{q['robust/summary/fn'][0, j]:.4f}, "
-                   f"{q['robust/summary/fn'][-1, j]:.4f}], zeta = {100 * result.nominal['zeta'][j]:.3f} % "
-                   f"[{100 * q['robust/summary/zeta'][0, j]:.3f}, {100 * q['robust/summary/zeta'][-1, j]:.3f}] (5–95 %)")
+        fi, zi = q["robust/summary/fn_interval"][:, j], 100 * q["robust/summary/zeta_interval"][:, j]
+        click.echo(f"  mode {j + 1}: f_n = {f0:.4f} Hz [{fi[0]:.4f}, {fi[1]:.4f}], "
+                   f"zeta = {100 * result.nominal['zeta'][j]:.3f} % [{zi[0]:.3f}, {zi[1]:.3f}] ({level} % intervals)")
     click.echo(f"  zero dynamics {'stable' if result.nominal['zd_stable'] else 'UNSTABLE'} for the measured FRF; "
                f"P(unstable at some amplitude) = {u.text()}")
     for c, p in zip(cases, result.closed_loop_unstable()):

@@ -5,7 +5,7 @@
 """
 
 from .analysis import METHODS, RobustResult, build_problem, reproduce, robust
-from .summary import LEVELS, Probability, clopper_pearson
+from .summary import INTERVAL_LEVEL, LEVELS, Probability, clopper_pearson, interval
 
-__all__ = ["LEVELS", "METHODS", "Probability", "RobustResult", "build_problem", "clopper_pearson", "reproduce",
-           "robust"]
+__all__ = ["INTERVAL_LEVEL", "LEVELS", "METHODS", "Probability", "RobustResult", "build_problem", "clopper_pearson",
+           "interval", "reproduce", "robust"]

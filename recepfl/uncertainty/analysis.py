@@ -26,7 +26,7 @@ from ..zerodyn import check_actuated
 from . import engine
 from .evaluate import FitSettings, Problem, evaluate_sample, fields
 from .population import coherence_noise_of, hit_bootstrap_of
-from .summary import CONFIDENCE, LEVELS, Probability, quantiles
+from .summary import CONFIDENCE, INTERVAL_LEVEL, INTERVAL_METHOD, LEVELS, Probability, interval, quantiles
 
 METHODS = ("auto", "coherence", "bootstrap")
 #: default amplitude grid of the zero dynamics, points (dense above the gap, as ``sweep``)
@@ -97,6 +97,8 @@ class RobustResult:
             "robust/zerodyn/stable": t["zd_stable"], "robust/zerodyn/zeros_dropped": t["zd_dropped"], "robust/zerodyn/nominal_margin": self.nominal["zd_margin"],
             "robust/summary/levels": np.asarray(LEVELS),
             "robust/summary/fn": quantiles(t["fn"], ok), "robust/summary/zeta": quantiles(t["zeta"], ok),
+            "robust/summary/fn_interval": interval(t["fn"], ok, self.nominal["fn"]),
+            "robust/summary/zeta_interval": interval(t["zeta"], ok, self.nominal["zeta"]),
             "robust/summary/margin": quantiles(t["zd_margin"], ok),
             "robust/summary/zeta_min": quantiles(t["zd_zeta_min"], ok),
         }
@@ -128,6 +130,7 @@ class RobustResult:
             "valid": u.n, "failed": int(np.count_nonzero(~ok)),
             "p_unstable": u.value, "p_unstable_low": u.low, "p_unstable_high": u.high, "n_unstable": u.k,
             "confidence": CONFIDENCE, "interval": "Clopper-Pearson (exact binomial)",
+            "interval_level": INTERVAL_LEVEL, "interval_method": INTERVAL_METHOD,
             "nominal_stable": bool(self.nominal["zd_stable"]),
             "actuated_dofs": [int(v) for v in np.asarray(self._dofs())[p.actuated]],
             "fit": json.dumps({"band": p.fit.band, "near": p.fit.near, "max_order": p.fit.max_order,
@@ -148,12 +151,16 @@ class RobustResult:
         """The ``--json`` summary."""
         t, ok = self.table, self.ok
         q_fn, q_zeta = quantiles(t["fn"], ok), quantiles(t["zeta"], ok)
+        i_fn, i_zeta = interval(t["fn"], ok, self.nominal["fn"]), interval(t["zeta"], ok, self.nominal["zeta"])
         u = self.unstable
         out = {"method": self.problem.source.method, "samples": self.samples, "valid": u.n, "seed": self.problem.seed,
                "p_unstable": u.value, "p_unstable_interval": [u.low, u.high], "confidence": CONFIDENCE,
                "nominal_stable": bool(self.nominal["zd_stable"]),
+               "interval_level": INTERVAL_LEVEL,
                "modes": [{"fn": float(self.nominal["fn"][j]), "fn_5_95": [q_fn[0, j], q_fn[-1, j]],
-                          "zeta": float(self.nominal["zeta"][j]), "zeta_5_95": [q_zeta[0, j], q_zeta[-1, j]]}
+                          "fn_interval": [float(i_fn[0, j]), float(i_fn[1, j])],
+                          "zeta": float(self.nominal["zeta"][j]), "zeta_5_95": [q_zeta[0, j], q_zeta[-1, j]],
+                          "zeta_interval": [float(i_zeta[0, j]), float(i_zeta[1, j])]}
                          for j in range(q_fn.shape[1])],
                "min_margin_5": float(np.nanmin(quantiles(t["zd_margin"], ok)[0])),
                "warnings": self.warnings}
@@ -218,13 +225,17 @@ def build_problem(frf, *, method: str = "auto", averages: int | None = None, tim
                       simulate=bool(simulate), seed=int(seed), n_modes=int(nominal_fit.model.poles.size),
                       n_zero=2 * int(nominal_fit.model.poles.size))
     nominal, error = evaluate_sample(problem, -1, H=H0)
-    # the branches stored per sample: as many as the measured FRF's model has (a sample with more
-    # keeps its first, by |λ|; its margin still counts all)
-    problem = replace(problem, n_zero=max(int(np.isfinite(nominal["zd_poles"]).any(axis=0).sum()), 1))
-    nominal, error = evaluate_sample(problem, -1, H=H0)
     if error:
         raise FitError(f"{where}the measured FRF itself fails the analysis: {error}")
+    # the branches stored per sample: as many as the measured FRF's model has (a sample with more
+    # keeps its first, by |λ|; its margin still counts all). Only zd_poles depends on n_zero, and
+    # its first n_zero columns are those of the wider row.
+    problem = replace(problem, n_zero=max(int(np.isfinite(nominal["zd_poles"]).any(axis=0).sum()), 1))
+    nominal["zd_poles"] = nominal["zd_poles"][:, :problem.n_zero]
     again, _ = evaluate_sample(problem, -1, H=H0)   # warm: the time of a sample, for the batch size
+    for name, value in again.items():                # (and the row at the final n_zero: the same numbers)
+        if name != "seconds" and not np.array_equal(value, nominal[name], equal_nan=np.asarray(value).dtype.kind in "fc"):
+            raise AssertionError(f"the nominal row changed with n_zero: {name}")
     nominal["seconds"] = again["seconds"]
     return problem, nominal
 
