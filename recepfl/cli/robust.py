@@ -118,10 +118,22 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     level = round(100 * attrs["robust"]["interval_level"])
     for j, f0 in enumerate(result.nominal["fn"]):
         fi, zi = q["robust/summary/fn_interval"][:, j], 100 * q["robust/summary/zeta_interval"][:, j]
-        click.echo(f"  mode {j + 1}: f_n = {f0:.4f} Hz [{fi[0]:.4f}, {fi[1]:.4f}], "
-                   f"zeta = {100 * result.nominal['zeta'][j]:.3f} % [{zi[0]:.3f}, {zi[1]:.3f}] ({level} % intervals)")
+        click.echo(f"  mode {j + 1}: f_n = {_span(f0, fi)} Hz, zeta = {_span(100 * result.nominal['zeta'][j], zi)} % "
+                   f"({level} % intervals)")
     click.echo(f"  zero dynamics {'stable' if result.nominal['zd_stable'] else 'UNSTABLE'} for the measured FRF; "
                f"P(unstable at some amplitude) = {u.text()}")
     for c, p in zip(cases, result.closed_loop_unstable()):
         if p.k:
             click.echo(f"  closed loop {c[0]:g} Hz, zeta {c[1]:g}: P(predicted unstable) = {p.text()}")
+
+
+def _span(value: float, ends) -> str:
+    """``value [low, high]`` with enough significant digits to tell the ends apart (at least 4)."""
+    import math
+
+    low, high = float(ends[0]), float(ends[1])
+    width = abs(high - low)
+    if not all(map(math.isfinite, (value, low, high))) or width == 0 or value == 0:
+        return f"{value:.4g} [{low:.4g}, {high:.4g}]"
+    digits = min(max(4, math.ceil(math.log10(abs(value) / width)) + 2), 12)
+    return f"{value:.{digits}g} [{low:.{digits}g}, {high:.{digits}g}]"
