@@ -244,8 +244,9 @@ for name in ("uff_dx_zero", "uff_dx_negative", "uff_sigma_w_bad", "uff_sigma_w_t
              "uff_truncated", "uff_no_close", "uff_not_uff", "uff_nan_value", "uff_garbage_value", "uff_huge_value"):
     case(f"import-{name}", ["import", "{%s}" % name, "-o", "{out}"], 1)
 for opt, value, code in [("--dofs", "x", 2), ("--dofs", "0", 2), ("--dofs", "1,1", 2), ("--dofs", "9", 1),
-                         ("--dofs", "", 2), ("--dof-map", "1:3", 1), ("--dof-map", "a:3=1", 1),
-                         ("--dof-map", "1:3=0", 1), ("--dof-map", "1:3=1,1:3=2", 1), ("--dof-map", "7:3=1", 1),
+                         ("--dofs", "", 2), ("--dof-map", "1:3", 2), ("--dof-map", "a:3=1", 2),
+                         ("--dof-map", "1:3=0", 2), ("--dof-map", "1:3=1,1:3=2", 2), ("--dof-map", "", 2),
+                         ("--dof-map", "7:3=1", 1),
                          ("--window-decay", "-1", 2), ("--window-decay", "nan", 2), ("--window-decay", "abc", 2),
                          ("--window-decay", "inf", 2), ("--exp-window", "-1", 2), ("--exp-window", "nan", 2),
                          ("--force-window", "nan", 2), ("--force-window", "-2", 2), ("--units", "furlong", 2),
@@ -264,8 +265,8 @@ FIT = ["fit", "{frf}", "-o", "{out}"]
 for name in ("frf_nan_H", "frf_unsorted", "frf_coherence", "frf_decay_text", "frf_decay_negative", "frf_dofs_zero",
              "frf_schema", "frf_missing_H", "frf_wrong_shape", "not_h5", "modal"):
     case(f"fit-{name}", ["fit", "{%s}" % name, "-o", "{out}"], 1)
-for extra, code in [(["--band", "30", "3"], 1), (["--band", "nan", "5"], 2), (["--band", "-1", "5"], 2),
-                    (["--band", "3"], 2), (["--modes", "0"], 2), (["--max-order", "0"], 2), (["--near", "abc"], 2),
+for extra, code in [(["--band", "30", "3"], 2), (["--band", "nan", "5"], 2), (["--band", "-1", "5"], 2),
+                    (["--band", "3"], 2), (["--band", "3:25"], 2), (["--modes", "0"], 2), (["--max-order", "0"], 2), (["--near", "abc"], 2),
                     (["--near", "-1"], 2), (["--tol-freq", "0"], 2), (["--tol-freq", "nan"], 2),
                     (["--max-error", "-1"], 2), (["--min-stable", "0"], 2), (["--band", "40", "50"], 1),
                     (["--tol-damping", "inf"], 2)]:
@@ -301,8 +302,9 @@ for name in ("sweep_nan_H", "sweep_nl_dof_absent", "sweep_gap_text", "modal", "n
     case(f"zerodyn-{name}", ["zerodyn", "{%s}" % name, "-o", "{out}"], 1)
 for extra, code in [(["--actuated-dofs", "0"], 2), (["--actuated-dofs", "x"], 2), (["--actuated-dofs", "1,1"], 2),
                     (["--actuated-dofs", "4"], 1), (["--actuated-dofs", "1,2,3"], 1), (["--actuated-dofs", ""], 2),
-                    (["--actuated-dofs", "1.5"], 2), (["--band", "20:8"], 2), (["--band", "x"], 2),
-                    (["--band", "8"], 2), (["--band", "nan:20"], 2), (["--band", "40:50", "--method", "rfp"], 1),
+                    (["--actuated-dofs", "1.5"], 2), (["--band", "20", "8"], 2), (["--band", "x", "8"], 2),
+                    (["--band", "8"], 2), (["--band", "nan", "20"], 2), (["--band", "8:20"], 2),
+                    (["--band", "40", "50", "--method", "rfp"], 1),
                     (["--rfp-modes", "0"], 2), (["--rfp-modes", "x"], 2), (["--rfp-modes", "100"], 1),
                     (["--method", "magic"], 2)]:
     case(f"zerodyn-opt{' '.join(extra)}", ZERODYN + extra, code)
@@ -359,6 +361,12 @@ case("synth-output-foreign-folder", ["synth", "{rig}", "-o", "{build}"], 1, "nei
 case("synth-hits-0", ["synth", "{rig}", "-o", "{out}", "--hits", "0"], 2)
 case("synth-noise-negative", ["synth", "{rig}", "-o", "{out}", "--noise", "-1"], 2)
 case("synth-noise-nan", ["synth", "{rig}", "-o", "{out}", "--noise", "nan"], 2)
+case("synth-seed-negative", ["synth", "{rig}", "-o", "{out}", "--seed", "-1"], 2)
+IDENTIFY = ["identify", "{modal}", "{good_csv}", "-o", "{out}"]
+for extra in (["--nl-dof", "0"], ["--nl-dof", "x"], ["--nl-dof", "3", "--confidence", "nan"],
+              ["--nl-dof", "3", "--confidence", "0.1"], ["--nl-dof", "3", "--seed", "-1"], ["--nl-dof", "3", "--law", "magic"],
+              ["--nl-dof", "3", "--harmonics", "-1"], []):
+    case(f"identify-opt{' '.join(extra)}", IDENTIFY + extra, 2)
 
 case("inspect-missing", ["inspect", "{build}/nope.h5"], 1)
 case("inspect-not-h5", ["inspect", "{not_h5}"], 1)

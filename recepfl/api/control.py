@@ -48,15 +48,7 @@ class Controller:
     gains : recepfl.control.Controller
         Kx, Kv (na, n) of the paper's law, the fitted mass m_AA and the assigned poles.
 
-    Examples
-    --------
-    >>> import recepfl
-    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
-    >>> ctl = recepfl.design(modal, fn=16, zeta=0.1)
-    >>> ctl
-    Controller: DOF 1 assigned f_n = 16 Hz, ζ = 10 %, m11 = 1.4 kg; loop: the rig's [loop]
-    >>> ctl.gains.Kv.shape
-    (1, 3)
+    Made by :func:`recepfl.design` (an example there).
     """
 
     def __init__(self, modal, actuated_dofs, fn, zeta, loop=None, kind: str = "paper"):
@@ -74,6 +66,7 @@ class Controller:
         stiffness = dynamic_stiffness_from_stored(modal.file)
         self.gains = design_controller(*stiffness, index, fn, zeta)
         self.fn, self.zeta = self.gains.fn, self.gains.zeta
+        warn_outside_band(modal, self.fn)
         self.loop = _loop_overrides(loop)  # checked with the rig's [loop] table at simulate
 
     @property
@@ -151,6 +144,23 @@ class Controller:
                    kind=group.get("design", "paper"))
 
 
+def warn_outside_band(modal, fn) -> None:
+    """A one-line :class:`~recepfl.errors.RecepflWarning` when an assigned natural frequency lies
+    outside the band the modal model was fitted in: the gains then rest on receptances the
+    measurement did not reach (the fitted m s² + c s + k extrapolated)."""
+    band = modal.band
+    fn = np.atleast_1d(np.asarray(fn, float))
+    outside = fn[(fn < band[0]) | (fn > band[1])] if band is not None else fn[:0]
+    if outside.size:
+        import warnings
+
+        from ..errors import RecepflWarning
+
+        warnings.warn(f"assigned f_n {', '.join(f'{f:g}' for f in np.unique(outside))} Hz outside the fitted band "
+                      f"{band[0]:g}–{band[1]:g} Hz: the gains rest on the model extrapolated beyond the measured "
+                      "receptances; fit a band that holds it", RecepflWarning, stacklevel=3)
+
+
 def design(modal, fn, zeta, loop=None, actuated=(1,), kind: str = "paper") -> Controller:
     """The controller of eqs (22)–(25) for an assigned natural frequency and damping ratio.
 
@@ -175,6 +185,16 @@ def design(modal, fn, zeta, loop=None, actuated=(1,), kind: str = "paper") -> Co
     Returns
     -------
     Controller
+
+    Examples
+    --------
+    >>> import recepfl
+    >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
+    >>> ctl = recepfl.design(modal, fn=16, zeta=0.1)
+    >>> ctl
+    Controller: DOF 1 assigned f_n = 16 Hz, ζ = 10 %, m11 = 1.4 kg; loop: the rig's [loop]
+    >>> ctl.gains.Kv.shape
+    (1, 3)
     """
     from .modal import ModalFit
 

@@ -61,20 +61,22 @@ def csv_header(path: Path) -> tuple[list[str], dict[str, str], int]:
     raise InputFileError(f"{path}: CSV has no header row")
 
 
-def read_csv(path) -> list[Record]:
-    """FRF records from a CSV file in recepfl's layout (docs/import.md)."""
-    path = Path(path)
-    lines, meta, body_start = csv_header(path)
-    columns = [c.strip() for c in lines[body_start].split(",")]
-    if not columns or columns[0].lower() not in ("freq_hz", "freq", "frequency"):
-        raise InputFileError(f"{path}: not a recepfl CSV file (the first column must be freq_hz; see docs/import.md)")
-    quantity = meta.get("quantity", "accelerance").lower()
-    if quantity not in _CSV_QUANTITY:
-        raise InputFileError(f"{path}: quantity {quantity!r} is not one of {', '.join(_CSV_QUANTITY)}")
-    ordinate = _CSV_QUANTITY[quantity]
+def csv_quantity(path: Path, meta: dict[str, str], ordinates: dict[str, int], default: str) -> int:
+    """The UFF58 ordinate type of the ``# quantity = …`` header field (``default`` when absent);
+    an :class:`InputFileError` naming the file unless it is one of ``ordinates``."""
+    quantity = meta.get("quantity", default).lower()
+    if quantity not in ordinates:
+        raise InputFileError(f"{path}: quantity {quantity!r} is not one of {', '.join(ordinates)}")
+    return ordinates[quantity]
+
+
+def csv_table(path: Path, lines: list[str], body_start: int, columns: list[str], empty: str = "no data rows"):
+    """(rows, columns) float array of the data rows after the column-name row ``body_start``: every
+    row read, as many values as ``columns``, all finite; an :class:`InputFileError` naming the file
+    otherwise (``empty``: the message for a file without data rows)."""
     rows = [line for line in lines[body_start + 1:] if line.strip()]
     if not rows:
-        raise InputFileError(f"{path}: zero-length record (no data rows)")
+        raise InputFileError(f"{path}: {empty}")
     try:
         table = np.loadtxt(rows, delimiter=",", ndmin=2)
     except ValueError as exc:
@@ -83,6 +85,18 @@ def read_csv(path) -> list[Record]:
         raise InputFileError(f"{path}: {table.shape[1]} values per row but {len(columns)} column names")
     if not np.all(np.isfinite(table)):
         raise InputFileError(f"{path}: holds {np.count_nonzero(~np.isfinite(table))} NaN or Inf value(s)")
+    return table
+
+
+def read_csv(path) -> list[Record]:
+    """FRF records from a CSV file in recepfl's layout (docs/import.md)."""
+    path = Path(path)
+    lines, meta, body_start = csv_header(path)
+    columns = [c.strip() for c in lines[body_start].split(",")]
+    if not columns or columns[0].lower() not in ("freq_hz", "freq", "frequency"):
+        raise InputFileError(f"{path}: not a recepfl CSV file (the first column must be freq_hz; see docs/import.md)")
+    ordinate = csv_quantity(path, meta, _CSV_QUANTITY, "accelerance")
+    table = csv_table(path, lines, body_start, columns, empty="zero-length record (no data rows)")
     parts: dict[tuple, dict] = {}
     for k, name in enumerate(columns[1:], start=1):
         match = _CSV_COLUMN.fullmatch(name.replace(" ", ""))
@@ -94,6 +108,8 @@ def read_csv(path) -> list[Record]:
     sigma = meta.get("window_decay")
     if sigma is not None:
         sigma = strict_number(sigma, str(path), "header field window_decay", minimum=0.0)
+    # values are SI by the layout's definition unless the header names a unit (``# units = g/N``)
+    label = meta.get("units") or f"{uff.SI_UNITS[ordinate]}/N"
     records = []
     for index, (key, cols) in enumerate(parts.items()):
         if "re" not in cols or "im" not in cols:
@@ -101,7 +117,7 @@ def read_csv(path) -> list[Record]:
         common = dict(path=path, index=index, rsp_node=key[0], rsp_dir=key[1], ref_node=key[2], ref_dir=key[3],
                       x=freq, extra={"abscissa_type": uff.FREQUENCY_AXIS,
                                      "id2": f"sigma_w={sigma!r}" if sigma else ""})
-        records.append(Record(func_type=FUNC_FRF, ordinate=ordinate, denominator=FORCE,
+        records.append(Record(func_type=FUNC_FRF, ordinate=ordinate, denominator=FORCE, ordinate_units=label,
                               data=cols["re"] + 1j * cols["im"], **common))
         if "coh" in cols:
             records.append(Record(func_type=FUNC_COHERENCE, ordinate=0, denominator=0, data=cols["coh"], **common))

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import uff
+from .. import uff, units
 from ..errors import DataError, InputFileError
 from ..uff import FORCE, FUNC_COHERENCE, FUNC_FRF, FUNC_TIME, Record
 from .assemble import QUANTITY, Entry, FrfMatrix, assemble
 from .csvfile import read_csv
 from .options import ImportOptions, _default_lookup
-from .record import _check_frequency_axis, _check_values, _force_sign, _unit_factor, strict_number
+from .record import _check_frequency_axis, _check_values, _force_sign, _unit_factor, strict_number, unlabelled_units
 from .timerecords import _time_entries
 
 #: window decay written by recepfl synth into the id2 line of a windowed FRF set
@@ -86,6 +86,9 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
         if not usable:
             names = ", ".join(sorted({uff.FUNC_NAMES.get(k, str(k)) for k in kinds}))
             raise InputFileError(f"{path}: no FRF or time sets (its dataset 58 functions are: {names})")
+        note = unlabelled_units(path, records, info, options)
+        if note:
+            warnings.append(note)
         for r in records:
             if r.func_type == FUNC_FRF:
                 frf_records.append(r)
@@ -134,6 +137,26 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
     return matrix
 
 
+#: the UFF58 ordinate type of a response quantity of recepfl.units
+_ORDINATE_OF = {units.DISPLACEMENT: uff.DISPLACEMENT, units.VELOCITY: uff.VELOCITY, units.ACCELERATION: uff.ACCELERATION}
+
+
+def _ordinate_from_label(r: Record, options, warnings) -> None:
+    """An FRF whose ordinate type is 0 (unknown) or 1 (general) takes its quantity from its unit
+    label (``--units`` or the file's ``g/N``, ``mm/s/N`` …), with a warning; without a response
+    label it is refused."""
+    named = uff.DATA_TYPE_NAMES.get(r.ordinate, "unknown")
+    label = options.units or r.ordinate_units
+    ratio = None if units.is_absent(label) else units.parse_ratio(label)
+    if r.ordinate not in (0, 1) or ratio is None or ratio.response.quantity not in _ORDINATE_OF:
+        raise DataError(f"{r.where}: ordinate type {r.ordinate} ({named}) is not displacement (8), velocity (11) or "
+                        "acceleration (12)" + ("; name the unit with --units LABEL (e.g. --units m/s2/N): it gives "
+                                               "the quantity" if r.ordinate in (0, 1) else ""))
+    warnings.append(f"{r.where}: ordinate type {r.ordinate} ({named}) taken as {ratio.response.quantity} from the "
+                    f"unit label {label!r}")
+    r.ordinate = _ORDINATE_OF[ratio.response.quantity]
+
+
 def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[Entry]:
     entries = []
     coherence_of = {}
@@ -141,15 +164,16 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
         coherence_of[(r.path, r.rsp_node, abs(r.rsp_dir), r.ref_node, abs(r.ref_dir))] = r
     for r in frf_records:
         if r.ordinate not in QUANTITY:
-            raise DataError(
-                f"{r.where}: ordinate type {r.ordinate} ({uff.DATA_TYPE_NAMES.get(r.ordinate, 'unknown')}) "
-                "is not displacement (8), velocity (11) or acceleration (12)")
+            _ordinate_from_label(r, options, warnings)
         if r.denominator not in (FORCE, 0):
             raise DataError(f"{r.where}: denominator type {r.denominator} is not force (13)")
         if r.denominator == 0:
             warnings.append(f"{r.where}: denominator data type unknown (0), taken as force")
         if r.extra.get("abscissa_type") not in (0, uff.FREQUENCY_AXIS):
             raise DataError(f"{r.where}: FRF abscissa type {r.extra.get('abscissa_type')} is not frequency (18)")
+        if not np.iscomplexobj(r.data) or not np.any(np.imag(r.data)):
+            raise DataError(f"{r.where}: the FRF is real (no imaginary part: a magnitude or dB export?); a modal fit "
+                            "needs the complex FRF: export it as real and imaginary parts")
         out = map_dof(r, r.rsp_node, r.rsp_dir, "response")
         inp = map_dof(r, r.ref_node, r.ref_dir, "reference")
         if out is None or inp is None:
