@@ -317,6 +317,8 @@ def test_design_warns_when_the_assigned_frequency_is_outside_the_fitted_band(cha
 
     with pytest.warns(RecepflWarning, match="outside the fitted band 3–25 Hz"):
         recepfl.design(chain["modal"], fn=30, zeta=0.1)
+    with pytest.warns(RecepflWarning, match="ζ = 5 ≥ 1: two real poles"):     # 5 % given as 5
+        recepfl.design(chain["modal"], fn=16, zeta=5)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         recepfl.design(chain["modal"], fn=16, zeta=0.1)

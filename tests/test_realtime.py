@@ -536,3 +536,24 @@ def test_margin_doubts(lower, upper, delay, needles):
 
     doubts = margin_doubts(lower, upper, delay)
     assert len(doubts) == len(needles) and all(n in d for n, d in zip(needles, doubts))
+
+
+def test_export_warns_of_an_assignment_outside_the_fitted_band_or_overdamped(rig, tmp_path):
+    """export --fn 100 on a 3–25 Hz fit, or --zeta 10 (10 % given as a percentage), exported with
+    exit 0 and no word (recepfl.design warned of the band, export did not): now one warning each."""
+    path = tmp_path / "modal.h5"
+    store.write(path, "modal", to_datasets(modal_from_mck(rig.M, rig.C, rig.K), FREQ,
+                                           fit_dynamic_stiffness(FREQ, rig.receptance(FREQ))),
+                group_attrs={"modal": {"band": [3.0, 25.0]}})
+    res = _export([path, "--fn", 100, "--zeta", 0.1, "-o", tmp_path / "a"])
+    assert res.exit_code == 0 and "warning: assigned f_n 100 Hz outside the fitted band 3–25 Hz" in res.stderr
+    res = _export([path, "--fn", 16, "--zeta", 10, "-o", tmp_path / "b", "--force"])
+    assert res.exit_code == 0 and "warning: assigned damping ratio ζ = 10 ≥ 1" in res.stderr, res.stderr
+    # the reference: ζ = 10 assigns two real poles −ζω ± ω√(ζ² − 1) (eq 24), not a mode at 16 Hz
+    # the slow one dominates: the predicted pole of the sampled loop is real, at −ω(ζ − √(ζ² − 1))
+    doc = json.loads((tmp_path / "b" / "controller.json").read_text())
+    omega = 2 * np.pi * 16
+    (pole,) = doc["prediction"]["assigned"]
+    assert pole["im"] == 0 and pole["re"] == pytest.approx(-omega * (10 - np.sqrt(99)), rel=1e-3)
+    res = _export([path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "c"])
+    assert res.exit_code == 0 and "fitted band" not in res.stderr and "ζ = " not in res.stderr

@@ -66,7 +66,7 @@ class Controller:
         stiffness = dynamic_stiffness_from_stored(modal.file)
         self.gains = design_controller(*stiffness, index, fn, zeta)
         self.fn, self.zeta = self.gains.fn, self.gains.zeta
-        warn_outside_band(modal, self.fn)
+        warn_assignment(modal.band, self.fn, self.zeta)
         self.loop = _loop_overrides(loop)  # checked with the rig's [loop] table at simulate
 
     @property
@@ -145,20 +145,32 @@ class Controller:
 
 
 def warn_outside_band(modal, fn) -> None:
-    """A one-line :class:`~recepfl.errors.RecepflWarning` when an assigned natural frequency lies
-    outside the band the modal model was fitted in: the gains then rest on receptances the
-    measurement did not reach (the fitted m s² + c s + k extrapolated)."""
-    band = modal.band
+    """:func:`warn_assignment` for a :class:`~recepfl.api.modal.ModalFit` and assigned f_n."""
+    warn_assignment(modal.band, fn, stacklevel=4)
+
+
+def warn_assignment(band, fn, zeta=(), stacklevel: int = 3) -> None:
+    """One-line :class:`~recepfl.errors.RecepflWarning` s on an assignment that is valid but doubtful:
+    an assigned natural frequency outside the ``band`` (Hz) the modal model was fitted in (the gains
+    then rest on receptances the measurement did not reach: the fitted m s² + c s + k extrapolated),
+    and a damping ratio ζ ≥ 1 (an overdamped pair of real poles, eq 24: no oscillation at f_n is
+    assigned; usually a ratio in percent)."""
+    import warnings
+
+    from ..errors import RecepflWarning
+
     fn = np.atleast_1d(np.asarray(fn, float))
     outside = fn[(fn < band[0]) | (fn > band[1])] if band is not None else fn[:0]
     if outside.size:
-        import warnings
-
-        from ..errors import RecepflWarning
-
         warnings.warn(f"assigned f_n {', '.join(f'{f:g}' for f in np.unique(outside))} Hz outside the fitted band "
                       f"{band[0]:g}–{band[1]:g} Hz: the gains rest on the model extrapolated beyond the measured "
-                      "receptances; fit a band that holds it", RecepflWarning, stacklevel=3)
+                      "receptances; fit a band that holds it", RecepflWarning, stacklevel=stacklevel)
+    over = np.atleast_1d(np.asarray(zeta, float))
+    over = over[over >= 1]
+    if over.size:
+        warnings.warn(f"assigned damping ratio ζ = {', '.join(f'{z:g}' for z in np.unique(over))} ≥ 1: two real "
+                      "poles (overdamped), no mode at the assigned f_n; ζ is a ratio, not a percentage "
+                      f"(10 % is ζ = 0.1)", RecepflWarning, stacklevel=stacklevel)
 
 
 def design(modal, fn, zeta, loop=None, actuated=(1,), kind: str = "paper") -> Controller:

@@ -242,6 +242,9 @@ def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, ac
                           "(eq 22) is not exported; actuate another DOF or export without it in the rig file")
     check_plant(m, c, k, where)
     control.check_rate(loop, np.asarray(modal["modal/fn"], float), np.max(np.atleast_1d(fn)))
+    from ..api.control import warn_assignment
+
+    warn_assignment(modal.group_attrs("modal").get("band") if hasattr(modal, "group_attrs") else None, fn, zeta)
     model = modal_model(modal) if design == "compensated" else None
     controller = design_gains(design, (m, c, k), model, actuated, fn, zeta, loop)
     if not (np.all(np.isfinite(controller.Kx)) and np.all(np.isfinite(controller.Kv))):
