@@ -565,3 +565,26 @@ def test_report_selects_no_backend(tmp_path):
                           env={**__import__("os").environ, "MPLBACKEND": "svg"})
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "svg"
+
+
+def test_a_folder_of_stage_files_from_different_runs_is_warned_of(tmp_path, rig, exact_modal):
+    """report on a folder whose modal.h5 was fitted from an frf.h5 that has since been replaced (a
+    re-import without a refit) drew both as one study with exit 0. Every stage file records its
+    inputs' SHA-256: a recorded input that is a stage file of the folder must be that file."""
+    import hashlib
+    import warnings
+
+    from recepfl import store
+    from recepfl.errors import RecepflWarning
+
+    cf.write_study(tmp_path, rig, exact_modal, kinds=("frf",))
+    data, attrs = cf.modal_datasets(rig, exact_modal)
+    store.write(tmp_path / "modal.h5", "modal", data, group_attrs=attrs, inputs=[tmp_path / "frf.h5"])
+    recorded = store.read(tmp_path / "modal.h5", "modal").inputs[0]["sha256"]
+    assert recorded == hashlib.sha256((tmp_path / "frf.h5").read_bytes()).hexdigest()   # the reference
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        report.load_study(tmp_path)                                  # one run: no word
+    store.write(tmp_path / "frf.h5", "frf", cf.frf_datasets(rig, seed=5), command="a second import")
+    with pytest.warns(RecepflWarning, match=r"different runs \(modal\.h5 was made from another frf\.h5\)"):
+        report.load_study(tmp_path)

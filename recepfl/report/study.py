@@ -76,7 +76,38 @@ def load_study(folder: str | os.PathLike) -> Study:
     study.files["controller"] = read_exported(folder)
     if all(v is None for v in study.files.values()):
         raise InputFileError(f"{folder}: holds none of {', '.join(k + '.h5' for k in KINDS)}")
+    mixed = mixed_runs(study)
+    if mixed:
+        import warnings
+
+        from ..errors import RecepflWarning
+
+        warnings.warn(f"{folder}: its stage files are of different runs ({'; '.join(mixed)}): the report puts "
+                      "side by side results of different models — rerun the stages after the file that changed",
+                      RecepflWarning, stacklevel=2)
     return study
+
+
+def mixed_runs(study: Study) -> list[str]:
+    """'B.h5 was made from another A.h5' for every stage file B of the folder whose recorded input
+    (``inputs``: path and SHA-256) named A.h5 — a stage file of this folder by its name — with
+    another SHA-256 than that file has now."""
+    names = {f"{kind}.h5" for kind in (*KINDS, *EXTRA_FILES)}
+    digests: dict[str, str] = {}
+    out = []
+    for name, stored in study.files.items():
+        if stored is None or not hasattr(stored, "inputs"):
+            continue
+        for record in stored.inputs:
+            base = Path(str(record.get("path", ""))).name
+            path = study.folder / base
+            if base not in names or base == f"{name}.h5" or not record.get("sha256") or not path.is_file():
+                continue
+            if base not in digests:
+                digests[base] = store.sha256_of(path)
+            if record["sha256"] != digests[base]:
+                out.append(f"{name}.h5 was made from another {base}")
+    return sorted(set(out))
 
 
 def _read_sim(path: Path):
