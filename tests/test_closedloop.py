@@ -477,6 +477,21 @@ def test_flat_kernel_equals_generic_kernel(rig, exact_dyn, monkeypatch, loop, se
     assert flat["saturated"] == ("force_limit" in loop)
 
 
+def test_skipping_the_zero_force_entries_changes_nothing(rig, exact_dyn, monkeypatch):
+    # the kernels step the plant with only the hammer and actuated force entries (forced_dofs):
+    # the others are exact zeros, so every DOF forced must give the same numbers bit for bit
+    # (hammer at DOF 1, actuators at DOFs 1 and 3: the forced entries are 0 and 2, not 1)
+    hammer = cl.HammerConfig(peak_forces=(20.0,), record=1.0)
+    setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(), hammer=hammer, actuated=np.array([0, 2])))
+    ctl = control.design_controller(*exact_dyn, [0, 2], 16.0, 0.025, rig.nonlinearity)
+    sparse = cl.simulate_hits(setup, ctl)
+    assert np.abs(sparse["x"][0, :, 1]).max() > 0     # DOF 2 moves: its force entry is a true zero
+    monkeypatch.setattr(cl.hits, "forced_dofs", lambda *groups: tuple(range(rig.n)))
+    dense = cl.simulate_hits(setup, ctl)
+    for key in ("x", "u", "steps"):
+        np.testing.assert_array_equal(sparse[key], dense[key], err_msg=key)
+
+
 @pytest.mark.parametrize("place", ["velocity", "sensors"])
 def test_filtered_pre_block_is_not_taken_for_a_difference(exact_dyn, place):
     # a sensor or velocity filter makes the pre block dynamic: the flat kernel must not run it
