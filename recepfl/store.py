@@ -454,6 +454,9 @@ def read(path: str | os.PathLike, kind: str | None = None, *, load: Iterable[str
         if kind is not None and file_kind is not None and file_kind != kind:
             raise ContractError(f"{path}: is a {file_kind} file, expected a {kind} file")
         kind = kind or file_kind
+        if kind not in SPECS:
+            raise ContractError(f"{path}: not a recepfl stage file (schema {SCHEMA!r} but kind {file_kind!r}, "
+                                f"not one of {', '.join(SPECS)})")
         datasets: dict[str, np.ndarray] = {}
         shapes: dict[str, tuple] = {}
         groups: dict[str, dict] = {"": attrs}
@@ -479,7 +482,7 @@ def read(path: str | os.PathLike, kind: str | None = None, *, load: Iterable[str
                 groups[name] = {key: _decode(value) for key, value in obj.attrs.items()}
 
         h5.visititems_links(visit)  # every name, also the hard links to one dataset
-    sizes = check(kind, _ShapeView(shapes, datasets), groups, where=str(path)) if kind in SPECS else {}
+    sizes = check(kind, _ShapeView(shapes, datasets), groups, where=str(path))
     return StoredFile(path, kind, datasets, attrs, groups, sizes)
 
 

@@ -77,6 +77,26 @@ def test_read_rejects_foreign_and_incomplete_files(tmp_path):
         store.read(store.write(tmp_path / "b.h5", "frf", _frf()), "modal")
 
 
+@pytest.mark.parametrize("kind", [None, "other"])
+def test_a_recepfl_schema_without_a_stage_kind_is_refused(tmp_path, kind):
+    """``inspect`` on an HDF5 file with schema recepfl/1 and no (or an unknown) kind printed
+    'recepfl None file … created None' and its datasets, exit 0: no contract was checked."""
+    from click.testing import CliRunner
+
+    from recepfl.cli import main
+
+    path = tmp_path / "odd.h5"
+    with h5py.File(path, "w") as h5:
+        h5["x"] = np.arange(3)
+        h5.attrs["schema"] = store.SCHEMA
+        if kind:
+            h5.attrs["kind"] = kind
+    with pytest.raises(ContractError, match="not a recepfl stage file"):
+        store.read(path)
+    res = CliRunner().invoke(main, ["inspect", str(path)])
+    assert res.exit_code == 1 and res.output.strip().startswith("error: ") and "stage file" in res.output
+
+
 def test_read_missing_and_non_hdf5(tmp_path):
     with pytest.raises(InputFileError, match="no such file"):
         store.read(tmp_path / "nope.h5")
