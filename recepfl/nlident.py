@@ -370,14 +370,16 @@ def linear_mismatch(points: DFPoints, data) -> str | None:
     cosine = float(np.median(np.real(Hm * np.conj(H)) / np.abs(Hm * H)))
     hints = []
     if cosine < -0.5:
-        hints.append("of opposite sign: the force or the response channels are inverted (a signed direction, "
-                     "e.g. '# force = 3:-3' in CSV or -3 in UFF)")
+        hints.append("they are of opposite sign: the force or the response channels are inverted (a signed "
+                     "direction, e.g. '# force = 3:-3' in CSV or -3 in UFF)")
     if not 1 / 3 < ratio < 3:
-        hints.append(f"{ratio:.3g} × as large: the data are not in SI units (m and N; mm make it 1000 ×, kN 0.001 ×)")
+        hints.append(f"they are {ratio:.3g} × as large: the data are not in SI units (m and N; mm make it "
+                     "1000 ×, kN 0.001 ×)")
     if not hints:
-        hints.append("the modal model is of another structure or the channels are of other DOFs")
+        hints.append("the modal model may lack modes near the steps or be of another structure, or the "
+                     "channels be of other DOFs")
     return (f"{data.source}: the measured receptances differ from the linear model's by a median "
-            f"{100 * deviation:.0f} % and no gap law explains them; they are {' and '.join(hints)}")
+            f"{100 * deviation:.0f} % and no gap law explains them; {'; '.join(hints)}")
 
 
 def wrong_dof_hint(model, data, nl_dof: int, law: str, rms: float) -> str:
