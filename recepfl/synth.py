@@ -169,9 +169,38 @@ def response_to_pulses(rig: Rig, fs: float, n_samples: int, hammer_dofs, sensor_
     return force, response
 
 
+def warn_doubts(rig: Rig, config: SynthConfig, where: str = "[synth]") -> None:
+    """One-line :class:`~recepfl.errors.RecepflWarning` s on settings that are valid but would not
+    show the rig's modes (usually a value in the wrong unit): an anti-alias ``passband`` below the
+    highest mode, a hammer pulse so long that its spectrum (a half-sine of duration τ: first zero
+    at 1.5/τ, :func:`half_sine_spectrum`) vanishes below the highest mode (ms given as s), a noise
+    level of 10 % of the channel's peak or more (a percentage given as a ratio)."""
+    import warnings
+
+    from .errors import RecepflWarning
+    from .modal import modal_from_mck
+
+    top = float(np.max(modal_from_mck(rig.M, rig.C, rig.K).fn))
+    doubts = []
+    if config.passband < top:
+        doubts.append(f"passband = {config.passband:g} Hz lies below the rig's highest mode ({top:.4g} Hz): the "
+                      "FRFs will not show it; raise sample_rate and passband")
+    zero = 1.5 / (1.2 * config.pulse_duration)       # the longest hits are 1.1 × τ (+3 % scatter)
+    if zero < top:
+        doubts.append(f"pulse_duration = {config.pulse_duration:g} s: the hammer's force spectrum falls to zero at "
+                      f"{zero:.3g} Hz, below the rig's highest mode ({top:.4g} Hz); the duration is in s (3 ms = 0.003)")
+    for name in ("noise", "force_noise"):
+        if getattr(config, name) >= 0.1:
+            doubts.append(f"{name} = {getattr(config, name):g}: noise of {100 * getattr(config, name):.3g} % of the "
+                          "channel's peak; it is a ratio (3e-6 for 110 dB)")
+    for doubt in doubts:
+        warnings.warn(f"{where}: {doubt}", RecepflWarning, stacklevel=3)
+
+
 def hammer_test(rig: Rig, config: SynthConfig) -> HammerTest:
     """Simulate the hammer test of the linear rig (module docstring)."""
     config.validate(n_dofs=rig.n)
+    warn_doubts(rig, config, f"{rig.path}: [synth]" if rig.path is not None else "[synth]")
     rng = np.random.default_rng(config.seed)
     D, h = len(config.hammer_dofs), int(config.hits)
     levels = np.linspace(0.6, 1.4, h) if h > 1 else np.ones(1)

@@ -161,3 +161,28 @@ def test_cli_bad_config_leaves_nothing(tmp_path):
     assert not out.exists()
     result = CliRunner().invoke(main, ["synth", str(tmp_path / "none.toml"), "-o", str(out)])
     assert result.exit_code == 1 and "no such rig file" in result.output
+
+
+@pytest.mark.parametrize("change, needle", [
+    ({"pulse_duration": 3.0}, "falls to zero at 0.417 Hz"),          # 3 ms given as 3 (s)
+    ({"sample_rate": 32.0, "passband": 12.0}, "passband = 12 Hz lies below the rig's highest mode (17.73 Hz)"),
+    ({"noise": 3.0}, "noise of 300 %"),                              # 3e-6 given as a percentage
+])
+def test_settings_that_would_hide_the_modes_are_warned_of(rig, change, needle):
+    """A [synth] pulse_duration of 3 (ms meant), a passband under mode 3, noise of 300 % were
+    synthesised with exit 0 and no word; the pipeline's own settings give no warning."""
+    import warnings
+    from dataclasses import replace
+
+    from recepfl.errors import RecepflWarning
+
+    base = synth.SynthConfig.from_table(dict(rig.section("synth")))
+    top = np.max(np.sqrt(np.linalg.eigvals(np.linalg.solve(rig.M, rig.K)).real)) / (2 * np.pi)   # the reference
+    assert top == pytest.approx(17.73, abs=0.01)
+    tau = 1.2 * 3.0   # the longest hit: the first zero 1.5/τ of its half-sine spectrum (quadrature test above)
+    assert abs(synth.half_sine_spectrum(2 * np.pi * 1.5 / tau, 1.0, tau)) < 1e-12
+    with pytest.warns(RecepflWarning, match=needle.replace("(", r"\(").replace(")", r"\)")):
+        synth.warn_doubts(rig, replace(base, **change))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        synth.warn_doubts(rig, base)
