@@ -100,6 +100,14 @@ class SteppedSineData:
 def concatenate(parts: list[SteppedSineData]) -> SteppedSineData:
     """One data set from several files (same force DOF and measured DOFs; sweeps renumbered)."""
     first = parts[0]
+    for k, part in enumerate(parts):
+        for earlier in parts[:k]:
+            if part.freq.shape == earlier.freq.shape and all(
+                    np.allclose(getattr(part, name), getattr(earlier, name), rtol=1e-9, atol=0)
+                    for name in ("freq", "force")) and part.response.shape == earlier.response.shape \
+                    and np.allclose(part.response, earlier.response, rtol=1e-9, atol=0):
+                raise DataError(f"{part.source} holds the same steps as {earlier.source} (the same test twice, "
+                                "e.g. its .uff and its .csv): give each test once")
     offset = 0
     sweeps = []
     for part in parts:

@@ -207,6 +207,19 @@ def test_stepped_files_round_trip(tmp_path, rig):
         assert back.sweep.tolist() == data.sweep.tolist()
 
 
+def test_the_same_test_given_twice_is_refused(tmp_path, rig, exact):
+    """`identify modal.h5 stepped.uff stepped.csv` (synth writes both) counted every step twice —
+    638 steps of one 319-step test, intervals as if the test had been repeated — exit 0."""
+    X, f = grid(rig, count=3)
+    data = df_data(rig, X, f, noise=1e-3)
+    uff_path, csv_path = write_stepped_uff(tmp_path / "s.uff", data), write_stepped_csv(tmp_path / "s.csv", data)
+    with pytest.raises(DataError, match="holds the same steps as .*s.uff"):
+        read_stepped([uff_path, csv_path])
+    other = df_data(rig, X, f, noise=1e-3, seed=7)          # a repeat of the test: other noise, accepted
+    both = read_stepped([uff_path, write_stepped_csv(tmp_path / "t.csv", other)])
+    assert both.freq.size == 2 * data.freq.size and sorted(set(both.sweep.tolist())) == [1, 2]
+
+
 def test_csv_accelerance_and_signed_direction(tmp_path):
     path = tmp_path / "a.csv"
     path.write_text("# recepfl-stepped-csv 1\n# quantity = acceleration\n# force = 3:-3\n"
