@@ -50,8 +50,6 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     check_cases_given(fn, zeta, matrix_path, required=True)
     if continuous and loop["rate"] is not None:
         raise click.UsageError("--rate and --continuous exclude each other")
-    if workers is not None and workers < 1:
-        raise click.UsageError("--workers must be at least 1")
     check_output(output, [rig_path, controller_path, matrix_path, zerodyn_path])
     rig = load_rig(rig_path)
     modal = ModalFit.from_h5(controller_path)

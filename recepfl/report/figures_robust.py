@@ -60,9 +60,8 @@ def figure_robust_margin(study: Study) -> FigureSpec:
               Series("margin_q95", X, q[hi], "95 %", {"ls": "--", "color": "C0"}),
               Series("margin_nominal", X, r["robust/zerodyn/nominal_margin"], "measured FRF",
                      {"ls": ":", "color": "k"})]
-    gap = r.group_attrs("robust").get("gap")
-    vlines = gap_line(gap)
     a = r.group_attrs("robust")
+    vlines = gap_line(a.get("gap"))
     return FigureSpec(
         "fig09_robust_zero_dynamics_margin", "Figure 9", "Zero-dynamics stability margin over amplitude, with its spread",
         f"−max Re λ of the zero-dynamics poles (rad/s; > 0 is stable) against X over {_method_text(r)}: median and "
