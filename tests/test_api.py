@@ -80,17 +80,17 @@ def chain():
     rb = recepfl.robust(frf, nl, samples=3, band=(3, 25), modes=3, max_order=8, amplitudes=[2e-5, 7e-5, 1e-3],
                         serial=True, seed=2)
     return {"frf": frf, "modal": modal, "nl": nl, "sweep": sw, "zerodyn": zd, "controller": ctl, "sim": res,
-            "robust": rb, "nl_identified": _identified(modal)}
+            "robust": rb, "nl_identified": _identified(modal, nl)}
 
 
-def _identified(modal):
+def _identified(modal, reference):
     """recepfl.identify on stepped sines of the exact plant (a short test: 9 steps up at 4 force levels)."""
     import recepfl
     from recepfl.rig import load_rig
     from recepfl.steppedsynth import SteppedSineConfig, run_stepped_sine
 
     stepped = run_stepped_sine(load_rig(ROOT / "pipelines" / "gap_rig.toml"), SteppedSineConfig(steps=9, directions=["up"]))
-    return recepfl.identify(modal, stepped, nl_dof=3, bootstrap=20)
+    return recepfl.identify(modal, stepped, nl_dof=3, bootstrap=20, reference=reference)
 
 
 @pytest.fixture(scope="module")
@@ -207,6 +207,11 @@ def test_plots_draw_the_objects_numbers(chain):
     points = {line.get_gid(): line for line in nlid.plot(Figure().subplots(), part="imag")}
     np.testing.assert_allclose(points["points_Im"].get_ydata(),
                                (nlid.file["nl/N_step"] - nlid.file["nl/correction"]).imag)
+    ref = points["reference_Im"]   # the reference law: (2 ε k2 / π)(1 − g/X)² beyond the gap (eqs 9–10, dissipative sign)
+    X = ref.get_xdata() * nlid.attrs["gap"]
+    nl = chain["nl"]
+    np.testing.assert_allclose(ref.get_ydata(), 2 * nl.eps * nl.k2 / np.pi * np.clip(1 - nl.gap / X, 0, None) ** 2,
+                               rtol=1e-9, atol=1e-9)
 
 
 def test_identified_and_robust_results_carry_the_rig(chain):

@@ -375,3 +375,26 @@ def test_time_records_per_step_give_the_phasors(tmp_path):
     np.testing.assert_allclose(data.force, F, rtol=2e-4)
     np.testing.assert_allclose(data.response, P, rtol=2e-4, atol=0)
     assert data.dofs.tolist() == [1, 3] and data.force_dof == 3
+
+
+def test_cli_reference_values_are_stored_and_a_reference_at_another_dof_is_a_warning(tmp_path, rig, exact):
+    from click.testing import CliRunner
+
+    from recepfl.cli import main
+
+    modal_path = tmp_path / "modal.h5"
+    store.write(modal_path, "modal", to_datasets(exact, np.linspace(3, 25, 50)))
+    X, f = grid(rig, count=3)
+    write_stepped_csv(tmp_path / "s.csv", df_data(rig, X, f))
+    args = ["identify", str(modal_path), str(tmp_path / "s.csv"), "--nl-dof", "3", "--harmonics", "0",
+            "--bootstrap", "0"]
+    result = CliRunner().invoke(main, args + ["-o", str(tmp_path / "nl.h5"), "--reference",
+                                              str(ROOT / "pipelines" / "gap_rig.toml")])
+    assert result.exit_code == 0, result.output
+    attrs = store.read(tmp_path / "nl.h5", "nl").group_attrs("nl")
+    assert (attrs["reference_gap"], attrs["reference_k2"], attrs["reference_eps"]) == (GAP, K2, EPS)  # gap_rig.toml
+    elsewhere = tmp_path / "dof2.toml"
+    elsewhere.write_text("[nonlinearity]\ndof = 2\ngap = 3.5e-5\nk2 = 1722.6\neps = 0.3954\n")
+    result = CliRunner().invoke(main, args + ["-o", str(tmp_path / "nl2.h5"), "--reference", str(elsewhere)])
+    assert result.exit_code == 0, result.output
+    assert f"warning: {elsewhere}: its nonlinearity is at DOF 2, identified at DOF 3" in result.stderr

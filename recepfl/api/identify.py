@@ -93,7 +93,33 @@ class IdentifiedNonlinearity(StageResult):
         return draw_spec_panel(figure_identified(self._study()), parts[part], ax)
 
 
-def identify(modal, stepped, nl_dof: int, law: str = "gap", **options) -> IdentifiedNonlinearity:
+def _reference_attrs(reference, nl_dof: int) -> dict:
+    """The ``reference_*`` attributes of nl.h5: the values to compare with (a rig file's
+    ``[nonlinearity]`` table or a GapFriction); a warning when they sit at another DOF."""
+    import warnings
+
+    from ..errors import ConfigError, RecepflWarning
+    from ..tomlfile import read_table
+    from .sweep import GapFriction
+
+    if isinstance(reference, GapFriction):
+        ref, dof, where = {"gap": reference.gap, "k2": reference.k2, "eps": reference.eps}, reference.dof, repr(reference)
+    else:
+        table = read_table(reference, "nonlinearity", "reference")
+        keys = {"gap": "gap" if "gap" in table else "gap_right", "k2": "k2", "eps": "eps", "dof": "dof"}
+        try:
+            ref = {name: float(table[key]) for name, key in keys.items() if key in table and name != "dof"}
+            dof = int(table.get("dof", nl_dof))
+        except (TypeError, ValueError):
+            raise ConfigError(f"{reference}: [nonlinearity] gap, k2, eps and dof must be numbers") from None
+        where = str(reference)
+    if dof != nl_dof:
+        warnings.warn(f"{where}: its nonlinearity is at DOF {dof}, identified at DOF {nl_dof}", RecepflWarning,
+                      stacklevel=3)
+    return {**{f"reference_{k}": float(v) for k, v in ref.items()}, "reference": where}
+
+
+def identify(modal, stepped, nl_dof: int, law: str = "gap", *, reference=None, **options) -> IdentifiedNonlinearity:
     """Identify the nonlinearity at ``nl_dof`` from stepped-sine tests (docs/nonlinear.md).
 
     Parameters
@@ -106,6 +132,9 @@ def identify(modal, stepped, nl_dof: int, law: str = "gap", **options) -> Identi
         The nonlinear DOF, a DOF label of the model.
     law : str
         ``gap`` (gap, k2, eps), ``deadzone``, ``cubic`` or ``friction``.
+    reference : GapFriction or path of a rig TOML, optional
+        Values to compare with (its ``[nonlinearity]`` table): stored beside the identified ones
+        and drawn by :meth:`IdentifiedNonlinearity.plot`.
     **options
         ``bootstrap``, ``confidence``, ``seed``, ``harmonics`` of :func:`recepfl.nlident.identify`.
 
@@ -139,4 +168,6 @@ def identify(modal, stepped, nl_dof: int, law: str = "gap", **options) -> Identi
         stepped = steppeddata.read_stepped(stepped)
     result = nlident.identify(modal, stepped, nl_dof, law, **options)
     datasets, attrs = nlident.to_datasets(result)
+    if reference is not None:
+        attrs["nl"].update(_reference_attrs(reference, nl_dof))
     return IdentifiedNonlinearity(in_memory("nl", datasets, attrs), result=result)

@@ -66,23 +66,12 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
     data = read_stepped(stepped)
     progress(f"identify: {data.freq.size} steps driven at DOF {data.force_dof}, measured at DOFs "
              f"{data.dofs.tolist()}; {law} law at DOF {nl_dof}")
-    identified = identify(fitted, data, nl_dof, law, bootstrap=bootstrap, confidence=confidence, seed=seed,
-                          harmonics=tuple(range(3, harmonics + 1, 2)))
+    identified = identify(fitted, data, nl_dof, law, reference=reference, bootstrap=bootstrap, confidence=confidence,
+                          seed=seed, harmonics=tuple(range(3, harmonics + 1, 2)))
     result = identified.result
     for line in result.warnings:
         warn(line)
     datasets, attrs = identified.file.datasets, {"nl": dict(identified.attrs)}
-    if reference:
-        from .sweep import read_nonlinearity_table
-
-        table = read_nonlinearity_table(reference)
-        ref = {key: float(table[key]) for key in ("gap", "k2", "eps") if key in table}
-        if "gap" not in ref and "gap_right" in table:
-            ref["gap"] = float(table["gap_right"])
-        attrs["nl"].update({f"reference_{k}": v for k, v in ref.items()})
-        attrs["nl"]["reference"] = str(reference)
-        if int(table.get("dof", nl_dof)) != nl_dof:
-            warn(f"{reference}: its nonlinearity is at DOF {table.get('dof')}, identified at DOF {nl_dof}")
     out = Path(output)
     snippet_path = Path(toml_path) if toml_path else out.with_suffix(".toml")
     snippet = None
