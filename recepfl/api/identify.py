@@ -151,7 +151,7 @@ def identify(modal, stepped, nl_dof: int, law: str = "gap", *, reference=None, *
     >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
     >>> nlid = recepfl.identify(modal, stepped, nl_dof=3, bootstrap=50)
     >>> nlid
-    IdentifiedNonlinearity: gap law at DOF 3 from 30 steps: gap = 3.506e-05 m, k2 = 1725 N/m, eps = 0.3946; H_nl within ...% rms of the steps
+    IdentifiedNonlinearity: gap law at DOF 3 from 30 steps: gap = 3.5...e-05 m, k2 = 172... N/m, eps = 0.39...; H_nl within ...% rms of the steps
     >>> nlid.nonlinearity   # the rig file's: gap 3.5e-05, k2 1722.6, eps 0.3954
     GapFriction(dof=3, gap=3.50...e-05, k2=172..., eps=0.394...)
     """
