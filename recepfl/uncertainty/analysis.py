@@ -1,4 +1,5 @@
-"""``recepfl.robust(...)``: how sure is the verdict? (issue 13, docs/robust.md)
+"""``recepfl.uncertainty.robust(...)``, the engine of the API's ``recepfl.robust``: how sure is the
+verdict? (issue 13, docs/robust.md)
 
 From one frf.h5, a population of plausible modal models — the coherence noise model of the
 H1 estimate for FRF files, or the bootstrap over hits for time records
