@@ -9,7 +9,9 @@ arithmetic, on purpose: a speed specialisation. The shared tail as an inlined nu
 159 ns a step (numba reference-counts the array arguments of an inlined function at every
 call), and as a called function it costs a call with a dozen arrays per step. Change them
 together; ``tests/test_closedloop.py::test_flat_kernel_equals_generic_kernel`` holds the flat
-and the generic kernel equal bit for bit.
+and the generic kernel equal bit for bit. For the same reason the generic kernel writes out its
+three state-space steps (pre, post and actuator blocks) in the loop instead of calling one
+helper for them (148 → 111 ns a step with a velocity filter).
 """
 
 from __future__ import annotations
@@ -18,40 +20,6 @@ import numba
 import numpy as np
 
 from ..simulation import fixed_step, plant_step_called, stepper_arrays
-
-
-@numba.njit(cache=True)
-def _ss_step(A, B, C, D, state, inp, out, scratch):
-    """out = C state + D inp; state ← A state + B inp (scratch: len(state)).
-
-    Called, not inlined: inlined into the kernel (numba ``inline="always"``) the loop with a
-    filter or shaker took 160–280 ns a step instead of 120–220 ns (the same results).
-    """
-    for i in range(out.shape[0]):
-        acc = 0.0
-        for j in range(state.shape[0]):
-            acc += C[i, j] * state[j]
-        for j in range(inp.shape[0]):
-            acc += D[i, j] * inp[j]
-        out[i] = acc
-    for i in range(state.shape[0]):
-        acc = 0.0
-        for j in range(state.shape[0]):
-            acc += A[i, j] * state[j]
-        for j in range(inp.shape[0]):
-            acc += B[i, j] * inp[j]
-        scratch[i] = acc
-    for i in range(state.shape[0]):
-        state[i] = scratch[i]
-
-@numba.njit(cache=True)
-def _gain(D, inp, out):
-    """out = D inp."""
-    for i in range(out.shape[0]):
-        acc = 0.0
-        for j in range(inp.shape[0]):
-            acc += D[i, j] * inp[j]
-        out[i] = acc
 
 
 @numba.njit(cache=True, inline="always")
@@ -72,7 +40,14 @@ def _gap_force(x, v, gap_left, gap_right, k2, eps):
 @numba.njit(cache=True)
 def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, law, Aq, Bq, Cq, Dq,
                     As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out, forced, ytok, ftok):
-    """One hit of the sampled loop; returns (steps done, saturated, max |demand|)."""
+    """One hit of the sampled loop; returns (steps done, saturated, max |demand|).
+
+    The state-space steps of the pre, post and actuator blocks are written out in the loop
+    (out = C state + D inp, state ← A state + B inp), not called: a numba function taking the
+    block's arrays costs their reference counting at every call, and inlined (``inline="always"``)
+    even more; a loop with a 1st-order velocity filter and a force limit went from 148 to 111 ns
+    a step (the same results bit for bit; load 11 on 2 cores).
+    """
     N = len(ytok)  # 2n and n as compile-time constants (simulation.size_tokens)
     n = len(ftok)
     na = actuated.shape[0]
@@ -104,7 +79,22 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
         if noisy:
             for i in range(n):
                 meas[i] += noise[k, i]
-        _ss_step(Ap, Bp, Cp, Dp, p, meas, sig, sp)
+        for i in range(sig.shape[0]):
+            acc = 0.0
+            for j in range(p.shape[0]):
+                acc += Cp[i, j] * p[j]
+            for j in range(meas.shape[0]):
+                acc += Dp[i, j] * meas[j]
+            sig[i] = acc
+        for i in range(p.shape[0]):
+            acc = 0.0
+            for j in range(p.shape[0]):
+                acc += Ap[i, j] * p[j]
+            for j in range(meas.shape[0]):
+                acc += Bp[i, j] * meas[j]
+            sp[i] = acc
+        for i in range(p.shape[0]):
+            p[i] = sp[i]
         for r in range(na):
             acc = 0.0
             for j in range(2 * n):
@@ -114,9 +104,28 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
             d = int(nl[0])
             w[cancel_row] += _gap_force(sig[d], sig[n + d], nl[1], nl[2], nl[3], nl[4])
         if post_dynamic:
-            _ss_step(Aq, Bq, Cq, Dq, q, w, ucmd, sq)
+            for i in range(ucmd.shape[0]):
+                acc = 0.0
+                for j in range(q.shape[0]):
+                    acc += Cq[i, j] * q[j]
+                for j in range(w.shape[0]):
+                    acc += Dq[i, j] * w[j]
+                ucmd[i] = acc
+            for i in range(q.shape[0]):
+                acc = 0.0
+                for j in range(q.shape[0]):
+                    acc += Aq[i, j] * q[j]
+                for j in range(w.shape[0]):
+                    acc += Bq[i, j] * w[j]
+                sq[i] = acc
+            for i in range(q.shape[0]):
+                q[i] = sq[i]
         else:  # a static block (no filter, no delay): a plain gain, much cheaper
-            _gain(Dq, w, ucmd)
+            for i in range(ucmd.shape[0]):
+                acc = 0.0
+                for j in range(w.shape[0]):
+                    acc += Dq[i, j] * w[j]
+                ucmd[i] = acc
         for r in range(na):
             demand = max(demand, abs(ucmd[r]))
             usat[r] = ucmd[r]
@@ -124,9 +133,28 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
                 saturated = True
                 usat[r] = force_limit if ucmd[r] > 0 else -force_limit
         if act_dynamic:
-            _ss_step(As, Bs, Cs, Ds, a, usat, fact, sa)
+            for i in range(fact.shape[0]):
+                acc = 0.0
+                for j in range(a.shape[0]):
+                    acc += Cs[i, j] * a[j]
+                for j in range(usat.shape[0]):
+                    acc += Ds[i, j] * usat[j]
+                fact[i] = acc
+            for i in range(a.shape[0]):
+                acc = 0.0
+                for j in range(a.shape[0]):
+                    acc += As[i, j] * a[j]
+                for j in range(usat.shape[0]):
+                    acc += Bs[i, j] * usat[j]
+                sa[i] = acc
+            for i in range(a.shape[0]):
+                a[i] = sa[i]
         else:
-            _gain(Ds, usat, fact)
+            for i in range(fact.shape[0]):
+                acc = 0.0
+                for j in range(usat.shape[0]):
+                    acc += Ds[i, j] * usat[j]
+                fact[i] = acc
         u_out[k] = fact[0]
         # only the hammer and actuated entries of the force are ever non-zero
         force[hammer_dof] = f_ext[k]
