@@ -281,17 +281,18 @@ def sherman_morrison_update(H, N, dof: int, out=None):
 
 
 #: bytes of one block of amplitudes of a streamed sweep (:func:`nonlinear_receptance_blocks`)
-BLOCK_BYTES = 1 << 27
+BLOCK_BYTES = 1 << 26
 
 
 def nonlinear_receptance_blocks(model, freq, nonlinearity: GapDescribingFunction, amplitudes,
-                                max_bytes: int = BLOCK_BYTES):
+                                max_bytes: int | None = None):
     """:func:`nonlinear_receptance` in blocks of amplitudes, for a sweep streamed to its file.
 
     Yields (slice of the amplitudes, H_nl block (a, F, n, n)); each block at most ``max_bytes``
-    (128 MiB; one amplitude per block when one alone is larger), computed into one reused
-    buffer — so that a sweep of any size needs one block and the model receptance in memory.
-    The block is overwritten by the next one: write it out before asking for the next.
+    (64 MiB; one amplitude per block when one alone is larger), computed into one of two reused
+    buffers in turn — so that a sweep of any size needs two blocks and the model receptance in
+    memory, and one block can be written while the next is computed (:class:`recepfl.store.Blocks`
+    with ``buffers=2``). A block is overwritten by the one after next: write it out before then.
     """
     freq = np.asarray(freq, dtype=float)
     X = check_amplitudes(amplitudes)
@@ -300,14 +301,14 @@ def nonlinear_receptance_blocks(model, freq, nonlinearity: GapDescribingFunction
         raise DataError(f"the nonlinear DOF {nonlinearity.label} (index {nonlinearity.index}) is outside the "
                         f"model's {H.shape[1]} DOFs")
     per_amplitude = H.size * 16
-    block = max(1, min(X.size, max_bytes // max(per_amplitude, 1)))
-    buffer = np.empty((block,) + H.shape, dtype=complex)
+    block = max(1, min(X.size, (max_bytes or BLOCK_BYTES) // max(per_amplitude, 1)))
+    buffers = [np.empty((block,) + H.shape, dtype=complex) for _ in range(min(2, -(-X.size // block)))]
     omega = 2 * np.pi * freq[None, :]
-    for start in range(0, X.size, block):
+    for count, start in enumerate(range(0, X.size, block)):
         part = slice(start, min(start + block, X.size))
         a = part.stop - part.start
         N = nonlinearity.describing_function(X[part, None], omega)
-        yield part, sherman_morrison_update(H, N, nonlinearity.index, out=buffer[:a])
+        yield part, sherman_morrison_update(H, N, nonlinearity.index, out=buffers[count % len(buffers)][:a])
 
 
 def default_amplitudes(gap: float, count: int = 200) -> np.ndarray:

@@ -305,9 +305,11 @@ def write(
     path = Path(path)
     datasets = {k.strip("/"): v for k, v in datasets.items()}
     group_attrs = {k.strip("/"): v for k, v in (group_attrs or {}).items()}
-    if validate:
-        check(kind, {k: v.placeholder() if isinstance(v, Blocks) else v for k, v in datasets.items()},
+    if validate:   # a Blocks dataset: its shape here, its values block by block as written
+        shapes = {k: (v.shape, v.dtype) if isinstance(v, Blocks) else (np.shape(v), None) for k, v in datasets.items()}
+        check(kind, _ShapeView(shapes, {k: v for k, v in datasets.items() if not isinstance(v, Blocks)}),
               group_attrs, where=str(path))
+        finite = {ds.path for ds in _spec(kind).datasets if ds.finite}
     from .outputs import atomic_file
 
     with atomic_file(path, inputs) as tmp_name:
@@ -324,10 +326,7 @@ def write(
                 if isinstance(value, np.ndarray):
                     written[id(value)] = name
                 if isinstance(value, Blocks):
-                    target = h5.create_dataset(name, shape=value.shape, dtype=value.dtype,
-                                               chunks=_chunks(value.placeholder()))
-                    for index, block in value.blocks:
-                        target[index] = block
+                    _write_blocks(h5, name, value, validate and name in finite, str(path))
                     continue
                 arr = np.asarray(value)
                 if arr.dtype.kind == "U":
@@ -349,18 +348,98 @@ class Blocks:
 
     ``shape``, ``dtype`` as the dataset's; ``blocks`` an iterable of (index, array): each array
     is written to ``dataset[index]`` before the next is asked for (so a producer may reuse
-    one buffer, :func:`recepfl.nonlinear.nonlinear_receptance_blocks`). Validation sees the
-    shape and dtype only.
+    one buffer). A producer that cycles through ``buffers`` ≥ 2 buffers (a block stays valid
+    until ``buffers`` − 1 more have been asked for:
+    :func:`recepfl.nonlinear.nonlinear_receptance_blocks` has two) lets :func:`write` store one
+    block while the next is computed. Validation sees the
+    shape and dtype before the file is opened, and the values block by block as they are
+    written (a non-finite block fails the write: no file is left)
     """
 
-    def __init__(self, shape, dtype, blocks):
+    def __init__(self, shape, dtype, blocks, buffers: int = 1):
         self.shape = tuple(int(n) for n in shape)
         self.dtype = np.dtype(dtype)
         self.blocks = blocks
+        self.buffers = int(buffers)
 
     def placeholder(self) -> np.ndarray:
         """A zero-byte stand-in of the same shape and dtype (for :func:`check`)."""
         return np.broadcast_to(np.zeros((), dtype=self.dtype), self.shape)
+
+
+def _write_blocks(h5, name: str, value: Blocks, finite: bool, where: str) -> None:
+    """Write a :class:`Blocks` dataset: each block checked finite (when the contract says so),
+    then stored by :func:`_store_block`; with a producer of two or more buffers
+    (``value.buffers``) a block is stored in a second thread while the next one is computed."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .validate import check_values
+
+    chunks = _chunks(value.placeholder())
+    target = h5.create_dataset(name, shape=value.shape, dtype=value.dtype, chunks=chunks)
+    per_chunk = chunks[0] if chunks is not None and chunks[1:] == value.shape[1:] else None
+    with ThreadPoolExecutor(1, thread_name_prefix="recepfl-store") as writer:
+        pending = None
+        for index, block in value.blocks:
+            block = np.asarray(block)
+            # NaN or ±Inf anywhere makes the sum non-finite (a finite sum overflows only beyond
+            # 1e308, far past any plausible value); the exact count is taken only then
+            if finite and block.dtype.kind in "fc" and not np.isfinite(block.sum()):
+                check_values("", {name: block}, {}, (name,), where)
+            if pending is not None:
+                pending.result()   # the previous block is stored: its buffer may be reused
+            pending = None
+            if value.buffers >= 2:
+                pending = writer.submit(_store_block, h5, target, index, block, per_chunk)
+            else:
+                _store_block(h5, target, index, block, per_chunk)
+        if pending is not None:
+            pending.result()
+
+
+def _store_block(h5, target, index, block: np.ndarray, per_chunk: int | None) -> None:
+    """``target[index] = block``: chunk by chunk with ``write_direct_chunk`` where the block covers
+    whole chunks of the first axis (its bytes go to the file as they are: no HDF5 conversion or
+    gather pass; an uncompressed chunk is the array's own bytes), else by slice assignment."""
+    rows = index if isinstance(index, slice) else None
+    first = (rows.start or 0) if rows is not None else 0
+    direct = 0
+    if (per_chunk and rows is not None and rows.step in (None, 1) and first % per_chunk == 0
+            and block.dtype == target.dtype and block.flags.c_contiguous):
+        direct = block.shape[0] // per_chunk * per_chunk   # whole chunks (a partial last one by slice)
+        for start in range(0, direct, per_chunk):
+            target.id.write_direct_chunk((first + start,) + (0,) * (block.ndim - 1), block[start:start + per_chunk])
+    if direct == 0:
+        target[index] = block
+    elif direct < block.shape[0]:
+        target[first + direct:first + block.shape[0]] = block[direct:]
+    if block.nbytes >= FLUSH_BYTES:
+        _release_written(h5)
+
+
+#: a block of a :class:`Blocks` dataset at least this large is sent to disk and dropped from the
+#: page cache once written (:func:`_release_written`)
+FLUSH_BYTES = 1 << 25
+
+
+def _release_written(h5) -> None:
+    """Start the write-back of what has been written of ``h5`` and drop what is on disk already
+    from the page cache (``posix_fadvise(DONTNEED)``, Linux; elsewhere nothing is done).
+
+    A streamed dataset then holds about two blocks of the page cache instead of growing it by
+    the whole file (a sweep larger than memory needs no page cache of its size), and the disk
+    writes overlap with the computing of the next block. On the 2-core test machine, a virtual
+    machine whose fresh memory pages are slow to touch, 1.4 GB through the page cache took
+    3–24 s, this way 1.1–2 s (benchmarks/RESULTS.md, sweep).
+    """
+    if not hasattr(os, "posix_fadvise"):
+        return
+    try:
+        fd = h5.id.get_vfd_handle()
+    except (AttributeError, TypeError, ValueError, RuntimeError):   # a driver without a file descriptor
+        return
+    if isinstance(fd, int) and fd >= 0:
+        os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)   # dirty pages: write-back started; clean: dropped
 
 
 def _chunks(arr):

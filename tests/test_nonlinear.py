@@ -255,6 +255,26 @@ def test_cli_sweep_writes_the_contract_file(tmp_path, modal_file, exact_modal):
     assert not np.allclose(data["sweep/H"][3], linear)
 
 
+def test_sweep_streamed_in_blocks_equals_the_sweep_in_memory(tmp_path, modal_file, monkeypatch):
+    """write_sweep (the command's path: two buffers in turn, one block stored while the next is
+    computed) in blocks of 3 amplitudes (the last one short) against one block in memory."""
+    from recepfl import api, nonlinear
+    from recepfl.api.sweep import write_sweep
+
+    fit = api.ModalFit.from_h5(modal_file)
+    law = api.GapFriction(dof=3, gap=GAP, k2=K2, eps=EPS)
+    X = np.geomspace(0.5 * GAP, 30 * GAP, 11)
+    freq = np.linspace(3, 25, 4000)
+    whole = api.sweep(fit, law, amplitudes=X, freq=freq).H.copy()
+    monkeypatch.setattr(nonlinear, "BLOCK_BYTES", 3 * freq.size * 9 * 16)
+    monkeypatch.setattr(store, "FLUSH_BYTES", 1)
+    write_sweep(tmp_path / "sweep.h5", fit, law, amplitudes=X, freq=freq)
+    np.testing.assert_array_equal(store.read(tmp_path / "sweep.h5", "sweep")["sweep/H"], whole)
+    direct = nonlinear.sherman_morrison_update(fit.model.receptance(freq),
+                                               law.law(fit.dofs).describing_function(X[:, None], 2 * np.pi * freq), 2)
+    np.testing.assert_array_equal(whole, direct)
+
+
 def test_cli_sweep_defaults_to_the_modal_grid_and_amplitudes(tmp_path, modal_file):
     out = tmp_path / "sweep.h5"
     result = CliRunner().invoke(main, ["sweep", str(modal_file), "-o", str(out),

@@ -120,3 +120,41 @@ def test_written_file_has_ordinary_permissions(tmp_path):
     finally:
         os.umask(umask)
     assert stat.S_IMODE(path.stat().st_mode) == 0o644
+
+
+def _blocks(H, rows, buffers):
+    """H as :class:`store.Blocks` of ``rows`` lines each, produced into ``buffers`` reused arrays."""
+    pool = [np.empty((rows,) + H.shape[1:], H.dtype) for _ in range(buffers)]
+
+    def produce():
+        for count, start in enumerate(range(0, H.shape[0], rows)):
+            part = slice(start, min(start + rows, H.shape[0]))
+            out = pool[count % buffers][:part.stop - part.start]
+            out[...] = H[part]
+            yield part, out
+
+    return store.Blocks(H.shape, H.dtype, produce(), buffers=buffers)
+
+
+@pytest.mark.parametrize("rows, buffers", [(8000, 2), (16000, 1), (4000, 2), (7001, 2)])
+def test_blocks_are_written_as_the_whole_array(tmp_path, monkeypatch, rows, buffers):
+    """A dataset streamed block by block (whole chunks by write_direct_chunk, misaligned or
+    partial blocks by slice, one stored while the next is produced) reads back bit for bit."""
+    monkeypatch.setattr(store, "FLUSH_BYTES", 1)   # the page-cache release after every block too
+    data = _frf(F=40000, n_in=3)     # 5.8 MB of H: 6 chunks of 6667 lines
+    whole = data["frf/H"]
+    data["frf/H"] = _blocks(whole, rows, buffers)
+    store.write(tmp_path / "frf.h5", "frf", data)
+    np.testing.assert_array_equal(store.read(tmp_path / "frf.h5", "frf")["frf/H"], whole)
+    with h5py.File(tmp_path / "frf.h5") as h5:
+        assert h5["frf/H"].chunks == (6667, 3, 3)
+
+
+def test_a_non_finite_block_fails_the_write_and_leaves_no_file(tmp_path):
+    data = _frf(F=40000, n_in=3)
+    whole = data["frf/H"].copy()
+    whole[33333, 1, 2] = np.nan
+    data["frf/H"] = _blocks(whole, 8000, 2)
+    with pytest.raises(ContractError, match=r"/frf/H holds 1 NaN or Inf value"):
+        store.write(tmp_path / "frf.h5", "frf", data)
+    assert list(tmp_path.iterdir()) == []

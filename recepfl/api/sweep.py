@@ -196,17 +196,17 @@ def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, step
     X = check_amplitudes(amplitudes, "amplitudes") if amplitudes is not None else default_amplitudes(law.gap)
     freq = np.asarray(modal.file["modal/freq"] if freq is None else freq, float)
     n = modal.dofs.size
-    # streamed: one block of amplitudes (and its describing function) and the model's receptance;
-    # in memory: the output besides
+    # streamed: two blocks of amplitudes (one written while the next is computed, and their
+    # describing function) and the model's receptance; in memory: the output besides
     block = min(X.size * freq.size * n * n * 16, max(BLOCK_BYTES, freq.size * n * n * 16))
-    need = 1.2 * block + 3 * freq.size * n * n * 16 + (0 if streamed else X.size * freq.size * n * n * 16)
+    need = 2.2 * block + 3 * freq.size * n * n * 16 + (0 if streamed else X.size * freq.size * n * n * 16)
     check_memory(f"sweep of {X.size} amplitudes × {freq.size} lines × {n}² DOFs", need,
                  "the number of amplitudes or frequency lines (--amplitudes, --freq)")
     if progress:
         progress(f"sweep: {X.size} amplitudes × {freq.size} lines, nonlinearity at DOF {nonlinearity.dof}")
     datasets = {k: v for k, v in modal.file.datasets.items() if k.startswith("modal/")}
     shape = (X.size, freq.size, modal.dofs.size, modal.dofs.size)
-    H = store.Blocks(shape, complex, nonlinear_receptance_blocks(model, freq, law, X))
+    H = store.Blocks(shape, complex, nonlinear_receptance_blocks(model, freq, law, X), buffers=2)
     datasets.update({"sweep/amplitude": X, "sweep/freq": freq, "sweep/H": H,
                      "sweep/describing_function": law.describing_function(X, 1.0)})
     attrs = {"sweep": {"nl_dof": nonlinearity.dof, "k2": law.k2, "eps": law.eps, "gap": law.gap,
@@ -268,8 +268,9 @@ def sweep(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_
 def write_sweep(path, modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
                 stepped_sine_amplitudes=None, progress=None, inputs=(), command=None) -> dict:
     """:func:`sweep` streamed to the file ``path``: H_nl computed and written in blocks of
-    amplitudes (128 MiB each, :func:`recepfl.nonlinear.nonlinear_receptance_blocks`), never
-    held whole — a sweep larger than memory runs in one block and the model's receptance.
+    amplitudes (64 MiB each, :func:`recepfl.nonlinear.nonlinear_receptance_blocks`), never
+    held whole — a sweep larger than memory runs in two blocks (one stored while the next is
+    computed) and the model's receptance.
     What ``recepfl sweep`` does.
 
     Returns
