@@ -7,7 +7,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import queue
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 from .. import control
 from .config import SimSetup, rig_modes_hz
@@ -79,31 +79,43 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
                controllers: Sequence[control.Controller] | None = None) -> list[dict]:
     """Every (f_n, ζ) case, in parallel on ``workers`` processes (fork: the compiled kernels and
     the plant are inherited), results in the order of ``cases``; ``on_done(done, total)``
-    reports progress; ``controllers`` (from :func:`design_cases`) saves designing them again."""
+    reports progress; ``controllers`` (from :func:`design_cases`) saves designing them again.
+    :func:`iter_matrix` hands out each case as it finishes instead of keeping them all."""
+    results: list[dict | None] = [None] * len(cases)
+    for i, result in iter_matrix(setup, cases, workers, on_done, controllers):
+        results[i] = result
+    return results
+
+
+def iter_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: int = 1,
+                on_done: Callable[[int, int], None] | None = None,
+                controllers: Sequence[control.Controller] | None = None) -> Iterator[tuple[int, dict]]:
+    """:func:`run_matrix` as a generator of (index into ``cases``, result) as the cases finish (in
+    any order with several workers): a consumer that stores each case and drops it (simulate
+    streaming sim.h5, :func:`recepfl.closedloop.simfile.SimFileWriter`) holds one case at a time."""
     prepare(setup)
     check_cases(setup, cases)
     if controllers is None:
         controllers = design_cases(setup, cases)  # an unreachable assignment fails here, before any hit
-    results: list[dict | None] = [None] * len(cases)
     jobs = [(i, fn, zeta, ctl) for i, ((fn, zeta), ctl) in enumerate(zip(cases, controllers))]
     workers = max(1, min(int(workers), len(cases)))
     if workers == 1 or "fork" not in mp.get_all_start_methods():
-        with _one_blas_thread():
+        with _one_blas_thread():   # in force while the consumer stores a case too (harmless)
             for done, job in enumerate(jobs, 1):
-                results[job[0]] = run_case(setup, job[1], job[2], job[3])
+                result = run_case(setup, job[1], job[2], job[3])
                 if on_done:
                     on_done(done, len(jobs))
-        return results
+                yield job[0], result
+        return
     warm_up(setup, *cases[0])  # compiled once, here, before the fork
     with _ForkedWorkers(setup, workers) as pool:
         t, f_ext = _histories(setup)
         for done, (i, res) in enumerate(pool.run(jobs), 1):
             last = res["x"].shape[0]  # shorter when the loop diverged
             res["t"], res["f_ext"] = t[:last].copy(), f_ext[:last].copy()
-            results[i] = res
             if on_done:
                 on_done(done, len(jobs))
-    return results
+            yield i, res
 
 
 def check_cases(setup: SimSetup, cases: Sequence[tuple[float, float]]) -> None:
