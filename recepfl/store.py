@@ -17,153 +17,21 @@ Usage::
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import hashlib
 import json
 import os
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import numpy as np
 
 from . import __version__
+from .contract import (PROVENANCE_ATTRS, SCHEMA, SPECS, DatasetSpec, FileSpec, _ShapeView, _spec,  # noqa: F401
+                       check)
 from .errors import ContractError, InputFileError
-
-SCHEMA = "recepfl/1"
-
-#: Root attributes that every contract file carries.
-PROVENANCE_ATTRS = ("schema", "recepfl_version", "created", "command", "inputs")
-
-
-@dataclass(frozen=True)
-class DatasetSpec:
-    """One dataset of a contract file.
-
-    ``dims`` names each axis with a symbol (``"F"``, ``"n"``…); a symbol that occurs in several
-    datasets of one file must have the same length everywhere. ``kind`` is ``"real"``,
-    ``"complex"``, ``"int"``, ``"any"``.
-    """
-
-    path: str
-    dims: tuple[str, ...]
-    kind: str = "real"
-    required: bool = True
-    #: real and complex values must be finite (NaN marks "not identified" only where False)
-    finite: bool = True
-
-
-@dataclass(frozen=True)
-class FileSpec:
-    kind: str
-    datasets: tuple[DatasetSpec, ...]
-    group_attrs: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
-    #: groups that must exist with free content (checked loosely)
-    groups: tuple[str, ...] = ()
-
-
-def _ds(path, dims, kind="real", required=True, finite=True):
-    return DatasetSpec(path, tuple(dims), kind, required, finite)
-
-
-_MODAL_DATASETS = (
-    _ds("modal/poles", ["P"], "complex"),
-    _ds("modal/residues", ["P", "n", "n"], "complex", required=False),   # absent: poles-only fit (issue 9)
-    _ds("modal/fn", ["P"]),
-    _ds("modal/zeta", ["P"]),
-    _ds("modal/dofs", ["n"], "int"),
-    _ds("modal/freq", ["Fm"]),
-    _ds("modal/dynamic_stiffness/m", ["n", "n"], required=False, finite=False),   # NaN: rows not fitted
-    _ds("modal/dynamic_stiffness/c", ["n", "n"], required=False, finite=False),   # NaN: rows not fitted
-    _ds("modal/dynamic_stiffness/k", ["n", "n"], required=False, finite=False),   # NaN: rows not fitted
-)
-
-SPECS: dict[str, FileSpec] = {
-    "frf": FileSpec(
-        "frf",
-        (
-            _ds("frf/freq", ["F"]),
-            _ds("frf/H", ["F", "n_out", "n_in"], "complex"),
-            _ds("frf/out_dofs", ["n_out"], "int"),
-            _ds("frf/in_dofs", ["n_in"], "int"),
-            _ds("frf/coherence", ["F", "n_out", "n_in"], required=False),
-            _ds("frf/force_spectrum", ["F", "n_in"], required=False),   # H1 imports: Σ|F|² per input (issue 9)
-        ),
-    ),
-    "modal": FileSpec("modal", _MODAL_DATASETS),
-    "sweep": FileSpec(
-        "sweep",
-        (
-            _ds("sweep/amplitude", ["A"]),
-            _ds("sweep/freq", ["F"]),
-            _ds("sweep/H", ["A", "F", "n", "n"], "complex"),
-        )
-        + _MODAL_DATASETS,
-        group_attrs={"sweep": ("nl_dof", "k2", "eps", "gap")},
-    ),
-    "zerodyn": FileSpec(
-        "zerodyn",
-        (
-            _ds("zerodyn/amplitude", ["A"]),
-            _ds("zerodyn/poles", ["A", "P"], "complex", finite=False),   # NaN: a branch lost
-            _ds("zerodyn/freq", ["F"]),
-            _ds("zerodyn/H", ["A", "F", "p", "p"], "complex"),
-        ),
-        group_attrs={"zerodyn": ("stable", "max_real_part", "worst_amplitude", "actuated_dofs")},
-    ),
-    "nl": FileSpec(
-        "nl",
-        (
-            _ds("nl/freq", ["S"]),
-            _ds("nl/force", ["S"], "complex"),
-            _ds("nl/response", ["S", "m"], "complex"),
-            _ds("nl/dofs", ["m"], "int"),
-            _ds("nl/amplitude", ["S"]),
-            _ds("nl/N", ["S", "m"], "complex"),
-            _ds("nl/N_step", ["S"], "complex"),
-            _ds("nl/param_names", ["P"], "any"),
-            _ds("nl/params", ["P"], finite=False),                    # NaN: k2, eps not identified
-            _ds("nl/ci_jacobian", ["P", "two"], finite=False),        # NaN: not identified
-            _ds("nl/ci_bootstrap", ["P", "two"], finite=False),       # NaN: not identified, no bootstrap
-            _ds("nl/check/H_model", ["S", "m"], "complex", finite=False),   # NaN: no model identified
-        ),
-        group_attrs={"nl": ("law", "nl_dof", "force_dof", "identified", "gap", "k2", "eps")},
-    ),
-    "sim": FileSpec(
-        "sim",
-        (
-            _ds("sim/summary/fn_assigned", ["C"]),
-            _ds("sim/summary/zeta_assigned", ["C"]),
-            _ds("sim/summary/fn_identified", ["C"], finite=False),       # NaN: a diverged case
-            _ds("sim/summary/zeta_identified", ["C"], finite=False),
-            _ds("sim/summary/saturated", ["C"], "any"),
-            _ds("sim/summary/max_abs_u", ["C"], finite=False),
-        ),
-        groups=("sim/cases",),
-    ),
-    # recepfl robust (docs/robust.md): S samples, P modes, A amplitudes, Q quantile levels
-    "robust": FileSpec(
-        "robust",
-        (
-            _ds("robust/samples/index", ["S"], "int"),
-            _ds("robust/samples/ok", ["S"], "any"),
-            _ds("robust/modal/fn", ["S", "P"]),
-            _ds("robust/modal/zeta", ["S", "P"]),
-            _ds("robust/zerodyn/amplitude", ["A"]),
-            _ds("robust/zerodyn/margin", ["S", "A"]),
-            _ds("robust/zerodyn/stable", ["S"], "any"),
-            _ds("robust/summary/levels", ["Q"]),
-            _ds("robust/summary/fn", ["Q", "P"]),
-            _ds("robust/summary/zeta", ["Q", "P"]),
-            _ds("robust/summary/margin", ["Q", "A"]),
-            _ds("robust/closed_loop/zeta", ["S", "C"], required=False),
-            _ds("robust/closed_loop/fn", ["S", "C"], required=False),
-        ),
-        group_attrs={"robust": ("method", "samples", "seed", "p_unstable", "p_unstable_low", "p_unstable_high")},
-    ),
-}
-
 
 def sha256_of(path: str | os.PathLike) -> str:
     """SHA-256 of a file's bytes, read in chunks."""
@@ -218,59 +86,6 @@ def _decode(value: Any):
     return value
 
 
-def check(kind: str, datasets: Mapping[str, np.ndarray], group_attrs: Mapping[str, Mapping] | None = None,
-          where: str = "<memory>") -> dict[str, int]:
-    """Validate datasets (and group attributes) against the spec of ``kind``.
-
-    Returns the size of every dimension symbol. Raises :class:`ContractError`.
-    """
-    spec = _spec(kind)
-    sizes: dict[str, int] = {}
-    origin: dict[str, str] = {}
-    for ds in spec.datasets:
-        if ds.path not in datasets:
-            if ds.required:
-                raise ContractError(f"{where}: not a valid {kind} file: dataset /{ds.path} is missing")
-            continue
-        arr = np.asarray(datasets[ds.path])
-        if arr.ndim != len(ds.dims):
-            raise ContractError(
-                f"{where}: dataset /{ds.path} has {arr.ndim} dimension(s), expected {len(ds.dims)} "
-                f"({', '.join(ds.dims)})"
-            )
-        if ds.kind == "complex" and not np.iscomplexobj(arr) and arr.dtype.kind not in "fi":
-            raise ContractError(f"{where}: dataset /{ds.path} must be complex, not {arr.dtype}")
-        if ds.kind in ("real", "int") and np.iscomplexobj(arr):
-            raise ContractError(f"{where}: dataset /{ds.path} must be real, not complex")
-        for axis, (symbol, length) in enumerate(zip(ds.dims, arr.shape)):
-            if symbol in sizes and sizes[symbol] != length:
-                raise ContractError(
-                    f"{where}: dataset /{ds.path} axis {axis} has length {length}, but /{origin[symbol]} "
-                    f"gives {symbol} = {sizes[symbol]}"
-                )
-            sizes.setdefault(symbol, length)
-            origin.setdefault(symbol, ds.path)
-    for group, names in spec.group_attrs.items():
-        attrs = (group_attrs or {}).get(group, {})
-        missing = [name for name in names if name not in attrs]
-        if missing:
-            raise ContractError(
-                f"{where}: group /{group} lacks the attribute(s) {', '.join(missing)}"
-            )
-    from .validate import check_values
-
-    loaded = datasets._loaded if isinstance(datasets, _ShapeView) else datasets
-    check_values(kind, loaded, group_attrs or {}, tuple(ds.path for ds in spec.datasets if ds.finite), where)
-    return sizes
-
-
-def _spec(kind: str) -> FileSpec:
-    try:
-        return SPECS[kind]
-    except KeyError:
-        raise ValueError(f"unknown contract file kind {kind!r}; known: {', '.join(SPECS)}") from None
-
-
 def write(
     path: str | os.PathLike,
     kind: str,
@@ -298,10 +113,10 @@ def write(
     object, e.g. the time axis shared by every case of sim.h5) is stored once and hard-linked
     under the other names: every name reads as a dataset of its own (:func:`read` reads it
     once). A :class:`Blocks` value is written block by block (a dataset larger than memory).
-    Data are stored uncompressed; datasets over 1 MiB in chunks of about 1 MiB.
+    Data are stored uncompressed; datasets over 1 MiB in chunks of about 1 MiB. Everything is
+    validated before the file is opened (a :class:`Blocks` dataset's values as it is written);
+    :func:`writing` writes a file piece by piece instead.
     """
-    import h5py
-
     path = Path(path)
     datasets = {k.strip("/"): v for k, v in datasets.items()}
     group_attrs = {k.strip("/"): v for k, v in (group_attrs or {}).items()}
@@ -309,38 +124,95 @@ def write(
         shapes = {k: (v.shape, v.dtype) if isinstance(v, Blocks) else (np.shape(v), None) for k, v in datasets.items()}
         check(kind, _ShapeView(shapes, {k: v for k, v in datasets.items() if not isinstance(v, Blocks)}),
               group_attrs, where=str(path))
-        finite = {ds.path for ds in _spec(kind).datasets if ds.finite}
+    with writing(path, kind, inputs=inputs, command=command, validate=False, check_blocks=validate) as out:
+        written: dict[int, str] = {}
+        for name, value in datasets.items():
+            first = written.get(id(value))
+            if first is not None:   # the same array object again: stored once, hard-linked
+                out.link(name, first)
+                continue
+            if isinstance(value, np.ndarray):
+                written[id(value)] = name
+            out.add(name, value)
+        for group, attrs in group_attrs.items():
+            out.group_attrs(group, attrs)
+    return path
+
+
+@contextlib.contextmanager
+def writing(path: str | os.PathLike, kind: str, *, inputs: Iterable[str | os.PathLike] = (),
+            command: str | None = None, validate: bool = True, check_blocks: bool | None = None):
+    """Write a contract file piece by piece (a stage that streams its results, e.g. simulate's
+    cases as they finish): yields a :class:`Writer`; the file gets its provenance first and is
+    renamed over ``path`` only when the block ends without an exception (a failed, interrupted
+    or terminated run leaves no file, :func:`recepfl.outputs.atomic_file`).
+
+    With ``validate``, every dataset's values are checked as it is added, and the whole file
+    (required datasets, shapes, group attributes) when the block ends, before the rename.
+    """
+    import h5py
+
     from .outputs import atomic_file
 
+    path = Path(path)
     with atomic_file(path, inputs) as tmp_name:
         with h5py.File(tmp_name, "w") as h5:
             for key, value in provenance(inputs, command).items():
                 h5.attrs[key] = value
             h5.attrs["kind"] = kind
-            written: dict[int, str] = {}
-            for name, value in datasets.items():
-                first = written.get(id(value))
-                if first is not None:   # the same array object again: stored once, hard-linked
-                    h5[name] = h5[first]
-                    continue
-                if isinstance(value, np.ndarray):
-                    written[id(value)] = name
-                if isinstance(value, Blocks):
-                    _write_blocks(h5, name, value, validate and name in finite, str(path))
-                    continue
-                arr = np.asarray(value)
-                if arr.dtype.kind == "U":
-                    arr = arr.astype(h5py.string_dtype())
-                if arr.dtype == bool:
-                    arr = arr.astype(np.uint8)
-                # uncompressed: gzip saved 4-10 % of float data and cost most of the write time
-                # (benchmarks/RESULTS.md, store); large arrays are chunked (≈ 1 MiB chunks)
-                h5.create_dataset(name, data=arr, chunks=_chunks(arr))
-            for group, attrs in group_attrs.items():
-                target = h5 if group in ("", "/") else h5.require_group(group)
-                for key, value in attrs.items():
-                    target.attrs[key] = _attr_value(value)
-    return path
+            out = Writer(h5, kind, str(path), validate, validate if check_blocks is None else check_blocks)
+            yield out
+            if validate:
+                check(kind, _ShapeView(out.shapes, {}), out.attrs, where=str(path))
+
+
+class Writer:
+    """The open file of :func:`writing`: :meth:`add` a dataset, :meth:`link` a name to one
+    already written (stored once), :meth:`group_attrs`."""
+
+    def __init__(self, h5, kind: str, where: str, validate: bool, check_blocks: bool):
+        self._h5, self.kind, self.where = h5, kind, where
+        self._validate, self._check_blocks = validate, check_blocks
+        self._finite = {ds.path for ds in _spec(kind).datasets if ds.finite} if kind in SPECS else set()
+        self.shapes: dict[str, tuple] = {}   #: name → (shape, dtype) of what was written
+        self.attrs: dict[str, dict] = {}     #: group → the attributes set
+
+    def add(self, name: str, value) -> None:
+        """Store ``value`` (an array, or :class:`Blocks`) under ``name`` now."""
+        import h5py
+
+        from .validate import check_values
+
+        name = name.strip("/")
+        if isinstance(value, Blocks):
+            _write_blocks(self._h5, name, value, self._check_blocks and name in self._finite, self.where)
+            self.shapes[name] = (value.shape, value.dtype)
+            return
+        arr = np.asarray(value)
+        if self._validate:
+            check_values(self.kind, {name: arr}, {}, tuple(self._finite & {name}), self.where)
+        self.shapes[name] = (arr.shape, arr.dtype)
+        if arr.dtype.kind == "U":
+            arr = arr.astype(h5py.string_dtype())
+        if arr.dtype == bool:
+            arr = arr.astype(np.uint8)
+        # uncompressed: gzip saved 4-10 % of float data and cost most of the write time
+        # (benchmarks/RESULTS.md, store); large arrays are chunked (≈ 1 MiB chunks)
+        self._h5.create_dataset(name, data=arr, chunks=_chunks(arr))
+
+    def link(self, name: str, existing: str) -> None:
+        """``name`` as a hard link to the dataset ``existing`` (written before): stored once."""
+        name, existing = name.strip("/"), existing.strip("/")
+        self._h5[name] = self._h5[existing]
+        self.shapes[name] = self.shapes[existing]
+
+    def group_attrs(self, group: str, attrs: Mapping[str, Any]) -> None:
+        """Attributes of ``group`` (``""`` the root), created when missing."""
+        group = group.strip("/")
+        target = self._h5 if group == "" else self._h5.require_group(group)
+        for key, value in attrs.items():
+            target.attrs[key] = _attr_value(value)
+        self.attrs.setdefault(group, {}).update(attrs)
 
 
 class Blocks:
@@ -560,29 +432,6 @@ def read(path: str | os.PathLike, kind: str | None = None, *, load: Iterable[str
         h5.visititems_links(visit)  # every name, also the hard links to one dataset
     sizes = check(kind, _ShapeView(shapes, datasets), groups, where=str(path)) if kind in SPECS else {}
     return StoredFile(path, kind, datasets, attrs, groups, sizes)
-
-
-class _ShapeView(Mapping):
-    """Mapping used by :func:`check` on read: dataset path → object with ``shape`` and ``dtype``."""
-
-    def __init__(self, shapes, loaded):
-        self._shapes = shapes
-        self._loaded = loaded
-
-    def __getitem__(self, key):
-        if key in self._loaded:
-            return self._loaded[key]
-        shape, dtype = self._shapes[key]
-        return np.broadcast_to(np.zeros((), dtype=dtype), shape)
-
-    def __iter__(self):
-        return iter(self._shapes)
-
-    def __len__(self):
-        return len(self._shapes)
-
-    def __contains__(self, key):
-        return key in self._shapes
 
 
 def describe(path: str | os.PathLike) -> list[str]:
