@@ -12,7 +12,8 @@
    available cores, excluding the numba compile (``cache=True``, warmed up first): its wall
    time, and the ratio against the numpy-stepped loop's time for the same number of steps.
 3. Peak memory (RSS) of a matrix of 20 and of 200 cases on one worker, written to sim.h5,
-   each in a fresh process.
+   each in a fresh process: streamed case by case (what ``recepfl simulate`` does) and, for
+   200, all in memory first (``recepfl.simulate``).
 """
 
 from __future__ import annotations
@@ -52,10 +53,17 @@ freq = np.linspace(0.5, 40.0, 400)
 dyn = fit_dynamic_stiffness(freq, rig.receptance(freq))
 cases = [(fn, z) for fn in np.linspace(13.0, 19.0, {nf}) for z in np.linspace(0.025, 0.5, 20)]
 setup = cl.prepare(cl.SimSetup(rig, dyn, control.LoopConfig()))
-results = cl.run_matrix(setup, cases, workers=1)
-data, attrs = cl.sim_datasets(results)
 with tempfile.TemporaryDirectory() as tmp:
-    store.write(os.path.join(tmp, "sim.h5"), "sim", data, group_attrs=attrs, command="bench")
+    if {streamed}:   # recepfl simulate: each case stored as it finishes (closedloop.simfile.SimFileWriter)
+        from recepfl.closedloop.simfile import SimFileWriter
+        with store.writing(os.path.join(tmp, "sim.h5"), "sim", command="bench") as out:
+            sim = SimFileWriter(out)
+            cl.run_matrix(setup, cases, workers=1, on_case=sim.add_case)
+            sim.finish(len(cases), {{}})
+    else:            # recepfl.simulate (the API): every case in memory, then written
+        results = cl.run_matrix(setup, cases, workers=1)
+        data, attrs = cl.sim_datasets(results)
+        store.write(os.path.join(tmp, "sim.h5"), "sim", data, group_attrs=attrs, command="bench")
 """
 
 
@@ -118,10 +126,12 @@ def main() -> str:
     diverged = sum(r["diverged"] for r in results)
 
     rss = []
-    for nf in (1, 10):
+    for nf, streamed in ((1, True), (10, True), (10, False)):
         load_rss = load()
-        wall, mb = peak_rss(RSS_CODE.format(rig=str(ROOT / "pipelines" / "gap_rig.toml"), nf=nf), cwd=ROOT)
-        rss.append(f"| {20 * nf} cases, 1 worker, + sim.h5 | {wall:.1f} s | **{mb:.0f} MB** | {load_rss:.1f} |")
+        wall, mb = peak_rss(RSS_CODE.format(rig=str(ROOT / "pipelines" / "gap_rig.toml"), nf=nf, streamed=streamed),
+                            cwd=ROOT)
+        how = "streamed to sim.h5 (`recepfl simulate`)" if streamed else "in memory, then sim.h5 (`recepfl.simulate`)"
+        rss.append(f"| {20 * nf} cases, 1 worker, {how} | {wall:.1f} s | **{mb:.0f} MB** | {load_rss:.1f} |")
 
     lines = [
         "## simulate: compiled closed loop (numba) vs an independent stepper and Python-stepped loops",

@@ -11,8 +11,10 @@ folder, the synth folder):
 * SIGTERM (and SIGHUP) while a temporary exists: the signal handler removes the temporary
   itself, prints ``error: terminated by signal N (nothing was written)`` and ends the process
   with 128 + N (an exception raised from a handler can land in a finaliser or a weakref
-  callback, where Python prints it and carries on); after a SIGKILL, the next run on the
-  same output removes the temporaries of dead processes (:func:`remove_stale`);
+  callback, where Python prints it and carries on), ending its forked workers first (simulate
+  streams sim.h5 while they run; a worker that inherited the handler just dies by the signal);
+  after a SIGKILL, the next run on the same output removes the temporaries of dead processes
+  (:func:`remove_stale`);
 * a folder output replaces only an empty folder or an earlier output of the same command,
   marked by the file :data:`MARKER` that lists what it wrote (a synth folder by its
   ``synth.json``); a folder holding anything else is refused, never removed.
@@ -151,10 +153,20 @@ def removed_on_termination(cleanup) -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    owner = os.getpid()
 
     def handler(signum, frame):
+        if os.getpid() != owner:   # a forked worker (simulate's) inherited the handler: the default
+            signal.signal(signum, signal.SIG_DFL)   # action, never the parent's temporary
+            os.kill(os.getpid(), signum)
+            return
         with contextlib.suppress(BaseException):
             cleanup()
+        with contextlib.suppress(BaseException):   # forked workers would outlive the process
+            import multiprocessing
+
+            for child in multiprocessing.active_children():
+                child.terminate()
         outer = previous.get(signum)
         if callable(outer) and getattr(outer, "_recepfl_cleanup", False):
             outer(signum, frame)

@@ -486,3 +486,87 @@ def test_filtered_pre_block_is_not_taken_for_a_difference(exact_dyn, place):
     loop = control.LoopConfig(filter="butter", filter_place=place)
     assert not cl.compiled._is_differentiation(control.loop_blocks(ctl, loop), ctl.n)
     assert cl.compiled._is_differentiation(control.loop_blocks(ctl, control.LoopConfig()), ctl.n)
+
+
+def _fake_case(k, samples, lines=50):
+    """A run_case-shaped result (every dataset and summary column) with a record of ``samples``."""
+    rng = np.random.default_rng(k)
+    r = {name: float(rng.random()) for name in cl.SUMMARY_COLUMNS}
+    r.update({name: bool(k % 2) for name in cl.BOOL_COLUMNS})
+    r.update(fn_assigned=16.0, zeta_assigned=0.05 * (k + 1), t=np.arange(samples) * 1e-4,
+             x=rng.normal(size=(samples, 3)), u=rng.normal(size=samples), f_ext=np.exp(-np.arange(samples) / 50.0),
+             freq=np.linspace(0, 40, lines), H11=rng.normal(size=lines) + 1j, H13=rng.normal(size=lines) - 1j,
+             coherence11=np.full(lines, 0.9), Kx=rng.normal(size=(1, 3)), Kv=rng.normal(size=(1, 3)),
+             poles_model=np.array([-1 + 90j]))
+    return r
+
+
+def test_sim_file_streamed_case_by_case_equals_the_one_written_at_once(tmp_path):
+    """SimFileWriter (recepfl simulate: cases stored as they finish, in any order) against
+    sim_datasets + store.write: the same datasets and values; t, f_ext, freq stored once per
+    length (a diverged, shorter case keeps its own) and hard-linked by the other cases."""
+    import h5py
+
+    from recepfl.closedloop.simfile import SimFileWriter
+
+    cases = [_fake_case(0, 300), _fake_case(1, 1000), _fake_case(2, 1000), _fake_case(3, 1000)]
+    cases[0]["freq"] = np.zeros(0)   # diverged: no H1
+    cases[0]["H11"] = cases[0]["H13"] = np.zeros(0, complex)
+    cases[0]["coherence11"] = np.zeros(0)
+    open_run = {name: cases[1][name] for name in ("t", "x", "f_ext", "freq", "H11", "H13", "coherence11")}
+    attrs = {"sim": {"rate": 10_000.0}}
+    datasets, case_attrs = cl.sim_datasets(cases, open_run)
+    store.write(tmp_path / "whole.h5", "sim", datasets, group_attrs={**case_attrs, **attrs})
+    with store.writing(tmp_path / "streamed.h5", "sim") as out:
+        sim = SimFileWriter(out)
+        for k in (2, 0, 3, 1):   # as forked workers finish
+            sim.add_case(k, cases[k])
+        sim.add_open_loop(open_run)
+        table = sim.finish(len(cases), attrs)
+    whole, streamed = store.read(tmp_path / "whole.h5", "sim"), store.read(tmp_path / "streamed.h5", "sim")
+    assert sorted(whole.keys()) == sorted(streamed.keys())
+    for name in whole.keys():
+        np.testing.assert_array_equal(streamed[name], whole[name], err_msg=name)
+    for name, column in table.items():
+        np.testing.assert_array_equal(column, whole[f"sim/summary/{name}"])
+    assert streamed.group_attrs("sim/cases/3") == {"fn_assigned": 16.0, "zeta_assigned": 0.2}
+    with h5py.File(tmp_path / "streamed.h5") as h5:
+        address = {name: h5py.h5o.get_info(h5[name].id).addr for name in
+                   ("sim/cases/0/t", "sim/cases/1/t", "sim/cases/2/t", "sim/cases/3/t", "sim/open_loop/t",
+                    "sim/cases/2/freq", "sim/cases/3/freq", "sim/open_loop/f_ext", "sim/cases/1/f_ext")}
+    assert address["sim/cases/1/t"] == address["sim/cases/2/t"] == address["sim/cases/3/t"] == address["sim/open_loop/t"]
+    assert address["sim/cases/0/t"] != address["sim/cases/2/t"]
+    assert address["sim/cases/2/freq"] == address["sim/cases/3/freq"]
+    assert address["sim/open_loop/f_ext"] == address["sim/cases/1/f_ext"]
+
+
+def test_sim_file_missing_a_case_is_not_written(tmp_path):
+    from recepfl.closedloop.simfile import SimFileWriter
+
+    with pytest.raises(RuntimeError, match="1 of 2 cases were not stored"):
+        with store.writing(tmp_path / "sim.h5", "sim") as out:
+            sim = SimFileWriter(out)
+            sim.add_case(1, _fake_case(1, 100))
+            sim.finish(2, {})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_write_simulation_streams_what_simulate_holds(files, tmp_path):
+    """recepfl simulate's path (write_simulation, 2 forked workers, cases stored as they finish)
+    writes the file that recepfl.simulate(...).to_h5 writes from memory."""
+    from recepfl import api
+    from recepfl.api.simulate import write_simulation
+
+    controller = api.design(api.ModalFit.from_h5(files["modal"]), fn=16.0, zeta=0.1)
+    cases = [(16.0, 0.05), (13.5, 0.3)]
+    api.simulate(files["rig"], controller, matrix=cases, workers=1).to_h5(tmp_path / "memory.h5")
+    run = write_simulation(tmp_path / "streamed.h5", files["rig"], controller, matrix=cases, workers=2)
+    memory, streamed = store.read(tmp_path / "memory.h5", "sim"), store.read(tmp_path / "streamed.h5", "sim")
+    assert sorted(memory.keys()) == sorted(streamed.keys())
+    for name in memory.keys():
+        np.testing.assert_array_equal(streamed[name], memory[name], err_msg=name)
+    got, want = streamed.group_attrs("sim"), memory.group_attrs("sim")
+    assert sorted(got) == sorted(want)
+    for key in want:
+        np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+    np.testing.assert_array_equal(run["summary"]["zeta_identified"], memory["sim/summary/zeta_identified"])

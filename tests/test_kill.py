@@ -103,3 +103,51 @@ def test_kill_at_a_random_point_then_rerun(inputs, tmp_path, stage, sig, delay):
 
 def test_sigterm_during_import_leaves_nothing_and_a_rerun_succeeds(inputs, tmp_path):
     _kill_then_rerun(inputs, tmp_path, "import", signal.SIGTERM, 1.5)
+
+
+@pytest.mark.slow
+def test_sigterm_while_simulate_streams_cases_from_forked_workers(inputs, tmp_path):
+    """simulate stores each case in its temporary sim.h5 as the forked workers finish them: a
+    SIGTERM in the middle of the matrix leaves no file and no temporary (a worker that inherited
+    the handler must not remove the parent's temporary) and ends the workers with the command
+    (they would otherwise work through the queued cases for seconds)."""
+    matrix = tmp_path / "matrix.toml"
+    matrix.write_text("[matrix]\nfn = [13.5, 16.0, 19.0]\nzeta = [0.05, 0.075, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, "
+                      "0.45, 0.5, 0.55, 0.6, 0.65, 0.7]\n")
+    out = tmp_path / "sim.h5"
+    argv = ["simulate", str(inputs["rig"]), "--controller", str(inputs["modal"]), "-o", str(out),
+            "--matrix", str(matrix), "--workers", "2"]
+    proc = _run(argv, start_new_session=True)
+    for _ in range(1200):   # the temporary sim.h5 is open and the two workers run the cases
+        if (_litter(tmp_path) and len(_group(proc.pid)) >= 3) or proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert "Traceback" not in stderr, stderr
+    assert proc.returncode == 128 + signal.SIGTERM, (proc.returncode, stderr)
+    for _ in range(10):
+        if not _group(proc.pid):
+            break
+        time.sleep(0.1)
+    else:
+        os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail("a simulate worker outlived the terminated command")
+    assert not out.exists()
+    assert _litter(tmp_path) == []
+
+
+def _group(pgid: int) -> list[int]:
+    """The live (not zombie) processes of process group ``pgid`` (Linux /proc)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z" and int(fields[2]) == pgid:
+            found.append(int(entry))
+    return found

@@ -83,14 +83,16 @@ class ClosedLoopResult(StageResult):
         return draw_spec_panel(figures[quantity](self._study()), 0, ax)
 
 
-def _check_size(setup, n_cases: int, open_loop: bool) -> None:
-    """Refuse before any simulation when the records or the loop's state matrices would not fit in memory."""
+def _check_size(setup, n_cases: int, open_loop: bool, in_flight: int | None = None) -> None:
+    """Refuse before any simulation when the records or the loop's state matrices would not fit in
+    memory: every run held (in memory), or ``in_flight`` runs at a time (streamed to the file:
+    one per worker and the one being stored)."""
     from ..limits import check_memory
 
     loop, n, na = setup.loop, setup.rig.n, setup.actuated.size
     rate = 1e4 if loop.continuous else loop.rate
     samples = rate * setup.hammer.record * len(setup.hammer.peak_forces)
-    runs = n_cases + (1 if open_loop else 0)
+    runs = n_cases + (1 if open_loop else 0) if in_flight is None else min(in_flight, n_cases + 1)
     check_memory(f"{runs} run(s) of {samples:.3g} samples at {rate:g} Hz", runs * samples * (3 * n + 6) * 8.0,
                  "the rate (--rate) or the [hammer] record length")
     states = 2 * n + loop.delay_samples * na + 2 * loop.filter_order * n + 4
@@ -123,6 +125,7 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
 
     Five hits at the rig's hammer DOF per case, the H1 estimate of the closed loop, the
     identified f_n and ζ against the assigned ones and against the sampled-data prediction.
+    Every case is held in memory; :func:`write_simulation` streams them to sim.h5 instead.
 
     Parameters
     ----------
@@ -155,6 +158,49 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
     ClosedLoopResult
     """
     from .. import closedloop
+
+    setup, cases, gains, workers, attrs = _prepared(rig, controller, matrix, workers, open_loop, zerodyn, below_gap,
+                                                    on_designed)
+    results = closedloop.run_matrix(setup, cases, workers=workers, on_done=on_done, controllers=gains)
+    open_run = closedloop.run_open_loop(setup) if open_loop else None
+    datasets, case_attrs = closedloop.sim_datasets(results, open_run)
+    return ClosedLoopResult(in_memory("sim", datasets, {**case_attrs, **attrs}), results=results, setup=setup)
+
+
+def write_simulation(path, rig, controller, matrix=None, *, workers: int | None = 1, open_loop: bool = True,
+                     zerodyn=None, on_done=None, below_gap: float = 0.0, on_designed=None, inputs=(),
+                     command=None) -> dict:
+    """:func:`simulate` streamed to the file ``path`` (what ``recepfl simulate`` does): each case
+    is stored as it finishes and dropped (:class:`recepfl.closedloop.simfile.SimFileWriter`), so
+    the memory does not grow with the number of cases; the summary is written last. A failed,
+    interrupted or terminated run leaves no file (:func:`recepfl.store.writing`). Arguments as
+    :func:`simulate`, plus the provenance (``inputs``, ``command``) of the file.
+
+    Returns
+    -------
+    dict
+        ``summary``: the summary table (column → (C,) array, as ``/sim/summary``); ``setup``: the
+        :class:`recepfl.closedloop.SimSetup`; ``attrs``: the ``/sim`` attributes.
+    """
+    from .. import closedloop, store
+    from ..closedloop.simfile import SimFileWriter
+
+    setup, cases, gains, workers, attrs = _prepared(rig, controller, matrix, workers, open_loop, zerodyn, below_gap,
+                                                    on_designed, streamed=True)
+    with store.writing(path, "sim", inputs=inputs, command=command or "recepfl (python API) write_simulation") as out:
+        sim = SimFileWriter(out)
+        closedloop.run_matrix(setup, cases, workers=workers, on_done=on_done, controllers=gains,
+                              on_case=sim.add_case)   # each case stored as it finishes, none kept
+        if open_loop:
+            sim.add_open_loop(closedloop.run_open_loop(setup))
+        table = sim.finish(len(cases), attrs)
+    return {"summary": table, "setup": setup, "attrs": attrs["sim"]}
+
+
+def _prepared(rig, controller, matrix, workers, open_loop, zerodyn, below_gap, on_designed, streamed=False):
+    """What :func:`simulate` and :func:`write_simulation` check and design before any hit:
+    (setup, cases, the controller of every case, workers, the ``/sim`` group attributes)."""
+    from .. import closedloop
     from ..errors import ConfigError
     from ..rig import Rig, load_rig
     from .control import Controller
@@ -179,8 +225,8 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
         cases = closedloop.load_matrix(matrix)
     if zerodyn is not None:
         _check_zerodyn(zerodyn, controller.modal.file, [int(d) for d in actuated])
-    _check_size(setup, len(cases), open_loop)
     workers = workers or closedloop.default_workers()
+    _check_size(setup, len(cases), open_loop, in_flight=workers + 1 if streamed else None)
     closedloop.check_cases(setup, cases)
     if matrix is not None:
         from .control import warn_outside_band
@@ -189,10 +235,7 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
     gains = closedloop.design_cases(setup, cases)   # before any hit: an unreachable assignment fails here
     if on_designed is not None:
         on_designed(gains)
-    results = closedloop.run_matrix(setup, cases, workers=workers, on_done=on_done, controllers=gains)
-    open_run = closedloop.run_open_loop(setup) if open_loop else None
-    datasets, attrs = closedloop.sim_datasets(results, open_run)
-    attrs["sim"] = closedloop.loop_attrs(setup)
+    attrs = {"sim": closedloop.loop_attrs(setup)}
     if zerodyn is not None:
         attrs["sim"]["zerodyn_stable"] = bool(zerodyn.stable)
-    return ClosedLoopResult(in_memory("sim", datasets, attrs), results=results, setup=setup)
+    return setup, cases, gains, workers, attrs

@@ -43,7 +43,8 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     sampled-data prediction. Writes sim.h5.
     """
     from .. import closedloop
-    from ..api import ModalFit, ZeroDynamics, design, simulate
+    from ..api import ModalFit, ZeroDynamics, design
+    from ..api.simulate import write_simulation
     from ..modal import require_controller_data
     from ..rig import load_rig
 
@@ -70,35 +71,33 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
             warn(f"the {design_kind} design cannot stabilise {len(unstable)} {'case' if len(unstable) == 1 else 'cases'} "
                  f"on the controller's model (gaps open): {named} — simulated and flagged, no ζ is reported for them")
 
-    with progress_bar("simulate", "cases") as on_done:
-        run = simulate(rig, controller, matrix=cases, workers=workers, open_loop=open_loop, zerodyn=zd,
-                       on_done=on_done, below_gap=below_gap, on_designed=named_before_simulation)
-    results, setup = run.results, run.setup
-    attrs = {"sim": closedloop.loop_attrs(setup)}
-    if zerodyn_stable is not None:
-        attrs["sim"]["zerodyn_stable"] = zerodyn_stable
     inputs = [rig_path, controller_path] + [p for p in (matrix_path, zerodyn_path) if p]
-    run.to_h5(output, inputs=inputs, command=command_line())
-
-    table = closedloop.summary_table(results)
+    # each case goes to the file as it finishes (the memory does not grow with the matrix)
+    with progress_bar("simulate", "cases") as on_done:
+        run = write_simulation(output, rig, controller, matrix=cases, workers=workers, open_loop=open_loop,
+                               zerodyn=zd, on_done=on_done, below_gap=below_gap,
+                               on_designed=named_before_simulation, inputs=inputs, command=command_line())
+    table, setup = run["summary"], run["setup"]
+    attrs = {"sim": run["attrs"]}
+    n_cases = len(cases)
     n_div = int(table["diverged"].sum())
     n_sat = int(table["saturated"].sum())
     n_unstable = int((~table["stable_predicted"]).sum())
     if n_div:
-        warn(f"{n_div} of {len(results)} case(s) diverged (flagged in /sim/summary/diverged)")
+        warn(f"{n_div} of {n_cases} case(s) diverged (flagged in /sim/summary/diverged)")
     if n_unstable:
         warn(f"{n_unstable} case(s) are predicted unstable by the sampled-data analysis (gaps open)")
     if as_json:
-        rows = [{k: table[k][i] for k in table} for i in range(len(results))]
-        emit_json({"output": output, "cases": len(results), "saturated": n_sat, "diverged": n_div,
+        rows = [{k: table[k][i] for k in table} for i in range(n_cases)]
+        emit_json({"output": output, "cases": n_cases, "saturated": n_sat, "diverged": n_div,
                    "zerodyn_stable": zerodyn_stable, "loop": attrs["sim"], "summary": rows})
         return
-    click.echo(f"{output}: {len(results)} case(s), {setup.loop.rate:g} Hz"
+    click.echo(f"{output}: {n_cases} case(s), {setup.loop.rate:g} Hz"
                f"{' continuous' if setup.loop.continuous else ''}, actuator {setup.loop.actuator}, "
                f"filter {attrs['sim']['filter']}, design {design_kind}, saturated {n_sat}, diverged {n_div}"
                + ("" if zerodyn_stable is None else f", zero dynamics {'stable' if zerodyn_stable else 'UNSTABLE'}"))
     click.echo("  fn_ass  zeta_ass |  fn_pred zeta_pred |   fn_id  zeta_id  dzeta/zeta  zeta_logdec | sat  max|u| N")
-    for i in range(len(results)):
+    for i in range(n_cases):
         row = {k: table[k][i] for k in table}
         flag = " DIVERGED" if row["diverged"] else ""
         click.echo(f"  {row['fn_assigned']:6.2f}  {row['zeta_assigned']:8.4f} | {row['fn_predicted']:8.3f} "
