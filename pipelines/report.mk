@@ -68,7 +68,13 @@ check_command = $(if $(3),test "$$($(OPTIONS) $(3) --command)" = $(1) || { echo 
 run_stage = @t0=$$(date +%s.%N) && $(check_command) opts=$$($(OPTIONS) $(or $(3),$(1))) && \
             echo "$(RECEPFL) $(1) $$opts $(2)" && eval "$(RECEPFL) $(1) $$opts $(2)" && $(call elapsed,$(or $(3),$(1)))
 
-report: $(REPORT)/index.html
+# the stages run REPORT_JOBS at a time where the chain allows (synth_stepped beside import … zerodyn,
+# robust beside sweep, the three simulate runs two by two …; -Otarget keeps each stage's output
+# together); REPORT_JOBS=1 runs them in turn. A second `make report` runs nothing.
+REPORT_JOBS ?= 2
+report: $(STAMP)
+	@t0=$$(date +%s.%N) && $(MAKE) --no-print-directory -j$(REPORT_JOBS) -Otarget $(REPORT)/index.html && \
+	  $(call elapsed,everything (REPORT_JOBS=$(REPORT_JOBS)))
 	$(if $(strip $(SKIPPED)),@echo "$(SKIP_MESSAGE)")
 	$(if $(strip $(STAGE_FILES)),@echo "make report: $(REPORT)/index.html is up to date")
 

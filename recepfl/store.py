@@ -45,7 +45,7 @@ def sha256_of(path: str | os.PathLike) -> str:
 def provenance(inputs: Iterable[str | os.PathLike] = (), command: str | None = None) -> dict:
     """The root attributes of a contract file (schema, version, time, command, inputs)."""
     if command is None:
-        command = " ".join(["recepfl", *sys.argv[1:]])
+        command = _command_line()
     records = []
     for path in inputs:
         path = Path(path)
@@ -57,6 +57,10 @@ def provenance(inputs: Iterable[str | os.PathLike] = (), command: str | None = N
         "command": command,
         "inputs": json.dumps(records),
     }
+
+
+def _command_line() -> str:
+    return " ".join(["recepfl", *sys.argv[1:]])
 
 
 def _attr_value(value: Any):
@@ -154,16 +158,21 @@ def writing(path: str | os.PathLike, kind: str, *, inputs: Iterable[str | os.Pat
 
     from .outputs import atomic_file
 
+    from concurrent.futures import ThreadPoolExecutor
+
     path = Path(path)
-    with atomic_file(path, inputs) as tmp_name:
+    inputs = list(inputs)
+    with atomic_file(path, inputs) as tmp_name, ThreadPoolExecutor(1, thread_name_prefix="recepfl-sha") as pool:
+        # the inputs' SHA-256 computed while the datasets are written (hashlib releases the GIL)
+        attrs = pool.submit(provenance, inputs, command if command is not None else _command_line())
         with h5py.File(tmp_name, "w") as h5:
-            for key, value in provenance(inputs, command).items():
-                h5.attrs[key] = value
             h5.attrs["kind"] = kind
             out = Writer(h5, kind, str(path), validate, validate if check_blocks is None else check_blocks)
             yield out
             if validate:
                 check(kind, _ShapeView(out.shapes, {}), out.attrs, where=str(path))
+            for key, value in attrs.result().items():
+                h5.attrs[key] = value
 
 
 class Writer:
@@ -197,8 +206,14 @@ class Writer:
         if arr.dtype == bool:
             arr = arr.astype(np.uint8)
         # uncompressed: gzip saved 4-10 % of float data and cost most of the write time
-        # (benchmarks/RESULTS.md, store); large arrays are chunked (≈ 1 MiB chunks)
-        self._h5.create_dataset(name, data=arr, chunks=_chunks(arr))
+        # (benchmarks/RESULTS.md, store); large arrays are chunked (≈ 1 MiB chunks), their whole
+        # chunks written as they are (write_direct_chunk, no HDF5 gather pass)
+        chunks = _chunks(arr)
+        if chunks is None or not arr.flags.c_contiguous or arr.dtype.kind not in "fciu":
+            self._h5.create_dataset(name, data=arr, chunks=chunks)
+            return
+        target = self._h5.create_dataset(name, shape=arr.shape, dtype=arr.dtype, chunks=chunks)
+        _store_block(self._h5, target, slice(0, arr.shape[0]), arr, chunks[0])
 
     def link(self, name: str, existing: str) -> None:
         """``name`` as a hard link to the dataset ``existing`` (written before): stored once."""

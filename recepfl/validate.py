@@ -66,22 +66,31 @@ def implausible_magnitude(H, freq=None) -> tuple | None:
     :data:`SPIKE_FACTOR` times both neighbouring lines and the median of its entry. Returns
     ``(line, entry index tuple, value, reference)``.
     """
-    mag = np.abs(np.asarray(H))
-    if mag.size == 0:
+    H = np.asarray(H)
+    if H.size == 0:
         return None
-    over = mag >= MAX_RECEPTANCE
+    # squared magnitudes (the comparisons are monotone in |H|; no hypot per value); |H| itself
+    # only for the entries with a spike candidate and the value reported
+    with np.errstate(over="ignore", invalid="ignore"):
+        mag2 = H.real * H.real + H.imag * H.imag if np.iscomplexobj(H) else np.square(H, dtype=float)
+    over = mag2 >= MAX_RECEPTANCE ** 2
     if np.any(over):
-        k = np.unravel_index(int(np.argmax(over)), mag.shape)
-        return int(k[0]), tuple(int(i) for i in k[1:]), float(mag[k]), MAX_RECEPTANCE
-    if mag.shape[0] < 3:
+        k = np.unravel_index(int(np.argmax(over)), mag2.shape)
+        return int(k[0]), tuple(int(i) for i in k[1:]), float(np.abs(H[k])), MAX_RECEPTANCE
+    if mag2.shape[0] < 3:
         return None
     with np.errstate(invalid="ignore", over="ignore"):
-        median = np.median(mag, axis=0)
-        neighbours = np.maximum(np.concatenate([mag[1:2], mag[:-1]]), np.concatenate([mag[1:], mag[-2:-1]]))
-        spike = (mag > SPIKE_FACTOR * neighbours) & (mag > SPIKE_FACTOR * median[None])
+        neighbours = np.maximum(np.concatenate([mag2[1:2], mag2[:-1]]), np.concatenate([mag2[1:], mag2[-2:-1]]))
+        spike = mag2 > SPIKE_FACTOR ** 2 * neighbours
+        if np.any(spike):   # the median (most of the cost) only for the entries with a candidate
+            flat = mag2.reshape(mag2.shape[0], -1)
+            entries = np.any(spike.reshape(flat.shape), axis=0)
+            median = np.zeros(flat.shape[1])
+            median[entries] = np.median(np.sqrt(flat[:, entries]), axis=0)
+            spike &= mag2 > (SPIKE_FACTOR * median.reshape(mag2.shape[1:])[None]) ** 2
     if np.any(spike):
-        k = np.unravel_index(int(np.argmax(spike)), mag.shape)
-        return int(k[0]), tuple(int(i) for i in k[1:]), float(mag[k]), float(neighbours[k])
+        k = np.unravel_index(int(np.argmax(spike)), mag2.shape)
+        return int(k[0]), tuple(int(i) for i in k[1:]), float(np.abs(H[k])), float(np.sqrt(neighbours[k]))
     return None
 
 
