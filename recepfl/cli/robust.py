@@ -7,8 +7,8 @@ import json
 import click
 
 from .options import (StageCommand, actuated_dofs_option, amplitudes_option, band_option, case_options,
-                      check_cases_given, command_line, config_option, emit_json, input_argument, json_option,
-                      max_order_option, modes_option, near_option, output_option, progress, stage, warn)
+                      check_cases_given, command_line, config_option, dof_map_option, emit_json, input_argument,
+                      json_option, max_order_option, modes_option, near_option, output_option, progress, stage, warn)
 
 
 def _scheduler(ctx, param, value):
@@ -32,7 +32,7 @@ def _scheduler(ctx, param, value):
               "[the /frf attribute averages].")
 @click.option("--time-records", multiple=True, type=click.Path(dir_okay=False),
               help="Time-record files to bootstrap [the inputs frf.h5 was imported from].")
-@click.option("--dof-map", metavar="NODE:DIR=DOF,...", help="The import's --dof-map, for the bootstrap.")
+@dof_map_option(help="The import's --dof-map, for the bootstrap.")
 @band_option(help="Fitted band in Hz (as recepfl fit).")
 @modes_option
 @near_option
@@ -67,7 +67,7 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     from ..nonlinear import check_amplitudes, nonlinearity_from_settings
     from ..outputs import check_output
     from ..rig import load_rig
-    from ..uncertainty import robust
+    from ..api import robust
     from .sweep import read_nonlinearity_table
 
     check_cases_given(fn, zeta, matrix_path, required=False)
@@ -89,14 +89,15 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     rig = load_rig(config) if simulate_loop else None
     progress(f"robust: {frf_file}: {samples} samples, "
              + (f"scheduler {scheduler}" if scheduler else f"local cluster of {workers or 'all'} worker(s)"))
-    result = robust(frf, samples=samples, workers=workers or closedloop.default_workers(), scheduler=scheduler,
-                    batch=batch, progress=True, method=method, averages=averages, time_records=time_records or None,
-                    dof_map=dof_map, band=band, modes=modes, near=near, max_order=max_order, refine=refine,
-                    nonlinearity=nl, amplitudes=X, actuated_dofs=actuated_dofs, cases=cases,
-                    rig=rig, simulate=simulate, seed=seed)
+    population = robust(frf, nl, samples=samples, actuated=actuated_dofs, rig=rig, cases=cases,
+                        workers=workers or closedloop.default_workers(), scheduler=scheduler, batch=batch,
+                        progress=True, method=method, averages=averages, time_records=time_records or None,
+                        dof_map=dof_map, band=band, modes=modes, near=near, max_order=max_order, refine=refine,
+                        amplitudes=X, simulate=simulate, seed=seed)
+    result = population.result
     for message in result.warnings:
         warn(message)
-    datasets, attrs = result.to_datasets()
+    datasets, attrs = population.file.datasets, {"robust": dict(population.attrs)}
     inputs = [frf_file] + [p for p in (config, matrix_path) if p] + list(time_records)
     attrs[""] = {"robust_run": json.dumps(result.info.as_dict())}   # how it ran: provenance, not results
     store.write(output, "robust", datasets, group_attrs=attrs, inputs=inputs, command=command_line())
@@ -108,12 +109,25 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     click.echo(f"{output}: {result.samples} samples ({attrs['robust']['method']}), {u.n} fitted; "
                f"{info.tasks} tasks of {info.batch} on {info.workers} worker(s) in {info.wall_seconds:.1f} s")
     q = datasets
+    level = round(100 * attrs["robust"]["interval_level"])
     for j, f0 in enumerate(result.nominal["fn"]):
-        click.echo(f"  mode {j + 1}: f_n = {f0:.4f} Hz [{q['robust/summary/fn'][0, j]:.4f}, "
-                   f"{q['robust/summary/fn'][-1, j]:.4f}], zeta = {100 * result.nominal['zeta'][j]:.3f} % "
-                   f"[{100 * q['robust/summary/zeta'][0, j]:.3f}, {100 * q['robust/summary/zeta'][-1, j]:.3f}] (5–95 %)")
+        fi, zi = q["robust/summary/fn_interval"][:, j], 100 * q["robust/summary/zeta_interval"][:, j]
+        click.echo(f"  mode {j + 1}: f_n = {_span(f0, fi)} Hz, zeta = {_span(100 * result.nominal['zeta'][j], zi)} % "
+                   f"({level} % intervals)")
     click.echo(f"  zero dynamics {'stable' if result.nominal['zd_stable'] else 'UNSTABLE'} for the measured FRF; "
                f"P(unstable at some amplitude) = {u.text()}")
     for c, p in zip(cases, result.closed_loop_unstable()):
         if p.k:
             click.echo(f"  closed loop {c[0]:g} Hz, zeta {c[1]:g}: P(predicted unstable) = {p.text()}")
+
+
+def _span(value: float, ends) -> str:
+    """``value [low, high]`` with enough significant digits to tell the ends apart (at least 4)."""
+    import math
+
+    low, high = float(ends[0]), float(ends[1])
+    width = abs(high - low)
+    if not all(map(math.isfinite, (value, low, high))) or width == 0 or value == 0:
+        return f"{value:.4g} [{low:.4g}, {high:.4g}]"
+    digits = min(max(4, math.ceil(math.log10(abs(value) / width)) + 2), 12)
+    return f"{value:.{digits}g} [{low:.{digits}g}, {high:.{digits}g}]"
