@@ -341,6 +341,21 @@ def test_report_says_when_nothing_was_identified(tmp_path, rig, exact):
     assert "not identified" in text and "never reach the gap" in text
 
 
+def test_report_does_not_mark_a_law_that_misses_the_steps_ok(tmp_path, rig, exact):
+    """identify at the wrong DOF (1; the gap is at 3), no rig file to compare with: the index led
+    with ✔ beside a check error of > 100 %."""
+    from recepfl.report.figures_identify import identify_section
+    from recepfl.report.study import load_study
+
+    X, f = grid(rig, count=8)
+    result = nlident.identify(exact, df_data(rig, X, f, noise=1e-3, seed=1), 1, bootstrap=0, harmonics=())
+    assert result.identified and result.check["rms"] > 1.0
+    datasets, attrs = nlident.to_datasets(result)
+    store.write(tmp_path / "nl.h5", "nl", datasets, group_attrs=attrs)
+    text = "".join(identify_section(load_study(tmp_path)))
+    assert "✔" not in text and "--nl-dof 3" in text
+
+
 def test_cli_refuses_a_dof_outside_the_model(tmp_path, rig, exact):
     from click.testing import CliRunner
 

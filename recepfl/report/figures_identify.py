@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ..nlident import LAWS
+from ..nlident import LAWS, PREDICTION_TOLERANCE
 from .markup import section, verdict_paragraph
 from .spec import FigureSpec, Panel, Series
 from .study import Study, _attr_values
@@ -110,6 +110,7 @@ def identify_section(study: Study) -> list[str]:
             ok &= bool(within)
             text += f", rig file {row.rig_file:.5g} ({row.error_percent:+.2f} %)"
         items.append(text)
+    ok &= float(attrs.get("prediction_error_rms", 0.0)) <= PREDICTION_TOLERANCE   # the law reproduces the steps
     parts.append(verdict_paragraph(ok, f"{esc('; '.join(items))}. The identified model predicts the "
                                    f"measured steps' H_nl(X) within {100 * float(attrs.get('prediction_error_rms')):.2f} % rms "
                                    f"({100 * float(attrs.get('prediction_error_max')):.2f} % at most) "
