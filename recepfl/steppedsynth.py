@@ -278,6 +278,34 @@ def default_levels(rig, force_dof: int, band, count: int = 4) -> list[float]:
     return [float(low * 4.0 ** k) for k in range(count)]
 
 
+def warn_doubts(rig, config: SteppedSineConfig, force_dof: int, band, levels, where: str = "[stepped_sine]") -> None:
+    """One-line :class:`~recepfl.errors.RecepflWarning` s on a test that is valid but cannot identify
+    the gap (usually a value in the wrong unit): a band that misses the nonlinear mode (from its
+    open to its closed frequency, :func:`~recepfl.steppedsine.nonlinear_mode_band`), levels whose
+    largest linear response max |H_dj| F over the band stays below the gap, noise of 10 % or more."""
+    import warnings
+
+    from .errors import RecepflWarning
+    from .nonlinear import GapDescribingFunction
+    from .steppedsine import nonlinear_mode_band
+
+    nl = rig.nonlinearity
+    lo, hi = nonlinear_mode_band(rig.M, rig.K, GapDescribingFunction.from_rig(nl), margin=0.0)
+    doubts = []
+    if band[1] < lo or band[0] > hi:
+        doubts.append(f"band {band[0]:g}–{band[1]:g} Hz misses the nonlinear mode ({lo:.4g}–{hi:.4g} Hz, gaps open to "
+                      "closed): the band is in Hz")
+    freq = np.linspace(band[0], band[1], 2001)
+    reach = float(np.max(np.abs(rig.receptance(freq)[:, nl.dof - 1, force_dof - 1]))) * max(levels)
+    if reach < nl.gap:
+        doubts.append(f"the largest level {max(levels):g} N drives the linear rig to {reach:.3g} m at most at DOF "
+                      f"{nl.dof}, below the gap {nl.gap:g} m: no step will reach it (levels are in N)")
+    doubts += [f"{name} = {getattr(config, name):g}: noise of {100 * getattr(config, name):.3g} % of the channel "
+               "amplitude; it is a ratio (0.01 for 1 %)" for name in ("noise", "force_noise") if getattr(config, name) >= 0.1]
+    for doubt in doubts:
+        warnings.warn(f"{where}: {doubt}", RecepflWarning, stacklevel=3)
+
+
 def run_stepped_sine(rig, config: SteppedSineConfig, progress=None) -> SteppedSineTest:
     """Simulate the stepped-sine test of the rig (module docstring).
 
@@ -297,6 +325,7 @@ def run_stepped_sine(rig, config: SteppedSineConfig, progress=None) -> SteppedSi
     sensors = [int(d) for d in (config.sensor_dofs or range(1, rig.n + 1))]
     band = list(config.band) if config.band else default_band(rig)
     levels = list(config.levels) if config.levels else default_levels(rig, force_dof, band)
+    warn_doubts(rig, config, force_dof, band, levels, f"{rig.path}: [stepped_sine]" if rig.path else "[stepped_sine]")
     m = int(config.samples_per_period)
     grid = np.linspace(band[0], band[1], int(config.steps))
     rows = []

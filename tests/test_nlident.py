@@ -426,3 +426,34 @@ def test_cli_reference_values_are_stored_and_a_reference_at_another_dof_is_a_war
     result = CliRunner().invoke(main, args + ["-o", str(tmp_path / "nl2.h5"), "--reference", str(elsewhere)])
     assert result.exit_code == 0, result.output
     assert f"warning: {elsewhere}: its nonlinearity is at DOF 2, identified at DOF 3" in result.stderr
+
+
+@pytest.mark.parametrize("change, needle", [
+    ({"band": [9800.0, 14500.0]}, "misses the nonlinear mode (11.16–12.97 Hz"),    # mHz given as Hz
+    ({"levels": [1e-4]}, "no step will reach it"),
+    ({"noise": 1.0}, "noise of 100 %"),                                         # 1 % given as 1
+])
+def test_a_stepped_sine_that_cannot_reach_the_gap_is_warned_of(rig, change, needle):
+    """[stepped_sine] band in mHz, levels too low to close the gaps, noise as a percentage: minutes of
+    simulation and exit 0 with no word (identify later says 'never reach the gap')."""
+    import warnings
+    from dataclasses import replace
+
+    from recepfl import steppedsynth
+    from recepfl.errors import RecepflWarning
+
+    base = steppedsynth.SteppedSineConfig()
+    band = steppedsynth.default_band(rig)
+    config = replace(base, **change)
+    levels = config.levels or steppedsynth.default_levels(rig, 3, band)
+    band = config.band or band
+    freq = np.linspace(band[0], band[1], 2001)                  # the reference: the rig's exact H_33
+    reach = np.max(np.abs(rig.receptance(freq)[:, 2, 2])) * max(levels)
+    assert (reach < GAP) == ("reach" in needle or "misses" in needle)
+    with pytest.warns(RecepflWarning) as record:
+        steppedsynth.warn_doubts(rig, config, 3, band, levels)
+    assert any(needle in str(w.message) for w in record), [str(w.message) for w in record]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        steppedsynth.warn_doubts(rig, base, 3, steppedsynth.default_band(rig),
+                                 steppedsynth.default_levels(rig, 3, steppedsynth.default_band(rig)))
