@@ -63,11 +63,12 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     """
     import numpy as np
 
-    from .. import closedloop, store
+    from .. import store
     from ..nonlinear import check_amplitudes, nonlinearity_from_settings
     from ..outputs import check_output
     from ..rig import load_rig
     from ..api import robust
+    from ..uncertainty.engine import available_cores
     from .sweep import read_nonlinearity_table
 
     check_cases_given(fn, zeta, matrix_path, required=False)
@@ -85,12 +86,13 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     if config:
         nl = nonlinearity_from_settings(read_nonlinearity_table(config), dofs=dofs, where=str(config))
     X = check_amplitudes(amplitudes, "--amplitudes") if amplitudes is not None else None
-    cases = [(fn, zeta)] if fn is not None else (closedloop.load_matrix(matrix_path) if matrix_path else [])
+    cases = [(fn, zeta)] if fn is not None else (_load_matrix(matrix_path) if matrix_path else [])
     rig = load_rig(config) if simulate_loop else None
+    workers = workers or available_cores()
     progress(f"robust: {frf_file}: {samples} samples, "
-             + (f"scheduler {scheduler}" if scheduler else f"local cluster of {workers or 'all'} worker(s)"))
+             + (f"scheduler {scheduler}" if scheduler else f"local cluster of {workers} worker(s)"))
     population = robust(frf, nl, samples=samples, actuated=actuated_dofs, rig=rig, cases=cases,
-                        workers=workers or closedloop.default_workers(), scheduler=scheduler, batch=batch,
+                        workers=workers, scheduler=scheduler, batch=batch,
                         progress=True, method=method, averages=averages, time_records=time_records or None,
                         dof_map=dof_map, band=band, modes=modes, near=near, max_order=max_order, refine=refine,
                         amplitudes=X, simulate=simulate, seed=seed)
@@ -129,5 +131,13 @@ def _span(value: float, ends) -> str:
     width = abs(high - low)
     if not all(map(math.isfinite, (value, low, high))) or width == 0 or value == 0:
         return f"{value:.4g} [{low:.4g}, {high:.4g}]"
-    digits = min(max(4, math.ceil(math.log10(abs(value) / width)) + 2), 12)
+    digits = min(max(4, math.ceil(math.log10(abs(value) / width)) + 1), 12)
     return f"{value:.{digits}g} [{low:.{digits}g}, {high:.{digits}g}]"
+
+
+def _load_matrix(path):
+    """The assigned cases of a test-matrix TOML (recepfl.closedloop, imported only when asked for:
+    with numba and scipy.signal it costs seconds of start-up)."""
+    from ..closedloop import load_matrix
+
+    return load_matrix(path)

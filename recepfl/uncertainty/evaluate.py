@@ -14,7 +14,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .. import control
 from ..errors import RecepflError
 from ..fit import fit_frf
 from ..stabilisation import Tolerances
@@ -172,6 +171,10 @@ def _evaluate(problem: Problem, H, out: dict) -> None:
         if not found.any():
             raise _SampleError("no zero-dynamics pole found at any amplitude")
         out["zd_stable"] = np.array(bool(np.nanmax(-out["zd_margin"]) < 0))
+    if not problem.cases:
+        return
+    from .. import control   # (scipy.signal: ≈ 1 s of import a worker without cases is spared)
+
     nl_rig = None if problem.setup is None else problem.setup.rig.nonlinearity
     for ci, (fn, zeta) in enumerate(problem.cases):
         ctrl = control.design_controller(m, c, k, problem.actuated, fn, zeta, nl_rig)  # eqs (22)–(25)
