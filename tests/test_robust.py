@@ -134,7 +134,7 @@ def test_threads_cluster_gives_the_serial_result_bit_for_bit(small):
         table, info = engine.run(problem, 3, batch=1, progress=False, client=client)
     assert info.tasks == 3 and info.workers == 2
     for name in serial:
-        if name != "seconds":
+        if name not in ("seconds", "cpu_seconds"):
             assert np.array_equal(serial[name], table[name], equal_nan=serial[name].dtype.kind in "fc"), name
 
 def test_hit_bootstrap_reproduces_the_import_and_resamples_hits(tmp_path):

@@ -33,7 +33,7 @@ SAMPLES = 8
 
 def _same(a: dict, b: dict):
     for name in a:
-        if name != "seconds":
+        if name not in ("seconds", "cpu_seconds"):
             assert np.array_equal(a[name], b[name], equal_nan=a[name].dtype.kind in "fc"), name
 
 

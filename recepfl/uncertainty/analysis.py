@@ -24,7 +24,7 @@ from ..fit import fit_frf
 from ..nonlinear import check_amplitudes, default_amplitudes
 from ..zerodyn import check_actuated
 from . import engine
-from .evaluate import FitSettings, Problem, evaluate_sample, fields
+from .evaluate import TIMES, FitSettings, Problem, evaluate_sample, fields
 from .population import coherence_noise_of, hit_bootstrap_of
 from .summary import CONFIDENCE, INTERVAL_LEVEL, INTERVAL_METHOD, LEVELS, Probability, interval, quantiles
 
@@ -234,7 +234,7 @@ def build_problem(frf, *, method: str = "auto", averages: int | None = None, tim
     nominal["zd_poles"] = nominal["zd_poles"][:, :problem.n_zero]
     again, _ = evaluate_sample(problem, -1, H=H0)   # warm: the time of a sample, for the batch size
     for name, value in again.items():                # (and the row at the final n_zero: the same numbers)
-        if name != "seconds" and not np.array_equal(value, nominal[name], equal_nan=np.asarray(value).dtype.kind in "fc"):
+        if name not in TIMES and not np.array_equal(value, nominal[name], equal_nan=np.asarray(value).dtype.kind in "fc"):
             raise AssertionError(f"the nominal row changed with n_zero: {name}")
     nominal["seconds"] = again["seconds"]
     return problem, nominal

@@ -50,7 +50,8 @@ class RunInfo:
     batch: int
     tasks: int
     wall_seconds: float
-    task_seconds: float      #: Σ of the compute time measured inside the tasks
+    task_seconds: float      #: Σ of the compute time measured inside the tasks (wall)
+    task_cpu_seconds: float = 0.0   #: Σ of the CPU time of the compute thread inside the tasks
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -117,7 +118,8 @@ def run(problem: Problem, samples: int, *, workers: int = 1, scheduler: str | No
         batches = client.gather(futures)
         label = scheduler or f"LocalCluster({n_workers} processes, 127.0.0.1)"
     table = concatenate(batches)
-    info = RunInfo(label, n_workers, size, len(chunks), time.perf_counter() - start, float(table["seconds"].sum()))
+    info = RunInfo(label, n_workers, size, len(chunks), time.perf_counter() - start, float(table["seconds"].sum()),
+                   float(table["cpu_seconds"].sum()))
     return table, info
 
 

@@ -68,6 +68,10 @@ class Problem:
     n_zero: int = 0
 
 
+#: fields that time a sample (how it ran, not what it computed: never compared, not in robust.h5)
+TIMES = ("seconds", "cpu_seconds")
+
+
 #: per-sample fields: name → (shape after the sample axis as a function of the problem, dtype)
 def fields(problem: Problem) -> dict:
     n = int(max(problem.out_dofs.max(), problem.in_dofs.max()))
@@ -77,6 +81,7 @@ def fields(problem: Problem) -> dict:
         "fit_error": ((), float), "m": ((n, n), float), "c": ((n, n), float), "k": ((n, n), float),
         "zd_poles": ((A, Z), complex), "zd_margin": ((A,), float), "zd_zeta_min": ((A,), float),
         "zd_stable": ((), bool), "zd_dropped": ((), int), "Kx": ((C, na, n), float), "Kv": ((C, na, n), float), "seconds": ((), float),
+        "cpu_seconds": ((), float),
     }
     if problem.setup is not None:
         out.update({"cl_pole": ((C,), complex), "cl_fn": ((C,), float), "cl_zeta": ((C,), float),
@@ -120,7 +125,7 @@ def evaluate_sample(problem: Problem, index: int, H=None) -> tuple[dict, str]:
     pole, a lost mode, a singular dynamic stiffness) is returned with ``ok = False`` and the
     message; any other exception is a bug and propagates.
     """
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.thread_time()
     out = _empty(problem)
     try:
         if H is None:
@@ -132,6 +137,7 @@ def evaluate_sample(problem: Problem, index: int, H=None) -> tuple[dict, str]:
         out = _empty(problem)
         error = str(exc)
     out["seconds"] = np.array(time.perf_counter() - start)
+    out["cpu_seconds"] = np.array(time.thread_time() - cpu)
     return out, error
 
 
