@@ -133,6 +133,42 @@ def test_negative_friction_is_flagged(rig, exact):
         result.snippet()
 
 
+@pytest.mark.parametrize("channel, match", [("force", "opposite sign"), ("mm", "1e\\+03 × as large"),
+                                            ("kN", "1e\\+03 × as large")])
+def test_steps_unlike_the_linear_model_are_not_said_to_stay_below_the_gap(rig, exact, channel, match):
+    """An inverted force channel or responses in mm (forces in kN) made every step disagree with the
+    linear model, the gap fit failed and identify answered 'the data never reach the gap — test at
+    higher force levels' (exit 0, gap > 0.245 m for mm). Below the gap H_nl = H (N = 0, eq 13), so
+    the claim is checked against the model and refused with the cause."""
+    X, f = grid(rig, count=12)
+    good = df_data(rig, X, f, noise=1e-3)
+    force, response = {"force": (-good.force, good.response), "mm": (good.force, 1e3 * good.response),
+                       "kN": (1e-3 * good.force, good.response)}[channel]
+    bad = SteppedSineData(good.freq, force, response, good.dofs, good.force_dof, good.sweep)
+    # the reference: the measured receptance P/F against the rig's exact H at the lowest steps
+    low = X < 0.9 * GAP
+    H = rig.receptance(good.freq[low])[:, :, 2]
+    assert np.median(np.abs(bad.receptance[low] - H) / np.abs(H)) > 1.9
+    with pytest.raises(DataError, match=match):
+        nlident.identify(exact, bad, 3, bootstrap=0, harmonics=())
+    assert nlident.identify(exact, good, 3, bootstrap=0, harmonics=()).identified   # the same steps, right
+
+
+def test_a_gap_law_at_the_wrong_dof_is_not_passed_on(rig, exact):
+    """Identified at DOF 1 while the gap is at DOF 3: 'identified', a nl.toml snippet written, with
+    the predicted H_nl off the steps by > 100 % (exit 0). Now no snippet, and the warning names DOF 3."""
+    X, f = grid(rig, count=12)
+    data = df_data(rig, X, f, noise=1e-3)
+    result = nlident.identify(exact, data, 1, bootstrap=0, harmonics=())
+    assert result.check["rms"] > 1.0
+    warning = next(w for w in result.warnings if "reproduces the measured steps" in w)
+    assert "--nl-dof 3" in warning
+    with pytest.raises(DataError, match="no \\[nonlinearity\\] table"):
+        result.snippet()
+    right = nlident.identify(exact, data, 3, bootstrap=0, harmonics=())
+    assert right.check["rms"] < 0.01 and "[nonlinearity]" in right.snippet()
+
+
 def test_intervals_widen_with_noise(rig, exact):
     X, f = grid(rig, count=20)
     widths = {}
@@ -339,3 +375,26 @@ def test_time_records_per_step_give_the_phasors(tmp_path):
     np.testing.assert_allclose(data.force, F, rtol=2e-4)
     np.testing.assert_allclose(data.response, P, rtol=2e-4, atol=0)
     assert data.dofs.tolist() == [1, 3] and data.force_dof == 3
+
+
+def test_cli_reference_values_are_stored_and_a_reference_at_another_dof_is_a_warning(tmp_path, rig, exact):
+    from click.testing import CliRunner
+
+    from recepfl.cli import main
+
+    modal_path = tmp_path / "modal.h5"
+    store.write(modal_path, "modal", to_datasets(exact, np.linspace(3, 25, 50)))
+    X, f = grid(rig, count=3)
+    write_stepped_csv(tmp_path / "s.csv", df_data(rig, X, f))
+    args = ["identify", str(modal_path), str(tmp_path / "s.csv"), "--nl-dof", "3", "--harmonics", "0",
+            "--bootstrap", "0"]
+    result = CliRunner().invoke(main, args + ["-o", str(tmp_path / "nl.h5"), "--reference",
+                                              str(ROOT / "pipelines" / "gap_rig.toml")])
+    assert result.exit_code == 0, result.output
+    attrs = store.read(tmp_path / "nl.h5", "nl").group_attrs("nl")
+    assert (attrs["reference_gap"], attrs["reference_k2"], attrs["reference_eps"]) == (GAP, K2, EPS)  # gap_rig.toml
+    elsewhere = tmp_path / "dof2.toml"
+    elsewhere.write_text("[nonlinearity]\ndof = 2\ngap = 3.5e-5\nk2 = 1722.6\neps = 0.3954\n")
+    result = CliRunner().invoke(main, args + ["-o", str(tmp_path / "nl2.h5"), "--reference", str(elsewhere)])
+    assert result.exit_code == 0, result.output
+    assert f"warning: {elsewhere}: its nonlinearity is at DOF 2, identified at DOF 3" in result.stderr
