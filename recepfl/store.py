@@ -17,153 +17,21 @@ Usage::
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import hashlib
 import json
 import os
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import numpy as np
 
 from . import __version__
+from .contract import (PROVENANCE_ATTRS, SCHEMA, SPECS, DatasetSpec, FileSpec, _ShapeView, _spec,  # noqa: F401
+                       check)
 from .errors import ContractError, InputFileError
-
-SCHEMA = "recepfl/1"
-
-#: Root attributes that every contract file carries.
-PROVENANCE_ATTRS = ("schema", "recepfl_version", "created", "command", "inputs")
-
-
-@dataclass(frozen=True)
-class DatasetSpec:
-    """One dataset of a contract file.
-
-    ``dims`` names each axis with a symbol (``"F"``, ``"n"``…); a symbol that occurs in several
-    datasets of one file must have the same length everywhere. ``kind`` is ``"real"``,
-    ``"complex"``, ``"int"``, ``"any"``.
-    """
-
-    path: str
-    dims: tuple[str, ...]
-    kind: str = "real"
-    required: bool = True
-    #: real and complex values must be finite (NaN marks "not identified" only where False)
-    finite: bool = True
-
-
-@dataclass(frozen=True)
-class FileSpec:
-    kind: str
-    datasets: tuple[DatasetSpec, ...]
-    group_attrs: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
-    #: groups that must exist with free content (checked loosely)
-    groups: tuple[str, ...] = ()
-
-
-def _ds(path, dims, kind="real", required=True, finite=True):
-    return DatasetSpec(path, tuple(dims), kind, required, finite)
-
-
-_MODAL_DATASETS = (
-    _ds("modal/poles", ["P"], "complex"),
-    _ds("modal/residues", ["P", "n", "n"], "complex", required=False),   # absent: poles-only fit (issue 9)
-    _ds("modal/fn", ["P"]),
-    _ds("modal/zeta", ["P"]),
-    _ds("modal/dofs", ["n"], "int"),
-    _ds("modal/freq", ["Fm"]),
-    _ds("modal/dynamic_stiffness/m", ["n", "n"], required=False, finite=False),   # NaN: rows not fitted
-    _ds("modal/dynamic_stiffness/c", ["n", "n"], required=False, finite=False),   # NaN: rows not fitted
-    _ds("modal/dynamic_stiffness/k", ["n", "n"], required=False, finite=False),   # NaN: rows not fitted
-)
-
-SPECS: dict[str, FileSpec] = {
-    "frf": FileSpec(
-        "frf",
-        (
-            _ds("frf/freq", ["F"]),
-            _ds("frf/H", ["F", "n_out", "n_in"], "complex"),
-            _ds("frf/out_dofs", ["n_out"], "int"),
-            _ds("frf/in_dofs", ["n_in"], "int"),
-            _ds("frf/coherence", ["F", "n_out", "n_in"], required=False),
-            _ds("frf/force_spectrum", ["F", "n_in"], required=False),   # H1 imports: Σ|F|² per input (issue 9)
-        ),
-    ),
-    "modal": FileSpec("modal", _MODAL_DATASETS),
-    "sweep": FileSpec(
-        "sweep",
-        (
-            _ds("sweep/amplitude", ["A"]),
-            _ds("sweep/freq", ["F"]),
-            _ds("sweep/H", ["A", "F", "n", "n"], "complex"),
-        )
-        + _MODAL_DATASETS,
-        group_attrs={"sweep": ("nl_dof", "k2", "eps", "gap")},
-    ),
-    "zerodyn": FileSpec(
-        "zerodyn",
-        (
-            _ds("zerodyn/amplitude", ["A"]),
-            _ds("zerodyn/poles", ["A", "P"], "complex", finite=False),   # NaN: a branch lost
-            _ds("zerodyn/freq", ["F"]),
-            _ds("zerodyn/H", ["A", "F", "p", "p"], "complex"),
-        ),
-        group_attrs={"zerodyn": ("stable", "max_real_part", "worst_amplitude", "actuated_dofs")},
-    ),
-    "nl": FileSpec(
-        "nl",
-        (
-            _ds("nl/freq", ["S"]),
-            _ds("nl/force", ["S"], "complex"),
-            _ds("nl/response", ["S", "m"], "complex"),
-            _ds("nl/dofs", ["m"], "int"),
-            _ds("nl/amplitude", ["S"]),
-            _ds("nl/N", ["S", "m"], "complex"),
-            _ds("nl/N_step", ["S"], "complex"),
-            _ds("nl/param_names", ["P"], "any"),
-            _ds("nl/params", ["P"], finite=False),                    # NaN: k2, eps not identified
-            _ds("nl/ci_jacobian", ["P", "two"], finite=False),        # NaN: not identified
-            _ds("nl/ci_bootstrap", ["P", "two"], finite=False),       # NaN: not identified, no bootstrap
-            _ds("nl/check/H_model", ["S", "m"], "complex", finite=False),   # NaN: no model identified
-        ),
-        group_attrs={"nl": ("law", "nl_dof", "force_dof", "identified", "gap", "k2", "eps")},
-    ),
-    "sim": FileSpec(
-        "sim",
-        (
-            _ds("sim/summary/fn_assigned", ["C"]),
-            _ds("sim/summary/zeta_assigned", ["C"]),
-            _ds("sim/summary/fn_identified", ["C"], finite=False),       # NaN: a diverged case
-            _ds("sim/summary/zeta_identified", ["C"], finite=False),
-            _ds("sim/summary/saturated", ["C"], "any"),
-            _ds("sim/summary/max_abs_u", ["C"], finite=False),
-        ),
-        groups=("sim/cases",),
-    ),
-    # recepfl robust (docs/robust.md): S samples, P modes, A amplitudes, Q quantile levels
-    "robust": FileSpec(
-        "robust",
-        (
-            _ds("robust/samples/index", ["S"], "int"),
-            _ds("robust/samples/ok", ["S"], "any"),
-            _ds("robust/modal/fn", ["S", "P"]),
-            _ds("robust/modal/zeta", ["S", "P"]),
-            _ds("robust/zerodyn/amplitude", ["A"]),
-            _ds("robust/zerodyn/margin", ["S", "A"]),
-            _ds("robust/zerodyn/stable", ["S"], "any"),
-            _ds("robust/summary/levels", ["Q"]),
-            _ds("robust/summary/fn", ["Q", "P"]),
-            _ds("robust/summary/zeta", ["Q", "P"]),
-            _ds("robust/summary/margin", ["Q", "A"]),
-            _ds("robust/closed_loop/zeta", ["S", "C"], required=False),
-            _ds("robust/closed_loop/fn", ["S", "C"], required=False),
-        ),
-        group_attrs={"robust": ("method", "samples", "seed", "p_unstable", "p_unstable_low", "p_unstable_high")},
-    ),
-}
-
 
 def sha256_of(path: str | os.PathLike) -> str:
     """SHA-256 of a file's bytes, read in chunks."""
@@ -177,7 +45,7 @@ def sha256_of(path: str | os.PathLike) -> str:
 def provenance(inputs: Iterable[str | os.PathLike] = (), command: str | None = None) -> dict:
     """The root attributes of a contract file (schema, version, time, command, inputs)."""
     if command is None:
-        command = " ".join(["recepfl", *sys.argv[1:]])
+        command = _command_line()
     records = []
     for path in inputs:
         path = Path(path)
@@ -189,6 +57,10 @@ def provenance(inputs: Iterable[str | os.PathLike] = (), command: str | None = N
         "command": command,
         "inputs": json.dumps(records),
     }
+
+
+def _command_line() -> str:
+    return " ".join(["recepfl", *sys.argv[1:]])
 
 
 def _attr_value(value: Any):
@@ -218,59 +90,6 @@ def _decode(value: Any):
     return value
 
 
-def check(kind: str, datasets: Mapping[str, np.ndarray], group_attrs: Mapping[str, Mapping] | None = None,
-          where: str = "<memory>") -> dict[str, int]:
-    """Validate datasets (and group attributes) against the spec of ``kind``.
-
-    Returns the size of every dimension symbol. Raises :class:`ContractError`.
-    """
-    spec = _spec(kind)
-    sizes: dict[str, int] = {}
-    origin: dict[str, str] = {}
-    for ds in spec.datasets:
-        if ds.path not in datasets:
-            if ds.required:
-                raise ContractError(f"{where}: not a valid {kind} file: dataset /{ds.path} is missing")
-            continue
-        arr = np.asarray(datasets[ds.path])
-        if arr.ndim != len(ds.dims):
-            raise ContractError(
-                f"{where}: dataset /{ds.path} has {arr.ndim} dimension(s), expected {len(ds.dims)} "
-                f"({', '.join(ds.dims)})"
-            )
-        if ds.kind == "complex" and not np.iscomplexobj(arr) and arr.dtype.kind not in "fi":
-            raise ContractError(f"{where}: dataset /{ds.path} must be complex, not {arr.dtype}")
-        if ds.kind in ("real", "int") and np.iscomplexobj(arr):
-            raise ContractError(f"{where}: dataset /{ds.path} must be real, not complex")
-        for axis, (symbol, length) in enumerate(zip(ds.dims, arr.shape)):
-            if symbol in sizes and sizes[symbol] != length:
-                raise ContractError(
-                    f"{where}: dataset /{ds.path} axis {axis} has length {length}, but /{origin[symbol]} "
-                    f"gives {symbol} = {sizes[symbol]}"
-                )
-            sizes.setdefault(symbol, length)
-            origin.setdefault(symbol, ds.path)
-    for group, names in spec.group_attrs.items():
-        attrs = (group_attrs or {}).get(group, {})
-        missing = [name for name in names if name not in attrs]
-        if missing:
-            raise ContractError(
-                f"{where}: group /{group} lacks the attribute(s) {', '.join(missing)}"
-            )
-    from .validate import check_values
-
-    loaded = datasets._loaded if isinstance(datasets, _ShapeView) else datasets
-    check_values(kind, loaded, group_attrs or {}, tuple(ds.path for ds in spec.datasets if ds.finite), where)
-    return sizes
-
-
-def _spec(kind: str) -> FileSpec:
-    try:
-        return SPECS[kind]
-    except KeyError:
-        raise ValueError(f"unknown contract file kind {kind!r}; known: {', '.join(SPECS)}") from None
-
-
 def write(
     path: str | os.PathLike,
     kind: str,
@@ -298,50 +117,117 @@ def write(
     object, e.g. the time axis shared by every case of sim.h5) is stored once and hard-linked
     under the other names: every name reads as a dataset of its own (:func:`read` reads it
     once). A :class:`Blocks` value is written block by block (a dataset larger than memory).
-    Data are stored uncompressed; datasets over 1 MiB in chunks of about 1 MiB.
+    Data are stored uncompressed; datasets over 1 MiB in chunks of about 1 MiB. Everything is
+    validated before the file is opened (a :class:`Blocks` dataset's values as it is written);
+    :func:`writing` writes a file piece by piece instead.
     """
-    import h5py
-
     path = Path(path)
     datasets = {k.strip("/"): v for k, v in datasets.items()}
     group_attrs = {k.strip("/"): v for k, v in (group_attrs or {}).items()}
-    if validate:
-        check(kind, {k: v.placeholder() if isinstance(v, Blocks) else v for k, v in datasets.items()},
+    if validate:   # a Blocks dataset: its shape here, its values block by block as written
+        shapes = {k: (v.shape, v.dtype) if isinstance(v, Blocks) else (np.shape(v), None) for k, v in datasets.items()}
+        check(kind, _ShapeView(shapes, {k: v for k, v in datasets.items() if not isinstance(v, Blocks)}),
               group_attrs, where=str(path))
+    with writing(path, kind, inputs=inputs, command=command, validate=False, check_blocks=validate) as out:
+        written: dict[int, str] = {}
+        for name, value in datasets.items():
+            first = written.get(id(value))
+            if first is not None:   # the same array object again: stored once, hard-linked
+                out.link(name, first)
+                continue
+            if isinstance(value, np.ndarray):
+                written[id(value)] = name
+            out.add(name, value)
+        for group, attrs in group_attrs.items():
+            out.group_attrs(group, attrs)
+    return path
+
+
+@contextlib.contextmanager
+def writing(path: str | os.PathLike, kind: str, *, inputs: Iterable[str | os.PathLike] = (),
+            command: str | None = None, validate: bool = True, check_blocks: bool | None = None):
+    """Write a contract file piece by piece (a stage that streams its results, e.g. simulate's
+    cases as they finish): yields a :class:`Writer`; the file gets its provenance first and is
+    renamed over ``path`` only when the block ends without an exception (a failed, interrupted
+    or terminated run leaves no file, :func:`recepfl.outputs.atomic_file`).
+
+    With ``validate``, every dataset's values are checked as it is added, and the whole file
+    (required datasets, shapes, group attributes) when the block ends, before the rename.
+    """
+    import h5py
+
     from .outputs import atomic_file
 
-    with atomic_file(path, inputs) as tmp_name:
+    from concurrent.futures import ThreadPoolExecutor
+
+    path = Path(path)
+    inputs = list(inputs)
+    with atomic_file(path, inputs) as tmp_name, ThreadPoolExecutor(1, thread_name_prefix="recepfl-sha") as pool:
+        # the inputs' SHA-256 computed while the datasets are written (hashlib releases the GIL)
+        attrs = pool.submit(provenance, inputs, command if command is not None else _command_line())
         with h5py.File(tmp_name, "w") as h5:
-            for key, value in provenance(inputs, command).items():
-                h5.attrs[key] = value
             h5.attrs["kind"] = kind
-            written: dict[int, str] = {}
-            for name, value in datasets.items():
-                first = written.get(id(value))
-                if first is not None:   # the same array object again: stored once, hard-linked
-                    h5[name] = h5[first]
-                    continue
-                if isinstance(value, np.ndarray):
-                    written[id(value)] = name
-                if isinstance(value, Blocks):
-                    target = h5.create_dataset(name, shape=value.shape, dtype=value.dtype,
-                                               chunks=_chunks(value.placeholder()))
-                    for index, block in value.blocks:
-                        target[index] = block
-                    continue
-                arr = np.asarray(value)
-                if arr.dtype.kind == "U":
-                    arr = arr.astype(h5py.string_dtype())
-                if arr.dtype == bool:
-                    arr = arr.astype(np.uint8)
-                # uncompressed: gzip saved 4-10 % of float data and cost most of the write time
-                # (benchmarks/RESULTS.md, store); large arrays are chunked (≈ 1 MiB chunks)
-                h5.create_dataset(name, data=arr, chunks=_chunks(arr))
-            for group, attrs in group_attrs.items():
-                target = h5 if group in ("", "/") else h5.require_group(group)
-                for key, value in attrs.items():
-                    target.attrs[key] = _attr_value(value)
-    return path
+            out = Writer(h5, kind, str(path), validate, validate if check_blocks is None else check_blocks)
+            yield out
+            if validate:
+                check(kind, _ShapeView(out.shapes, {}), out.attrs, where=str(path))
+            for key, value in attrs.result().items():
+                h5.attrs[key] = value
+
+
+class Writer:
+    """The open file of :func:`writing`: :meth:`add` a dataset, :meth:`link` a name to one
+    already written (stored once), :meth:`group_attrs`."""
+
+    def __init__(self, h5, kind: str, where: str, validate: bool, check_blocks: bool):
+        self._h5, self.kind, self.where = h5, kind, where
+        self._validate, self._check_blocks = validate, check_blocks
+        self._finite = {ds.path for ds in _spec(kind).datasets if ds.finite} if kind in SPECS else set()
+        self.shapes: dict[str, tuple] = {}   #: name → (shape, dtype) of what was written
+        self.attrs: dict[str, dict] = {}     #: group → the attributes set
+
+    def add(self, name: str, value) -> None:
+        """Store ``value`` (an array, or :class:`Blocks`) under ``name`` now."""
+        import h5py
+
+        from .validate import check_values
+
+        name = name.strip("/")
+        if isinstance(value, Blocks):
+            _write_blocks(self._h5, name, value, self._check_blocks and name in self._finite, self.where)
+            self.shapes[name] = (value.shape, value.dtype)
+            return
+        arr = np.asarray(value)
+        if self._validate:
+            check_values(self.kind, {name: arr}, {}, tuple(self._finite & {name}), self.where)
+        self.shapes[name] = (arr.shape, arr.dtype)
+        if arr.dtype.kind == "U":
+            arr = arr.astype(h5py.string_dtype())
+        if arr.dtype == bool:
+            arr = arr.astype(np.uint8)
+        # uncompressed: gzip saved 4-10 % of float data and cost most of the write time
+        # (benchmarks/RESULTS.md, store); large arrays are chunked (≈ 1 MiB chunks), their whole
+        # chunks written as they are (write_direct_chunk, no HDF5 gather pass)
+        chunks = _chunks(arr)
+        if chunks is None or not arr.flags.c_contiguous or arr.dtype.kind not in "fciu":
+            self._h5.create_dataset(name, data=arr, chunks=chunks)
+            return
+        target = self._h5.create_dataset(name, shape=arr.shape, dtype=arr.dtype, chunks=chunks)
+        _store_block(self._h5, target, slice(0, arr.shape[0]), arr, chunks[0])
+
+    def link(self, name: str, existing: str) -> None:
+        """``name`` as a hard link to the dataset ``existing`` (written before): stored once."""
+        name, existing = name.strip("/"), existing.strip("/")
+        self._h5[name] = self._h5[existing]
+        self.shapes[name] = self.shapes[existing]
+
+    def group_attrs(self, group: str, attrs: Mapping[str, Any]) -> None:
+        """Attributes of ``group`` (``""`` the root), created when missing."""
+        group = group.strip("/")
+        target = self._h5 if group == "" else self._h5.require_group(group)
+        for key, value in attrs.items():
+            target.attrs[key] = _attr_value(value)
+        self.attrs.setdefault(group, {}).update(attrs)
 
 
 class Blocks:
@@ -349,18 +235,98 @@ class Blocks:
 
     ``shape``, ``dtype`` as the dataset's; ``blocks`` an iterable of (index, array): each array
     is written to ``dataset[index]`` before the next is asked for (so a producer may reuse
-    one buffer, :func:`recepfl.nonlinear.nonlinear_receptance_blocks`). Validation sees the
-    shape and dtype only.
+    one buffer). A producer that cycles through ``buffers`` ≥ 2 buffers (a block stays valid
+    until ``buffers`` − 1 more have been asked for:
+    :func:`recepfl.nonlinear.nonlinear_receptance_blocks` has two) lets :func:`write` store one
+    block while the next is computed. Validation sees the
+    shape and dtype before the file is opened, and the values block by block as they are
+    written (a non-finite block fails the write: no file is left)
     """
 
-    def __init__(self, shape, dtype, blocks):
+    def __init__(self, shape, dtype, blocks, buffers: int = 1):
         self.shape = tuple(int(n) for n in shape)
         self.dtype = np.dtype(dtype)
         self.blocks = blocks
+        self.buffers = int(buffers)
 
     def placeholder(self) -> np.ndarray:
         """A zero-byte stand-in of the same shape and dtype (for :func:`check`)."""
         return np.broadcast_to(np.zeros((), dtype=self.dtype), self.shape)
+
+
+def _write_blocks(h5, name: str, value: Blocks, finite: bool, where: str) -> None:
+    """Write a :class:`Blocks` dataset: each block checked finite (when the contract says so),
+    then stored by :func:`_store_block`; with a producer of two or more buffers
+    (``value.buffers``) a block is stored in a second thread while the next one is computed."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .validate import check_values
+
+    chunks = _chunks(value.placeholder())
+    target = h5.create_dataset(name, shape=value.shape, dtype=value.dtype, chunks=chunks)
+    per_chunk = chunks[0] if chunks is not None and chunks[1:] == value.shape[1:] else None
+    with ThreadPoolExecutor(1, thread_name_prefix="recepfl-store") as writer:
+        pending = None
+        for index, block in value.blocks:
+            block = np.asarray(block)
+            # NaN or ±Inf anywhere makes the sum non-finite (a finite sum overflows only beyond
+            # 1e308, far past any plausible value); the exact count is taken only then
+            if finite and block.dtype.kind in "fc" and not np.isfinite(block.sum()):
+                check_values("", {name: block}, {}, (name,), where)
+            if pending is not None:
+                pending.result()   # the previous block is stored: its buffer may be reused
+            pending = None
+            if value.buffers >= 2:
+                pending = writer.submit(_store_block, h5, target, index, block, per_chunk)
+            else:
+                _store_block(h5, target, index, block, per_chunk)
+        if pending is not None:
+            pending.result()
+
+
+def _store_block(h5, target, index, block: np.ndarray, per_chunk: int | None) -> None:
+    """``target[index] = block``: chunk by chunk with ``write_direct_chunk`` where the block covers
+    whole chunks of the first axis (its bytes go to the file as they are: no HDF5 conversion or
+    gather pass; an uncompressed chunk is the array's own bytes), else by slice assignment."""
+    rows = index if isinstance(index, slice) else None
+    first = (rows.start or 0) if rows is not None else 0
+    direct = 0
+    if (per_chunk and rows is not None and rows.step in (None, 1) and first % per_chunk == 0
+            and block.dtype == target.dtype and block.flags.c_contiguous):
+        direct = block.shape[0] // per_chunk * per_chunk   # whole chunks (a partial last one by slice)
+        for start in range(0, direct, per_chunk):
+            target.id.write_direct_chunk((first + start,) + (0,) * (block.ndim - 1), block[start:start + per_chunk])
+    if direct == 0:
+        target[index] = block
+    elif direct < block.shape[0]:
+        target[first + direct:first + block.shape[0]] = block[direct:]
+    if block.nbytes >= FLUSH_BYTES:
+        _release_written(h5)
+
+
+#: a block of a :class:`Blocks` dataset at least this large is sent to disk and dropped from the
+#: page cache once written (:func:`_release_written`)
+FLUSH_BYTES = 1 << 25
+
+
+def _release_written(h5) -> None:
+    """Start the write-back of what has been written of ``h5`` and drop what is on disk already
+    from the page cache (``posix_fadvise(DONTNEED)``, Linux; elsewhere nothing is done).
+
+    A streamed dataset then holds about two blocks of the page cache instead of growing it by
+    the whole file (a sweep larger than memory needs no page cache of its size), and the disk
+    writes overlap with the computing of the next block. On the 2-core test machine, a virtual
+    machine whose fresh memory pages are slow to touch, 1.4 GB through the page cache took
+    3–24 s, this way 1.1–2 s (benchmarks/RESULTS.md, sweep).
+    """
+    if not hasattr(os, "posix_fadvise"):
+        return
+    try:
+        fd = h5.id.get_vfd_handle()
+    except (AttributeError, TypeError, ValueError, RuntimeError):   # a driver without a file descriptor
+        return
+    if isinstance(fd, int) and fd >= 0:
+        os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)   # dirty pages: write-back started; clean: dropped
 
 
 def _chunks(arr):
@@ -481,29 +447,6 @@ def read(path: str | os.PathLike, kind: str | None = None, *, load: Iterable[str
         h5.visititems_links(visit)  # every name, also the hard links to one dataset
     sizes = check(kind, _ShapeView(shapes, datasets), groups, where=str(path)) if kind in SPECS else {}
     return StoredFile(path, kind, datasets, attrs, groups, sizes)
-
-
-class _ShapeView(Mapping):
-    """Mapping used by :func:`check` on read: dataset path → object with ``shape`` and ``dtype``."""
-
-    def __init__(self, shapes, loaded):
-        self._shapes = shapes
-        self._loaded = loaded
-
-    def __getitem__(self, key):
-        if key in self._loaded:
-            return self._loaded[key]
-        shape, dtype = self._shapes[key]
-        return np.broadcast_to(np.zeros((), dtype=dtype), shape)
-
-    def __iter__(self):
-        return iter(self._shapes)
-
-    def __len__(self):
-        return len(self._shapes)
-
-    def __contains__(self, key):
-        return key in self._shapes
 
 
 def describe(path: str | os.PathLike) -> list[str]:
