@@ -98,14 +98,17 @@ def _stays_positive(lam, beta, h0, d0, T):
 
 
 @numba.njit(cache=True)
-def _root(lam, beta, h0, a, b, order, sign):
+def _root(lam, beta, h0, a, b, order, sign, ga, gb):
     """Bracketed root of g = sign·h^(order)(t), g(a) ≥ 0 > g(b) (Illinois regula falsi).
 
+    ``ga``, ``gb``: g at the ends when the caller has them (the same numbers), else NaN.
     Returns the end of the final bracket on the g < 0 side (the event has happened there),
     the bracket being a few ulp of t wide.
     """
-    ga = sign * _h_analytic(lam, beta, h0, a, order)
-    gb = sign * _h_analytic(lam, beta, h0, b, order)
+    if math.isnan(ga):
+        ga = sign * _h_analytic(lam, beta, h0, a, order)
+    if math.isnan(gb):
+        gb = sign * _h_analytic(lam, beta, h0, b, order)
     if ga < 0:
         return a
     tol_abs = 1e-8 * (b - a)
@@ -262,7 +265,7 @@ def _advance(p, y, r, f, T):
                 else:
                     h1 = _h_at(beta, h0, phis)
                     if h1 < 0:
-                        t_hit = _root(lam, beta, h0, 0.0, t_left, 0, 1.0)
+                        t_hit = _root(lam, beta, h0, 0.0, t_left, 0, 1.0, h0, h1)   # h(0) = h0 exactly (φ(0) = 0)
                     elif d0 < 0:
                         if not have_exp:
                             for j in range(N):
@@ -277,11 +280,11 @@ def _advance(p, y, r, f, T):
                         stays = h0 > 0 and h0 + d0 * t_left - 0.5 * bound * t_left * t_left > 0
                         if d1 > 0 and not stays:
                             # h dips and recovers: find its minimum, see whether it crosses
-                            tm = _root(lam, beta, h0, 0.0, t_left, 1, -1.0)
+                            tm = _root(lam, beta, h0, 0.0, t_left, 1, -1.0, math.nan, math.nan)
                             hm = _h_analytic(lam, beta, h0, tm, 0)
                             tol = 1e-10 * max(abs(h0), abs(h1), abs(d0) * t_left)
                             if hm < -tol:
-                                t_hit = _root(lam, beta, h0, 0.0, tm, 0, 1.0)
+                                t_hit = _root(lam, beta, h0, 0.0, tm, 0, 1.0, h0, hm)
                 if t_hit < t_ev:
                     t_ev = t_hit
                     k_ev = k
