@@ -27,6 +27,13 @@ TASK_SECONDS = 1.0
 TASKS_PER_WORKER = 8
 
 
+def available_cores() -> int:
+    """The cores this process may run on (the default number of local workers)."""
+    import os
+
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
 def batch_size(samples: int, workers: int, seconds_per_sample: float) -> int:
     """Samples per task: ≥ :data:`TASK_SECONDS` of work, yet ≥ :data:`TASKS_PER_WORKER` tasks per worker."""
     by_work = math.ceil(TASK_SECONDS / max(seconds_per_sample, 1e-6))
@@ -43,7 +50,8 @@ class RunInfo:
     batch: int
     tasks: int
     wall_seconds: float
-    task_seconds: float      #: Σ of the compute time measured inside the tasks
+    task_seconds: float      #: Σ of the compute time measured inside the tasks (wall)
+    task_cpu_seconds: float = 0.0   #: Σ of the CPU time of the compute thread inside the tasks
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -110,7 +118,8 @@ def run(problem: Problem, samples: int, *, workers: int = 1, scheduler: str | No
         batches = client.gather(futures)
         label = scheduler or f"LocalCluster({n_workers} processes, 127.0.0.1)"
     table = concatenate(batches)
-    info = RunInfo(label, n_workers, size, len(chunks), time.perf_counter() - start, float(table["seconds"].sum()))
+    info = RunInfo(label, n_workers, size, len(chunks), time.perf_counter() - start, float(table["seconds"].sum()),
+                   float(table["cpu_seconds"].sum()))
     return table, info
 
 
