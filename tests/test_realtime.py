@@ -557,3 +557,18 @@ def test_export_warns_of_an_assignment_outside_the_fitted_band_or_overdamped(rig
     assert pole["im"] == 0 and pole["re"] == pytest.approx(-omega * (10 - np.sqrt(99)), rel=1e-3)
     res = _export([path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "c"])
     assert res.exit_code == 0 and "fitted band" not in res.stderr and "ζ = " not in res.stderr
+
+
+def test_export_of_a_fit_without_controller_data_says_why(tmp_path, rig):
+    """A fit of 2 modes on 3 DOFs writes no dynamic stiffness and says why (controller_note); export
+    and recepfl.design answered 'refit with a recepfl fit that writes it', which it had."""
+    import recepfl
+
+    path = tmp_path / "modal.h5"
+    note = "no dynamic stiffness: 2 mode(s) on 3 DOFs give a singular receptance matrix"
+    store.write(path, "modal", to_datasets(modal_from_mck(rig.M, rig.C, rig.K), FREQ),
+                group_attrs={"modal": {"controller_ready": False, "controller_note": note, "band": [3.0, 13.0]}})
+    res = _export([path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "ctl"])
+    assert res.exit_code == 1 and note in res.stderr and "as many modes as DOFs" in res.stderr, res.stderr
+    with pytest.raises(DataError, match="2 mode.s. on 3 DOFs"):
+        recepfl.design(recepfl.ModalFit.from_h5(path), fn=16, zeta=0.1)

@@ -63,6 +63,9 @@ class Controller:
         self.modal = modal
         self.actuated_dofs = np.atleast_1d(np.asarray(actuated_dofs, int))
         index = [dof_position(modal.dofs, d, "actuated DOF") for d in self.actuated_dofs]
+        from ..modal import require_controller_data
+
+        require_controller_data(modal.file, "design")
         stiffness = dynamic_stiffness_from_stored(modal.file)
         self.gains = design_controller(*stiffness, index, fn, zeta)
         self.fn, self.zeta = self.gains.fn, self.gains.zeta

@@ -234,6 +234,9 @@ def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, ac
     loop = (loop or control.LoopConfig()).validated("loop")
     if loop.continuous:
         raise ConfigError("a continuous controller cannot be exported to a sampled target; give a --rate")
+    from ..modal import require_controller_data
+
+    require_controller_data(modal, "export")     # names why the fit wrote none (not passive, too few modes)
     m, c, k = control.dynamic_stiffness_from_stored(modal)
     dofs = tuple(int(d) for d in np.asarray(modal["modal/dofs"]).astype(int))
     actuated = _actuated_index(dofs, actuated_dofs, "--actuated-dofs")
