@@ -36,6 +36,7 @@ import scipy.special
 
 from .dofs import index_of
 from .errors import DataError
+from .nlcheck import linear_mismatch, wrong_dof_hint
 from .nllaws import LAWS, Law
 from .nonlinear import sherman_morrison_update
 
@@ -352,50 +353,8 @@ class Identification:
 
 #: a step "shows the nonlinearity" when |N_s| exceeds this many of its standard deviations
 DETECTION_SIGMAS = 5.0
-#: steps said to stay below the gap must match the linear model: median |H_nl − H|/|H| at most this
-LINEAR_AGREEMENT = 0.1
 #: a gap law whose H_nl misses the measured steps by more than this (rms, relative) is not passed on
 PREDICTION_TOLERANCE = 0.1
-
-
-def linear_mismatch(points: DFPoints, data) -> str | None:
-    """Why the measured steps disagree with the model's linear receptance H_kj, or None when their
-    median relative deviation is at most :data:`LINEAR_AGREEMENT` (as below the gap, N = 0)."""
-    H = points.H_linear[:, points.index["k"], points.index["j"]]
-    Hm = data.receptance
-    deviation = float(np.median(np.abs(Hm - H) / np.abs(H)))
-    if deviation <= LINEAR_AGREEMENT:
-        return None
-    ratio = float(np.median(np.abs(Hm) / np.abs(H)))
-    cosine = float(np.median(np.real(Hm * np.conj(H)) / np.abs(Hm * H)))
-    hints = []
-    if cosine < -0.5:
-        hints.append("they are of opposite sign: the force or the response channels are inverted (a signed "
-                     "direction, e.g. '# force = 3:-3' in CSV or -3 in UFF)")
-    if not 1 / 3 < ratio < 3:
-        hints.append(f"they are {ratio:.3g} × as large: the data are not in SI units (m and N; mm make it "
-                     "1000 ×, kN 0.001 ×)")
-    if not hints:
-        hints.append("the modal model may lack modes near the steps or be of another structure, or the "
-                     "channels be of other DOFs")
-    return (f"{data.source}: the measured receptances differ from the linear model's by a median "
-            f"{100 * deviation:.0f} % and no gap law explains them; {'; '.join(hints)}")
-
-
-def wrong_dof_hint(model, data, nl_dof: int, law: str, rms: float) -> str:
-    """'' or a hint naming the DOF of the model at which ``law`` (plain describing function, no
-    harmonics) reproduces the steps best, when that is ten times better than at ``nl_dof``."""
-    best = (rms, nl_dof)
-    for other in (int(d) for d in model.dofs if int(d) != int(nl_dof)):
-        try:
-            points = df_points(model, data, other)
-            fit = fit_law(law, points.amplitude, points.N_step, math.sqrt(2.0) * points.sigma_step, bootstrap=0)
-        except (DataError, ValueError, np.linalg.LinAlgError):
-            continue
-        best = min(best, (predicted_check(points, fit.law, fit.params, data)["rms"], other))
-    if best[1] == int(nl_dof) or not best[0] < 0.1 * rms:
-        return ""
-    return f"; at DOF {best[1]} it reproduces them within {100 * best[0]:.2g} % rms (--nl-dof {best[1]}?)"
 
 
 def identify(model, data, nl_dof: int, law: str = "gap", *, bootstrap: int = 200, confidence: float = 0.95,
@@ -491,9 +450,14 @@ def identify(model, data, nl_dof: int, law: str = "gap", *, bootstrap: int = 200
                         "(more than 10 %): the modal model may not describe the linear structure")
     check = predicted_check(points, LAWS[law], fit.params if identified else None, data)
     if identified and law in ("gap", "deadzone") and check["rms"] > PREDICTION_TOLERANCE:
+        hint = wrong_dof_hint(model, data, nl_dof, law, check["rms"])
+        below = X < values["gap"]       # N = 0 there: the steps' linear part must be the model's
+        mismatch = None if hint or np.count_nonzero(below) < 3 else linear_mismatch(points, data, below)
+        if mismatch:
+            raise DataError(f"{mismatch} (the steps below the fitted gap); fix the data (or MODAL.h5) and identify again")
         warnings.append(f"the identified {law} law at DOF {nl_dof} reproduces the measured steps only within "
                         f"{100 * check['rms']:.0f} % rms (max {100 * check['max']:.0f} %): not passed on (no "
-                        f"[nonlinearity] table){wrong_dof_hint(model, data, nl_dof, law, check['rms'])}")
+                        f"[nonlinearity] table){hint}")
     return Identification(data, points, fit, identified, values, warnings, check, int(nl_dof), law, lower)
 
 

@@ -134,7 +134,7 @@ def test_negative_friction_is_flagged(rig, exact):
 
 
 @pytest.mark.parametrize("channel, match", [("force", "opposite sign"), ("mm", "1e\\+03 × as large"),
-                                            ("kN", "1e\\+03 × as large")])
+                                            ("kN", "1e\\+03 × as large"), ("acc", "responses are accelerations")])
 def test_steps_unlike_the_linear_model_are_not_said_to_stay_below_the_gap(rig, exact, channel, match):
     """An inverted force channel or responses in mm (forces in kN) made every step disagree with the
     linear model, the gap fit failed and identify answered 'the data never reach the gap — test at
@@ -142,13 +142,14 @@ def test_steps_unlike_the_linear_model_are_not_said_to_stay_below_the_gap(rig, e
     the claim is checked against the model and refused with the cause."""
     X, f = grid(rig, count=12)
     good = df_data(rig, X, f, noise=1e-3)
+    omega2 = (2 * np.pi * good.freq[:, None]) ** 2           # accelerations written as displacements
     force, response = {"force": (-good.force, good.response), "mm": (good.force, 1e3 * good.response),
-                       "kN": (1e-3 * good.force, good.response)}[channel]
+                       "kN": (1e-3 * good.force, good.response), "acc": (good.force, -omega2 * good.response)}[channel]
     bad = SteppedSineData(good.freq, force, response, good.dofs, good.force_dof, good.sweep)
     # the reference: the measured receptance P/F against the rig's exact H at the lowest steps
     low = X < 0.9 * GAP
     H = rig.receptance(good.freq[low])[:, :, 2]
-    assert np.median(np.abs(bad.receptance[low] - H) / np.abs(H)) > 1.9
+    assert np.median(np.abs(bad.receptance[low] - H) / np.abs(H)) > 1.9 or channel == "acc"
     with pytest.raises(DataError, match=match):
         nlident.identify(exact, bad, 3, bootstrap=0, harmonics=())
     assert nlident.identify(exact, good, 3, bootstrap=0, harmonics=()).identified   # the same steps, right
