@@ -16,7 +16,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from timing import load, peak_rss, ratio  # noqa: E402
+from timing import cpu_ratio, load, peak_rss, ratio  # noqa: E402
 
 N_DOF = 10        # 10 × 10 = 100 FRFs
 LINES = 8192
@@ -74,9 +74,11 @@ def main() -> str:
             load_now = load()
             tc, tb, r = ratio(recepfl_import, pyuff_only, repeat=repeat)
             tw, tb2, rw = ratio(recepfl_import_and_write, pyuff_only, repeat=repeat)
+            cw, cb, rc = cpu_ratio(recepfl_import_and_write, pyuff_only, repeat=repeat)
             size = path.stat().st_size / 1e6
             rows.append(f"| {'58b binary' if binary else 'ascii'} | {size:.1f} MB | {min(tb, tb2):.3f} s | "
-                        f"{tc:.3f} s | {r:.2f}× | {tw:.3f} s | **{rw:.2f}×** | {load_now:.1f} |")
+                        f"{tc:.3f} s | {r:.2f}× | {tw:.3f} s | **{rw:.2f}×** | {cw:.3f} s / {cb:.3f} s = "
+                        f"**{rc:.2f}×** | {load_now:.1f} |")
         rss = []
         for n_dof in (N_DOF, 2 * N_DOF):
             path = _make_file(folder, True, n_dof)
@@ -89,9 +91,11 @@ def main() -> str:
         "`io.import_files` (structure and truncation check, pyuff parse, unit/sign handling, receptance",
         "conversion, 10×10 assembly) against `pyuff.UFF(path).read_sets()` on the same file, best of",
         "interleaved repeats; the last two columns add writing frf.h5 (store.write, uncompressed), which",
-        "is what `recepfl import` does on top. Load average beside each row (shared machine).", "",
-        "| file | size | pyuff read_sets | recepfl import | ratio | + frf.h5 write | ratio | load |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "is what `recepfl import` does on top; the CPU column is the same pair in CPU time of the process",
+        "(all threads: the input's SHA-256 is computed in a second thread while frf.h5 is written), which a",
+        "loaded machine inflates less than the wall time. Load average beside each row (shared machine).", "",
+        "| file | size | pyuff read_sets | recepfl import | ratio | + frf.h5 write | ratio | CPU, import + write / pyuff | load |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows, "",
         "Peak memory of import + frf.h5 write at two sizes, each in a fresh process (imports included):", "",
         "| file | wall | peak RSS | load |",

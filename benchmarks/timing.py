@@ -25,6 +25,22 @@ def ratio(candidate, baseline, repeat: int = 5, number: int = 1) -> tuple[float,
     return tc, tb, tc / tb
 
 
+def cpu_ratio(candidate, baseline, repeat: int = 5) -> tuple[float, float, float]:
+    """As :func:`ratio` in CPU time of this process (``time.process_time``, every thread): what a
+    loaded machine inflates least (the wall time waits for the other users' processes)."""
+    tc = tb = float("inf")
+    for _ in range(repeat):
+        for func, best in ((candidate, "c"), (baseline, "b")):
+            start = time.process_time()
+            func()
+            took = time.process_time() - start
+            if best == "c":
+                tc = min(tc, took)
+            else:
+                tb = min(tb, took)
+    return tc, tb, tc / tb
+
+
 def load() -> float:
     """The 1-minute load average (the machine is shared: every figure is reported beside it)."""
     import os

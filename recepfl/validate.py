@@ -79,9 +79,17 @@ def implausible_magnitude(H, freq=None) -> tuple | None:
         return int(k[0]), tuple(int(i) for i in k[1:]), float(np.abs(H[k])), MAX_RECEPTANCE
     if mag2.shape[0] < 3:
         return None
+    def neighbours(rows):   # the larger squared magnitude of the lines either side (one at the ends)
+        before, after = np.maximum(rows - 1, 0), np.minimum(rows + 1, mag2.shape[0] - 1)
+        before[rows == 0] = 1
+        after[rows == mag2.shape[0] - 1] = mag2.shape[0] - 2
+        return before, after
+
     with np.errstate(invalid="ignore", over="ignore"):
-        neighbours = np.maximum(np.concatenate([mag2[1:2], mag2[:-1]]), np.concatenate([mag2[1:], mag2[-2:-1]]))
-        spike = mag2 > SPIKE_FACTOR ** 2 * neighbours
+        spike = np.empty(mag2.shape, dtype=bool)   # no neighbour array of the data's size
+        np.greater(mag2[1:-1], SPIKE_FACTOR ** 2 * np.maximum(mag2[:-2], mag2[2:]), out=spike[1:-1])
+        np.greater(mag2[:1], SPIKE_FACTOR ** 2 * mag2[1:2], out=spike[:1])
+        np.greater(mag2[-1:], SPIKE_FACTOR ** 2 * mag2[-2:-1], out=spike[-1:])
         if np.any(spike):   # the median (most of the cost) only for the entries with a candidate
             flat = mag2.reshape(mag2.shape[0], -1)
             entries = np.any(spike.reshape(flat.shape), axis=0)
@@ -90,7 +98,9 @@ def implausible_magnitude(H, freq=None) -> tuple | None:
             spike &= mag2 > (SPIKE_FACTOR * median.reshape(mag2.shape[1:])[None]) ** 2
     if np.any(spike):
         k = np.unravel_index(int(np.argmax(spike)), mag2.shape)
-        return int(k[0]), tuple(int(i) for i in k[1:]), float(np.abs(H[k])), float(np.sqrt(neighbours[k]))
+        before, after = neighbours(np.array([k[0]]))
+        near = max(mag2[(int(before[0]),) + k[1:]], mag2[(int(after[0]),) + k[1:]])
+        return int(k[0]), tuple(int(i) for i in k[1:]), float(np.abs(H[k])), float(np.sqrt(near))
     return None
 
 

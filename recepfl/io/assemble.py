@@ -188,12 +188,12 @@ def assemble(entries: list[Entry], options: ImportOptions, warnings: list) -> Fr
     have_coherence = all(e.coherence is not None for e in entries)
     lines = slice(1, None) if (not keep[0] and keep[1:].all()) else keep     # a slice copies nothing
     native = np.empty((len(chosen), freq_out.size), dtype=complex)          # (E, F), one copy of the data
-    for k, e in enumerate(chosen):
-        native[k] = e.data[lines]
-    ordinates = np.array([e.ordinate for e in chosen])
-    for ordinate in (ACCELERATION, VELOCITY):      # receptance in place (displacement stays)
-        if np.any(ordinates == ordinate):
-            native[ordinates == ordinate] *= receptance_factor(freq_out, ordinate)
+    factors = {o: receptance_factor(freq_out, o) for o in {e.ordinate for e in chosen} if o != DISPLACEMENT}
+    for k, e in enumerate(chosen):   # converted to receptance on the way (displacement stays)
+        if e.ordinate in factors:
+            np.multiply(e.data[lines], factors[e.ordinate], out=native[k])
+        else:
+            native[k] = e.data[lines]
     H = np.ascontiguousarray(native.T).reshape(freq_out.size, len(out_dofs), len(in_dofs))
     coherence = None
     if have_coherence:
