@@ -209,3 +209,16 @@ def test_dof_map_text_is_a_usage_error_or_the_library_s_map(text):
             DofMapText().convert(text, None, None)
     else:
         assert DofMapText().convert(text, None, None) == text
+
+
+def test_simulate_names_cases_whose_predicted_pole_misses_the_assignment():
+    # the warning's selection: stable cases only, > 20 % in ζ or > 2 % in f_n, worst signed values
+    from recepfl.cli.simulate import _off_assignment
+
+    table = {"zeta_assigned": [0.1, 0.1, 0.1, 0.1], "zeta_predicted": [0.0697, 0.11, 0.1, 0.01],
+             "fn_assigned": [16.0, 16.0, 16.0, 16.0], "fn_predicted": [16.806, 16.1, 16.5, 16.0],
+             "stable_predicted": [True, True, True, False]}
+    count, dz, df = _off_assignment(table)
+    assert count == 2 and dz == pytest.approx(-30.3) and df == pytest.approx(100 * (16.806 / 16 - 1))
+    table["zeta_predicted"], table["fn_predicted"] = [0.1] * 4, [16.0] * 4
+    assert _off_assignment(table) is None
