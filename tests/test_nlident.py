@@ -341,6 +341,21 @@ def test_report_says_when_nothing_was_identified(tmp_path, rig, exact):
     assert "not identified" in text and "never reach the gap" in text
 
 
+def test_report_does_not_mark_a_law_that_misses_the_steps_ok(tmp_path, rig, exact):
+    """identify at the wrong DOF (1; the gap is at 3), no rig file to compare with: the index led
+    with ✔ beside a check error of > 100 %."""
+    from recepfl.report.figures_identify import identify_section
+    from recepfl.report.study import load_study
+
+    X, f = grid(rig, count=8)
+    result = nlident.identify(exact, df_data(rig, X, f, noise=1e-3, seed=1), 1, bootstrap=0, harmonics=())
+    assert result.identified and result.check["rms"] > 1.0
+    datasets, attrs = nlident.to_datasets(result)
+    store.write(tmp_path / "nl.h5", "nl", datasets, group_attrs=attrs)
+    text = "".join(identify_section(load_study(tmp_path)))
+    assert "✔" not in text and "--nl-dof 3" in text
+
+
 def test_cli_refuses_a_dof_outside_the_model(tmp_path, rig, exact):
     from click.testing import CliRunner
 
@@ -411,3 +426,34 @@ def test_cli_reference_values_are_stored_and_a_reference_at_another_dof_is_a_war
     result = CliRunner().invoke(main, args + ["-o", str(tmp_path / "nl2.h5"), "--reference", str(elsewhere)])
     assert result.exit_code == 0, result.output
     assert f"warning: {elsewhere}: its nonlinearity is at DOF 2, identified at DOF 3" in result.stderr
+
+
+@pytest.mark.parametrize("change, needle", [
+    ({"band": [9800.0, 14500.0]}, "misses the nonlinear mode (11.16–12.97 Hz"),    # mHz given as Hz
+    ({"levels": [1e-4]}, "no step will reach it"),
+    ({"noise": 1.0}, "noise of 100 %"),                                         # 1 % given as 1
+])
+def test_a_stepped_sine_that_cannot_reach_the_gap_is_warned_of(rig, change, needle):
+    """[stepped_sine] band in mHz, levels too low to close the gaps, noise as a percentage: minutes of
+    simulation and exit 0 with no word (identify later says 'never reach the gap')."""
+    import warnings
+    from dataclasses import replace
+
+    from recepfl import steppedsynth
+    from recepfl.errors import RecepflWarning
+
+    base = steppedsynth.SteppedSineConfig()
+    band = steppedsynth.default_band(rig)
+    config = replace(base, **change)
+    levels = config.levels or steppedsynth.default_levels(rig, 3, band)
+    band = config.band or band
+    freq = np.linspace(band[0], band[1], 2001)                  # the reference: the rig's exact H_33
+    reach = np.max(np.abs(rig.receptance(freq)[:, 2, 2])) * max(levels)
+    assert (reach < GAP) == ("reach" in needle or "misses" in needle)
+    with pytest.warns(RecepflWarning) as record:
+        steppedsynth.warn_doubts(rig, config, 3, band, levels)
+    assert any(needle in str(w.message) for w in record), [str(w.message) for w in record]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        steppedsynth.warn_doubts(rig, base, 3, steppedsynth.default_band(rig),
+                                 steppedsynth.default_levels(rig, 3, steppedsynth.default_band(rig)))
