@@ -530,8 +530,10 @@ def _summary_nl(data: StoredFile) -> list[str]:
     names = data["nl/param_names"]
     values = ", ".join(f"{n} = {v:.6g}" for n, v in zip(names, data["nl/params"]))
     state = "identified" if attrs.get("identified") else "NOT identified"
+    rms = float(attrs.get("prediction_error_rms", float("nan")))
+    check = f"; H_nl within {100 * rms:.3g} % rms of the steps" if rms == rms else ""
     return [f"{data['nl/freq'].size} stepped-sine steps; {attrs.get('law')} law at DOF {attrs.get('nl_dof')} "
-            f"{state}: {values}"]
+            f"{state}: {values}{check}"]
 
 
 def _summary_robust(data: StoredFile) -> list[str]:

@@ -458,3 +458,18 @@ def test_a_stepped_sine_that_cannot_reach_the_gap_is_warned_of(rig, change, need
         warnings.simplefilter("error")
         steppedsynth.warn_doubts(rig, base, 3, steppedsynth.default_band(rig),
                                  steppedsynth.default_levels(rig, 3, steppedsynth.default_band(rig)))
+
+
+def test_a_stored_identification_that_misses_the_steps_is_not_passed_on(tmp_path, rig, exact):
+    """nl.h5 read back (recepfl.IdentifiedNonlinearity.from_h5): its warnings came back as one JSON
+    string, and .nonlinearity handed a wrong-DOF law on to recepfl.sweep."""
+    from recepfl.api.identify import IdentifiedNonlinearity
+
+    X, f = grid(rig, count=8)
+    result = nlident.identify(exact, df_data(rig, X, f, noise=1e-3, seed=1), 1, bootstrap=0, harmonics=())
+    path = result.to_h5(tmp_path / "nl.h5")
+    back = IdentifiedNonlinearity.from_h5(path)
+    assert back.warnings == result.warnings and len(back.warnings) >= 2
+    assert repr(back).endswith("not passed on")
+    with pytest.raises(DataError, match="--nl-dof 3"):
+        back.nonlinearity

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 
@@ -46,7 +47,13 @@ class IdentifiedNonlinearity(StageResult):
 
     @property
     def warnings(self) -> list[str]:
-        return [str(w) for w in np.atleast_1d(self.attrs.get("warnings", []))]
+        raw = self.attrs.get("warnings", [])
+        if isinstance(raw, str):        # a list attribute comes back from nl.h5 as its JSON text
+            try:
+                raw = json.loads(raw)
+            except ValueError:
+                raw = [raw]
+        return [str(w) for w in np.atleast_1d(np.asarray(raw, dtype=object))] if len(raw) else []
 
     @property
     def nonlinearity(self):
@@ -75,7 +82,8 @@ class IdentifiedNonlinearity(StageResult):
         head = f"IdentifiedNonlinearity: {self.law} law at DOF {self.nl_dof} from {self.file['nl/freq'].size} steps"
         if not self.identified:
             return f"{head}: not identified ({len(self.warnings)} warning(s))"
-        return f"{head}: {values}; H_nl within {100 * rms:.2f} % rms of the steps"
+        doubt = " — not passed on" if rms > nlident.PREDICTION_TOLERANCE else ""
+        return f"{head}: {values}; H_nl within {100 * rms:.2f} % rms of the steps{doubt}"
 
     def plot(self, ax=None, part: str = "real") -> list:
         """The report's identified-nonlinearity figure: Re N (``part="real"``) or Im N (``"imag"``) of
