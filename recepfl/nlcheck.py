@@ -56,8 +56,9 @@ def linear_mismatch(points, data, rows=None) -> str | None:
 
 def wrong_dof_hint(model, data, nl_dof: int, law: str, rms: float) -> str:
     """'' or a hint naming the DOF of the model at which ``law`` (plain describing function, no
-    harmonics) reproduces the steps best, when that is ten times better than at ``nl_dof``."""
-    from .nlident import df_points, fit_law, predicted_check
+    harmonics) reproduces the steps best, when that is ten times better than ``rms`` at ``nl_dof``
+    (``math.inf``: no law fitted there) and within the prediction tolerance."""
+    from .nlident import PREDICTION_TOLERANCE, df_points, fit_law, predicted_check
 
     best = (rms, nl_dof)
     for other in (int(d) for d in model.dofs if int(d) != int(nl_dof)):
@@ -67,6 +68,6 @@ def wrong_dof_hint(model, data, nl_dof: int, law: str, rms: float) -> str:
         except (DataError, ValueError, np.linalg.LinAlgError):
             continue
         best = min(best, (predicted_check(points, fit.law, fit.params, data)["rms"], other))
-    if best[1] == int(nl_dof) or not best[0] < 0.1 * rms:
+    if best[1] == int(nl_dof) or not best[0] < min(0.1 * rms, PREDICTION_TOLERANCE):
         return ""
     return f"; at DOF {best[1]} it reproduces them within {100 * best[0]:.2g} % rms (--nl-dof {best[1]}?)"

@@ -427,6 +427,9 @@ def identify(model, data, nl_dof: int, law: str = "gap", *, bootstrap: int = 200
         if fit is None or not np.any(detected) or np.count_nonzero(above) < len(LAWS[law].params):
             mismatch = linear_mismatch(points, data)
             if mismatch:      # "never reach the gap" means N = 0: H_nl = H within the noise
+                hint = wrong_dof_hint(model, data, nl_dof, law, math.inf)
+                if hint:
+                    raise DataError(f"{data.source}: no {law} law at DOF {nl_dof} explains the steps{hint}")
                 raise DataError(f"{mismatch}; fix the data (or --nl-dof, MODAL.h5) and identify again")
             identified = False
             lower = float(np.max(X))
@@ -484,6 +487,10 @@ def predicted_check(points: DFPoints, law: Law, params, data) -> dict:
             "rms": float(np.sqrt(np.mean(error**2)))}
 
 
+#: the first line of every [nonlinearity] snippet identify writes (how an earlier one is recognised)
+SNIPPET_HEAD = "# [nonlinearity] identified by recepfl identify (stepped-sine describing function, eq 13)"
+
+
 def toml_snippet(result: Identification, comment: str = "") -> str:
     """``[nonlinearity]`` table of the identified gap law (docs/nonlinear.md); DataError otherwise."""
     if result.law not in ("gap", "deadzone"):
@@ -498,7 +505,7 @@ def toml_snippet(result: Identification, comment: str = "") -> str:
     if eps < 0:
         raise DataError(f"eps = {eps:.4g} < 0 is not dissipative: sweep refuses it; no [nonlinearity] table written")
     fit = result.fit
-    lines = ["# [nonlinearity] identified by recepfl identify (stepped-sine describing function, eq 13)"]
+    lines = [SNIPPET_HEAD]
     if comment:
         lines.append(f"# {comment}")
     pct = int(round(100 * fit.confidence))

@@ -375,6 +375,20 @@ def test_cli_refuses_a_dof_outside_the_model(tmp_path, rig, exact):
                                        "-o", str(tmp_path / "nl.h5"), "--harmonics", "0", "--bootstrap", "20"])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "nl.toml").read_text().count("[nonlinearity]") == 2    # the comment line and the table
+    # at the wrong DOF: refused, naming the right one (27 steps: no law at DOF 1 fits at all)
+    result = CliRunner().invoke(main, ["identify", str(modal_path), str(tmp_path / "s.csv"), "--nl-dof", "1",
+                                       "-o", str(tmp_path / "nl.h5"), "--harmonics", "0", "--bootstrap", "0"])
+    assert result.exit_code == 1 and "(--nl-dof 3?)" in result.output, result.output
+    # a rerun on steps below the gap writes no table: the earlier run's nl.toml stood beside the new nl.h5
+    write_stepped_csv(tmp_path / "low.csv", df_data(rig, *grid(rig, lo=0.05, hi=0.9, count=3), noise=1e-3))
+    again = ["identify", str(modal_path), str(tmp_path / "low.csv"), "--nl-dof", "3", "-o", str(tmp_path / "nl.h5"),
+             "--harmonics", "0", "--bootstrap", "0"]
+    result = CliRunner().invoke(main, again)
+    assert result.exit_code == 0 and "table of an earlier identify removed" in result.output, result.output
+    assert not (tmp_path / "nl.toml").exists() and not store.read(tmp_path / "nl.h5", "nl").group_attrs("nl")["identified"]
+    (tmp_path / "nl.toml").write_text("[nonlinearity]\ndof = 3\n")          # the user's own file: kept
+    assert CliRunner().invoke(main, again).exit_code == 0
+    assert (tmp_path / "nl.toml").read_text() == "[nonlinearity]\ndof = 3\n"
 
 
 def test_time_records_per_step_give_the_phasors(tmp_path):

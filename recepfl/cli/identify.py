@@ -85,6 +85,9 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
     store.write(output, "nl", datasets, group_attrs=attrs, inputs=inputs, command=command_line())
     if snippet:
         write_text_atomically(snippet_path, snippet)
+    elif snippet_path.is_file() and snippet_path.read_text(errors="replace").startswith(nlident.SNIPPET_HEAD):
+        snippet_path.unlink()       # an earlier run's table must not stand beside this run's nl.h5
+        warn(f"{snippet_path}: the [nonlinearity] table of an earlier identify removed (this run writes none)")
     fit = result.fit
     summary = {"output": str(output), "toml": str(snippet_path) if snippet else None, "law": law,
                "nl_dof": nl_dof, "identified": result.identified, "steps": int(data.freq.size),
