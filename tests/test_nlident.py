@@ -134,7 +134,7 @@ def test_negative_friction_is_flagged(rig, exact):
 
 
 @pytest.mark.parametrize("channel, match", [("force", "opposite sign"), ("mm", "1e\\+03 × as large"),
-                                            ("kN", "1e\\+03 × as large")])
+                                            ("kN", "1e\\+03 × as large"), ("acc", "responses are accelerations")])
 def test_steps_unlike_the_linear_model_are_not_said_to_stay_below_the_gap(rig, exact, channel, match):
     """An inverted force channel or responses in mm (forces in kN) made every step disagree with the
     linear model, the gap fit failed and identify answered 'the data never reach the gap — test at
@@ -142,13 +142,14 @@ def test_steps_unlike_the_linear_model_are_not_said_to_stay_below_the_gap(rig, e
     the claim is checked against the model and refused with the cause."""
     X, f = grid(rig, count=12)
     good = df_data(rig, X, f, noise=1e-3)
+    omega2 = (2 * np.pi * good.freq[:, None]) ** 2           # accelerations written as displacements
     force, response = {"force": (-good.force, good.response), "mm": (good.force, 1e3 * good.response),
-                       "kN": (1e-3 * good.force, good.response)}[channel]
+                       "kN": (1e-3 * good.force, good.response), "acc": (good.force, -omega2 * good.response)}[channel]
     bad = SteppedSineData(good.freq, force, response, good.dofs, good.force_dof, good.sweep)
     # the reference: the measured receptance P/F against the rig's exact H at the lowest steps
     low = X < 0.9 * GAP
     H = rig.receptance(good.freq[low])[:, :, 2]
-    assert np.median(np.abs(bad.receptance[low] - H) / np.abs(H)) > 1.9
+    assert np.median(np.abs(bad.receptance[low] - H) / np.abs(H)) > 1.9 or channel == "acc"
     with pytest.raises(DataError, match=match):
         nlident.identify(exact, bad, 3, bootstrap=0, harmonics=())
     assert nlident.identify(exact, good, 3, bootstrap=0, harmonics=()).identified   # the same steps, right
@@ -341,6 +342,21 @@ def test_report_says_when_nothing_was_identified(tmp_path, rig, exact):
     assert "not identified" in text and "never reach the gap" in text
 
 
+def test_report_does_not_mark_a_law_that_misses_the_steps_ok(tmp_path, rig, exact):
+    """identify at the wrong DOF (1; the gap is at 3), no rig file to compare with: the index led
+    with ✔ beside a check error of > 100 %."""
+    from recepfl.report.figures_identify import identify_section
+    from recepfl.report.study import load_study
+
+    X, f = grid(rig, count=8)
+    result = nlident.identify(exact, df_data(rig, X, f, noise=1e-3, seed=1), 1, bootstrap=0, harmonics=())
+    assert result.identified and result.check["rms"] > 1.0
+    datasets, attrs = nlident.to_datasets(result)
+    store.write(tmp_path / "nl.h5", "nl", datasets, group_attrs=attrs)
+    text = "".join(identify_section(load_study(tmp_path)))
+    assert "✔" not in text and "--nl-dof 3" in text
+
+
 def test_cli_refuses_a_dof_outside_the_model(tmp_path, rig, exact):
     from click.testing import CliRunner
 
@@ -411,3 +427,49 @@ def test_cli_reference_values_are_stored_and_a_reference_at_another_dof_is_a_war
     result = CliRunner().invoke(main, args + ["-o", str(tmp_path / "nl2.h5"), "--reference", str(elsewhere)])
     assert result.exit_code == 0, result.output
     assert f"warning: {elsewhere}: its nonlinearity is at DOF 2, identified at DOF 3" in result.stderr
+
+
+@pytest.mark.parametrize("change, needle", [
+    ({"band": [9800.0, 14500.0]}, "misses the nonlinear mode (11.16–12.97 Hz"),    # mHz given as Hz
+    ({"levels": [1e-4]}, "no step will reach it"),
+    ({"noise": 1.0}, "noise of 100 %"),                                         # 1 % given as 1
+])
+def test_a_stepped_sine_that_cannot_reach_the_gap_is_warned_of(rig, change, needle):
+    """[stepped_sine] band in mHz, levels too low to close the gaps, noise as a percentage: minutes of
+    simulation and exit 0 with no word (identify later says 'never reach the gap')."""
+    import warnings
+    from dataclasses import replace
+
+    from recepfl import steppedsynth
+    from recepfl.errors import RecepflWarning
+
+    base = steppedsynth.SteppedSineConfig()
+    band = steppedsynth.default_band(rig)
+    config = replace(base, **change)
+    levels = config.levels or steppedsynth.default_levels(rig, 3, band)
+    band = config.band or band
+    freq = np.linspace(band[0], band[1], 2001)                  # the reference: the rig's exact H_33
+    reach = np.max(np.abs(rig.receptance(freq)[:, 2, 2])) * max(levels)
+    assert (reach < GAP) == ("reach" in needle or "misses" in needle)
+    with pytest.warns(RecepflWarning) as record:
+        steppedsynth.warn_doubts(rig, config, 3, band, levels)
+    assert any(needle in str(w.message) for w in record), [str(w.message) for w in record]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        steppedsynth.warn_doubts(rig, base, 3, steppedsynth.default_band(rig),
+                                 steppedsynth.default_levels(rig, 3, steppedsynth.default_band(rig)))
+
+
+def test_a_stored_identification_that_misses_the_steps_is_not_passed_on(tmp_path, rig, exact):
+    """nl.h5 read back (recepfl.IdentifiedNonlinearity.from_h5): its warnings came back as one JSON
+    string, and .nonlinearity handed a wrong-DOF law on to recepfl.sweep."""
+    from recepfl.api.identify import IdentifiedNonlinearity
+
+    X, f = grid(rig, count=8)
+    result = nlident.identify(exact, df_data(rig, X, f, noise=1e-3, seed=1), 1, bootstrap=0, harmonics=())
+    path = result.to_h5(tmp_path / "nl.h5")
+    back = IdentifiedNonlinearity.from_h5(path)
+    assert back.warnings == result.warnings and len(back.warnings) >= 2
+    assert repr(back).endswith("not passed on")
+    with pytest.raises(DataError, match="--nl-dof 3"):
+        back.nonlinearity
