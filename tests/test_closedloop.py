@@ -583,3 +583,12 @@ def test_write_simulation_streams_what_simulate_holds(files, tmp_path):
     for key in want:
         np.testing.assert_array_equal(got[key], want[key], err_msg=key)
     np.testing.assert_array_equal(run["summary"]["zeta_identified"], memory["sim/summary/zeta_identified"])
+
+
+def test_a_matrix_listing_a_value_twice_is_warned_of(tmp_path):
+    from recepfl.errors import RecepflWarning
+
+    path = tmp_path / "m.toml"
+    path.write_text("[matrix]\nfn = [16.0, 16.0]\nzeta = [0.1, 0.2]\n")
+    with pytest.warns(RecepflWarning, match="16 more than once"):
+        assert len(cl.load_matrix(path)) == 4

@@ -154,6 +154,14 @@ def load_matrix(path) -> list[tuple[float, float]]:
         zetas = [float(v) for v in np.atleast_1d(table["zeta"])]
     except (TypeError, ValueError):
         raise ConfigError(f"{path}: [matrix] fn and zeta must be lists of numbers") from None
+    twice = sorted({v for v in fns if fns.count(v) > 1}) + sorted({v for v in zetas if zetas.count(v) > 1})
+    if twice:
+        import warnings
+
+        from ..errors import RecepflWarning
+
+        warnings.warn(f"{path}: [matrix] lists {', '.join(f'{v:g}' for v in twice)} more than once: those cases are "
+                      "simulated more than once", RecepflWarning, stacklevel=2)
     cases = [(fn, z) for fn in fns for z in zetas]
     for fn, z in cases:
         try:
