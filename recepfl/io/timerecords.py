@@ -111,20 +111,19 @@ def hit_warnings(force: np.ndarray, responses: np.ndarray, dt: float, names: lis
     return out
 
 
-def opposite_hits(force: np.ndarray, responses: np.ndarray) -> np.ndarray:
+def opposite_hits(F: np.ndarray, X: np.ndarray) -> np.ndarray:
     """Indices of the hits whose cross spectrum X F* points against the sum over the hits.
 
     For consistent hits each X_k F_k* is a positive multiple of the one H (times |F_k|²), so its
     normalised correlation with the sum, Re ⟨S_k, S⟩ / (‖S_k‖ ‖S‖), is near +1; a hit with an inverted
-    force or response channel gives near −1 (and an H1 lowered by twice its share). Unwindowed
-    spectra suffice for the sign.
+    force or response channel gives near −1 (and an H1 lowered by twice its share).
 
-    force : (h, N); responses : (h, c, N). Returns the indices with a negative correlation.
+    F : (h, F) and X : (h, c, F), the spectra of :func:`hit_spectra`. Returns the indices with a
+    negative correlation.
     """
-    if force.shape[0] < 2:
+    if F.shape[0] < 2:
         return np.array([], dtype=int)
-    F = np.fft.rfft(force, axis=-1)                           # (h, F)
-    S = np.fft.rfft(responses, axis=-1) * np.conj(F)[:, None, :]   # (h, c, F)
+    S = X * np.conj(F)[:, None, :]                            # (h, c, F)
     total = S.sum(axis=0)
     inner = np.real(np.sum(S * np.conj(total)[None], axis=(1, 2)))
     norm = np.sqrt(np.sum(np.abs(S) ** 2, axis=(1, 2)) * np.sum(np.abs(total) ** 2))
@@ -133,8 +132,22 @@ def opposite_hits(force: np.ndarray, responses: np.ndarray) -> np.ndarray:
     return np.flatnonzero(correlation < 0)
 
 
+def hit_spectra(force: np.ndarray, responses: np.ndarray, dt: float, exp_window: float = 0.0,
+                force_window_length: float | None = None):
+    """The windowed spectra of the hits (force window on the force, e^{−σ_w t} on both):
+    freq (F,) Hz, F (h, F), X (h, c, F); arguments of :func:`h1_estimate`."""
+    force = np.atleast_2d(np.asarray(force, dtype=float))
+    responses = np.asarray(responses, dtype=float)
+    h, N = force.shape
+    t = np.arange(N) * dt
+    exp = np.exp(-exp_window * t)
+    force_w = force * force_window(force, dt, force_window_length) * exp
+    resp_w = responses * exp
+    return np.fft.rfftfreq(N, dt), np.fft.rfft(force_w, axis=-1), np.fft.rfft(resp_w, axis=-1)
+
+
 def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window: float = 0.0,
-                force_window_length: float | None = None, with_force_spectrum: bool = False):
+                force_window_length: float | None = None, with_force_spectrum: bool = False, spectra=None):
     """H1 estimate and coherence from several hits at one excitation DOF (windows, then
     :func:`recepfl.spectra.h1_from_spectra`).
 
@@ -146,6 +159,7 @@ def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window:
     exp_window : σ_w (1/s) of the exponential window e^{−σ_w t} applied to force and responses
         (t from the record start); the estimate is then H(σ_w + iω).
     force_window_length : see :func:`force_window`.
+    spectra : (freq, F, X) of :func:`hit_spectra` for these arguments, when already computed.
 
     Returns
     -------
@@ -154,18 +168,10 @@ def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window:
     coherence : (F, c) real, |Σ X F*|² / (Σ |F|² Σ |X|²).
     force_spectrum : (F,) Σ_h |F|² (windowed force), only with ``with_force_spectrum``.
     """
-    force = np.atleast_2d(np.asarray(force, dtype=float))
-    responses = np.asarray(responses, dtype=float)
-    h, N = force.shape
-    t = np.arange(N) * dt
-    exp = np.exp(-exp_window * t)
-    force_w = force * force_window(force, dt, force_window_length) * exp
-    resp_w = responses * exp
-    F = np.fft.rfft(force_w, axis=-1)                     # (h, F)
-    X = np.fft.rfft(resp_w, axis=-1)                      # (h, c, F)
+    freq, F, X = spectra if spectra is not None else hit_spectra(force, responses, dt, exp_window,
+                                                                 force_window_length)
     H1, coherence, Gff = h1_from_spectra(F, np.swapaxes(X, 1, 2))
     coherence = np.clip(np.nan_to_num(coherence, nan=0.0), 0.0, 1.0)
-    freq = np.fft.rfftfreq(N, dt)
     if with_force_spectrum:
         return freq, H1, coherence, Gff
     return freq, H1, coherence
@@ -220,13 +226,13 @@ def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) 
                               for _, _, outs in group])
         names = [f"{f.where} (hit {k + 1} at DOF {in_dof})" for k, (_, f, _) in enumerate(group)]
         warnings.extend(hit_warnings(force, responses, dt, names, decayed_check=options.exp_window == 0.0))
-        opposite = opposite_hits(force, responses)
+        spectra = hit_spectra(force, responses, dt, options.exp_window, options.force_window)
+        opposite = opposite_hits(*spectra[1:])
         if opposite.size:
             raise DataError(f"{names[opposite[0]]}: this hit has the opposite polarity to the other hits at DOF "
                             f"{in_dof} ({opposite.size} of {len(group)} such): its force or response channel is inverted, "
                             "and averaging it in lowers the H1; fix its sign or leave it out of the file")
-        freq, H1, coherence, gff = h1_estimate(force, responses, dt, options.exp_window, options.force_window,
-                                               with_force_spectrum=True)
+        freq, H1, coherence, gff = h1_estimate(force, responses, dt, with_force_spectrum=True, spectra=spectra)
         if not (np.all(np.isfinite(H1)) and np.all(np.isfinite(coherence))):
             lines = int(np.count_nonzero(~np.isfinite(H1).all(axis=1)))
             raise DataError(f"{group[0][1].where}: the H1 estimate at DOF {in_dof} is not finite on {lines} line(s): "
