@@ -147,11 +147,6 @@ class Controller:
                    kind=group.get("design", "paper"))
 
 
-def warn_outside_band(modal, fn) -> None:
-    """:func:`warn_assignment` for a :class:`~recepfl.api.modal.ModalFit` and assigned f_n."""
-    warn_assignment(modal.band, fn, stacklevel=4)
-
-
 def warn_assignment(band, fn, zeta=(), stacklevel: int = 3) -> None:
     """One-line :class:`~recepfl.errors.RecepflWarning` s on an assignment that is valid but doubtful:
     an assigned natural frequency outside the ``band`` (Hz) the modal model was fitted in (the gains

@@ -231,9 +231,9 @@ def _prepared(rig, controller, matrix, workers, open_loop, zerodyn, below_gap, o
     _check_size(setup, len(cases), open_loop, in_flight=workers + 1 if streamed else None)
     closedloop.check_cases(setup, cases)
     if matrix is not None:
-        from .control import warn_outside_band
+        from .control import warn_assignment
 
-        warn_outside_band(controller.modal, [fn for fn, _ in cases if fn not in controller.fn])  # its own: said
+        warn_assignment(controller.modal.band, [fn for fn, _ in cases if fn not in controller.fn])  # its own: said
     gains = closedloop.design_cases(setup, cases)   # before any hit: an unreachable assignment fails here
     if on_designed is not None:
         on_designed(gains)
