@@ -17,8 +17,8 @@ voltage        V, mV — not a physical unit: needs a sensitivity (N/V or SI uni
 =============  ========================================================================
 
 An FRF label is a ratio RESPONSE/FORCE (``g/N``, ``in/s^2/lbf``, ``(m/s2)/N``): both halves
-are converted. UFF dataset 164 unit systems (its "units code", :data:`UFF_UNIT_SYSTEMS`) give
-the length and force factors of records that carry only unit exponents.
+are converted. Records with no label follow the length and force factors of the file's
+dataset 164 by their unit exponents (:func:`recepfl.io.record.unlabelled_units`).
 """
 
 from __future__ import annotations
@@ -59,13 +59,6 @@ def _table() -> dict[str, tuple[str, float]]:
 
 #: normalised label → (quantity, factor to SI)
 TABLE = _table()
-
-#: UFF dataset 164 units code → (length factor m, force factor N) of one file unit
-UFF_UNIT_SYSTEMS = {1: ("SI: meter, newton", 1.0, 1.0), 2: ("BG: foot, pound-force", FOOT, LBF),
-                    3: ("MG: meter, kilogram-force", 1.0, G0), 4: ("BA: foot, poundal", FOOT, 0.138254954376),
-                    5: ("MM: mm, millinewton", 1e-3, 1e-3), 6: ("CM: cm, centinewton", 1e-2, 1e-2),
-                    7: ("IN: inch, pound-force", INCH, LBF), 8: ("GM: mm, kilogram-force", 1e-3, G0),
-                    10: ("MN: mm, newton", 1e-3, 1.0)}
 
 #: labels that say "no unit given" (taken as SI)
 ABSENT = {"", "none", "no_units", "nounits", "-"}
@@ -175,14 +168,7 @@ def channel_factor(unit: Unit, quantity: str, sensitivity: float | None, where: 
                             f"with {option} (SI {quantity} unit per volt)")
         return unit.factor * float(sensitivity)
     if unit.quantity != quantity:
-        raise DataError(f"{where}: unit {unit.label!r} is {'an' if unit.quantity[0] in 'aeiou' else 'a'} {unit.quantity} unit, but the channel holds "
+        article = "an" if unit.quantity[0] in "aeiou" else "a"
+        raise DataError(f"{where}: unit {unit.label!r} is {article} {unit.quantity} unit, but the channel holds "
                         f"{quantity}: give the right unit with --units")
     return unit.factor
-
-
-def uff_system(code) -> tuple[str, float, float] | None:
-    """(name, length factor, force factor) of a UFF dataset 164 units code, None if not a fixed system."""
-    try:
-        return UFF_UNIT_SYSTEMS.get(int(code))
-    except (TypeError, ValueError):
-        return None
