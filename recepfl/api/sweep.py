@@ -189,7 +189,7 @@ def _warn_implausible(modal, nonlinearity: GapFriction, X) -> None:
     stiffness = modal.dynamic_stiffness
     if stiffness is None or nonlinearity.k2 <= 0:
         return
-    index = [int(d) for d in modal.dofs].index(int(nonlinearity.dof))
+    index = dof_position(modal.dofs, nonlinearity.dof, "the nonlinear DOF")
     k_dd = abs(float(stiffness[2][index, index]))
     ratio = nonlinearity.k2 / k_dd if k_dd > 0 else np.inf
     if not K2_PLAUSIBLE[0] <= ratio <= K2_PLAUSIBLE[1]:
