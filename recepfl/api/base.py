@@ -7,6 +7,7 @@ contract, ``from_h5`` reads one back, and the report's figure functions draw it 
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -61,6 +62,17 @@ class StageResult:
     def attrs(self) -> dict:
         """The attributes of the stage's own group (``/frf``, ``/modal`` …)."""
         return self.file.group_attrs(self.KIND)
+
+    @property
+    def warnings(self) -> list[str]:
+        """The stage's warnings (its group attribute ``warnings``: a list, or the JSON text of one)."""
+        raw = self.attrs.get("warnings", [])
+        if isinstance(raw, str):        # a list attribute may come back from the file as its JSON text
+            try:
+                raw = json.loads(raw)
+            except ValueError:
+                raw = [raw]
+        return [str(w) for w in np.atleast_1d(np.asarray(raw, dtype=object))] if len(raw) else []
 
     # ---- drawing
     def _study(self, **others):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -65,14 +64,6 @@ class FRFMatrix(StageResult):
             return float(value)
         except (TypeError, ValueError):
             raise FitError(f"{self.file.path}: /frf attribute window_decay is not a number ({value!r})") from None
-
-    @property
-    def warnings(self) -> list[str]:
-        value = self.attrs.get("warnings", "[]")
-        try:
-            return list(json.loads(value)) if isinstance(value, str) else list(value)
-        except ValueError:
-            return [str(value)]
 
     def entry(self, out_dof: int, in_dof: int) -> np.ndarray:
         """H_{out,in}(f) (F,) by DOF numbers (labels), m/N."""

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
 
@@ -44,16 +43,6 @@ class IdentifiedNonlinearity(StageResult):
     def values(self) -> dict:
         names = [str(n) for n in self.file["nl/param_names"]]
         return dict(zip(names, (float(v) for v in self.file["nl/params"])))
-
-    @property
-    def warnings(self) -> list[str]:
-        raw = self.attrs.get("warnings", [])
-        if isinstance(raw, str):        # a list attribute comes back from nl.h5 as its JSON text
-            try:
-                raw = json.loads(raw)
-            except ValueError:
-                raw = [raw]
-        return [str(w) for w in np.atleast_1d(np.asarray(raw, dtype=object))] if len(raw) else []
 
     @property
     def nonlinearity(self):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 
 import numpy as np
 
@@ -70,11 +69,6 @@ class ModalFit(StageResult):
     @property
     def window_decay(self) -> float:
         return float(self.attrs.get("window_decay", 0.0) or 0.0)
-
-    @property
-    def warnings(self) -> list[str]:
-        value = self.attrs.get("warnings", "[]")
-        return list(json.loads(value)) if isinstance(value, str) else list(value)
 
     def receptance(self, freq) -> np.ndarray:
         """Eq (2) on ``freq`` (Hz): (F, n, n) m/N, rows and columns in the order of :attr:`dofs`."""
