@@ -84,14 +84,20 @@ $(REPORT)/index.html: $(STAGE_FILES) $(REPORT_SRC) $(STAMP)
 $(BUILD):
 	mkdir -p $@
 
-# the closed-loop kernels compile into numba's cache in the background while import, fit, sweep
-# and zerodyn run (python -m recepfl.closedloop.warmup); the simulate stages wait for it
-WARMUP_PID = $(BUILD)/.numba-warmup.pid
-start_warmup = $(if $(HAVE_SIM)$(HAVE_SIM_LOOP),@($(BIN)/python -m recepfl.closedloop.warmup $(RIG) >/dev/null 2>&1 & echo $$! > $(WARMUP_PID)))
-wait_warmup = @pid=$$(cat $(WARMUP_PID) 2>/dev/null) && while kill -0 $$pid 2>/dev/null; do sleep 0.2; done; rm -f $(WARMUP_PID)
+# the numba kernels (closed loop and stepped sine, python -m recepfl.closedloop.warmup) compile once
+# into numba's cache, in a job of their own beside import, fit, sweep and zerodyn; the simulate and
+# synth stages wait for it (order-only: a rerun of the warm-up alone reruns no stage), so that
+# nothing is compiled twice at once. A warm-up that fails only costs time: each stage compiles
+# what it runs.
+WARM := $(BUILD)/.numba-warm
+NEED_WARM := $(if $(HAVE_SIM)$(HAVE_SIM_LOOP)$(HAVE_SIM_COMP)$(HAVE_IDENTIFY),$(WARM))
+
+$(WARM): $(RIG) $(STAGE_DEPS) | $(BUILD)
+	@t0=$$(date +%s.%N) && { $(BIN)/python -m recepfl.closedloop.warmup $(RIG) >/dev/null 2>&1 || \
+	  echo "make report: the numba warm-up failed (each stage compiles what it runs)"; } && touch $@ && \
+	  $(call elapsed,numba warm-up)
 
 $(BUILD)/frf.h5: $(SAMPLE) $(STAGE_DEPS) | $(BUILD)
-	$(start_warmup)
 	$(call run_stage,import,-o $@)
 
 $(BUILD)/modal.h5: $(BUILD)/frf.h5 $(STAGE_DEPS)
@@ -103,27 +109,24 @@ $(BUILD)/sweep.h5: $(BUILD)/modal.h5 $(RIG) $(STAGE_DEPS)
 $(BUILD)/zerodyn.h5: $(BUILD)/sweep.h5 $(STAGE_DEPS)
 	$(call run_stage,zerodyn,$< -o $@)
 
-$(BUILD)/sim.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS)
-	$(wait_warmup)
+$(BUILD)/sim.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS) | $(NEED_WARM)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@)
 
-$(BUILD)/sim_loop.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS)
-	$(wait_warmup)
+$(BUILD)/sim_loop.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS) | $(NEED_WARM)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@,simulate_loop)
 
 # how sure the verdict is (docs/robust.md): a population of plausible tests from frf.h5
 $(BUILD)/robust.h5: $(BUILD)/frf.h5 $(RIG) $(MATRIX) $(STAGE_DEPS)
 	$(call run_stage,robust,$< -o $@)
 
-$(BUILD)/sim_comp.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS)
-	$(wait_warmup)
+$(BUILD)/sim_comp.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS) | $(NEED_WARM)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@,simulate_compensated)
 
 # the controller of one case for a real-time target; rerun from its JSON against sim_loop.h5 when there is one
 $(BUILD)/ctl/controller.json: $(BUILD)/modal.h5 $(if $(HAVE_SIM_LOOP),$(BUILD)/sim_loop.h5) $(RIG) $(STAGE_DEPS)
 	$(call run_stage,export,$< $(if $(HAVE_SIM_LOOP),--verify-sim $(BUILD)/sim_loop.h5) -o $(BUILD)/ctl)
 
-$(BUILD)/stepped/stepped.uff: $(RIG) $(STAGE_DEPS) | $(BUILD)
+$(BUILD)/stepped/stepped.uff: $(RIG) $(STAGE_DEPS) | $(BUILD) $(NEED_WARM)
 	$(call run_stage,synth,-o $(BUILD)/stepped,synth_stepped)
 
 $(BUILD)/nl.h5: $(BUILD)/modal.h5 $(BUILD)/stepped/stepped.uff $(STAGE_DEPS)

@@ -24,6 +24,13 @@ OPEN, RIGHT_POS, RIGHT_NEG, LEFT_POS, LEFT_NEG, STUCK_RIGHT, STUCK_LEFT = range(
 REGION_NAMES = ("open", "right, moving +", "right, moving −", "left, moving +", "left, moving −",
                 "stuck right", "stuck left")
 N_REGIONS = 7
+# The region codes and event orders as typed ints for the calls between the compiled functions:
+# numba compiles a called function once for every literal constant among its arguments
+# (_decide for each side, _root and _h_analytic for each order), np.int64 values are compiled for
+# once. The same code, compiled half as often (the cold compile of a fresh clone).
+_STUCK_RIGHT, _RIGHT_POS, _RIGHT_NEG = np.int64(STUCK_RIGHT), np.int64(RIGHT_POS), np.int64(RIGHT_NEG)
+_STUCK_LEFT, _LEFT_POS, _LEFT_NEG = np.int64(STUCK_LEFT), np.int64(LEFT_POS), np.int64(LEFT_NEG)
+_ORDER_H, _ORDER_HDOT = np.int64(0), np.int64(1)
 MAX_EVENTS_PER_STEP = 64
 MAX_PHASE_PER_STEP = 0.5      # rad: the fastest mode turns at most this far in one fixed step
 
@@ -161,22 +168,22 @@ def _switch(p, y, r, k, f):
             if y[vi] > 0:
                 return RIGHT_POS
             y[vi] = 0.0
-            return _decide(p, y, f, STUCK_RIGHT, RIGHT_POS, RIGHT_NEG)
+            return _decide(p, y, f, _STUCK_RIGHT, _RIGHT_POS, _RIGHT_NEG)
         y[xi] = -p.gap_left
         if y[vi] < 0:
             return LEFT_NEG
         y[vi] = 0.0
-        return _decide(p, y, f, STUCK_LEFT, LEFT_POS, LEFT_NEG)
+        return _decide(p, y, f, _STUCK_LEFT, _LEFT_POS, _LEFT_NEG)
     if r == RIGHT_POS or r == RIGHT_NEG:
         if k == 0:
             y[vi] = 0.0
-            return _decide(p, y, f, STUCK_RIGHT, RIGHT_POS, RIGHT_NEG)
+            return _decide(p, y, f, _STUCK_RIGHT, _RIGHT_POS, _RIGHT_NEG)
         y[xi] = p.gap_right
         return OPEN
     if r == LEFT_POS or r == LEFT_NEG:
         if k == 0:
             y[vi] = 0.0
-            return _decide(p, y, f, STUCK_LEFT, LEFT_POS, LEFT_NEG)
+            return _decide(p, y, f, _STUCK_LEFT, _LEFT_POS, _LEFT_NEG)
         y[xi] = -p.gap_left
         return OPEN
     if r == STUCK_RIGHT:
@@ -195,13 +202,13 @@ def _region_of(p, y, f):
             return RIGHT_POS
         if v < 0:
             return RIGHT_NEG
-        return _decide(p, y, f, STUCK_RIGHT, RIGHT_POS, RIGHT_NEG)
+        return _decide(p, y, f, _STUCK_RIGHT, _RIGHT_POS, _RIGHT_NEG)
     if x < -p.gap_left or (x == -p.gap_left and v < 0):
         if v > 0:
             return LEFT_POS
         if v < 0:
             return LEFT_NEG
-        return _decide(p, y, f, STUCK_LEFT, LEFT_POS, LEFT_NEG)
+        return _decide(p, y, f, _STUCK_LEFT, _LEFT_POS, _LEFT_NEG)
     return OPEN
 
 
@@ -265,7 +272,7 @@ def _advance(p, y, r, f, T):
                 else:
                     h1 = _h_at(beta, h0, phis)
                     if h1 < 0:
-                        t_hit = _root(lam, beta, h0, 0.0, t_left, 0, 1.0, h0, h1)   # h(0) = h0 exactly (φ(0) = 0)
+                        t_hit = _root(lam, beta, h0, 0.0, t_left, _ORDER_H, 1.0, h0, h1)   # h(0) = h0 exactly (φ(0) = 0)
                     elif d0 < 0:
                         if not have_exp:
                             for j in range(N):
@@ -280,11 +287,11 @@ def _advance(p, y, r, f, T):
                         stays = h0 > 0 and h0 + d0 * t_left - 0.5 * bound * t_left * t_left > 0
                         if d1 > 0 and not stays:
                             # h dips and recovers: find its minimum, see whether it crosses
-                            tm = _root(lam, beta, h0, 0.0, t_left, 1, -1.0, math.nan, math.nan)
-                            hm = _h_analytic(lam, beta, h0, tm, 0)
+                            tm = _root(lam, beta, h0, 0.0, t_left, _ORDER_HDOT, -1.0, math.nan, math.nan)
+                            hm = _h_analytic(lam, beta, h0, tm, _ORDER_H)
                             tol = 1e-10 * max(abs(h0), abs(h1), abs(d0) * t_left)
                             if hm < -tol:
-                                t_hit = _root(lam, beta, h0, 0.0, tm, 0, 1.0, h0, hm)
+                                t_hit = _root(lam, beta, h0, 0.0, tm, _ORDER_H, 1.0, h0, hm)
                 if t_hit < t_ev:
                     t_ev = t_hit
                     k_ev = k
@@ -310,13 +317,13 @@ def _advance(p, y, r, f, T):
         if k_ev < 0:
             return r
         if t_go > 0:
-            r = _switch(p, y, r, k_ev, f)
+            r = _switch(p, y, r, np.int64(k_ev), f)
         else:
             # invalid from the start (a force change released a stuck mass, or the state and the
             # region disagree after an event overflow or a wrong region from the caller):
             # classify the state as it is, without setting anything
             r_new = _region_of(p, y, f)
-            r = r_new if r_new != r else _switch(p, y, r, k_ev, f)
+            r = r_new if r_new != r else _switch(p, y, r, np.int64(k_ev), f)
         t_left -= t_go
         if t_left <= 0:
             return r
@@ -415,9 +422,7 @@ def plant_step(plant, y, region, force, dt):
         for _ in range(m):
             r = _advance(p, y, r, force, dt / m)
         return r
-    if p.substeps == 1:
-        return _fixed_step(p, y, r, force)
-    for _ in range(p.substeps):
+    for _ in range(p.substeps):   # one inlined copy of the fixed step (one substep as a rule)
         r = _fixed_step(p, y, r, force)
     return r
 

@@ -11,7 +11,7 @@ does not settle is dropped, as an analyser would). The first harmonics of the fo
 displacements at the sensor DOFs are then taken over ``measure_periods``.
 
 The plant is the exact piecewise-linear model of :mod:`recepfl.simulation` (eqs 7–8, gap events
-and sticking located exactly), advanced in a compiled loop (:func:`_periods`, :func:`_shoot`; no Python loop per
+and sticking located exactly), advanced in a compiled loop (:func:`_periods`; no Python loop per
 time step). The force is held over each sample (zero-order hold) with ``samples_per_period``
 samples per period, the sample rate chosen per step so that a period is a whole number of samples;
 the held value is the sine at the middle of the sample. The first harmonic of that staircase force
@@ -32,9 +32,10 @@ from dataclasses import asdict, dataclass, field
 
 import numba
 import numpy as np
+from scipy.linalg import lapack
 
 from .errors import ConfigError
-from .simulation import build_plant, plant_step, region_of, region_of_compiled
+from .simulation import build_plant, fixed_step, forced_dofs, plant_step_called, region_of, size_tokens, stepper_arrays
 from .tomlfile import dataclass_from_table
 
 __all__ = ["SteppedSineConfig", "SteppedSineTest", "run_stepped_sine", "default_levels"]
@@ -127,17 +128,26 @@ class SteppedSineTest:
 
 
 @numba.njit(cache=True)
-def _periods(p, y, r, amp, omega, m, count, j):
+def _periods(p, y, r, amp, omega, m, count, j, tok):
     """Advance ``count`` periods of the stepped sine in compiled code; ``y`` is advanced in place.
 
     The force at DOF ``j`` is amp·sin(ω(t_k + dt/2)) held over [t_k, t_k + dt], dt = 2π/(ω m),
     t_k = k dt from the start of each period. Returns the region at the end, the per-period phasors
     (count, n) of the displacements, (2/m) Σ x_k (sin ωt_k + i cos ωt_k), and the number of samples
     spent with the nonlinear DOF stuck.
+
+    The plant is stepped as the closed-loop kernels step it (:func:`~recepfl.plantstep.fixed_step`
+    inlined, :func:`~recepfl.plantstep.plant_step_called` on a step with a possible event;
+    ``tok`` = (forced, ytok, ftok) of :func:`_tokens`: the force DOF and the rig size): the
+    same step as ``plant_step``, bit for bit, that links the plant code the warm-up compiled
+    instead of compiling its own copy of it.
     """
-    n = p.n
+    forced, ytok, ftok = tok
+    N = len(ytok)
+    n = len(ftok)
     dt = 2.0 * math.pi / (omega * m)
     f = np.zeros(n)
+    aff, nonlinear, fast, out = stepper_arrays(p, dt)
     per = np.zeros((count, n), dtype=np.complex128)
     stuck = 0
     for period in range(count):
@@ -149,35 +159,40 @@ def _periods(p, y, r, amp, omega, m, count, j):
             if r >= 5:
                 stuck += 1
             f[j] = amp * math.sin(phase + math.pi / m)
-            r = plant_step(p, y, r, f, dt)
+            if not (fast and fixed_step(aff, nonlinear, r, y, f, out, N, n, forced)):
+                r = plant_step_called(p, y, r, f, dt)
     return r, per, stuck
 
 
-@numba.njit(cache=True)
-def _period_map(p, state, f0, amp, omega, m, j):
+def _period_map(p, state, f0, amp, omega, m, j, tok):
+    """The state one period of the stepped sine after ``state`` (a period start), by :func:`_periods`."""
     z = state.copy()
-    r = region_of_compiled(p, z, f0)
-    _periods(p, z, r, amp, omega, m, 1, j)
+    _periods(p, z, region_of(p, z, f0), amp, omega, m, 1, j, tok)
     return z
 
 
-@numba.njit(cache=True)
-def _monodromy(p, z, image, f0, amp, omega, m, j, step_scale):
+def _monodromy(p, z, image, f0, amp, omega, m, j, step_scale, tok):
+    """The monodromy matrix: the period map's Jacobian at ``z`` (image its value there) by forward
+    differences of step 1e-6 × ``step_scale``."""
     n2 = z.size
     J = np.empty((n2, n2))
     for c in range(n2):
         dz = z.copy()
         h = 1e-6 * step_scale[c]
         dz[c] += h
-        J[:, c] = (_period_map(p, dz, f0, amp, omega, m, j) - image) / h
+        J[:, c] = (_period_map(p, dz, f0, amp, omega, m, j, tok) - image) / h
     return J
 
 
-@numba.njit(cache=True)
-def _shoot(p, y, J, have_jacobian, amp, omega, m, j, step_scale, tol):
-    """Chord-Newton shooting for the periodic orbit (see :func:`_steady_state`), compiled.
+def _shoot(p, y, J, have_jacobian, amp, omega, m, j, step_scale, tol, tok):
+    """Chord-Newton shooting for the periodic orbit (see :func:`_steady_state`).
 
-    Returns (state, Jacobian, status): status 1 a stable orbit, 0 none found or unstable.
+    Each period map is a call of the compiled :func:`_periods` (64 samples, ~10 µs; a Jacobian
+    2n + 1 of them); the at most 12 Newton iterations run here, with the LAPACK routines numba's
+    ``np.linalg.solve`` and ``eigvals`` call (dgesv, zgeev of scipy's LAPACK: the same numbers).
+    One compiled function instead of four and no compiled linear algebra: a fresh clone compiles
+    the stepped sine in ~1 s instead of ~12 s (the plant's step comes from the warm-up's cache). Returns (state, Jacobian, status): status 1 a stable
+    orbit, 0 none found, unstable, or a singular or non-finite Newton system.
     """
     n2 = y.size
     f0 = np.zeros(n2 // 2)
@@ -185,22 +200,34 @@ def _shoot(p, y, J, have_jacobian, amp, omega, m, j, step_scale, tol):
     z = y.copy()
     eye = np.eye(n2)
     for iteration in range(12):
-        image = _period_map(p, z, f0, amp, omega, m, j)
-        worst = 0.0
-        for c in range(n2):
-            worst = max(worst, abs(image[c] - z[c]) / step_scale[c])
+        image = _period_map(p, z, f0, amp, omega, m, j, tok)
+        worst = float(np.max(np.abs(image - z) / step_scale))
         if worst < tol:
             if not have_jacobian:
-                J = _monodromy(p, z, image, f0, amp, omega, m, j, step_scale)
-            mu = np.linalg.eigvals(J.astype(np.complex128))
-            if np.max(np.abs(mu)) < 1.0:
+                J = _monodromy(p, z, image, f0, amp, omega, m, j, step_scale, tok)
+            if not np.all(np.isfinite(J)):
+                return z, J, 0
+            mu, _, _, info = lapack.zgeev(J.astype(np.complex128), compute_vl=0, compute_vr=0)
+            if info == 0 and np.max(np.abs(mu)) < 1.0:
                 return image, J, 1
             return z, J, 0
         if not have_jacobian or iteration == 3 or iteration == 7:
-            J = _monodromy(p, z, image, f0, amp, omega, m, j, step_scale)
+            J = _monodromy(p, z, image, f0, amp, omega, m, j, step_scale, tok)
             have_jacobian = True
-        z = z - np.linalg.solve(J - eye, image - z)
+        a, b = J - eye, image - z
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            return z, J, 0
+        _, _, dz, info = lapack.dgesv(a, b)
+        if info != 0:   # singular: fall back to settling
+            return z, J, 0
+        z = z - dz
     return z, J, 0
+
+
+def _tokens(plant, j) -> tuple:
+    """(forced, ytok, ftok) of :func:`_periods`: the driven DOF ``j`` (the only non-zero force entry)
+    and the rig size as compile-time constants (:func:`~recepfl.plantstep.size_tokens`)."""
+    return (forced_dofs(j), *size_tokens(plant.n))
 
 
 def _steady_state(plant, y, amp, omega, m, j, config, scale, jacobian=None):
@@ -218,10 +245,7 @@ def _steady_state(plant, y, amp, omega, m, j, config, scale, jacobian=None):
     step_scale = np.concatenate([np.full(n2 // 2, scale), np.full(n2 // 2, scale * omega)])
     have = jacobian is not None
     J = jacobian if have else np.zeros((n2, n2))
-    try:
-        z, J, status = _shoot(plant, y, J, have, amp, omega, m, j, step_scale, float(config.settle_tol))
-    except Exception:  # a singular Newton matrix: fall back to settling
-        status = 0
+    z, J, status = _shoot(plant, y, J, have, amp, omega, m, j, step_scale, float(config.settle_tol), _tokens(plant, j))
     if status == 1:
         return z, 0, True, J
     f0 = np.zeros(n2 // 2)
@@ -233,7 +257,7 @@ def _steady_state(plant, y, amp, omega, m, j, config, scale, jacobian=None):
     previous = None
     quiet = 0
     for period in range(1, int(config.max_settle_periods) + 1):
-        r, per, _ = _periods(plant, z, r, amp, omega, m, 1, j)
+        r, per, _ = _periods(plant, z, r, amp, omega, m, 1, j, _tokens(plant, j))
         if previous is not None:
             change = np.max(np.abs(per[0] - previous)) / max(np.max(np.abs(per[0])), 1e-300)
             quiet = quiet + 1 if change < tol else 0
@@ -241,6 +265,19 @@ def _steady_state(plant, y, amp, omega, m, j, config, scale, jacobian=None):
         if quiet >= 3 and period >= int(config.min_settle_periods):
             return z, period, True, None
     return z, int(config.max_settle_periods), False, None
+
+
+def warm_up(rig, m: int = 16) -> None:
+    """Compile (or load from numba's cache) :func:`_periods` on ``rig``'s size: one period of a
+    stepped sine at the nonlinear DOF (``python -m recepfl.closedloop.warmup``, beside the first
+    stages of ``make report``). A rig without a nonlinearity has no stepped-sine test: nothing."""
+    if rig.nonlinearity is None:
+        return
+    j = rig.nonlinearity.dof - 1
+    omega = 2 * np.pi * default_band(rig)[0]
+    plant = build_plant(rig, 2 * np.pi / (omega * m))
+    y = np.zeros(2 * rig.n)
+    _periods(plant, y, region_of(plant, y), 1e-3, float(omega), m, 1, j, _tokens(plant, j))
 
 
 def staircase_phasor(amp: float, m: int) -> complex:
@@ -346,7 +383,7 @@ def run_stepped_sine(rig, config: SteppedSineConfig, progress=None) -> SteppedSi
                                                          config, rig.nonlinearity.gap, jacobian)
                 r = region_of(plant, y)
                 r, per, stuck = _periods(plant, y, r, float(level), float(omega), m,
-                                         int(config.measure_periods), force_dof - 1)
+                                         int(config.measure_periods), force_dof - 1, _tokens(plant, force_dof - 1))
                 if not ok:
                     dropped += 1
                     continue

@@ -1,11 +1,13 @@
-"""Compile the closed-loop kernels into numba's on-disk cache ahead of ``recepfl simulate``.
+"""Compile the numba kernels into numba's on-disk cache ahead of ``recepfl simulate`` and ``synth``.
 
 ``python -m recepfl.closedloop.warmup RIG.toml`` runs a few samples of every kernel the
 simulate stage uses on the rig's size, hammer DOF and actuated DOFs (the flat kernel of the ideal loop, the generic kernel
-of a loop with a filter, the continuous kernel of the open loop), so that ``make report`` can
-compile them in the background while the first stages (import, fit, sweep) run: the simulate
-stage then loads them from the cache. Nothing is written but numba's cache; the result of the
-short runs is thrown away.
+of a loop with a filter, the continuous kernel of the open loop) and one period of the stepped
+sine of ``recepfl synth --stepped-sine`` (:func:`recepfl.steppedsynth.warm_up`), so that
+``make report`` compiles each of them once, in a job of its own beside the first stages (import,
+fit, sweep): the simulate and synth stages wait for it and load them from the cache. The plant's
+step (``recepfl.plantstep``) is compiled once here for all of them. Nothing is written but
+numba's cache; the result of the short runs is thrown away.
 """
 
 from __future__ import annotations
@@ -16,8 +18,8 @@ import numpy as np
 
 
 def warm(rig) -> None:
-    """Run every closed-loop kernel a few samples on ``rig`` (compiles or loads each once)."""
-    from .. import control
+    """Run every kernel a few samples on ``rig`` (compiles or loads each once)."""
+    from .. import control, steppedsynth
     from ..modal import fit_dynamic_stiffness
     from .config import HammerConfig, SimSetup
     from .hits import prepare, run_open_loop, simulate_hits
@@ -33,6 +35,7 @@ def warm(rig) -> None:
         setup = prepare(SimSetup(rig, dyn, loop, hammer=hammer, actuated=actuated))
         simulate_hits(setup, setup.controller(16.0, 0.1))
     run_open_loop(prepare(SimSetup(rig, dyn, control.LoopConfig(), hammer=hammer)))
+    steppedsynth.warm_up(rig)
 
 
 def main(argv: list[str]) -> int:
