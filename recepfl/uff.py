@@ -280,6 +280,7 @@ def _record(path: Path, index: int, dset: dict) -> Record:
         denominator_units=str(dset.get("orddenom_axis_units_lab", "")).strip(),
         binary=bool(dset.get("binary", 0)),
         extra={"abscissa_type": int(dset.get("abscissa_spec_data_type", 0)),
+               "abscissa_label": str(dset.get("abscissa_axis_units_lab", "")).strip(),
                "ordinate_label": str(dset.get("ordinate_axis_lab", "")).strip(),
                "response_name": str(dset.get("rsp_ent_name", "")).strip(),
                "id2": str(dset.get("id2", "")).strip(),

@@ -49,6 +49,18 @@ def describe_file(path: str | Path) -> dict:
     }
 
 
+def unlabelled_axis(path, records: list[Record]) -> str | None:
+    """A warning line for the FRF and time records of one file whose abscissa carries no unit
+    label: taken as Hz (time: s); rad/s or ms read so would put every mode 2π or 1000 × off."""
+    bare = [r for r in records if r.func_type in (FUNC_FRF, FUNC_TIME)
+            and units.is_absent(r.extra.get("abscissa_label", "Hz"))]
+    if not bare:
+        return None
+    kinds = sorted({"Hz" if r.func_type == FUNC_FRF else "s" for r in bare})
+    return (f"{path}: {len(bare)} record(s) carry no abscissa unit label: taken as {' and '.join(kinds)} (an axis in "
+            "rad/s, rpm or ms would put every f_n 2π, 60 or 1000 × off; the numbers cannot tell)")
+
+
 def _describe_sets(set_types):
     names = sorted(set(set_types))
     return ", ".join(str(t) for t in names) if names else "none"
@@ -86,9 +98,9 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
         if not usable:
             names = ", ".join(sorted({uff.FUNC_NAMES.get(k, str(k)) for k in kinds}))
             raise InputFileError(f"{path}: no FRF or time sets (its dataset 58 functions are: {names})")
-        note = unlabelled_units(path, records, info, options)
-        if note:
-            warnings.append(note)
+        for note in (unlabelled_units(path, records, info, options), unlabelled_axis(path, records)):
+            if note:
+                warnings.append(note)
         for r in records:
             if r.func_type == FUNC_FRF:
                 frf_records.append(r)
@@ -161,7 +173,11 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
     entries = []
     coherence_of = {}
     for r in coh_records:
-        coherence_of[(r.path, r.rsp_node, abs(r.rsp_dir), r.ref_node, abs(r.ref_dir))] = r
+        key = (r.path, r.rsp_node, abs(r.rsp_dir), r.ref_node, abs(r.ref_dir))
+        if key in coherence_of:
+            raise DataError(f"{r.where}: a second coherence of this response and reference (the first: "
+                            f"{coherence_of[key].where}): leave one out")
+        coherence_of[key] = r
     for r in frf_records:
         if r.ordinate not in QUANTITY:
             _ordinate_from_label(r, options, warnings)
@@ -171,6 +187,9 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
             warnings.append(f"{r.where}: denominator data type unknown (0), taken as force")
         if r.extra.get("abscissa_type") not in (0, uff.FREQUENCY_AXIS):
             raise DataError(f"{r.where}: FRF abscissa type {r.extra.get('abscissa_type')} is not frequency (18)")
+        if r.data.size > 1 and np.all(r.data == r.data.flat[0]):
+            raise DataError(f"{r.where}: the FRF holds {complex(r.data.flat[0]):g} on every line (a dead channel or an "
+                            "empty export): fix the channel or leave the record out")
         if not np.iscomplexobj(r.data) or not np.any(np.imag(r.data)):
             raise DataError(f"{r.where}: the FRF is real (no imaginary part: a magnitude or dB export?); a modal fit "
                             "needs the complex FRF: export it as real and imaginary parts")

@@ -177,8 +177,43 @@ def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window:
     return freq, H1, coherence
 
 
+def check_channel(r: Record) -> None:
+    """A time record must be evenly sampled and alive: a :class:`DataError` for an abscissa whose
+    samples stray more than 1 % of a step from an even grid (the FFT of H1 assumes one dt) and for
+    a channel that holds one value in every sample (dead, disconnected or an empty export)."""
+    n = r.x.size
+    if n > 2:
+        dt = (r.x[-1] - r.x[0]) / (n - 1)
+        stray = float(np.max(np.abs(r.x - (r.x[0] + dt * np.arange(n)))))
+        if not stray <= 0.01 * abs(dt) + 1e-9 * float(np.max(np.abs(r.x))):
+            raise DataError(f"{r.where}: the time axis is not evenly sampled (a sample {stray / abs(dt):.3g} steps "
+                            f"off an even grid of dt = {dt:g} s): resample the record onto an even time axis")
+    if r.data.size > 1 and np.all(r.data == r.data.flat[0]):
+        kind = "force" if r.ordinate == FORCE else "response"
+        raise DataError(f"{r.where}: the {kind} channel holds {float(r.data.flat[0]):g} in every sample (a dead or "
+                        "disconnected channel): fix the channel or leave this hit out of the file")
+
+
+def repeated_hits(hits: list[list[Record]]) -> None:
+    """A :class:`DataError` for a hit whose force and responses repeat an earlier hit's sample for
+    sample (the same record exported or pasted twice: averaged twice, it fakes coherence)."""
+    import hashlib
+
+    seen: dict[bytes, Record] = {}
+    for hit in hits:
+        digest = hashlib.sha1()
+        for r in hit:
+            digest.update(np.ascontiguousarray(r.data).tobytes())
+        key = digest.digest()
+        if key in seen:
+            raise DataError(f"{hit[0].where}: this hit repeats {seen[key].where} sample for sample (the same record "
+                            "twice): leave the copy out")
+        seen[key] = hit[0]
+
+
 def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) -> list[Entry]:
     hits = group_hits(records)
+    repeated_hits(hits)
     by_input: dict[int, list] = {}
     for hit in hits:
         force_rec = hit[0]
@@ -190,6 +225,7 @@ def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) 
             peak = float(np.max(np.abs(r.data)))
             if peak >= _MAX_SAMPLE:
                 raise DataError(f"{r.where}: a sample of {peak:.3g} is implausible (the H1 sums would overflow)")
+            check_channel(r)
         for r in hit[1:]:
             if r.data.size != n or not np.isclose(r.dx, dt, rtol=1e-6):
                 raise DataError(f"{r.where}: {r.data.size} samples at dt = {r.dx:g} s, but its force record "

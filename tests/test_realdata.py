@@ -1,0 +1,171 @@
+"""The first rule on measured data written by other tools (session 4, wt-realdata): records a careless
+user or another tool's export brings to ``recepfl import`` / ``recepfl fit`` that gave a wrong answer
+with exit 0 before. Each case is built the way other tools write it (pyuff datasets 58, closed-form
+structures) and checked against the answer it should give."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from hypothesis import given, settings, strategies as st
+
+from recepfl import io, uff
+from recepfl.cli import main
+from recepfl.errors import DataError
+from recepfl.uff import Record
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def assert_refused(tmp_path, args, *needles, command="import"):
+    """Exit 1, one ``error:`` line holding every needle, no output file."""
+    out = tmp_path / "out.h5"
+    result = run(command, *args, "-o", out)
+    lines = [line for line in result.output.splitlines() if line.startswith("error:")]
+    assert result.exit_code == 1 and len(lines) == 1, result.output
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+    assert not out.exists()
+    return lines[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# time records: a single-DOF oscillator hit three times (closed-form impulse response)
+# ---------------------------------------------------------------------------------------------
+FS, N = 256.0, 2048
+
+
+def hit_records(scales=(0.6, 1.0, 1.4), edit=None):
+    """Force and displacement records of hits on m = 1 kg, f_n = 10 Hz, ζ = 2 % (one load case each);
+    ``edit(k, kind, record)`` may change hit k's ``"force"`` or ``"response"`` dataset."""
+    t = np.arange(N) / FS
+    wn, zeta = 2 * np.pi * 10, 0.02
+    wd = wn * np.sqrt(1 - zeta**2)
+    impulse = np.exp(-zeta * wn * t) * np.sin(wd * t) / wd
+    records = []
+    for k, scale in enumerate(scales, start=1):
+        force = np.zeros(N)
+        force[0] = scale * FS
+        for kind, data, ordinate in (("force", force, 13), ("response", scale * impulse, 8)):
+            dset = uff.dataset_58(func_type=1, data=data, abscissa_min=0, abscissa_inc=1 / FS, rsp_node=1,
+                                  rsp_dir=3, ordinate=ordinate, load_case=k)
+            records.append(edit(k, kind, dset) if edit else dset)
+    return records
+
+
+def test_the_hits_import(tmp_path):
+    matrix = io.import_files([uff.write(tmp_path / "hits.uff", hit_records())])
+    assert matrix.averages == 3 and not any("abscissa" in w for w in matrix.warnings)
+
+
+@pytest.mark.parametrize("kind", ["force", "response"])
+@pytest.mark.parametrize("value", [0.0, 0.37])
+def test_a_dead_channel_in_one_hit_is_refused(tmp_path, kind, value):
+    # before: a response of zeros averaged in lowered H1 by that hit's share of Σ|F|² (here 28 %),
+    # exit 0; a constant force was called an overload
+    def dead(k, which, dset):
+        if k == 2 and which == kind:
+            dset["data"] = np.full(N, value)
+        return dset
+
+    path = uff.write(tmp_path / "dead.uff", hit_records(edit=dead))
+    assert_refused(tmp_path, [path], "set " + ("3" if kind == "force" else "4"), f"{kind} channel holds {value:g} in "
+                   "every sample", "dead")
+
+
+def test_an_unevenly_sampled_time_record_is_refused(tmp_path):
+    # before: dt taken from the first two samples, the FFT of a drifting clock read as even
+    def drift(k, which, dset):
+        x = np.arange(N) / FS
+        dset.update(abscissa_spacing=0, x=x * (1 + 0.05 * x))
+        return dset
+
+    path = uff.write(tmp_path / "uneven.uff", hit_records(edit=drift))
+    assert_refused(tmp_path, [path], "set 1", "not evenly sampled", "resample")
+
+
+def test_the_same_hit_twice_is_refused(tmp_path):
+    # before: averaged twice (averages 4, coherence of a copy), exit 0
+    records = hit_records()
+    path = uff.write(tmp_path / "twice.uff", records + [dict(r) for r in records[2:4]])
+    assert_refused(tmp_path, [path], "set 7", "repeats", "set 3", "the same record twice")
+
+
+@settings(max_examples=60, deadline=None)
+@given(dt=st.floats(1e-6, 1e3), start=st.floats(-1e3, 1e3), n=st.integers(3, 5000),
+       digits=st.sampled_from([None, 12, 16]))
+def test_even_time_axes_pass_whatever_their_rounding(dt, start, n, digits):
+    # an even axis, stored with 12 or 16 significant digits (ascii 58 writes %20.11e), passes
+    x = start + dt * np.arange(n)
+    if digits:
+        x = np.array([float(f"{v:.{digits - 1}e}") for v in x])
+    record = Record(path="p", index=0, func_type=1, rsp_node=1, rsp_dir=3, ref_node=0, ref_dir=0, ordinate=8,
+                    denominator=0, x=x, data=np.sin(np.arange(n)))
+    io.timerecords.check_channel(record)
+
+
+@settings(max_examples=60, deadline=None)
+@given(dt=st.floats(1e-6, 1e3), n=st.integers(3, 5000), at=st.floats(0, 1), off=st.floats(0.02, 0.5),
+       sign=st.sampled_from([-1, 1]))
+def test_a_sample_two_percent_of_a_step_off_is_refused(dt, n, at, off, sign):
+    x = dt * np.arange(n, dtype=float)
+    k = 1 + int(at * (n - 3))                    # an inner sample: the end points set the grid
+    x[k] += sign * off * dt
+    record = Record(path="p", index=0, func_type=1, rsp_node=1, rsp_dir=3, ref_node=0, ref_dir=0, ordinate=8,
+                    denominator=0, x=x, data=np.sin(np.arange(n)))
+    with pytest.raises(DataError, match="not evenly sampled"):
+        io.timerecords.check_channel(record)
+
+
+# ---------------------------------------------------------------------------------------------
+# FRF records: a column of a two-mode structure, accelerance as analysers export it
+# ---------------------------------------------------------------------------------------------
+FREQ = np.arange(1, 401) * 0.25
+
+
+def accelerance_column(dofs=(1, 2, 3)):
+    """(F, n) accelerance of a 3-mass chain (m 1, 1.5, 2 kg; closed form inv(K − ω²M + iωC)), column 1."""
+    M = np.diag([1.0, 1.5, 2.0])
+    K = 4e4 * np.array([[2.0, -1, 0], [-1, 2.3, -1], [0, -1, 1.6]])
+    C = 2e-4 * K + 0.5 * M
+    w = 2 * np.pi * FREQ
+    H = np.linalg.inv(K[None] - (w**2)[:, None, None] * M + 1j * w[:, None, None] * C)
+    return -(w**2)[:, None] * H[:, [d - 1 for d in dofs], 0]
+
+
+def frf_sets(A, dofs=(1, 2, 3), **changes):
+    return [dict(uff.dataset_58(func_type=4, data=A[:, k], abscissa_min=FREQ[0], abscissa_inc=0.25, rsp_node=d,
+                                rsp_dir=3, ref_node=1, ref_dir=3, ordinate=12, denominator=13, binary=True),
+                 **changes) for k, d in enumerate(dofs)]
+
+
+@pytest.mark.parametrize("value", [0.0, 1e-9 + 1e-9j])
+def test_a_dead_frf_is_refused(tmp_path, value):
+    # before: zeros were "real"; a constant complex record imported, and fit said only "fit error above 0.2"
+    sets = frf_sets(accelerance_column())
+    sets[1]["data"] = np.full(FREQ.size, value, dtype=complex)
+    assert_refused(tmp_path, [uff.write(tmp_path / "dead.uff", sets)], "set 2", "on every line", "dead channel")
+
+
+def test_a_second_coherence_of_one_frf_is_refused(tmp_path):
+    # before: the last one silently replaced the first (and set the automatic band)
+    coherence = [uff.dataset_58(func_type=6, data=np.full(FREQ.size, c), abscissa_min=FREQ[0], abscissa_inc=0.25,
+                                rsp_node=2, rsp_dir=3, ref_node=1, ref_dir=3, ordinate=0) for c in (0.99, 0.2)]
+    path = uff.write(tmp_path / "coh.uff", frf_sets(accelerance_column()) + coherence)
+    assert_refused(tmp_path, [path], "set 5", "second coherence", "set 4")
+
+
+def test_an_unlabelled_abscissa_is_warned_of(tmp_path):
+    # rad/s numbers without a label fitted to modes 2π too high with exit 0 and not a word
+    sets = frf_sets(accelerance_column(), abscissa_axis_units_lab="NONE")
+    result = run("import", uff.write(tmp_path / "bare.uff", sets), "-o", tmp_path / "frf.h5", "--json")
+    assert result.exit_code == 0, result.output
+    warnings = [w for w in json.loads(result.stdout)["warnings"] if "no abscissa unit label" in w]
+    assert len(warnings) == 1 and "3 record(s)" in warnings[0] and "taken as Hz" in warnings[0], warnings
+    labelled = io.import_files([uff.write(tmp_path / "hz.uff", frf_sets(accelerance_column()))])
+    assert not any("abscissa" in w for w in labelled.warnings)
