@@ -213,7 +213,7 @@ def test_dof_map_text_is_a_usage_error_or_the_library_s_map(text):
 
 def test_simulate_names_cases_whose_predicted_pole_misses_the_assignment():
     # the warning's selection: stable cases only, > 20 % in ζ or > 2 % in f_n, worst signed values
-    from recepfl.cli.simulate import _off_assignment
+    from recepfl.api.simulate import off_assignment as _off_assignment
 
     table = {"zeta_assigned": [0.1, 0.1, 0.1, 0.1], "zeta_predicted": [0.0697, 0.11, 0.1, 0.01],
              "fn_assigned": [16.0, 16.0, 16.0, 16.0], "fn_predicted": [16.806, 16.1, 16.5, 16.0],

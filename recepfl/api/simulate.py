@@ -166,6 +166,7 @@ def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop
     results = closedloop.run_matrix(setup, cases, workers=workers, on_done=on_done, controllers=gains)
     open_run = closedloop.run_open_loop(setup) if open_loop else None
     datasets, case_attrs = closedloop.sim_datasets(results, open_run)
+    warn_outcome({k.split("/")[-1]: v for k, v in datasets.items() if k.startswith("sim/summary/")}, setup.design)
     return ClosedLoopResult(in_memory("sim", datasets, {**case_attrs, **attrs}), results=results, setup=setup)
 
 
@@ -196,7 +197,53 @@ def write_simulation(path, rig, controller, matrix=None, *, workers: int | None 
         if open_loop:
             sim.add_open_loop(closedloop.run_open_loop(setup))
         table = sim.finish(len(cases), attrs)
+    warn_outcome(table, setup.design)
     return {"summary": table, "setup": setup, "attrs": attrs["sim"]}
+
+
+#: a predicted pole this far off the assignment (relative ζ, relative f_n) is said in a warning
+ZETA_OFF, FN_OFF = 0.2, 0.02
+
+
+def off_assignment(table) -> tuple | None:
+    """(count, worst Δζ/ζ %, worst Δf_n/f_n %) of the stable predicted cases whose pole misses the
+    assignment by more than ZETA_OFF / FN_OFF; None when none does."""
+    za, zp = np.asarray(table["zeta_assigned"], float), np.asarray(table["zeta_predicted"], float)
+    fa, fp = np.asarray(table["fn_assigned"], float), np.asarray(table["fn_predicted"], float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dz, df = np.where(za > 0, zp / za - 1, 0.0), fp / fa - 1
+    off = np.asarray(table["stable_predicted"], bool) & ((np.abs(dz) > ZETA_OFF) | (np.abs(df) > FN_OFF))
+    if not off.any():
+        return None
+    return int(off.sum()), 100 * dz[off][np.argmax(np.abs(dz[off]))], 100 * df[off][np.argmax(np.abs(df[off]))]
+
+
+def warn_outcome(table, design: str = "paper") -> None:
+    """One-line :class:`~recepfl.errors.RecepflWarning` s on a finished test matrix (``table``: the
+    ``/sim/summary`` columns): cases that diverged, cases the sampled-data analysis predicts unstable
+    (gaps open), and stable cases whose predicted pole misses the assignment by more than ZETA_OFF
+    in ζ or FN_OFF in f_n (the ``design`` does not hold in the loop as built)."""
+    import warnings
+
+    from ..errors import RecepflWarning
+
+    n_cases = len(np.atleast_1d(table["fn_assigned"]))
+    n_div = int(np.sum(table["diverged"]))
+    n_unstable = int(np.sum(~np.asarray(table["stable_predicted"], bool)))
+    if n_div:
+        warnings.warn(f"{n_div} of {n_cases} case(s) diverged (flagged in /sim/summary/diverged)", RecepflWarning,
+                      stacklevel=3)
+    if n_unstable:
+        warnings.warn(f"{n_unstable} case(s) are predicted unstable by the sampled-data analysis (gaps open)",
+                      RecepflWarning, stacklevel=3)
+    off = off_assignment(table)
+    if off:
+        hint = ("--design compensated places the pole of the loop as built" if design == "paper"
+                else "check the loop settings against the design's")
+        warnings.warn(f"{off[0]} of {n_cases} case(s): the sampled-data prediction puts the pole more than "
+                      f"{100 * ZETA_OFF:g} % off the assigned ζ or {100 * FN_OFF:g} % off f_n (up to {off[1]:+.0f} % "
+                      f"in ζ, {off[2]:+.1f} % in f_n): the {design} design does not hold in this loop; {hint}",
+                      RecepflWarning, stacklevel=3)
 
 
 def _prepared(rig, controller, matrix, workers, open_loop, zerodyn, below_gap, on_designed, streamed=False):

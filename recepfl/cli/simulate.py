@@ -80,18 +80,6 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     n_cases = len(cases)
     n_div = int(table["diverged"].sum())
     n_sat = int(table["saturated"].sum())
-    n_unstable = int((~table["stable_predicted"]).sum())
-    if n_div:
-        warn(f"{n_div} of {n_cases} case(s) diverged (flagged in /sim/summary/diverged)")
-    if n_unstable:
-        warn(f"{n_unstable} case(s) are predicted unstable by the sampled-data analysis (gaps open)")
-    off = _off_assignment(table)
-    if off:
-        hint = ("--design compensated places the pole of the loop as built" if design_kind == "paper"
-                else "check the loop settings against the design's")
-        warn(f"{off[0]} of {n_cases} case(s): the sampled-data prediction puts the pole more than "
-             f"{100 * ZETA_OFF:g} % off the assigned ζ or {100 * FN_OFF:g} % off f_n (up to {off[1]:+.0f} % in ζ, "
-             f"{off[2]:+.1f} % in f_n): the {design_kind} design does not hold in this loop; {hint}")
     if as_json:
         rows = [{k: table[k][i] for k in table} for i in range(n_cases)]
         emit_json({"output": output, "cases": n_cases, "saturated": n_sat, "diverged": n_div,
@@ -110,21 +98,3 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
                    f"{row['zeta_identified'] / row['zeta_assigned'] - 1 if row['zeta_assigned'] > 0 else float('nan'):+10.1%} "
                    f"{row['zeta_logdec']:12.4f} | {'yes' if row['saturated'] else ' no'} {row['max_abs_u']:8.2f}{flag}")
 
-
-#: a predicted pole this far off the assignment (relative ζ, relative f_n) is said in a warning
-ZETA_OFF, FN_OFF = 0.2, 0.02
-
-
-def _off_assignment(table) -> tuple | None:
-    """(count, worst Δζ/ζ %, worst Δf_n/f_n %) of the stable predicted cases whose pole misses the
-    assignment by more than ZETA_OFF / FN_OFF; None when none does."""
-    import numpy as np
-
-    za, zp = np.asarray(table["zeta_assigned"], float), np.asarray(table["zeta_predicted"], float)
-    fa, fp = np.asarray(table["fn_assigned"], float), np.asarray(table["fn_predicted"], float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        dz, df = np.where(za > 0, zp / za - 1, 0.0), fp / fa - 1
-    off = np.asarray(table["stable_predicted"], bool) & ((np.abs(dz) > ZETA_OFF) | (np.abs(df) > FN_OFF))
-    if not off.any():
-        return None
-    return int(off.sum()), 100 * dz[off][np.argmax(np.abs(dz[off]))], 100 * df[off][np.argmax(np.abs(df[off]))]
