@@ -303,7 +303,7 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
          dynamic_stiffness_band, window_decay, window_quantity, quantity, coherence, force_spectrum, refine,
          max_error, method, where) -> FitResult:
     from .band import automatic_band, line_weight, quantity_power
-    from .passivity import check_driving_points, not_passive_message, polarity_message
+    from .passivity import check_driving_points, not_passive_message, polarity_message, quantity_mismatch
 
     tolerances = tolerances or Tolerances()
     if method not in ("lscf", "rfp"):
@@ -428,6 +428,13 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
                        f"{band[0]:g}–{band[1]:g} Hz ({poles.size} modes): choose the band with --band FMIN FMAX, "
                        "then --max-order or --near F1,F2,...")
 
+    off, turned = quantity_mismatch(poles, constants.residues)
+    if off.size:
+        names = ", ".join(f"H{out_dofs[k // in_dofs.size]},{in_dofs[k % in_dofs.size]}" for k in off[:6])
+        raise FitError(f"{where}{off.size} FRF(s) ({names}{', …' if off.size > 6 else ''}) have residues about "
+                       f"{np.median(turned):.0f}° off those of a receptance in every mode: of another quantity than "
+                       "their records say (a velocity stored as acceleration, or the reverse); give those records "
+                       "their ordinate type (8, 11, 12) and import again")
     check = check_driving_points(poles, residue_measured, out_dofs, in_dofs)
     if check.inverted:
         raise FitError(polarity_message(check, where))

@@ -100,3 +100,38 @@ def not_passive_message(check: DrivingPointCheck) -> str:
     parts = [f"H{d},{d} at {', '.join(f'{f:.4g}' for f in fs)} Hz" for d, fs in check.not_passive.items()]
     return ("negative modal mass (Im H > 0) at " + "; ".join(parts) + ": sensor and hammer not collocated, or "
             "those modes poorly fitted; no dynamic stiffness written (modes only)")
+
+
+#: an FRF whose residues lie this far (degrees) from the ±90° of a receptance in every mode it shows
+QUANTITY_PHASE = 60.0
+
+
+def quantity_mismatch(poles, residues) -> tuple[np.ndarray, np.ndarray]:
+    """FRFs whose residues are about 90° off those of a receptance in every mode: of another quantity.
+
+    A receptance residue of a mode of light or proportional damping, R = ψ ψᵀ / (2i m ω_d), is
+    imaginary (±90°; the sign is the shape's). An FRF of one power of iω more or less than its
+    record says (a velocity stored as acceleration, a mobility as accelerance) was converted with
+    the wrong power: its residues are multiplied by λ^{±1} ≈ ±iω_d, turned by 90° — real. A
+    record of the right quantity stays within a few degrees (the real beam: 5°; the five hammer
+    hits: 21°; complex modes of weak entries more, but not in every mode).
+
+    Parameters
+    ----------
+    poles : (P,) complex;  residues : (P, K) complex receptance residues of K FRFs
+
+    Returns
+    -------
+    (indices, deviation) : the FRFs (into K) off by more than ``QUANTITY_PHASE`` in every one of at
+    least two modes they show (peak |R|/σ ≥ 10 % of their strongest), and each one's median deviation
+    in degrees.
+    """
+    poles = np.asarray(poles, dtype=complex)
+    residues = np.asarray(residues, dtype=complex).reshape(poles.size, -1)
+    height = np.abs(residues) / np.maximum(-poles.real, np.finfo(float).tiny)[:, None]      # (P, K)
+    seen = height >= 0.1 * np.maximum(height.max(axis=0, keepdims=True), np.finfo(float).tiny)
+    deviation = np.abs((np.degrees(np.angle(residues / 1j)) + 90.0) % 180.0 - 90.0)        # 0 for ±90°
+    off = np.all((deviation > QUANTITY_PHASE) | ~seen, axis=0) & (seen.sum(axis=0) >= 2)
+    indices = np.flatnonzero(off)
+    median = np.array([np.median(deviation[seen[:, k], k]) for k in indices])
+    return indices, median

@@ -128,11 +128,23 @@ def test_a_sample_two_percent_of_a_step_off_is_refused(dt, n, at, off, sign):
 FREQ = np.arange(1, 401) * 0.25
 
 
+CHAIN_M = np.diag([1.0, 1.5, 2.0])
+CHAIN_K = 4e4 * np.array([[2.0, -1, 0], [-1, 3.3, -1], [0, -1, 2.6]])
+CHAIN_C = 2e-4 * CHAIN_K + 0.5 * CHAIN_M
+
+
+def chain_fn():
+    """f_n of the chain from the eigenvalues of its state matrix (independent of the fit)."""
+    n = 3
+    A = np.block([[np.zeros((n, n)), np.eye(n)],
+                  [-np.linalg.solve(CHAIN_M, CHAIN_K), -np.linalg.solve(CHAIN_M, CHAIN_C)]])
+    lam = np.linalg.eigvals(A)
+    return np.sort(np.abs(lam[lam.imag > 0])) / (2 * np.pi)
+
+
 def accelerance_column(dofs=(1, 2, 3)):
     """(F, n) accelerance of a 3-mass chain (m 1, 1.5, 2 kg; closed form inv(K − ω²M + iωC)), column 1."""
-    M = np.diag([1.0, 1.5, 2.0])
-    K = 4e4 * np.array([[2.0, -1, 0], [-1, 2.3, -1], [0, -1, 1.6]])
-    C = 2e-4 * K + 0.5 * M
+    M, K, C = CHAIN_M, CHAIN_K, CHAIN_C
     w = 2 * np.pi * FREQ
     H = np.linalg.inv(K[None] - (w**2)[:, None, None] * M + 1j * w[:, None, None] * C)
     return -(w**2)[:, None] * H[:, [d - 1 for d in dofs], 0]
@@ -169,3 +181,27 @@ def test_an_unlabelled_abscissa_is_warned_of(tmp_path):
     assert len(warnings) == 1 and "3 record(s)" in warnings[0] and "taken as Hz" in warnings[0], warnings
     labelled = io.import_files([uff.write(tmp_path / "hz.uff", frf_sets(accelerance_column()))])
     assert not any("abscissa" in w for w in labelled.warnings)
+
+
+# ---------------------------------------------------------------------------------------------
+# fit: an FRF of another quantity than its record says
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("which", [[2], [0, 1, 2]])
+def test_an_frf_of_another_quantity_than_declared_is_refused(tmp_path, which):
+    # accelerance data in records of ordinate type 11 (velocity): import divides by iω instead of
+    # −ω², the same poles fit with a fit error of 1e-15 and exit 0 — f_n and ζ right, every residue
+    # of those FRFs turned by 90° (mode shapes, modal masses and any dynamic stiffness wrong)
+    sets = frf_sets(accelerance_column())
+    for k in which:
+        sets[k].update(ordinate_spec_data_type=11, ordinate_axis_units_lab="m/s")
+    frf = tmp_path / "frf.h5"
+    assert run("import", uff.write(tmp_path / "mixed.uff", sets), "-o", frf).exit_code == 0
+    names = ", ".join(f"H{k + 1},1" for k in which)
+    assert_refused(tmp_path, [frf], f"{len(which)} FRF(s) ({names})", "another quantity", "ordinate type",
+                   command="fit")
+    right = tmp_path / "right.h5"
+    assert run("import", uff.write(tmp_path / "right.uff", frf_sets(accelerance_column())), "-o", right).exit_code == 0
+    result = run("fit", right, "-o", tmp_path / "modal.h5", "--json")
+    assert result.exit_code == 0, result.output
+    fn = [m["fn"] for m in json.loads(result.stdout)["modes"]]
+    np.testing.assert_allclose(fn, chain_fn(), rtol=1e-6)

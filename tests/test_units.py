@@ -219,7 +219,9 @@ def test_unlabelled_records_are_si_with_a_warning_unless_the_file_says_si(tmp_pa
     np.testing.assert_allclose(store.read(tmp_path / "frf.h5", "frf")["frf/H"][:, 0, 0], H, rtol=1e-9)
     path, H = _unlabelled_file(tmp_path, 1.0, (1, "SI", 1.0, 1.0))
     code, text = run("import", path, "-o", tmp_path / "b.h5")
-    assert code == 0 and "warning" not in text, text
+    # pyuff's prepare_58 leaves the abscissa unlabelled: that warning alone remains
+    assert code == 0 and [line for line in text.splitlines() if line.startswith("warning")
+                          and "no abscissa unit label" not in line] == [], text
 
 
 def test_csv_units_header_line(tmp_path):
