@@ -326,9 +326,7 @@ def exact_zero_dynamics_poles(model, nonlinearity: GapDescribingFunction, amplit
         c = float(nonlinearity.friction.equivalent_damping(x, omega)) if omega else 0.0
         return invariant_zeros(realisation, actuated, dof, k, c)
 
-    start = _upper_zeros(solve(X[order[0]], 0.0))
-    if start.size == 0:
-        raise DataError("the actuated channels have no zeros: the zero dynamics are empty")
+    start = _upper_zeros(solve(X[order[0]], 0.0))     # none: (A, 0) (the real zeros: real_zeros_in_band)
     branches = start.copy()
     poles = np.full((X.size, start.size), np.nan + 0j)
     for a in order:
@@ -352,6 +350,66 @@ def exact_zero_dynamics_poles(model, nonlinearity: GapDescribingFunction, amplit
             poles[a, k] = lam
             branches[k] = lam
     return poles
+
+
+def in_band_branches(poles, band) -> tuple[np.ndarray, int]:
+    """The zero-dynamics branches (A, Z) that the fitted model can speak for, and how many other
+    zeros were dropped (the most at any amplitude).
+
+    Kept: the branches within the fitted ``band`` (Hz, |λ|/2π). Residues that are not exactly
+    rank one (a fit of all 0–64 Hz of the sample data) and lower residual terms add invariant
+    zeros near 0 and far above the band (≈ 0.05 Hz, 12 kHz): artefacts of the truncated modal
+    model, not zero-dynamics modes (their |Re λ| ≈ 10⁻⁵ rad/s decided the verdict's margin and
+    smallest damping ratio). Real zeros never reach here: :func:`real_within_roundoff` makes
+    them real, the branches are the zeros with Im > 0, and :func:`real_zeros_in_band` judges the
+    real ones (docs/robust.md).
+    """
+    poles = np.asarray(poles, complex)
+    fmin, fmax = band
+    with np.errstate(invalid="ignore"):
+        hz = np.abs(poles) / (2 * np.pi)
+        mode = (hz >= fmin) & (hz <= fmax)
+    other = np.isfinite(poles) & ~mode
+    kept = np.where(mode, poles, np.nan + 0j)
+    columns = np.isfinite(kept).any(axis=0)
+    return kept[:, columns], int(other.sum(axis=1).max()) if poles.size else 0
+
+
+def real_zeros_in_band(model, nonlinearity, amplitudes, actuated, band) -> np.ndarray:
+    """Largest real invariant zero (rad/s) within ``band`` (|z|/2π in Hz) at each amplitude; −inf
+    where there is none.
+
+    A real zero is a non-oscillating zero-dynamics mode, e^{zt}: one with z > 0 makes the zero
+    dynamics unstable although every branch with Im > 0 decays (a non-minimum-phase pair: the
+    actuated DOF measured elsewhere than it is driven, a driving-point modal constant of the
+    wrong sign). The static part N_K(X) of eq (11) is fed back at the nonlinear DOF; the
+    friction's equivalent damping h(X)/ω has no frequency to act at and is left out.
+
+    Parameters
+    ----------
+    model : ModalModel
+    nonlinearity : GapDescribingFunction (``dof`` from 0), or None
+    amplitudes : (A,) m
+    actuated : indices (from 0) of the actuated DOFs
+    band : (fmin, fmax) Hz
+
+    Returns
+    -------
+    (A,) float
+    """
+    X = check_amplitudes(amplitudes)
+    realisation = state_space(model)
+    out = np.full(X.size, -np.inf)
+    for a, x in enumerate(X):
+        if nonlinearity is None:
+            zeros = invariant_zeros(realisation, actuated)
+        else:
+            k = float(nonlinearity.stiffness.describing_function(x))
+            zeros = invariant_zeros(realisation, actuated, nonlinearity.dof, k, 0.0)
+        real = zeros[(zeros.imag == 0) & (np.abs(zeros) >= 2 * np.pi * band[0]) & (np.abs(zeros) <= 2 * np.pi * band[1])]
+        if real.size:
+            out[a] = float(real.real.max())
+    return out
 
 
 # ------------------------------------------------------------------ the paper's: RFP fit
@@ -479,6 +537,10 @@ class ZeroDynamics:
     rfp_damping_difference : max |Δζ| between fit and exact poles (``both``), else NaN
     residue_rank_defect : largest singular value dropped from a residue (relative), see
         :data:`RESIDUE_RANK_RTOL`
+    zeros_outside_band : invariant zeros outside the frequency grid (the most at any amplitude),
+        left out of ``poles`` and the verdict (:func:`in_band_branches`: artefacts of the truncated model)
+    real_zero_max : rad/s, the largest real zero within the grid over amplitude (−inf: none);
+        ≥ 0 makes the verdict unstable (:func:`real_zeros_in_band`)
     """
 
     amplitudes: np.ndarray
@@ -494,6 +556,8 @@ class ZeroDynamics:
     rfp_frequency_difference: float = np.nan
     rfp_damping_difference: float = np.nan
     residue_rank_defect: float = 0.0
+    zeros_outside_band: int = 0
+    real_zero_max: float = -np.inf
 
     def to_datasets(self) -> dict[str, np.ndarray]:
         """The ``/zerodyn`` datasets of the contract (plus ``dofs``, ``poles_rfp``, ``fit_error``)."""
@@ -523,6 +587,8 @@ class ZeroDynamics:
             "rfp_frequency_difference": self.rfp_frequency_difference,
             "rfp_damping_difference": self.rfp_damping_difference,
             "residue_rank_defect": self.residue_rank_defect,
+            "zeros_outside_band": int(self.zeros_outside_band),
+            "real_zero_max": float(self.real_zero_max),
         }
 
 
@@ -543,6 +609,10 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
     n_modes : pole pairs of the fit; default P − m (modes of the model minus actuated DOFs)
     band : (fmin, fmax) Hz of the fit, default the whole grid
     progress : callable(str) for progress lines, or None
+
+    The verdict is over the poles within the frequency grid (the model's band: it speaks for
+    nothing outside it; the zeros outside are counted in ``zeros_outside_band``), and a real
+    zero within the grid in the right half-plane makes it unstable.
     """
     if method not in METHODS:
         raise DataError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
@@ -561,12 +631,14 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
         raise FitError(f"the fit band {band[0]:g}–{band[1]:g} Hz holds no frequency line "
                        f"(the grid spans {freq.min():g}–{freq.max():g} Hz)")
     H_zd = zero_dynamics_receptance(H_nl, actuated)
+    grid = (float(freq.min()), float(freq.max()))     # the lines the model was fitted on: what it speaks for
+    dropped = 0
     free = normal_form_order(n, actuated)[len(actuated):]
     exact = None
     if method in ("exact", "both"):
         if progress:
             progress(f"zerodyn: invariant zeros at {X.size} amplitudes")
-        exact = exact_zero_dynamics_poles(model, nonlinearity, X, actuated)
+        exact, dropped = in_band_branches(exact_zero_dynamics_poles(model, nonlinearity, X, actuated), grid)
     fitted = errors = None
     if method in ("rfp", "both"):
         if n_modes is None:          # clamping m DOFs of a P-mode model leaves P − m modes
@@ -575,16 +647,26 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
             progress(f"zerodyn: rational fraction fits of {n_modes} modes at {X.size} amplitudes")
         fitted, errors = rfp_zero_dynamics_poles(freq, H_zd, n_modes, band, progress)
     freq_diff = damp_diff = np.nan
-    if exact is not None and fitted is not None:
+    if exact is not None and fitted is not None and exact.shape[1]:
         fitted = match_poles(exact, fitted)
         with np.errstate(invalid="ignore"):
             freq_diff = float(np.nanmax(np.abs(np.abs(fitted) / np.abs(exact) - 1)))
             damp_diff = float(np.nanmax(np.abs(fitted.real / np.abs(fitted) - exact.real / np.abs(exact))))
+    if exact is None:
+        fitted, dropped = in_band_branches(fitted, grid)
     poles = exact if exact is not None else fitted
+    real = real_zeros_in_band(model, nonlinearity, X, actuated, grid) if exact is not None else np.full(X.size, -np.inf)
+    if not np.isfinite(poles).any() and not np.isfinite(real).any():
+        raise DataError(f"no zero-dynamics pole of the model lies within its band {grid[0]:g}–{grid[1]:g} Hz "
+                        f"({dropped} zero(s) of the truncated model outside it): the clamped structure has no "
+                        "mode the measurement reached")
+    verdict = stability_verdict(X, np.hstack([poles, real.astype(complex)[:, None]]) if np.isfinite(real).any()
+                                else poles)
     return ZeroDynamics(
         amplitudes=X, freq=np.asarray(freq, float), H=H_zd, dofs=np.asarray(model.dofs)[free],
         actuated_dofs=np.asarray(model.dofs)[actuated], poles=poles, poles_rfp=fitted, fit_error=errors,
-        verdict=stability_verdict(X, poles), method=method,
+        verdict=verdict, method=method,
         rfp_frequency_difference=freq_diff, rfp_damping_difference=damp_diff,
-        residue_rank_defect=residue_rank_defect(model),
+        residue_rank_defect=residue_rank_defect(model), zeros_outside_band=dropped,
+        real_zero_max=float(real.max()),
     )

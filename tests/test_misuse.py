@@ -54,3 +54,68 @@ def test_the_library_s_simulate_warns_of_a_design_that_does_not_hold(short_rig):
     with warnings.catch_warnings():
         warnings.simplefilter("error", RecepflWarning)        # a design that holds: no word
         recepfl.simulate(rig, good, open_loop=False)
+
+
+# ---- zero dynamics: the verdict over what the model speaks for, real zeros judged
+
+ZD_FREQ = np.linspace(3.7, 63.7, 600)
+
+
+def _zero_dynamics(model, dof, actuated=(1,)):
+    import recepfl
+    from recepfl.api import ModalFit
+    from recepfl.api.base import in_memory
+
+    modal = ModalFit(in_memory("modal", to_datasets(model, ZD_FREQ)))
+    sweep = recepfl.sweep(modal, recepfl.GapFriction(dof=dof, gap=35e-6, k2=1722.6, eps=0.3954),
+                          amplitudes=[1e-5, 1e-4, 1e-3])
+    return recepfl.zero_dynamics(sweep, actuated=list(actuated))
+
+
+def test_the_zero_dynamics_verdict_is_not_decided_by_artefact_zeros_outside_the_band():
+    # a 2-DOF chain (m 1.4, 0.9 kg; C = 2e-4 K) fitted with a lower residual, as `recepfl fit` does on
+    # its synthesised test: the residual's invariant zeros near 0.03 Hz (Re ≈ -3e-6 rad/s) set the
+    # margin and the smallest damping ratio (0.002 %) of a zero dynamics whose one mode is DOF 2
+    # clamped at DOF 1: m2 s² + c22 s + k22 (closed form: 11.001 Hz, Re = -c22 / 2 m2 = -0.4778 rad/s)
+    from recepfl.modal import ModalModel
+
+    M, K = np.diag([1.4, 0.9]), np.array([[4000.0, -1500.0], [-1500.0, 4300.0]])
+    exact = modal_from_mck(M, 2e-4 * K, K)
+    lower = np.array([[9.74e-6, 6.50e-6], [6.50e-6, -6.45e-6]], complex)   # two/modal.h5's
+    zd = _zero_dynamics(ModalModel(exact.poles, exact.residues, np.array([1, 2]), lower=lower), dof=1)
+    assert zd.result.zeros_outside_band >= 1
+    pole = zd.result.poles[0]
+    assert pole.shape == (1,) and abs(pole[0]) / (2 * np.pi) == pytest.approx(np.sqrt(4300 / 0.9) / (2 * np.pi), rel=2e-3)
+    assert zd.stable and zd.margin == pytest.approx(2e-4 * 4300 / (2 * 0.9), rel=2e-2)
+    assert zd.result.verdict["min_damping_ratio"] == pytest.approx(2e-4 * 4300 / (2 * 0.9) / np.sqrt(4300 / 0.9), rel=2e-2)
+
+
+def test_a_real_zero_in_the_right_half_plane_makes_the_zero_dynamics_unstable():
+    # the actuated DOF measured where it is not driven (rank-one residues u vᵀ with u ≠ v): the
+    # driving-point modal constants of the two modes have opposite signs and H11 has a real zero
+    # in the band at +75 rad/s: e^{75 t}. It was left out (only zeros with Im > 0 were branches),
+    # and the zero dynamics were called STABLE with a margin of 0.75 rad/s.
+    from recepfl.modal import ModalModel
+
+    w, z = 2 * np.pi * np.array([7.0, 12.0]), np.array([0.01, 0.01])
+    poles = -z * w + 1j * w * np.sqrt(1 - z**2)
+    u = [np.array([1.0, 0.8]), np.array([1.2247, -0.6])]
+    v = [np.array([1.0, 0.8]), np.array([-1.2247, -0.6])]
+    residues = np.array([np.outer(a, b) / (2j * p.imag) for a, b, p in zip(u, v, poles)])
+    model = ModalModel(poles, residues, np.array([1, 2]))
+    # independent: the zeros of H11(s) = Σ r/(s - p) + r*/(s - p*) from its numerator polynomial
+    numerator = np.zeros(1, complex)
+    for j in range(2):
+        for r, p in ((residues[j, 0, 0], poles[j]), (np.conj(residues[j, 0, 0]), np.conj(poles[j]))):
+            others = [q for k in range(2) for q in (poles[k], np.conj(poles[k])) if q != p]
+            numerator = np.polyadd(numerator, r * np.poly(others))
+    roots = np.roots(numerator)
+    rhp = roots[(np.abs(roots.imag) < 1e-6 * np.abs(roots)) & (roots.real > 0)].real
+    assert rhp.size == 1 and 2 * np.pi * 3.7 < rhp[0] < 2 * np.pi * 63.7
+    from recepfl.errors import RecepflWarning
+
+    with pytest.warns(RecepflWarning, match="only real poles in the band"):   # the RFP fit assumes a mode
+        zd = _zero_dynamics(model, dof=1)        # the nonlinearity at the clamped DOF: H11's zeros
+    assert not zd.stable
+    assert zd.result.real_zero_max == pytest.approx(rhp[0], rel=1e-6)
+    assert zd.margin == pytest.approx(-rhp[0], rel=1e-6)

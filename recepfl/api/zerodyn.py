@@ -132,7 +132,10 @@ def zero_dynamics(sweep, actuated=(1,), method: str = "both", modes: int | None 
                                    progress=progress)
     if method == "both" and not result.rfp_frequency_difference <= AGREEMENT:
         message = (f"fit and exact zero-dynamics poles differ by {100 * result.rfp_frequency_difference:.2f} % "
-                   f"in frequency (more than {100 * AGREEMENT:.1f} %): check the fit band and order")
+                   f"in frequency (more than {100 * AGREEMENT:.1f} %): check the fit band and order"
+                   if result.poles.shape[1] else
+                   "the exact zero dynamics have only real poles in the band, the rational fraction fit "
+                   f"assumes {result.poles_rfp.shape[1]} oscillating mode(s): its poles are not compared")
         if warn is None:
             import warnings
 

@@ -42,7 +42,8 @@ def command(sweep_file, output, actuated_dofs, method, rfp_modes, band, fail_uns
                "method": method, "amplitudes": int(result.amplitudes.size),
                "fn_range": [[float(np.nanmin(c)), float(np.nanmax(c))] for c in fn.T],
                "rfp_frequency_difference": result.rfp_frequency_difference,
-               "rfp_damping_difference": result.rfp_damping_difference}
+               "rfp_damping_difference": result.rfp_damping_difference,
+               "zeros_outside_band": result.zeros_outside_band, "real_zero_max": result.real_zero_max}
     if as_json:
         emit_json(summary)
     else:
@@ -52,6 +53,12 @@ def command(sweep_file, output, actuated_dofs, method, rfp_modes, band, fail_uns
                    f"smallest damping ratio {100 * v['min_damping_ratio']:.3f} % at X = {v['min_damping_amplitude']:.4g} m")
         for k, (lo, hi) in enumerate(summary["fn_range"], 1):
             click.echo(f"  pole {k}: {lo:.4f}–{hi:.4f} Hz over amplitude")
+        if result.zeros_outside_band:
+            click.echo(f"  {result.zeros_outside_band} invariant zero(s) outside the band {result.freq.min():.4g}–"
+                       f"{result.freq.max():.4g} Hz left out (artefacts of the truncated modal model)")
+        if result.real_zero_max >= 0:
+            click.echo(f"  a real zero in the right half-plane at {result.real_zero_max:.4g} rad/s "
+                       "(non-minimum phase: is the actuated DOF measured where it is driven?)")
         if method == "both":
             click.echo(f"  fit vs exact: {100 * result.rfp_frequency_difference:.3f} % in frequency, "
                        f"{100 * result.rfp_damping_difference:.3f} %-points in damping")

@@ -285,6 +285,9 @@ def verdicts(study: Study, tables: dict | None = None) -> list[Verdict]:
                 f"{1e3 * worst:.4g} mm, margin {-max_re:.4g} rad/s")
         if attrs.get("min_damping_ratio") is not None:
             text += f", least damping ratio {100 * float(attrs['min_damping_ratio']):.3g} %"
+        if float(attrs.get("real_zero_max", -np.inf)) >= 0:
+            text += (f"; a real zero-dynamics pole in the right half-plane at {float(attrs['real_zero_max']):.4g} rad/s "
+                     "(non-minimum phase: is the actuated DOF measured where it is driven?)")
         zd_table = tables.get("zero_dynamics_per_amplitude")
         if zd_table is not None and "rfp_vs_exact_max_rel_diff" in zd_table:
             diff = zd_table["rfp_vs_exact_max_rel_diff"].to_numpy(float)

@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import RecepflError
 from ..fit import fit_frf
 from ..stabilisation import Tolerances
-from ..zerodyn import exact_zero_dynamics_poles
+from ..zerodyn import exact_zero_dynamics_poles, in_band_branches, real_zeros_in_band
 
 #: a sample whose mode moved farther than this (relative f_n) from the nominal one lost that mode
 MODE_TOLERANCE = 0.05
@@ -91,28 +91,6 @@ def fields(problem: Problem) -> dict:
     return out
 
 
-def in_band_branches(poles, band) -> tuple[np.ndarray, int]:
-    """The zero-dynamics branches (A, Z) that the fitted model can speak for, and how many other
-    zeros were dropped (the most at any amplitude).
-
-    Kept: the branches within the fitted ``band`` (Hz, |λ|/2π). Residues that are not exactly
-    rank one (a fit of all 0–64 Hz of the sample data) and lower residual terms add invariant
-    zeros near 0 and far above the band (≈ 0.05 Hz, 12 kHz): artefacts of the truncated modal
-    model, not zero-dynamics modes. Real zeros (one more, far out, when the residues do not sum
-    to zero) never reach here: :func:`recepfl.zerodyn.real_within_roundoff` makes them real, and
-    the branches are the zeros with Im > 0 (docs/robust.md).
-    """
-    poles = np.asarray(poles, complex)
-    fmin, fmax = band
-    with np.errstate(invalid="ignore"):
-        hz = np.abs(poles) / (2 * np.pi)
-        mode = (hz >= fmin) & (hz <= fmax)
-    other = np.isfinite(poles) & ~mode
-    kept = np.where(mode, poles, np.nan + 0j)
-    columns = np.isfinite(kept).any(axis=0)
-    return kept[:, columns], int(other.sum(axis=1).max()) if poles.size else 0
-
-
 def _empty(problem: Problem) -> dict:
     fill = {float: np.nan, complex: np.nan + 0j, bool: False, int: -1}
     return {name: np.full(shape, fill[dtype], dtype=dtype) for name, (shape, dtype) in fields(problem).items()}
@@ -162,18 +140,22 @@ def _evaluate(problem: Problem, H, out: dict) -> None:
     out["fit_error"] = np.array(float(np.max(result.fit_error)))
     out["m"][:], out["c"][:], out["k"][:] = m, c, k
     if problem.nonlinearity is not None or problem.n_zero:
+        band = problem.fit.band or (problem.source.freq[0], problem.source.freq[-1])
         zd, dropped = in_band_branches(
-            exact_zero_dynamics_poles(model, problem.nonlinearity, problem.amplitudes, problem.actuated),
-            problem.fit.band or (problem.source.freq[0], problem.source.freq[-1]))
+            exact_zero_dynamics_poles(model, problem.nonlinearity, problem.amplitudes, problem.actuated), band)
         out["zd_dropped"] = np.array(dropped)
         Z = min(zd.shape[1], problem.n_zero)
         out["zd_poles"][:, :Z] = zd[:, :Z]
+        # a real zero in the band is a non-oscillating zero-dynamics pole (ζ = ±1), judged too
+        real_zero = real_zeros_in_band(model, problem.nonlinearity, problem.amplitudes, problem.actuated, band)
         found = np.isfinite(zd)
         with np.errstate(invalid="ignore", divide="ignore"):
-            real = np.where(found, zd.real, -np.inf).max(axis=1)
+            real = np.maximum(np.where(found, zd.real, -np.inf).max(axis=1), real_zero)
             zmin = np.where(found, -zd.real / np.abs(zd), np.inf).min(axis=1)
-        out["zd_margin"][:] = np.where(found.any(axis=1), -real, np.nan)
-        out["zd_zeta_min"][:] = np.where(found.any(axis=1), zmin, np.nan)
+            zmin = np.where(np.isfinite(real_zero), np.minimum(zmin, -np.sign(real_zero)), zmin)
+        found = found.any(axis=1) | np.isfinite(real_zero)
+        out["zd_margin"][:] = np.where(found, -real, np.nan)
+        out["zd_zeta_min"][:] = np.where(found, zmin, np.nan)
         if not found.any():
             raise _SampleError("no zero-dynamics pole found at any amplitude")
         out["zd_stable"] = np.array(bool(np.nanmax(-out["zd_margin"]) < 0))
