@@ -81,14 +81,33 @@ class PlantModel:
         return E[:N, :N], E[:N, N:]
 
 
+#: an upper residual (feed-through) at most this fraction of the modes' static compliance on the
+#: actuated columns is left out of the plant model (8e-10 m/N, 2·10⁻⁶ of it, on a fit of the
+#: sample test at its automatic band, whose residual terms are on by default)
+UPPER_NEGLIGIBLE = 1e-3
+
+
+def _check_upper_negligible(model, actuated) -> None:
+    """Refuse an upper residual that is not negligible (:data:`UPPER_NEGLIGIBLE`): sampled, a
+    direct feed-through is not a causal plant."""
+    poles = np.asarray(model.poles, complex)
+    R = np.asarray(model.residues, complex)[:, :, actuated]
+    static = np.abs(np.sum(2 * (-R / poles[:, None, None]).real, axis=0)).max()     # |H(0)| of the modes
+    upper = np.abs(np.asarray(model.upper)[:, actuated]).max()
+    if not upper <= UPPER_NEGLIGIBLE * static:
+        raise DataError(f"the modal model has an upper residual (a direct feed-through, {upper:.3g} m/N, "
+                        f"{upper / static:.2g} of the modes' static compliance) that no sampled plant can hold: "
+                        "refit with --no-residuals (or a --band that holds every mode)")
+
+
 def plant_model(model, actuated) -> PlantModel:
     """The plant as the controller knows it: from a :class:`~recepfl.modal.ModalModel` or a
     dynamic-stiffness estimate ``(m, c, k)``.
 
     Modal model (eq 2): each mode λ = σ + iω with residue column r = R[:, a] is the state
     q̇ = λ q + f, x = r q + r* q*, written in real form (Re q, Im q); a lower residual L/s²
-    adds a double integrator. An upper residual (a constant, direct feed-through) is refused:
-    sampled, it is not a causal plant. Dynamic stiffness: y = [x, ẋ], m ẍ + c ẋ + k x = B f.
+    adds a double integrator. An upper residual (a constant, direct feed-through) is left out
+    when negligible (:data:`UPPER_NEGLIGIBLE`), refused otherwise: sampled, it is not a causal plant. Dynamic stiffness: y = [x, ẋ], m ẍ + c ẋ + k x = B f.
 
     Parameters
     ----------
@@ -98,8 +117,7 @@ def plant_model(model, actuated) -> PlantModel:
     actuated = np.atleast_1d(np.asarray(actuated, dtype=int))
     if isinstance(model, ModalModel):
         if model.upper is not None and np.any(np.asarray(model.upper) != 0):
-            raise DataError("the modal model has an upper residual (a direct feed-through): the compensated "
-                            "design needs a strictly proper plant; design from the dynamic stiffness instead")
+            _check_upper_negligible(model, actuated)
         poles = np.asarray(model.poles, complex)
         R = np.asarray(model.residues, complex)[:, :, actuated]          # (P, n, na)
         if not (np.all(np.isfinite(poles)) and np.all(np.isfinite(R))) or np.any(poles.real >= 0):

@@ -119,3 +119,24 @@ def test_a_real_zero_in_the_right_half_plane_makes_the_zero_dynamics_unstable():
     assert not zd.stable
     assert zd.result.real_zero_max == pytest.approx(rhp[0], rel=1e-6)
     assert zd.margin == pytest.approx(-rhp[0], rel=1e-6)
+
+
+def test_a_default_fit_s_negligible_upper_residual_does_not_stop_simulate_and_a_large_one_says_what_to_do():
+    # `recepfl fit` at its automatic band fits residual terms; the sample test's upper residual is
+    # 8e-10 m/N (2e-6 of the static compliance). simulate refused every such fit, even for the paper
+    # design, with "the compensated design needs a strictly proper plant"
+    from recepfl.compensated import plant_model
+    from recepfl.errors import DataError
+    from recepfl.modal import ModalModel
+    from recepfl.rig import load_rig
+
+    rig = load_rig(PIPELINES / "gap_rig.toml")
+    exact = modal_from_mck(rig.M, rig.C, rig.K)
+    static = np.abs(np.linalg.inv(rig.K)[:, 0]).max()          # |H(0)| on the actuated column, closed form
+    tiny = ModalModel(exact.poles, exact.residues, exact.dofs, upper=np.full((3, 3), 8e-10, complex))
+    plain, with_upper = plant_model(exact, [0]), plant_model(tiny, [0])
+    for a, b in zip((plain.A, plain.B, plain.C), (with_upper.A, with_upper.B, with_upper.C)):
+        np.testing.assert_array_equal(a, b)
+    large = ModalModel(exact.poles, exact.residues, exact.dofs, upper=np.full((3, 3), 0.01 * static, complex))
+    with pytest.raises(DataError, match=r"0\.01 of the modes' static compliance.*--no-residuals"):
+        plant_model(large, [0])
