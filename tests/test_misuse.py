@@ -140,3 +140,34 @@ def test_a_default_fit_s_negligible_upper_residual_does_not_stop_simulate_and_a_
     large = ModalModel(exact.poles, exact.residues, exact.dofs, upper=np.full((3, 3), 0.01 * static, complex))
     with pytest.raises(DataError, match=r"0\.01 of the modes' static compliance.*--no-residuals"):
         plant_model(large, [0])
+
+
+def test_a_hammer_at_a_dof_that_is_not_actuated_is_refused(short_rig):
+    # a 5-DOF chain actuated at DOF 3 and hit at DOF 1 ([hammer] dof = 1, the template's) "identified"
+    # 34.5 Hz, ζ 3.7 % for the assigned 16 Hz, 10 %, exit 0: H11 of an un-linearised DOF
+    import recepfl
+    from recepfl.errors import ConfigError
+
+    rig, modal = short_rig
+    ctl = recepfl.design(recepfl.ModalFit.from_h5(modal), fn=16, zeta=0.1, actuated=[2])
+    with pytest.raises(ConfigError, match=r"\[hammer\] dof = 1 is not an actuated DOF \(2\).*set \[hammer\] dof = 2"):
+        recepfl.simulate(rig, ctl, open_loop=False)
+
+
+def test_an_overdamped_assignment_is_not_identified_as_another_mode():
+    # ζ = 1.5 assigned: H11 = 1/(m (s - p1)(s - p2)) with two real poles, and the 15.3 Hz internal mode
+    # leaking in; the identification named the internal mode as the assigned one (15.3 Hz, ζ 1 %)
+    from recepfl.closedloop.identify import identify_assigned_mode
+    from recepfl.control import assigned_poles
+
+    freq = np.linspace(2.0, 40.0, 800)
+    s = 2j * np.pi * freq
+    w0, wi = 2 * np.pi * 16.0, 2 * np.pi * 15.3
+    p1, p2 = -w0 * (1.5 - np.sqrt(1.25)), -w0 * (1.5 + np.sqrt(1.25))
+    H11 = 1 / (1.4 * (s - p1) * (s - p2)) + 0.05 / (1.4 * (s**2 + 2 * 0.01 * wi * s + wi**2))
+    assert assigned_poles(16.0, 1.5)[0].imag == 0
+    got = identify_assigned_mode(freq, H11, 16.0, 1.5, n_internal=2, band=(2.0, 40.0))
+    assert np.isnan(got["fn"]) and np.isnan(got["zeta"])
+    mode = identify_assigned_mode(freq, 1 / (1.4 * (s**2 + 2 * 0.1 * w0 * s + w0**2)) + H11 * 0, 16.0, 0.1,
+                                  n_internal=2, band=(2.0, 40.0))
+    assert mode["fn"] == pytest.approx(16.0, rel=1e-6) and mode["zeta"] == pytest.approx(0.1, rel=1e-6)

@@ -167,7 +167,7 @@ def warn_assignment(band, fn, zeta=(), stacklevel: int = 3) -> None:
     over = over[over >= 1]
     if over.size:
         warnings.warn(f"assigned damping ratio ζ = {', '.join(f'{z:g}' for z in np.unique(over))} ≥ 1: two real "
-                      "poles (overdamped), no mode at the assigned f_n; ζ is a ratio, not a percentage "
+                      "poles (overdamped), no mode at the assigned f_n (simulate identifies none); ζ is a ratio, not a percentage "
                       f"(10 % is ζ = 0.1)", RecepflWarning, stacklevel=stacklevel)
 
 

@@ -212,6 +212,11 @@ def setup_from_rig(rig, modal_stored, actuated_dofs=None, design: str = "paper",
     if peak_forces is not None:
         hammer_table = {**hammer_table, "peak_forces": list(peak_forces)}
     hammer = hammer_from_table(hammer_table, rig.n, where=f"{where} [hammer]")
+    if hammer.dof not in actuated.tolist():     # H_dd of an un-linearised DOF: its modes are not the assignment
+        named = ",".join(str(model_dofs[i]) for i in actuated)
+        raise ConfigError(f"{where}: [hammer] dof = {model_dofs[hammer.dof]} is not an actuated DOF ({named}): the "
+                          "closed-loop hammer tests identify the linearised receptance at the actuated DOF; set "
+                          f"[hammer] dof = {model_dofs[actuated[0]]} (or actuate DOF {model_dofs[hammer.dof]})")
     sensors = sensors_from_table(rig.section("sensors"), where=f"{where} [sensors]")
     return SimSetup(rig, dyn, loop, hammer, sensors, actuated, design=design, model=from_stored(modal_stored),
                     below_gap=float(below_gap))

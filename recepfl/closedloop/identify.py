@@ -87,6 +87,9 @@ def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: in
     number of predicted closed-loop poles in the band (:func:`fit_order`): a filter adds real
     poles that H11 shows.
 
+    A real ``target`` (ζ ≥ 1 assigned: two real poles) has no mode in H11 to identify: NaN (the
+    fit's nearest oscillating pole is another mode, the 15.3 Hz internal one on the reference rig).
+
     Returns
     -------
     dict with fn, zeta (Hz, –), fn_onemode, zeta_onemode, poles (complex rad/s, Im > 0)
@@ -105,6 +108,8 @@ def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: in
 
     if target is None:
         target = assigned_poles(fn_assigned, zeta_assigned)[0]
+    if not abs(np.imag(target)) > 1e-9 * abs(target):
+        return out      # an overdamped assignment (two real poles): no mode to identify, the nearest is another
     for key, fit_order_ in (("", order), ("_onemode", 2)):
         poles = fit_common_poles(freq[sel], data, fit_order_)
         poles = poles[(poles.imag > 0) & (poles.real < 0)]
