@@ -124,8 +124,11 @@ class SimSetup:
         model = self.model if self.model is not None else self.dyn_stiffness
         return design_for_loop(self.design, self.dyn_stiffness, model, self.actuated, fn, zeta, self.loop,
                                self.rig.nonlinearity)
-    #: (key, f_ext, rfft of f_ext) of the last H1 estimate (:func:`recepfl.closedloop.hits._force_spectrum`)
-    force_spectra: tuple | None = field(default=None, repr=False, compare=False)
+    #: what the cases of this setup share and need not compute again in this process, each entry
+    #: keyed by everything it depends on (:mod:`recepfl.closedloop.hits`: the hits' force spectra,
+    #: the internal modes, the work arrays of the hits); ``dataclasses.replace`` shares it, so
+    #: give a changed setup its own (``scratch={}``)
+    scratch: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def samples(self) -> int:

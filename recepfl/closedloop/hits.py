@@ -37,18 +37,33 @@ def warm_up(setup: SimSetup, fn: float, zeta: float) -> None:
     """Compile (or load from numba's cache) the kernel the cases of ``setup`` will use, on a
     record of a few samples of the case (f_n, ζ): called before the matrix forks its workers,
     so that they inherit the compiled code instead of each compiling or loading it again."""
-    short = replace(setup, hammer=replace(setup.hammer, record=8 * setup.loop.dt), force_spectra=None)
+    short = replace(setup, hammer=replace(setup.hammer, record=8 * setup.loop.dt), scratch={})
     simulate_hits(short, setup.controller(fn, zeta))
 
 
 def _grows(x, T) -> bool:
-    """A response that ends larger than it started: the loop is unstable even if bounded."""
+    """A response that ends larger than it started: the loop is unstable even if bounded.
+    ``x`` (hits, T, n): any hit and DOF whose largest |x| in the last tenth of the record
+    exceeds that in the first tenth."""
     tenth = max(T // 10, 1)
-    return bool(np.max(np.abs(x[-tenth:])) > np.max(np.abs(x[:tenth])))
+    return bool(np.any(np.max(np.abs(x[:, -tenth:]), axis=1) > np.max(np.abs(x[:, :tenth]), axis=1)))
 
 
-def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale: float = 1.0) -> dict:
+def _work_arrays(setup: SimSetup, hits: int, T: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The (x, u) arrays the hits of every case of ``setup`` are written into, made once per
+    process: a fresh 16 MB pair per case cost its page faults again (≈ 5 % of the kernel time)."""
+    key = ("work", hits, T, n)
+    if key not in setup.scratch:
+        setup.scratch[key] = (np.zeros((hits, T, n)), np.zeros((hits, T)))
+    return setup.scratch[key]
+
+
+def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale: float = 1.0,
+                  reuse: bool = False) -> dict:
     """Five (``peak_forces``) hits of the loop (or the open rig with ``controller=None``).
+
+    ``reuse``: the sampled loop writes x and u into arrays of ``setup`` that the next call with
+    ``reuse`` overwrites (:func:`run_case`, which copies what it keeps); otherwise new arrays.
 
     Returns
     -------
@@ -64,8 +79,8 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
     hits = forces.shape[0]
     sampled_kernel, continuous_kernel = kernels()
     tokens = size_tokens(n)  # the rig size as compile-time constants of the kernels
-    x = np.zeros((hits, T, n))
-    u = np.zeros((hits, T))
+    sampled = controller is not None and not loop.continuous
+    x, u = _work_arrays(setup, hits, T, n) if reuse and sampled else (np.zeros((hits, T, n)), np.zeros((hits, T)))
     steps = np.zeros(hits, dtype=int)
     saturated = False
     demand = 0.0
@@ -117,13 +132,15 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
                 steps[h], sat, dem = sampled_kernel(*common, *blocks, *tail)
             saturated |= bool(sat)
             demand = max(demand, float(dem))
-    diverged = bool(np.any(steps < T)) or any(_grows(x[h, :, i], T) for h in range(hits) for i in range(n))
+            x[h, steps[h]:] = 0.0  # a diverged hit stops early: the rest as in new arrays
+            u[h, steps[h]:] = 0.0
+    diverged = bool(np.any(steps < T)) or _grows(x, T)
     nl = setup.rig.nonlinearity
     gap_closed = bool(nl is not None and (np.max(x[:, :, nl.dof - 1]) > nl.gap_right
                                           or np.min(x[:, :, nl.dof - 1]) < -nl.gap_left))
     return {"x": x, "u": u, "f_ext": forces, "saturated": bool(saturated), "gap_closed": gap_closed,
-            "max_abs_u": float(np.max(np.abs(u))) if controller is not None else 0.0,
-            "max_demand": demand, "diverged": diverged, "steps": steps}
+            "max_abs_u": float(np.maximum(np.max(u), -np.min(u))) if controller is not None else 0.0,
+            "max_demand": demand, "diverged": diverged, "steps": steps, "scale": scale}
 
 
 def run_case(setup: SimSetup, fn: float, zeta: float, controller: control.Controller | None = None) -> dict:
@@ -137,7 +154,7 @@ def run_case(setup: SimSetup, fn: float, zeta: float, controller: control.Contro
     """
     controller = controller if controller is not None else setup.controller(fn, zeta)
     pred = control.predict(setup.rig.M, setup.rig.C, setup.rig.K, controller, setup.loop)
-    run = simulate_hits(setup, controller)
+    run = simulate_hits(setup, controller, reuse=True)
     result = _analyse(setup, run, fn, zeta, pred)
     stable_model = controller.stable_predicted
     result.update(Kx=controller.Kx, Kv=controller.Kv, poles_model=controller.predicted_poles,
@@ -145,7 +162,7 @@ def run_case(setup: SimSetup, fn: float, zeta: float, controller: control.Contro
                   design_stable=pred.stable if stable_model is None else stable_model)
     below = {"fn_identified": np.nan, "zeta_identified": np.nan, "gap_closed": False}
     if setup.below_gap > 0:
-        below = _analyse(setup, simulate_hits(setup, controller, setup.below_gap), fn, zeta, pred)
+        below = _analyse(setup, simulate_hits(setup, controller, setup.below_gap, reuse=True), fn, zeta, pred)
     result.update(fn_below_gap=below["fn_identified"], zeta_below_gap=below["zeta_identified"],
                   below_gap_closed=bool(below["gap_closed"]))
     return result
@@ -177,8 +194,8 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
         H = np.zeros((0, len(kept)), complex)
         coh = np.zeros((0, len(kept)))
     else:
-        freq, H, coh = h1_estimate(x[:, :, kept], run["f_ext"], dt, hammer.fmax,
-                                   _force_spectrum(setup, run["f_ext"]))
+        freq, H, coh = h1_estimate(x, run["f_ext"], dt, hammer.fmax,
+                                   _force_spectrum(setup, run["f_ext"], run["scale"]), channels=kept)
     i_d, i_third = kept.index(d), kept.index(third)
     result.update(freq=freq, H11=H[:, i_d], H13=H[:, i_third], coherence11=coh[:, i_d])
     ident = {"fn": np.nan, "zeta": np.nan, "fn_onemode": np.nan, "zeta_onemode": np.nan}
@@ -186,7 +203,7 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
     if fn is not None and not run["diverged"]:
         n_internal = n - setup.actuated.size
         try:
-            internal = control.zero_dynamics_poles(*setup.dyn_stiffness, setup.actuated)
+            internal = _internal_modes(setup)
             if internal.size != n_internal:  # a fit of the actuated rows only: nearest-μ rule
                 internal = ()
             target = pred.assigned[0] if pred is not None and np.isfinite(pred.assigned[0]) else None
@@ -208,15 +225,24 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
     return result
 
 
-def _force_spectrum(setup: SimSetup, f_ext) -> np.ndarray:
+def _force_spectrum(setup: SimSetup, f_ext, scale: float) -> np.ndarray:
     """rfft of the hits' force (hits, T//2 + 1): the same in every case, computed once per
-    setup and process for each hammer and rate (a quarter of the FFT work of an H1 estimate);
-    kept on the setup (``setup.force_spectra``), checked against the hammer, rate and force."""
-    key = (setup.hammer, setup.loop.dt)
-    cached = setup.force_spectra
-    if (cached is None or cached[0] != key or cached[1].shape != f_ext.shape
-            or not np.array_equal(cached[1], f_ext)):
-        cached = setup.force_spectra = (key, np.array(f_ext), np.fft.rfft(f_ext, axis=1))
+    setup and process for each hammer, rate and force scale (a quarter of the FFT work of an H1
+    estimate); kept in ``setup.scratch`` by those, ``f_ext`` being ``setup.forces(scale)``."""
+    key = ("force spectrum", setup.hammer, setup.loop.rate, setup.loop.dt, float(scale))
+    cached = setup.scratch.get(key)
+    if cached is None or cached.shape[0] != f_ext.shape[0] or cached.shape[1] != f_ext.shape[1] // 2 + 1:
+        cached = setup.scratch[key] = np.fft.rfft(f_ext, axis=1)
+    return cached
+
+
+def _internal_modes(setup: SimSetup) -> np.ndarray:
+    """The zero dynamics of the controller's receptance model (rad/s,
+    :func:`recepfl.control.zero_dynamics_poles`): the same in every case, computed once per setup."""
+    cached = setup.scratch.get("internal modes")
+    if cached is None or cached[0] is not setup.dyn_stiffness or not np.array_equal(cached[1], setup.actuated):
+        poles = control.zero_dynamics_poles(*setup.dyn_stiffness, setup.actuated)
+        cached = setup.scratch["internal modes"] = (setup.dyn_stiffness, np.array(setup.actuated), poles)
     return cached[2]
 
 

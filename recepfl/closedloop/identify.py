@@ -11,11 +11,11 @@ import numpy as np
 from .. import control
 from ..errors import FitError
 from ..modal import natural_frequency_damping
-from ..ratfit import rational_fraction_fit
+from ..ratfit import common_denominators, denominator_roots
 from ..spectra import h1_from_spectra
 
 
-def h1_estimate(x, f, dt, fmax, force_spectrum=None):
+def h1_estimate(x, f, dt, fmax, force_spectrum=None, channels=None):
     """H1 estimate of the receptances from the hits, vectorised over hits and lines
     (:func:`recepfl.spectra.h1_from_spectra` on the spectra of the sampled records).
 
@@ -28,17 +28,20 @@ def h1_estimate(x, f, dt, fmax, force_spectrum=None):
     dt : s; fmax : Hz, highest kept line
     force_spectrum : optional (hits, T//2 + 1) complex, ``np.fft.rfft(f, axis=1)`` when already
         known (the hits are the same in every case of a matrix: :func:`_force_spectrum`)
+    channels : optional indices into the last axis of ``x``: only these responses (default all)
 
     Returns
     -------
-    freq : (F,) Hz, H : (F, n) complex m/N, coherence : (F, n)
+    freq : (F,) Hz, H : (F, n) complex m/N, coherence : (F, n) (n: ``len(channels)``)
     """
     T = x.shape[1]
-    X = np.fft.rfft(x, axis=1)
-    Fk = np.fft.rfft(f, axis=1) if force_spectrum is None else force_spectrum
+    channels = range(x.shape[2]) if channels is None else channels
     freq = np.fft.rfftfreq(T, dt)
-    keep = freq <= fmax
-    X, Fk, freq = X[:, keep], Fk[:, keep], freq[keep]
+    lines = int(np.count_nonzero(freq <= fmax))  # the lines up to fmax: a prefix of freq
+    # one channel at a time: a strided row transformed in place of a copy of the selected channels
+    X = np.stack([np.fft.rfft(x[:, :, c], axis=1)[:, :lines] for c in channels], axis=2)
+    Fk = np.fft.rfft(f, axis=1) if force_spectrum is None else force_spectrum
+    Fk, freq = Fk[:, :lines], freq[:lines]
     H, coherence, _ = h1_from_spectra(Fk, X)
     # the force is held over each sample and x sampled at its start: a half-sample advance
     H = H * np.exp(1j * np.pi * freq * dt)[:, None]
@@ -47,7 +50,7 @@ def h1_estimate(x, f, dt, fmax, force_spectrum=None):
 
 def fit_common_poles(freq, H, order: int, iterations: int = 20) -> np.ndarray:
     """Poles of a common-denominator rational fit of several FRFs (Sanathanan–Koerner,
-    :func:`recepfl.ratfit.rational_fraction_fit`, every FRF scaled to unit rms first).
+    :func:`recepfl.ratfit.common_denominators`, every FRF scaled to unit rms first).
 
     H_r(s) ≈ b_r(s)/a(s), deg a = ``order`` (monic), deg b_r = order − 1, in the scaled
     variable s/ω_max; each iteration solves one real linear least-squares problem weighted by
@@ -61,11 +64,26 @@ def fit_common_poles(freq, H, order: int, iterations: int = 20) -> np.ndarray:
     -------
     poles : (order,) complex, rad/s
     """
+    return _common_poles(freq, H, [order], iterations)[0]
+
+
+def _common_poles(freq, H, orders, iterations: int = 20) -> list[np.ndarray]:
+    """:func:`fit_common_poles` at each of ``orders`` on the same lines: one Forsythe basis and
+    one set of starting moments (:func:`recepfl.ratfit.common_denominators`), the denominators
+    only (no numerators: the poles are the answer), each order converged to 1e-10 (relative) in
+    at most ``iterations`` solves, as :func:`recepfl.ratfit.rational_fraction_fit` does."""
     freq = np.asarray(freq, dtype=float)
     H = np.asarray(H, dtype=complex).reshape(freq.size, -1)
+    keep = np.isfinite(H).all(axis=1) & np.isfinite(freq)
+    freq, H = freq[keep], H[keep]
+    orders = [int(o) for o in orders]
+    if min(orders) < 1 or freq.size < 2 * max(orders) + 1:
+        raise FitError(f"a rational fraction fit of order {max(orders)} needs more than {2 * max(orders)} lines, "
+                       f"got {freq.size}")
     H = H / np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
-    fit = rational_fraction_fit(freq, H[:, :, None], None, iterations=iterations, order=order)
-    return np.sort_complex(fit.all_roots)
+    basis, dens = common_denominators(freq, H, [(o, o - 1) for o in orders], iterations=iterations,
+                                      start_weight="unit", tol=1e-10)
+    return [np.sort_complex(denominator_roots(basis, d)) for d in dens]
 
 
 def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band, internal=(),
@@ -105,8 +123,8 @@ def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: in
 
     if target is None:
         target = assigned_poles(fn_assigned, zeta_assigned)[0]
-    for key, fit_order_ in (("", order), ("_onemode", 2)):
-        poles = fit_common_poles(freq[sel], data, fit_order_)
+    both = _common_poles(freq[sel], data, [order, 2])
+    for key, poles in (("", both[0]), ("_onemode", both[1])):
         poles = poles[(poles.imag > 0) & (poles.real < 0)]
         if poles.size == 0:
             continue
