@@ -373,13 +373,13 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
     if modes is not None and modes > max_order:
         raise FitError(f"{where}--modes {modes} exceeds the highest model order {max_order}")
 
-    def diagram_and_choice(estimator):
+    def diagram_and_choice(estimator, Q=Qk, Hm=Hk):
         if estimator == "lscf":
-            Qd, Hd = _signal_subspace(Qk, Hk, 2 * max_order + 4)
-            orders = lscf_poles(fb, Qd, range(1, max_order + 1), scale_frfs=Qd is Qk)
+            Qd, Hd = _signal_subspace(Q, Hm, 2 * max_order + 4)
+            orders = lscf_poles(fb, Qd, range(1, max_order + 1), scale_frfs=Qd is Q)
         else:
-            Hd = Hk
-            orders = global_rfp(fb, Qk, range(1, max_order + 1), residuals=residuals, power=power)
+            Hd = Hm
+            orders = global_rfp(fb, Q, range(1, max_order + 1), residuals=residuals, power=power)
         diagram = build_diagram(fb, Hd, orders, band, tolerances, residuals=residuals, weight=weight)
         return diagram, choose_poles(diagram, tolerances, modes=modes, near=near, where=where,
                                      resolution=float(np.median(np.diff(fb))))
@@ -395,6 +395,7 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
             diagram, (poles, chosen, chosen_notes) = diagram_and_choice("rfp")
             method = "rfp"
         except FitError:
+            _refuse_conjugated(lambda: diagram_and_choice(method, np.conj(Qk), np.conj(Hk)), where)
             if notes and near is None:
                 raise FitError(f"{exc} [{notes[0].split(' (')[0]}]") from None
             raise exc from None
@@ -506,6 +507,21 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
                      residuals=residuals, warnings=warnings, quantity=quantity or window_quantity,
                      measured_residues=residue_measured, modal_mass=check.modal_mass, driving_dofs=check.dofs,
                      controller_note=controller_note, band_note=notes[0] if notes else "")
+
+
+def _refuse_conjugated(conjugate_fit, where: str) -> None:
+    """After a fit found no mode: a :class:`FitError` that says so when the complex conjugates of the
+    FRFs give modes (``conjugate_fit()`` returns without a FitError). Conjugated data — a tool of the
+    e^{−iωt} sign convention, Im H > 0 at a resonance — have the poles mirrored to negative damping,
+    so the diagram holds no physical pole: "no mode in the band" sent the user after the band."""
+    try:
+        _, (poles, _, _) = conjugate_fit()
+    except FitError:
+        return
+    fn = ", ".join(f"{abs(p) / (2 * np.pi):.4g}" for p in poles[:4]) + (", …" if poles.size > 4 else "")
+    raise FitError(f"{where}no mode with positive damping, but the complex conjugates of the FRFs have {poles.size} "
+                   f"({fn} Hz): the data follow the opposite sign convention (e^{{-iωt}}: Im H > 0 at the "
+                   "resonances; or time records run backwards): import FRF files again with --conjugate")
 
 
 def _residual_matrix(values, layout: Layout, out_dofs, in_dofs) -> np.ndarray:

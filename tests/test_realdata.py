@@ -205,3 +205,44 @@ def test_an_frf_of_another_quantity_than_declared_is_refused(tmp_path, which):
     assert result.exit_code == 0, result.output
     fn = [m["fn"] for m in json.loads(result.stdout)["modes"]]
     np.testing.assert_allclose(fn, chain_fn(), rtol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------------
+# complex-conjugated FRFs (a tool of the e^{−iωt} convention) and CSVs that name nothing
+# ---------------------------------------------------------------------------------------------
+def test_conjugated_frfs_are_refused_naming_conjugate_which_fixes_them(tmp_path):
+    # before: "no mode in the band … check the band, raise --max-order" — no band or order helps
+    A = accelerance_column()
+    path = uff.write(tmp_path / "conj.uff", frf_sets(np.conj(A)))
+    frf = tmp_path / "frf.h5"
+    assert run("import", path, "-o", frf).exit_code == 0
+    assert_refused(tmp_path, [frf], "complex conjugates of the FRFs have 3", "--conjugate", command="fit")
+    fixed = tmp_path / "fixed.h5"
+    assert run("import", path, "-o", fixed, "--conjugate").exit_code == 0
+    result = run("fit", fixed, "-o", tmp_path / "modal.h5", "--json")
+    assert result.exit_code == 0, result.output
+    np.testing.assert_allclose([m["fn"] for m in json.loads(result.stdout)["modes"]], chain_fn(), rtol=1e-6)
+    assert_refused(tmp_path, [uff.write(tmp_path / "hits.uff", hit_records()), "--conjugate"], "--conjugate applies "
+                   "to FRF records")
+
+
+def csv_text(A, header, freq_column="freq_hz"):
+    rows = "\n".join(f"{f:.12e}," + ",".join(f"{a.real:.12e},{a.imag:.12e}" for a in line)
+                     for f, line in zip(FREQ, A))
+    names = ",".join(f"re({d}:+3/1:+3),im({d}:+3/1:+3)" for d in (1, 2, 3))
+    return header + f"{freq_column},{names}\n{rows}\n"
+
+
+def test_a_csv_that_names_no_quantity_or_frequency_unit_is_warned_of(tmp_path):
+    # receptance in a CSV without "# quantity =" was read as accelerance (−X/ω²: 180° off) in silence
+    A = accelerance_column()
+    named = tmp_path / "named.csv"
+    named.write_text(csv_text(A, "# recepfl-csv 1\n# quantity = accelerance\n"))
+    assert not io.import_files([named]).warnings
+    bare = tmp_path / "bare.csv"
+    bare.write_text(csv_text(A, "", freq_column="frequency"))
+    matrix = io.import_files([bare])
+    assert len(matrix.warnings) == 2, matrix.warnings
+    assert "no '# quantity = …' line: the FRFs taken as accelerance" in matrix.warnings[1]
+    assert "no abscissa unit label: taken as Hz" in matrix.warnings[0]
+    np.testing.assert_allclose(matrix.H, io.import_files([named]).H)

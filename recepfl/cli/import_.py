@@ -41,10 +41,14 @@ from .options import (DofList, FiniteFloat, command_line, dof_map_option, emit_j
                    "opposite polarity: the fit refuses such data, since its driving points are not passive).")
 @click.option("--flip-force-at", type=DofList(), metavar="D1,D2,...",
               help="Invert the sign of the force channels at these reference DOFs only.")
+@click.option("--conjugate", is_flag=True,
+              help="Complex-conjugate every FRF record: files of a tool with the opposite sign convention "
+                   "(e^{-iωt}, Im H > 0 at resonances), which the fit refuses naming this option.")
 @json_option
 @stage
 def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample, window_decay, exp_window,
-            force_window, unit_label, force_sensitivity, response_sensitivity, flip_force, flip_force_at, as_json):
+            force_window, unit_label, force_sensitivity, response_sensitivity, flip_force, flip_force_at, conjugate,
+            as_json):
     """Hammer-test data (UFF58 FRF or time sets, ascii or binary; CSV) to frf.h5 (receptance, m/N).
 
     Accelerance and mobility are converted to receptance from the UFF58 ordinate data type
@@ -62,7 +66,7 @@ def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample
         reciprocity=reciprocity, ignore_unmapped=ignore_unmapped, resample=resample,
         window_decay=window_decay, exp_window=exp_window, force_window=force_window, units=unit_label,
         force_sensitivity=force_sensitivity, response_sensitivity=response_sensitivity, flip_force=flip_force,
-        flip_force_at=flip_force_at,
+        flip_force_at=flip_force_at, conjugate=conjugate,
     )
     matrix = io.import_files(files, options, progress=progress)
     from_import(matrix, where=str(files[0])).to_h5(output, inputs=files, command=command_line())

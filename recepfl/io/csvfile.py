@@ -114,8 +114,12 @@ def read_csv(path) -> list[Record]:
     for index, (key, cols) in enumerate(parts.items()):
         if "re" not in cols or "im" not in cols:
             raise InputFileError(f"{path}: FRF {key} needs both re(...) and im(...) columns")
+        # a "freq" or "frequency" column names no unit, a CSV without "# quantity =" no quantity: the
+        # importer warns of what it takes them as (Hz, accelerance)
         common = dict(path=path, index=index, rsp_node=key[0], rsp_dir=key[1], ref_node=key[2], ref_dir=key[3],
                       x=freq, extra={"abscissa_type": uff.FREQUENCY_AXIS,
+                                     "abscissa_label": "Hz" if columns[0].lower() == "freq_hz" else "",
+                                     "quantity_assumed": "quantity" not in meta,
                                      "id2": f"sigma_w={sigma!r}" if sigma else ""})
         records.append(Record(func_type=FUNC_FRF, ordinate=ordinate, denominator=FORCE, ordinate_units=label,
                               data=cols["re"] + 1j * cols["im"], **common))

@@ -61,6 +61,15 @@ def unlabelled_axis(path, records: list[Record]) -> str | None:
             "rad/s, rpm or ms would put every f_n 2π, 60 or 1000 × off; the numbers cannot tell)")
 
 
+def assumed_quantity(path, records: list[Record]) -> str | None:
+    """A warning line for a CSV without a ``# quantity =`` line: its FRFs are taken as accelerance
+    (receptance read so is −X/ω², 180° off; mobility 90° off)."""
+    if not any(r.extra.get("quantity_assumed") for r in records):
+        return None
+    return (f"{path}: no '# quantity = …' line: the FRFs taken as accelerance ((m/s²)/N); add "
+            "'# quantity = receptance' (or mobility) if they are not")
+
+
 def _describe_sets(set_types):
     names = sorted(set(set_types))
     return ", ".join(str(t) for t in names) if names else "none"
@@ -98,7 +107,8 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
         if not usable:
             names = ", ".join(sorted({uff.FUNC_NAMES.get(k, str(k)) for k in kinds}))
             raise InputFileError(f"{path}: no FRF or time sets (its dataset 58 functions are: {names})")
-        for note in (unlabelled_units(path, records, info, options), unlabelled_axis(path, records)):
+        for note in (unlabelled_units(path, records, info, options), unlabelled_axis(path, records),
+                     assumed_quantity(path, records)):
             if note:
                 warnings.append(note)
         for r in records:
@@ -135,6 +145,9 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
 
     entries: list[Entry] = []
     entries += _frf_entries(frf_records, coh_records, map_dof, options, warnings)
+    if time_records and options.conjugate:
+        raise DataError(f"{time_records[0].where}: --conjugate applies to FRF records; time records have no sign "
+                        "convention (H1 follows e^{+iωt}): import them without it")
     if time_records:
         entries += _time_entries(time_records, map_dof, options, warnings, progress)
     if options.dof_map:
@@ -202,6 +215,8 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
         data = np.asarray(r.data, dtype=complex)
         if sign * factor != 1.0:
             data = data * (sign * factor)
+        if options.conjugate:
+            data = np.conj(data)
         coh = coherence_of.get((r.path, r.rsp_node, abs(r.rsp_dir), r.ref_node, abs(r.ref_dir)))
         coherence = None
         if coh is not None:

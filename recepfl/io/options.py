@@ -90,6 +90,7 @@ class ImportOptions:
     response_sensitivity: float | None = None  #: SI unit per V of a response channel recorded in V or mV
     flip_force: bool = False            #: change the sign of every force (reference) channel
     flip_force_at: list[int] | None = None     #: … of the force channels at these DOFs only
+    conjugate: bool = False             #: complex-conjugate every FRF record (a tool's e^{−iωt} convention)
     #: time records: (excitation DOF, number of hits) → indices of the hits to average, with
     #: repetition (a bootstrap resample, :mod:`recepfl.uncertainty`); None = every hit once
     hit_selection: Callable[[int, int], Sequence[int]] | None = None
