@@ -406,11 +406,12 @@ def test_resample_onto_a_common_axis(rig, tmp_path):
     assert_cli_error(tmp_path, [a, b], "frequency axes differ", "--resample", str(a))
     stored, summary = imported(tmp_path, a, b, "--resample")
     freq = stored["frf/freq"]
-    assert freq[1] - freq[0] == pytest.approx(0.25)
+    # onto the coarse axis (its lines are lines of the fine one: every value exact); the fine axis
+    # would invent the coarse FRF's missing lines
+    assert freq[1] - freq[0] == pytest.approx(0.5)
     H = rig.receptance(freq)
-    on_coarse = np.isclose(freq % 0.5, 0.0)   # lines of the coarse axis: interpolation is exact there
-    np.testing.assert_allclose(stored["frf/H"][on_coarse, 0, 0], H[on_coarse, 0, 0], rtol=1e-9)
-    assert any("resampled" in w for w in summary["warnings"])
+    np.testing.assert_allclose(stored["frf/H"][:, :, 0], H[:, :2, 0], rtol=1e-9)
+    assert any("resampled onto the coarsest" in w and str(a) in w for w in summary["warnings"])
 
 
 # ---------------------------------------------------------------------------------------------

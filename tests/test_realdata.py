@@ -133,27 +133,33 @@ CHAIN_K = 4e4 * np.array([[2.0, -1, 0], [-1, 3.3, -1], [0, -1, 2.6]])
 CHAIN_C = 2e-4 * CHAIN_K + 0.5 * CHAIN_M
 
 
-def chain_fn():
-    """f_n of the chain from the eigenvalues of its state matrix (independent of the fit)."""
+def chain_modes():
+    """(f_n, ζ) of the chain from the eigenvalues of its state matrix (independent of the fit)."""
     n = 3
     A = np.block([[np.zeros((n, n)), np.eye(n)],
                   [-np.linalg.solve(CHAIN_M, CHAIN_K), -np.linalg.solve(CHAIN_M, CHAIN_C)]])
     lam = np.linalg.eigvals(A)
-    return np.sort(np.abs(lam[lam.imag > 0])) / (2 * np.pi)
+    lam = lam[lam.imag > 0]
+    lam = lam[np.argsort(np.abs(lam))]
+    return np.abs(lam) / (2 * np.pi), -lam.real / np.abs(lam)
 
 
-def accelerance_column(dofs=(1, 2, 3)):
-    """(F, n) accelerance of a 3-mass chain (m 1, 1.5, 2 kg; closed form inv(K − ω²M + iωC)), column 1."""
+def chain_fn():
+    return chain_modes()[0]
+
+
+def accelerance_column(dofs=(1, 2, 3), freq=FREQ, column=1):
+    """(F, n) accelerance of a 3-mass chain (m 1, 1.5, 2 kg; closed form inv(K − ω²M + iωC))."""
     M, K, C = CHAIN_M, CHAIN_K, CHAIN_C
-    w = 2 * np.pi * FREQ
+    w = 2 * np.pi * freq
     H = np.linalg.inv(K[None] - (w**2)[:, None, None] * M + 1j * w[:, None, None] * C)
-    return -(w**2)[:, None] * H[:, [d - 1 for d in dofs], 0]
+    return -(w**2)[:, None] * H[:, [d - 1 for d in dofs], column - 1]
 
 
-def frf_sets(A, dofs=(1, 2, 3), **changes):
-    return [dict(uff.dataset_58(func_type=4, data=A[:, k], abscissa_min=FREQ[0], abscissa_inc=0.25, rsp_node=d,
-                                rsp_dir=3, ref_node=1, ref_dir=3, ordinate=12, denominator=13, binary=True),
-                 **changes) for k, d in enumerate(dofs)]
+def frf_sets(A, dofs=(1, 2, 3), freq=FREQ, column=1, **changes):
+    return [dict(uff.dataset_58(func_type=4, data=A[:, k], abscissa_min=freq[0], abscissa_inc=freq[1] - freq[0],
+                                rsp_node=d, rsp_dir=3, ref_node=column, ref_dir=3, ordinate=12, denominator=13,
+                                binary=True), **changes) for k, d in enumerate(dofs)]
 
 
 @pytest.mark.parametrize("value", [0.0, 1e-9 + 1e-9j])
@@ -246,3 +252,20 @@ def test_a_csv_that_names_no_quantity_or_frequency_unit_is_warned_of(tmp_path):
     assert "no '# quantity = …' line: the FRFs taken as accelerance" in matrix.warnings[1]
     assert "no abscissa unit label: taken as Hz" in matrix.warnings[0]
     np.testing.assert_allclose(matrix.H, io.import_files([named]).H)
+
+
+def test_resample_keeps_the_coarse_axis_so_no_resonance_is_cut_flat(tmp_path):
+    # column 1 at 0.25 Hz, column 2 at 1 Hz: the 1 Hz FRF interpolated onto 0.25 Hz lines cut its
+    # peaks flat — ζ₁ 1.99 % fitted as 2.57 % (fit error 0.16, under the 0.2 limit), exit 0
+    fine = uff.write(tmp_path / "fine.uff", frf_sets(accelerance_column()))
+    coarse_freq = np.arange(1, 101, 1.0)
+    coarse = uff.write(tmp_path / "coarse.uff", frf_sets(accelerance_column(freq=coarse_freq, column=2),
+                                                         freq=coarse_freq, column=2))
+    frf = tmp_path / "frf.h5"
+    assert run("import", fine, coarse, "--resample", "-o", frf).exit_code == 0
+    result = run("fit", frf, "-o", tmp_path / "modal.h5", "--json")
+    assert result.exit_code == 0, result.output
+    modes = json.loads(result.stdout)["modes"]
+    fn, zeta = chain_modes()
+    np.testing.assert_allclose([m["fn"] for m in modes], fn, rtol=1e-6)
+    np.testing.assert_allclose([m["zeta"] for m in modes], zeta, rtol=1e-3)

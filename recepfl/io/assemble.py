@@ -148,8 +148,11 @@ def assemble(entries: list[Entry], options: ImportOptions, warnings: list) -> Fr
                             f"{_axis_text(ref)} (use --resample to interpolate onto a common axis)")
         fmin = max(e.freq[0] for e in entries)
         fmax = min(e.freq[-1] for e in entries)
-        finest = min(entries, key=lambda e: (e.freq[-1] - e.freq[0]) / max(e.freq.size - 1, 1))
-        freq = finest.freq[(finest.freq >= fmin - 1e-12) & (finest.freq <= fmax + 1e-12)]
+        # onto the coarsest axis: the finer FRFs are interpolated between lines that resolve the peaks;
+        # interpolating the coarse one onto a fine axis invented the lines it lacks (a resonance's
+        # top cut flat: ζ 2.0 % fitted as 2.6 % with exit 0)
+        coarsest = max(entries, key=lambda e: (e.freq[-1] - e.freq[0]) / max(e.freq.size - 1, 1))
+        freq = coarsest.freq[(coarsest.freq >= fmin - 1e-12) & (coarsest.freq <= fmax + 1e-12)]
         if freq.size < 2:
             raise DataError("frequency axes do not overlap: cannot resample onto a common axis")
         for e in entries:
@@ -158,7 +161,8 @@ def assemble(entries: list[Entry], options: ImportOptions, warnings: list) -> Fr
                 if e.coherence is not None:
                     e.coherence = np.interp(freq, e.freq, e.coherence)
                 e.freq = freq
-        warnings.append(f"frequency axes resampled onto {freq.size} lines {freq[0]:g}–{freq[-1]:g} Hz")
+        warnings.append(f"frequency axes resampled onto the coarsest, {coarsest.source.split(' (')[0]}: {freq.size} "
+                        f"lines {freq[0]:g}–{freq[-1]:g} Hz")
     sigmas = {round(e.window_decay, 12) for e in entries}
     if len(sigmas) > 1:
         raise DataError(f"the FRFs carry different exponential-window decays {sorted(sigmas)} 1/s: import them "
