@@ -269,3 +269,15 @@ def test_resample_keeps_the_coarse_axis_so_no_resonance_is_cut_flat(tmp_path):
     fn, zeta = chain_modes()
     np.testing.assert_allclose([m["fn"] for m in modes], fn, rtol=1e-6)
     np.testing.assert_allclose([m["zeta"] for m in modes], zeta, rtol=1e-3)
+
+
+def test_a_csv_column_given_twice_is_refused(tmp_path):
+    # before: the second re(2:+3/1:+3) and im(…) replaced the first without a word
+    A = accelerance_column()
+    text = csv_text(A, "# recepfl-csv 1\n# quantity = accelerance\n").splitlines()
+    head, rows = text[:-FREQ.size], text[-FREQ.size:]
+    head[-1] += ",re(2:+3/1:+3),im(2:+3/1:+3)"
+    rows = [row + f",{1.1 * a.real:.12e},{1.1 * a.imag:.12e}" for row, a in zip(rows, A[:, 1])]
+    path = tmp_path / "twice.csv"
+    path.write_text("\n".join(head + rows) + "\n")
+    assert_refused(tmp_path, [path], "re(2:+3/1:+3)", "appears twice", "column 8")

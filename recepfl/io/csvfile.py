@@ -103,6 +103,9 @@ def read_csv(path) -> list[Record]:
         if not match:
             raise InputFileError(f"{path}: column {name!r} is not re(NODE:DIR/NODE:DIR), im(...) or coh(...)")
         key = tuple(int(match[j]) for j in range(2, 6))
+        if match[1] in parts.get(key, {}):
+            raise InputFileError(f"{path}: column {name!r} appears twice (column {k + 1}): the same FRF with two sets "
+                                 "of values; leave one out")
         parts.setdefault(key, {})[match[1]] = table[:, k]
     freq = table[:, 0]
     sigma = meta.get("window_decay")
