@@ -23,6 +23,12 @@ OPTIONS  = $(BIN)/python -m recepfl.study $(STUDY)
 # options of `recepfl report`, e.g. REPORT_OPTIONS=--pdf for a PDF of every figure (with make -B
 # or after removing $(REPORT)/index.html: a change of options alone does not rerun the report)
 REPORT_OPTIONS ?=
+# Python's bytecode: with PYTHONDONTWRITEBYTECODE set in the caller's environment (some shells
+# and sandboxes set it) no stage ever writes the .pyc of what it imports, so every stage compiled
+# numpy's, scipy's, numba's and h5py's sources again: ≈ 2 s CPU a stage (`import
+# recepfl.closedloop` 3.3 s against 1.3 s), ≈ 25 s a make report. The venv is installed without
+# bytecode (pip --no-compile): the first stage to import a module writes its .pyc, once.
+unexport PYTHONDONTWRITEBYTECODE
 
 # real file dependencies: a stage reruns when its input, the settings, the rig, the environment
 # or the library code changes (the report's own code only reruns the report)

@@ -15,32 +15,44 @@ from .hits import _histories, _one_blas_thread, prepare, run_case, warm_up
 
 
 class _ForkedWorkers:
-    """Worker processes forked for one :func:`run_matrix` call.
+    """``workers − 1`` processes forked for one :func:`run_matrix` call, the calling process being
+    the last worker.
 
-    The state each worker needs (the prepared setup with its plant and compiled kernels) is the
-    argument of the forked process, inherited by fork and never pickled; the cases go out on
-    one queue and the results come back on another. t and f_ext are left out of the result
-    sent back (the parent knows them, :func:`recepfl.closedloop.hits._histories`): a third
-    fewer bytes to pickle and unpickle. An exception in a case is raised in the parent.
+    What the workers need (the prepared setup with its plant and compiled kernels, the jobs with
+    their controllers) is inherited by fork and never pickled; each process claims the next job
+    from a shared counter (the jobs ordered the likely most expensive first, :func:`_by_cost`,
+    so that the last ones to finish are short) and the forked ones send their results back on a
+    queue. t and f_ext are left out of those (the parent knows them,
+    :func:`recepfl.closedloop.hits._histories`): a third fewer bytes to pickle and unpickle.
+    The calling process runs cases too and takes in the others' results between its own: one
+    fork and one result stream fewer than a pool of ``workers`` children beside an idle parent.
+    An exception in a case is raised in the parent.
     """
 
-    def __init__(self, setup: SimSetup, workers: int):
+    def __init__(self, setup: SimSetup, jobs: list, workers: int):
         ctx = mp.get_context("fork")
-        self.jobs = ctx.SimpleQueue()
+        self.setup, self.jobs = setup, jobs
+        self.next = ctx.Value("l", 0)
         self.results = ctx.Queue()
-        self.procs = [ctx.Process(target=self._serve, args=(setup, self.jobs, self.results), daemon=True)
-                      for _ in range(workers)]
+        self.procs = [ctx.Process(target=self._serve, daemon=True) for _ in range(workers - 1)]
 
-    @staticmethod
-    def _serve(setup, jobs, results):
+    def _claim(self):
+        """The next job nobody has taken, or None."""
+        with self.next.get_lock():
+            j = self.next.value
+            self.next.value += 1
+        return self.jobs[j] if j < len(self.jobs) else None
+
+    def _serve(self):
         with _one_blas_thread():
-            while (job := jobs.get()) is not None:
+            while (job := self._claim()) is not None:
                 try:
-                    result = run_case(setup, job[1], job[2], job[3])
+                    result = run_case(self.setup, job[1], job[2], job[3])
                     del result["t"], result["f_ext"]
-                    results.put((job[0], result, None))
+                    self.results.put((job[0], result, None))
                 except BaseException as exc:  # sent back, raised in the parent
-                    results.put((job[0], None, exc))
+                    self.results.put((job[0], None, exc))
+                    return
 
     def __enter__(self):
         for p in self.procs:
@@ -54,32 +66,53 @@ class _ForkedWorkers:
             p.join()
         self.results.close()
 
-    def run(self, jobs):
-        """Yield (index, result) as the cases finish (in any order)."""
-        for job in jobs:
-            self.jobs.put(job)
-        for _ in self.procs:
-            self.jobs.put(None)
-        for _ in jobs:
-            while True:
-                try:
-                    i, result, exc = self.results.get(timeout=1.0)
-                    break
-                except queue.Empty:
-                    dead = [p.exitcode for p in self.procs if p.exitcode not in (None, 0)]
-                    if dead:
-                        raise RuntimeError(f"a simulate worker died (exit code {dead[0]})") from None
-            if exc is not None:
-                raise exc
-            yield i, result
+    def _received(self, wait: bool):
+        """A forked worker's (index, result) with t and f_ext put back; None when ``wait`` is
+        False and none is ready."""
+        while True:
+            try:
+                i, result, exc = self.results.get(timeout=1.0) if wait else self.results.get_nowait()
+                break
+            except queue.Empty:
+                if not wait:
+                    return None
+                dead = [p.exitcode for p in self.procs if p.exitcode not in (None, 0)]
+                if dead:
+                    raise RuntimeError(f"a simulate worker died (exit code {dead[0]})") from None
+        if exc is not None:
+            raise exc
+        t, f_ext = _histories(self.setup)
+        last = result["x"].shape[0]  # shorter when the loop diverged
+        result["t"], result["f_ext"] = t[:last].copy(), f_ext[:last].copy()
+        return i, result
+
+    def run(self):
+        """Yield (index, result) as the cases finish (in any order), this process's own among them."""
+        done = 0
+        while (job := self._claim()) is not None:
+            yield job[0], run_case(self.setup, job[1], job[2], job[3])
+            done += 1
+            while (got := self._received(wait=False)) is not None:
+                done += 1
+                yield got
+        while done < len(self.jobs):
+            done += 1
+            yield self._received(wait=True)
+
+
+def _by_cost(jobs: list) -> list:
+    """The jobs, the likely most expensive first: the least damped assignments ring longest,
+    with the most gap events, each a slow step of the kernel (a heuristic: the order of the
+    work changes no result)."""
+    return sorted(jobs, key=lambda job: job[2])
 
 
 def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: int = 1,
                on_done: Callable[[int, int], None] | None = None,
                controllers: Sequence[control.Controller] | None = None,
                on_case: Callable[[int, dict], object] | None = None) -> list:
-    """Every (f_n, ζ) case, in parallel on ``workers`` processes (fork: the compiled kernels and
-    the plant are inherited), results in the order of ``cases``.
+    """Every (f_n, ζ) case, in parallel on ``workers`` processes (this one and ``workers`` − 1
+    forked ones: the compiled kernels and the plant are inherited), results in the order of ``cases``.
 
     ``on_done(done, total)`` reports progress; ``controllers`` (from :func:`design_cases`) saves
     designing them again. ``on_case(index, result)``, called in this process as each case
@@ -104,14 +137,11 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
         return results
     with _one_blas_thread():
         warm_up(setup, *cases[0])  # compiled once, here, before the fork
-    with _ForkedWorkers(setup, workers) as pool:
-        t, f_ext = _histories(setup)
-        for done, (i, res) in enumerate(pool.run(jobs), 1):
-            last = res["x"].shape[0]  # shorter when the loop diverged
-            res["t"], res["f_ext"] = t[:last].copy(), f_ext[:last].copy()
-            results[i] = on_case(i, res) if on_case else res
-            if on_done:
-                on_done(done, len(jobs))
+        with _ForkedWorkers(setup, _by_cost(jobs), workers) as pool:
+            for done, (i, res) in enumerate(pool.run(), 1):
+                results[i] = on_case(i, res) if on_case else res
+                if on_done:
+                    on_done(done, len(jobs))
     return results
 
 

@@ -90,7 +90,8 @@ def verify_against_sim(target: TargetController, rig, sim_path) -> dict:
     """
     from .. import closedloop
 
-    sim = store.read(sim_path, "sim")
+    # the summary, then the one case compared: not every case's records (a 39-case sim.h5 is 140 MB)
+    sim = store.read(sim_path, "sim", load=["sim/summary/"])
     where = str(sim_path)
     rebuilt = from_document(json.loads(json.dumps(to_document(target, command=""))), where="controller.json")
     setup = _setup(rebuilt, rig)
@@ -109,6 +110,7 @@ def verify_against_sim(target: TargetController, rig, sim_path) -> dict:
         raise ConfigError(f"{where}: no case with f_n = {rebuilt.controller.fn[0]:g} Hz, ζ = "
                           f"{rebuilt.controller.zeta[0]:g}")
     case = int(hit[0])
+    sim = store.read(sim_path, "sim", load=[f"sim/cases/{case}/"])
     gains_equal = None
     if f"sim/cases/{case}/Kx" in sim:  # sim files that store the case's gains: the very same doubles
         gains_equal = bool(np.array_equal(np.asarray(sim[f"sim/cases/{case}/Kx"]), rebuilt.controller.Kx)
