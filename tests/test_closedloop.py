@@ -395,6 +395,26 @@ def test_parallel_matrix_equals_serial(rig, exact_dyn):
         assert a["zeta_identified"] == b["zeta_identified"]
 
 
+@pytest.mark.parametrize("failing", [0, 3])
+def test_a_failing_case_fails_the_parallel_matrix(rig, exact_dyn, monkeypatch, failing):
+    # the calling process runs cases too (the first claimed, 0.025 → case 0) and the forked
+    # worker the others: an exception in either is raised by run_matrix, the worker stopped
+    from recepfl.closedloop import matrix
+
+    setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(), hammer=cl.HammerConfig(record=1.0)))
+    cases = [(16.0, 0.025), (16.0, 0.05), (16.0, 0.1), (16.0, 0.2)]
+    real = matrix.run_case
+
+    def run_case(s, fn, zeta, ctl):
+        if (fn, zeta) == cases[failing]:
+            raise ValueError(f"case {failing} fails")
+        return real(s, fn, zeta, ctl)
+
+    monkeypatch.setattr(matrix, "run_case", run_case)
+    with pytest.raises(ValueError, match=f"case {failing} fails"):
+        cl.run_matrix(setup, cases, workers=2)
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_matrix_hands_each_case_to_on_case(rig, exact_dyn, workers):
     # on_case sees every case once with its full result; what it returns is what the list keeps
