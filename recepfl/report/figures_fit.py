@@ -112,7 +112,7 @@ def figure_dynamic_stiffness(study: Study) -> FigureSpec:
             Z_meas = inverse_receptances(Hm, from_stored(modal), freq, measured_layout(mdofs, mdofs))[0]
         else:
             note = (" frf.h5 holds part of the matrix (outputs "
-                    f"{list(out)} × inputs {list(inp)}), so only the synthesised matrix can be inverted.")
+                    f"{[int(d) for d in out]} × inputs {[int(d) for d in inp]}), so only the synthesised matrix can be inverted.")
     mck = [modal.get(f"modal/dynamic_stiffness/{x}") for x in "mck"]
     rows = [0]
     if mck[0] is not None:
