@@ -171,3 +171,24 @@ def test_an_overdamped_assignment_is_not_identified_as_another_mode():
     mode = identify_assigned_mode(freq, 1 / (1.4 * (s**2 + 2 * 0.1 * w0 * s + w0**2)) + H11 * 0, 16.0, 0.1,
                                   n_internal=2, band=(2.0, 40.0))
     assert mode["fn"] == pytest.approx(16.0, rel=1e-6) and mode["zeta"] == pytest.approx(0.1, rel=1e-6)
+
+
+def test_the_report_does_not_call_a_failed_rfp_cross_check_agreement(tmp_path):
+    # a 5-DOF chain actuated at DOF 3: the RFP poles missed the exact ones by 290 % (zerodyn warned),
+    # and the report's verdict said they "agree with the exact ones within 2.9e+02 %"
+    import recepfl
+    from recepfl import report
+    from recepfl.api import ModalFit
+    from recepfl.api.base import in_memory
+    from recepfl.errors import RecepflWarning
+    from recepfl.rig import chain_stiffness
+
+    K = chain_stiffness([2500.0, 3000.0, 2800.0, 2000.0, 2600.0], [6000.0, 1500.0, 3000.0, 1200.0])
+    M = np.diag([1.4, 1.2, 0.9, 1.1, 0.8])
+    modal = ModalFit(in_memory("modal", to_datasets(modal_from_mck(M, 2e-4 * K, K), ZD_FREQ)))
+    sweep = recepfl.sweep(modal, recepfl.GapFriction(dof=5, gap=35e-6, k2=1722.6, eps=0.3954), amplitudes=[1e-5, 1e-4])
+    with pytest.warns(RecepflWarning, match="differ by"):
+        zd = recepfl.zero_dynamics(sweep, actuated=[3])
+    zd.to_h5(tmp_path / "zerodyn.h5")
+    text = report.verdicts(report.load_study(tmp_path))[1].text
+    assert "DIFFER from the exact ones" in text and "agree" not in text

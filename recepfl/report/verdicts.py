@@ -292,8 +292,13 @@ def verdicts(study: Study, tables: dict | None = None) -> list[Verdict]:
         if zd_table is not None and "rfp_vs_exact_max_rel_diff" in zd_table:
             diff = zd_table["rfp_vs_exact_max_rel_diff"].to_numpy(float)
             if np.isfinite(diff).any():
-                text += (f"; the paper's RFP poles agree with the exact ones within {100 * np.nanmax(diff):.2g} % "
-                         f"({int(np.isfinite(diff).sum())} of {diff.size} amplitudes fitted)")
+                from ..api.zerodyn import AGREEMENT
+
+                fitted = f"({int(np.isfinite(diff).sum())} of {diff.size} amplitudes fitted)"
+                text += (f"; the paper's RFP poles agree with the exact ones within {100 * np.nanmax(diff):.2g} % {fitted}"
+                         if np.nanmax(diff) <= AGREEMENT else
+                         f"; the paper's RFP poles DIFFER from the exact ones by up to {100 * np.nanmax(diff):.2g} % "
+                         f"{fitted}: the cross-check fails, the verdict rests on the exact poles alone")
         out.append(Verdict("zero dynamics", stable, text + "."))
     else:
         out.append(Verdict("zero dynamics", None, "zerodyn.h5 missing: no stability verdict."))
