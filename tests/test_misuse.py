@@ -192,3 +192,21 @@ def test_the_report_does_not_call_a_failed_rfp_cross_check_agreement(tmp_path):
     zd.to_h5(tmp_path / "zerodyn.h5")
     text = report.verdicts(report.load_study(tmp_path))[1].text
     assert "DIFFER from the exact ones" in text and "agree" not in text
+
+
+def test_design_refuses_a_loop_typo_and_a_count_of_assignments_unlike_the_actuated_dofs(short_rig):
+    # loop={"filtr": ...} was accepted (the rig's loop used without a word until simulate's TypeError);
+    # three f_n for two actuated DOFs raised numpy's broadcast ValueError; ζ = 0 was designed silently
+    import recepfl
+    from recepfl.errors import ConfigError, RecepflWarning
+
+    modal = recepfl.ModalFit.from_h5(short_rig[1])
+    with pytest.raises(ConfigError, match=r"'filtr' unknown: the loop's settings are .*filter,"):
+        recepfl.design(modal, fn=16, zeta=0.1, loop={"filtr": "butter"})
+    with pytest.raises(ConfigError, match="loop rate = 'fast' is not valid"):
+        recepfl.design(modal, fn=16, zeta=0.1, loop={"rate": "fast"})
+    with pytest.raises(ConfigError, match=r"3 values of fn for 2 actuated DOF\(s\) \[1, 2\]"):
+        recepfl.design(modal, fn=[16, 18, 20], zeta=0.1, actuated=[1, 2])
+    with pytest.warns(RecepflWarning, match="ζ = 0: an undamped pole"):
+        recepfl.design(modal, fn=16, zeta=0.0)
+    assert recepfl.design(modal, fn=16, zeta=0.1, loop={"filter": "butter", "rate": 5000}).loop["rate"] == 5000

@@ -19,6 +19,21 @@ def _loop_overrides(loop) -> dict:
     if isinstance(loop, LoopConfig):
         return {f.name: getattr(loop, f.name) for f in dataclasses.fields(loop) if f.name != "shaker"}
     if isinstance(loop, dict):
+        from ..errors import ConfigError
+
+        known = sorted(f.name for f in dataclasses.fields(LoopConfig) if f.name != "shaker")
+        unknown = sorted(str(k) for k in loop if k not in known)
+        if unknown:       # a typo ("filtr") would leave the loop as the rig's without a word
+            raise ConfigError(f"loop setting(s) {', '.join(map(repr, unknown))} unknown: the loop's settings are "
+                              f"{', '.join(known)}")
+        from ..control.loop import _LOOP_KEYS
+
+        for key, value in loop.items():
+            try:
+                if value is not None and key in _LOOP_KEYS:
+                    _LOOP_KEYS[key](value)
+            except (TypeError, ValueError):
+                raise ConfigError(f"loop {key} = {value!r} is not valid") from None
         return dict(loop)
     raise TypeError(f"loop is a dict of [loop] settings or a LoopConfig, not {type(loop).__name__}")
 
@@ -67,6 +82,10 @@ class Controller:
 
         require_controller_data(modal.file, "design")
         stiffness = dynamic_stiffness_from_stored(modal.file)
+        for name, value in (("fn", fn), ("zeta", zeta)):
+            if np.size(value) not in (1, len(index)):
+                raise ConfigError(f"{np.size(value)} values of {name} for {len(index)} actuated DOF(s) "
+                                  f"{self.actuated_dofs.tolist()}: give one, or one per actuated DOF")
         self.gains = design_controller(*stiffness, index, fn, zeta)
         self.fn, self.zeta = self.gains.fn, self.gains.zeta
         warn_assignment(modal.band, self.fn, self.zeta)
@@ -163,8 +182,12 @@ def warn_assignment(band, fn, zeta=(), stacklevel: int = 3) -> None:
         warnings.warn(f"assigned f_n {', '.join(f'{f:g}' for f in np.unique(outside))} Hz outside the fitted band "
                       f"{band[0]:g}–{band[1]:g} Hz: the gains rest on the model extrapolated beyond the measured "
                       "receptances; fit a band that holds it", RecepflWarning, stacklevel=stacklevel)
-    over = np.atleast_1d(np.asarray(zeta, float))
-    over = over[over >= 1]
+    zeta = np.atleast_1d(np.asarray(zeta, float))
+    if np.any(zeta == 0):
+        warnings.warn("assigned damping ratio ζ = 0: an undamped pole on the stability boundary, which any "
+                      "error of the model or the loop moves into the right half-plane", RecepflWarning,
+                      stacklevel=stacklevel)
+    over = zeta[zeta >= 1]
     if over.size:
         warnings.warn(f"assigned damping ratio ζ = {', '.join(f'{z:g}' for z in np.unique(over))} ≥ 1: two real "
                       "poles (overdamped), no mode at the assigned f_n (simulate identifies none); ζ is a ratio, not a percentage "
