@@ -124,8 +124,11 @@ class SimSetup:
         model = self.model if self.model is not None else self.dyn_stiffness
         return design_for_loop(self.design, self.dyn_stiffness, model, self.actuated, fn, zeta, self.loop,
                                self.rig.nonlinearity)
-    #: (key, f_ext, rfft of f_ext) of the last H1 estimate (:func:`recepfl.closedloop.hits._force_spectrum`)
-    force_spectra: tuple | None = field(default=None, repr=False, compare=False)
+    #: what the cases of this setup share and need not compute again in this process, each entry
+    #: keyed by everything it depends on (:mod:`recepfl.closedloop.hits`: the hits' force spectra,
+    #: the internal modes, the work arrays of the hits); ``dataclasses.replace`` shares it, so
+    #: give a changed setup its own (``scratch={}``)
+    scratch: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def samples(self) -> int:
@@ -212,6 +215,11 @@ def setup_from_rig(rig, modal_stored, actuated_dofs=None, design: str = "paper",
     if peak_forces is not None:
         hammer_table = {**hammer_table, "peak_forces": list(peak_forces)}
     hammer = hammer_from_table(hammer_table, rig.n, where=f"{where} [hammer]")
+    if hammer.dof not in actuated.tolist():     # H_dd of an un-linearised DOF: its modes are not the assignment
+        named = ",".join(str(model_dofs[i]) for i in actuated)
+        raise ConfigError(f"{where}: [hammer] dof = {model_dofs[hammer.dof]} is not an actuated DOF ({named}): the "
+                          "closed-loop hammer tests identify the linearised receptance at the actuated DOF; set "
+                          f"[hammer] dof = {model_dofs[actuated[0]]} (or actuate DOF {model_dofs[hammer.dof]})")
     sensors = sensors_from_table(rig.section("sensors"), where=f"{where} [sensors]")
     return SimSetup(rig, dyn, loop, hammer, sensors, actuated, design=design, model=from_stored(modal_stored),
                     below_gap=float(below_gap))

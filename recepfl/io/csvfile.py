@@ -103,6 +103,9 @@ def read_csv(path) -> list[Record]:
         if not match:
             raise InputFileError(f"{path}: column {name!r} is not re(NODE:DIR/NODE:DIR), im(...) or coh(...)")
         key = tuple(int(match[j]) for j in range(2, 6))
+        if match[1] in parts.get(key, {}):
+            raise InputFileError(f"{path}: column {name!r} appears twice (column {k + 1}): the same FRF with two sets "
+                                 "of values; leave one out")
         parts.setdefault(key, {})[match[1]] = table[:, k]
     freq = table[:, 0]
     sigma = meta.get("window_decay")
@@ -114,8 +117,12 @@ def read_csv(path) -> list[Record]:
     for index, (key, cols) in enumerate(parts.items()):
         if "re" not in cols or "im" not in cols:
             raise InputFileError(f"{path}: FRF {key} needs both re(...) and im(...) columns")
+        # a "freq" or "frequency" column names no unit, a CSV without "# quantity =" no quantity: the
+        # importer warns of what it takes them as (Hz, accelerance)
         common = dict(path=path, index=index, rsp_node=key[0], rsp_dir=key[1], ref_node=key[2], ref_dir=key[3],
                       x=freq, extra={"abscissa_type": uff.FREQUENCY_AXIS,
+                                     "abscissa_label": "Hz" if columns[0].lower() == "freq_hz" else "",
+                                     "quantity_assumed": "quantity" not in meta,
                                      "id2": f"sigma_w={sigma!r}" if sigma else ""})
         records.append(Record(func_type=FUNC_FRF, ordinate=ordinate, denominator=FORCE, ordinate_units=label,
                               data=cols["re"] + 1j * cols["im"], **common))
