@@ -210,3 +210,22 @@ def test_design_refuses_a_loop_typo_and_a_count_of_assignments_unlike_the_actuat
     with pytest.warns(RecepflWarning, match="ζ = 0: an undamped pole"):
         recepfl.design(modal, fn=16, zeta=0.0)
     assert recepfl.design(modal, fn=16, zeta=0.1, loop={"filter": "butter", "rate": 5000}).loop["rate"] == 5000
+
+
+def test_the_internal_response_is_the_nonlinear_dof_never_the_hit_one():
+    # "H13" was the response at array position 2 whatever the rig: on a 5-DOF chain hit and actuated at
+    # DOF 3 it was the driving point H33 again, drawn as the internal dynamics
+    from recepfl.closedloop.config import HammerConfig, SimSetup
+    from recepfl.rig import rig_from_config
+
+    def setup(masses, nl_dof, hit):
+        n = len(masses)
+        config = {"rig": {"masses": masses, "grounding_springs": [2500.0] * n, "connecting_springs": [1500.0] * (n - 1)}}
+        if nl_dof:
+            config["nonlinearity"] = {"dof": nl_dof, "gap": 3.5e-5, "k2": 1722.6, "eps": 0.3}
+        return SimSetup(rig_from_config(config), None, None, hammer=HammerConfig(dof=hit - 1))
+
+    assert setup([1.4, 1.2, 0.9], 3, 1).internal_index == 2          # the paper's H13
+    assert setup([1.0] * 5, 5, 3).internal_index == 4                # the nonlinear DOF 5, not H33
+    assert setup([1.0] * 5, 3, 3).internal_index == 4                # nonlinear at the hit DOF: the last other
+    assert setup([1.0, 1.0], None, 2).internal_index == 0

@@ -115,6 +115,15 @@ class SimSetup:
     model: object = None
     below_gap: float = 0.0
 
+    @property
+    def internal_index(self) -> int:
+        """The DOF (index) of the stored internal response "H13": the nonlinear DOF (DOF 3 of the
+        paper's rig), or the last DOF when that is the hit DOF or there is none."""
+        nl = self.rig.nonlinearity
+        if nl is not None and nl.dof - 1 != self.hammer.dof:
+            return nl.dof - 1
+        return max(i for i in range(self.rig.n) if i != self.hammer.dof) if self.rig.n > 1 else 0
+
     def controller(self, fn: float, zeta: float) -> control.Controller:
         """The case's controller: design ``design`` ("paper" or "compensated",
         :func:`recepfl.compensated.design_for_loop`) for this loop, its prediction made on the

@@ -187,7 +187,7 @@ def _analyse(setup, run, fn, zeta, pred=None) -> dict:
         for key in ("t", "x", "u", "f_ext"):
             result[key] = result[key][:last].copy()
     n = setup.rig.n
-    third = min(2, n - 1)
+    third = setup.internal_index     # "H13": the nonlinear DOF (DOF 3 of the paper's rig), never the hit DOF
     kept = sorted({d, third})  # only the stored responses are transformed (the FFTs are the work)
     if run["diverged"]:
         freq = np.zeros(0)

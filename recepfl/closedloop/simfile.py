@@ -40,6 +40,7 @@ def loop_attrs(setup: SimSetup) -> dict:
             "filter_place": loop.filter_place, "delay_samples": loop.delay_samples,
             "force_limit": loop.force_limit if loop.force_limit is not None else 0.0,
             "actuated_dofs": (setup.actuated + 1).tolist(), "hammer_dof": setup.hammer.dof + 1,
+            "internal_dof": setup.internal_index + 1,
             "peak_forces": list(setup.hammer.peak_forces), "pulse_duration": setup.hammer.duration,
             "record": setup.hammer.record, "noise_rms": setup.sensors.noise_rms,
             "design": setup.design, "below_gap_scale": setup.below_gap,

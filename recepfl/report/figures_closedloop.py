@@ -78,12 +78,13 @@ def _group_panels(sim, cases: ClosedLoop, quantity, ylabel, yscale, open_loop_ke
 def figure_closed_loop_frf(study: Study) -> FigureSpec:
     """Fig 11 analogue: the H1 estimates of H11 from the virtual closed-loop hammer tests."""
     cases = closed_loop_cases(study.sim)
-    panels = _variant_panels(study, "H11", "|H11| (m/N)", "log", open_loop_key="H11")
+    hit = int(study.sim.group_attrs("sim").get("hammer_dof", 1))
+    panels = _variant_panels(study, "H11", f"|H{hit}{hit}| (m/N)", "log", open_loop_key="H11")
     return FigureSpec("fig11_closed_loop_frf", "Figure 11", "Closed-loop FRFs of the linearised DOF",
-                      "What it shows: H1 estimates of the closed-loop receptance H11 from five hammer hits at DOF 1 "
-                      "of the simulated gap rig (the hits close the gaps), one column per assigned f_n, the open "
+                      f"What it shows: H1 estimates of the closed-loop receptance H{hit}{hit} from five hammer hits at "
+                      f"DOF {hit} of the simulated rig (the hits close the gaps), one column per assigned f_n, the open "
                       "loop dashed. " + _variant_note(study) + " What to look for: one peak at the assigned f_n "
-                      "(vertical line) that widens as ζ rises. A second, sharp peak near 15.3 Hz is the internal "
+                      "(vertical line) that widens as ζ rises. A second, sharp peak (near 15.3 Hz on the reference rig) is the internal "
                       "(zero-dynamics) mode leaking into H11 because the sampled and filtered coupling "
                       "cancellation lags; with the 21 Hz filter the paper's gains also move the peak itself "
                       "(f_n up, ζ short), which the compensated design puts back. With the compensated design at high ζ "
@@ -141,12 +142,14 @@ def figure_closed_loop_phase(study: Study) -> FigureSpec:
 def figure_internal_dynamics(study: Study) -> FigureSpec:
     """Figs 16–17 analogue: closed-loop H13, the internal (un-actuated) dynamics."""
     cases = closed_loop_cases(study.sim)
-    panels = _variant_panels(study, "H13", "|H13| (m/N)", "log", open_loop_key="H13")
-    return FigureSpec("fig16_internal_dynamics_H13", "Figures 16–17", "Closed-loop internal dynamics H13",
-                      "What it shows: the receptance from the hammer at DOF 1 to DOF 3 with the controller on. "
-                      + _variant_note(study) + " What to look for: two peaks that stay put whatever the "
-                      "assignment — the zero-dynamics frequencies (the rig with DOF 1 held: 10.4–12.1 Hz, "
-                      "moving with the gap state, and 15.3 Hz), not open-loop modes — and one that follows the "
+    attrs = study.sim.group_attrs("sim")
+    hit, internal = int(attrs.get("hammer_dof", 1)), int(attrs.get("internal_dof", 3))
+    panels = _variant_panels(study, "H13", f"|H{hit}{internal}| (m/N)", "log", open_loop_key="H13")
+    return FigureSpec("fig16_internal_dynamics_H13", "Figures 16–17", f"Closed-loop internal dynamics H{hit}{internal}",
+                      f"What it shows: the receptance from the hammer at DOF {hit} to DOF {internal} with the controller "
+                      "on. " + _variant_note(study) + " What to look for: peaks that stay put whatever the "
+                      f"assignment — the zero-dynamics frequencies (the structure with DOF {hit} held; on the "
+                      "reference rig 10.4–12.1 Hz, moving with the gap state, and 15.3 Hz), not open-loop modes — and one that follows the "
                       "assigned f_n. Fixed peaks that grow or sharpen from row to row mean a less damped internal "
                       "mode.", panels, ncols=len(cases.groups), colorbar=_zeta_colorbar(cases))
 
