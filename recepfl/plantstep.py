@@ -415,6 +415,19 @@ def plant_step(plant, y, region, force, dt):
     -------
     region : int, the region code at the end of the step.
     """
+    if dt == plant.dt and plant.substeps == 1:
+        return _fixed_step(plant, y, region, force)
+    return plant_step_called(plant, y, region, force, dt)
+
+
+@numba.njit(cache=True)
+def plant_step_called(plant, y, region, force, dt):
+    """:func:`plant_step` as a call, not inlined (the slow path beside :func:`fixed_step`).
+
+    The one implementation of the step (:func:`plant_step` inlines only its common case, one
+    precomputed step); one inlined copy of the fixed step, in the loop over the substeps, so
+    that it compiles once (each compiled caller re-optimises the plant code linked into it).
+    """
     p = plant
     r = region
     if dt != p.dt:
@@ -422,15 +435,9 @@ def plant_step(plant, y, region, force, dt):
         for _ in range(m):
             r = _advance(p, y, r, force, dt / m)
         return r
-    for _ in range(p.substeps):   # one inlined copy of the fixed step (one substep as a rule)
+    for _ in range(p.substeps):
         r = _fixed_step(p, y, r, force)
     return r
-
-
-@numba.njit(cache=True)
-def plant_step_called(plant, y, region, force, dt):
-    """:func:`plant_step` as a call, not inlined (the slow path beside :func:`fixed_step`)."""
-    return plant_step(plant, y, region, force, dt)
 
 
 @numba.njit(cache=True)
