@@ -655,7 +655,7 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
     if exact is None:
         fitted, dropped = in_band_branches(fitted, grid)
     poles = exact if exact is not None else fitted
-    real = real_zeros_in_band(model, nonlinearity, X, actuated, grid) if exact is not None else np.full(X.size, -np.inf)
+    real = real_zeros_in_band(model, nonlinearity, X, actuated, grid)   # the RFP fit has only oscillating poles
     if not np.isfinite(poles).any() and not np.isfinite(real).any():
         raise DataError(f"no zero-dynamics pole of the model lies within its band {grid[0]:g}–{grid[1]:g} Hz "
                         f"({dropped} zero(s) of the truncated model outside it): the clamped structure has no "

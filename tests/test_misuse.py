@@ -61,7 +61,7 @@ def test_the_library_s_simulate_warns_of_a_design_that_does_not_hold(short_rig):
 ZD_FREQ = np.linspace(3.7, 63.7, 600)
 
 
-def _zero_dynamics(model, dof, actuated=(1,)):
+def _zero_dynamics(model, dof, actuated=(1,), method="both"):
     import recepfl
     from recepfl.api import ModalFit
     from recepfl.api.base import in_memory
@@ -69,7 +69,7 @@ def _zero_dynamics(model, dof, actuated=(1,)):
     modal = ModalFit(in_memory("modal", to_datasets(model, ZD_FREQ)))
     sweep = recepfl.sweep(modal, recepfl.GapFriction(dof=dof, gap=35e-6, k2=1722.6, eps=0.3954),
                           amplitudes=[1e-5, 1e-4, 1e-3])
-    return recepfl.zero_dynamics(sweep, actuated=list(actuated))
+    return recepfl.zero_dynamics(sweep, actuated=list(actuated), method=method)
 
 
 def test_the_zero_dynamics_verdict_is_not_decided_by_artefact_zeros_outside_the_band():
@@ -119,6 +119,8 @@ def test_a_real_zero_in_the_right_half_plane_makes_the_zero_dynamics_unstable():
     assert not zd.stable
     assert zd.result.real_zero_max == pytest.approx(rhp[0], rel=1e-6)
     assert zd.margin == pytest.approx(-rhp[0], rel=1e-6)
+    rfp = _zero_dynamics(model, dof=1, method="rfp")          # the paper's method alone: judged as well
+    assert not rfp.stable and rfp.result.real_zero_max == pytest.approx(rhp[0], rel=1e-6)
 
 
 def test_a_default_fit_s_negligible_upper_residual_does_not_stop_simulate_and_a_large_one_says_what_to_do():
