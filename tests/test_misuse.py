@@ -231,3 +231,14 @@ def test_the_internal_response_is_the_nonlinear_dof_never_the_hit_one():
     assert setup([1.0] * 5, 5, 3).internal_index == 4                # the nonlinear DOF 5, not H33
     assert setup([1.0] * 5, 3, 3).internal_index == 4                # nonlinear at the hit DOF: the last other
     assert setup([1.0, 1.0], None, 2).internal_index == 0
+
+
+def test_an_overdamped_case_is_compared_with_its_own_slower_real_pole():
+    # ζ = 1.5 at 16 Hz: the assigned slower real pole is at 16 (1.5 - √1.25) = 6.111 Hz; predicted 6.089 Hz,
+    # ζ 1.0 was said "-61.9 % in f_n, -33 % in ζ off the assignment"
+    from recepfl.api.simulate import off_assignment
+
+    table = {"zeta_assigned": [1.5, 1.5], "zeta_predicted": [1.0, 1.0], "fn_assigned": [16.0, 16.0],
+             "fn_predicted": [16 * (1.5 - np.sqrt(1.25)) * 0.9965, 4.0], "stable_predicted": [True, True]}
+    count, dz, df = off_assignment(table)
+    assert count == 1 and dz == 0 and df == pytest.approx(100 * (4.0 / (16 * (1.5 - np.sqrt(1.25))) - 1))

@@ -208,8 +208,11 @@ ZETA_OFF, FN_OFF = 0.2, 0.02
 def off_assignment(table) -> tuple | None:
     """(count, worst Δζ/ζ %, worst Δf_n/f_n %) of the stable predicted cases whose pole misses the
     assignment by more than ZETA_OFF / FN_OFF; None when none does."""
-    za, zp = np.asarray(table["zeta_assigned"], float), np.asarray(table["zeta_predicted"], float)
-    fa, fp = np.asarray(table["fn_assigned"], float), np.asarray(table["fn_predicted"], float)
+    from ..control import assigned_reference
+
+    zp, fp = np.asarray(table["zeta_predicted"], float), np.asarray(table["fn_predicted"], float)
+    # ζ ≥ 1: the predicted pole is the slower real one of the assignment (|μ|, ζ = 1), not f_n
+    fa, za = assigned_reference(np.asarray(table["fn_assigned"], float), np.asarray(table["zeta_assigned"], float))
     with np.errstate(divide="ignore", invalid="ignore"):
         dz, df = np.where(za > 0, zp / za - 1, 0.0), fp / fa - 1
     off = np.asarray(table["stable_predicted"], bool) & ((np.abs(dz) > ZETA_OFF) | (np.abs(df) > FN_OFF))

@@ -48,7 +48,7 @@ prediction  the plant discretised exactly, :func:`closed_loop_matrix`, :func:`pr
 """
 
 from ..errors import UnstableError
-from .law import Controller, assigned_poles, design_controller, dynamic_stiffness_from_stored, pole_assignment_gains
+from .law import Controller, assigned_poles, assigned_reference, design_controller, dynamic_stiffness_from_stored, pole_assignment_gains
 from .loop import (
     ACTUATORS,
     FILTER_KINDS,
@@ -80,7 +80,7 @@ from .prediction import (
 __all__ = [
     "ACTUATORS", "FILTER_KINDS", "FILTER_PLACES", "Controller", "LoopBlocks", "LoopConfig",
     "Prediction", "ShakerModel", "UnstableError", "assigned_poles", "butterworth_block",
-    "assigned_mode_of", "check_rate", "closed_loop_matrix", "poles_of", "zero_dynamics_poles", "continuous_rig", "design_controller",
+    "assigned_mode_of", "assigned_reference", "check_rate", "closed_loop_matrix", "poles_of", "zero_dynamics_poles", "continuous_rig", "design_controller",
     "dynamic_stiffness_from_stored", "loop_blocks", "loop_from_table", "nyquist_rate",
     "plant_discrete", "plant_state_space", "pole_assignment_gains", "predict", "sampled_closed_loop",
     "series_block", "shaker_block",

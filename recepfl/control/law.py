@@ -47,6 +47,13 @@ def assigned_poles(fn, zeta) -> np.ndarray:
     return -zeta * omega + omega * np.sqrt(np.asarray(zeta**2 - 1, dtype=complex))
 
 
+def assigned_reference(fn, zeta) -> tuple[np.ndarray, np.ndarray]:
+    """(f, ζ) that a pole of the loop is compared with: |μ|/2π and ζ of the assigned pole μ of
+    eq (24) — f_n and ζ for ζ < 1; for ζ ≥ 1 the slower real pole, |μ| = ω(ζ − √(ζ² − 1)), ζ = 1."""
+    zeta = np.asarray(zeta, dtype=float)
+    return np.abs(assigned_poles(fn, zeta)) / (2 * np.pi), np.minimum(zeta, 1.0)
+
+
 @dataclass(frozen=True)
 class Controller:
     """Gains of the control law and what a target needs to run it (stable fields: exported).

@@ -105,8 +105,12 @@ def _loop_as_built_verdict(study: Study) -> "Verdict":
 
 
 def _errors(sim, fn_key: str, zeta_key: str, mask=None):
-    """|f_n / assigned − 1| and |ζ / assigned − 1| (fractions) of the cases with finite values."""
-    fa, za = np.asarray(sim["sim/summary/fn_assigned"], float), np.asarray(sim["sim/summary/zeta_assigned"], float)
+    """|f_n / assigned − 1| and |ζ / assigned − 1| (fractions) of the cases with finite values (ζ ≥ 1
+    assigned: against its slower real pole, :func:`recepfl.control.assigned_reference`)."""
+    from ..control import assigned_reference
+
+    fa, za = assigned_reference(np.asarray(sim["sim/summary/fn_assigned"], float),
+                                np.asarray(sim["sim/summary/zeta_assigned"], float))
     f = sim.get(f"sim/summary/{fn_key}")
     z = sim.get(f"sim/summary/{zeta_key}")
     if f is None or z is None:
@@ -127,6 +131,7 @@ def _within(fe, ze, fn_tol, zeta_tol) -> tuple[bool | None, str]:
 
 def _model_errors(sim):
     """Errors of the design's own prediction (poles_model, the controller's model) against the assignment."""
+    from ..control import assigned_poles, assigned_reference
     from ..modal import natural_frequency_damping
 
     fa, za = np.asarray(sim["sim/summary/fn_assigned"], float), np.asarray(sim["sim/summary/zeta_assigned"], float)
@@ -135,11 +140,11 @@ def _model_errors(sim):
         poles = sim.get(f"sim/cases/{k}/poles_model")
         if poles is None or not np.size(poles):
             continue
-        omega = 2 * np.pi * fa[k]
-        mu = complex(-za[k] * omega, omega * np.sqrt(max(1 - za[k] ** 2, 0.0)))
+        mu = assigned_poles(fa[k], za[k])[0]
+        f_ref, z_ref = assigned_reference(fa[k], za[k])
         f, z = natural_frequency_damping(poles[np.argmin(np.abs(poles - mu))])
-        fe.append(abs(f / fa[k] - 1))
-        ze.append(abs(z / za[k] - 1))
+        fe.append(abs(f / f_ref - 1))
+        ze.append(abs(z / z_ref - 1))
     return np.asarray(fe), np.asarray(ze)
 
 
