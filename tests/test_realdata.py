@@ -281,3 +281,32 @@ def test_a_csv_column_given_twice_is_refused(tmp_path):
     path = tmp_path / "twice.csv"
     path.write_text("\n".join(head + rows) + "\n")
     assert_refused(tmp_path, [path], "re(2:+3/1:+3)", "appears twice", "column 8")
+
+
+def test_a_roving_sensor_test_gives_each_channel_the_hits_that_measured_it(tmp_path):
+    # the hammer fixed at DOF 1, a reference sensor there throughout and a second sensor roving over
+    # DOFs 2 and 3 (two hits each): refused before ("other channels than the first hit")
+    t = np.arange(N) / FS
+    wn, zeta = 2 * np.pi * 10, 0.02
+    wd = wn * np.sqrt(1 - zeta**2)
+    impulse = np.exp(-zeta * wn * t) * np.sin(wd * t) / wd
+    shape = {1: 1.0, 2: 0.6, 3: -0.4}                  # x_d = shape_d × impulse response per N s at DOF 1
+    records, case = [], 0
+    for roving in (2, 3):
+        for scale in (0.8, 1.2):
+            case += 1
+            force = np.zeros(N)
+            force[0] = scale * FS
+            records.append(uff.dataset_58(func_type=1, data=force, abscissa_min=0, abscissa_inc=1 / FS, rsp_node=1,
+                                          rsp_dir=3, ordinate=13, load_case=case))
+            for node in (1, roving):
+                records.append(uff.dataset_58(func_type=1, data=scale * shape[node] * impulse, abscissa_min=0,
+                                              abscissa_inc=1 / FS, rsp_node=node, rsp_dir=3, ordinate=8, load_case=case))
+    matrix = io.import_files([uff.write(tmp_path / "roving.uff", records)])
+    assert list(matrix.out_dofs) == [1, 2, 3] and list(matrix.in_dofs) == [1]
+    # every hit is the same impulse × its strength: each H1 is the DFT ratio of one hit (the force an
+    # impulse at sample 0, untouched by the force window)
+    single = np.fft.rfft(impulse) / FS
+    for k, d in enumerate((1, 2, 3)):
+        np.testing.assert_allclose(matrix.H[:, k, 0], shape[d] * single, rtol=1e-9, atol=1e-12 * abs(single).max())
+    assert matrix.averages == 4

@@ -249,34 +249,46 @@ def _time_entries(records, map_dof, options: ImportOptions, warnings, progress) 
     for in_dof, group in sorted(by_input.items()):
         if options.hit_selection is not None:
             group = [group[int(k)] for k in options.hit_selection(in_dof, len(group))]
-        layout = [(o[0], r.ordinate) for o, r in group[0][2]]
         n, dt = group[0][1].data.size, group[0][1].dx
-        for sign, force_rec, outs in group[1:]:
-            if [(o[0], r.ordinate) for o, r in outs] != layout or force_rec.data.size != n \
-                    or not np.isclose(force_rec.dx, dt, rtol=1e-6):
-                raise DataError(f"{force_rec.where}: this hit at DOF {in_dof} has other channels or another "
-                                "record length than the first hit at that DOF")
+        layouts = [[(o[0], r.ordinate) for o, r in outs] for _, _, outs in group]
+        for (sign, force_rec, outs), layout in zip(group, layouts):
+            if force_rec.data.size != n or not np.isclose(force_rec.dx, dt, rtol=1e-6):
+                raise DataError(f"{force_rec.where}: this hit at DOF {in_dof} has another record length or sampling "
+                                "than the first hit at that DOF")
+            if len(set(layout)) != len(layout):
+                raise DataError(f"{force_rec.where}: this hit holds one response DOF twice")
         force_units = [_unit_factor(f, options) * _force_sign(options, in_dof) for _, f, _ in group]
-        force = np.stack([s * u * f.data for (s, f, _), u in zip(group, force_units)])
-        responses = np.stack([[o[1] * _unit_factor(r, options) * r.data for o, r in outs]
-                              for _, _, outs in group])
-        names = [f"{f.where} (hit {k + 1} at DOF {in_dof})" for k, (_, f, _) in enumerate(group)]
-        warnings.extend(hit_warnings(force, responses, dt, names, decayed_check=options.exp_window == 0.0))
-        spectra = hit_spectra(force, responses, dt, options.exp_window, options.force_window)
-        opposite = opposite_hits(*spectra[1:])
-        if opposite.size:
-            raise DataError(f"{names[opposite[0]]}: this hit has the opposite polarity to the other hits at DOF "
-                            f"{in_dof} ({opposite.size} of {len(group)} such): its force or response channel is inverted, "
-                            "and averaging it in lowers the H1; fix its sign or leave it out of the file")
-        freq, H1, coherence, gff = h1_estimate(force, responses, dt, with_force_spectrum=True, spectra=spectra)
-        if not (np.all(np.isfinite(H1)) and np.all(np.isfinite(coherence))):
-            lines = int(np.count_nonzero(~np.isfinite(H1).all(axis=1)))
-            raise DataError(f"{group[0][1].where}: the H1 estimate at DOF {in_dof} is not finite on {lines} line(s): "
-                            "the force spectrum is zero there or the samples overflow; check the force channel")
-        for c, (out_dof, ordinate) in enumerate(layout):
-            entries.append(Entry(out_dof, in_dof, freq, H1[:, c], ordinate, coherence[:, c],
-                                 f"{group[0][1].path} (H1 of {len(group)} hit(s) at DOF {in_dof})",
-                                 options.exp_window, averages=len(group), force_spectrum=gff))
+        force_all = [s * u * f.data for (s, f, _), u in zip(group, force_units)]
+        response_of = [{(o[0], r.ordinate): o[1] * _unit_factor(r, options) * r.data for o, r in outs}
+                       for _, _, outs in group]
+        names_all = [f"{f.where} (hit {k + 1} at DOF {in_dof})" for k, (_, f, _) in enumerate(group)]
+        # a roving sensor: each channel averages the hits that measured it; channels measured by the
+        # same hits (all of them, in a fixed-sensor test) share one estimate
+        by_hits: dict[tuple, list] = {}
+        for channel in dict.fromkeys(c for layout in layouts for c in layout):
+            by_hits.setdefault(tuple(k for k, layout in enumerate(layouts) if channel in layout), []).append(channel)
+        for members, channels in by_hits.items():
+            force = np.stack([force_all[k] for k in members])
+            responses = np.stack([[response_of[k][c] for c in channels] for k in members])
+            names = [names_all[k] for k in members]
+            warnings.extend(w for w in hit_warnings(force, responses, dt, names,
+                                                    decayed_check=options.exp_window == 0.0) if w not in warnings)
+            spectra = hit_spectra(force, responses, dt, options.exp_window, options.force_window)
+            opposite = opposite_hits(*spectra[1:])
+            if opposite.size:
+                raise DataError(f"{names[opposite[0]]}: this hit has the opposite polarity to the other hits at DOF "
+                                f"{in_dof} ({opposite.size} of {len(members)} such): its force or response channel is "
+                                "inverted, and averaging it in lowers the H1; fix its sign or leave it out of the file")
+            freq, H1, coherence, gff = h1_estimate(force, responses, dt, with_force_spectrum=True, spectra=spectra)
+            if not (np.all(np.isfinite(H1)) and np.all(np.isfinite(coherence))):
+                lines = int(np.count_nonzero(~np.isfinite(H1).all(axis=1)))
+                raise DataError(f"{group[members[0]][1].where}: the H1 estimate at DOF {in_dof} is not finite on "
+                                f"{lines} line(s): the force spectrum is zero there or the samples overflow; check the "
+                                "force channel")
+            for c, (out_dof, ordinate) in enumerate(channels):
+                entries.append(Entry(out_dof, in_dof, freq, H1[:, c], ordinate, coherence[:, c],
+                                     f"{group[0][1].path} (H1 of {len(members)} hit(s) at DOF {in_dof})",
+                                     options.exp_window, averages=len(members), force_spectrum=gff))
     return entries
 
 
