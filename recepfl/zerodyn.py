@@ -537,7 +537,8 @@ class ZeroDynamics:
     rfp_damping_difference : max |Δζ| between fit and exact poles (``both``), else NaN
     residue_rank_defect : largest singular value dropped from a residue (relative), see
         :data:`RESIDUE_RANK_RTOL`
-    zeros_outside_band : invariant zeros outside the frequency grid (the most at any amplitude),
+    verdict_band : (fmin, fmax) Hz the verdict speaks for: the grid within the model's fitted band
+    zeros_outside_band : invariant zeros outside ``verdict_band`` (the most at any amplitude),
         left out of ``poles`` and the verdict (:func:`in_band_branches`: artefacts of the truncated model)
     real_zero_max : rad/s, the largest real zero within the grid over amplitude (−inf: none);
         ≥ 0 makes the verdict unstable (:func:`real_zeros_in_band`)
@@ -558,6 +559,7 @@ class ZeroDynamics:
     residue_rank_defect: float = 0.0
     zeros_outside_band: int = 0
     real_zero_max: float = -np.inf
+    verdict_band: tuple = (np.nan, np.nan)
 
     def to_datasets(self) -> dict[str, np.ndarray]:
         """The ``/zerodyn`` datasets of the contract (plus ``dofs``, ``poles_rfp``, ``fit_error``)."""
@@ -589,12 +591,13 @@ class ZeroDynamics:
             "residue_rank_defect": self.residue_rank_defect,
             "zeros_outside_band": int(self.zeros_outside_band),
             "real_zero_max": float(self.real_zero_max),
+            "verdict_band": [float(b) for b in self.verdict_band],
         }
 
 
 def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_dofs,
                           method: str = "both", n_modes: int | None = None, band=None,
-                          progress=None) -> ZeroDynamics:
+                          progress=None, model_band=None) -> ZeroDynamics:
     """Zero-dynamics FRFs (eq 26), their poles over amplitude and the stability verdict.
 
     Parameters
@@ -609,6 +612,8 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
     n_modes : pole pairs of the fit; default P − m (modes of the model minus actuated DOFs)
     band : (fmin, fmax) Hz of the fit, default the whole grid
     progress : callable(str) for progress lines, or None
+    model_band : (fmin, fmax) Hz the modal model was fitted in, optional: the verdict's band is the
+        grid within it
 
     The verdict is over the poles within the frequency grid (the model's band: it speaks for
     nothing outside it; the zeros outside are counted in ``zeros_outside_band``), and a real
@@ -632,6 +637,8 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
                        f"(the grid spans {freq.min():g}–{freq.max():g} Hz)")
     H_zd = zero_dynamics_receptance(H_nl, actuated)
     grid = (float(freq.min()), float(freq.max()))     # the lines the model was fitted on: what it speaks for
+    if model_band is not None:                        # a sweep grid wider than the fitted band: the band
+        grid = (max(grid[0], float(model_band[0])), min(grid[1], float(model_band[1])))
     dropped = 0
     free = normal_form_order(n, actuated)[len(actuated):]
     exact = None
@@ -668,5 +675,5 @@ def analyse_zero_dynamics(model, nonlinearity, freq, H_nl, amplitudes, actuated_
         verdict=verdict, method=method,
         rfp_frequency_difference=freq_diff, rfp_damping_difference=damp_diff,
         residue_rank_defect=residue_rank_defect(model), zeros_outside_band=dropped,
-        real_zero_max=float(real.max()),
+        real_zero_max=float(real.max()), verdict_band=grid,
     )

@@ -88,6 +88,18 @@ def test_the_zero_dynamics_verdict_is_not_decided_by_artefact_zeros_outside_the_
     assert pole.shape == (1,) and abs(pole[0]) / (2 * np.pi) == pytest.approx(np.sqrt(4300 / 0.9) / (2 * np.pi), rel=2e-3)
     assert zd.stable and zd.margin == pytest.approx(2e-4 * 4300 / (2 * 0.9), rel=2e-2)
     assert zd.result.verdict["min_damping_ratio"] == pytest.approx(2e-4 * 4300 / (2 * 0.9) / np.sqrt(4300 / 0.9), rel=2e-2)
+    # a sweep grid reaching past the fitted band (`sweep --freq 0.01:100:…`): the band is the fit's
+    import recepfl
+    from recepfl.api import ModalFit
+    from recepfl.api.base import in_memory
+
+    model = ModalModel(exact.poles, exact.residues, np.array([1, 2]), lower=lower)
+    fitted = ModalFit(in_memory("modal", to_datasets(model, ZD_FREQ), {"modal": {"band": [3.7, 63.7]}}))
+    wide = recepfl.sweep(fitted, recepfl.GapFriction(dof=1, gap=35e-6, k2=1722.6, eps=0.3954),
+                         amplitudes=[1e-5, 1e-4], freq=np.linspace(0.01, 100.0, 4000))
+    zd = recepfl.zero_dynamics(wide, actuated=[1], method="exact")
+    assert zd.result.verdict_band == (pytest.approx(3.7), pytest.approx(63.7)) and zd.result.zeros_outside_band >= 1
+    assert zd.margin == pytest.approx(2e-4 * 4300 / (2 * 0.9), rel=2e-2)
 
 
 def test_a_real_zero_in_the_right_half_plane_makes_the_zero_dynamics_unstable():

@@ -129,7 +129,7 @@ def zero_dynamics(sweep, actuated=(1,), method: str = "both", modes: int | None 
     nl = sweep.nonlinearity
     result = analyse_zero_dynamics(model, nl.law(sweep.dofs), sweep.freq, sweep.H, sweep.amplitude,
                                    list(np.atleast_1d(actuated)), method=method, n_modes=modes, band=band,
-                                   progress=progress)
+                                   progress=progress, model_band=sweep.modal.band)
     if method == "both" and not result.rfp_frequency_difference <= AGREEMENT:
         message = (f"fit and exact zero-dynamics poles differ by {100 * result.rfp_frequency_difference:.2f} % "
                    f"in frequency (more than {100 * AGREEMENT:.1f} %): check the fit band and order"

@@ -54,8 +54,8 @@ def command(sweep_file, output, actuated_dofs, method, rfp_modes, band, fail_uns
         for k, (lo, hi) in enumerate(summary["fn_range"], 1):
             click.echo(f"  pole {k}: {lo:.4f}–{hi:.4f} Hz over amplitude")
         if result.zeros_outside_band:
-            click.echo(f"  {result.zeros_outside_band} invariant zero(s) outside the band {result.freq.min():.4g}–"
-                       f"{result.freq.max():.4g} Hz left out (artefacts of the truncated modal model)")
+            click.echo(f"  {result.zeros_outside_band} invariant zero(s) outside the fitted band {result.verdict_band[0]:.4g}–"
+                       f"{result.verdict_band[1]:.4g} Hz left out (artefacts of the truncated modal model)")
         if result.real_zero_max >= 0:
             click.echo(f"  a real zero in the right half-plane at {result.real_zero_max:.4g} rad/s "
                        "(non-minimum phase: is the actuated DOF measured where it is driven?)")
