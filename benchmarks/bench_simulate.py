@@ -165,7 +165,9 @@ def main() -> str:
     results = cl.run_matrix(full, matrix, workers=workers)
     t_matrix = time.perf_counter() - start
     cpu1 = os.times()
-    cpu = sum(getattr(cpu1, a) - getattr(cpu0, a) for a in ("user", "system", "children_user", "children_system"))
+    cpu_self = sum(getattr(cpu1, a) - getattr(cpu0, a) for a in ("user", "system"))
+    cpu_children = sum(getattr(cpu1, a) - getattr(cpu0, a) for a in ("children_user", "children_system"))
+    cpu = cpu_self + cpu_children
     hits = len(full.hammer.peak_forces)
     total_steps = len(matrix) * hits * full.samples
     t_matrix_np = t_np / steps * total_steps
@@ -207,14 +209,15 @@ def main() -> str:
         "",
         f"Whole test matrix: {len(matrix)} cases × {hits} hits × {full.hammer.record:g} s "
         f"({total_steps:.2e} steps) with H1 and fits, {workers} worker(s) on {os.cpu_count()} cores: "
-        f"**{t_matrix:.1f} s** wall, {cpu:.1f} s CPU (aim ≤ 1 s wall at low load; numba compile excluded, "
-        f"kernels compiled before the fork; CPU of the parent and the workers; load average {load_matrix:.1f}); "
+        f"**{t_matrix:.2f} s** wall, {cpu:.2f} s CPU (aim ≤ 1 s wall at low load; numba compile excluded, "
+        f"kernels compiled before the fork; the calling process is one of the workers: {cpu_self:.2f} s CPU there, "
+        f"{cpu_children:.2f} s in the forked one(s); load average {load_matrix:.1f}); "
         "the numpy-stepped loop would take "
         f"{t_matrix_np:.0f} s (ratio {t_matrix / t_matrix_np:.4f}). Diverged cases: {diverged}.",
         "",
         f"What the matrix is made of: its parts run in turn in one process, CPU time (load {load_parts:.1f}; "
-        f"{serial:.2f} s in all; the 2-worker run adds the fork, the pickled results and the parent's "
-        "share of the cores):",
+        f"{serial:.2f} s in all; the 2-worker run adds the fork and the results pickled back from the "
+        "forked worker):",
         "",
         "| part | CPU | share |",
         "| --- | --- | --- |",

@@ -612,3 +612,25 @@ def test_a_matrix_listing_a_value_twice_is_warned_of(tmp_path):
     path.write_text("[matrix]\nfn = [16.0, 16.0]\nzeta = [0.1, 0.2]\n")
     with pytest.warns(RecepflWarning, match="16 more than once"):
         assert len(cl.load_matrix(path)) == 4
+
+
+def test_unused_filter_states_are_dropped_bit_for_bit(rig, exact_dyn, monkeypatch):
+    # the 1st-order velocity filter's pre block carries states nothing reads: the kernel runs
+    # without them (fewer products a step) and must give the very same doubles
+    from recepfl.closedloop import hits
+
+    loop = control.LoopConfig(filter="butter", filter_order=1, filter_cutoff=21.0, filter_place="velocity",
+                              force_limit=3.0)
+    setup = cl.prepare(cl.SimSetup(rig, exact_dyn, loop, hammer=cl.HammerConfig(record=1.0)))
+    ctl = setup.controller(16.0, 0.05)
+    full = control.loop_blocks(ctl, loop)
+    reduced = hits._pre_without_unused_states(full)
+    assert reduced.Ap.shape[0] < full.Ap.shape[0]
+    dropped = np.setdiff1d(np.arange(full.Ap.shape[0]), hits._used_states(full.Ap, full.Cp))
+    assert np.all(full.Cp[:, dropped] == 0) and np.all(np.delete(full.Ap, dropped, axis=0)[:, dropped] == 0)
+    fast = cl.simulate_hits(setup, ctl)
+    monkeypatch.setattr(hits, "_pre_without_unused_states", lambda blocks: blocks)
+    dense = cl.simulate_hits(setup, ctl)
+    assert fast["saturated"] == dense["saturated"] and fast["max_demand"] == dense["max_demand"]
+    np.testing.assert_array_equal(fast["x"], dense["x"])
+    np.testing.assert_array_equal(fast["u"], dense["u"])

@@ -41,6 +41,32 @@ def warm_up(setup: SimSetup, fn: float, zeta: float) -> None:
     simulate_hits(short, setup.controller(fn, zeta))
 
 
+def _used_states(A, C) -> np.ndarray:
+    """Indices of the states of a block (A, C) that reach its output: a state whose column of A
+    and of C is exactly zero (either sign) never enters an output or another state, nor do the
+    states that feed only such states (found by repetition)."""
+    keep = np.ones(A.shape[0], bool)
+    while True:
+        used = np.any(C[:, keep] != 0, axis=0) | np.any(A[np.ix_(keep, keep)] != 0, axis=0)
+        if used.all():
+            return np.flatnonzero(keep)
+        keep[np.flatnonzero(keep)[~used]] = False
+
+
+def _pre_without_unused_states(blocks):
+    """``blocks`` with the pre block's unused states removed (:func:`_used_states`; the 1st-order
+    velocity filter's pre block carries 3 of its 9 that nothing reads). The kernel's sums skip
+    only exact zero terms then, in the same order: the same results bit for bit (a sum that
+    starts at +0 and gains ±0 terms keeps its value), with fewer products a step."""
+    Ap, Bp, Cp, Dp = blocks[:4]
+    keep = _used_states(Ap, Cp)
+    if keep.size == Ap.shape[0]:
+        return blocks
+    reduced = (np.ascontiguousarray(Ap[np.ix_(keep, keep)]), np.ascontiguousarray(Bp[keep]),
+               np.ascontiguousarray(Cp[:, keep]), Dp)
+    return blocks._replace(**dict(zip(blocks._fields[:4], reduced)))
+
+
 def _grows(x, T) -> bool:
     """A response that ends larger than it started: the loop is unstable even if bounded.
     ``x`` (hits, T, n): any hit and DOF whose largest |x| in the last tenth of the record
@@ -109,7 +135,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
         if gains is not None and loop.force_limit is not None:
             saturated = demand > loop.force_limit   # flagged only: a continuous loop has no saturator
     else:
-        blocks = control.loop_blocks(controller, loop)
+        blocks = _pre_without_unused_states(control.loop_blocks(controller, loop))
         nl = setup.rig.nonlinearity
         nl_params = (np.array([nl.dof - 1, nl.gap_left, nl.gap_right, nl.k2, nl.eps], dtype=float)
                      if nl is not None else np.zeros(5))
@@ -162,30 +188,30 @@ def run_case(setup: SimSetup, fn: float, zeta: float, controller: control.Contro
                   design_stable=pred.stable if stable_model is None else stable_model)
     below = {"fn_identified": np.nan, "zeta_identified": np.nan, "gap_closed": False}
     if setup.below_gap > 0:
-        below = _analyse(setup, simulate_hits(setup, controller, setup.below_gap, reuse=True), fn, zeta, pred)
+        below = _analyse(setup, simulate_hits(setup, controller, setup.below_gap, reuse=True), fn, zeta, pred,
+                         records=False)   # its pole and gap_closed only
     result.update(fn_below_gap=below["fn_identified"], zeta_below_gap=below["zeta_identified"],
                   below_gap_closed=bool(below["gap_closed"]))
     return result
 
 
-def _analyse(setup, run, fn, zeta, pred=None) -> dict:
+def _analyse(setup, run, fn, zeta, pred=None, records: bool = True) -> dict:
+    """H1, identification and summary of one series of hits; with ``records`` also the strongest
+    hit's t, x, u, f_ext (up to the first divergence) that sim.h5 stores."""
     hammer = setup.hammer
     dt = setup.loop.dt
     d = hammer.dof
     strongest = int(np.argmax(hammer.peak_forces))
     T = setup.samples
     x = run["x"]
-    # copies, not views: a stored hit must not keep all the hits of the run alive
     result = {
-        "t": np.arange(T) * dt, "x": x[strongest].copy(), "u": run["u"][strongest].copy(),
-        "f_ext": run["f_ext"][strongest].copy(),
         "saturated": run["saturated"], "max_abs_u": run["max_abs_u"], "max_demand": run["max_demand"],
         "diverged": run["diverged"], "fn_assigned": fn, "zeta_assigned": zeta, "gap_closed": run["gap_closed"],
     }
-    if run["diverged"]:
-        last = int(np.min(run["steps"]))
-        for key in ("t", "x", "u", "f_ext"):
-            result[key] = result[key][:last].copy()
+    if records:  # copies, not views: a stored hit must not keep all the hits of the run alive
+        last = int(np.min(run["steps"])) if run["diverged"] else T
+        result.update(t=np.arange(last) * dt, x=x[strongest, :last].copy(), u=run["u"][strongest, :last].copy(),
+                      f_ext=run["f_ext"][strongest, :last].copy())
     n = setup.rig.n
     third = min(2, n - 1)
     kept = sorted({d, third})  # only the stored responses are transformed (the FFTs are the work)
