@@ -9,7 +9,6 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 from ..errors import ConfigError
 from .law import Controller
@@ -158,6 +157,8 @@ def butterworth_block(loop: LoopConfig):
 
     tf2ss of z-domain coefficients gives the discrete state space (z⁻¹ is one sample).
     """
+    import scipy.signal  # here: its import is ~1 s of CPU, and a loop without filter needs none of it
+
     sos = scipy.signal.butter(loop.filter_order, loop.filter_cutoff, btype="low", output="sos", fs=loop.rate)
     block = _empty_gain(1)
     for section in sos:  # cascade of second-order sections: well conditioned near z = 1
