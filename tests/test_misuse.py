@@ -192,3 +192,40 @@ def test_the_report_does_not_call_a_failed_rfp_cross_check_agreement(tmp_path):
     zd.to_h5(tmp_path / "zerodyn.h5")
     text = report.verdicts(report.load_study(tmp_path))[1].text
     assert "DIFFER from the exact ones" in text and "agree" not in text
+
+
+def test_design_refuses_a_loop_typo_and_a_count_of_assignments_unlike_the_actuated_dofs(short_rig):
+    # loop={"filtr": ...} was accepted (the rig's loop used without a word until simulate's TypeError);
+    # three f_n for two actuated DOFs raised numpy's broadcast ValueError; ζ = 0 was designed silently
+    import recepfl
+    from recepfl.errors import ConfigError, RecepflWarning
+
+    modal = recepfl.ModalFit.from_h5(short_rig[1])
+    with pytest.raises(ConfigError, match=r"'filtr' unknown: the loop's settings are .*filter,"):
+        recepfl.design(modal, fn=16, zeta=0.1, loop={"filtr": "butter"})
+    with pytest.raises(ConfigError, match="loop rate = 'fast' is not valid"):
+        recepfl.design(modal, fn=16, zeta=0.1, loop={"rate": "fast"})
+    with pytest.raises(ConfigError, match=r"3 values of fn for 2 actuated DOF\(s\) \[1, 2\]"):
+        recepfl.design(modal, fn=[16, 18, 20], zeta=0.1, actuated=[1, 2])
+    with pytest.warns(RecepflWarning, match="ζ = 0: an undamped pole"):
+        recepfl.design(modal, fn=16, zeta=0.0)
+    assert recepfl.design(modal, fn=16, zeta=0.1, loop={"filter": "butter", "rate": 5000}).loop["rate"] == 5000
+
+
+def test_the_internal_response_is_the_nonlinear_dof_never_the_hit_one():
+    # "H13" was the response at array position 2 whatever the rig: on a 5-DOF chain hit and actuated at
+    # DOF 3 it was the driving point H33 again, drawn as the internal dynamics
+    from recepfl.closedloop.config import HammerConfig, SimSetup
+    from recepfl.rig import rig_from_config
+
+    def setup(masses, nl_dof, hit):
+        n = len(masses)
+        config = {"rig": {"masses": masses, "grounding_springs": [2500.0] * n, "connecting_springs": [1500.0] * (n - 1)}}
+        if nl_dof:
+            config["nonlinearity"] = {"dof": nl_dof, "gap": 3.5e-5, "k2": 1722.6, "eps": 0.3}
+        return SimSetup(rig_from_config(config), None, None, hammer=HammerConfig(dof=hit - 1))
+
+    assert setup([1.4, 1.2, 0.9], 3, 1).internal_index == 2          # the paper's H13
+    assert setup([1.0] * 5, 5, 3).internal_index == 4                # the nonlinear DOF 5, not H33
+    assert setup([1.0] * 5, 3, 3).internal_index == 4                # nonlinear at the hit DOF: the last other
+    assert setup([1.0, 1.0], None, 2).internal_index == 0

@@ -213,7 +213,7 @@ def _analyse(setup, run, fn, zeta, pred=None, records: bool = True) -> dict:
         result.update(t=np.arange(last) * dt, x=x[strongest, :last].copy(), u=run["u"][strongest, :last].copy(),
                       f_ext=run["f_ext"][strongest, :last].copy())
     n = setup.rig.n
-    third = min(2, n - 1)
+    third = setup.internal_index     # "H13": the nonlinear DOF (DOF 3 of the paper's rig), never the hit DOF
     kept = sorted({d, third})  # only the stored responses are transformed (the FFTs are the work)
     if run["diverged"]:
         freq = np.zeros(0)
