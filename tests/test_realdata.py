@@ -310,3 +310,12 @@ def test_a_roving_sensor_test_gives_each_channel_the_hits_that_measured_it(tmp_p
     for k, d in enumerate((1, 2, 3)):
         np.testing.assert_allclose(matrix.H[:, k, 0], shape[d] * single, rtol=1e-9, atol=1e-12 * abs(single).max())
     assert matrix.averages == 4
+
+
+def test_an_inverse_frf_is_refused_as_such(tmp_path):
+    # apparent mass (force over acceleration) said only "ordinate type 13 (force) is not displacement …"
+    A = accelerance_column()
+    dset = uff.dataset_58(func_type=4, data=1 / A[:, 0], abscissa_min=FREQ[0], abscissa_inc=0.25, rsp_node=1,
+                          rsp_dir=3, ref_node=1, ref_dir=3, ordinate=13, denominator=12, binary=True)
+    assert_refused(tmp_path, [uff.write(tmp_path / "mass.uff", [dset])], "an inverse FRF (force over acceleration",
+                   "response over force")

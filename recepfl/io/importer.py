@@ -192,6 +192,10 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
                             f"{coherence_of[key].where}): leave one out")
         coherence_of[key] = r
     for r in frf_records:
+        if r.ordinate == FORCE and r.denominator in QUANTITY:
+            raise DataError(f"{r.where}: an inverse FRF (force over {uff.DATA_TYPE_NAMES[r.denominator]}: dynamic "
+                            "stiffness, impedance or apparent mass); recepfl needs response over force: export "
+                            "the FRF as such")
         if r.ordinate not in QUANTITY:
             _ordinate_from_label(r, options, warnings)
         if r.denominator not in (FORCE, 0):
