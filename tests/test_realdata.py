@@ -14,7 +14,7 @@ from hypothesis import given, settings, strategies as st
 
 from recepfl import io, uff
 from recepfl.cli import main
-from recepfl.errors import DataError
+from recepfl.errors import DataError, InputFileError
 from recepfl.uff import Record
 
 
@@ -319,3 +319,35 @@ def test_an_inverse_frf_is_refused_as_such(tmp_path):
                           rsp_dir=3, ref_node=1, ref_dir=3, ordinate=13, denominator=12, binary=True)
     assert_refused(tmp_path, [uff.write(tmp_path / "mass.uff", [dset])], "an inverse FRF (force over acceleration",
                    "response over force")
+
+
+@settings(max_examples=40, deadline=None)
+@given(keys=st.lists(st.tuples(st.integers(1, 4), st.sampled_from([3, -3]), st.integers(1, 2)), min_size=1, max_size=6),
+       quantity=st.sampled_from([None, "accelerance", "mobility", "receptance"]),
+       first=st.sampled_from(["freq_hz", "freq", "frequency"]))
+def test_csv_columns_read_back_or_a_repeat_is_refused(tmp_path_factory, keys, quantity, first):
+    # any set of FRF columns: each distinct one comes back as a record with its values; a column
+    # name given twice is refused; what the header leaves unsaid is marked for the importer's warning
+    from recepfl.io.csvfile import read_csv
+
+    rng = np.random.default_rng(len(keys))
+    freq = np.arange(1, 6) * 0.5
+    names, values = [], []
+    for node, direction, ref in keys:
+        tag = f"{node}:{direction:+d}/{ref}:+3"
+        names += [f"re({tag})", f"im({tag})"]
+        values += [rng.normal(size=freq.size), rng.normal(size=freq.size)]
+    header = "# recepfl-csv 1\n" + (f"# quantity = {quantity}\n" if quantity else "")
+    rows = "\n".join(",".join(f"{v:.17g}" for v in row) for row in np.column_stack([freq] + values))
+    path = tmp_path_factory.mktemp("csv") / "p.csv"
+    path.write_text(f"{header}{first},{','.join(names)}\n{rows}\n")
+    if len(set(keys)) < len(keys):
+        with pytest.raises(InputFileError, match="appears twice"):
+            read_csv(path)
+        return
+    records = read_csv(path)
+    assert [(r.rsp_node, r.rsp_dir, r.ref_node) for r in records] == keys
+    for k, r in enumerate(records):
+        np.testing.assert_array_equal(r.data, values[2 * k] + 1j * values[2 * k + 1])
+        assert r.extra["quantity_assumed"] == (quantity is None)
+        assert r.extra["abscissa_label"] == ("Hz" if first == "freq_hz" else "")
