@@ -7,6 +7,8 @@ tests/test_robust_cluster.py (slow).
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -233,3 +235,24 @@ def test_a_population_too_large_is_refused_before_any_task(tmp_path, monkeypatch
     lines = [line for line in result.stderr.splitlines() if line.startswith("error:")]
     assert len(lines) == 1 and message in lines[0] and "--samples" in lines[0]
     assert not (tmp_path / "r.h5").exists()
+
+
+def test_small_runs_are_computed_in_process_and_say_so(tmp_path, rig):
+    """The choice of engine: in this process when the work ends before a local cluster would be
+    up and done (always for one worker); --batch (or --scheduler) asks for Dask."""
+    from recepfl.cli import main
+    from recepfl.uncertainty.engine import CLUSTER_START_SECONDS, in_process_is_faster
+
+    assert in_process_is_faster(10**6, 1, 1.0)                    # one worker: never a cluster
+    assert in_process_is_faster(10, 2, CLUSTER_START_SECONDS / 10)  # 1 start-up of work on 2: here
+    assert not in_process_is_faster(100, 2, CLUSTER_START_SECONDS / 10)   # 10 start-ups: the cluster
+    path = synthetic_frf(tmp_path / "frf.h5", rig, lines=np.arange(3.0, 25.0, 0.1))
+    result = CliRunner().invoke(main, ["robust", str(path), "-o", str(tmp_path / "r.h5"), "--samples", "2",
+                                       "--config", str(PIPELINES / "gap_rig.toml"), "--band", "3", "25",
+                                       "--amplitudes", "2e-5,1e-4", "--workers", "2"])
+    assert result.exit_code == 0, result.output
+    said = [line for line in result.stderr.splitlines() if "computed in this process" in line]
+    assert len(said) == 1 and "2 samples" in said[0]
+    assert "in this process in" in result.stdout
+    info = json.loads(store.read(tmp_path / "r.h5", "robust").attrs["robust_run"])
+    assert info["scheduler"] == "in-process" and info["tasks"] == 1

@@ -46,10 +46,12 @@ def _scheduler(ctx, param, value):
               "--config rig ([loop] table: rate, filter, actuator).")
 @click.option("--simulate", is_flag=True, help="Also the virtual closed-loop hammer tests of every case "
               "(expensive: for a cluster).")
-@click.option("--workers", type=click.IntRange(min=1), help="Processes of the local Dask cluster [the available cores].")
+@click.option("--workers", type=click.IntRange(min=1), help="Processes of the local Dask cluster [the available cores]; a run whose work ends before "
+              "such a cluster would have started it is computed in this process (the same numbers).")
 @click.option("--scheduler", callback=_scheduler, metavar="tcp://HOST:PORT",
               help="Run on an existing Dask scheduler instead of a local cluster.")
-@click.option("--batch", type=click.IntRange(min=1), help="Samples per Dask task [≥ 1 s of work, ≥ 8 tasks per worker].")
+@click.option("--batch", type=click.IntRange(min=1), help="Samples per Dask task [≥ 1 s of work, ≥ 8 tasks per worker]; given, the run is on Dask "
+              "even when small.")
 @json_option
 @stage
 def command(frf_file, output, config, samples, seed, method, averages, time_records, dof_map, band, modes, near,
@@ -90,7 +92,7 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     rig = load_rig(config) if simulate_loop else None
     workers = workers or available_cores()
     progress(f"robust: {frf_file}: {samples} samples, "
-             + (f"scheduler {scheduler}" if scheduler else f"local cluster of {workers} worker(s)"))
+             + (f"scheduler {scheduler}" if scheduler else f"{workers} local worker(s)"))
     population = robust(frf, nl, samples=samples, actuated=actuated_dofs, rig=rig, cases=cases,
                         workers=workers, scheduler=scheduler, batch=batch,
                         progress=True, method=method, averages=averages, time_records=time_records or None,
@@ -108,8 +110,10 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
         return
     u = result.unstable
     info = result.info
+    where = ("in this process" if info.scheduler == "in-process"
+             else f"{info.tasks} tasks of {info.batch} on {info.workers} worker(s)")
     click.echo(f"{output}: {result.samples} samples ({attrs['robust']['method']}), {u.n} fitted; "
-               f"{info.tasks} tasks of {info.batch} on {info.workers} worker(s) in {info.wall_seconds:.1f} s")
+               f"{where} in {info.wall_seconds:.1f} s")
     q = datasets
     level = round(100 * attrs["robust"]["interval_level"])
     for j, f0 in enumerate(result.nominal["fn"]):

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -237,12 +238,12 @@ def build_problem(frf, *, method: str = "auto", averages: int | None = None, tim
     for name, value in again.items():                # (and the row at the final n_zero: the same numbers)
         if name not in TIMES and not np.array_equal(value, nominal[name], equal_nan=np.asarray(value).dtype.kind in "fc"):
             raise AssertionError(f"the nominal row changed with n_zero: {name}")
-    nominal["seconds"] = again["seconds"]
+    nominal["seconds"], nominal["cpu_seconds"] = again["seconds"], again["cpu_seconds"]
     return problem, nominal
 
 
 def robust(frf, *, samples: int = 200, workers: int = 1, scheduler: str | None = None, batch: int | None = None,
-           client=None, serial: bool = False, progress: bool = False, **settings) -> RobustResult:
+           client=None, serial: bool | None = None, progress: bool = False, **settings) -> RobustResult:
     """How sure is the verdict: a population of plausible modal models of one hammer test.
 
     Parameters
@@ -253,7 +254,11 @@ def robust(frf, *, samples: int = 200, workers: int = 1, scheduler: str | None =
     scheduler : ``tcp://HOST:PORT`` of an existing Dask scheduler
     batch : samples per Dask task (default: enough work per task for < 10 % overhead)
     client : an existing :class:`distributed.Client` to use
-    serial : compute in this process, without Dask (same numbers)
+    serial : True: compute in this process, without Dask (the same numbers); False: on Dask; None
+        (default): in this process when the work (the nominal sample's time × ``samples``) ends
+        before a local cluster of ``workers`` would have started and done it
+        (:func:`~recepfl.uncertainty.engine.in_process_is_faster`), unless ``scheduler``,
+        ``client`` or ``batch`` ask for Dask; with ``progress``, one line on stderr says so
     progress : Dask's progress bar on stderr
     **settings : of :func:`build_problem` — ``method`` ("auto": bootstrap for H1 of time
         records, else coherence), ``averages``, ``time_records``, ``dof_map``, ``band``,
@@ -268,10 +273,19 @@ def robust(frf, *, samples: int = 200, workers: int = 1, scheduler: str | None =
         raise DataError(f"samples must be at least 1, got {samples}")
     problem, nominal = build_problem(frf, **settings)
     _check_size(problem, samples, float(nominal["seconds"]))
+    seconds = float(nominal["seconds"])
+    if serial is None and scheduler is None and client is None and batch is None:
+        cpu = float(nominal["cpu_seconds"])    # the CPU time: the wall time of a loaded machine says little
+        serial = engine.in_process_is_faster(samples, workers, cpu)
+        if serial and progress:
+            print(f"robust: {samples} samples × {cpu:.2g} s ≈ {samples * cpu:.2g} s of work, done before a local Dask "
+                  f"cluster of {workers} would be: computed in this process (the same numbers; --scheduler or --batch "
+                  "for Dask)", file=sys.stderr)
     if serial:
-        return RobustResult(engine.run_serial(problem, samples), nominal, problem)
+        table, info = engine.run_in_process(problem, samples)
+        return RobustResult(table, nominal, problem, info)
     table, info = engine.run(problem, samples, workers=workers, scheduler=scheduler, batch=batch,
-                             seconds_per_sample=float(nominal["seconds"]), progress=progress, client=client)
+                             seconds_per_sample=seconds, progress=progress, client=client)
     return RobustResult(table, nominal, problem, info)
 
 

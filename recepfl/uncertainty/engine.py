@@ -25,6 +25,11 @@ from .evaluate import Problem, concatenate, evaluate_batch
 TASK_SECONDS = 1.0
 #: tasks per worker at least (load balance: the idle tail is ≤ 1/8 of a worker's share; a lost worker costs little)
 TASKS_PER_WORKER = 8
+#: wall time (s) a local cluster takes before its first task on idle cores: the scheduler, then the
+#: worker processes spawned, each importing dask, distributed, numpy, scipy and recepfl. Measured
+#: with 2 workers: 4.0 s of CPU (1.9 s per worker, 0.2 s here), 9–15 s wall at load 6 (≈ 9 s at
+#: load 1); on idle cores the workers start side by side, ≈ 2–3 s.
+CLUSTER_START_SECONDS = 3.0
 
 
 def available_cores() -> int:
@@ -86,6 +91,14 @@ def local_cluster(workers: int):
                             scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
 
 
+def in_process_is_faster(samples: int, workers: int, seconds_per_sample: float) -> bool:
+    """True when the samples' work (``samples × seconds_per_sample``, on one core) ends before a
+    local cluster of ``workers`` would: its start-up (:data:`CLUSTER_START_SECONDS`) plus the work
+    shared out. Always true for one worker."""
+    work = samples * max(seconds_per_sample, 0.0)
+    return work <= CLUSTER_START_SECONDS + work / max(workers, 1)
+
+
 def run(problem: Problem, samples: int, *, workers: int = 1, scheduler: str | None = None, batch: int | None = None,
         seconds_per_sample: float = 0.2, retries: int = 2, progress: bool = True, client=None) -> tuple[dict, RunInfo]:
     """All samples 0 … samples − 1 on Dask; returns (the per-sample table in index order, RunInfo).
@@ -144,3 +157,11 @@ def _show_progress(futures) -> None:
 def run_serial(problem: Problem, samples: int) -> dict:
     """The same table computed in this process, without Dask (tests, tiny runs, the benchmark baseline)."""
     return concatenate([evaluate_batch(problem, range(samples))])
+
+
+def run_in_process(problem: Problem, samples: int) -> tuple[dict, RunInfo]:
+    """:func:`run_serial` with its :class:`RunInfo` (one task of every sample, in this process)."""
+    start = time.perf_counter()
+    table = run_serial(problem, samples)
+    return table, RunInfo("in-process", 1, samples, 1, time.perf_counter() - start, float(table["seconds"].sum()),
+                          float(table["cpu_seconds"].sum()))

@@ -227,9 +227,12 @@ def evaluate_batch(problem: Problem, indices) -> dict:
 def _one_blas_thread():
     """Context in which BLAS runs on one thread (process-wide and lasting inside a Dask worker)."""
     import contextlib
+    import sys
 
     from threadpoolctl import threadpool_limits
 
+    if "distributed" not in sys.modules:   # not a Dask worker (importing distributed to ask costs ~1 s)
+        return threadpool_limits(limits=1, user_api="blas")
     try:
         from distributed import get_worker
 
