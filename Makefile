@@ -7,12 +7,25 @@ PYTEST := $(BIN)/python -m pytest
 
 .PHONY: venv test test-slow test-all test-pythons bench report clean distclean
 
+# The wheels of every dependency (and of the build backend), kept outside the clone: a fresh clone
+# installs from them offline — no index page read, nothing downloaded (~30 % less CPU, and none of the
+# network's wall time). When they do not satisfy pyproject.toml (the first time, a new dependency)
+# they are fetched from the configured indexes (pip download) and the install is retried; if that
+# fails too, plain pip installs as before. WHEELHOUSE= (empty) turns it off; remove the folder to
+# take newer releases.
+WHEELHOUSE ?= $(or $(XDG_CACHE_HOME),$(HOME)/.cache)/recepfl/wheels
+PIP_INSTALL := $(BIN)/python -m pip install -q --no-compile
+OFFLINE     := $(PIP_INSTALL) --no-index --find-links '$(WHEELHOUSE)' -e '.[test]'
+
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	@# the venv's own pip when it can install an editable pyproject project (pip ≥ 22; upgrading costs ~5 s)
 	@$(BIN)/python -c "import pip, sys; sys.exit(int(pip.__version__.split('.')[0]) < 22)" || \
 	  $(BIN)/python -m pip install -q --no-compile --upgrade pip
-	$(BIN)/python -m pip install -q --no-compile -e '.[test]'
+	@if [ -n "$(WHEELHOUSE)" ] && { $(OFFLINE) 2>/dev/null || { echo "make venv: filling $(WHEELHOUSE)" && \
+	    $(BIN)/python -m pip download -q -d '$(WHEELHOUSE)' 'setuptools>=77' wheel '.[test]' && $(OFFLINE); }; }; \
+	then echo "make venv: installed from $(WHEELHOUSE)"; \
+	else echo "$(PIP_INSTALL) -e '.[test]'" && $(PIP_INSTALL) -e '.[test]'; fi
 	@touch $(STAMP)
 
 venv: $(STAMP)

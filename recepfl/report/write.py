@@ -52,32 +52,47 @@ def build_report(study: Study, pdf: bool = True) -> Built:
     return Built(study, specs, tables, notes, found, render_index(study, specs, tables, found, notes, pdf=pdf))
 
 
+def _draw_one(spec: FigureSpec, folder: Path, pdf: bool) -> str:
+    """Draw one figure into ``folder`` (PNG at 110 dpi, and a PDF); returns its name."""
+    fig = plot(spec)
+    fig.savefig(folder / f"{spec.name}.png", dpi=110)
+    if pdf:
+        fig.savefig(folder / f"{spec.name}.pdf")
+    return spec.name   # the figure is dropped, not cleared: Figure.clear() rebuilds every Axes (~5 % of a draw)
+
+
 def _draw(specs, folder: Path, pdf: bool, progress) -> None:
     for spec in specs:
         if progress:
             progress(f"report: {spec.name}")
-        fig = plot(spec)
-        fig.savefig(folder / f"{spec.name}.png", dpi=110)
-        if pdf:
-            fig.savefig(folder / f"{spec.name}.pdf")
-        fig.clear()
+        _draw_one(spec, folder, pdf)
+
+
+def drawing_cost(spec: FigureSpec) -> int:
+    """A relative estimate of a figure's drawing time: its panels, a log axis counting twice more
+    (its minor ticks are most of a panel's cost: ~40–60 Tick artists laid out three times by the
+    constrained layout and the draw)."""
+    return sum(1 + 2 * (p.xscale == "log") + 2 * (p.yscale == "log") for p in spec.panels) or 1
 
 
 def _draw_in_parallel(specs, folder: Path, pdf: bool, progress, workers: int) -> None:
-    """Draw the figures on ``workers`` forked processes (matplotlib draws in one thread: the
-    figures are independent, so the processes share them out, every ``workers``-th each; the
-    specs are inherited by fork, never pickled). A worker that fails fails the report."""
+    """Draw the figures on a pool of ``workers`` forked processes (matplotlib draws in one thread;
+    the figures are independent). Each worker takes the next figure when it is done, the
+    costliest first (:func:`drawing_cost`), so the processes finish together. matplotlib's
+    figure and Agg modules are imported before the fork, once. A figure that fails fails the
+    report (its exception is raised here)."""
     import multiprocessing as mp
 
-    ctx = mp.get_context("fork")
-    procs = [ctx.Process(target=_draw, args=(specs[w::workers], folder, pdf, progress)) for w in range(workers)]
-    for proc in procs:
-        proc.start()
-    for proc in procs:
-        proc.join()
-    failed = [proc.exitcode for proc in procs if proc.exitcode != 0]
-    if failed:
-        raise RuntimeError(f"report: a figure worker failed (exit code {failed[0]}); see its message above")
+    import matplotlib.backends.backend_agg  # noqa: F401  (imported once, inherited by the workers)
+    import matplotlib.figure  # noqa: F401
+
+    order = sorted(specs, key=drawing_cost, reverse=True)
+    with mp.get_context("fork").Pool(workers) as pool:
+        jobs = [pool.apply_async(_draw_one, (spec, folder, pdf)) for spec in order]
+        for job in jobs:
+            name = job.get()
+            if progress:
+                progress(f"report: {name}")
 
 
 def default_workers() -> int:
