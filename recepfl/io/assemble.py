@@ -186,18 +186,24 @@ def assemble(entries: list[Entry], options: ImportOptions, warnings: list) -> Fr
                         f"{names}{hint}")
     chosen = [table.get((o, i)) or table[(i, o)] for o in out_dofs for i in in_dofs]
     have_coherence = all(e.coherence is not None for e in entries)
-    lines = slice(1, None) if (not keep[0] and keep[1:].all()) else keep     # a slice copies nothing
-    native = np.empty((len(chosen), freq_out.size), dtype=complex)          # (E, F), one copy of the data
+    lines = (slice(None) if keep.all() else slice(1, None) if (not keep[0] and keep[1:].all())
+             else keep)                                                       # a slice copies nothing
+    # (F, E), filled column by column: one copy of the data, converted to receptance on the way
+    # (displacement stays); no (E, F) buffer transposed afterwards (that pass cost 2–3× the fill)
+    H = np.empty((freq_out.size, len(chosen)), dtype=complex)
     factors = {o: receptance_factor(freq_out, o) for o in {e.ordinate for e in chosen} if o != DISPLACEMENT}
-    for k, e in enumerate(chosen):   # converted to receptance on the way (displacement stays)
+    for k, e in enumerate(chosen):
         if e.ordinate in factors:
-            np.multiply(e.data[lines], factors[e.ordinate], out=native[k])
+            np.multiply(e.data[lines], factors[e.ordinate], out=H[:, k])
         else:
-            native[k] = e.data[lines]
-    H = np.ascontiguousarray(native.T).reshape(freq_out.size, len(out_dofs), len(in_dofs))
+            H[:, k] = e.data[lines]
+    H = H.reshape(freq_out.size, len(out_dofs), len(in_dofs))
     coherence = None
     if have_coherence:
-        coherence = np.ascontiguousarray(np.stack([e.coherence[lines] for e in chosen]).T).reshape(H.shape)
+        coherence = np.empty((freq_out.size, len(chosen)))
+        for k, e in enumerate(chosen):
+            coherence[:, k] = e.coherence[lines]
+        coherence = coherence.reshape(H.shape)
     quantities = {QUANTITY[e.ordinate] for e in chosen}
     averages = max(e.averages for e in chosen)
     if any(e.coherence is not None for e in entries) and not have_coherence:
