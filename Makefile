@@ -23,9 +23,9 @@ $(STAMP): pyproject.toml
 	@$(BIN)/python -c "import pip, sys; sys.exit(int(pip.__version__.split('.')[0]) < 22)" || \
 	  $(BIN)/python -m pip install -q --no-compile --upgrade pip
 	@if [ -n "$(WHEELHOUSE)" ] && { $(OFFLINE) 2>/dev/null || { echo "make venv: filling $(WHEELHOUSE)" && \
-	    $(BIN)/python -m pip download -q -d '$(WHEELHOUSE)' 'setuptools>=77' wheel '.[test]' && $(OFFLINE); }; }; \
+	    $(BIN)/python -m pip download -q -d '$(WHEELHOUSE)' 'setuptools>=77' wheel '.[test]' 2>/dev/null && $(OFFLINE); }; }; \
 	then echo "make venv: installed from $(WHEELHOUSE)"; \
-	else echo "$(PIP_INSTALL) -e '.[test]'" && $(PIP_INSTALL) -e '.[test]'; fi
+	else echo "make venv: not from a wheelhouse; $(PIP_INSTALL) -e '.[test]'" && $(PIP_INSTALL) -e '.[test]'; fi
 	@touch $(STAMP)
 
 venv: $(STAMP)
