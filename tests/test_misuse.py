@@ -254,3 +254,14 @@ def test_an_overdamped_case_is_compared_with_its_own_slower_real_pole():
              "fn_predicted": [16 * (1.5 - np.sqrt(1.25)) * 0.9965, 4.0], "stable_predicted": [True, True]}
     count, dz, df = off_assignment(table)
     assert count == 1 and dz == 0 and df == pytest.approx(100 * (4.0 / (16 * (1.5 - np.sqrt(1.25))) - 1))
+
+
+@pytest.mark.parametrize("matrix", [[(16, 0.1, 3)], [], [("a", 0.1)], (16, 0.1)])
+def test_a_malformed_matrix_of_the_api_is_a_config_error(short_rig, matrix):
+    # a triple, a string or a bare pair raised ValueError / TypeError; an empty list simulated nothing, silently
+    import recepfl
+    from recepfl.errors import ConfigError
+
+    ctl = recepfl.design(recepfl.ModalFit.from_h5(short_rig[1]), fn=16, zeta=0.1)
+    with pytest.raises(ConfigError, match="matrix"):
+        recepfl.simulate(short_rig[0], ctl, matrix=matrix, open_loop=False)

@@ -272,7 +272,13 @@ def _prepared(rig, controller, matrix, workers, open_loop, zerodyn, below_gap, o
             raise ConfigError("simulate runs one assigned (f_n, ζ) per case: a controller of one actuated DOF")
         cases = [(float(controller.fn[0]), float(controller.zeta[0]))]
     elif isinstance(matrix, (list, tuple)):
-        cases = [(float(f), float(z)) for f, z in matrix]
+        try:
+            cases = [(float(f), float(z)) for f, z in matrix]
+        except (TypeError, ValueError):
+            raise ConfigError(f"matrix is a list of (f_n, ζ) pairs of numbers, e.g. [(16, 0.05), (16, 0.1)]; "
+                              f"got {matrix!r:.80}") from None
+        if not cases:
+            raise ConfigError("matrix holds no (f_n, ζ) case")
     else:
         cases = closedloop.load_matrix(matrix)
     if zerodyn is not None:
