@@ -98,9 +98,9 @@ def test_the_same_hit_twice_is_refused(tmp_path):
 
 @settings(max_examples=60, deadline=None)
 @given(dt=st.floats(1e-6, 1e3), start=st.floats(-1e3, 1e3), n=st.integers(3, 5000),
-       digits=st.sampled_from([None, 12, 16]))
+       digits=st.sampled_from([None, 6, 12, 16]))
 def test_even_time_axes_pass_whatever_their_rounding(dt, start, n, digits):
-    # an even axis, stored with 12 or 16 significant digits (ascii 58 writes %20.11e), passes
+    # an even axis, stored with 6, 12 or 16 significant digits (ascii 58: %13.5e single, %20.11e double), passes
     x = start + dt * np.arange(n)
     if digits:
         x = np.array([float(f"{v:.{digits - 1}e}") for v in x])
@@ -113,9 +113,10 @@ def test_even_time_axes_pass_whatever_their_rounding(dt, start, n, digits):
 @given(dt=st.floats(1e-6, 1e3), n=st.integers(3, 5000), at=st.floats(0, 1), off=st.floats(0.02, 0.5),
        sign=st.sampled_from([-1, 1]))
 def test_a_sample_two_percent_of_a_step_off_is_refused(dt, n, at, off, sign):
+    # (plus the 6-digit rounding allowance of the axis' largest value, 1e-5 × n steps)
     x = dt * np.arange(n, dtype=float)
     k = 1 + int(at * (n - 3))                    # an inner sample: the end points set the grid
-    x[k] += sign * off * dt
+    x[k] += sign * (off + 1e-5 * n) * dt         # beyond the rounding of 6-digit text at the end of the axis
     record = Record(path="p", index=0, func_type=1, rsp_node=1, rsp_dir=3, ref_node=0, ref_dir=0, ordinate=8,
                     denominator=0, x=x, data=np.sin(np.arange(n)))
     with pytest.raises(DataError, match="not evenly sampled"):

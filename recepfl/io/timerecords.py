@@ -180,12 +180,13 @@ def h1_estimate(force: np.ndarray, responses: np.ndarray, dt: float, exp_window:
 def check_channel(r: Record) -> None:
     """A time record must be evenly sampled and alive: a :class:`DataError` for an abscissa whose
     samples stray more than 1 % of a step from an even grid (the FFT of H1 assumes one dt) and for
-    a channel that holds one value in every sample (dead, disconnected or an empty export)."""
+    a channel that holds one value in every sample (dead, disconnected or an empty export). The
+    abscissa of an uneven record written as single-precision text (6 digits) passes."""
     n = r.x.size
     if n > 2:
         dt = (r.x[-1] - r.x[0]) / (n - 1)
         stray = float(np.max(np.abs(r.x - (r.x[0] + dt * np.arange(n)))))
-        if not stray <= 0.01 * abs(dt) + 1e-9 * float(np.max(np.abs(r.x))):
+        if not stray <= 0.01 * abs(dt) + 1e-5 * float(np.max(np.abs(r.x))):   # 6 digits of single-precision text
             raise DataError(f"{r.where}: the time axis is not evenly sampled (a sample {stray / abs(dt):.3g} steps "
                             f"off an even grid of dt = {dt:g} s): resample the record onto an even time axis")
     if r.data.size > 1 and np.all(r.data == r.data.flat[0]):
