@@ -61,7 +61,7 @@ def test_the_library_s_simulate_warns_of_a_design_that_does_not_hold(short_rig):
 ZD_FREQ = np.linspace(3.7, 63.7, 600)
 
 
-def _zero_dynamics(model, dof, actuated=(1,)):
+def _zero_dynamics(model, dof, actuated=(1,), method="both"):
     import recepfl
     from recepfl.api import ModalFit
     from recepfl.api.base import in_memory
@@ -69,7 +69,7 @@ def _zero_dynamics(model, dof, actuated=(1,)):
     modal = ModalFit(in_memory("modal", to_datasets(model, ZD_FREQ)))
     sweep = recepfl.sweep(modal, recepfl.GapFriction(dof=dof, gap=35e-6, k2=1722.6, eps=0.3954),
                           amplitudes=[1e-5, 1e-4, 1e-3])
-    return recepfl.zero_dynamics(sweep, actuated=list(actuated))
+    return recepfl.zero_dynamics(sweep, actuated=list(actuated), method=method)
 
 
 def test_the_zero_dynamics_verdict_is_not_decided_by_artefact_zeros_outside_the_band():
@@ -88,6 +88,18 @@ def test_the_zero_dynamics_verdict_is_not_decided_by_artefact_zeros_outside_the_
     assert pole.shape == (1,) and abs(pole[0]) / (2 * np.pi) == pytest.approx(np.sqrt(4300 / 0.9) / (2 * np.pi), rel=2e-3)
     assert zd.stable and zd.margin == pytest.approx(2e-4 * 4300 / (2 * 0.9), rel=2e-2)
     assert zd.result.verdict["min_damping_ratio"] == pytest.approx(2e-4 * 4300 / (2 * 0.9) / np.sqrt(4300 / 0.9), rel=2e-2)
+    # a sweep grid reaching past the fitted band (`sweep --freq 0.01:100:…`): the band is the fit's
+    import recepfl
+    from recepfl.api import ModalFit
+    from recepfl.api.base import in_memory
+
+    model = ModalModel(exact.poles, exact.residues, np.array([1, 2]), lower=lower)
+    fitted = ModalFit(in_memory("modal", to_datasets(model, ZD_FREQ), {"modal": {"band": [3.7, 63.7]}}))
+    wide = recepfl.sweep(fitted, recepfl.GapFriction(dof=1, gap=35e-6, k2=1722.6, eps=0.3954),
+                         amplitudes=[1e-5, 1e-4], freq=np.linspace(0.01, 100.0, 4000))
+    zd = recepfl.zero_dynamics(wide, actuated=[1], method="exact")
+    assert zd.result.verdict_band == (pytest.approx(3.7), pytest.approx(63.7)) and zd.result.zeros_outside_band >= 1
+    assert zd.margin == pytest.approx(2e-4 * 4300 / (2 * 0.9), rel=2e-2)
 
 
 def test_a_real_zero_in_the_right_half_plane_makes_the_zero_dynamics_unstable():
@@ -119,6 +131,8 @@ def test_a_real_zero_in_the_right_half_plane_makes_the_zero_dynamics_unstable():
     assert not zd.stable
     assert zd.result.real_zero_max == pytest.approx(rhp[0], rel=1e-6)
     assert zd.margin == pytest.approx(-rhp[0], rel=1e-6)
+    rfp = _zero_dynamics(model, dof=1, method="rfp")          # the paper's method alone: judged as well
+    assert not rfp.stable and rfp.result.real_zero_max == pytest.approx(rhp[0], rel=1e-6)
 
 
 def test_a_default_fit_s_negligible_upper_residual_does_not_stop_simulate_and_a_large_one_says_what_to_do():
@@ -229,3 +243,25 @@ def test_the_internal_response_is_the_nonlinear_dof_never_the_hit_one():
     assert setup([1.0] * 5, 5, 3).internal_index == 4                # the nonlinear DOF 5, not H33
     assert setup([1.0] * 5, 3, 3).internal_index == 4                # nonlinear at the hit DOF: the last other
     assert setup([1.0, 1.0], None, 2).internal_index == 0
+
+
+def test_an_overdamped_case_is_compared_with_its_own_slower_real_pole():
+    # ζ = 1.5 at 16 Hz: the assigned slower real pole is at 16 (1.5 - √1.25) = 6.111 Hz; predicted 6.089 Hz,
+    # ζ 1.0 was said "-61.9 % in f_n, -33 % in ζ off the assignment"
+    from recepfl.api.simulate import off_assignment
+
+    table = {"zeta_assigned": [1.5, 1.5], "zeta_predicted": [1.0, 1.0], "fn_assigned": [16.0, 16.0],
+             "fn_predicted": [16 * (1.5 - np.sqrt(1.25)) * 0.9965, 4.0], "stable_predicted": [True, True]}
+    count, dz, df = off_assignment(table)
+    assert count == 1 and dz == 0 and df == pytest.approx(100 * (4.0 / (16 * (1.5 - np.sqrt(1.25))) - 1))
+
+
+@pytest.mark.parametrize("matrix", [[(16, 0.1, 3)], [], [("a", 0.1)], (16, 0.1)])
+def test_a_malformed_matrix_of_the_api_is_a_config_error(short_rig, matrix):
+    # a triple, a string or a bare pair raised ValueError / TypeError; an empty list simulated nothing, silently
+    import recepfl
+    from recepfl.errors import ConfigError
+
+    ctl = recepfl.design(recepfl.ModalFit.from_h5(short_rig[1]), fn=16, zeta=0.1)
+    with pytest.raises(ConfigError, match="matrix"):
+        recepfl.simulate(short_rig[0], ctl, matrix=matrix, open_loop=False)

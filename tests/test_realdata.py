@@ -14,7 +14,7 @@ from hypothesis import given, settings, strategies as st
 
 from recepfl import io, uff
 from recepfl.cli import main
-from recepfl.errors import DataError
+from recepfl.errors import DataError, InputFileError
 from recepfl.uff import Record
 
 
@@ -98,9 +98,9 @@ def test_the_same_hit_twice_is_refused(tmp_path):
 
 @settings(max_examples=60, deadline=None)
 @given(dt=st.floats(1e-6, 1e3), start=st.floats(-1e3, 1e3), n=st.integers(3, 5000),
-       digits=st.sampled_from([None, 12, 16]))
+       digits=st.sampled_from([None, 6, 12, 16]))
 def test_even_time_axes_pass_whatever_their_rounding(dt, start, n, digits):
-    # an even axis, stored with 12 or 16 significant digits (ascii 58 writes %20.11e), passes
+    # an even axis, stored with 6, 12 or 16 significant digits (ascii 58: %13.5e single, %20.11e double), passes
     x = start + dt * np.arange(n)
     if digits:
         x = np.array([float(f"{v:.{digits - 1}e}") for v in x])
@@ -113,9 +113,10 @@ def test_even_time_axes_pass_whatever_their_rounding(dt, start, n, digits):
 @given(dt=st.floats(1e-6, 1e3), n=st.integers(3, 5000), at=st.floats(0, 1), off=st.floats(0.02, 0.5),
        sign=st.sampled_from([-1, 1]))
 def test_a_sample_two_percent_of_a_step_off_is_refused(dt, n, at, off, sign):
+    # (plus the 6-digit rounding allowance of the axis' largest value, 1e-5 × n steps)
     x = dt * np.arange(n, dtype=float)
     k = 1 + int(at * (n - 3))                    # an inner sample: the end points set the grid
-    x[k] += sign * off * dt
+    x[k] += sign * (off + 1e-5 * n) * dt         # beyond the rounding of 6-digit text at the end of the axis
     record = Record(path="p", index=0, func_type=1, rsp_node=1, rsp_dir=3, ref_node=0, ref_dir=0, ordinate=8,
                     denominator=0, x=x, data=np.sin(np.arange(n)))
     with pytest.raises(DataError, match="not evenly sampled"):
@@ -281,3 +282,73 @@ def test_a_csv_column_given_twice_is_refused(tmp_path):
     path = tmp_path / "twice.csv"
     path.write_text("\n".join(head + rows) + "\n")
     assert_refused(tmp_path, [path], "re(2:+3/1:+3)", "appears twice", "column 8")
+
+
+def test_a_roving_sensor_test_gives_each_channel_the_hits_that_measured_it(tmp_path):
+    # the hammer fixed at DOF 1, a reference sensor there throughout and a second sensor roving over
+    # DOFs 2 and 3 (two hits each): refused before ("other channels than the first hit")
+    t = np.arange(N) / FS
+    wn, zeta = 2 * np.pi * 10, 0.02
+    wd = wn * np.sqrt(1 - zeta**2)
+    impulse = np.exp(-zeta * wn * t) * np.sin(wd * t) / wd
+    shape = {1: 1.0, 2: 0.6, 3: -0.4}                  # x_d = shape_d × impulse response per N s at DOF 1
+    records, case = [], 0
+    for roving in (2, 3):
+        for scale in (0.8, 1.2):
+            case += 1
+            force = np.zeros(N)
+            force[0] = scale * FS
+            records.append(uff.dataset_58(func_type=1, data=force, abscissa_min=0, abscissa_inc=1 / FS, rsp_node=1,
+                                          rsp_dir=3, ordinate=13, load_case=case))
+            for node in (1, roving):
+                records.append(uff.dataset_58(func_type=1, data=scale * shape[node] * impulse, abscissa_min=0,
+                                              abscissa_inc=1 / FS, rsp_node=node, rsp_dir=3, ordinate=8, load_case=case))
+    matrix = io.import_files([uff.write(tmp_path / "roving.uff", records)])
+    assert list(matrix.out_dofs) == [1, 2, 3] and list(matrix.in_dofs) == [1]
+    # every hit is the same impulse × its strength: each H1 is the DFT ratio of one hit (the force an
+    # impulse at sample 0, untouched by the force window)
+    single = np.fft.rfft(impulse) / FS
+    for k, d in enumerate((1, 2, 3)):
+        np.testing.assert_allclose(matrix.H[:, k, 0], shape[d] * single, rtol=1e-9, atol=1e-12 * abs(single).max())
+    assert matrix.averages == 4
+
+
+def test_an_inverse_frf_is_refused_as_such(tmp_path):
+    # apparent mass (force over acceleration) said only "ordinate type 13 (force) is not displacement …"
+    A = accelerance_column()
+    dset = uff.dataset_58(func_type=4, data=1 / A[:, 0], abscissa_min=FREQ[0], abscissa_inc=0.25, rsp_node=1,
+                          rsp_dir=3, ref_node=1, ref_dir=3, ordinate=13, denominator=12, binary=True)
+    assert_refused(tmp_path, [uff.write(tmp_path / "mass.uff", [dset])], "an inverse FRF (force over acceleration",
+                   "response over force")
+
+
+@settings(max_examples=40, deadline=None)
+@given(keys=st.lists(st.tuples(st.integers(1, 4), st.sampled_from([3, -3]), st.integers(1, 2)), min_size=1, max_size=6),
+       quantity=st.sampled_from([None, "accelerance", "mobility", "receptance"]),
+       first=st.sampled_from(["freq_hz", "freq", "frequency"]))
+def test_csv_columns_read_back_or_a_repeat_is_refused(tmp_path_factory, keys, quantity, first):
+    # any set of FRF columns: each distinct one comes back as a record with its values; a column
+    # name given twice is refused; what the header leaves unsaid is marked for the importer's warning
+    from recepfl.io.csvfile import read_csv
+
+    rng = np.random.default_rng(len(keys))
+    freq = np.arange(1, 6) * 0.5
+    names, values = [], []
+    for node, direction, ref in keys:
+        tag = f"{node}:{direction:+d}/{ref}:+3"
+        names += [f"re({tag})", f"im({tag})"]
+        values += [rng.normal(size=freq.size), rng.normal(size=freq.size)]
+    header = "# recepfl-csv 1\n" + (f"# quantity = {quantity}\n" if quantity else "")
+    rows = "\n".join(",".join(f"{v:.17g}" for v in row) for row in np.column_stack([freq] + values))
+    path = tmp_path_factory.mktemp("csv") / "p.csv"
+    path.write_text(f"{header}{first},{','.join(names)}\n{rows}\n")
+    if len(set(keys)) < len(keys):
+        with pytest.raises(InputFileError, match="appears twice"):
+            read_csv(path)
+        return
+    records = read_csv(path)
+    assert [(r.rsp_node, r.rsp_dir, r.ref_node) for r in records] == keys
+    for k, r in enumerate(records):
+        np.testing.assert_array_equal(r.data, values[2 * k] + 1j * values[2 * k + 1])
+        assert r.extra["quantity_assumed"] == (quantity is None)
+        assert r.extra["abscissa_label"] == ("Hz" if first == "freq_hz" else "")

@@ -208,8 +208,11 @@ ZETA_OFF, FN_OFF = 0.2, 0.02
 def off_assignment(table) -> tuple | None:
     """(count, worst Δζ/ζ %, worst Δf_n/f_n %) of the stable predicted cases whose pole misses the
     assignment by more than ZETA_OFF / FN_OFF; None when none does."""
-    za, zp = np.asarray(table["zeta_assigned"], float), np.asarray(table["zeta_predicted"], float)
-    fa, fp = np.asarray(table["fn_assigned"], float), np.asarray(table["fn_predicted"], float)
+    from ..control import assigned_reference
+
+    zp, fp = np.asarray(table["zeta_predicted"], float), np.asarray(table["fn_predicted"], float)
+    # ζ ≥ 1: the predicted pole is the slower real one of the assignment (|μ|, ζ = 1), not f_n
+    fa, za = assigned_reference(np.asarray(table["fn_assigned"], float), np.asarray(table["zeta_assigned"], float))
     with np.errstate(divide="ignore", invalid="ignore"):
         dz, df = np.where(za > 0, zp / za - 1, 0.0), fp / fa - 1
     off = np.asarray(table["stable_predicted"], bool) & ((np.abs(dz) > ZETA_OFF) | (np.abs(df) > FN_OFF))
@@ -269,7 +272,13 @@ def _prepared(rig, controller, matrix, workers, open_loop, zerodyn, below_gap, o
             raise ConfigError("simulate runs one assigned (f_n, ζ) per case: a controller of one actuated DOF")
         cases = [(float(controller.fn[0]), float(controller.zeta[0]))]
     elif isinstance(matrix, (list, tuple)):
-        cases = [(float(f), float(z)) for f, z in matrix]
+        try:
+            cases = [(float(f), float(z)) for f, z in matrix]
+        except (TypeError, ValueError):
+            raise ConfigError(f"matrix is a list of (f_n, ζ) pairs of numbers, e.g. [(16, 0.05), (16, 0.1)]; "
+                              f"got {matrix!r:.80}") from None
+        if not cases:
+            raise ConfigError("matrix holds no (f_n, ζ) case")
     else:
         cases = closedloop.load_matrix(matrix)
     if zerodyn is not None:
