@@ -52,10 +52,23 @@ def build_report(study: Study, pdf: bool = True) -> Built:
     return Built(study, specs, tables, notes, found, render_index(study, specs, tables, found, notes, pdf=pdf))
 
 
+#: the resolution of the PNG figures
+PNG_DPI = 110
+
+
 def _draw_one(spec: FigureSpec, folder: Path, pdf: bool) -> str:
-    """Draw one figure into ``folder`` (PNG at 110 dpi, and a PDF); returns its name."""
+    """Draw one figure into ``folder`` (PNG at :data:`PNG_DPI`, and a PDF); returns its name.
+
+    The PNG is printed by the Agg canvas itself, not by ``Figure.savefig``: with a layout engine
+    savefig draws the figure once with drawing disabled (to run the layout) and then again for
+    real, where the canvas runs the constrained layout and draws in one pass — the same pixels
+    for ~27 % less CPU a figure (docs/report.md, "Drawing time").
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     fig = plot(spec)
-    fig.savefig(folder / f"{spec.name}.png", dpi=110)
+    fig.set_dpi(PNG_DPI)
+    FigureCanvasAgg(fig).print_png(folder / f"{spec.name}.png")
     if pdf:
         fig.savefig(folder / f"{spec.name}.pdf")
     return spec.name   # the figure is dropped, not cleared: Figure.clear() rebuilds every Axes (~5 % of a draw)
