@@ -87,3 +87,38 @@ def draw_panel(ax, panel: Panel, cmap=None) -> list:
     if panel.legend and any(s.label and not s.right for s in panel.series):
         ax.legend(fontsize=6, loc="best")
     return drawn
+
+
+def freeze_minor_ticks(fig) -> None:
+    """Replace the minor Tick artists of every log axis spanning more than a decade by one Line2D
+    of tick marks at the same places, for a figure about to be printed once (a PNG of the report).
+
+    Each minor Tick is two lines, a grid line and two labels, updated and measured by every layout
+    pass and the draw; on such an axis matplotlib labels no minor tick (``LogFormatter``'s
+    ``minor_thresholds``), so only the marks are drawn: the same marker, size, width and colour,
+    outside the layout. The marks stay where they are when the view changes afterwards: not for a
+    figure shown interactively (:func:`plot` returns the figure with its usual ticks).
+    """
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import NullLocator
+
+    for ax in fig.axes:
+        for axis, limits, name in ((ax.xaxis, ax.get_xlim, "x"), (ax.yaxis, ax.get_ylim, "y")):
+            if axis.get_scale() != "log" or not axis.get_visible():
+                continue
+            low, high = sorted(limits())
+            if not (low > 0 and np.log10(high / low) > 1.0):   # minor labels may show below a decade
+                continue
+            locs = np.asarray(axis.get_minorticklocs())
+            locs = locs[(locs >= low) & (locs <= high)]
+            tick = axis.get_minor_ticks(1)[0]
+            mark = tick.tick1line if tick.tick1line.get_visible() else tick.tick2line
+            at = np.full_like(locs, 0.0 if mark is tick.tick1line else 1.0)
+            xy = (locs, at) if name == "x" else (at, locs)
+            marks = Line2D(*xy, transform=ax.get_xaxis_transform() if name == "x" else ax.get_yaxis_transform(),
+                           linestyle="none", marker=mark.get_marker(), markersize=mark.get_markersize(),
+                           markeredgewidth=mark.get_markeredgewidth(), color=mark.get_color(), clip_on=False,
+                           zorder=axis.get_zorder())
+            marks.set_in_layout(False)
+            ax.add_artist(marks)
+            axis.set_minor_locator(NullLocator())

@@ -10,7 +10,7 @@ from pathlib import Path
 from ..outputs import atomic_folder
 from .figures import compute_figures
 from .index import render_index
-from .plot import plot
+from .plot import freeze_minor_ticks, plot
 from .spec import FigureSpec
 from .study import Study, load_study
 from .tables import compute_tables
@@ -62,12 +62,15 @@ def _draw_one(spec: FigureSpec, folder: Path, pdf: bool) -> str:
     The PNG is printed by the Agg canvas itself, not by ``Figure.savefig``: with a layout engine
     savefig draws the figure once with drawing disabled (to run the layout) and then again for
     real, where the canvas runs the constrained layout and draws in one pass — the same pixels
-    for ~27 % less CPU a figure (docs/report.md, "Drawing time").
+    for ~27 % less CPU a figure. The minor ticks of the log axes are drawn as one line of marks
+    each (:func:`~recepfl.report.plot.freeze_minor_ticks`; ~20 % less again; docs/report.md,
+    "Drawing time").
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     fig = plot(spec)
     fig.set_dpi(PNG_DPI)
+    freeze_minor_ticks(fig)
     FigureCanvasAgg(fig).print_png(folder / f"{spec.name}.png")
     if pdf:
         fig.savefig(folder / f"{spec.name}.pdf")
