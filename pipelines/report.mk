@@ -72,7 +72,14 @@ SKIP_MESSAGE = make report: skipped (no command, no table in $(STUDY), or no inp
 elapsed = awk -v a=$$t0 -v b=$$(date +%s.%N) 'BEGIN{printf "make report: $(1) took %.1f s\n", b - a}'
 check_command = $(if $(3),test "$$($(OPTIONS) $(3) --command)" = $(1) || { echo "make report: [$(3)] of $(STUDY) does not run $(1)" >&2; exit 1; } &&)
 run_stage = @t0=$$(date +%s.%N) && $(check_command) opts=$$($(OPTIONS) $(or $(3),$(1))) && \
-            echo "$(RECEPFL) $(1) $$opts $(2)" && eval "$(RECEPFL) $(1) $$opts $(2)" && $(call elapsed,$(or $(3),$(1)))
+            echo "$(RECEPFL) $(1) $$opts $(2)" && eval "$(STAGE_ENV) $(RECEPFL) $(1) $$opts $(2)" && $(call elapsed,$(or $(3),$(1)))
+# every stage, the warm-up and the report run with one BLAS/OpenMP thread: the stages run
+# REPORT_JOBS at a time on a small machine, and the BLAS threads of two stages spin while they
+# wait for each other (a cached `synth --stepped-sine` took 10.2 s of CPU at load 6 with OpenBLAS's
+# default threads, 3.0 s with one; the matrices here are 3×3 to 12×12, too small to share out).
+# STAGE_THREADS= (empty) leaves the caller's environment as it is.
+STAGE_THREADS ?= 1
+STAGE_ENV = $(if $(STAGE_THREADS),OPENBLAS_NUM_THREADS=$(STAGE_THREADS) OMP_NUM_THREADS=$(STAGE_THREADS) MKL_NUM_THREADS=$(STAGE_THREADS))
 
 # the stages run REPORT_JOBS at a time where the chain allows (synth_stepped beside import … zerodyn,
 # robust beside sweep, the three simulate runs two by two …; -Otarget keeps each stage's output
@@ -85,7 +92,7 @@ report: $(STAMP)
 	$(if $(strip $(STAGE_FILES)),@echo "make report: $(REPORT)/index.html is up to date")
 
 $(REPORT)/index.html: $(STAGE_FILES) $(REPORT_SRC) $(STAMP)
-	$(if $(strip $(STAGE_FILES)),@t0=$$(date +%s.%N) && echo "$(RECEPFL) report $(BUILD) -o $(REPORT) $(REPORT_OPTIONS)" && $(RECEPFL) report $(BUILD) -o $(REPORT) $(REPORT_OPTIONS) && $(call elapsed,report),@echo "make report: no stage file to report on yet")
+	$(if $(strip $(STAGE_FILES)),@t0=$$(date +%s.%N) && echo "$(RECEPFL) report $(BUILD) -o $(REPORT) $(REPORT_OPTIONS)" && $(STAGE_ENV) $(RECEPFL) report $(BUILD) -o $(REPORT) $(REPORT_OPTIONS) && $(call elapsed,report),@echo "make report: no stage file to report on yet")
 
 $(BUILD):
 	mkdir -p $@
@@ -99,7 +106,7 @@ WARM := $(BUILD)/.numba-warm
 NEED_WARM := $(if $(HAVE_SIM)$(HAVE_SIM_LOOP)$(HAVE_SIM_COMP)$(HAVE_IDENTIFY),$(WARM))
 
 $(WARM): $(RIG) $(STAGE_DEPS) | $(BUILD)
-	@t0=$$(date +%s.%N) && { $(BIN)/python -m recepfl.closedloop.warmup $(RIG) >/dev/null 2>&1 || \
+	@t0=$$(date +%s.%N) && { $(STAGE_ENV) $(BIN)/python -m recepfl.closedloop.warmup $(RIG) >/dev/null 2>&1 || \
 	  echo "make report: the numba warm-up failed (each stage compiles what it runs)"; } && touch $@ && \
 	  $(call elapsed,numba warm-up)
 
