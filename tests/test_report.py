@@ -588,3 +588,37 @@ def test_a_folder_of_stage_files_from_different_runs_is_warned_of(tmp_path, rig,
     store.write(tmp_path / "frf.h5", "frf", cf.frf_datasets(rig, seed=5), command="a second import")
     with pytest.warns(RecepflWarning, match=r"different runs \(modal\.h5 was made from another frf\.h5\)"):
         report.load_study(tmp_path)
+
+
+def test_frozen_minor_ticks_are_matplotlibs_marks_in_the_same_pixels():
+    """freeze_minor_ticks replaces the minor Tick artists of a log axis spanning > 1 decade by one
+    Line2D at matplotlib's own minor locations; the printed image is the one matplotlib draws."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from recepfl.report.plot import freeze_minor_ticks
+
+    def draw(freeze):
+        fig = Figure(figsize=(4, 3), dpi=80, layout="constrained")
+        ax = fig.subplots()
+        ax.loglog([1.0, 400.0], [3e-4, 2.0])
+        ax.set_title("t")
+        right = ax.twinx()
+        right.set_yscale("log")
+        right.plot([1.0, 400.0], [1e-6, 1e-1])
+        expected = {a: np.asarray(a.yaxis.get_minorticklocs()) for a in (ax, right)}
+        if freeze:
+            freeze_minor_ticks(fig)
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        return fig, ax, right, expected, np.asarray(canvas.buffer_rgba()).astype(int)
+
+    _, _, _, _, reference = draw(False)
+    fig, ax, right, expected, frozen = draw(True)
+    marks = [a for a in ax.get_children() if a.get_gid() is None and type(a).__name__ == "Line2D" and not a.get_in_layout()]
+    assert len(marks) == 2   # x and y of the left axes
+    low, high = sorted(ax.get_ylim())
+    inside = expected[ax][(expected[ax] >= low) & (expected[ax] <= high)]
+    assert np.array_equal(marks[1].get_ydata(), inside) and len(inside) > 20
+    assert len(ax.yaxis.get_minorticklocs()) == 0 and len(right.yaxis.get_minorticklocs()) == 0
+    assert np.abs(frozen - reference).max() <= 1

@@ -86,8 +86,8 @@ def _draw(specs, folder: Path, pdf: bool, progress) -> None:
 
 def drawing_cost(spec: FigureSpec) -> int:
     """A relative estimate of a figure's drawing time: its panels, a log axis counting twice more
-    (its minor ticks are most of a panel's cost: ~40–60 Tick artists laid out three times by the
-    constrained layout and the draw)."""
+    (its mathtext major labels, measured by both constrained-layout passes and the draw; its minor
+    ticks are one line of marks, :func:`~recepfl.report.plot.freeze_minor_ticks`)."""
     return sum(1 + 2 * (p.xscale == "log") + 2 * (p.yscale == "log") for p in spec.panels) or 1
 
 
