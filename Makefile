@@ -15,15 +15,26 @@ PYTEST := $(BIN)/python -m pytest
 # take newer releases.
 WHEELHOUSE ?= $(or $(XDG_CACHE_HOME),$(HOME)/.cache)/recepfl/wheels
 PIP_INSTALL := $(BIN)/python -m pip install -q --no-compile
-OFFLINE     := $(PIP_INSTALL) --no-index --find-links '$(WHEELHOUSE)' -e '.[test]'
+# the project built by the venv's own setuptools (≥ 77) and wheel when it has them, without pip's
+# isolated build environment (≈ 3 s: a second venv with setuptools installed into it)
+NO_ISOLATION = $$($(BIN)/python -c "import setuptools, wheel, sys; sys.exit(int(setuptools.__version__.split('.')[0]) < 77)" 2>/dev/null && echo --no-build-isolation)
+OFFLINE      = $(PIP_INSTALL) --no-index --find-links '$(WHEELHOUSE)' $(NO_ISOLATION) -e '.[test]'
+# pip, setuptools and wheel for a venv made without pip: installed from the wheelhouse and the
+# interpreter's own bundled pip wheel by the interpreter's pip (≥ 22.3: --python) in ≈ 1 s, where
+# ensurepip takes ≈ 3 s (it byte-compiles pip); ensurepip when that cannot be done
+BUNDLED   = $$($(PYTHON) -c "import ensurepip, os; print(os.path.join(os.path.dirname(ensurepip.__file__), '_bundled'))" 2>/dev/null)
+BOOTSTRAP = $(PYTHON) -m pip --python $(BIN)/python install -q --no-compile --no-index --find-links '$(WHEELHOUSE)' \
+            --find-links "$(BUNDLED)" pip 'setuptools>=77' wheel
 
 $(STAMP): pyproject.toml
-	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@test -x $(BIN)/python || $(PYTHON) -m venv --without-pip $(VENV)
+	@$(BIN)/python -c "import pip" 2>/dev/null || { [ -n "$(WHEELHOUSE)" ] && $(BOOTSTRAP) 2>/dev/null; } || \
+	  $(BIN)/python -m ensurepip --default-pip >/dev/null
 	@# the venv's own pip when it can install an editable pyproject project (pip ≥ 22; upgrading costs ~5 s)
 	@$(BIN)/python -c "import pip, sys; sys.exit(int(pip.__version__.split('.')[0]) < 22)" || \
 	  $(BIN)/python -m pip install -q --no-compile --upgrade pip
 	@if [ -n "$(WHEELHOUSE)" ] && { $(OFFLINE) 2>/dev/null || { echo "make venv: filling $(WHEELHOUSE)" && \
-	    $(BIN)/python -m pip download -q -d '$(WHEELHOUSE)' 'setuptools>=77' wheel '.[test]' 2>/dev/null && $(OFFLINE); }; }; \
+	    $(BIN)/python -m pip download -q -d '$(WHEELHOUSE)' pip 'setuptools>=77' wheel '.[test]' 2>/dev/null && $(OFFLINE); }; }; \
 	then echo "make venv: installed from $(WHEELHOUSE)"; \
 	else echo "make venv: not from a wheelhouse; $(PIP_INSTALL) -e '.[test]'" && $(PIP_INSTALL) -e '.[test]'; fi
 	@touch $(STAMP)
