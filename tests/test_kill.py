@@ -118,11 +118,14 @@ def test_sigterm_while_simulate_streams_cases_from_forked_workers(inputs, tmp_pa
     argv = ["simulate", str(inputs["rig"]), "--controller", str(inputs["modal"]), "-o", str(out),
             "--matrix", str(matrix), "--workers", "2"]
     proc = _run(argv, start_new_session=True)
-    for _ in range(1200):   # the temporary sim.h5 is open and the two workers run the cases
-        if (_litter(tmp_path) and len(_group(proc.pid)) >= 3) or proc.poll() is not None:
+    # the temporary sim.h5 is open and both workers run the cases: the calling process is one of
+    # them (run_matrix forks workers − 1), so the group is the command and one forked worker
+    for _ in range(1200):
+        if (_litter(tmp_path) and len(_group(proc.pid)) >= 2) or proc.poll() is not None:
             break
         time.sleep(0.05)
     time.sleep(0.3)
+    assert proc.poll() is None, "simulate finished before the signal: the test matrix is too small to kill in"
     proc.send_signal(signal.SIGTERM)
     _, stderr = proc.communicate(timeout=120)
     assert "Traceback" not in stderr, stderr
