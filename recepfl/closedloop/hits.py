@@ -8,6 +8,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import scipy.fft
 
 from .. import control
 from ..errors import FitError
@@ -258,7 +259,7 @@ def _force_spectrum(setup: SimSetup, f_ext, scale: float) -> np.ndarray:
     key = ("force spectrum", setup.hammer, setup.loop.rate, setup.loop.dt, float(scale))
     cached = setup.scratch.get(key)
     if cached is None or cached.shape[0] != f_ext.shape[0] or cached.shape[1] != f_ext.shape[1] // 2 + 1:
-        cached = setup.scratch[key] = np.fft.rfft(f_ext, axis=1)
+        cached = setup.scratch[key] = scipy.fft.rfft(f_ext, axis=1)
     return cached
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.fft
 
 from .. import control
 from ..errors import FitError
@@ -26,7 +27,7 @@ def h1_estimate(x, f, dt, fmax, force_spectrum=None, channels=None):
     x : (hits, T, n) m, responses
     f : (hits, T) N, the hammer force
     dt : s; fmax : Hz, highest kept line
-    force_spectrum : optional (hits, T//2 + 1) complex, ``np.fft.rfft(f, axis=1)`` when already
+    force_spectrum : optional (hits, T//2 + 1) complex, ``scipy.fft.rfft(f, axis=1)`` when already
         known (the hits are the same in every case of a matrix: :func:`_force_spectrum`)
     channels : optional indices into the last axis of ``x``: only these responses (default all)
 
@@ -38,9 +39,11 @@ def h1_estimate(x, f, dt, fmax, force_spectrum=None, channels=None):
     channels = range(x.shape[2]) if channels is None else channels
     freq = np.fft.rfftfreq(T, dt)
     lines = int(np.count_nonzero(freq <= fmax))  # the lines up to fmax: a prefix of freq
-    # one channel at a time: a strided row transformed in place of a copy of the selected channels
-    X = np.stack([np.fft.rfft(x[:, :, c], axis=1)[:, :lines] for c in channels], axis=2)
-    Fk = np.fft.rfft(f, axis=1) if force_spectrum is None else force_spectrum
+    # one channel at a time: a strided row transformed in place of a copy of the selected channels;
+    # scipy.fft's pocketfft: the same values bit for bit as numpy.fft's, in half the time at
+    # T = 10⁵ (benchmarks/bench_simulate.py, the H1 part of the matrix)
+    X = np.stack([scipy.fft.rfft(x[:, :, c], axis=1)[:, :lines] for c in channels], axis=2)
+    Fk = scipy.fft.rfft(f, axis=1) if force_spectrum is None else force_spectrum
     Fk, freq = Fk[:, :lines], freq[:lines]
     H, coherence, _ = h1_from_spectra(Fk, X)
     # the force is held over each sample and x sampled at its start: a half-sample advance
