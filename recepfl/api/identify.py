@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 import os
 
-import numpy as np
 
 from .. import modal as _modal, nlident, steppeddata, store
 from .base import StageResult, draw_spec_panel, in_memory
