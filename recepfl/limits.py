@@ -25,6 +25,12 @@ DEFAULT_RFP_MODES = 24
 _SUFFIX = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
 
 
+def available_cores() -> int:
+    """The CPUs this process may run on (at least 1): the default number of worker processes of
+    ``simulate``, ``robust`` and ``report``."""
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
 class LimitError(DataError):
     """An option asks for more memory or work than the limit allows."""
 

@@ -70,7 +70,7 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     from ..outputs import check_output
     from ..rig import load_rig
     from ..api import robust
-    from ..uncertainty.engine import available_cores
+    from ..limits import available_cores
     from .sweep import read_nonlinearity_table
 
     check_cases_given(fn, zeta, matrix_path, required=False)

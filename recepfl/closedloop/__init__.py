@@ -57,7 +57,8 @@ from .identify import (
     log_decrement_damping,
 )
 from .hits import prepare, run_case, run_open_loop, simulate_hits
-from .matrix import check_cases, default_workers, design_cases, run_matrix, unstable_cases
+from ..limits import available_cores as default_workers
+from .matrix import check_cases, design_cases, run_matrix, unstable_cases
 from .simfile import BOOL_COLUMNS, CASE_DATASETS, SUMMARY_COLUMNS, loop_attrs, sim_datasets, summary_table
 
 __all__ = [

@@ -5,7 +5,6 @@ or on forked worker processes.
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 import queue
 from typing import Callable, Sequence
 
@@ -170,5 +169,3 @@ def unstable_cases(controllers: Sequence[control.Controller]) -> list[tuple[floa
     return [(float(c.fn[0]), float(c.zeta[0])) for c in controllers if c.stable_predicted is False]
 
 
-def default_workers() -> int:
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))

@@ -7,6 +7,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..limits import available_cores
 from ..outputs import atomic_folder
 from .figures import compute_figures
 from .index import render_index
@@ -111,11 +112,6 @@ def _draw_in_parallel(specs, folder: Path, pdf: bool, progress, workers: int) ->
                 progress(f"report: {name}")
 
 
-def default_workers() -> int:
-    """The CPUs this process may run on."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-
 def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, progress=None, pdf: bool = False,
                  workers: int | None = None) -> ReportResult:
     """Compute, plot and store the report of a study folder into ``output`` (replaced atomically).
@@ -134,7 +130,7 @@ def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, pro
         built = build_report(study, pdf=pdf)
         for name, table in built.tables.items():
             table.to_csv(tmp / f"{name}.csv", index=False, float_format="%.5g")   # 5 significant digits
-        workers = max(1, min(default_workers() if workers is None else int(workers), len(built.specs)))
+        workers = max(1, min(available_cores() if workers is None else int(workers), len(built.specs)))
         if workers > 1 and "fork" in mp.get_all_start_methods():
             _draw_in_parallel(built.specs, tmp, pdf, progress, workers)
         else:

@@ -32,13 +32,6 @@ TASKS_PER_WORKER = 8
 CLUSTER_START_SECONDS = 3.0
 
 
-def available_cores() -> int:
-    """The cores this process may run on (the default number of local workers)."""
-    import os
-
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
-
-
 def batch_size(samples: int, workers: int, seconds_per_sample: float) -> int:
     """Samples per task: ≥ :data:`TASK_SECONDS` of work, yet ≥ :data:`TASKS_PER_WORKER` tasks per worker."""
     by_work = math.ceil(TASK_SECONDS / max(seconds_per_sample, 1e-6))
