@@ -31,6 +31,15 @@ def available_cores() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
 
+def one_blas_thread():
+    """A context in which BLAS runs on one thread (threadpoolctl): the fits solve many small
+    least-squares problems, which a multi-threaded BLAS on a busy machine makes many times slower
+    (its threads only wait on each other), and one thread gives the same numbers on every machine."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 class LimitError(DataError):
     """An option asks for more memory or work than the limit allows."""
 

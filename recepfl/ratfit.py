@@ -316,9 +316,9 @@ def rational_fraction_fit(freq, H, n_modes: int | None, numerator_order: int | N
     if order < 1 or F < order + nb + 2:
         raise FitError(f"a rational fraction fit of order {order} needs more than {order + nb + 1} lines, got {F}")
     h = H.reshape(F, p * q)
-    from threadpoolctl import threadpool_limits
+    from .limits import one_blas_thread
 
-    with threadpool_limits(limits=1, user_api="blas"):   # small products: threads only wait on each other
+    with one_blas_thread():   # small products: threads only wait on each other
         basis, (den,) = common_denominators(freq, h, [(order, nb)], iterations=iterations, start_weight="unit",
                                             tol=tol)
     D = basis.phi[:, : order + 1] @ den

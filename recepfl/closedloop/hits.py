@@ -286,12 +286,8 @@ def run_open_loop(setup: SimSetup) -> dict:
 
 
 def _one_blas_thread():
-    """A context limiting BLAS to one thread: the fits solve many small least-squares problems,
-    which a multi-threaded BLAS on a busy machine makes ~25× slower (optional dependency)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover
-        import contextlib
+    """:func:`recepfl.limits.one_blas_thread` (the fits of the identification: ~25× slower with a
+    multi-threaded BLAS on a busy machine)."""
+    from ..limits import one_blas_thread
 
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
+    return one_blas_thread()

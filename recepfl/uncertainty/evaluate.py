@@ -211,17 +211,17 @@ def _one_blas_thread():
     import contextlib
     import sys
 
-    from threadpoolctl import threadpool_limits
+    from ..limits import one_blas_thread
 
     if "distributed" not in sys.modules:   # not a Dask worker (importing distributed to ask costs ~1 s)
-        return threadpool_limits(limits=1, user_api="blas")
+        return one_blas_thread()
     try:
         from distributed import get_worker
 
         get_worker()
     except (ImportError, ValueError):
-        return threadpool_limits(limits=1, user_api="blas")
-    threadpool_limits(limits=1, user_api="blas")      # kept: every thread of the worker wants it
+        return one_blas_thread()
+    one_blas_thread()      # kept (never undone): every thread of the worker wants it
     return contextlib.nullcontext()
 
 
