@@ -12,7 +12,6 @@ import json
 import shutil
 import subprocess
 from dataclasses import replace
-from pathlib import Path
 
 import jsonschema
 import numpy as np

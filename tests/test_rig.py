@@ -5,7 +5,7 @@ import pytest
 import scipy.linalg
 
 from recepfl.errors import ConfigError
-from recepfl.modal import modal_from_mck, natural_frequency_damping
+from recepfl.modal import natural_frequency_damping
 from recepfl.rig import chain_stiffness, rig_from_config
 
 

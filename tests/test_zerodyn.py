@@ -4,7 +4,6 @@ import json
 
 import numpy as np
 import pytest
-import scipy.linalg
 from click.testing import CliRunner
 
 from recepfl import modal, store

@@ -66,7 +66,6 @@ def to_document(target: TargetController, command: str | None = None) -> dict:
     """The JSON document of ``controller.json`` (docs/export.md lists every field)."""
     ctl, loop, pred, mar = target.controller, target.loop, target.prediction, target.margins
     blk = target.blocks
-    n = ctl.n
     labels = list(target.dofs)
     sos = filter_sections(loop)
     actuator = {"kind": loop.actuator}
