@@ -30,21 +30,13 @@ import numpy as np
 
 from .ratfit import RationalFit, rational_fraction_fit  # public here too (the fit of eq 26)
 from .errors import DataError, FitError
+from . import normalform
 from .nonlinear import GapDescribingFunction, check_amplitudes
 from .normalform import (  # public here too: the zero dynamics' building blocks
     RESIDUE_RANK_RTOL, check_actuated, invariant_zeros, normal_form, normal_form_order,
     real_within_roundoff, residue_rank_defect, state_space, zero_dynamics_receptance)
 
-__all__ = [
-    "check_actuated",
-    "normal_form_order",
-    "normal_form",
-    "zero_dynamics_receptance",
-    "state_space",
-    "residue_rank_defect",
-    "RESIDUE_RANK_RTOL",
-    "invariant_zeros",
-    "real_within_roundoff",
+__all__ = normalform.__all__ + [
     "exact_zero_dynamics_poles",
     "RationalFit",
     "rational_fraction_fit",
