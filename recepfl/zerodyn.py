@@ -32,7 +32,7 @@ from .ratfit import RationalFit, rational_fraction_fit  # public here too (the f
 from .errors import DataError, FitError
 from . import normalform
 from .nonlinear import GapDescribingFunction, check_amplitudes
-from .normalform import (  # public here too: the zero dynamics' building blocks
+from .normalform import (  # noqa: F401  (public here too: the zero dynamics' building blocks)
     RESIDUE_RANK_RTOL, check_actuated, invariant_zeros, normal_form, normal_form_order,
     real_within_roundoff, residue_rank_defect, state_space, zero_dynamics_receptance)
 
