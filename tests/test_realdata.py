@@ -352,3 +352,42 @@ def test_csv_columns_read_back_or_a_repeat_is_refused(tmp_path_factory, keys, qu
         np.testing.assert_array_equal(r.data, values[2 * k] + 1j * values[2 * k + 1])
         assert r.extra["quantity_assumed"] == (quantity is None)
         assert r.extra["abscissa_label"] == ("Hz" if first == "freq_hz" else "")
+
+
+# ---------------------------------------------------------------------------------------------
+# one export holding a test's FRFs and its time records (Simcenter Testlab, PAK: FRFs with throughput)
+# ---------------------------------------------------------------------------------------------
+def frf_and_hits(tmp_path):
+    """The hits of :func:`hit_records` and, in the same file, the FRF H[1,1] a tool computed from them
+    (the closed-form receptance of the oscillator, m/N)."""
+    freq = np.arange(1, N // 2 + 1) * FS / N
+    s = 2j * np.pi * freq
+    wn, zeta = 2 * np.pi * 10, 0.02
+    H = 1.0 / (s**2 + 2 * zeta * wn * s + wn**2)
+    frf = uff.dataset_58(func_type=4, data=H, abscissa_min=freq[0], abscissa_inc=freq[1] - freq[0], rsp_node=1,
+                         rsp_dir=3, ref_node=1, ref_dir=3, ordinate=8, denominator=13)
+    return uff.write(tmp_path / "frf_and_hits.uff", [frf] + hit_records()), freq, H
+
+
+def test_a_file_of_frfs_and_their_time_records_is_refused_naming_the_choice(tmp_path):
+    # before: "H[1,1] is measured twice: …, set 1 … and … (H1 of 3 hit(s) at DOF 1)" — nothing says
+    # what to do short of editing the export
+    path, _, _ = frf_and_hits(tmp_path)
+    line = assert_refused(tmp_path, [path], "H[1,1]", "set 1", "time records", "--records frf", "--records time")
+    assert "measured twice" not in line
+
+
+@pytest.mark.parametrize("kind", ["frf", "time"])
+def test_records_chooses_the_frfs_or_the_time_records_of_such_a_file(tmp_path, kind):
+    path, freq, H = frf_and_hits(tmp_path)
+    result = run("import", path, "-o", tmp_path / "frf.h5", "--records", kind, "--json")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    left_out = [w for w in summary["warnings"] if w.startswith(f"--records {kind}:")]
+    assert len(left_out) == 1 and ("6 time record(s)" if kind == "frf" else "1 FRF record(s)") in left_out[0]
+    matrix = io.import_files([path], io.ImportOptions(records=kind))
+    if kind == "frf":
+        assert matrix.averages == 1 and np.allclose(matrix.H[:, 0, 0], H[-matrix.H.shape[0]:], rtol=1e-6)
+    else:
+        alone = io.import_files([uff.write(tmp_path / "hits.uff", hit_records())])
+        assert matrix.averages == 3 and np.array_equal(matrix.H, alone.H)

@@ -44,11 +44,15 @@ from .options import (DofList, FiniteFloat, command_line, dof_map_option, emit_j
 @click.option("--conjugate", is_flag=True,
               help="Complex-conjugate every FRF record: files of a tool with the opposite sign convention "
                    "(e^{-iωt}, Im H > 0 at resonances), which the fit refuses naming this option.")
+@click.option("--records", type=click.Choice(["frf", "time"]),
+              help="Files holding both a test's FRFs and its time records (an export of the FRFs with the raw "
+                   "hits): read the FRF records only (frf) or the time records only (time, H1 of the hits). "
+                   "Default: both, refused where they measure the same entry.")
 @json_option
 @stage
 def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample, window_decay, exp_window,
             force_window, unit_label, force_sensitivity, response_sensitivity, flip_force, flip_force_at, conjugate,
-            as_json):
+            records, as_json):
     """Hammer-test data (UFF58 FRF or time sets, ascii or binary; CSV) to frf.h5 (receptance, m/N).
 
     Accelerance and mobility are converted to receptance from the UFF58 ordinate data type
@@ -66,7 +70,7 @@ def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample
         reciprocity=reciprocity, ignore_unmapped=ignore_unmapped, resample=resample,
         window_decay=window_decay, exp_window=exp_window, force_window=force_window, units=unit_label,
         force_sensitivity=force_sensitivity, response_sensitivity=response_sensitivity, flip_force=flip_force,
-        flip_force_at=flip_force_at, conjugate=conjugate,
+        flip_force_at=flip_force_at, conjugate=conjugate, records=records,
     )
     matrix = io.import_files(files, options, progress=progress)
     from_import(matrix, where=str(files[0])).to_h5(output, inputs=files, command=command_line())

@@ -128,6 +128,8 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
                 f"{path}: {len(responses)} time record(s) of {', '.join(quantities)} but no force channel "
                 "(ordinate type 13): an FRF needs the hammer force")
 
+    frf_records, coh_records, time_records = _chosen_records(frf_records, coh_records, time_records, options,
+                                                             warnings)
     all_records = frf_records + coh_records + time_records
     lookup = options.dof_map.lookup if options.dof_map else _default_lookup(all_records)
     seen_dofs: set[int] = set()
@@ -149,7 +151,9 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
         raise DataError(f"{time_records[0].where}: --conjugate applies to FRF records; time records have no sign "
                         "convention (H1 follows e^{+iωt}): import them without it")
     if time_records:
-        entries += _time_entries(time_records, map_dof, options, warnings, progress)
+        from_time = _time_entries(time_records, map_dof, options, warnings, progress)
+        _refuse_frf_and_time_of_one_entry(entries, from_time)
+        entries += from_time
     if options.dof_map:
         absent = sorted({dof for dof, _ in options.dof_map.entries.values()} - seen_dofs)
         if absent:
@@ -160,6 +164,34 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
     matrix = assemble(entries, options, warnings)
     matrix.sources = [str(p) for p in paths]
     return matrix
+
+
+def _chosen_records(frf_records, coh_records, time_records, options, warnings):
+    """``--records frf|time``: keep one kind of a file holding both a test's FRFs and its time records
+    (an export of the processed FRFs with the raw hits, e.g. Simcenter Testlab or PAK throughput with
+    FRFs), the other left out with a warning line."""
+    if options.records is None or not (frf_records and time_records):
+        return frf_records, coh_records, time_records
+    if options.records == "frf":
+        warnings.append(f"--records frf: {len(time_records)} time record(s) left out (first: {time_records[0].where})")
+        return frf_records, coh_records, []
+    warnings.append(f"--records time: {len(frf_records)} FRF record(s)"
+                    + (f" and {len(coh_records)} coherence record(s)" if coh_records else "")
+                    + f" left out (first: {frf_records[0].where})")
+    return [], [], time_records
+
+
+def _refuse_frf_and_time_of_one_entry(frf_entries, time_entries) -> None:
+    """An entry given both as an FRF record and by time records (one export holding the FRFs and
+    their hits) is refused with the choice that resolves it, before assembly says "measured twice"."""
+    measured = {(e.out_dof, e.in_dof): e for e in frf_entries}
+    both = [(measured[(e.out_dof, e.in_dof)], e) for e in time_entries if (e.out_dof, e.in_dof) in measured]
+    if both:
+        frf, hits = both[0]
+        more = f" and {len(both) - 1} more" if len(both) > 1 else ""
+        raise DataError(f"H[{frf.out_dof},{frf.in_dof}]{more} is given both as an FRF ({frf.source}) and by time records "
+                        f"({hits.source}): import one kind, --records frf (the FRFs as exported) or --records time "
+                        "(H1 of the hits)")
 
 
 #: the UFF58 ordinate type of a response quantity of recepfl.units

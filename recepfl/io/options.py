@@ -91,6 +91,9 @@ class ImportOptions:
     flip_force: bool = False            #: change the sign of every force (reference) channel
     flip_force_at: list[int] | None = None     #: … of the force channels at these DOFs only
     conjugate: bool = False             #: complex-conjugate every FRF record (a tool's e^{−iωt} convention)
+    #: files holding both a test's FRFs and its time records: ``"frf"`` reads the FRF (and coherence)
+    #: records only, ``"time"`` the time records only; None = both (refused where they measure one entry)
+    records: str | None = None
     #: time records: (excitation DOF, number of hits) → indices of the hits to average, with
     #: repetition (a bootstrap resample, :mod:`recepfl.uncertainty`); None = every hit once
     hit_selection: Callable[[int, int], Sequence[int]] | None = None

@@ -178,7 +178,7 @@ def hit_bootstrap_of(frf: store.StoredFile, time_records=None, dof_map: str | No
         dof_map=io.DofMap.parse(dof_map) if dof_map else None,
         reciprocity=bool(json.loads(attrs.get("reciprocity_filled", "[]") or "[]")),
         exp_window=float(attrs.get("window_decay", 0.0)) if window.get("by") == "import" else 0.0,
-        force_window=force_window if isinstance(force_window, (int, float)) else None)
+        force_window=force_window if isinstance(force_window, (int, float)) else None, records="time")
     records = {str(p): io.read_file(p) for p in paths}
     counts: dict = {}
 
