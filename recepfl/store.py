@@ -406,6 +406,7 @@ def read(path: str | os.PathLike, kind: str | None = None, *, load: Iterable[str
         raise InputFileError(f"{path}: no such file")
     if path.is_dir():
         raise InputFileError(f"{path}: is a folder, not an HDF5 file")
+    _refuse_temporary(path)
     try:
         h5 = h5py.File(path, "r")
     except OSError as exc:
@@ -415,10 +416,12 @@ def read(path: str | os.PathLike, kind: str | None = None, *, load: Iterable[str
         attrs = {key: _decode(value) for key, value in h5.attrs.items()}
         schema = attrs.get("schema")
         if schema != SCHEMA:
-            raise ContractError(f"{path}: not a recepfl file (schema {schema!r}, expected {SCHEMA!r})")
+            raise ContractError(_schema_message(path, schema))
         file_kind = attrs.get("kind")
         if kind is not None and file_kind is not None and file_kind != kind:
-            raise ContractError(f"{path}: is a {file_kind} file, expected a {kind} file")
+            made_by = PRODUCERS.get(kind)
+            raise ContractError(f"{path}: is a {file_kind} file, expected a {kind} file"
+                                + (f" (the output of {made_by})" if made_by else ""))
         kind = kind or file_kind
         if kind not in SPECS:
             raise ContractError(f"{path}: not a recepfl stage file (schema {SCHEMA!r} but kind {file_kind!r}, "
@@ -450,6 +453,43 @@ def read(path: str | os.PathLike, kind: str | None = None, *, load: Iterable[str
         h5.visititems_links(visit)  # every name, also the hard links to one dataset
     sizes = check(kind, _ShapeView(shapes, datasets), groups, where=str(path))
     return StoredFile(path, kind, datasets, attrs, groups, sizes)
+
+
+#: the command whose output each kind of stage file is (named when another kind is given)
+PRODUCERS = {"frf": "recepfl import", "modal": "recepfl fit", "sweep": "recepfl sweep", "zerodyn": "recepfl zerodyn",
+             "sim": "recepfl simulate", "nl": "recepfl identify", "robust": "recepfl robust"}
+
+
+def _refuse_temporary(path: Path) -> None:
+    """Refuse the temporary ``.NAME.<pid>.<random>.tmp`` of a run (:func:`recepfl.outputs.atomic_file`):
+    a file still being written, or the remains of a killed run — neither is a checked stage file."""
+    import re
+
+    match = re.fullmatch(r"\.(.+)\.(\d+)\.[A-Za-z0-9_]+(?:\.old)?\.tmp", path.name)
+    if match is None:
+        return
+    from .outputs import _alive
+
+    target = path.with_name(match[1])
+    if _alive(int(match[2])):
+        raise InputFileError(f"{path}: the temporary file of a recepfl run still writing it (process {match[2]}), "
+                             f"not a stage file: read {target} once that run has finished")
+    raise InputFileError(f"{path}: the temporary file of a recepfl run that was killed (process {match[2]}), not a "
+                         f"stage file: rerun the stage that writes {target}")
+
+
+def _schema_message(path: Path, schema) -> str:
+    """Why a file of another ``schema`` attribute is refused: a newer or older recepfl contract, or none."""
+    import re
+
+    ours = int(SCHEMA.split("/")[1])
+    version = re.fullmatch(r"recepfl/(\d+)", schema) if isinstance(schema, str) else None
+    if version is not None and int(version[1]) > ours:
+        return (f"{path}: written by a newer recepfl (contract {schema!r}; recepfl {__version__} reads {SCHEMA!r}): "
+                "upgrade recepfl, or rerun the stage that wrote it with this one")
+    if version is not None:
+        return f"{path}: an older recepfl contract ({schema!r}; this recepfl reads {SCHEMA!r}): rerun the stage that wrote it"
+    return f"{path}: not a recepfl file (schema {schema!r}, expected {SCHEMA!r})"
 
 
 def describe(path: str | os.PathLike) -> list[str]:
