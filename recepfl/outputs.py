@@ -46,7 +46,7 @@ class OutputError(InputFileError):
 
 
 def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (), *, folder: bool = False,
-                 option: str = "-o") -> Path:
+                 option: str = "-o", kind: str | None = None) -> Path:
     """Refuse an unsafe output path before anything is computed or written.
 
     Parameters
@@ -55,6 +55,9 @@ def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = 
     inputs : files (or folders) the command reads; the output must be none of them and, for a
         folder output, contain none of them.
     option : the option name used in messages.
+    kind : the kind of stage file written (``"frf"`` …): an existing file at ``path`` is replaced
+        only when it is an earlier recepfl file of that kind (or empty), never a user's CSV, UFF
+        or notes, nor a stage file of another kind (:func:`check_replaceable`).
     """
     path = Path(path)
     if path.is_symlink():
@@ -84,6 +87,58 @@ def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = 
             raise OutputError(f"{path}: {option} names the input {item}; write the output to another path")
         if folder and target in resolved.parents:
             raise OutputError(f"{path}: {option} holds the input {item}; write the output to another folder")
+    if kind is not None:
+        check_replaceable(path, kind, option)
+    return path
+
+
+#: the first bytes of an HDF5 file (without a user block, as recepfl writes them)
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def check_replaceable(path: Path, kind: str, option: str = "-o") -> None:
+    """Refuse to replace an existing ``path`` unless it is empty or an earlier recepfl stage file of
+    ``kind`` (its root attributes ``schema`` recepfl/… and ``kind``): ``fit frf.h5 -o data.csv`` or
+    ``-o sim.h5`` replaced the user's file or an hour of simulation without a word."""
+    try:
+        if not path.is_file() or path.stat().st_size == 0:
+            return
+        with open(path, "rb") as handle:
+            head = handle.read(len(HDF5_SIGNATURE))
+    except OSError:
+        return      # unreadable: the rename decides (and fails without touching it)
+    fix = f"remove it or choose another {option}"
+    if head != HDF5_SIGNATURE:
+        raise OutputError(f"{path}: {option} exists and is not a recepfl file (not HDF5): it is not replaced; {fix}")
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as h5:
+            schema, found = h5.attrs.get("schema"), h5.attrs.get("kind")
+    except OSError:
+        raise OutputError(f"{path}: {option} exists and is an HDF5 file that cannot be read: it is not replaced; {fix}") from None
+    schema, found = (v.decode() if isinstance(v, bytes) else v for v in (schema, found))
+    if not (isinstance(schema, str) and schema.startswith("recepfl/")):
+        raise OutputError(f"{path}: {option} exists and is an HDF5 file that recepfl did not write: it is not replaced; {fix}")
+    if found != kind:
+        raise OutputError(f"{path}: {option} exists and is a recepfl {found} file, not the {kind} file this stage writes: "
+                          f"it is not replaced; {fix}")
+
+
+def check_text_output(path: str | os.PathLike, head: str, inputs: Iterable[str | os.PathLike] = (),
+                      option: str = "--toml") -> Path:
+    """A small text output (``identify``'s nl.toml): as :func:`check_output`, and an existing file is
+    replaced only when it starts with ``head`` (written by the same command before)."""
+    path = check_output(path, inputs, option=option)
+    if path.is_file() and path.stat().st_size > 0:
+        try:
+            with open(path, encoding="utf-8", errors="replace") as handle:
+                ours = handle.read(len(head)) == head
+        except OSError:
+            ours = False
+        if not ours:
+            raise OutputError(f"{path}: {option} exists and was not written by recepfl (it does not start with "
+                              f"{head[:40]!r}…): it is not replaced; remove it or choose another {option}")
     return path
 
 
@@ -198,14 +253,15 @@ def _readable(path) -> None:
 
 
 @contextlib.contextmanager
-def atomic_file(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = ()) -> Iterator[Path]:
+def atomic_file(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (), kind: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it over ``path`` when the block succeeds.
 
-    The output is checked first (:func:`check_output`); stale temporaries of dead runs are
+    The output is checked first (:func:`check_output`; with ``kind``, an existing file must be an
+    earlier stage file of that kind); stale temporaries of dead runs are
     removed; on any exception, SIGINT or SIGTERM the temporary is removed and ``path`` is
     left as it was.
     """
-    path = check_output(path, inputs)
+    path = check_output(path, inputs, kind=kind)
     remove_stale(path)
     parent = path.parent if str(path.parent) else Path(".")
     fd, tmp_name = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".tmp", dir=parent)
@@ -214,7 +270,7 @@ def atomic_file(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (
         try:
             yield Path(tmp_name)
             _readable(tmp_name)
-            check_output(path, inputs)       # still safe (nothing replaced it by a link meanwhile)
+            check_output(path, inputs, kind=kind)   # still safe (nothing replaced it by a link meanwhile)
             os.replace(tmp_name, path)
         except BaseException:
             with contextlib.suppress(OSError):

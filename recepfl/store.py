@@ -162,7 +162,7 @@ def writing(path: str | os.PathLike, kind: str, *, inputs: Iterable[str | os.Pat
 
     path = Path(path)
     inputs = list(inputs)
-    with atomic_file(path, inputs) as tmp_name, ThreadPoolExecutor(1, thread_name_prefix="recepfl-sha") as pool:
+    with atomic_file(path, inputs, kind) as tmp_name, ThreadPoolExecutor(1, thread_name_prefix="recepfl-sha") as pool:
         # the inputs' SHA-256 computed while the datasets are written (hashlib releases the GIL)
         attrs = pool.submit(provenance, inputs, command if command is not None else _command_line())
         with h5py.File(tmp_name, "w") as h5:

@@ -58,3 +58,55 @@ def test_a_temporary_file_is_not_read_as_a_stage_file(tmp_path):
     result = _run("fit", killed, "-o", tmp_path / "modal.h5")
     assert result.exit_code == 1 and "a recepfl run that was killed" in result.output
     assert "rerun the stage that writes" in result.output and not (tmp_path / "modal.h5").exists()
+
+
+# ---- outputs: nothing replaced that is not an earlier output of the same stage
+
+def test_an_output_over_a_user_s_file_or_another_stage_s_file_is_refused(tmp_path):
+    # `fit frf.h5 -o data.csv` replaced the user's CSV with an HDF5 file, `-o sim.h5` an hour of
+    # simulation, exit 0
+    import recepfl
+    from recepfl.outputs import OutputError
+
+    frf = _frf(tmp_path / "frf.h5")
+    notes = tmp_path / "data.csv"
+    notes.write_text("freq_hz,re,im\n1,2,3\n")
+    for target, said in ((notes, "is not a recepfl file"), (frf, "names the input")):
+        before = target.read_bytes()
+        result = _run("fit", frf, "-o", target, "--band", 3, 25)
+        assert result.exit_code == 1 and said in result.output and result.output.count("error:") == 1
+        assert target.read_bytes() == before
+    other = _frf(tmp_path / "sim.h5")        # a stage file of another kind than fit writes
+    before = other.read_bytes()
+    result = _run("fit", frf, "-o", other, "--band", 3, 25)
+    assert result.exit_code == 1 and "is a recepfl frf file, not the modal file this stage writes" in result.output
+    assert other.read_bytes() == before
+    foreign = tmp_path / "foreign.h5"         # an HDF5 file recepfl did not write
+    with h5py.File(foreign, "w") as h5:
+        h5["x"] = [1.0]
+    with pytest.raises(OutputError, match="an HDF5 file that recepfl did not write"):
+        store.write(foreign, "frf", store.read(frf, "frf").datasets)
+    # the library's to_h5 likewise: a notebook's modal.to_h5("frf.h5") kept the frf.h5
+    with pytest.raises(OutputError, match="is a recepfl frf file, not the sweep file"):
+        store.write(tmp_path / "sim.h5", "sweep", {}, validate=False)
+    # an earlier output of the same stage, or an empty file, is replaced
+    (tmp_path / "empty.h5").touch()
+    for target in (tmp_path / "empty.h5", frf):
+        store.write(target, "frf", recepfl.read_frf(tmp_path / "sim.h5").file.datasets)
+        assert store.read(target, "frf").kind == "frf"
+
+
+def test_identify_refuses_a_toml_snippet_path_it_did_not_write_before_any_work(tmp_path):
+    # `identify … --toml pipelines/gap_rig.toml` replaced the rig file with the snippet (after the
+    # identification); the default nl.toml beside -o replaced a user's file of that name
+    rig = tmp_path / "rig.toml"
+    rig.write_text("[rig]\nmasses = [1.0]\n")
+    before = rig.read_bytes()
+    missing = [tmp_path / "modal.h5", tmp_path / "stepped.csv"]      # refused before they are read
+    for extra in (["--toml", rig], ["--toml", rig, "--reference", rig]):
+        result = _run("identify", *missing, "--nl-dof", 3, "-o", tmp_path / "nl.h5", *extra)
+        assert result.exit_code == 1 and "rig.toml: --toml" in result.output and rig.read_bytes() == before
+    (tmp_path / "nl.toml").write_text("mine\n")
+    result = _run("identify", *missing, "--nl-dof", 3, "-o", tmp_path / "nl.h5")
+    assert result.exit_code == 1 and "nl.toml: --toml exists and was not written by recepfl" in result.output
+    assert (tmp_path / "nl.toml").read_text() == "mine\n"

@@ -387,7 +387,8 @@ def test_cli_refuses_a_dof_outside_the_model(tmp_path, rig, exact):
     assert result.exit_code == 0 and "table of an earlier identify removed" in result.output, result.output
     assert not (tmp_path / "nl.toml").exists() and not store.read(tmp_path / "nl.h5", "nl").group_attrs("nl")["identified"]
     (tmp_path / "nl.toml").write_text("[nonlinearity]\ndof = 3\n")          # the user's own file: kept
-    assert CliRunner().invoke(main, again).exit_code == 0
+    result = CliRunner().invoke(main, again)    # refused before any work (a run that writes a table replaced it)
+    assert result.exit_code == 1 and "nl.toml: --toml exists and was not written by recepfl" in result.output
     assert (tmp_path / "nl.toml").read_text() == "[nonlinearity]\ndof = 3\n"
 
 

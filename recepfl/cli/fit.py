@@ -46,7 +46,7 @@ def command(path, output, band, max_order, modes, near, tol_freq, tol_damping, t
     from ..api import FRFMatrix, fit
     from ..stabilisation import Tolerances
 
-    check_output(output, [path])
+    check_output(output, [path], kind="modal")
     frf = FRFMatrix.from_h5(path)
     frf.window_decay  # a window decay that is not a number is refused before the fit
     modal = fit(frf, band=band, modes=modes, near=near, max_order=max_order,

@@ -61,7 +61,13 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
     with intervals. Writes nl.h5 and, for the gap laws, the [nonlinearity] snippet.
     """
     from ..api import ModalFit, identify
+    from ..outputs import check_output, check_text_output
 
+    out = Path(output)
+    snippet_path = Path(toml_path) if toml_path else out.with_suffix(".toml")
+    inputs = [modal_file, *stepped] + ([reference] if reference else [])
+    check_output(out, inputs, kind="nl")     # before the identification: nothing of the user's replaced
+    check_text_output(snippet_path, nlident.SNIPPET_HEAD, [*inputs, out])   # a rig file given as --toml
     fitted = ModalFit.from_h5(modal_file)
     data = read_stepped(stepped)
     progress(f"identify: {data.freq.size} steps driven at DOF {data.force_dof}, measured at DOFs "
@@ -72,8 +78,6 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
     for line in result.warnings:
         warn(line)
     datasets, attrs = identified.file.datasets, {"nl": dict(identified.attrs)}
-    out = Path(output)
-    snippet_path = Path(toml_path) if toml_path else out.with_suffix(".toml")
     snippet = None
     if result.law in ("gap", "deadzone"):
         try:
@@ -81,7 +85,6 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
         except DataError as exc:
             warn(f"no TOML snippet written: {exc}")
     attrs["nl"]["toml"] = str(snippet_path) if snippet else ""
-    inputs = [modal_file, *stepped] + ([reference] if reference else [])
     store.write(output, "nl", datasets, group_attrs=attrs, inputs=inputs, command=command_line())
     if snippet:
         write_text_atomically(snippet_path, snippet)

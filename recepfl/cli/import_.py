@@ -60,7 +60,7 @@ def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample
     give the H1 estimate averaged over the hits, with coherence. Several files merge into one
     matrix.
     """
-    check_output(output, files)
+    check_output(output, files, kind="frf")
     if unit_label is not None and units.parse_ratio(unit_label) is None and units.lookup(unit_label) is None:
         raise click.BadParameter(f"{unit_label!r} is not in recepfl's unit table ({units.known_labels()})",
                                  param_hint="--units")

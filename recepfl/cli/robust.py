@@ -81,7 +81,7 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
         raise click.UsageError("--closed-loop needs the assigned cases: --fn HZ --zeta Z or --matrix FILE")
     if scheduler and workers:
         warn("--workers is ignored with --scheduler (the cluster has its own workers)")
-    check_output(output, [frf_file, config, matrix_path, *time_records])
+    check_output(output, [frf_file, config, matrix_path, *time_records], kind="robust")
     frf = store.read(frf_file, "frf")
     dofs = np.union1d(frf["frf/out_dofs"], frf["frf/in_dofs"]).astype(int)
     nl = None

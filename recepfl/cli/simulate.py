@@ -51,7 +51,7 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     check_cases_given(fn, zeta, matrix_path, required=True)
     if continuous and loop["rate"] is not None:
         raise click.UsageError("--rate and --continuous exclude each other")
-    check_output(output, [rig_path, controller_path, matrix_path, zerodyn_path])
+    check_output(output, [rig_path, controller_path, matrix_path, zerodyn_path], kind="sim")
     rig = load_rig(rig_path)
     modal = ModalFit.from_h5(controller_path)
     require_controller_data(modal.file, "simulate")

@@ -48,7 +48,7 @@ def command(modal_file, output, config, nl_dof, gap, k2, eps, amplitudes, freq_g
     The describing function of the gap spring and its friction (dissipative sign, see
     docs/nonlinear.md) is added at the nonlinear DOF by the Sherman–Morrison update (eq 13).
     """
-    check_output(output, [modal_file, config, rig_file])
+    check_output(output, [modal_file, config, rig_file], kind="sweep")
     fitted = ModalFit.from_h5(modal_file)
     if config is None and None in (nl_dof, gap, k2) and DEFAULT_CONFIG.is_file():
         config = str(DEFAULT_CONFIG)

@@ -27,7 +27,7 @@ from .options import (StageCommand, actuated_dofs_option, band_option, command_l
 @stage
 def command(sweep_file, output, actuated_dofs, method, rfp_modes, band, fail_unstable, as_json):
     """Zero dynamics of eq (26) over amplitude: FRFs, poles and whether they are stable for all X."""
-    check_output(output, [sweep_file])
+    check_output(output, [sweep_file], kind="zerodyn")
     check_rfp_modes(rfp_modes)
     zd = zero_dynamics(Sweep.from_h5(sweep_file), actuated_dofs, method=method, modes=rfp_modes, band=band,
                        progress=progress, warn=warn)
