@@ -73,7 +73,13 @@ def _grows(x, T) -> bool:
     ``x`` (hits, T, n): any hit and DOF whose largest |x| in the last tenth of the record
     exceeds that in the first tenth."""
     tenth = max(T // 10, 1)
-    return bool(np.any(np.max(np.abs(x[:, -tenth:]), axis=1) > np.max(np.abs(x[:, :tenth]), axis=1)))
+
+    def peak(part):  # max |x| per hit and DOF, one strided row at a time: numpy's reduction over
+        # the middle axis of (hits, T/10, n) took 4 ms a case, 30 times as long
+        return np.array([[np.max(np.abs(part[h, :, i])) for i in range(part.shape[2])]
+                         for h in range(part.shape[0])])
+
+    return bool(np.any(peak(x[:, -tenth:]) > peak(x[:, :tenth])))
 
 
 def _work_arrays(setup: SimSetup, hits: int, T: int, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -90,7 +96,8 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
     """Five (``peak_forces``) hits of the loop (or the open rig with ``controller=None``).
 
     ``reuse``: the sampled loop writes x and u into arrays of ``setup`` that the next call with
-    ``reuse`` overwrites (:func:`run_case`, which copies what it keeps); otherwise new arrays.
+    ``reuse`` overwrites (:func:`run_case`, which copies what it keeps), and f_ext is the
+    setup's read-only copy (:func:`_forces`); otherwise new arrays.
 
     Returns
     -------
@@ -102,7 +109,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
     loop = setup.loop
     n = setup.rig.n
     T = setup.samples
-    forces = setup.forces(scale)
+    forces = _forces(setup, scale) if reuse else setup.forces(scale)
     hits = forces.shape[0]
     sampled_kernel, continuous_kernel = kernels()
     tokens = size_tokens(n)  # the rig size as compile-time constants of the kernels
@@ -252,6 +259,18 @@ def _analyse(setup, run, fn, zeta, pred=None, records: bool = True) -> dict:
     return result
 
 
+def _forces(setup: SimSetup, scale: float = 1.0) -> np.ndarray:
+    """``setup.forces(scale)`` (hits, T), made once per setup and process for each hammer, rate
+    and force scale and kept read-only in ``setup.scratch``: 4 MB of fresh pages a case at
+    T = 10⁵ otherwise, the kernel's first reads of them page faults."""
+    key = ("forces", setup.hammer, setup.loop.rate, setup.loop.dt, float(scale))
+    cached = setup.scratch.get(key)
+    if cached is None or cached.shape[1] != setup.samples:
+        cached = setup.scratch[key] = setup.forces(scale)
+        cached.setflags(write=False)
+    return cached
+
+
 def _force_spectrum(setup: SimSetup, f_ext, scale: float) -> np.ndarray:
     """rfft of the hits' force (hits, T//2 + 1): the same in every case, computed once per
     setup and process for each hammer, rate and force scale (a quarter of the FFT work of an H1
@@ -276,7 +295,7 @@ def _internal_modes(setup: SimSetup) -> np.ndarray:
 def _histories(setup: SimSetup) -> tuple[np.ndarray, np.ndarray]:
     """(t (T,), f_ext (T,)) of the stored (strongest) hit, the same for every case."""
     strongest = int(np.argmax(setup.hammer.peak_forces))
-    return np.arange(setup.samples) * setup.loop.dt, setup.forces()[strongest]
+    return np.arange(setup.samples) * setup.loop.dt, _forces(setup)[strongest]
 
 
 def run_open_loop(setup: SimSetup) -> dict:

@@ -41,8 +41,12 @@ def h1_estimate(x, f, dt, fmax, force_spectrum=None, channels=None):
     lines = int(np.count_nonzero(freq <= fmax))  # the lines up to fmax: a prefix of freq
     # one channel at a time: a strided row transformed in place of a copy of the selected channels;
     # scipy.fft's pocketfft: the same values bit for bit as numpy.fft's, in half the time at
-    # T = 10⁵ (benchmarks/bench_simulate.py, the H1 part of the matrix)
-    X = np.stack([scipy.fft.rfft(x[:, :, c], axis=1)[:, :lines] for c in channels], axis=2)
+    # T = 10⁵ (benchmarks/bench_simulate.py, the H1 part of the matrix). Each full spectrum is
+    # dropped before the next is made: two alive at once (4 MB each at T = 10⁵) cost fresh pages,
+    # ~1,400 page faults a channel, which made the H1 of a case 2.4× slower (15.6 → 6.4 ms CPU)
+    X = np.empty((x.shape[0], lines, len(channels)), complex)
+    for i, c in enumerate(channels):
+        X[:, :, i] = scipy.fft.rfft(x[:, :, c], axis=1)[:, :lines]
     Fk = scipy.fft.rfft(f, axis=1) if force_spectrum is None else force_spectrum
     Fk, freq = Fk[:, :lines], freq[:lines]
     H, coherence, _ = h1_from_spectra(Fk, X)
