@@ -265,3 +265,66 @@ def test_a_malformed_matrix_of_the_api_is_a_config_error(short_rig, matrix):
     ctl = recepfl.design(recepfl.ModalFit.from_h5(short_rig[1]), fn=16, zeta=0.1)
     with pytest.raises(ConfigError, match="matrix"):
         recepfl.simulate(short_rig[0], ctl, matrix=matrix, open_loop=False)
+
+
+# ---- the notebook API: the CLI's mistakes through the functions
+
+@pytest.mark.parametrize("dof", [3.5, 0, -1, True, "x"])
+def test_a_gap_at_a_dof_that_is_no_dof_label_is_refused(dof):
+    # GapFriction(dof=3.5) acted at DOF 3 (int() of the label) and stored nl_dof = 3.5; 0 and -1 were kept
+    import recepfl
+    from recepfl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="the nonlinear DOF is a DOF label"):
+        recepfl.GapFriction(dof=dof, gap=35e-6, k2=1722.6, eps=0.3)
+    whole = recepfl.GapFriction(dof=3.0, gap=35e-6, k2=1722.6, eps=0.3)
+    assert whole.dof == 3 and type(whole.dof) is int
+
+
+def test_design_refuses_a_repeated_or_fractional_actuated_dof(short_rig):
+    # actuated=[1, 1] designed DOF 1 twice ("DOF 1, 1 assigned …"); actuated=[1.5] was DOF 1
+    import recepfl
+    from recepfl.errors import ConfigError, DataError
+
+    modal = recepfl.ModalFit.from_h5(short_rig[1])
+    with pytest.raises(ConfigError, match=r"actuated DOFs \[1, 1\] repeat a DOF"):
+        recepfl.design(modal, fn=16, zeta=0.1, actuated=[1, 1])
+    with pytest.raises(DataError, match="actuated DOF 1.5 is not a DOF number"):
+        recepfl.design(modal, fn=16, zeta=0.1, actuated=[1.5])
+    assert recepfl.design(modal, fn=16, zeta=0.1, actuated=[2.0]).actuated_dofs.tolist() == [2]
+
+
+def test_the_api_names_the_object_it_takes_and_reads_a_zerodyn_path(short_rig, tmp_path):
+    # simulate(zerodyn="zerodyn.h5") raised AttributeError, zerodyn=<Sweep> KeyError 'actuated_dofs';
+    # identify(<FRFMatrix>) AttributeError 'dofs'; robust(<ModalFit>) "expected str, bytes or os.PathLike"
+    import recepfl
+    from recepfl.api.frf import FRFMatrix
+
+    rig, path = short_rig
+    modal = recepfl.ModalFit.from_h5(path)
+    sweep = recepfl.sweep(modal, recepfl.GapFriction(dof=3, gap=35e-6, k2=1722.6, eps=0.3954), amplitudes=[1e-5, 1e-4])
+    zd = recepfl.zero_dynamics(sweep, actuated=[1], method="exact")
+    zd.to_h5(tmp_path / "zerodyn.h5")
+    ctl = recepfl.design(modal, fn=16, zeta=0.1)
+    with pytest.raises(TypeError, match="zerodyn is a ZeroDynamics .* or the path of a zerodyn.h5, not Sweep"):
+        recepfl.simulate(rig, ctl, zerodyn=sweep, open_loop=False)
+    run = recepfl.simulate(rig, ctl, zerodyn=tmp_path / "zerodyn.h5", open_loop=False)
+    assert run.file.group_attrs("sim")["zerodyn_stable"] == zd.stable
+    frf = FRFMatrix(store.read(store.write(tmp_path / "frf.h5", "frf", {
+        "frf/freq": FREQ, "frf/H": modal.receptance(FREQ), "frf/out_dofs": [1, 2, 3], "frf/in_dofs": [1, 2, 3]}), "frf"))
+    with pytest.raises(TypeError, match=r"identify\(\) takes a ModalFit .* not FRFMatrix"):
+        recepfl.identify(frf, "stepped.csv", nl_dof=3)
+    with pytest.raises(TypeError, match=r"robust\(\) takes an FRFMatrix .* not ModalFit"):
+        recepfl.robust(modal, samples=2)
+
+
+def test_the_repr_of_a_case_with_nothing_identified_says_so(short_rig):
+    # "identified f_n nan Hz / ζ nan % for assigned 16 Hz / 150 %"
+    import recepfl
+
+    rig, path = short_rig
+    with pytest.warns(Warning):
+        res = recepfl.simulate(rig, recepfl.design(recepfl.ModalFit.from_h5(path), fn=16, zeta=1.5), open_loop=False)
+    assert np.isnan(res.summary["fn_identified"][0])
+    assert "nothing identified (no oscillating mode to identify) for assigned 16 Hz / 150 %" in repr(res)
+    assert "nan" not in repr(res)

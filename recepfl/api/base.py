@@ -108,11 +108,24 @@ def panel_index(spec, title: str) -> int:
     return titles.index(title)
 
 
+def _whole(value) -> bool:
+    """A whole number (an int, or a float without fraction), not a bool."""
+    if isinstance(value, (bool, np.bool_)):
+        return False
+    try:
+        return float(value).is_integer()
+    except (TypeError, ValueError):
+        return False
+
+
 def dof_position(dofs, dof, what: str = "DOF") -> int:
     """The position (index) of the DOF label ``dof`` in ``dofs``; a clear error when it is not there."""
     from ..errors import DataError
 
     labels = [int(d) for d in np.asarray(dofs).ravel()]
+    if not _whole(dof):         # 3.5 was truncated to DOF 3, True taken as DOF 1
+        shown = repr(dof) if isinstance(dof, str) else str(dof)
+        raise DataError(f"{what} {shown} is not a DOF number (a whole DOF label, as in /frf/out_dofs)")
     try:
         return labels.index(int(dof))
     except ValueError:

@@ -76,8 +76,10 @@ class Controller:
         self.kind = kind
 
         self.modal = modal
-        self.actuated_dofs = np.atleast_1d(np.asarray(actuated_dofs, int))
-        index = [dof_position(modal.dofs, d, "actuated DOF") for d in self.actuated_dofs]
+        index = [dof_position(modal.dofs, d, "actuated DOF") for d in np.atleast_1d(actuated_dofs)]   # 1.5 was DOF 1
+        self.actuated_dofs = np.asarray(modal.dofs)[index].astype(int)
+        if len(set(index)) != len(index):     # [1, 1]: one DOF designed twice, two rows of one shaker
+            raise ConfigError(f"actuated DOFs {self.actuated_dofs.tolist()} repeat a DOF")
         from ..modal import require_controller_data
 
         require_controller_data(modal.file, "design")

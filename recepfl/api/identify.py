@@ -152,11 +152,15 @@ def identify(modal, stepped, nl_dof: int, law: str = "gap", *, reference=None, *
     GapFriction(dof=3, gap=3.50...e-05, k2=172..., eps=0.394...)
     """
     from ..steppedsynth import SteppedSineTest
+    from .modal import ModalFit
 
     if isinstance(modal, (str, bytes, os.PathLike)):
         modal = _modal.from_stored(store.read(modal, "modal"))
-    elif hasattr(modal, "model") and not isinstance(modal, _modal.ModalModel):
+    elif isinstance(modal, ModalFit):
         modal = modal.model
+    elif not isinstance(modal, _modal.ModalModel):     # an FRFMatrix raised AttributeError 'dofs'
+        raise TypeError(f"identify() takes a ModalFit (recepfl.fit), a ModalModel or the path of a modal.h5, "
+                        f"not {type(modal).__name__}")
     if isinstance(stepped, SteppedSineTest):
         stepped = steppeddata.SteppedSineData(stepped.freq, stepped.force, stepped.response, stepped.sensor_dofs,
                                               stepped.force_dof, stepped.sweep)

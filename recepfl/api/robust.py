@@ -110,6 +110,10 @@ def robust(frf, nonlinearity=None, *, samples: int = 200, actuated=(1,), rig=Non
     from .frf import FRFMatrix
     from .sweep import GapFriction
 
+    import os
+
+    if not isinstance(frf, (FRFMatrix, store.StoredFile, str, os.PathLike)):   # a ModalFit: "expected str, bytes …"
+        raise TypeError(f"robust() takes an FRFMatrix (recepfl.read_frf) or the path of an frf.h5, not {type(frf).__name__}")
     data = frf.file if isinstance(frf, FRFMatrix) else frf if isinstance(frf, store.StoredFile) else store.read(frf, "frf")
     dofs = np.union1d(data["frf/out_dofs"], data["frf/in_dofs"]).astype(int)
     if isinstance(nonlinearity, GapFriction):

@@ -50,7 +50,11 @@ class ClosedLoopResult(StageResult):
         sat = int(np.sum(s["saturated"]))
         div = int(np.sum(s.get("diverged", 0)))
         text = f"ClosedLoopResult: {self.cases} case(s), {loop_settings(self.file)}"
-        if self.cases == 1:
+        if self.cases == 1 and not np.isfinite(s["fn_identified"][0]):   # said "identified f_n nan Hz / ζ nan %"
+            why = "diverged" if np.any(s.get("diverged", False)) else "no oscillating mode to identify"
+            text += (f"; nothing identified ({why}) for assigned {s['fn_assigned'][0]:g} Hz / "
+                     f"{100 * s['zeta_assigned'][0]:g} %")
+        elif self.cases == 1:
             text += (f"; identified f_n {s['fn_identified'][0]:.1f} Hz / ζ {100 * s['zeta_identified'][0]:.1f} % for "
                      f"assigned {s['fn_assigned'][0]:g} Hz / {100 * s['zeta_assigned'][0]:g} %")
         else:
@@ -90,6 +94,21 @@ def _check_size(setup, n_cases: int, open_loop: bool, in_flight: int | None = No
     states = 2 * n + loop.delay_samples * na + 2 * loop.filter_order * n + 4
     check_memory(f"the loop's state matrices ({states} states with --delay {loop.delay_samples})",
                  6.0 * states * states * 8, "the delay (--delay)")
+
+
+def _zero_dynamics(zerodyn):
+    """``zerodyn`` as a :class:`~recepfl.api.zerodyn.ZeroDynamics`: one, or the path of a zerodyn.h5
+    (a path raised AttributeError, a Sweep KeyError 'actuated_dofs')."""
+    import os
+
+    from .zerodyn import ZeroDynamics
+
+    if isinstance(zerodyn, (str, os.PathLike)):
+        return ZeroDynamics.from_h5(zerodyn)
+    if not isinstance(zerodyn, ZeroDynamics):
+        raise TypeError(f"zerodyn is a ZeroDynamics (recepfl.zero_dynamics) or the path of a zerodyn.h5, "
+                        f"not {type(zerodyn).__name__}")
+    return zerodyn
 
 
 def _check_zerodyn(zerodyn, modal, actuated: list[int]) -> None:
@@ -282,6 +301,7 @@ def _prepared(rig, controller, matrix, workers, open_loop, zerodyn, below_gap, o
     else:
         cases = closedloop.load_matrix(matrix)
     if zerodyn is not None:
+        zerodyn = _zero_dynamics(zerodyn)
         _check_zerodyn(zerodyn, controller.modal.file, [int(d) for d in actuated])
     workers = workers or closedloop.default_workers()
     _check_size(setup, len(cases), open_loop, in_flight=workers + 1 if streamed else None)

@@ -45,6 +45,13 @@ class GapFriction:
     eps: float = 0.0
 
     def __post_init__(self):
+        from ..errors import ConfigError
+        from .base import _whole
+
+        if not _whole(self.dof) or float(self.dof) < 1:   # GapFriction(dof=3.5) acted at DOF 3, stored nl_dof 3.5
+            raise ConfigError(f"the nonlinear DOF is a DOF label (a whole number ≥ 1, as in /frf/out_dofs), "
+                              f"got {self.dof!r}")
+        object.__setattr__(self, "dof", int(self.dof))
         self.law(dofs=[self.dof])  # validates gap > 0, k2 ≥ 0, 0 ≤ ε < 1 (ConfigError)
 
     def law(self, dofs):
