@@ -109,12 +109,8 @@ def scan(path: str | Path, data: bytes | None = None) -> ScanResult:
     values than its header announces (truncated record).
     """
     path = Path(path)
-    if not path.exists():
-        raise _fail(path, "no such file")
-    if path.is_dir():
-        raise _fail(path, "is a folder, not a UFF file")
     if data is None:
-        data = path.read_bytes()
+        data = _read_bytes(path)
     if not _START_RE.match(data):
         if not data.strip():
             raise _fail(path, "empty file")
@@ -139,18 +135,28 @@ def scan(path: str | Path, data: bytes | None = None) -> ScanResult:
 _START_RE = re.compile(rb"[\r\n]*    -1[ \t]*\r?\n")
 
 
+def _read_bytes(path: Path) -> bytes:
+    """The bytes of a UFF file; :class:`InputFileError` for a missing file or a folder."""
+    if not path.exists():
+        raise _fail(path, "no such file")
+    if path.is_dir():
+        raise _fail(path, "is a folder, not a UFF file")
+    return path.read_bytes()
+
+
 def _lines(data: bytes, start: int, stop: int, count: int) -> list[bytes]:
-    """The first ``count`` lines of data[start:stop] (with their line ends), without copying the rest."""
-    lines = []
-    pos = start
-    for _ in range(count):
-        if pos >= stop:
-            break
-        end = data.find(b"\n", pos, stop)
-        end = stop if end < 0 else end + 1
-        lines.append(data[pos:end])
-        pos = end
-    return lines
+    """The first ``count`` lines of data[start:stop] (with their line ends), without copying the rest.
+
+    Split as ``bytes.splitlines`` splits (``\\n``, ``\\r``, ``\\r\\n``): pyuff's rule for the set
+    type and the dataset 58 header, so that both read the same line as the same record.
+    """
+    size = 2048
+    while True:
+        end = min(stop, start + size)
+        lines = data[start:end].splitlines(True)
+        if len(lines) > count or end == stop:   # the first ``count`` lines are whole
+            return lines[:count]
+        size *= 4
 
 
 def _delimiters(data: bytes) -> np.ndarray:
@@ -205,29 +211,30 @@ def read(path: str | Path) -> tuple[list[Record], ScanResult]:
     Returns the records and the :class:`ScanResult` (types of all the sets in the file).
     Raises :class:`InputFileError` on a structural problem, a value pyuff cannot parse, NaN or
     Inf values, or a zero-length record.
-    """
-    import pyuff
 
+    The file is read once: :func:`scan` checks its bytes, and pyuff's dataset 58 parser
+    (``pyuff.datasets.dataset_58._extract58``, what ``pyuff.UFF.read_sets`` calls on each set)
+    parses the very blocks that were checked — the sets split by the delimiter rule and the
+    header lines by the line rule pyuff applies itself, so both read the same set as the same
+    record (no second delimiter scan and re-read of the file by ``pyuff.UFF``).
+    """
     path = Path(path)
-    info = scan(path)
+    data = _read_bytes(path)
+    info = scan(path, data)
     if 58 not in info.set_types:
         return [], info
-    try:
-        uff = pyuff.UFF(str(path))
-        indices = [k for k, t in enumerate(info.set_types) if t == 58]
-        # pyuff numbers the sets it found; they are ours since the delimiters agree
-        found = list(uff.get_set_types())
-        if found != info.set_types:
-            raise _fail(path, f"pyuff sees the sets {found}, the structure check {info.set_types}")
-        with contextlib.redirect_stdout(io.StringIO()):    # pyuff prints some of its complaints
-            sets = uff.read_sets(indices)
-    except InputFileError:
-        raise
-    except Exception as exc:  # pyuff raises bare Exception
-        raise _fail(path, f"cannot read the UFF58 sets ({exc})") from None
-    if isinstance(sets, dict):
-        sets = [sets]
-    records = [_record(path, k, dset) for k, dset in zip(indices, sets)]
+    from pyuff.datasets.dataset_58 import _extract58
+
+    indices = [k for k, t in enumerate(info.set_types) if t == 58]
+    records = []
+    with contextlib.redirect_stdout(io.StringIO()):    # pyuff prints some of its complaints
+        for k in indices:
+            start, stop = info.blocks[k]
+            try:
+                dset = _extract58(data[start:stop])
+            except Exception as exc:  # pyuff raises bare Exception
+                raise _fail(path, f"cannot read the UFF58 sets (set {k + 1}: {exc})") from None
+            records.append(_record(path, k, dset))
     return records, info
 
 
