@@ -69,38 +69,44 @@ def implausible_magnitude(H, freq=None) -> tuple | None:
     H = np.asarray(H)
     if H.size == 0:
         return None
-    # squared magnitudes (the comparisons are monotone in |H|; no hypot per value); |H| itself
-    # only for the entries with a spike candidate and the value reported
+    # |H| in one pass (np.abs of complex data: 1.3 ms on 100 × 8192 lines, re² + im² from the
+    # strided real and imaginary views 2.4–7 ms); the median only for the entries with a candidate
     with np.errstate(over="ignore", invalid="ignore"):
-        mag2 = H.real * H.real + H.imag * H.imag if np.iscomplexobj(H) else np.square(H, dtype=float)
-    over = mag2 >= MAX_RECEPTANCE ** 2
-    if np.any(over):
-        k = np.unravel_index(int(np.argmax(over)), mag2.shape)
-        return int(k[0]), tuple(int(i) for i in k[1:]), float(np.abs(H[k])), MAX_RECEPTANCE
-    if mag2.shape[0] < 3:
+        mag = np.abs(H)
+    if mag.dtype.kind != "f":
+        mag = mag.astype(float)
+    if not mag.max() < MAX_RECEPTANCE:          # one reduction; NaN or a value over the limit: look
+        over = mag >= MAX_RECEPTANCE
+        if np.any(over):
+            k = np.unravel_index(int(np.argmax(over)), mag.shape)
+            return int(k[0]), tuple(int(i) for i in k[1:]), float(mag[k]), MAX_RECEPTANCE
+    if mag.shape[0] < 3:
         return None
-    def neighbours(rows):   # the larger squared magnitude of the lines either side (one at the ends)
-        before, after = np.maximum(rows - 1, 0), np.minimum(rows + 1, mag2.shape[0] - 1)
+
+    def neighbours(rows):   # the larger magnitude of the lines either side (one at the ends)
+        before, after = np.maximum(rows - 1, 0), np.minimum(rows + 1, mag.shape[0] - 1)
         before[rows == 0] = 1
-        after[rows == mag2.shape[0] - 1] = mag2.shape[0] - 2
+        after[rows == mag.shape[0] - 1] = mag.shape[0] - 2
         return before, after
 
     with np.errstate(invalid="ignore", over="ignore"):
-        spike = np.empty(mag2.shape, dtype=bool)   # no neighbour array of the data's size
-        np.greater(mag2[1:-1], SPIKE_FACTOR ** 2 * np.maximum(mag2[:-2], mag2[2:]), out=spike[1:-1])
-        np.greater(mag2[:1], SPIKE_FACTOR ** 2 * mag2[1:2], out=spike[:1])
-        np.greater(mag2[-1:], SPIKE_FACTOR ** 2 * mag2[-2:-1], out=spike[-1:])
+        spike = np.empty(mag.shape, dtype=bool)   # no neighbour array of the data's size but one
+        near = np.maximum(mag[:-2], mag[2:])
+        near *= SPIKE_FACTOR
+        np.greater(mag[1:-1], near, out=spike[1:-1])
+        np.greater(mag[:1], SPIKE_FACTOR * mag[1:2], out=spike[:1])
+        np.greater(mag[-1:], SPIKE_FACTOR * mag[-2:-1], out=spike[-1:])
         if np.any(spike):   # the median (most of the cost) only for the entries with a candidate
-            flat = mag2.reshape(mag2.shape[0], -1)
+            flat = mag.reshape(mag.shape[0], -1)
             entries = np.any(spike.reshape(flat.shape), axis=0)
             median = np.zeros(flat.shape[1])
-            median[entries] = np.median(np.sqrt(flat[:, entries]), axis=0)
-            spike &= mag2 > (SPIKE_FACTOR * median.reshape(mag2.shape[1:])[None]) ** 2
+            median[entries] = np.median(flat[:, entries], axis=0)
+            spike &= mag > SPIKE_FACTOR * median.reshape(mag.shape[1:])[None]
     if np.any(spike):
-        k = np.unravel_index(int(np.argmax(spike)), mag2.shape)
+        k = np.unravel_index(int(np.argmax(spike)), mag.shape)
         before, after = neighbours(np.array([k[0]]))
-        near = max(mag2[(int(before[0]),) + k[1:]], mag2[(int(after[0]),) + k[1:]])
-        return int(k[0]), tuple(int(i) for i in k[1:]), float(np.abs(H[k])), float(np.sqrt(near))
+        ref = max(mag[(int(before[0]),) + k[1:]], mag[(int(after[0]),) + k[1:]])
+        return int(k[0]), tuple(int(i) for i in k[1:]), float(mag[k]), float(ref)
     return None
 
 
