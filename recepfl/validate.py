@@ -47,6 +47,10 @@ def check_axis(freq, where: str, name: str, unit: str = "Hz", min_lines: int = 2
     freq = np.asarray(freq)
     if freq.size < min_lines:
         raise _fail(where, f"{name} has {freq.size} line(s); at least {min_lines} are needed")
+    # one comparison pass settles a sound axis: strictly increasing (NaN fails every comparison)
+    # from a first line ≥ 0 to a finite last one means finite throughout
+    if freq.ndim == 1 and freq.size and freq[0] >= 0 and np.isfinite(freq[-1]) and bool(np.all(freq[1:] > freq[:-1])):
+        return
     if not np.all(np.isfinite(freq)):
         raise _fail(where, f"{name} holds NaN or Inf")
     if freq[0] < 0:

@@ -486,6 +486,32 @@ def test_nan_or_inf_values(good_uff, tmp_path, bad):
     assert_cli_error(tmp_path, [path], str(path), "NaN or Inf")
 
 
+def test_implausible_magnitude_names_the_record(tmp_path):
+    """A corrupt line of one FRF among several: refused by import_files (not only by the write),
+    naming the file's set, the entry and the line's frequency."""
+    freq = 0.5 * np.arange(1, 61)
+    A, _ = sdof_frf(freq, 12)
+    spiky = A.copy()
+    spiky[30] *= 1e5
+    path = write_pyuff(tmp_path / "spike.uff", [pyuff_frf_set(A, 0.5, 1, 3, 1, 3, 12, f0=0.5),
+                                                 pyuff_frf_set(spiky, 0.5, 2, 3, 1, 3, 12, f0=0.5)])
+    with pytest.raises(DataError, match=r"spike\.uff, set 2 .*implausible magnitude .* m/N of H\[2,1\] at 15\.5 Hz"):
+        io.import_files([path])
+
+
+def test_implausible_magnitude_is_a_limit_on_the_receptance(tmp_path):
+    """The 1e100 limit is in m/N, on what frf.h5 stores: an accelerance below it whose receptance
+    −A/ω² (lines under 0.16 Hz) reaches it is refused by the import itself."""
+    freq = 0.01 * np.arange(1, 11)
+    A, H = sdof_frf(freq, 12)
+    scale = 1.2e105
+    assert np.abs(A * scale).max() < 1e100 <= np.abs(H * scale).max()
+    path = write_pyuff(tmp_path / "huge.uff", [pyuff_frf_set(A * scale, 0.01, 1, 3, 1, 3, 12, f0=0.01)])
+    with pytest.raises(DataError, match=r"huge\.uff, set 1 .*implausible magnitude .* m/N of H\[1,1\] at 0\.01 Hz "
+                                        r"\(no structure reaches 1e\+100 m/N"):
+        io.import_files([path])
+
+
 def test_nan_in_csv(tmp_path):
     path = tmp_path / "bad.csv"
     path.write_text("# recepfl-csv 1\n# quantity = accelerance\nfreq_hz,re(1:+3/1:+3),im(1:+3/1:+3)\n"

@@ -233,3 +233,24 @@ def assemble(entries: list[Entry], options: ImportOptions, warnings: list) -> Fr
                      filled=[list(p) for p in filled], warnings=warnings, averages=averages)
 
 
+
+
+def check_magnitudes(matrix: FrfMatrix, entries: list[Entry]) -> None:
+    """No implausible magnitude in the assembled receptance (:func:`recepfl.validate.implausible_magnitude`):
+    one vectorised pass over ``matrix.H`` (what frf.h5 stores, in m/N), the refusal naming the
+    record or H1 estimate the entry came from."""
+    from ..validate import MAX_RECEPTANCE, implausible_magnitude
+
+    hit = implausible_magnitude(matrix.H)
+    if hit is None:
+        return
+    line, (row, col), value, ref = hit
+    out_dof, in_dof = int(matrix.out_dofs[row]), int(matrix.in_dofs[col])
+    source = next((e.source for e in entries if (e.out_dof, e.in_dof) == (out_dof, in_dof)), None) or next(
+        (e.source for e in entries if (e.out_dof, e.in_dof) == (in_dof, out_dof)), "the assembled matrix")
+    at = f"H[{out_dof},{in_dof}] at {matrix.freq[line]:g} Hz"
+    if ref == MAX_RECEPTANCE:
+        raise DataError(f"{source}: implausible magnitude {value:.3g} m/N of {at} (no structure reaches "
+                        f"{MAX_RECEPTANCE:.0e} m/N: a corrupt value); fix or drop that line")
+    raise DataError(f"{source}: implausible magnitude {value:.3g} m/N of {at}, {value / ref:.3g} × the neighbouring "
+                    "lines (a corrupt value, not a resonance); fix or drop that line")

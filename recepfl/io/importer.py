@@ -11,10 +11,11 @@ import numpy as np
 from .. import uff, units
 from ..errors import DataError, InputFileError
 from ..uff import FORCE, FUNC_COHERENCE, FUNC_FRF, FUNC_TIME, Record
-from .assemble import QUANTITY, Entry, FrfMatrix, assemble
+from .assemble import QUANTITY, Entry, FrfMatrix, assemble, check_magnitudes
 from .csvfile import read_csv
 from .options import ImportOptions, _default_lookup
-from .record import _check_frequency_axis, _check_values, _force_sign, _unit_factor, strict_number, unlabelled_units
+from .record import (_check_coherence, _check_frequency_axis, _force_sign, _unit_factor, strict_number,
+                     unlabelled_units)
 from .timerecords import _time_entries
 
 #: window decay written by recepfl synth into the id2 line of a windowed FRF set
@@ -162,6 +163,7 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
                               if d in absent)
             raise DataError(f"{where}: --dof-map asks for {names}, which no record holds")
     matrix = assemble(entries, options, warnings)
+    check_magnitudes(matrix, entries)
     matrix.sources = [str(p) for p in paths]
     return matrix
 
@@ -215,7 +217,10 @@ def _ordinate_from_label(r: Record, options, warnings) -> None:
 
 
 def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[Entry]:
+    """The FRF records checked (types, dead channel, real data, axis, coherence) as entries, SI and
+    signed; their magnitudes are checked on the assembled receptance (:func:`check_magnitudes`)."""
     entries = []
+    factors: dict[tuple, float] = {}
     coherence_of = {}
     for r in coh_records:
         key = (r.path, r.rsp_node, abs(r.rsp_dir), r.ref_node, abs(r.ref_dir))
@@ -236,10 +241,11 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
             warnings.append(f"{r.where}: denominator data type unknown (0), taken as force")
         if r.extra.get("abscissa_type") not in (0, uff.FREQUENCY_AXIS):
             raise DataError(f"{r.where}: FRF abscissa type {r.extra.get('abscissa_type')} is not frequency (18)")
-        if r.data.size > 1 and np.all(r.data == r.data.flat[0]):
+        # the first lines settle both checks for almost every record (no pass over the data)
+        if r.data.size > 1 and r.data.flat[1] == r.data.flat[0] and np.all(r.data == r.data.flat[0]):
             raise DataError(f"{r.where}: the FRF holds {complex(r.data.flat[0]):g} on every line (a dead channel or an "
                             "empty export): fix the channel or leave the record out")
-        if not np.iscomplexobj(r.data) or not np.any(np.imag(r.data)):
+        if not np.iscomplexobj(r.data) or (r.data.flat[0].imag == 0 and not np.any(np.imag(r.data))):
             raise DataError(f"{r.where}: the FRF is real (no imaginary part: a magnitude or dB export?); a modal fit "
                             "needs the complex FRF: export it as real and imaginary parts")
         out = map_dof(r, r.rsp_node, r.rsp_dir, "response")
@@ -247,7 +253,12 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
         if out is None or inp is None:
             continue
         sign = out[1] * inp[1] * _force_sign(options, inp[0])
-        factor = _unit_factor(r, options)
+        # the SI factor depends on the unit labels and exponents only: computed once per kind of record
+        key = (r.func_type, r.ordinate, r.ordinate_units, r.denominator_units, r.extra.get("unit_exponents"),
+               tuple(sorted((r.extra.get("uff164") or {}).items())))
+        factor = factors.get(key)
+        if factor is None:
+            factor = factors[key] = _unit_factor(r, options)
         data = np.asarray(r.data, dtype=complex)
         if sign * factor != 1.0:
             data = data * (sign * factor)
@@ -260,7 +271,8 @@ def _frf_entries(frf_records, coh_records, map_dof, options, warnings) -> list[E
                 raise DataError(f"{coh.where}: {coh.data.size} lines, its FRF has {data.size}")
             coherence = np.asarray(coh.data.real, dtype=float)
         _check_frequency_axis(r)
-        _check_values(r, data, coherence)
+        if coherence is not None:
+            _check_coherence(r, coherence)
         sigma = options.window_decay
         if sigma is None:
             match = _SIGMA_TAG.search(r.extra.get("id2", "") or "")

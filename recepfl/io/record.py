@@ -36,19 +36,11 @@ def _check_frequency_axis(r: Record) -> None:
         raise DataError(str(exc)) from None
 
 
-def _check_values(r: Record, data, coherence) -> None:
-    """Coherence in [0, 1] and no implausible FRF magnitude (:func:`recepfl.validate.implausible_magnitude`)."""
-    from ..validate import implausible_magnitude
-
-    if coherence is not None and np.any((coherence < 0) | (coherence > 1)):
+def _check_coherence(r: Record, coherence) -> None:
+    """Coherence in [0, 1]."""
+    if np.any((coherence < 0) | (coherence > 1)):
         k = int(np.argmax((coherence < 0) | (coherence > 1)))
         raise DataError(f"{r.where}: coherence {coherence[k]:.6g} at {r.x[k]:g} Hz is outside [0, 1]")
-    hit = implausible_magnitude(data)
-    if hit is not None:
-        line, _, value, ref = hit
-        raise DataError(f"{r.where}: implausible magnitude {value:.3g} at {r.x[line]:g} Hz, {value / ref:.3g} × "
-                        "the neighbouring lines (a corrupt value, not a resonance); fix or drop that line")
-
 
 
 #: physical quantity (recepfl.units) of the UFF58 ordinate data types
