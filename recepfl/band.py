@@ -12,9 +12,9 @@ Automatic band. Lines below the first resonance carry little but the conversion'
 amplification of noise and the rigid-body line; a hammer's force spectrum falls off at high
 frequency, and with it the coherence. Without ``--band`` the band is
 
-* from half the first resonance: the first peak of the RMS measured quantity over the FRFs
-  that stands at least 20 dB (a factor 10) above the median level of the lines below it,
-  on a spectrum smoothed over 3 lines — looked for, and the band begun, no lower than the
+* from half the first resonance: the first peak of the RMS accelerance ω²H over the FRFs
+  (whatever was measured: flat below the first flexible mode of a free-free structure) that stands at least 20 dB (a factor 10) above the median level of the lines an octave
+  below it (at least 8 lines), on a spectrum smoothed over 3 lines — looked for, and the band begun, no lower than the
   first line where the coherence (median over the FRFs, smoothed) reaches 0.8: a hammer
   test's lowest lines are often noise, and noise has peaks too;
 * to the first line where the force spectrum (frf.h5 ``/frf/force_spectrum``, H1 imports)
@@ -36,6 +36,7 @@ POWERS = {"receptance": 0, "mobility": 1, "accelerance": 2}
 PEAK_DB = 20.0          #: a resonance stands this far above the lines below it
 FORCE_DROP_DB = 20.0    #: the force spectrum may fall this far before the band ends
 MIN_COHERENCE = 0.8     #: the band ends where the smoothed coherence stays below this
+BELOW_LINES = 8         #: a resonance is compared with at least this many lines below it
 
 
 def quantity_power(quantity: str) -> int:
@@ -77,9 +78,14 @@ def first_resonance(freq, Q) -> float | None:
     """Frequency (Hz) of the first peak of the RMS |Q| (F, K) that stands ``PEAK_DB`` above the lines below it."""
     from scipy.signal import find_peaks
 
-    level = _smooth(np.sqrt(np.mean(np.abs(Q) ** 2, axis=1)), 3)
-    level = np.maximum(level, np.finfo(float).tiny)
+    raw = np.maximum(np.sqrt(np.mean(np.abs(Q) ** 2, axis=1)), np.finfo(float).tiny)
+    level = np.maximum(_smooth(raw, 3), np.finfo(float).tiny)
     db = 20 * np.log10(level)
+    # a resonance narrower than a line (ζ = 0.025 % at 51.5 Hz on 1 Hz lines: a half-power width of
+    # 0.026 Hz) is one line high: the 3-line smoothing lowers its top by up to 10 dB, so the top is
+    # read off the lines themselves; noise cannot stand 20 dB above its median (a Rayleigh amplitude
+    # exceeds 10 × its median with probability e^{−69})
+    top = 20 * np.log10(np.maximum.reduce([raw, np.roll(raw, 1), np.roll(raw, -1)]))
     # a resonance 20 dB above the median below it rises at least that much above its own valley:
     # prominence prunes the noise's thousands of local maxima before the medians are taken
     peaks, _ = find_peaks(db, prominence=PEAK_DB / 2)
@@ -88,24 +94,34 @@ def first_resonance(freq, Q) -> float | None:
     for k in peaks:  # a loop over the few prominent peaks
         if k < 3:
             continue
-        if db[k] - np.median(db[:k]) >= PEAK_DB:
+        if top[k] - np.median(db[_octave_below(freq, k): k]) >= PEAK_DB:
             return float(freq[k])
     return None
 
 
-def automatic_band(freq, H, power: int, coherence=None, force_spectrum=None) -> AutoBand:
+def _octave_below(freq, k: int) -> int:
+    """First index of the lines an octave below line k (at least ``BELOW_LINES`` of them, or all).
+
+    The level a resonance must stand above is the median of these lines, not of every line below:
+    a free-free structure's receptance (or mobility) falls as 1/ω² (1/ω) from its rigid-body modes,
+    and the median over all lines, set by that rising wall at the lowest lines, hid the first
+    flexible mode (the real free beam as receptance: the band began at 71 Hz, above its 51.5 Hz mode).
+    """
+    start = int(np.searchsorted(freq, 0.5 * freq[k]))
+    return max(0, min(start, k - BELOW_LINES))
+
+
+def automatic_band(freq, H, coherence=None, force_spectrum=None) -> AutoBand:
     """Band for the fit from the data (module docstring).
 
     Parameters
     ----------
     freq : (F,) Hz;  H : (F, n_out, n_in) receptance
-    power : p of the measured quantity
     coherence : (F, n_out, n_in) or None
     force_spectrum : (F, n_in) force autospectrum of an H1 estimate, or None
     """
     freq = np.asarray(freq, dtype=float)
     H = np.asarray(H)
-    Q = (2 * np.pi * freq)[:, None] ** power * H.reshape(freq.size, -1)
     reasons = []
     fmin, fmax = float(freq[0]), float(freq[-1])
     bottom, top = 0, freq.size - 1
@@ -129,7 +145,11 @@ def automatic_band(freq, H, power: int, coherence=None, force_spectrum=None) -> 
             bottom = int(good[0])
             fmin = float(freq[bottom])
     fmax = float(freq[top])
-    first = first_resonance(freq[bottom: top + 1], Q[bottom: top + 1])
+    # the first resonance is looked for in the accelerance ω²H whatever was measured: flat below the
+    # first flexible mode of a free-free structure (its receptance and mobility rise as 1/ω², 1/ω
+    # towards 0 Hz from the rigid-body modes), rising for a grounded one
+    accelerance = (2 * np.pi * freq)[:, None] ** 2 * H.reshape(freq.size, -1)
+    first = first_resonance(freq[bottom: top + 1], accelerance[bottom: top + 1])
     if first is not None and 0.5 * first > fmin:
         fmin = float(freq[np.searchsorted(freq, 0.5 * first)])
         reasons.insert(0, f"from half the first resonance ({first:.4g} Hz)")

@@ -332,7 +332,7 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
 
     notes = []
     if band is None:
-        auto = automatic_band(freq, H, power, coherence, force_spectrum)
+        auto = automatic_band(freq, H, coherence, force_spectrum)
         band = auto.band
         notes.append(f"band {band[0]:g}–{band[1]:g} Hz chosen from the data ({'; '.join(auto.reasons)}); "
                      "--band FMIN FMAX to choose another")

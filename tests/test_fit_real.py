@@ -221,8 +221,8 @@ def test_automatic_band_starts_where_the_coherence_comes_up():
     measured = (A + noise) / -(omega**2)[:, None, None]
     coherence = np.abs(A) ** 2 / (np.abs(A) ** 2 + 2 * junk**2)
     crossing = freq[np.flatnonzero(np.median(coherence.reshape(freq.size, -1), axis=1) >= 0.8)[0]]
-    chosen = automatic_band(freq, measured, 2, coherence=coherence)
+    chosen = automatic_band(freq, measured, coherence=coherence)
     assert 2.0 < crossing < 7.0, crossing
     assert crossing <= chosen.band[0] < 7.45 and chosen.band[1] >= 24.0 * 1.5, (chosen, crossing)
-    blind = automatic_band(freq, measured, 2)
+    blind = automatic_band(freq, measured)
     assert blind.band[0] < crossing - 1.0      # the noise misleads the band without the coherence

@@ -391,3 +391,38 @@ def test_records_chooses_the_frfs_or_the_time_records_of_such_a_file(tmp_path, k
     else:
         alone = io.import_files([uff.write(tmp_path / "hits.uff", hit_records())])
         assert matrix.averages == 3 and np.array_equal(matrix.H, alone.H)
+
+
+# ---------------------------------------------------------------------------------------------
+# fit's automatic band on a free-free test exported as receptance or mobility
+# ---------------------------------------------------------------------------------------------
+def free_free_test(quantity, seed=1):
+    """A free-free beam's FRF on 1 Hz lines as the real one of ../shared/real_frf (rigid-body mass line of
+    2 kg, a first mode at 51.5 Hz with ζ = 0.025 % between lines, weaker than the next two, accelerometer
+    noise), exported as ``quantity`` (8 receptance, 11 mobility, 12 accelerance)."""
+    f = np.arange(1.0, 1001.0)
+    s = 2j * np.pi * f
+    H = 1 / (2.0 * s**2)
+    for fn, zeta, r in [(51.5, 0.00025, 0.2), (142.2, 0.0003, 1.0), (278.7, 0.0002, 1.0)]:
+        wn = 2 * np.pi * fn
+        H = H + r / (s**2 + 2 * zeta * wn * s + wn**2)
+    rng = np.random.default_rng(seed)
+    A = s**2 * H + 0.08 * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size))
+    data = {8: A / s**2, 11: A / s, 12: A}[quantity]
+    return [uff.dataset_58(func_type=4, data=data, abscissa_min=1.0, abscissa_inc=1.0, rsp_node=1, rsp_dir=3, ref_node=1,
+                           ref_dir=3, ordinate=quantity, denominator=13)]
+
+
+@pytest.mark.parametrize("quantity", [8, 11, 12])
+def test_the_automatic_band_keeps_the_first_mode_of_a_free_free_receptance(tmp_path, quantity):
+    # before: exported as receptance (or mobility), the rising 1/ω² of the rigid-body modes set the
+    # level the first mode had to stand 20 dB above, and its top was read off a 3-line smoothing that
+    # lowers a mode narrower than a line by up to 10 dB: the band began at 71 Hz and the 51.5 Hz mode
+    # was left out with exit 0 (the real free beam as receptance: five of its six modes, three
+    # "negative modal masses")
+    path = uff.write(tmp_path / "beam.uff", free_free_test(quantity))
+    assert run("import", path, "-o", tmp_path / "frf.h5").exit_code == 0
+    result = run("fit", tmp_path / "frf.h5", "-o", tmp_path / "modal.h5", "--json", "--max-error", "1")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["band"][0] == 26.0 and "first resonance (52 Hz)" in summary["band_note"], summary["band_note"]
