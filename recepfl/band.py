@@ -74,29 +74,33 @@ def _smooth(x, width: int) -> np.ndarray:
     return np.convolve(padded, kernel, mode="valid")
 
 
-def first_resonance(freq, Q) -> float | None:
-    """Frequency (Hz) of the first peak of the RMS |Q| (F, K) that stands ``PEAK_DB`` above the lines below it."""
+def resonances(freq, Q) -> np.ndarray:
+    """Frequencies (Hz) of the peaks of the RMS |Q| (F, K) whose top line stands ``PEAK_DB`` above the
+    median of the lines an octave below (:func:`_octave_below`): the resonances the data show plainly."""
     from scipy.signal import find_peaks
 
+    freq = np.asarray(freq, dtype=float)
     raw = np.maximum(np.sqrt(np.mean(np.abs(Q) ** 2, axis=1)), np.finfo(float).tiny)
-    level = np.maximum(_smooth(raw, 3), np.finfo(float).tiny)
-    db = 20 * np.log10(level)
-    # a resonance narrower than a line (ζ = 0.025 % at 51.5 Hz on 1 Hz lines: a half-power width of
-    # 0.026 Hz) is one line high: the 3-line smoothing lowers its top by up to 10 dB, so the top is
-    # read off the lines themselves; noise cannot stand 20 dB above its median (a Rayleigh amplitude
-    # exceeds 10 × its median with probability e^{−69})
-    top = 20 * np.log10(np.maximum.reduce([raw, np.roll(raw, 1), np.roll(raw, -1)]))
+    db = 20 * np.log10(np.maximum(_smooth(raw, 3), np.finfo(float).tiny))
     # a resonance 20 dB above the median below it rises at least that much above its own valley:
     # prominence prunes the noise's thousands of local maxima before the medians are taken
     peaks, _ = find_peaks(db, prominence=PEAK_DB / 2)
-    if peaks.size == 0:
-        return None
-    for k in peaks:  # a loop over the few prominent peaks
-        if k < 3:
-            continue
-        if top[k] - np.median(db[_octave_below(freq, k): k]) >= PEAK_DB:
-            return float(freq[k])
-    return None
+    found = []
+    for k in peaks[(peaks >= 3) & (peaks < freq.size - 1)]:  # a loop over the few prominent peaks
+        # a resonance narrower than a line (ζ = 0.025 % at 51.5 Hz on 1 Hz lines: a half-power width
+        # of 0.026 Hz) is one line high: the 3-line smoothing lowers its top by up to 10 dB, so the
+        # top is read off the lines themselves; noise cannot stand 20 dB above its median (a Rayleigh
+        # amplitude exceeds 10 × its median with probability e^{−69})
+        at = k - 1 + int(np.argmax(raw[k - 1: k + 2]))
+        if 20 * np.log10(raw[at]) - np.median(db[_octave_below(freq, k): k]) >= PEAK_DB:
+            found.append(freq[at])
+    return np.asarray(found, dtype=float)
+
+
+def first_resonance(freq, Q) -> float | None:
+    """Frequency (Hz) of the first of the :func:`resonances`, or None."""
+    found = resonances(freq, Q)
+    return float(found[0]) if found.size else None
 
 
 def _octave_below(freq, k: int) -> int:

@@ -302,7 +302,7 @@ def fit_frf(freq, H, out_dofs, in_dofs, *, band=None, max_order: int | None = No
 def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances, residuals,
          dynamic_stiffness_band, window_decay, window_quantity, quantity, coherence, force_spectrum, refine,
          max_error, method, where) -> FitResult:
-    from .band import automatic_band, line_weight, quantity_power
+    from .band import automatic_band, line_weight, quantity_power, resonances
     from .passivity import check_driving_points, not_passive_message, polarity_message, quantity_mismatch
 
     tolerances = tolerances or Tolerances()
@@ -416,6 +416,11 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
                             + f" Hz: their peaks stand less than {NOISE_FACTOR:g}× above the fit residual (noise) around them")
             poles, chosen = poles[~weak], chosen[~weak]
             constants = modal_constants(fb, Hk, poles, residuals=residuals, weight=weight)
+        missed = _missed_resonances(fb, Hk, poles, resonances)
+        if missed.size:
+            warnings.append("no fitted mode at the resonance(s) at " + ", ".join(f"{f:.4g}" for f in missed)
+                            + f" Hz (peaks standing {20:g} dB above the lines an octave below): missed modes; fit "
+                            "again with --near (the fitted f_n and these) or --modes N")
     H_fit = constants.synthesised.reshape(Hb.shape) * factor_b[:, None, None]
     residue_measured = constants.residues.reshape(poles.size, out_dofs.size, in_dofs.size)
 
@@ -507,6 +512,21 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
                      residuals=residuals, warnings=warnings, quantity=quantity or window_quantity,
                      measured_residues=residue_measured, modal_mass=check.modal_mass, driving_dofs=check.dofs,
                      controller_note=controller_note, band_note=notes[0] if notes else "")
+
+
+def _missed_resonances(freq, H, poles, resonances) -> np.ndarray:
+    """The resonances the data show plainly (:func:`recepfl.band.resonances` of the accelerance ω²H,
+    whatever was measured) with no fitted pole within two lines or 0.5 % of them: modes the automatic
+    choice left out (the real free beam's 51.5 Hz mode between two 1 Hz lines; 851 and 4470 Hz of the
+    real hammer hits of ``shared/real_frf``), which the fit error over all lines hardly sees."""
+    peaks = resonances(freq, (2 * np.pi * freq)[:, None] ** 2 * H)
+    if not peaks.size:
+        return peaks
+    fitted = np.abs(poles) / (2 * np.pi)
+    tolerance = np.maximum(2 * float(np.median(np.diff(freq))), 0.005 * peaks)
+    near = np.abs(peaks[:, None] - fitted[None, :]).min(axis=1, initial=np.inf) <= tolerance if fitted.size \
+        else np.zeros(peaks.size, bool)
+    return peaks[~near]
 
 
 def _refuse_conjugated(conjugate_fit, where: str) -> None:

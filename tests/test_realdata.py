@@ -426,3 +426,21 @@ def test_the_automatic_band_keeps_the_first_mode_of_a_free_free_receptance(tmp_p
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert summary["band"][0] == 26.0 and "first resonance (52 Hz)" in summary["band_note"], summary["band_note"]
+
+
+def test_a_resonance_the_fit_left_out_is_warned_of(tmp_path):
+    # before: the free-free test's first mode (51.5 Hz, between two 1 Hz lines) stood 20 dB above the lines
+    # below it, the automatic band began at half of it, and the fit kept two modes with a fit error of
+    # 0.025, controller data and not a word (the real hammer hits of shared/real_frf: their clear
+    # resonances at 851 and 4470 Hz, antiresonance beside each, coherence 1.00, left out likewise)
+    path = uff.write(tmp_path / "beam.uff", free_free_test(12))
+    assert run("import", path, "-o", tmp_path / "frf.h5").exit_code == 0
+    result = run("fit", tmp_path / "frf.h5", "-o", tmp_path / "modal.h5", "--json")
+    assert result.exit_code == 0, result.output
+    missed = [w for w in json.loads(result.stdout)["warnings"] if w.startswith("no fitted mode at the resonance")]
+    assert len(missed) == 1 and "at 52 Hz" in missed[0] and "--near" in missed[0], missed
+    result = run("fit", tmp_path / "frf.h5", "-o", tmp_path / "modal.h5", "--json", "--near", "51.5,142.2,278.7")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert not any("no fitted mode" in w for w in summary["warnings"])
+    assert np.allclose([m["fn"] for m in summary["modes"]], [51.5, 142.2, 278.7], rtol=1e-4)
