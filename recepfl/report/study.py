@@ -107,7 +107,25 @@ def mixed_runs(study: Study) -> list[str]:
                 digests[base] = store.sha256_of(path)
             if record["sha256"] != digests[base]:
                 out.append(f"{name}.h5 was made from another {base}")
-    return sorted(set(out))
+    return sorted(set(out) | set(_other_models(study)))
+
+
+def _other_models(study: Study) -> list[str]:
+    """'B.h5 was made from another modal.h5' for sweep.h5 (its copy of ``/modal``) and zerodyn.h5 (its
+    ``model_fingerprint``) when they hold another modal model than the folder's modal.h5: the files a
+    notebook writes (``to_h5``) record no inputs, and a stale zerodyn.h5 names only its sweep.h5."""
+    modal = study.files.get("modal")
+    if modal is None:
+        return []
+    ours = store.model_fingerprint(modal)
+    out = []
+    sweep, zerodyn = study.files.get("sweep"), study.files.get("zerodyn")
+    if sweep is not None and store.model_fingerprint(sweep) != ours:
+        out.append("sweep.h5 was made from another modal.h5")
+    recorded = zerodyn.group_attrs("zerodyn").get("model_fingerprint") if zerodyn is not None else None
+    if recorded is not None and recorded != ours:
+        out.append("zerodyn.h5 was made from another modal.h5")
+    return out
 
 
 def _read_sim(path: Path):
