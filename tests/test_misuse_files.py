@@ -110,3 +110,64 @@ def test_identify_refuses_a_toml_snippet_path_it_did_not_write_before_any_work(t
     result = _run("identify", *missing, "--nl-dof", 3, "-o", tmp_path / "nl.h5")
     assert result.exit_code == 1 and "nl.toml: --toml exists and was not written by recepfl" in result.output
     assert (tmp_path / "nl.toml").read_text() == "mine\n"
+
+
+# ---- files of different runs in one study folder
+
+def test_a_report_folder_of_files_written_by_the_library_from_another_model_is_warned_of(tmp_path, rig, exact_modal):
+    # a notebook's sweep.h5 / zerodyn.h5 (to_h5 records no inputs) beside a refitted modal.h5 were drawn
+    # as one study without a word; a stale zerodyn.h5 whose sweep.h5 was redone named only sweep.h5
+    import warnings
+
+    import recepfl
+    from recepfl import report
+    from recepfl.api import ModalFit
+    from recepfl.api.base import in_memory
+    from recepfl.errors import RecepflWarning
+    from recepfl.modal import ModalModel, fit_dynamic_stiffness, to_datasets
+
+    freq = np.linspace(2.0, 30.0, 300)
+
+    def fitted(model):
+        return ModalFit(in_memory("modal", to_datasets(model, freq, fit_dynamic_stiffness(freq, model.receptance(freq)))))
+
+    first = fitted(exact_modal)
+    sweep = recepfl.sweep(first, recepfl.GapFriction(dof=3, gap=35e-6, k2=1722.6, eps=0.3954), amplitudes=[1e-5, 1e-4])
+    zd = recepfl.zero_dynamics(sweep, actuated=[1], method="exact")
+    for result, name in ((first, "modal"), (sweep, "sweep"), (zd, "zerodyn")):
+        result.to_h5(tmp_path / f"{name}.h5")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        report.load_study(tmp_path)                                  # one model: no word
+    refit = ModalModel(exact_modal.poles * (1 + 1e-3), exact_modal.residues, exact_modal.dofs)
+    fitted(refit).to_h5(tmp_path / "modal.h5")
+    with pytest.warns(RecepflWarning, match=r"different runs \(sweep\.h5 was made from another modal\.h5; "
+                                            r"zerodyn\.h5 was made from another modal\.h5\)"):
+        report.load_study(tmp_path)
+
+
+def test_export_warns_when_the_rig_s_nonlinearity_is_at_no_dof_of_the_model(tmp_path, rig, exact_modal):
+    # `export modal.h5 --actuated-dofs 101 --config gap_rig.toml` with a model labelled 101/205/309: the
+    # rig's [nonlinearity] dof = 3 matched no label, so whether it sits on the actuated DOF went unchecked
+    import warnings
+
+    from recepfl import realtime
+    from recepfl.errors import ConfigError, RecepflWarning
+    from recepfl.modal import ModalModel, fit_dynamic_stiffness, to_datasets
+
+    freq = np.linspace(2.0, 30.0, 300)
+
+    def modal_file(labels):
+        model = ModalModel(exact_modal.poles, exact_modal.residues, np.array(labels))
+        return store.write(tmp_path / f"modal{labels[0]}.h5", "modal",
+                           to_datasets(model, freq, fit_dynamic_stiffness(freq, model.receptance(freq))))
+
+    labelled = modal_file([101, 205, 309])
+    with pytest.warns(RecepflWarning, match=r"nonlinearity at DOF 3 is not one of the model's DOFs \[101, 205, 309\]"):
+        realtime.design_target(labelled, 16.0, 0.1, actuated_dofs=[101], nonlinearity=rig.nonlinearity)
+    own = modal_file([1, 2, 3])
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=".*is not one of the model's DOFs")
+        realtime.design_target(own, 16.0, 0.1, actuated_dofs=[1], nonlinearity=rig.nonlinearity)
+    with pytest.raises(ConfigError, match="sits on the actuated DOF 3"):
+        realtime.design_target(own, 16.0, 0.1, actuated_dofs=[3], nonlinearity=rig.nonlinearity)

@@ -243,6 +243,15 @@ def design_target(modal, fn, zeta, *, loop: control.LoopConfig | None = None, ac
     if nonlinearity is not None and int(nonlinearity.dof) in [dofs[i] for i in actuated]:
         raise ConfigError(f"the nonlinearity sits on the actuated DOF {int(nonlinearity.dof)}: its cancellation "
                           "(eq 22) is not exported; actuate another DOF or export without it in the rig file")
+    if nonlinearity is not None and int(nonlinearity.dof) not in dofs:   # the rig's DOFs are not the model's
+        import warnings
+
+        from ..errors import RecepflWarning
+
+        warnings.warn(f"the rig's nonlinearity at DOF {int(nonlinearity.dof)} is not one of the model's DOFs "
+                      f"{list(dofs)} ({where}): whether it sits on an actuated DOF (whose cancellation the export "
+                      "does not carry) is not checked; number the rig's DOFs as the model's", RecepflWarning,
+                      stacklevel=2)
     check_plant(m, c, k, where)
     control.check_rate(loop, np.asarray(modal["modal/fn"], float), np.max(np.atleast_1d(fn)))
     from ..api.control import warn_assignment
