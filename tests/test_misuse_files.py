@@ -171,3 +171,22 @@ def test_export_warns_when_the_rig_s_nonlinearity_is_at_no_dof_of_the_model(tmp_
         realtime.design_target(own, 16.0, 0.1, actuated_dofs=[1], nonlinearity=rig.nonlinearity)
     with pytest.raises(ConfigError, match="sits on the actuated DOF 3"):
         realtime.design_target(own, 16.0, 0.1, actuated_dofs=[3], nonlinearity=rig.nonlinearity)
+
+
+def test_ctrl_c_inside_a_c_extension_is_an_interruption_not_an_internal_error():
+    # Ctrl-C during `recepfl report`'s reads: "error: internal error SystemError: <cyfunction
+    # FastRLock.__exit__ …> returned a result with an exception set", exit 1 (h5py's lock wraps it)
+    import click
+
+    from recepfl.cli.options import stage
+
+    @click.command()
+    @stage
+    def reads():
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise SystemError("<cyfunction FastRLock.__exit__> returned a result with an exception set")
+
+    result = CliRunner().invoke(reads, [])
+    assert result.exit_code == 130 and result.output == "error: interrupted (nothing was written)\n"

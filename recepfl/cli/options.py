@@ -359,6 +359,9 @@ def stage(func):
                 click.echo("error: interrupted (nothing was written)", err=True)
                 raise SystemExit(130)
             except Exception as exc:  # a bug: still one line unless --debug
+                if _interrupted(exc):     # Ctrl-C inside h5py's lock: "internal error SystemError … FastRLock"
+                    click.echo("error: interrupted (nothing was written)", err=True)
+                    raise SystemExit(130) from None
                 if debug:
                     traceback.print_exc()
                 click.echo(f"error: internal error {type(exc).__name__}: {one_line(exc)} "
@@ -369,6 +372,18 @@ def stage(func):
         return result
 
     return wrapper
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` was raised while a KeyboardInterrupt was being handled (its cause or context):
+    a C extension (h5py's lock) turns a Ctrl-C into a SystemError."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def one_line(text) -> str:
