@@ -223,9 +223,11 @@ def read(path: str | Path) -> tuple[list[Record], ScanResult]:
     info = scan(path, data)
     if 58 not in info.set_types:
         return [], info
-    from pyuff.datasets.dataset_58 import _extract58
-
     indices = [k for k, t in enumerate(info.set_types) if t == 58]
+    try:
+        from pyuff.datasets.dataset_58 import _extract58
+    except ImportError:  # a pyuff whose layout differs: its public reader (reads the file again)
+        return _read_public(path, indices), info
     records = []
     with contextlib.redirect_stdout(io.StringIO()):    # pyuff prints some of its complaints
         for k in indices:
@@ -236,6 +238,20 @@ def read(path: str | Path) -> tuple[list[Record], ScanResult]:
                 raise _fail(path, f"cannot read the UFF58 sets (set {k + 1}: {exc})") from None
             records.append(_record(path, k, dset))
     return records, info
+
+
+def _read_public(path: Path, indices: list[int]) -> list[Record]:
+    """The dataset 58 sets at ``indices`` through ``pyuff.UFF.read_sets`` (the fallback of
+    :func:`read` when pyuff's per-set parser is not where this version of recepfl expects it)."""
+    import pyuff
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        try:
+            sets = pyuff.UFF(str(path)).read_sets(indices)
+        except Exception as exc:  # pyuff raises bare Exception
+            raise _fail(path, f"cannot read the UFF58 sets ({exc})") from None
+    sets = [sets] if isinstance(sets, dict) else sets
+    return [_record(path, k, dset) for k, dset in zip(indices, sets)]
 
 
 def model_info(path: str | Path, info: ScanResult) -> dict:

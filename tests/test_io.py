@@ -769,3 +769,29 @@ def test_a_hit_of_opposite_polarity_is_refused(tmp_path, flipped):
     good = uff.write(tmp_path / "good.uff", [r for r in records if r.get("load_case_id") != 2])
     matrix = io.import_files([good])                             # the two consistent hits: accepted
     assert matrix.averages == 2
+
+
+@pytest.mark.parametrize("name", ["frf_bin.uff", "frf_ascii.uff", "time_bin.uff"])
+def test_uff_read_without_pyuffs_per_set_parser_gives_the_same_records(name, monkeypatch):
+    """uff.read parses with pyuff's dataset-58 parser, a name pyuff does not promise to keep:
+    without it, pyuff.UFF.read_sets reads the same records (values, units, DOFs)."""
+    import builtins
+
+    path = SAMPLE_DATA / name
+    fast, info = uff.read(path)
+    real_import = builtins.__import__
+
+    def no_per_set_parser(module, *args, **kwargs):
+        if module == "pyuff.datasets.dataset_58":
+            raise ImportError(module)
+        return real_import(module, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_per_set_parser)
+    slow, info_slow = uff.read(path)
+    assert info_slow.set_types == info.set_types
+    assert len(slow) == len(fast) > 0
+    for a, b in zip(fast, slow):
+        assert (a.index, a.func_type, a.ordinate, a.denominator) == (b.index, b.func_type, b.ordinate, b.denominator)
+        assert (a.ref_node, a.ref_dir, a.rsp_node, a.rsp_dir) == (b.ref_node, b.ref_dir, b.rsp_node, b.rsp_dir)
+        np.testing.assert_array_equal(a.data, b.data)
+        np.testing.assert_array_equal(a.x, b.x)
