@@ -444,3 +444,14 @@ def test_a_resonance_the_fit_left_out_is_warned_of(tmp_path):
     summary = json.loads(result.stdout)
     assert not any("no fitted mode" in w for w in summary["warnings"])
     assert np.allclose([m["fn"] for m in summary["modes"]], [51.5, 142.2, 278.7], rtol=1e-4)
+
+
+@pytest.mark.parametrize("header", ["freq_hz,mag_db", "freq_hz,magnitude,phase_deg", "freq_hz,abs(1:+3/1:+3)"])
+def test_a_csv_of_magnitudes_is_refused_as_such(tmp_path, header):
+    # a published "measured FRF" CSV (a plot digitised: freq_hz,mag_db, its axis not even increasing)
+    # was refused as "column 'mag_db' is not re(NODE:DIR/NODE:DIR), im(...) or coh(...)": a riddle
+    rows = ["4.75561,32.83471", "520.533,56.95639", "520.533,67.08209", "542.91755,71.85242", "540.11948,62.49177"]
+    width = header.count(",")
+    path = tmp_path / "digitised.csv"
+    path.write_text("\n".join([header] + [",".join([r] + ["0.5"] * (width - 1)) for r in rows]) + "\n")
+    assert_refused(tmp_path, [path], header.split(",")[1], "magnitude or phase", "not a complex FRF", "re(", "im(")

@@ -18,6 +18,11 @@ _CSV_QUANTITY = {"receptance": DISPLACEMENT, "displacement": DISPLACEMENT, "mobi
                  "velocity": VELOCITY, "accelerance": ACCELERATION, "acceleration": ACCELERATION}
 
 
+#: a column of a magnitude/phase export (a plotted FRF digitised, a spreadsheet of |H| in dB):
+#: ``mag_db``, ``magnitude``, ``abs(...)``, ``amplitude``, ``dB``, ``phase_deg``
+_MAGNITUDE_COLUMN = re.compile(r"(?i)(mag|abs|ampl|db\b|db_|\(db\)|phase|phi|deg)")
+
+
 def write_csv(path, freq, frfs: dict, coherence: dict | None = None, quantity: str = "accelerance",
               window_decay: float = 0.0, comment: str = "") -> Path:
     """Write FRFs in recepfl's CSV layout (docs/import.md).
@@ -101,6 +106,9 @@ def read_csv(path) -> list[Record]:
     for k, name in enumerate(columns[1:], start=1):
         match = _CSV_COLUMN.fullmatch(name.replace(" ", ""))
         if not match:
+            if _MAGNITUDE_COLUMN.search(name):
+                raise InputFileError(f"{path}: column {name!r} is a magnitude or phase, not a complex FRF (a modal fit "
+                                     "needs both parts on every line): export re(NODE:DIR/NODE:DIR) and im(...) columns")
             raise InputFileError(f"{path}: column {name!r} is not re(NODE:DIR/NODE:DIR), im(...) or coh(...)")
         key = tuple(int(match[j]) for j in range(2, 6))
         if match[1] in parts.get(key, {}):
