@@ -172,6 +172,24 @@ def mpc(vectors) -> np.ndarray:
         return np.where(sxx + syy > 0, (root / (sxx + syy)) ** 2, 0.0)
 
 
+def _heavily_damped(diagram: Diagram) -> str | None:
+    """What to do when the only poles stable over orders (status ≥ 2) have ζ above ``ZETA_MAX``: name
+    them (those of the highest order that has any: f_n and ζ) and ``--near``, which takes them; None
+    when there are none. A heavily damped structure (elastomer mounts, a foam, a sandwich panel) was
+    told to check its band and raise --max-order, which nothing fixes."""
+    fn, zeta = diagram.fn_zeta()
+    with np.errstate(invalid="ignore"):
+        damped = (diagram.status >= DAMPING) & (zeta > ZETA_MAX) & (zeta < 1)
+    rows = np.flatnonzero(damped.any(axis=1))
+    if not rows.size:
+        return None
+    at = np.flatnonzero(damped[rows[-1]])
+    found = ", ".join(f"{fn[rows[-1], p]:.4g} Hz (ζ {zeta[rows[-1], p]:.0%})" for p in at)
+    targets = ",".join(f"{fn[rows[-1], p]:.4g}" for p in at)
+    return (f"the poles stable over orders are damped above {ZETA_MAX:.0%}: {found}; a heavily damped structure? "
+            f"take them with --near {targets}")
+
+
 def physical_clusters(diagram: Diagram, tolerances: Tolerances) -> list[Cluster]:
     """Clusters of the stable physical-looking poles across orders, sorted by frequency.
 
@@ -317,7 +335,8 @@ def choose_poles(diagram: Diagram, tolerances: Tolerances, *, modes: int | None 
         if not physical:
             raise FitError(
                 f"{where}no mode in the band (no pole stable in frequency over {tolerances.min_stable} orders with "
-                f"0 < ζ ≤ {ZETA_MAX:g}): check the band (--band FMIN FMAX), raise --max-order or use --near"
+                f"0 < ζ ≤ {ZETA_MAX:g}): " + (_heavily_damped(diagram) or "check the band (--band FMIN FMAX), "
+                                              "raise --max-order or use --near")
             )
         if modes is not None:
             if len(physical) < modes:

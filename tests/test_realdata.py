@@ -455,3 +455,25 @@ def test_a_csv_of_magnitudes_is_refused_as_such(tmp_path, header):
     path = tmp_path / "digitised.csv"
     path.write_text("\n".join([header] + [",".join([r] + ["0.5"] * (width - 1)) for r in rows]) + "\n")
     assert_refused(tmp_path, [path], header.split(",")[1], "magnitude or phase", "not a complex FRF", "re(", "im(")
+
+
+def test_a_heavily_damped_mode_is_named_with_the_near_that_takes_it(tmp_path):
+    # before: a structure of ζ = 30 % (elastomer mounts, a foam) got "no mode in the band (… 0 < ζ ≤ 0.2):
+    # check the band (--band FMIN FMAX), raise --max-order or use --near" — neither band nor order helps
+    f = np.arange(1.0, 401.0)
+    s = 2j * np.pi * f
+    wn = 2 * np.pi * 60
+    rng = np.random.default_rng(3)
+    A = s**2 / (s**2 + 2 * 0.3 * wn * s + wn**2) * (1 + 0.005 * (rng.standard_normal(f.size)
+                                                                + 1j * rng.standard_normal(f.size)))
+    path = uff.write(tmp_path / "mount.uff", [uff.dataset_58(func_type=4, data=A, abscissa_min=1.0, abscissa_inc=1.0,
+                                                            rsp_node=1, rsp_dir=3, ref_node=1, ref_dir=3, ordinate=12,
+                                                            denominator=13)])
+    assert run("import", path, "-o", tmp_path / "frf.h5").exit_code == 0
+    line = assert_refused(tmp_path, [tmp_path / "frf.h5"], "damped above 20%", "60.03 Hz (ζ 30%)", "--near 60.03",
+                          command="fit")
+    assert "raise --max-order" not in line
+    result = run("fit", tmp_path / "frf.h5", "-o", tmp_path / "modal.h5", "--json", "--near", "60.03")
+    assert result.exit_code == 0, result.output
+    (mode,) = json.loads(result.stdout)["modes"]
+    assert abs(mode["fn"] - 60) < 0.1 and abs(mode["zeta"] - 0.3) < 0.01, mode
