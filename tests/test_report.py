@@ -622,3 +622,45 @@ def test_frozen_minor_ticks_are_matplotlibs_marks_in_the_same_pixels():
     assert np.array_equal(marks[1].get_ydata(), inside) and len(inside) > 20
     assert len(ax.yaxis.get_minorticklocs()) == 0 and len(right.yaxis.get_minorticklocs()) == 0
     assert np.abs(frozen - reference).max() <= 1
+
+
+# ---- forked figure workers (recepfl.forking): a stuck worker is one error, threads mean no fork
+def test_a_stuck_figure_worker_is_one_error_and_no_report(study_dir, tmp_path, monkeypatch):
+    import threading
+
+    from recepfl.forking import WorkerError
+    from recepfl.report import write
+
+    monkeypatch.setenv("RECEPFL_WORKER_STALL", "0.5")
+    real, never = write._draw_one, threading.Event()
+
+    def draw(spec, folder, pdf):   # inherited by the forked workers
+        if spec.name == costliest:
+            never.wait()   # blocked for good, as on a lock held at the fork
+        return real(spec, folder, pdf)
+
+    costliest = max(report.build_report(report.load_study(study_dir)).specs, key=write.drawing_cost).name
+    monkeypatch.setattr(write, "_draw_one", draw)
+    with pytest.raises(WorkerError, match=r"^report: a worker process \(pid \d+\) has used no CPU .* rerun with "
+                                          r"--workers 1"):
+        report.write_report(study_dir, tmp_path / "report", workers=2)
+    assert not (tmp_path / "report").exists()
+
+
+def test_a_running_thread_means_the_figures_are_drawn_here_with_a_warning(study_dir, written, tmp_path):
+    import threading
+
+    from recepfl.errors import RecepflWarning
+
+    release = threading.Event()
+    holder = threading.Thread(target=release.wait, name="user-thread")
+    holder.start()
+    try:
+        with pytest.warns(RecepflWarning, match=r"report: 1 other thread\(s\) running in this process \(user-thread;"
+                                                r".*the figures are drawn in this process"):
+            result = report.write_report(study_dir, tmp_path / "report", workers=2)
+    finally:
+        release.set()
+        holder.join()
+    assert result.figures == written.figures
+    assert sorted(p.name for p in (tmp_path / "report").glob("*.png")) == sorted(f"{f}.png" for f in written.figures)

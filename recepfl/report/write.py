@@ -93,21 +93,21 @@ def drawing_cost(spec: FigureSpec) -> int:
 
 
 def _draw_in_parallel(specs, folder: Path, pdf: bool, progress, workers: int) -> None:
-    """Draw the figures on a pool of ``workers`` forked processes (matplotlib draws in one thread;
-    the figures are independent). Each worker takes the next figure when it is done, the
-    costliest first (:func:`drawing_cost`), so the processes finish together. matplotlib's
-    figure and Agg modules are imported before the fork, once. A figure that fails fails the
-    report (its exception is raised here)."""
-    import multiprocessing as mp
-
+    """Draw the figures on ``workers`` forked processes (matplotlib draws in one thread; the
+    figures are independent; :class:`recepfl.forking.ForkedJobs`: the specs inherited, not
+    pickled). Each worker takes the next figure when it is done, the costliest first
+    (:func:`drawing_cost`), so the processes finish together. matplotlib's figure and Agg modules
+    are imported before the fork, once. A figure that fails fails the report (its exception is
+    raised here); a worker that dies or hangs is one :class:`~recepfl.forking.WorkerError` line."""
     import matplotlib.backends.backend_agg  # noqa: F401  (imported once, inherited by the workers)
     import matplotlib.figure  # noqa: F401
 
+    from ..forking import ForkedJobs
+
     order = sorted(specs, key=drawing_cost, reverse=True)
-    with mp.get_context("fork").Pool(workers) as pool:
-        jobs = [pool.apply_async(_draw_one, (spec, folder, pdf)) for spec in order]
-        for job in jobs:
-            name = job.get()
+    with ForkedJobs(lambda spec: _draw_one(spec, folder, pdf), order, workers, "report",
+                    "rerun with --workers 1 (figures drawn in one process)") as jobs:
+        for _, name in jobs.results():
             if progress:
                 progress(f"report: {name}")
 
@@ -120,9 +120,14 @@ def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, pro
     ----------
     pdf : also a PDF of every figure (beside the PNG; about as long again to draw).
     workers : processes drawing the figures (default: the available CPUs; 1 draws in this
-        process; forked workers need the ``fork`` start method, else one process draws).
+        process; forked workers need the ``fork`` start method, else one process draws, and so
+        does a process with other threads running, with a warning: :func:`recepfl.forking.fork_hazard`).
     """
     import multiprocessing as mp
+    import warnings
+
+    from ..errors import RecepflWarning
+    from ..forking import fork_hazard, hazard_warning
 
     study = load_study(study_folder)
     output = Path(output)
@@ -131,6 +136,10 @@ def write_report(study_folder: str | os.PathLike, output: str | os.PathLike, pro
         for name, table in built.tables.items():
             table.to_csv(tmp / f"{name}.csv", index=False, float_format="%.5g")   # 5 significant digits
         workers = max(1, min(available_cores() if workers is None else int(workers), len(built.specs)))
+        if workers > 1 and "fork" in mp.get_all_start_methods() and (threads := fork_hazard()):
+            warnings.warn(hazard_warning("report", threads, "the figures are drawn in this process"), RecepflWarning,
+                          stacklevel=2)
+            workers = 1
         if workers > 1 and "fork" in mp.get_all_start_methods():
             _draw_in_parallel(built.specs, tmp, pdf, progress, workers)
         else:
