@@ -2,6 +2,7 @@
 
 import json
 import math
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -473,6 +474,31 @@ def test_parallel_matrix_returns_the_histories_of_run_case(rig, exact_dyn):
     run = cl.simulate_hits(setup, ctl)
     fresh = cl.h1_estimate(run["x"], run["f_ext"], setup.loop.dt, setup.hammer.fmax)
     np.testing.assert_array_equal(fresh[1][:, 0], got["H11"])
+
+
+def test_shared_record_slots_round_trip_and_stay_bounded():
+    # the forked workers hand x and u to the parent through a ring of shared slots: every record
+    # comes back as it went in (a diverged case's shorter one too), a slot is reused only after
+    # the parent took it, and a worker whose parent has gone stops waiting for a slot
+    import multiprocessing as mp
+
+    from recepfl.closedloop.matrix import _Slots
+
+    rng = np.random.default_rng(4)
+    slots = _Slots(mp.get_context("fork"), 2, 50, 3)
+    records = [(rng.normal(size=(T, 3)), rng.normal(size=T)) for T in (50, 50, 17)]
+    sent = [{"x": x, "u": u, "fn_assigned": k} for k, (x, u) in enumerate(records)]
+    first, second = (slots.put(r, os.getppid()) for r in sent[:2])
+    assert {first, second} == {0, 1} and "x" not in sent[0]
+    assert slots.put({"x": records[0][0], "u": records[0][1]}, parent=-1) is None  # none free, no parent
+    slots.take(sent[0], first)
+    assert slots.put(sent[2], os.getppid()) == first               # the freed slot, reused
+    slots.take(sent[1], second)
+    slots.take(sent[2], first)
+    for got, (x, u) in zip(sent, records):
+        np.testing.assert_array_equal(got["x"], x)
+        np.testing.assert_array_equal(got["u"], u)
+    slots.close()
 
 
 @pytest.mark.parametrize("loop, sensors, actuated", [

@@ -39,7 +39,8 @@ def _gap_force(x, v, gap_left, gap_right, k2, eps):
 
 @numba.njit(cache=True)
 def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, law, Aq, Bq, Cq, Dq,
-                    As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out, forced, ytok, ftok):
+                    As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out, forced, ytok, ftok,
+                    atok):
     """One hit of the sampled loop; returns (steps done, saturated, max |demand|).
 
     The state-space steps of the pre, post and actuator blocks are written out in the loop
@@ -48,9 +49,10 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
     even more; a loop with a 1st-order velocity filter and a force limit went from 148 to 111 ns
     a step (the same results bit for bit; load 11 on 2 cores).
     """
-    N = len(ytok)  # 2n and n as compile-time constants (simulation.size_tokens)
+    # 2n, n and the number of actuators as compile-time constants (as in _static_kernel)
+    N = len(ytok)
     n = len(ftok)
-    na = actuated.shape[0]
+    na = len(atok)
     y = np.zeros(2 * n)
     meas = np.zeros(n)
     sig = np.zeros(2 * n)
@@ -186,7 +188,7 @@ def _is_differentiation(blocks, n: int) -> bool:
 
 @numba.njit(cache=True)
 def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, Ds, cancel_row, nl,
-                   force_limit, noise, dt, bound, x_out, u_out, forced, ytok, ftok):
+                   force_limit, noise, dt, bound, x_out, u_out, forced, ytok, ftok, atok):
     """:func:`_sampled_kernel` for a loop without filter, delay or actuator dynamics.
 
     The pre block is the plain backward difference (:func:`_is_differentiation`): x̂ = x_k,
@@ -196,9 +198,12 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
     140 ns a step against 180 ns for the generic kernel on the same loop (and 260 ns when its
     helpers were inlined), the plant step alone being about 110 ns (RESULTS.md, simulate).
     """
-    N = len(ytok)  # 2n and n as compile-time constants (simulation.size_tokens)
+    # 2n, n and the number of actuators as compile-time constants (simulation.size_tokens and
+    # ``atok``, a tuple of na zeros): the loops over the actuators unrolled, 74 → 65 ns a step on
+    # the reference loop (load 4, bit for bit)
+    N = len(ytok)
     n = len(ftok)
-    na = actuated.shape[0]
+    na = len(atok)
     y = np.zeros(2 * n)
     prev = np.zeros(n)
     sig = np.zeros(2 * n)

@@ -158,7 +158,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
             region = _region(setup.plant, np.zeros(2 * n))
             common = (setup.plant, region, forces[h], setup.hammer.dof, actuated)
             tail = (controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h],
-                    forced_dofs(setup.hammer.dof, actuated), *tokens)
+                    forced_dofs(setup.hammer.dof, actuated), *tokens, (0,) * actuated.size)
             if static:
                 steps[h], sat, dem = _static_kernel(*common, blocks.Cp, blocks.Dp, blocks.law, blocks.Dq,
                                                     blocks.Ds, *tail)
@@ -216,10 +216,12 @@ def _analyse(setup, run, fn, zeta, pred=None, records: bool = True) -> dict:
         "saturated": run["saturated"], "max_abs_u": run["max_abs_u"], "max_demand": run["max_demand"],
         "diverged": run["diverged"], "fn_assigned": fn, "zeta_assigned": zeta, "gap_closed": run["gap_closed"],
     }
-    if records:  # copies, not views: a stored hit must not keep all the hits of the run alive
+    if records:  # x, u copies, not views: a stored hit must not keep all the hits of the run alive;
+        # t and f_ext read-only views of the setup's (the same in every case: 1.6 MB a case less)
         last = int(np.min(run["steps"])) if run["diverged"] else T
-        result.update(t=np.arange(last) * dt, x=x[strongest, :last].copy(), u=run["u"][strongest, :last].copy(),
-                      f_ext=run["f_ext"][strongest, :last].copy())
+        t, f_ext = _histories(setup, run["scale"])
+        result.update(t=t[:last], x=x[strongest, :last].copy(), u=run["u"][strongest, :last].copy(),
+                      f_ext=f_ext[:last])
     n = setup.rig.n
     third = setup.internal_index     # "H13": the nonlinear DOF (DOF 3 of the paper's rig), never the hit DOF
     kept = sorted({d, third})  # only the stored responses are transformed (the FFTs are the work)
@@ -292,10 +294,16 @@ def _internal_modes(setup: SimSetup) -> np.ndarray:
     return cached[2]
 
 
-def _histories(setup: SimSetup) -> tuple[np.ndarray, np.ndarray]:
-    """(t (T,), f_ext (T,)) of the stored (strongest) hit, the same for every case."""
+def _histories(setup: SimSetup, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """(t (T,), f_ext (T,)) of the stored (strongest) hit, the same for every case: read-only
+    arrays of ``setup.scratch`` (:func:`_forces`), made once per setup and process."""
     strongest = int(np.argmax(setup.hammer.peak_forces))
-    return np.arange(setup.samples) * setup.loop.dt, _forces(setup)[strongest]
+    key = ("times", setup.samples, setup.loop.dt)
+    t = setup.scratch.get(key)
+    if t is None:
+        t = setup.scratch[key] = np.arange(setup.samples) * setup.loop.dt
+        t.setflags(write=False)
+    return t, _forces(setup, scale)[strongest]
 
 
 def run_open_loop(setup: SimSetup) -> dict:

@@ -4,9 +4,13 @@ or on forked worker processes.
 
 from __future__ import annotations
 
+import mmap
 import multiprocessing as mp
+import os
 import queue
 from typing import Callable, Sequence
+
+import numpy as np
 
 from .. import control
 from .config import SimSetup, rig_modes_hz
@@ -21,8 +25,9 @@ class _ForkedWorkers:
     their controllers) is inherited by fork and never pickled; each process claims the next job
     from a shared counter (the jobs ordered the likely most expensive first, :func:`_by_cost`,
     so that the last ones to finish are short) and the forked ones send their results back on a
-    queue. t and f_ext are left out of those (the parent knows them,
-    :func:`recepfl.closedloop.hits._histories`): a third fewer bytes to pickle and unpickle.
+    queue, without the records: x and u go through shared memory (:class:`_Slots`), t and f_ext
+    are left out (the parent knows them, :func:`recepfl.closedloop.hits._histories`), so that
+    only the small rest of a result (its spectra, summary and gains) is pickled.
     The calling process runs cases too and takes in the others' results between its own: one
     fork and one result stream fewer than a pool of ``workers`` children beside an idle parent.
     An exception in a case is raised in the parent.
@@ -33,6 +38,8 @@ class _ForkedWorkers:
         self.setup, self.jobs = setup, jobs
         self.next = ctx.Value("l", 0)
         self.results = ctx.Queue()
+        self.slots = _Slots(ctx, 2 * (workers - 1), setup.samples, setup.rig.n)
+        self.parent = os.getpid()
         self.procs = [ctx.Process(target=self._serve, daemon=True) for _ in range(workers - 1)]
 
     def _claim(self):
@@ -48,9 +55,12 @@ class _ForkedWorkers:
                 try:
                     result = run_case(self.setup, job[1], job[2], job[3])
                     del result["t"], result["f_ext"]
-                    self.results.put((job[0], result, None))
+                    slot = self.slots.put(result, self.parent)
+                    if slot is None:
+                        return  # the parent is gone
+                    self.results.put((job[0], result, None, slot))
                 except BaseException as exc:  # sent back, raised in the parent
-                    self.results.put((job[0], None, exc))
+                    self.results.put((job[0], None, exc, None))
                     return
 
     def __enter__(self):
@@ -64,13 +74,14 @@ class _ForkedWorkers:
                 p.terminate()
             p.join()
         self.results.close()
+        self.slots.close()
 
     def _received(self, wait: bool):
         """A forked worker's (index, result) with t and f_ext put back; None when ``wait`` is
         False and none is ready."""
         while True:
             try:
-                i, result, exc = self.results.get(timeout=1.0) if wait else self.results.get_nowait()
+                i, result, exc, slot = self.results.get(timeout=1.0) if wait else self.results.get_nowait()
                 break
             except queue.Empty:
                 if not wait:
@@ -80,9 +91,10 @@ class _ForkedWorkers:
                     raise RuntimeError(f"a simulate worker died (exit code {dead[0]})") from None
         if exc is not None:
             raise exc
+        self.slots.take(result, slot)
         t, f_ext = _histories(self.setup)
         last = result["x"].shape[0]  # shorter when the loop diverged
-        result["t"], result["f_ext"] = t[:last].copy(), f_ext[:last].copy()
+        result["t"], result["f_ext"] = t[:last], f_ext[:last]
         return i, result
 
     def run(self):
@@ -97,6 +109,57 @@ class _ForkedWorkers:
         while done < len(self.jobs):
             done += 1
             yield self._received(wait=True)
+
+
+class _Slots:
+    """A ring of ``count`` buffers for the records x (T, n) and u (T,) of a case, in memory that
+    the forked workers share with the parent (an anonymous shared mmap made before the fork).
+
+    A worker copies a finished case's records into a free slot (:meth:`put`, waiting while all
+    are taken) and sends the slot's number; the parent copies them out and frees the slot
+    (:meth:`take`). Pickled through the result queue instead, the 3.2 MB of a 10 s case cost
+    the worker ~2.5 ms and the parent ~4 ms (pickle, pipe and the unpickled bytes' fresh pages);
+    ``count`` bounds the memory of a streamed matrix of any size (2 slots a forked worker:
+    6.4 MB each at 10 s, 10 kHz, 3 DOFs).
+    """
+
+    def __init__(self, ctx, count: int, T: int, n: int):
+        self._buf = mmap.mmap(-1, max(count, 1) * T * (n + 1) * 8)   # MAP_SHARED | MAP_ANONYMOUS
+        data = np.frombuffer(self._buf, dtype=float)
+        self.x = data[: count * T * n].reshape(count, T, n)
+        self.u = data[count * T * n:].reshape(count, T)
+        self.free = ctx.Queue()
+        for k in range(count):
+            self.free.put(k)
+
+    def put(self, result: dict, parent: int):
+        """Move ``result``'s x and u into a free slot (the worker's side); returns the slot,
+        or None when the parent process ``parent`` has gone (this worker then stops)."""
+        while True:
+            try:
+                slot = self.free.get(timeout=1.0)
+                break
+            except queue.Empty:
+                if os.getppid() != parent:
+                    return None
+        x, u = result.pop("x"), result.pop("u")
+        last = x.shape[0]                      # shorter when the loop diverged
+        self.x[slot, :last] = x
+        self.u[slot, :last] = u
+        result["_records"] = last
+        return slot
+
+    def take(self, result: dict, slot: int) -> None:
+        """Put the records of ``slot`` back into ``result`` (copies) and free the slot."""
+        last = result.pop("_records")
+        result["x"] = self.x[slot, :last].copy()
+        result["u"] = self.u[slot, :last].copy()
+        self.free.put(slot)
+
+    def close(self) -> None:
+        self.free.close()
+        del self.x, self.u
+        self._buf.close()
 
 
 def _by_cost(jobs: list) -> list:
