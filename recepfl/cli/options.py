@@ -411,7 +411,22 @@ def library_warnings(caught) -> list[str]:
 
 def warn(message: str) -> None:
     """A warning for the user on stderr (``warning: …``), on one line."""
-    click.echo(f"warning: {one_line(message)}", err=True)
+    _to_stderr(f"warning: {one_line(message)}")
+
+
+def _to_stderr(line: str) -> None:
+    """``line`` on stderr; a reader that left (``recepfl zerodyn … 2>&1 | head -1``) does not stop the
+    run: its broken pipe ended it with exit 0 before the output was written. stderr goes to
+    /dev/null from then on and the stage carries on."""
+    try:
+        click.echo(line, err=True)
+    except BrokenPipeError:
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stderr.fileno())
+            os.close(devnull)
+        except (OSError, ValueError, AttributeError):   # no file descriptor (a test runner's stream)
+            pass
 
 
 _NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?%?")
@@ -440,8 +455,8 @@ def warn_all(messages, limit: int = 1) -> None:
 
 
 def progress(message: str) -> None:
-    """A progress line on stderr (stdout stays clean for ``--json``)."""
-    click.echo(message, err=True)
+    """A progress line on stderr (stdout stays clean for ``--json``; a broken pipe: :func:`_to_stderr`)."""
+    _to_stderr(message)
 
 
 @contextlib.contextmanager
