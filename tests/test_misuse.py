@@ -328,3 +328,26 @@ def test_the_repr_of_a_case_with_nothing_identified_says_so(short_rig):
     assert np.isnan(res.summary["fn_identified"][0])
     assert "nothing identified (no oscillating mode to identify) for assigned 16 Hz / 150 %" in repr(res)
     assert "nan" not in repr(res)
+
+
+def test_simulate_warns_of_zero_dynamics_made_for_another_nonlinearity_than_the_rig_s(short_rig):
+    # `simulate --zerodyn` of a sweep with --nl-dof 2 --gap 1e-4 on the rig of a 35 µm gap at DOF 3 stored
+    # zerodyn_stable beside the results without a word: a verdict for another nonlinearity
+    import recepfl
+    from recepfl.errors import RecepflWarning
+
+    rig, path = short_rig
+    modal = recepfl.ModalFit.from_h5(path)
+    ctl = recepfl.design(modal, fn=16, zeta=0.1)
+
+    def zero_dynamics(nl):
+        return recepfl.zero_dynamics(recepfl.sweep(modal, nl, amplitudes=[1e-5, 1e-3]), actuated=[1], method="exact")
+
+    other = zero_dynamics(recepfl.GapFriction(dof=2, gap=1e-4, k2=1722.6, eps=0.3954))
+    with pytest.warns(RecepflWarning, match=r"its verdict is for a gap of 0\.0001 m at DOF 2 .* the rig's is 3\.5e-05 m "
+                                            r"at DOF 3 .* rerun sweep --config"):
+        recepfl.simulate(rig, ctl, zerodyn=other, open_loop=False)
+    identified = zero_dynamics(recepfl.GapFriction(dof=3, gap=35.1e-6, k2=1730.0, eps=0.39))   # an identified law
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RecepflWarning)
+        recepfl.simulate(rig, ctl, zerodyn=identified, open_loop=False)

@@ -190,3 +190,26 @@ def test_ctrl_c_inside_a_c_extension_is_an_interruption_not_an_internal_error():
 
     result = CliRunner().invoke(reads, [])
     assert result.exit_code == 130 and result.output == "error: interrupted (nothing was written)\n"
+
+
+def test_a_reader_that_leaves_stderr_does_not_stop_the_stage_before_its_output(tmp_path, exact_modal):
+    # `recepfl zerodyn sweep.h5 -o zerodyn.h5 2>&1 | head -1`: the progress line after the first hit the
+    # closed pipe, the BrokenPipeError ended the run with exit 0 and no zerodyn.h5
+    import subprocess
+    import sys
+
+    import recepfl
+    from recepfl.api import ModalFit
+    from recepfl.api.base import in_memory
+    from recepfl.modal import fit_dynamic_stiffness, to_datasets
+
+    freq = np.linspace(2.0, 30.0, 300)
+    modal = ModalFit(in_memory("modal", to_datasets(exact_modal, freq,
+                                                    fit_dynamic_stiffness(freq, exact_modal.receptance(freq)))))
+    recepfl.sweep(modal, recepfl.GapFriction(dof=3, gap=35e-6, k2=1722.6, eps=0.3954),
+                  amplitudes=[1e-5, 1e-4]).to_h5(tmp_path / "sweep.h5")
+    run = subprocess.Popen([sys.executable, "-m", "recepfl", "zerodyn", str(tmp_path / "sweep.h5"), "--method", "exact",
+                            "-o", str(tmp_path / "zerodyn.h5")], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    run.stderr.close()                               # the reader left before the first line
+    assert run.wait(timeout=120) == 0
+    assert store.read(tmp_path / "zerodyn.h5", "zerodyn").kind == "zerodyn"

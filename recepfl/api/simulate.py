@@ -130,6 +130,38 @@ def _check_zerodyn(zerodyn, modal, actuated: list[int]) -> None:
                         "re-run sweep and zerodyn on this modal.h5")
 
 
+#: a zerodyn.h5's gap or k2 this far (relative) or its ε this far (absolute) from the rig's is another nonlinearity
+NL_OFF = 0.1
+
+
+def _warn_other_nonlinearity(zerodyn, rig) -> None:
+    """A :class:`~recepfl.errors.RecepflWarning` when the zero dynamics were computed for another
+    nonlinearity than the simulated rig's (another DOF, or gap, k2 more than NL_OFF apart, ε more than
+    NL_OFF): their verdict, stored beside the results as ``zerodyn_stable``, is not this rig's. An
+    identified law (gap, k2, ε within a few per cent) is no word."""
+    import warnings
+
+    from ..errors import RecepflWarning
+
+    attrs, nl = zerodyn.attrs, rig.nonlinearity
+    if "nl_dof" not in attrs:          # written before the zero dynamics named their nonlinearity
+        return
+    made = (int(attrs["nl_dof"]), float(attrs["gap"]), float(attrs["k2"]), float(attrs["eps"]))
+    path = getattr(zerodyn.file, "path", "the zero dynamics")
+    text = f"a gap of {made[1]:.4g} m at DOF {made[0]} (k2 {made[2]:.5g} N/m, eps {made[3]:.4g})"
+    if nl is None:
+        other = "the rig has none"
+    else:
+        ours = (int(nl.dof), float(nl.gap_right), float(nl.k2), float(nl.eps))
+        off = (made[0] != ours[0] or abs(made[1] / ours[1] - 1) > NL_OFF
+               or (ours[2] > 0 and abs(made[2] / ours[2] - 1) > NL_OFF) or abs(made[3] - ours[3]) > NL_OFF)
+        if not off:
+            return
+        other = f"the rig's is {ours[1]:.4g} m at DOF {ours[0]} (k2 {ours[2]:.5g} N/m, eps {ours[3]:.4g})"
+    warnings.warn(f"{path}: its verdict is for {text}, {other}: the stored zerodyn_stable is not this rig's; "
+                  f"rerun sweep --config {rig.path or 'RIG.toml'} and zerodyn", RecepflWarning, stacklevel=4)
+
+
 def simulate(rig, controller, matrix=None, *, workers: int | None = 1, open_loop: bool = True, zerodyn=None,
              on_done=None, below_gap: float = 0.0, on_designed=None) -> ClosedLoopResult:
     """Closed-loop virtual hammer tests of the rig with the controller (``recepfl simulate``).
@@ -303,6 +335,7 @@ def _prepared(rig, controller, matrix, workers, open_loop, zerodyn, below_gap, o
     if zerodyn is not None:
         zerodyn = _zero_dynamics(zerodyn)
         _check_zerodyn(zerodyn, controller.modal.file, [int(d) for d in actuated])
+        _warn_other_nonlinearity(zerodyn, rig)
     workers = workers or closedloop.default_workers()
     _check_size(setup, len(cases), open_loop, in_flight=workers + 1 if streamed else None)
     closedloop.check_cases(setup, cases)
