@@ -43,7 +43,8 @@ def _make_file(folder: Path, binary: bool, n_dof: int = N_DOF) -> Path:
 RSS_CODE = """
 from recepfl import io, store
 matrix = io.import_files([{path!r}])
-store.write({out!r}, "frf", matrix.datasets(), group_attrs=matrix.group_attrs(), inputs=[{path!r}], command="bench")
+store.write({out!r}, "frf", matrix.datasets(), group_attrs=matrix.group_attrs(), inputs=[{path!r}], command="bench",
+            digests=matrix.input_sha256)
 """
 
 
@@ -65,7 +66,7 @@ def main() -> str:
             def recepfl_import_and_write():
                 matrix = io.import_files([path])
                 store.write(out, "frf", matrix.datasets(), group_attrs=matrix.group_attrs(), inputs=[path],
-                            command="bench")
+                            command="bench", digests=matrix.input_sha256)
 
             def pyuff_only():
                 pyuff.UFF(str(path)).read_sets()

@@ -42,14 +42,21 @@ def sha256_of(path: str | os.PathLike) -> str:
     return digest.hexdigest()
 
 
-def provenance(inputs: Iterable[str | os.PathLike] = (), command: str | None = None) -> dict:
-    """The root attributes of a contract file (schema, version, time, command, inputs)."""
+def provenance(inputs: Iterable[str | os.PathLike] = (), command: str | None = None,
+               digests: Mapping[str, str] | None = None) -> dict:
+    """The root attributes of a contract file (schema, version, time, command, inputs).
+
+    ``digests`` (path → hex SHA-256) gives inputs already hashed from the bytes that were read
+    (``recepfl.io.FrfMatrix.input_sha256``): recorded as they are, without reading the file again.
+    """
     if command is None:
         command = _command_line()
+    known = {str(Path(k)): v for k, v in (digests or {}).items()}
     records = []
     for path in inputs:
         path = Path(path)
-        records.append({"path": str(path), "sha256": sha256_of(path) if path.is_file() else None})
+        sha = known.get(str(path))
+        records.append({"path": str(path), "sha256": sha if sha else sha256_of(path) if path.is_file() else None})
     return {
         "schema": SCHEMA,
         "recepfl_version": __version__,
@@ -99,6 +106,7 @@ def write(
     inputs: Iterable[str | os.PathLike] = (),
     command: str | None = None,
     validate: bool = True,
+    digests: Mapping[str, str] | None = None,
 ) -> Path:
     """Write a contract file atomically.
 
@@ -112,6 +120,7 @@ def write(
         ``""`` or ``"/"`` addresses the root.
     inputs : files this one was computed from (their SHA-256 is recorded).
     command : the command line; default ``recepfl`` plus ``sys.argv[1:]``.
+    digests : path → SHA-256 of inputs already hashed from the bytes read (:func:`provenance`).
 
     A numpy array object given under several names (``datasets`` values that are the same
     object, e.g. the time axis shared by every case of sim.h5) is stored once and hard-linked
@@ -128,7 +137,8 @@ def write(
         shapes = {k: (v.shape, v.dtype) if isinstance(v, Blocks) else (np.shape(v), None) for k, v in datasets.items()}
         check(kind, _ShapeView(shapes, {k: v for k, v in datasets.items() if not isinstance(v, Blocks)}),
               group_attrs, where=str(path))
-    with writing(path, kind, inputs=inputs, command=command, validate=False, check_blocks=validate) as out:
+    with writing(path, kind, inputs=inputs, command=command, validate=False, check_blocks=validate,
+                 digests=digests) as out:
         written: dict[int, str] = {}
         for name, value in datasets.items():
             first = written.get(id(value))
@@ -145,7 +155,8 @@ def write(
 
 @contextlib.contextmanager
 def writing(path: str | os.PathLike, kind: str, *, inputs: Iterable[str | os.PathLike] = (),
-            command: str | None = None, validate: bool = True, check_blocks: bool | None = None):
+            command: str | None = None, validate: bool = True, check_blocks: bool | None = None,
+            digests: Mapping[str, str] | None = None):
     """Write a contract file piece by piece (a stage that streams its results, e.g. simulate's
     cases as they finish): yields a :class:`Writer`; the file gets its provenance first and is
     renamed over ``path`` only when the block ends without an exception (a failed, interrupted
@@ -164,7 +175,7 @@ def writing(path: str | os.PathLike, kind: str, *, inputs: Iterable[str | os.Pat
     inputs = list(inputs)
     with atomic_file(path, inputs, kind) as tmp_name, ThreadPoolExecutor(1, thread_name_prefix="recepfl-sha") as pool:
         # the inputs' SHA-256 computed while the datasets are written (hashlib releases the GIL)
-        attrs = pool.submit(provenance, inputs, command if command is not None else _command_line())
+        attrs = pool.submit(provenance, inputs, command if command is not None else _command_line(), digests)
         with h5py.File(tmp_name, "w") as h5:
             h5.attrs["kind"] = kind
             out = Writer(h5, kind, str(path), validate, validate if check_blocks is None else check_blocks)

@@ -21,6 +21,7 @@ UFF58 fields used here (record 6 and records 8–10 of the dataset)::
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import re
 from dataclasses import dataclass, field
@@ -90,11 +91,13 @@ class Record:
 
 @dataclass
 class ScanResult:
-    """What :func:`scan` found: the type of every set and its byte range."""
+    """What :func:`scan` found: the type of every set and its byte range; :func:`read` adds the
+    SHA-256 (hex) of the bytes it checked and parsed (for the provenance of the output)."""
 
     path: Path
     set_types: list[int]
     blocks: list[tuple[int, int]]
+    sha256: str | None = None
 
 
 def _fail(path, message) -> InputFileError:
@@ -218,36 +221,49 @@ def read(path: str | Path) -> tuple[list[Record], ScanResult]:
     header lines by the line rule pyuff applies itself, so both read the same set as the same
     record (no second delimiter scan and re-read of the file by ``pyuff.UFF``).
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     path = Path(path)
     data = _read_bytes(path)
-    info = scan(path, data)
-    if 58 not in info.set_types:
-        return [], info
-    indices = [k for k, t in enumerate(info.set_types) if t == 58]
-    try:
-        from pyuff.datasets.dataset_58 import _extract58
-    except ImportError:  # a pyuff whose layout differs: its public reader (reads the file again)
-        return _read_public(path, indices), info
-    records = []
-    with contextlib.redirect_stdout(io.StringIO()):    # pyuff prints some of its complaints
-        for k in indices:
-            start, stop = info.blocks[k]
-            try:
-                dset = _extract58(data[start:stop])
-            except Exception as exc:  # pyuff raises bare Exception
-                raise _fail(path, f"cannot read the UFF58 sets (set {k + 1}: {exc})") from None
-            records.append(_record(path, k, dset))
+    # the SHA-256 of these very bytes, in a second thread while they are checked and parsed
+    # (hashlib releases the GIL): the provenance of the output without reading the file again
+    with ThreadPoolExecutor(1, thread_name_prefix="recepfl-sha") as pool:
+        digest = pool.submit(lambda: hashlib.sha256(data).hexdigest())
+        info = scan(path, data)
+        indices = [k for k, t in enumerate(info.set_types) if t == 58]
+        try:
+            from pyuff.datasets.dataset_58 import _extract58
+        except ImportError:  # a pyuff whose layout differs: its public reader (reads the file again)
+            records = _read_public(path, indices, info) if indices else []
+        else:
+            records = []
+            with contextlib.redirect_stdout(io.StringIO()):    # pyuff prints some of its complaints
+                for k in indices:
+                    start, stop = info.blocks[k]
+                    try:
+                        dset = _extract58(data[start:stop])
+                    except Exception as exc:  # pyuff raises bare Exception
+                        raise _fail(path, f"cannot read the UFF58 sets (set {k + 1}: {exc})") from None
+                    records.append(_record(path, k, dset))
+        info.sha256 = digest.result()
     return records, info
 
 
-def _read_public(path: Path, indices: list[int]) -> list[Record]:
+def _read_public(path: Path, indices: list[int], info: ScanResult) -> list[Record]:
     """The dataset 58 sets at ``indices`` through ``pyuff.UFF.read_sets`` (the fallback of
-    :func:`read` when pyuff's per-set parser is not where this version of recepfl expects it)."""
+    :func:`read` when pyuff's per-set parser is not where this version of recepfl expects it);
+    pyuff splits the file again, so its sets are checked to be the ones :func:`scan` checked."""
     import pyuff
 
     with contextlib.redirect_stdout(io.StringIO()):
         try:
-            sets = pyuff.UFF(str(path)).read_sets(indices)
+            uff = pyuff.UFF(str(path))
+            found = [int(t) for t in uff.get_set_types()]
+            if found != info.set_types:
+                raise _fail(path, f"pyuff sees the sets {found}, the structure check {info.set_types}")
+            sets = uff.read_sets(indices)
+        except InputFileError:
+            raise
         except Exception as exc:  # pyuff raises bare Exception
             raise _fail(path, f"cannot read the UFF58 sets ({exc})") from None
     sets = [sets] if isinstance(sets, dict) else sets

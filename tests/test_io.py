@@ -512,6 +512,26 @@ def test_implausible_magnitude_is_a_limit_on_the_receptance(tmp_path):
         io.import_files([path])
 
 
+def test_provenance_is_the_sha256_of_the_bytes_read(tmp_path):
+    """frf.h5 records the SHA-256 of the bytes import read and parsed (hashed from them, the file
+    not read again): a file rewritten between import and write does not lend its digest."""
+    import hashlib
+
+    freq = 0.5 * np.arange(1, 61)
+    path = write_pyuff(tmp_path / "a.uff", [pyuff_frf_set(sdof_frf(freq, 12)[0], 0.5, 1, 3, 1, 3, 12, f0=0.5)])
+    read = hashlib.sha256(path.read_bytes()).hexdigest()
+    matrix = io.import_files([path])
+    assert matrix.input_sha256 == {str(path): read}
+    path.write_bytes(path.read_bytes() + b"\n")
+    out = store.write(tmp_path / "frf.h5", "frf", matrix.datasets(), group_attrs=matrix.group_attrs(),
+                      inputs=[path], digests=matrix.input_sha256)
+    assert json.loads(store.read(out, "frf").attrs["inputs"]) == [{"path": str(path), "sha256": read}]
+    code, text = run("import", path, "-o", tmp_path / "cli.h5")
+    assert code == 0, text
+    recorded = json.loads(store.read(tmp_path / "cli.h5", "frf").attrs["inputs"])[0]["sha256"]
+    assert recorded == hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def test_nan_in_csv(tmp_path):
     path = tmp_path / "bad.csv"
     path.write_text("# recepfl-csv 1\n# quantity = accelerance\nfreq_hz,re(1:+3/1:+3),im(1:+3/1:+3)\n"

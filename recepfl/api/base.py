@@ -48,10 +48,12 @@ class StageResult:
     def _written_groups(self) -> dict:
         return {g: a for g, a in self.file._groups.items() if g not in ("",)}
 
-    def to_h5(self, path: str | os.PathLike, inputs=(), command: str | None = None) -> Path:
-        """Write the stage file of the contract (atomically, with provenance); returns the path."""
+    def to_h5(self, path: str | os.PathLike, inputs=(), command: str | None = None, digests=None) -> Path:
+        """Write the stage file of the contract (atomically, with provenance); returns the path.
+        ``digests``: path → SHA-256 of inputs already hashed (:func:`recepfl.store.provenance`)."""
         return store.write(path, self.KIND, self.file.datasets, group_attrs=self._written_groups(),
-                           inputs=inputs, command=command or f"recepfl (python API) {type(self).__name__}.to_h5")
+                           inputs=inputs, command=command or f"recepfl (python API) {type(self).__name__}.to_h5",
+                           digests=digests)
 
     @classmethod
     def from_h5(cls, path: str | os.PathLike):

@@ -73,7 +73,8 @@ def command(files, output, dof_map, dofs, reciprocity, ignore_unmapped, resample
         flip_force_at=flip_force_at, conjugate=conjugate, records=records,
     )
     matrix = io.import_files(files, options, progress=progress)
-    from_import(matrix, where=str(files[0])).to_h5(output, inputs=files, command=command_line())
+    from_import(matrix, where=str(files[0])).to_h5(output, inputs=files, command=command_line(),
+                                                   digests=matrix.input_sha256)
     warn_all(matrix.warnings)
     summary = matrix.summary()
     summary["output"] = output

@@ -54,6 +54,8 @@ class FrfMatrix:
     sources: list = field(default_factory=list)
     averages: int = 1
     force_spectrum: np.ndarray | None = None   #: (F, n_in) Σ|F|² of H1 estimates, or None
+    #: path → SHA-256 of the bytes read (UFF files), for frf.h5's provenance (``store.write(digests=…)``)
+    input_sha256: dict = field(default_factory=dict)
 
     def datasets(self) -> dict:
         out = {"frf/freq": self.freq, "frf/H": self.H, "frf/out_dofs": self.out_dofs.astype(np.int64),

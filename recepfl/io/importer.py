@@ -91,10 +91,13 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
     frf_records: list[Record] = []
     coh_records: list[Record] = []
     time_records: list[Record] = []
+    digests: dict[str, str] = {}
     for path in paths:
         if progress:
             progress(f"reading {path}")
         records, info = (read or read_file)(path)
+        if getattr(info, "sha256", None):
+            digests[str(path)] = info.sha256
         if not records:
             model = uff.model_info(path, info) if info.set_types else {}
             held = [f"{model['nodes']} nodes"] if model.get("nodes") else []
@@ -165,6 +168,7 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
     matrix = assemble(entries, options, warnings)
     check_magnitudes(matrix, entries)
     matrix.sources = [str(p) for p in paths]
+    matrix.input_sha256 = digests
     return matrix
 
 
