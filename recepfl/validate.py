@@ -63,55 +63,82 @@ def check_axis(freq, where: str, name: str, unit: str = "Hz", min_lines: int = 2
                            f"({freq[k]:.6g} then {freq[k + 1]:.6g} {unit}); sort the lines and drop duplicates")
 
 
+#: values of |H| taken at a time by :func:`implausible_magnitude` (≈ 1 MiB of float64): its
+#: temporaries stay cache-sized and do not grow with the data
+_MAGNITUDE_BLOCK = 1 << 17
+
+
 def implausible_magnitude(H, freq=None) -> tuple | None:
     """The first implausible value of an FRF array (F, ...), or None.
 
-    Implausible: not below :data:`MAX_RECEPTANCE`, or an isolated spike, more than
-    :data:`SPIKE_FACTOR` times both neighbouring lines and the median of its entry. Returns
-    ``(line, entry index tuple, value, reference)``.
+    Implausible: not below :data:`MAX_RECEPTANCE` (first priority), or an isolated spike, more
+    than :data:`SPIKE_FACTOR` times both neighbouring lines (the one neighbour at the ends) and
+    the median of its entry. Returns ``(line, entry index tuple, value, reference)``.
+
+    |H| is taken block by block of lines (:data:`_MAGNITUDE_BLOCK` values, one line of overlap
+    for the neighbours): the temporaries stay a fixed size whatever the size of ``H``, and the
+    median only for the entries with a spike candidate.
     """
     H = np.asarray(H)
     if H.size == 0:
         return None
-    # |H| in one pass (np.abs of complex data: 1.3 ms on 100 × 8192 lines, re² + im² from the
-    # strided real and imaginary views 2.4–7 ms); the median only for the entries with a candidate
+    lines = H.shape[0]
+    flat = H.reshape(lines, -1)
+    width = flat.shape[1]
+    step = max(1, _MAGNITUDE_BLOCK // width)
+    candidate = None          # (lines, width) bool, allocated at the first spike candidate
+
+    def hit(line, entry, value, ref):
+        return int(line), tuple(int(i) for i in np.unravel_index(int(entry), H.shape[1:])), float(value), float(ref)
+
     with np.errstate(over="ignore", invalid="ignore"):
-        mag = np.abs(H)
-    if mag.dtype.kind != "f":
-        mag = mag.astype(float)
-    if not mag.max() < MAX_RECEPTANCE:          # one reduction; NaN or a value over the limit: look
-        over = mag >= MAX_RECEPTANCE
-        if np.any(over):
-            k = np.unravel_index(int(np.argmax(over)), mag.shape)
-            return int(k[0]), tuple(int(i) for i in k[1:]), float(mag[k]), MAX_RECEPTANCE
-    if mag.shape[0] < 3:
+        for start in range(0, lines, step):
+            stop = min(start + step, lines)
+            lo = max(start - 1, 0)
+            mag = np.abs(flat[lo:min(stop + 1, lines)])      # these lines and one either side
+            if mag.dtype.kind != "f":
+                mag = mag.astype(float)
+            own = mag[start - lo:stop - lo]
+            if not own.max() < MAX_RECEPTANCE:                # NaN or a value over the limit: look
+                over = own >= MAX_RECEPTANCE
+                if np.any(over):                              # the first over the limit, in line order
+                    line, entry = divmod(int(np.argmax(over)), width)
+                    return hit(start + line, entry, own[line, entry], MAX_RECEPTANCE)
+            if lines < 3:
+                continue
+            found = []                                        # (line, candidate mask of the entries)
+            if start == 0:
+                found.append((0, mag[0] > SPIKE_FACTOR * mag[1]))
+            first, last = max(start, 1), min(stop, lines - 1)   # the interior lines of this block
+            if last > first:
+                near = np.maximum(mag[first - lo - 1:last - lo - 1], mag[first - lo + 1:last - lo + 1])
+                near *= SPIKE_FACTOR
+                inner = mag[first - lo:last - lo] > near
+                if np.any(inner):
+                    found.append((slice(first, last), inner))
+            if stop == lines:
+                found.append((lines - 1, mag[lines - 1 - lo] > SPIKE_FACTOR * mag[lines - 2 - lo]))
+            for rows, mask in found:
+                if np.any(mask):
+                    if candidate is None:
+                        candidate = np.zeros(flat.shape, dtype=bool)
+                    candidate[rows] = mask
+    if candidate is None:
         return None
-
-    def neighbours(rows):   # the larger magnitude of the lines either side (one at the ends)
-        before, after = np.maximum(rows - 1, 0), np.minimum(rows + 1, mag.shape[0] - 1)
-        before[rows == 0] = 1
-        after[rows == mag.shape[0] - 1] = mag.shape[0] - 2
-        return before, after
-
-    with np.errstate(invalid="ignore", over="ignore"):
-        spike = np.empty(mag.shape, dtype=bool)   # no neighbour array of the data's size but one
-        near = np.maximum(mag[:-2], mag[2:])
-        near *= SPIKE_FACTOR
-        np.greater(mag[1:-1], near, out=spike[1:-1])
-        np.greater(mag[:1], SPIKE_FACTOR * mag[1:2], out=spike[:1])
-        np.greater(mag[-1:], SPIKE_FACTOR * mag[-2:-1], out=spike[-1:])
-        if np.any(spike):   # the median (most of the cost) only for the entries with a candidate
-            flat = mag.reshape(mag.shape[0], -1)
-            entries = np.any(spike.reshape(flat.shape), axis=0)
-            median = np.zeros(flat.shape[1])
-            median[entries] = np.median(flat[:, entries], axis=0)
-            spike &= mag > SPIKE_FACTOR * median.reshape(mag.shape[1:])[None]
-    if np.any(spike):
-        k = np.unravel_index(int(np.argmax(spike)), mag.shape)
-        before, after = neighbours(np.array([k[0]]))
-        ref = max(mag[(int(before[0]),) + k[1:]], mag[(int(after[0]),) + k[1:]])
-        return int(k[0]), tuple(int(i) for i in k[1:]), float(mag[k]), float(ref)
-    return None
+    # a candidate is a spike when it is also above SPIKE_FACTOR × its entry's median
+    entries = np.flatnonzero(np.any(candidate, axis=0))
+    median = np.zeros(width)
+    median[entries] = np.median(np.abs(flat[:, entries]), axis=0)
+    rows, cols = np.nonzero(candidate)                        # C order: the first line first
+    with np.errstate(over="ignore", invalid="ignore"):
+        values = np.abs(flat[rows, cols])
+        spikes = np.flatnonzero(values > SPIKE_FACTOR * median[cols])
+    if spikes.size == 0:
+        return None
+    line, entry = int(rows[spikes[0]]), int(cols[spikes[0]])
+    before = line - 1 if line > 0 else 1
+    after = line + 1 if line < lines - 1 else lines - 2
+    return hit(line, entry, values[spikes[0]], max(abs(flat[before, entry]), abs(flat[after, entry])))
 
 
 def check_values(kind: str, datasets: Mapping[str, np.ndarray], group_attrs: Mapping[str, Mapping],

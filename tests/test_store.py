@@ -178,3 +178,58 @@ def test_a_non_finite_block_fails_the_write_and_leaves_no_file(tmp_path):
     with pytest.raises(ContractError, match=r"/frf/H holds 1 NaN or Inf value"):
         store.write(tmp_path / "frf.h5", "frf", data)
     assert list(tmp_path.iterdir()) == []
+
+
+def _implausible_reference(H, spike=1e3, limit=1e100):
+    """The rule of recepfl.validate.implausible_magnitude written out line by line (whole array)."""
+    mag = np.abs(np.asarray(H)).reshape(len(H), -1)
+    over = np.argwhere(mag >= limit)
+    if over.size:
+        return int(over[0, 0]), int(over[0, 1])
+    if len(mag) < 3:
+        return None
+    median = np.median(mag, axis=0)
+    for k in range(len(mag)):
+        neighbours = [mag[1]] if k == 0 else [mag[-2]] if k == len(mag) - 1 else [mag[k - 1], mag[k + 1]]
+        for j in range(mag.shape[1]):
+            if all(mag[k, j] > spike * n[j] for n in neighbours) and mag[k, j] > spike * median[j]:
+                return k, j
+    return None
+
+
+@pytest.mark.parametrize("block", [1, 2, 5, 1 << 17])
+def test_implausible_magnitude_block_by_block_is_the_rule(monkeypatch, block):
+    """Taken block by block of lines (any block size), the first implausible value is the one the
+    rule gives on the whole array: the limit first, then spikes in line order."""
+    from recepfl import validate
+
+    monkeypatch.setattr(validate, "_MAGNITUDE_BLOCK", block)
+    rng = np.random.default_rng(block)
+    for _ in range(400):
+        shape = (int(rng.integers(1, 30)), int(rng.integers(1, 4)))
+        H = (rng.standard_normal(shape) + 1j * rng.standard_normal(shape)) * 1e-5
+        for _ in range(int(rng.integers(0, 4))):
+            H[int(rng.integers(0, shape[0])), int(rng.integers(0, shape[1]))] *= rng.choice([1e2, 2e3, 1e6, 1e110, 0.0])
+        got = validate.implausible_magnitude(H)
+        want = _implausible_reference(H)
+        assert (None if got is None else (got[0], got[1][0])) == want, (H, got, want)
+
+
+def test_implausible_magnitude_temporaries_do_not_grow_with_the_data():
+    """The check of a 12.8 MB and of a 51 MB receptance allocates the same few MiB (its blocks),
+    not arrays of the data's size (the whole |H|² and its neighbour array were 2 × 6.4 MB and
+    2 × 26 MB on top of everything import holds)."""
+    import tracemalloc
+
+    from recepfl import validate
+
+    peaks = []
+    for lines in (8000, 32000):
+        H = np.full((lines, 100), 1e-6 + 1e-6j)
+        tracemalloc.start()
+        try:
+            assert validate.implausible_magnitude(H) is None
+            peaks.append(tracemalloc.get_traced_memory()[1])
+        finally:
+            tracemalloc.stop()
+    assert max(peaks) < 4 * 2 ** 20, peaks
