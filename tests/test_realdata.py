@@ -477,3 +477,18 @@ def test_a_heavily_damped_mode_is_named_with_the_near_that_takes_it(tmp_path):
     assert result.exit_code == 0, result.output
     (mode,) = json.loads(result.stdout)["modes"]
     assert abs(mode["fn"] - 60) < 0.1 and abs(mode["zeta"] - 0.3) < 0.01, mode
+
+
+def test_reciprocity_that_fills_nothing_says_so(tmp_path):
+    # the real roving-hammer beam (1 output × 3 inputs) imported with --reciprocity came out 1×3 as without
+    # it, not a word: the square matrix also needs H22, H23, H33, which no reciprocity gives
+    column = uff.write(tmp_path / "column.uff", frf_sets(accelerance_column()))
+    result = run("import", column, "-o", tmp_path / "frf.h5", "--reciprocity", "--json")
+    assert result.exit_code == 0, result.output
+    said = [w for w in json.loads(result.stdout)["warnings"] if w.startswith("--reciprocity filled nothing")]
+    assert len(said) == 1 and "H[2,2], H[2,3], H[3,3]" in said[0] and "outputs [1, 2, 3], inputs [1]" in said[0], said
+    # a 2-DOF test with one transfer measured each way round but H[1,2] only: completed, no warning
+    sets = frf_sets(accelerance_column(dofs=(1, 2)), dofs=(1, 2)) + frf_sets(accelerance_column(dofs=(2,), column=2),
+                                                                          dofs=(2,), column=2)
+    matrix = io.import_files([uff.write(tmp_path / "two.uff", sets)], io.ImportOptions(reciprocity=True))
+    assert matrix.H.shape[1:] == (2, 2) and not any("--reciprocity" in w for w in matrix.warnings)

@@ -177,8 +177,15 @@ def assemble(entries: list[Entry], options: ImportOptions, warnings: list) -> Fr
     in_dofs = sorted({e.in_dof for e in entries})
     if options.reciprocity:
         union = sorted(set(out_dofs) | set(in_dofs))
-        if all((o, i) in table or (i, o) in table for o in union for i in union):
+        lacking = [(o, i) for o in union for i in union if o <= i and (o, i) not in table and (i, o) not in table]
+        if not lacking:
             out_dofs = in_dofs = union
+        elif not any((i, o) in table and (o, i) not in table for o in out_dofs for i in in_dofs):
+            # a roving-hammer row (or a roving-sensor column) holds no H[j,i] whose mirror is asked for:
+            # the option changed nothing, and said nothing
+            warnings.append(f"--reciprocity filled nothing: the square matrix over DOFs {union} also needs "
+                            + ", ".join(f"H[{o},{i}]" for o, i in lacking[:4]) + (" …" if len(lacking) > 4 else "")
+                            + f"; kept as measured (outputs {out_dofs}, inputs {in_dofs})")
     missing = [(o, i) for o in out_dofs for i in in_dofs if (o, i) not in table]
     filled = []
     if missing and options.reciprocity:
