@@ -351,3 +351,26 @@ def test_simulate_warns_of_zero_dynamics_made_for_another_nonlinearity_than_the_
     with warnings.catch_warnings():
         warnings.simplefilter("error", RecepflWarning)
         recepfl.simulate(rig, ctl, zerodyn=identified, open_loop=False)
+
+
+def test_a_sweep_grid_outside_the_fitted_band_is_warned_of():
+    # `sweep --freq 100:200:50` on a 3.7–63.7 Hz fit: H_nl of the model extrapolated, written without a word
+    import recepfl
+    from recepfl.api import ModalFit
+    from recepfl.api.base import in_memory
+    from recepfl.errors import RecepflWarning
+    from recepfl.modal import ModalModel
+
+    M, K = np.diag([1.4, 0.9]), np.array([[4000.0, -1500.0], [-1500.0, 4300.0]])
+    exact = modal_from_mck(M, 2e-4 * K, K)
+    model = ModalModel(exact.poles, exact.residues, np.array([1, 2]))
+    fitted = ModalFit(in_memory("modal", to_datasets(model, ZD_FREQ, fit_dynamic_stiffness(ZD_FREQ, model.receptance(ZD_FREQ))),
+                                {"modal": {"band": [3.7, 63.7]}}))
+    nl = recepfl.GapFriction(dof=2, gap=35e-6, k2=1722.6, eps=0.3954)
+    with pytest.warns(RecepflWarning, match=r"50 of 50 lines of the frequency grid 100–200 Hz lie outside the fitted "
+                                            r"band 3\.7–63\.7 Hz"):
+        recepfl.sweep(fitted, nl, amplitudes=[1e-4], freq=np.linspace(100.0, 200.0, 50))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RecepflWarning)
+        recepfl.sweep(fitted, nl, amplitudes=[1e-4], freq=np.linspace(5.0, 60.0, 50))   # within: no word
+        recepfl.sweep(fitted, nl, amplitudes=[1e-4])                                    # the fit's own grid

@@ -205,6 +205,23 @@ def _warn_implausible(modal, nonlinearity: GapFriction, X) -> None:
                       stacklevel=3)
 
 
+def _warn_outside_band(band, freq) -> None:
+    """A one-line warning when a chosen frequency grid (``sweep --freq``) reaches outside the band the
+    modal model was fitted in: H_nl there is eq (2) extrapolated, checked against no measurement
+    (``--freq 100:200:50`` on a 3–25 Hz fit was swept without a word)."""
+    import warnings
+
+    from ..errors import RecepflWarning
+
+    if band is None or freq.size == 0:
+        return
+    outside = int(np.count_nonzero((freq < band[0]) | (freq > band[1])))
+    if outside:
+        warnings.warn(f"{outside} of {freq.size} lines of the frequency grid {freq.min():g}–{freq.max():g} Hz lie "
+                      f"outside the fitted band {band[0]:g}–{band[1]:g} Hz: H_nl there is the modal model "
+                      "extrapolated (zerodyn judges only the lines within the band)", RecepflWarning, stacklevel=4)
+
+
 def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, stepped_sine=None,
               stepped_sine_amplitudes=None, progress=None, streamed=False) -> tuple[dict, dict]:
     """The datasets and group attributes of sweep.h5, H_nl as :class:`recepfl.store.Blocks`
@@ -226,6 +243,8 @@ def _contents(modal, nonlinearity: GapFriction, amplitudes=None, freq=None, step
     law = nonlinearity.law(modal.dofs)
     X = check_amplitudes(amplitudes, "amplitudes") if amplitudes is not None else default_amplitudes(law.gap)
     _warn_implausible(modal, nonlinearity, X)
+    if freq is not None:
+        _warn_outside_band(modal.band, np.asarray(freq, float))
     freq = np.asarray(modal.file["modal/freq"] if freq is None else freq, float)
     n = modal.dofs.size
     # streamed: two blocks of amplitudes (one written while the next is computed, and their
