@@ -213,3 +213,27 @@ def test_a_reader_that_leaves_stderr_does_not_stop_the_stage_before_its_output(t
     run.stderr.close()                               # the reader left before the first line
     assert run.wait(timeout=120) == 0
     assert store.read(tmp_path / "zerodyn.h5", "zerodyn").kind == "zerodyn"
+
+
+def test_export_verify_sim_says_which_recorded_input_differs(tmp_path):
+    # `export build/modal.h5 --verify-sim old/sim.h5` refused "other gains than the exported ones (another
+    # modal.h5 or design?)": the sim.h5 records its inputs' SHA-256, so it can say which file differs
+    import json
+    from types import SimpleNamespace
+
+    from recepfl.realtime.verify import _which_inputs_differ
+
+    modal, rig_file, other = tmp_path / "modal.h5", tmp_path / "rig.toml", tmp_path / "old.toml"
+    modal.write_bytes(b"model"), rig_file.write_text("[rig]\n"), other.write_text("[rig]\n# edited\n")
+
+    def sim(*paths):
+        return store.StoredFile(tmp_path / "sim.h5", "sim", {}, {"inputs": json.dumps(
+            [{"path": str(p), "sha256": store.sha256_of(p)} for p in paths])}, {}, {})
+
+    target = SimpleNamespace(source={"path": str(modal), "sha256": store.sha256_of(modal)})
+    rig = SimpleNamespace(path=rig_file)
+    assert _which_inputs_differ(sim(rig_file, modal), target, rig) == ""
+    said = _which_inputs_differ(sim(other, rig_file), target, rig)
+    assert said.startswith(f"it was simulated with another controller file than {modal}") and "rig file" not in said
+    said = _which_inputs_differ(sim(other, modal), target, rig)
+    assert said == f"it was simulated on another rig file than {rig_file} (its recorded inputs); rerun simulate with them"

@@ -117,7 +117,7 @@ def verify_against_sim(target: TargetController, rig, sim_path) -> dict:
                            and np.array_equal(np.asarray(sim[f"sim/cases/{case}/Kv"]), rebuilt.controller.Kv))
         if not gains_equal:
             raise DataError(f"{where}: case {case} was simulated with other gains than the exported ones "
-                            "(another modal.h5 or design?)")
+                            f"({_which_inputs_differ(sim, target, rig) or 'another modal.h5 or design?'})")
     run = closedloop.simulate_hits(setup, rebuilt.controller)
     strongest = int(np.argmax(setup.hammer.peak_forces))
     x_ref, u_ref = np.asarray(sim[f"sim/cases/{case}/x"]), np.asarray(sim[f"sim/cases/{case}/u"])
@@ -126,13 +126,33 @@ def verify_against_sim(target: TargetController, rig, sim_path) -> dict:
     dx, du = float(np.max(np.abs(x - x_ref))), float(np.max(np.abs(u - u_ref)))
     close = dx <= 1e-12 * np.max(np.abs(x_ref)) and du <= 1e-12 * max(np.max(np.abs(u_ref)), 1e-300)
     if not close:
+        why = _which_inputs_differ(sim, target, rig)
         raise DataError(f"{where}: the controller rebuilt from controller.json does not reproduce case {case} "
-                        f"(max |Δx| = {dx:.3g} m, max |Δu| = {du:.3g} N)")
+                        f"(max |Δx| = {dx:.3g} m, max |Δu| = {du:.3g} N)" + (f": {why}" if why else ""))
     return {"sim_path": str(sim_path), "sha256": store.sha256_of(Path(sim_path)), "case": case,
             "fn_hz": float(fn[case]), "zeta": float(zeta[case]), "samples": int(T),
             "max_abs_dx_m": dx, "max_abs_du_n": du, "gains_equal": gains_equal,
             "bit_identical": bool(np.array_equal(x, x_ref) and np.array_equal(u, u_ref)),
             "within_1e-12": bool(close)}
+
+
+def _which_inputs_differ(sim, target: TargetController, rig) -> str:
+    """Why a sim.h5 case may not be the exported controller's, from its recorded inputs (path and
+    SHA-256): 'it was simulated with another modal.h5 / on another rig file than …; rerun simulate'
+    ('' when the records agree or say nothing)."""
+    recorded = {r.get("sha256") for r in sim.inputs if r.get("sha256")}
+    if not recorded:
+        return ""
+    other = []
+    modal = target.source.get("path")
+    if target.source.get("sha256") and target.source["sha256"] not in recorded:
+        other.append(f"with another controller file than {modal}")
+    rig_path = getattr(rig, "path", None)
+    if rig_path is not None and Path(rig_path).is_file() and store.sha256_of(Path(rig_path)) not in recorded:
+        other.append(f"on another rig file than {rig_path}")
+    if not other:
+        return ""
+    return f"it was simulated {' and '.join(other)} (its recorded inputs); rerun simulate with them"
 
 
 __all__ = ["LOOP_KEYS", "simulate_exported", "verify_against_sim"]
