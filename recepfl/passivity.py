@@ -70,10 +70,14 @@ def check_driving_points(poles, residues, out_dofs, in_dofs) -> DrivingPointChec
     fn = np.abs(poles) / (2 * np.pi)
     for k, d in enumerate(dofs):  # loop over driving points (a few), each vectorised over modes
         r = residues[:, out_dofs.index(d), in_dofs.index(d)]
-        # peak height |R| / σ of each mode at the driving point: its share of the response; a mode
-        # below SEEN of the strongest one (a node there) cannot be judged at this point
+        # peak height |R| / σ of each mode at the driving point: its share of the response
         height = np.abs(r) / np.maximum(-poles.real, np.finfo(float).tiny)
-        seen = height >= SEEN * max(height.max(), np.finfo(float).tiny)
+        # a mode whose ψ_q²/m_j = 2 ω_d |R_qq| is below SEEN of the largest (a node there) cannot be
+        # judged at this point; the peak height, ∝ 1/(ζ ω²) besides, left out the upper modes of the
+        # real free beam of shared/real_frf (460 and 958 Hz, as negative as 142 Hz: every
+        # antisymmetric mode, the hammer at the sensor's mirror point) and named 142 Hz alone
+        shape = np.abs(r) * np.abs(poles.imag)
+        seen = shape >= SEEN * max(shape.max(), np.finfo(float).tiny)
         with np.errstate(divide="ignore", invalid="ignore"):
             mass[k] = np.where(seen, -1.0 / (2 * poles.imag * r.imag), np.nan)
         negative = seen & (mass[k] < 0)

@@ -492,3 +492,27 @@ def test_reciprocity_that_fills_nothing_says_so(tmp_path):
                                                                           dofs=(2,), column=2)
     matrix = io.import_files([uff.write(tmp_path / "two.uff", sets)], io.ImportOptions(reciprocity=True))
     assert matrix.H.shape[1:] == (2, 2) and not any("--reciprocity" in w for w in matrix.warnings)
+
+
+def test_every_negative_modal_mass_of_a_mirror_point_is_named(tmp_path):
+    # the real free beam of shared/real_frf: its "driving point" H1,1 has the antisymmetric modes 2, 4, 6
+    # negative (sdypy-EMA's modal constants likewise: the hammer at the sensor's mirror point), but the
+    # warning named 142.2 Hz alone — the 460 and 958 Hz modes were "not seen" by their receptance peak
+    # height, ∝ 1/(ζ ω²), 2 % of the first mode's at most
+    fn = np.array([51.5, 142.2, 278.7, 460.4, 687.2, 958.5])
+    f = np.arange(1.0, 1001.0)
+    s = 2j * np.pi * f
+    wn = 2 * np.pi * fn
+    sign = np.array([1, -1, 1, -1, 1, -1])       # φ(x) φ(L − x) of a free beam's modes at mirror points
+    H = np.sum(sign / (s[:, None] ** 2 + 2 * 0.003 * wn * s[:, None] + wn**2), axis=1)
+    path = uff.write(tmp_path / "mirror.uff", [uff.dataset_58(func_type=4, data=s**2 * H, abscissa_min=1.0,
+                                                             abscissa_inc=1.0, rsp_node=1, rsp_dir=3, ref_node=1,
+                                                             ref_dir=3, ordinate=12, denominator=13)])
+    assert run("import", path, "-o", tmp_path / "frf.h5").exit_code == 0
+    result = run("fit", tmp_path / "frf.h5", "-o", tmp_path / "modal.h5", "--json")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert np.allclose([m["fn"] for m in summary["modes"]], fn, rtol=1e-4), summary["modes"]
+    (negative,) = [w for w in summary["warnings"] if w.startswith("negative modal mass")]
+    assert "at H1,1 at 142.2, 460.4, 958.5 Hz:" in negative, negative
+    assert summary["controller_ready"] is False
