@@ -303,10 +303,16 @@ def _record(path: Path, index: int, dset: dict) -> Record:
         raise _fail(where, "zero-length record (0 values)")
     if data.size != int(dset.get("num_pts", data.size)):
         raise _fail(where, f"holds {data.size} of the {dset['num_pts']} values its header announces")
-    if not np.all(np.isfinite(data)) or not np.all(np.isfinite(x)):
+    # a NaN or ±Inf anywhere makes the sum non-finite (so does an overflow of finite values near
+    # 1e308: the elementwise test decides then); one reduction per array, no mask in the common case
+    with np.errstate(over="ignore", invalid="ignore"):
+        suspect = not (np.isfinite(data.sum()) and np.isfinite(x.sum()))
+    if suspect and (not np.all(np.isfinite(data)) or not np.all(np.isfinite(x))):
         bad = int(np.count_nonzero(~np.isfinite(data)))
         raise _fail(where, f"holds {bad} NaN or Inf value(s)")
-    x = x * units.axis_factor(str(dset.get("abscissa_axis_units_lab", "")), func_type == FUNC_TIME, where)
+    factor = units.axis_factor(str(dset.get("abscissa_axis_units_lab", "")), func_type == FUNC_TIME, where)
+    if factor != 1.0:
+        x = x * factor
     return Record(
         path=path, index=index, func_type=func_type,
         rsp_node=int(dset.get("rsp_node", 0)), rsp_dir=int(dset.get("rsp_dir", 0)),

@@ -532,6 +532,19 @@ def test_provenance_is_the_sha256_of_the_bytes_read(tmp_path):
     assert recorded == hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def test_huge_finite_values_are_not_taken_for_nan(tmp_path):
+    """uff.read tests finiteness by one sum per record; a sum that overflows on finite values
+    (1e308) is decided value by value: read, then refused as an implausible magnitude."""
+    freq = 0.5 * np.arange(1, 17)
+    path = write_pyuff(tmp_path / "huge.uff", [pyuff_frf_set((1 + 0.01 * freq) * (1e308 + 1e308j), 0.5, 1, 3, 1, 3, 8, f0=0.5)])
+    records, _ = uff.read(path)
+    with np.errstate(over="ignore"):
+        assert np.all(np.isfinite(records[0].data)) and np.isinf(records[0].data.sum())
+    np.testing.assert_array_equal(records[0].x, freq)
+    with pytest.raises(DataError, match="implausible magnitude"):
+        io.import_files([path])
+
+
 def test_nan_in_csv(tmp_path):
     path = tmp_path / "bad.csv"
     path.write_text("# recepfl-csv 1\n# quantity = accelerance\nfreq_hz,re(1:+3/1:+3),im(1:+3/1:+3)\n"
