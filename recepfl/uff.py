@@ -197,12 +197,16 @@ def _check_58(path, k, data: bytes, start: int, stop: int, lines: list[bytes]):
             raise _fail(path, f"truncated record: set {k + 1} (dataset 58b) holds {available} of the "
                               f"{expected} values its header announces")
         return
-    # ascii: every value in E format carries one exponent letter; count them, and only when
-    # that falls short (NaN, Inf or F-format values) count the fields properly
-    body = data[body_start:stop]
-    count = body.count(b"E") + body.count(b"e") + body.count(b"D") + body.count(b"d")
+    # ascii: every value in E format carries one exponent letter; count them in place (no copy
+    # of the block; the other letters only while short), and only when that falls short (NaN,
+    # Inf or F-format values) count the fields properly
+    count = 0
+    for letter in (b"E", b"e", b"D", b"d"):
+        count += data.count(letter, body_start, stop)
+        if count >= expected:
+            break
     if count < expected:
-        count = len(body.split())
+        count = len(data[body_start:stop].split())
     if count < expected:
         raise _fail(path, f"truncated record: set {k + 1} (dataset 58) holds {count} of the "
                           f"{expected} values its header announces")
