@@ -516,3 +516,13 @@ def test_every_negative_modal_mass_of_a_mirror_point_is_named(tmp_path):
     (negative,) = [w for w in summary["warnings"] if w.startswith("negative modal mass")]
     assert "at H1,1 at 142.2, 460.4, 958.5 Hz:" in negative, negative
     assert summary["controller_ready"] is False
+
+
+def test_an_frf_given_twice_is_refused_saying_what_to_do(tmp_path):
+    # an export holding the H1 and the H2 of one test (two FRF records of one response and reference)
+    # said "H[2,1] is measured twice: … and …", and stopped there
+    sets = frf_sets(accelerance_column())
+    second = dict(sets[1], data=sets[1]["data"] * 1.02, id1="H2")
+    line = assert_refused(tmp_path, [uff.write(tmp_path / "h1h2.uff", sets + [second])], "H[2,1] is measured twice",
+                          "set 2", "set 4", "leave one out", "--dof-map")
+    assert line.count("error:") == 1

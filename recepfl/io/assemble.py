@@ -135,7 +135,9 @@ def assemble(entries: list[Entry], options: ImportOptions, warnings: list) -> Fr
     for e in entries:
         key = (e.out_dof, e.in_dof)
         if key in table:
-            raise DataError(f"H[{key[0]},{key[1]}] is measured twice: {table[key].source} and {e.source}")
+            raise DataError(f"H[{key[0]},{key[1]}] is measured twice: {table[key].source} and {e.source}: leave one "
+                            "out (an export of the H1 and the H2 of a test, or of two runs: export one) or map them to "
+                            "different DOFs with --dof-map")
         table[key] = e
     # frequency axes
     ref = entries[0]
