@@ -1,7 +1,9 @@
 """Import of a large UFF58 file (100 FRFs × 8192 lines) against reading it with pyuff alone.
 
-recepfl's import = structure check (delimiters, value counts) + pyuff's parse + unit/sign
-handling, conversion to receptance and assembly of the 10 × 10 matrix + writing frf.h5.
+recepfl's import = one read of the file, structure check (delimiters, value counts) + pyuff's
+dataset 58 parser on the checked bytes + unit/sign handling, conversion to receptance, assembly
+of the 10 × 10 matrix and its magnitude check + writing frf.h5 (the input's SHA-256 from the
+bytes read).
 The baseline is ``pyuff.UFF(path).read_sets()``, the part every importer built on pyuff pays.
 """
 
@@ -93,8 +95,9 @@ def main() -> str:
         "conversion, 10×10 assembly) against `pyuff.UFF(path).read_sets()` on the same file, best of",
         "interleaved repeats; the last two columns add writing frf.h5 (store.write, uncompressed), which",
         "is what `recepfl import` does on top; the CPU column is the same pair in CPU time of the process",
-        "(all threads: the input's SHA-256 is computed in a second thread while frf.h5 is written), which a",
-        "loaded machine inflates less than the wall time. Load average beside each row (shared machine).", "",
+        "(all threads: the input's SHA-256 is computed from the bytes read, in a second thread while they",
+        "are parsed), which a loaded machine inflates less than the wall time. Load average beside each",
+        "row (shared machine).", "",
         "| file | size | pyuff read_sets | recepfl import | ratio | + frf.h5 write | ratio | CPU, import + write / pyuff | load |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows, "",
