@@ -37,9 +37,18 @@ def prepare(setup: SimSetup) -> SimSetup:
 def warm_up(setup: SimSetup, fn: float, zeta: float) -> None:
     """Compile (or load from numba's cache) the kernel the cases of ``setup`` will use, on a
     record of a few samples of the case (f_n, ζ): called before the matrix forks its workers,
-    so that they inherit the compiled code instead of each compiling or loading it again."""
+    so that they inherit the compiled code instead of each compiling or loading it again; and
+    what every case of ``setup`` shares (the hits' forces and their spectra, t, the internal
+    modes: ``setup.scratch``), so that they inherit it too instead of each making it again."""
     short = replace(setup, hammer=replace(setup.hammer, record=8 * setup.loop.dt), scratch={})
     simulate_hits(short, setup.controller(fn, zeta))
+    for scale in {1.0, setup.below_gap} - {0.0}:
+        _force_spectrum(setup, _forces(setup, scale), scale)
+    _histories(setup)
+    try:
+        _internal_modes(setup)
+    except FitError:
+        pass    # each case meets it again (run_case: no leak-aware identification)
 
 
 def _used_states(A, C) -> np.ndarray:
