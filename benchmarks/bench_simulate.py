@@ -216,8 +216,8 @@ def main() -> str:
         f"{t_matrix_np:.0f} s (ratio {t_matrix / t_matrix_np:.4f}). Diverged cases: {diverged}.",
         "",
         f"What the matrix is made of: its parts run in turn in one process, CPU time (load {load_parts:.1f}; "
-        f"{serial:.2f} s in all; the 2-worker run adds the fork and the results pickled back from the "
-        "forked worker):",
+        f"{serial:.2f} s in all; the 2-worker run adds the fork and the forked worker's results handed back: "
+        "its records through shared memory, the rest pickled):",
         "",
         "| part | CPU | share |",
         "| --- | --- | --- |",
