@@ -416,6 +416,61 @@ def test_a_failing_case_fails_the_parallel_matrix(rig, exact_dyn, monkeypatch, f
         cl.run_matrix(setup, cases, workers=2)
 
 
+def test_a_stuck_or_killed_worker_is_one_error_not_an_endless_wait(rig, exact_dyn, monkeypatch):
+    # deterministic triggers in the forked worker (the calling process holds its first case until the worker has one):
+    # a case blocked for good on an Event (as on a lock held at the fork: no CPU from then on),
+    # then a worker killed by SIGKILL (the OOM killer); before, the first waited for ever
+    import multiprocessing
+    import os
+    import signal
+    import threading
+
+    from recepfl.closedloop import matrix
+    from recepfl.forking import WorkerError
+
+    setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(), hammer=cl.HammerConfig(record=0.2)))
+    cases = [(16.0, 0.025), (16.0, 0.05), (16.0, 0.1)]
+    real, never, parent = matrix.run_case, threading.Event(), os.getpid()
+    monkeypatch.setenv("RECEPFL_WORKER_STALL", "0.5")
+    for fault, message in ((never.wait, r"has used no CPU for \d+ s while running the cases: it is stuck"),
+                           (lambda: os.kill(os.getpid(), signal.SIGKILL), r"died \(killed by signal 9 \(SIGKILL\)\)")):
+        claimed = multiprocessing.get_context("fork").Event()
+
+        def run_case(s, fn, zeta, ctl, fault=fault, claimed=claimed):
+            if os.getpid() != parent:
+                claimed.set()
+                fault()
+            claimed.wait(120)   # the calling process holds its first case until the worker has one: never all three
+            return real(s, fn, zeta, ctl)
+
+        monkeypatch.setattr(matrix, "run_case", run_case)
+        with pytest.raises(WorkerError, match=rf"^simulate: a worker process \(pid \d+\) {message}.*--workers 1"):
+            cl.run_matrix(setup, cases, workers=2)
+        assert not multiprocessing.active_children()   # stopped and reaped
+
+
+def test_a_running_thread_means_the_cases_run_here_with_a_warning(rig, exact_dyn):
+    import threading
+
+    from recepfl.errors import RecepflWarning
+
+    setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(), hammer=cl.HammerConfig(record=0.2)))
+    cases = [(16.0, 0.05), (16.0, 0.1)]
+    serial = cl.run_matrix(setup, cases, workers=1)
+    release = threading.Event()
+    holder = threading.Thread(target=release.wait, name="dask-like")
+    holder.start()
+    try:
+        with pytest.warns(RecepflWarning, match=r"simulate: 1 other thread\(s\) running in this process \(dask-like;.*"
+                                                r"the cases run in this process, one at a time"):
+            kept = cl.run_matrix(setup, cases, workers=2)
+    finally:
+        release.set()
+        holder.join()
+    for a, b in zip(serial, kept):
+        np.testing.assert_array_equal(a["x"], b["x"])
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_matrix_hands_each_case_to_on_case(rig, exact_dyn, workers):
     # on_case sees every case once with its full result; what it returns is what the list keeps

@@ -8,11 +8,13 @@ import mmap
 import multiprocessing as mp
 import os
 import queue
+import warnings
 from typing import Callable, Sequence
 
 import numpy as np
 
-from .. import control
+from .. import control, forking
+from ..errors import RecepflWarning
 from .config import SimSetup, rig_modes_hz
 from .hits import _histories, _one_blas_thread, prepare, run_case, warm_up
 
@@ -30,7 +32,9 @@ class _ForkedWorkers:
     only the small rest of a result (its spectra, summary and gains) is pickled.
     The calling process runs cases too and takes in the others' results between its own: one
     fork and one result stream fewer than a pool of ``workers`` children beside an idle parent.
-    An exception in a case is raised in the parent.
+    An exception in a case is raised in the parent; a worker that dies, hangs or ends with its
+    cases undone is one :class:`~recepfl.forking.WorkerError` line (:class:`~recepfl.forking.Watch`),
+    and a worker dies with the parent (:func:`~recepfl.forking.die_with_parent`).
     """
 
     def __init__(self, setup: SimSetup, jobs: list, workers: int):
@@ -41,6 +45,7 @@ class _ForkedWorkers:
         self.slots = _Slots(ctx, 2 * (workers - 1), setup.samples, setup.rig.n)
         self.parent = os.getpid()
         self.procs = [ctx.Process(target=self._serve, daemon=True) for _ in range(workers - 1)]
+        self.watch = forking.Watch(self.procs, "simulate", "rerun with --workers 1 (workers=1 in Python)")
 
     def _claim(self):
         """The next job nobody has taken, or None."""
@@ -50,6 +55,7 @@ class _ForkedWorkers:
         return self.jobs[j] if j < len(self.jobs) else None
 
     def _serve(self):
+        forking.die_with_parent(self.parent)
         with _one_blas_thread():
             while (job := self._claim()) is not None:
                 try:
@@ -64,21 +70,21 @@ class _ForkedWorkers:
                     return
 
     def __enter__(self):
+        self.received = self.own = 0   # results taken from the workers; cases run here
         for p in self.procs:
             p.start()
         return self
 
     def __exit__(self, *exc):
-        for p in self.procs:
-            if p.is_alive():
-                p.terminate()
-            p.join()
+        forking.stop(self.procs)   # SIGTERM, SIGKILL for one stuck in C, reaped
         self.results.close()
         self.slots.close()
 
     def _received(self, wait: bool):
         """A forked worker's (index, result) with t and f_ext put back; None when ``wait`` is
         False and none is ready."""
+        if wait:
+            self.watch.waiting()
         while True:
             try:
                 i, result, exc, slot = self.results.get(timeout=1.0) if wait else self.results.get_nowait()
@@ -86,9 +92,10 @@ class _ForkedWorkers:
             except queue.Empty:
                 if not wait:
                     return None
-                dead = [p.exitcode for p in self.procs if p.exitcode not in (None, 0)]
-                if dead:
-                    raise RuntimeError(f"a simulate worker died (exit code {dead[0]})") from None
+                self.watch.check("running the cases")
+                if self.watch.all_ended() and self.results.empty():
+                    raise self.watch.lost(len(self.jobs) - self.own - self.received, "case(s)") from None
+        self.received += 1
         if exc is not None:
             raise exc
         self.slots.take(result, slot)
@@ -103,6 +110,7 @@ class _ForkedWorkers:
         while (job := self._claim()) is not None:
             yield job[0], run_case(self.setup, job[1], job[2], job[3])
             done += 1
+            self.own += 1
             while (got := self._received(wait=False)) is not None:
                 done += 1
                 yield got
@@ -197,6 +205,10 @@ def run_matrix(setup: SimSetup, cases: Sequence[tuple[float, float]], workers: i
                 if on_done:
                     on_done(done, len(jobs))
         return results
+    if threads := forking.fork_hazard():
+        warnings.warn(forking.hazard_warning("simulate", threads, "the cases run in this process, one at a time"),
+                      RecepflWarning, stacklevel=2)
+        return run_matrix(setup, cases, 1, on_done, controllers, on_case)
     with _one_blas_thread():
         warm_up(setup, *cases[0])  # compiled once, here, before the fork
         with _ForkedWorkers(setup, _by_cost(jobs), workers) as pool:
