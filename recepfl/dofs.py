@@ -43,6 +43,14 @@ def index_of(labels, dofs, what: str = "DOF", where: str = "", error: type = Dat
     return np.asarray(index, dtype=int)
 
 
+def entry_name(symbol: str, out, inp) -> str:
+    """The name of the matrix entry (out, inp) by DOF labels: ``H13`` for one-digit labels, ``H101,205``
+    otherwise (``H111`` was both H1,11 and H11,1 on a model of DOFs 1 and 11: the report's panel
+    titles, which ``.plot(entry=…)`` looks up, named two entries alike)."""
+    out, inp = int(out), int(inp)
+    return f"{symbol}{out}{inp}" if out < 10 and inp < 10 else f"{symbol}{out},{inp}"
+
+
 def label_of(index, dofs) -> list[int]:
     """The labels of the positions ``index`` in ``dofs``."""
     dofs = np.atleast_1d(np.asarray(dofs, dtype=int))

@@ -374,3 +374,30 @@ def test_a_sweep_grid_outside_the_fitted_band_is_warned_of():
         warnings.simplefilter("error", RecepflWarning)
         recepfl.sweep(fitted, nl, amplitudes=[1e-4], freq=np.linspace(5.0, 60.0, 50))   # within: no word
         recepfl.sweep(fitted, nl, amplitudes=[1e-4])                                    # the fit's own grid
+
+
+def test_entries_of_multi_digit_labels_are_named_apart():
+    # DOFs 1 and 11: the panels of H1,11 and H11,1 were both titled "H111", and sweep.plot(entry=(11, 1))
+    # looked up the first of them
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import recepfl
+    from recepfl.api import ModalFit
+    from recepfl.api.base import in_memory
+    from recepfl.modal import ModalModel
+    from recepfl.report.figures_nonlinear import figure_sweep
+
+    M, K = np.diag([1.4, 0.9]), np.array([[4000.0, -1500.0], [-1500.0, 4300.0]])
+    exact = modal_from_mck(M, 2e-4 * K, K)
+    model = ModalModel(exact.poles, exact.residues, np.array([1, 11]))
+    fitted = ModalFit(in_memory("modal", to_datasets(model, ZD_FREQ, fit_dynamic_stiffness(ZD_FREQ, model.receptance(ZD_FREQ)))))
+    sweep = recepfl.sweep(fitted, recepfl.GapFriction(dof=11, gap=35e-6, k2=1722.6, eps=0.3954), amplitudes=[1e-4])
+    titles = [p.title for p in figure_sweep(sweep._study()).panels]
+    assert titles == ["H11", "H1,11", "H11,1", "H11,11"]    # one-digit labels as before (H13 of the paper)
+    _, ax = plt.subplots()
+    sweep.plot(ax=ax, entry=(11, 1))
+    assert ax.get_title() == "H11,1"
+    plt.close("all")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..dofs import entry_name
 from .base import StageResult, draw_spec_panel, in_memory, panel_index
 
 
@@ -102,12 +103,12 @@ class ModalFit(StageResult):
         if self.frf is None:
             spec = figure_dynamic_stiffness(self._study())
             d = int(self.dofs[0])
-            return draw_spec_panel(spec, panel_index(spec, f"Re Z{d}{d}"), ax)
+            return draw_spec_panel(spec, panel_index(spec, entry_name("Re Z", d, d)), ax)
         spec = figure_frf_fit(self._study(frf=self.frf))
         if entry is None:
             common = [d for d in self.frf.out_dofs if d in self.frf.in_dofs]
             entry = (common[0], common[0]) if common else (self.frf.out_dofs[0], self.frf.in_dofs[0])
-        return draw_spec_panel(spec, panel_index(spec, f"H{int(entry[0])}{int(entry[1])}"), ax)
+        return draw_spec_panel(spec, panel_index(spec, entry_name("H", *entry)), ax)
 
 
 def fit(frf, band=None, modes=None, *, near=None, max_order=None, tolerances=None, residuals=None,

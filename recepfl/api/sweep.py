@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..dofs import entry_name
 from .base import StageResult, dof_position, draw_spec_panel, in_memory, panel_index
 
 #: the axes of :attr:`Sweep.H`, in order
@@ -174,7 +175,7 @@ class Sweep(StageResult):
         d = self.nonlinearity.dof
         out, inp = entry or (d, d)
         spec = figure_sweep(self._study())
-        return draw_spec_panel(spec, panel_index(spec, f"H{int(out)}{int(inp)}"), ax)
+        return draw_spec_panel(spec, panel_index(spec, entry_name("H", out, inp)), ax)
 
 
 #: k2 outside this range × the fitted stiffness k_dd at the nonlinear DOF is taken as a unit slip

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..dofs import entry_name
 from ..modal import from_stored, natural_frequency_damping
 from .spec import FigureSpec, Panel, Series, _dof_index
 from .study import Study, _attr_list
@@ -64,7 +65,7 @@ def figure_frf_fit(study: Study) -> FigureSpec:
         for b, inp in enumerate(frf["frf/in_dofs"]):
             i, j = _dof_index(mdofs, out), _dof_index(mdofs, inp)
             panels.append(Panel(
-                title=f"H{int(out)}{int(inp)}", xlabel="frequency (Hz)", ylabel="|H| (m/N)", yscale="log",
+                title=entry_name("H", out, inp), xlabel="frequency (Hz)", ylabel="|H| (m/N)", yscale="log",
                 legend=(a == 0 and b == 0), series=[
                     Series(f"measured_{out}_{inp}", freq, np.abs(H[:, a, b]), "measured", {"color": "k", "lw": 1.2}),
                     Series(f"synthesised_{out}_{inp}", freq, np.abs(syn[:, i, j]), "synthesised, eq (2)",
@@ -142,7 +143,7 @@ def figure_dynamic_stiffness(study: Study) -> FigureSpec:
                     fit = (k - omega**2 * m) + 1j * omega * c
                     series.append(Series(f"{label[:2].lower()}_fit_{key}", freq, part(fit), "m s² + c s + k fit",
                                          {"color": "C0", "ls": ":", "lw": 1.5}))
-                panels.append(Panel(f"{label}{mdofs[i]}{mdofs[j]}", "frequency (Hz)", f"{label} (N/m)",
+                panels.append(Panel(entry_name(label, mdofs[i], mdofs[j]), "frequency (Hz)", f"{label} (N/m)",
                                     series, legend=(label == "Re Z" and i == rows[0] and j == 0)))
     return FigureSpec("fig06_dynamic_stiffness", "Figure 6", "Inverse receptances (dynamic stiffness)",
                       "Real and imaginary parts of Z = H⁻¹ on the actuated row(s), with the least-squares "

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..dofs import entry_name
 from ..modal import from_stored
 from ..steppedsine import SteppedSineResult, stored_check
 from .spec import AMPLITUDE_AXIS, MAX_AMPLITUDE_CURVES, FigureSpec, Panel, Series, _family_colour, _log_position, _subset
@@ -20,7 +21,7 @@ def _family_over_amplitude(name, paper, title, caption, freq, amplitude, H, dofs
         for j, dj in enumerate(dofs):
             series = [Series(f"{symbol}_{int(di)}{int(dj)}_X{a}", freq, np.abs(H[a, :, i, j]),
                              f"X = {1e3 * amplitude[a]:.3g} mm", _family_colour(position[a])) for a in chosen]
-            panels.append(Panel(f"{symbol}{int(di)}{int(dj)}", "frequency (Hz)", f"|{symbol}| (m/N)", series,
+            panels.append(Panel(entry_name(symbol, di, dj), "frequency (Hz)", f"|{symbol}| (m/N)", series,
                                 yscale="log", legend=False))
     return FigureSpec(name, paper, title, caption, panels, ncols=len(dofs),
                       colorbar={"label": AMPLITUDE_AXIS, "vmin": 1e3 * amplitude.min(),
