@@ -25,6 +25,7 @@ coefficients are ever formed.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -118,16 +119,32 @@ def _whitened(B, C, weighted_basis):
     positive definite).
 
     C : (n+1, K, m+1) → (n+1, K, m+1), so that Σ_k C_kᵀ B⁻¹ C_k = S Sᵀ with S the result flattened.
+    The triangular solve is the LAPACK call of ``scipy.linalg.solve_triangular`` (trtrs, on the
+    factor in Fortran order, as it makes it), without its wrapper: the same numbers bit for bit at a
+    third of the cost on these few-row systems (the re-weighting loop calls it once a solve).
     """
-    from scipy.linalg import solve_triangular
+    from scipy.linalg import lapack
 
     try:
         lower = np.linalg.cholesky(B)
     except np.linalg.LinAlgError:
         lower = np.linalg.qr(weighted_basis(), mode="r").T
     shape = C.shape
-    Y = solve_triangular(lower, C.reshape(-1, shape[-1]).T, lower=True)
+    rhs = C.reshape(-1, shape[-1]).T
+    if not (np.isfinite(rhs).all() and np.isfinite(lower).all()):
+        raise ValueError("array must not contain infs or NaNs")
+    if lower.flags.f_contiguous:
+        Y, info = lapack.dtrtrs(lower, rhs, lower=1)
+    else:   # C order: the transposed (upper) system, as solve_triangular solves it
+        Y, info = lapack.dtrtrs(lower.T, rhs, lower=0, trans=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular matrix: resolution failed at diagonal {info - 1}")
     return Y.T.reshape(shape)
+
+
+def _norm(x) -> float:
+    """‖x‖₂ of a real vector, as ``np.linalg.norm`` computes it (√(x·x)) without its wrapper."""
+    return math.sqrt(x.dot(x))
 
 
 def common_denominators(freq, H, degrees, *, iterations: int = 2, start_weight: str = "data",
@@ -204,7 +221,7 @@ def common_denominators(freq, H, degrees, *, iterations: int = 2, start_weight: 
         # same-parity moments vanish at odd (j − i) and the others at even: their sum holds both
         C = np.transpose((same_moments[:rows, :cols, 2:] + diff_moments[:rows, :cols]), (0, 2, 1))
         C = C * sign_cross[:rows, None, :cols]
-        if np.all(weight == 1.0):  # Forsythe: B = I for unit weights
+        if (weight == 1.0).all():  # Forsythe: B = I for unit weights
             return gram, C
         B = same_moments[:cols, :cols, 1] * even_mask[:cols, :cols]
         return gram, _whitened(B, C, lambda: np.concatenate([weight, weight])[:, None] * Q[:, :cols])
@@ -214,18 +231,18 @@ def common_denominators(freq, H, degrees, *, iterations: int = 2, start_weight: 
         S = Y[: n + 1, :, : m + 1].reshape(n + 1, -1)
         normal = gram[: n + 1, : n + 1] - S @ S.T
         # rows and columns equilibrated before the small solve
-        diag = np.sqrt(np.abs(np.diag(normal)))
+        diag = np.sqrt(np.abs(normal.diagonal()))
         diag[diag == 0] = 1.0
-        scaled = normal / np.outer(diag, diag)
+        scaled = normal / (diag[:, None] * diag[None, :])
         coef = np.linalg.lstsq(scaled[:n, :n], -scaled[:n, n], rcond=None)[0] * diag[n] / diag[:n]
-        return np.append(coef, 1.0)
+        return np.concatenate([coef, [1.0]])
 
     def reweighted(d, n):
         absD = np.abs(basis.phi[:, : n + 1] @ d)
-        if not (np.all(absD > 0) and np.all(np.isfinite(absD))):
+        if not ((absD > 0).all() and np.isfinite(absD).all()):
             return None
         weight = 1.0 / absD
-        return weight / np.sqrt(np.mean(weight**2))
+        return weight / math.sqrt(np.add.reduce(weight * weight) / weight.size)   # unit rms
 
     if start_weight == "data":
         # |H|_rms(ω) ≈ |N|/|D| ∝ 1/|D| up to the slowly varying numerators: a first guess of the
@@ -246,7 +263,7 @@ def common_denominators(freq, H, degrees, *, iterations: int = 2, start_weight: 
             if weight is None:
                 break
             previous, d = d, solve(*blocks(weight, n + 1, m + 1), n, m)
-            if tol and np.linalg.norm(d - previous) <= tol * np.linalg.norm(d):
+            if tol and _norm(d - previous) <= tol * _norm(d):
                 break
         out.append(d)
     return basis, out

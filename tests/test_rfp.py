@@ -70,6 +70,30 @@ def test_denominator_roots_of_a_known_polynomial():
     assert_poles_close(roots[roots.imag > 0], [lam, mu], rtol=1e-10)
 
 
+def test_whitened_solve_is_solve_triangular_bit_for_bit():
+    # ratfit calls LAPACK's trtrs as scipy.linalg.solve_triangular does, without its wrapper: the
+    # same numbers bit for bit on the Cholesky factor (C order) and on the QR fallback's (Fortran
+    # order, when B is not positive definite), and non-finite moments refused as solve_triangular does
+    from scipy.linalg import solve_triangular
+
+    from recepfl.ratfit import _whitened
+
+    rng = np.random.default_rng(3)
+    Qw = rng.standard_normal((40, 5))
+    C = rng.standard_normal((3, 2, 5))   # (n+1, K, m+1): B is (m+1, m+1)
+    rhs = C.reshape(-1, 5).T
+    B = Qw.T @ Qw
+    expected = solve_triangular(np.linalg.cholesky(B), rhs, lower=True).T.reshape(C.shape)
+    assert np.array_equal(_whitened(B, C, lambda: Qw), expected)
+    indefinite = B - 2 * np.linalg.eigvalsh(B).max() * np.eye(5)
+    lower = np.linalg.qr(Qw, mode="r").T
+    assert lower.flags.f_contiguous
+    expected = solve_triangular(lower, rhs, lower=True).T.reshape(C.shape)
+    assert np.array_equal(_whitened(indefinite, C, lambda: Qw), expected)
+    with pytest.raises(ValueError, match="infs or NaNs"):
+        _whitened(B, np.where(C > 1.0, np.nan, C), lambda: Qw)
+
+
 def test_global_rfp_exact_order_recovers_poles(rig, exact_modal):
     sel = (FREQ >= BAND[0]) & (FREQ <= BAND[1])
     orders = global_rfp(FREQ[sel], column(rig)[sel, :, 0], [3])
