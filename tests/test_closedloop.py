@@ -63,7 +63,9 @@ def test_rational_fit_recovers_three_modes(exact_modal):
     H = exact_modal.receptance(freq)[:, 0, 0]
     poles = cl.fit_common_poles(freq, H[:, None], 6)
     poles = np.sort_complex(poles[poles.imag > 0])
-    np.testing.assert_allclose(poles, np.sort_complex(exact_modal.poles), rtol=1e-7)
+    # the fit's round-off floor on these exact data is 0.5–2e-7 for the 17.7 Hz pole (20, 40 or
+    # 100 iterations give 1.1e-7, 0.6e-7, 1.8e-7 on an AMD EPYC; below 1e-7 on an Intel core)
+    np.testing.assert_allclose(poles, np.sort_complex(exact_modal.poles), rtol=5e-7)
 
 
 def test_leak_aware_fit_against_one_mode_fit():
