@@ -7,10 +7,10 @@ inputs) stays held in the child for ever, and the child hangs when it needs it. 
 
 * :func:`fork_hazard` names the other threads alive in this process (a Dask client or an
   in-process cluster, a user's thread); the callers then run in this process with one warning
-  line instead of forking. An idle worker of a ``concurrent.futures`` thread pool (Dask's
-  offload thread, which outlives every client; ``store.writing``'s SHA-256 thread once its
-  hashes are done) holds no lock and does not count; a busy one is given
-  :data:`SETTLE_SECONDS` to become idle.
+  line instead of forking. tqdm's monitor thread (it sleeps) does not count, nor does an idle
+  worker of a ``concurrent.futures`` thread pool (Dask's offload thread, which outlives every
+  client; ``store.writing``'s SHA-256 thread once its hashes are done): neither holds a lock;
+  a busy pool worker is given :data:`SETTLE_SECONDS` to become idle.
 * :class:`Watch` is every wait on the children: a child that died (a signal, the OOM killer),
   that ended with work outstanding, or that used no CPU for :func:`stall_seconds` while the
   parent waited for it (blocked for good) is stopped and becomes one :class:`WorkerError` line
@@ -65,14 +65,21 @@ def _idle_pool_worker(frame) -> bool:
     return "work_queue.get(block=True)" in linecache.getline(code.co_filename, frame.f_lineno)
 
 
+def _progress_monitor(thread: threading.Thread) -> bool:
+    """True for tqdm's monitor thread (``tqdm._monitor.TMonitor``, started by any tqdm bar, e.g.
+    sdypy-EMA's, and alive until the interpreter ends): it sleeps, and takes only tqdm's own lock,
+    which no forked worker of ours uses."""
+    return type(thread).__name__ == "TMonitor" and type(thread).__module__.startswith("tqdm")
+
+
 def other_threads() -> list[str]:
     """The names of the Python threads of this process other than the calling one, idle
-    thread-pool workers left out."""
+    thread-pool workers and tqdm's monitor left out."""
     me = threading.get_ident()
     frames = sys._current_frames()
     busy = []
     for thread in threading.enumerate():
-        if thread.ident == me or thread.ident is None:
+        if thread.ident == me or thread.ident is None or _progress_monitor(thread):
             continue
         frame = frames.get(thread.ident)
         if frame is not None and _idle_pool_worker(frame):

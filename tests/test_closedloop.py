@@ -434,6 +434,9 @@ def test_a_stuck_or_killed_worker_is_one_error_not_an_endless_wait(rig, exact_dy
     cases = [(16.0, 0.025), (16.0, 0.05), (16.0, 0.1)]
     real, never, parent = matrix.run_case, threading.Event(), os.getpid()
     monkeypatch.setenv("RECEPFL_WORKER_STALL", "0.5")
+    from recepfl import forking
+
+    monkeypatch.setattr(forking, "fork_hazard", lambda *args, **kwargs: [])   # forked whatever threads earlier tests left
     for fault, message in ((never.wait, r"has used no CPU for \d+ s while running the cases: it is stuck"),
                            (lambda: os.kill(os.getpid(), signal.SIGKILL), r"died \(killed by signal 9 \(SIGKILL\)\)")):
         claimed = multiprocessing.get_context("fork").Event()

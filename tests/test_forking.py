@@ -80,6 +80,19 @@ def test_children_that_end_with_work_undone_are_an_error():
         list(jobs.results())
 
 
+def test_tqdms_monitor_thread_is_no_fork_hazard():
+    # any tqdm bar (sdypy-EMA's fits draw them) starts tqdm's monitor thread, alive until the
+    # interpreter ends: it made simulate and the report run in-process, one at a time
+    import io
+
+    from tqdm import tqdm
+
+    with tqdm(total=1, file=io.StringIO(), mininterval=0) as bar:
+        bar.update()
+    assert tqdm.monitor is not None and tqdm.monitor.is_alive()
+    assert forking.fork_hazard(settle=0) == []
+
+
 def test_a_running_thread_is_a_fork_hazard_an_idle_pool_worker_is_not():
     assert forking.fork_hazard(settle=0) == []
     with ThreadPoolExecutor(1, thread_name_prefix="idle-pool") as pool:
