@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import datetime
 import importlib.util
+import os
 import platform
 import re
 import sys
@@ -27,6 +28,18 @@ def _load(name: str):
     return module
 
 
+def _cpu() -> str:
+    """The CPU's model name and the cores this process may use (the figures depend on both)."""
+    model = platform.processor() or "CPU"
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), model)
+    except OSError:
+        pass
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"{model}, {cores} cores"
+
+
 def main(argv: list[str]) -> int:
     available = sorted(p.stem[len("bench_"):] for p in HERE.glob("bench_*.py"))
     chosen = argv or available
@@ -39,7 +52,7 @@ def main(argv: list[str]) -> int:
         print(f"== benchmark {name}", file=sys.stderr)
         text = _load(name).main().rstrip() + "\n"
         stamp = datetime.date.today().isoformat()
-        sections[name] = f"{text}\n_run {stamp} on {platform.machine()}, {platform.python_version()}_\n"
+        sections[name] = f"{text}\n_run {stamp} on {platform.machine()} ({_cpu()}), {platform.python_version()}_\n"
         print(text)
     body = ["# Benchmark results", "",
             "Ratios against a baseline timed in the same process (machines here are small and noisy:",
