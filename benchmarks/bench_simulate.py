@@ -157,17 +157,25 @@ def main() -> str:
     err = float(np.abs(x_kernel[:window_ivp] - ref["x"]).max() / np.abs(x_kernel[:window_ivp]).max())
 
     matrix = cl.load_matrix(ROOT / "pipelines" / "test_matrix.toml")
-    full = cl.prepare(cl.SimSetup(rig, dyn, control.LoopConfig()))
     workers = cl.default_workers()
-    cpu0 = os.times()
-    load_matrix = load()
-    start = time.perf_counter()
-    results = cl.run_matrix(full, matrix, workers=workers)
-    t_matrix = time.perf_counter() - start
-    cpu1 = os.times()
-    cpu_self = sum(getattr(cpu1, a) - getattr(cpu0, a) for a in ("user", "system"))
-    cpu_children = sum(getattr(cpu1, a) - getattr(cpu0, a) for a in ("children_user", "children_system"))
-    cpu = cpu_self + cpu_children
+
+    def timed_matrix():
+        """(wall s, CPU s here, CPU s in the forked workers, results, load) of the matrix on a
+        freshly prepared setup (nothing of an earlier run's shared data kept)."""
+        setup = cl.prepare(cl.SimSetup(rig, dyn, control.LoopConfig()))
+        cpu0, load0, start = os.times(), load(), time.perf_counter()
+        out = cl.run_matrix(setup, matrix, workers=workers)
+        wall, cpu1 = time.perf_counter() - start, os.times()
+        mine = sum(getattr(cpu1, a) - getattr(cpu0, a) for a in ("user", "system"))
+        forked = sum(getattr(cpu1, a) - getattr(cpu0, a) for a in ("children_user", "children_system"))
+        return wall, mine, forked, out, load0
+
+    # the first run in this process loads the full setup's kernels from numba's cache and grows
+    # the heap; the runs after it are what a second simulate call in a notebook costs
+    t_first, cpu_first_self, cpu_first_children, results, load_first = timed_matrix()
+    t_matrix, cpu_self, cpu_children, _, load_matrix = min((timed_matrix() for _ in range(2)), key=lambda r: r[0])
+    cpu, cpu_first = cpu_self + cpu_children, cpu_first_self + cpu_first_children
+    full = cl.prepare(cl.SimSetup(rig, dyn, control.LoopConfig()))
     hits = len(full.hammer.peak_forces)
     total_steps = len(matrix) * hits * full.samples
     t_matrix_np = t_np / steps * total_steps
@@ -209,9 +217,12 @@ def main() -> str:
         "",
         f"Whole test matrix: {len(matrix)} cases × {hits} hits × {full.hammer.record:g} s "
         f"({total_steps:.2e} steps) with H1 and fits, {workers} worker(s) on {os.cpu_count()} cores: "
-        f"**{t_matrix:.2f} s** wall, {cpu:.2f} s CPU (aim ≤ 1 s wall at low load; numba compile excluded, "
+        f"**{t_matrix:.2f} s** wall, {cpu:.2f} s CPU, the better of two runs after a first one in this process "
+        f"(aim ≤ 1 s wall at low load; numba compile excluded, "
         f"kernels compiled before the fork; the calling process is one of the workers: {cpu_self:.2f} s CPU there, "
-        f"{cpu_children:.2f} s in the forked one(s); load average {load_matrix:.1f}); "
+        f"{cpu_children:.2f} s in the forked one(s); load average {load_matrix:.1f}). The first run in this process, "
+        f"which also loads the full setup's kernels from numba's cache: **{t_first:.2f} s** wall, {cpu_first:.2f} s "
+        f"CPU ({cpu_first_self:.2f} + {cpu_first_children:.2f} s; load {load_first:.1f}); "
         "the numpy-stepped loop would take "
         f"{t_matrix_np:.0f} s (ratio {t_matrix / t_matrix_np:.4f}). Diverged cases: {diverged}.",
         "",
