@@ -143,9 +143,9 @@ class Watch:
 
     :meth:`check` is called between short waits (≈ 1 s): it raises :class:`WorkerError` when a
     child died with a non-zero exit code or by a signal, or when a child that has not ended has
-    used no CPU for :func:`stall_seconds` of waiting; :meth:`progress` (a result came) restarts
-    the clocks, and so does the start of every wait (:meth:`waiting`): time the parent spends on
-    its own work, with a child blocked on a full pipe, is not a stall.
+    used no CPU for :func:`stall_seconds` of waiting; the start of every wait (:meth:`waiting`,
+    called again after each result) restarts the clocks: time the parent spends on its own work,
+    with a child blocked on a full pipe, is not a stall.
     """
 
     def __init__(self, procs, command: str, advice: str):
@@ -157,8 +157,6 @@ class Watch:
         """The parent starts waiting (or got a result): every child's clock starts now."""
         now = time.monotonic()
         self._cpu = {p.pid: (cpu_ticks(p.pid), now) for p in self.procs if p.pid is not None}
-
-    progress = waiting
 
     def check(self, what: str = "") -> None:
         """Raise :class:`WorkerError` for a dead or stalled child (``what``: the work outstanding)."""
@@ -200,6 +198,21 @@ def _signal_name(number: int) -> str:
         return "unknown"
 
 
+class Claims:
+    """The indices 0 … ``count`` − 1, each handed out once across the processes forked after it
+    is made (a counter in shared memory): :meth:`next` is the next index nobody has taken, or
+    None when all are."""
+
+    def __init__(self, ctx, count: int):
+        self._next, self.count = ctx.Value("l", 0), count
+
+    def next(self) -> int | None:
+        with self._next.get_lock():
+            j = self._next.value
+            self._next.value += 1
+        return j if j < self.count else None
+
+
 def stop(procs) -> None:
     """Terminate the children still running (SIGTERM, then SIGKILL after 5 s) and reap them all."""
     for p in procs:
@@ -227,21 +240,15 @@ class ForkedJobs:
 
         ctx = mp.get_context("fork")
         self.fn, self.items = fn, list(items)
-        self.next = ctx.Value("l", 0)
+        self.claims = Claims(ctx, len(self.items))
         self.queue = ctx.SimpleQueue()   # no feeder thread: a child's put is done when it returns
         self.parent = os.getpid()
         self.procs = [ctx.Process(target=self._serve, daemon=True) for _ in range(max(1, workers))]
         self.watch = Watch(self.procs, command, advice)
 
-    def _claim(self) -> int | None:
-        with self.next.get_lock():
-            j = self.next.value
-            self.next.value += 1
-        return j if j < len(self.items) else None
-
     def _serve(self) -> None:
         die_with_parent(self.parent)
-        while (j := self._claim()) is not None:
+        while (j := self.claims.next()) is not None:
             try:
                 self.queue.put((j, self.fn(self.items[j]), None))
             except BaseException as exc:  # sent back, raised in the parent

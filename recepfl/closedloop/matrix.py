@@ -40,7 +40,7 @@ class _ForkedWorkers:
     def __init__(self, setup: SimSetup, jobs: list, workers: int):
         ctx = mp.get_context("fork")
         self.setup, self.jobs = setup, jobs
-        self.next = ctx.Value("l", 0)
+        self.claims = forking.Claims(ctx, len(jobs))
         self.results = ctx.Queue()
         self.slots = _Slots(ctx, 2 * (workers - 1), setup.samples, setup.rig.n)
         self.parent = os.getpid()
@@ -49,10 +49,8 @@ class _ForkedWorkers:
 
     def _claim(self):
         """The next job nobody has taken, or None."""
-        with self.next.get_lock():
-            j = self.next.value
-            self.next.value += 1
-        return self.jobs[j] if j < len(self.jobs) else None
+        j = self.claims.next()
+        return None if j is None else self.jobs[j]
 
     def _serve(self):
         forking.die_with_parent(self.parent)
