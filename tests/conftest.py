@@ -1,5 +1,7 @@
 """Shared fixtures: the reference rig and its exact modal model."""
 
+import contextlib
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +12,20 @@ PIPELINES = ROOT / "pipelines"
 SAMPLE_DATA = ROOT / "sample_data"
 SHARED = ROOT.parent / "shared"
 REAL_UFF = SHARED / "real_uff"
+
+
+@contextlib.contextmanager
+def thread_running(name: str):
+    """A thread named ``name`` alive (blocked on an Event) for the duration of the block, as a
+    Dask client's or a user's thread would be; joined on leaving."""
+    release = threading.Event()
+    holder = threading.Thread(target=release.wait, name=name)
+    holder.start()
+    try:
+        yield holder
+    finally:
+        release.set()
+        holder.join()
 
 
 @pytest.fixture(scope="session")

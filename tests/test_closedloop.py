@@ -455,23 +455,16 @@ def test_a_stuck_or_killed_worker_is_one_error_not_an_endless_wait(rig, exact_dy
 
 
 def test_a_running_thread_means_the_cases_run_here_with_a_warning(rig, exact_dyn):
-    import threading
-
+    from conftest import thread_running
     from recepfl.errors import RecepflWarning
 
     setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(), hammer=cl.HammerConfig(record=0.2)))
     cases = [(16.0, 0.05), (16.0, 0.1)]
     serial = cl.run_matrix(setup, cases, workers=1)
-    release = threading.Event()
-    holder = threading.Thread(target=release.wait, name="dask-like")
-    holder.start()
-    try:
-        with pytest.warns(RecepflWarning, match=r"simulate: 1 other thread\(s\) running in this process \(dask-like;.*"
-                                                r"the cases run in this process, one at a time"):
-            kept = cl.run_matrix(setup, cases, workers=2)
-    finally:
-        release.set()
-        holder.join()
+    with thread_running("dask-like"), \
+            pytest.warns(RecepflWarning, match=r"simulate: 1 other thread\(s\) running in this process \(dask-like;.*"
+                                               r"the cases run in this process, one at a time"):
+        kept = cl.run_matrix(setup, cases, workers=2)
     for a, b in zip(serial, kept):
         np.testing.assert_array_equal(a["x"], b["x"])
 

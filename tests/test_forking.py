@@ -18,7 +18,7 @@ import pytest
 from recepfl import forking
 from recepfl.forking import ForkedJobs, WorkerError
 
-from conftest import ROOT
+from conftest import ROOT, thread_running
 
 
 def _square(x):
@@ -106,14 +106,8 @@ def test_a_running_thread_is_a_fork_hazard_an_idle_pool_worker_is_not():
         finally:
             release.set()
             busy.result()
-    holder = threading.Thread(target=release.wait, name="lock-holder")
-    release.clear()
-    holder.start()
-    try:
+    with thread_running("lock-holder"):
         assert forking.fork_hazard(settle=0) == ["lock-holder"]
-    finally:
-        release.set()
-        holder.join()
 
 
 def test_the_stall_wait_is_checked(monkeypatch):

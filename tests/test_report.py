@@ -648,19 +648,12 @@ def test_a_stuck_figure_worker_is_one_error_and_no_report(study_dir, tmp_path, m
 
 
 def test_a_running_thread_means_the_figures_are_drawn_here_with_a_warning(study_dir, written, tmp_path):
-    import threading
-
+    from conftest import thread_running
     from recepfl.errors import RecepflWarning
 
-    release = threading.Event()
-    holder = threading.Thread(target=release.wait, name="user-thread")
-    holder.start()
-    try:
-        with pytest.warns(RecepflWarning, match=r"report: 1 other thread\(s\) running in this process \(user-thread;"
-                                                r".*the figures are drawn in this process"):
-            result = report.write_report(study_dir, tmp_path / "report", workers=2)
-    finally:
-        release.set()
-        holder.join()
+    with thread_running("user-thread"), \
+            pytest.warns(RecepflWarning, match=r"report: 1 other thread\(s\) running in this process \(user-thread;"
+                                               r".*the figures are drawn in this process"):
+        result = report.write_report(study_dir, tmp_path / "report", workers=2)
     assert result.figures == written.figures
     assert sorted(p.name for p in (tmp_path / "report").glob("*.png")) == sorted(f"{f}.png" for f in written.figures)
