@@ -145,8 +145,19 @@ def check_text_output(path: str | os.PathLike, head: str, inputs: Iterable[str |
 # ---------------------------------------------------------------------------------------------
 # temporaries
 # ---------------------------------------------------------------------------------------------
+#: what follows ``.NAME`` in a temporary's name: ``.<pid>.<random>[.old].tmp``
+_TMP_TAIL = r"\.(\d+)\.[A-Za-z0-9_]+(?:\.old)?\.tmp"
+
+
 def _tmp_pattern(name: str) -> re.Pattern:
-    return re.compile(rf"\.{re.escape(name)}\.(\d+)\.[A-Za-z0-9_]+(?:\.old)?\.tmp")
+    return re.compile(rf"\.{re.escape(name)}{_TMP_TAIL}")
+
+
+def temporary_of(path: Path) -> tuple[Path, int] | None:
+    """(the output it becomes, the pid of the run writing it) when ``path`` is the name of a run's
+    temporary ``.NAME.<pid>.<random>.tmp``; None for any other name."""
+    match = re.fullmatch(rf"\.(.+){_TMP_TAIL}", path.name)
+    return None if match is None else (path.with_name(match[1]), int(match[2]))
 
 
 def _alive(pid: int) -> bool:

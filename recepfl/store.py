@@ -474,18 +474,16 @@ PRODUCERS = {"frf": "recepfl import", "modal": "recepfl fit", "sweep": "recepfl 
 def _refuse_temporary(path: Path) -> None:
     """Refuse the temporary ``.NAME.<pid>.<random>.tmp`` of a run (:func:`recepfl.outputs.atomic_file`):
     a file still being written, or the remains of a killed run — neither is a checked stage file."""
-    import re
+    from .outputs import _alive, temporary_of
 
-    match = re.fullmatch(r"\.(.+)\.(\d+)\.[A-Za-z0-9_]+(?:\.old)?\.tmp", path.name)
-    if match is None:
+    found = temporary_of(path)
+    if found is None:
         return
-    from .outputs import _alive
-
-    target = path.with_name(match[1])
-    if _alive(int(match[2])):
-        raise InputFileError(f"{path}: the temporary file of a recepfl run still writing it (process {match[2]}), "
+    target, pid = found
+    if _alive(pid):
+        raise InputFileError(f"{path}: the temporary file of a recepfl run still writing it (process {pid}), "
                              f"not a stage file: read {target} once that run has finished")
-    raise InputFileError(f"{path}: the temporary file of a recepfl run that was killed (process {match[2]}), not a "
+    raise InputFileError(f"{path}: the temporary file of a recepfl run that was killed (process {pid}), not a "
                          f"stage file: rerun the stage that writes {target}")
 
 
