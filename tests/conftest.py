@@ -10,7 +10,32 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PIPELINES = ROOT / "pipelines"
 SAMPLE_DATA = ROOT / "sample_data"
-SHARED = ROOT.parent / "shared"
+
+
+def _shared_folder() -> Path:
+    """The project's ``shared/`` folder (the paper, the real measurements): ``RECEPFL_SHARED``
+    when set, else ``../shared`` beside this checkout (or beside its parent: a git worktree one
+    level deeper), else beside the repository it was cloned from (a ``git clone`` into /tmp keeps its origin); the tests that read it fail when none holds it."""
+    import os
+    import subprocess
+
+    if os.environ.get("RECEPFL_SHARED"):
+        return Path(os.environ["RECEPFL_SHARED"])
+    beside = ROOT.parent / "shared"
+    for folder in (beside, ROOT.parent.parent / "shared"):   # a git worktree one level deeper (wt/<name>)
+        if folder.is_dir():
+            return folder
+    try:
+        origin = subprocess.run(["git", "-C", str(ROOT), "remote", "get-url", "origin"], capture_output=True,
+                                text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        origin = ""
+    if origin and Path(origin).is_dir() and (Path(origin).resolve().parent / "shared").is_dir():
+        return Path(origin).resolve().parent / "shared"
+    return beside
+
+
+SHARED = _shared_folder()
 REAL_UFF = SHARED / "real_uff"
 
 

@@ -13,12 +13,7 @@ from recepfl.cli import main
 from recepfl.errors import DataError, InputFileError
 from recepfl.rig import receptance_mck
 
-from conftest import PIPELINES, REAL_UFF, ROOT, SAMPLE_DATA
-
-# conftest's REAL_UFF is ../shared/real_uff beside the clone; a git worktree one level deeper
-# (wt/<name>) finds the folder two levels up
-if not REAL_UFF.exists() and (ROOT.parent.parent / "shared" / "real_uff").exists():
-    REAL_UFF = ROOT.parent.parent / "shared" / "real_uff"
+from conftest import PIPELINES, REAL_UFF, SAMPLE_DATA
 
 RIG_TOML = PIPELINES / "gap_rig.toml"
 

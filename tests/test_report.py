@@ -15,7 +15,7 @@ import pytest
 from click.testing import CliRunner
 
 import contract_fixtures as cf
-from conftest import ROOT
+from conftest import ROOT, SHARED
 from recepfl import report
 from recepfl.report.figures_zerodyn import _study_gap
 from recepfl.cli import main
@@ -448,9 +448,7 @@ def test_paper_quotes_are_the_papers_words():
     """Every quoted fragment of PAPER_FIG13 is in the paper's section 6 (LaTeX math and % spacing normalised)."""
     import re
 
-    paper = ROOT.parent.parent / "shared" / "paper" / "000_e720040f573aa304.txt"
-    if not paper.is_file():
-        paper = ROOT.parent / "shared" / "paper" / "000_e720040f573aa304.txt"
+    paper = SHARED / "paper" / "000_e720040f573aa304.txt"
     assert paper.is_file(), "the paper text ../shared/paper/ is beside every clone"
     text = paper.read_text().replace("$", "").replace("\\zeta", "ζ").replace("\\%", "%")
     text = re.sub(r"(\d)%", r"\1 %", text)
