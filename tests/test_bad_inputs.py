@@ -18,7 +18,6 @@ import pytest
 from click.testing import CliRunner
 
 import contract_fixtures as cf
-from recepfl import io, store
 from recepfl.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]

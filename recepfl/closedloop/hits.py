@@ -119,6 +119,11 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
     n = setup.rig.n
     T = setup.samples
     forces = _forces(setup, scale) if reuse else setup.forces(scale)
+    # the kernels always read the forces through a read-only view: a writable array is another
+    # numba type, and a second compiled copy of each kernel (≈ 4 s CPU in every simulate stage
+    # after the warm-up, which calls without ``reuse``)
+    kernel_forces = forces.view()
+    kernel_forces.setflags(write=False)
     hits = forces.shape[0]
     sampled_kernel, continuous_kernel = kernels()
     tokens = size_tokens(n)  # the rig size as compile-time constants of the kernels
@@ -138,7 +143,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
         for h in range(hits):
             y = np.zeros((T, 2 * n))
             region = _region(plant, np.zeros(2 * n))
-            steps[h] = continuous_kernel(plant, region, forces[h], setup.hammer.dof, loop.dt, DIVERGENCE_BOUND, y,
+            steps[h] = continuous_kernel(plant, region, kernel_forces[h], setup.hammer.dof, loop.dt, DIVERGENCE_BOUND, y,
                                          forced_dofs(setup.hammer.dof), *tokens)
             x[h] = y[:, :n]
             if gains is not None:
@@ -165,7 +170,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
             noise = (rng.normal(0.0, setup.sensors.noise_rms, (T, n)) if setup.sensors.noise_rms > 0
                      else np.zeros((1, n)))
             region = _region(setup.plant, np.zeros(2 * n))
-            common = (setup.plant, region, forces[h], setup.hammer.dof, actuated)
+            common = (setup.plant, region, kernel_forces[h], setup.hammer.dof, actuated)
             tail = (controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h],
                     forced_dofs(setup.hammer.dof, actuated), *tokens, (0,) * actuated.size)
             if static:

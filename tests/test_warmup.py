@@ -1,0 +1,73 @@
+"""``python -m recepfl.closedloop.warmup``: the kernels it compiles are the ones the stages run.
+
+make report runs the warm-up in a job of its own and the simulate and synth stages after it load
+the kernels from numba's cache. A kernel argument of another numba type in a stage (a read-only
+array where the warm-up passed a writable one, another tuple length …) is a second compiled copy
+of that kernel, compiled again in the stage (≈ 4 s of CPU each): the study's stages, after
+``warm(rig)``, must add no signature to any dispatcher of recepfl.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+from click.testing import CliRunner
+
+from conftest import PIPELINES, SAMPLE_DATA
+from recepfl.cli import main
+from recepfl.closedloop.warmup import warm
+from recepfl.study import load_study, stage_arguments
+
+
+def _signatures() -> dict[str, int]:
+    """Each numba dispatcher of the loaded recepfl modules: its number of compiled signatures."""
+    from numba.core.dispatcher import Dispatcher
+
+    found = {}
+    for name, module in list(sys.modules.items()):
+        if name.startswith("recepfl") and module is not None:
+            for attr, value in vars(module).items():
+                if isinstance(value, Dispatcher):
+                    found[f"{value.py_func.__module__}.{value.py_func.__qualname__}"] = len(value.signatures)
+    return found
+
+
+def _one_case(args: list[str]) -> list[str]:
+    """The stage's options with one case of the matrix on one worker (no fork: one process)."""
+    out, skip = [], False
+    for arg in args:
+        if skip:
+            skip = False
+            continue
+        if arg in ("--matrix", "--workers"):
+            skip = True
+            continue
+        out.append(arg)
+    return out + ["--fn", "16", "--zeta", "0.1", "--workers", "1"]
+
+
+@pytest.mark.slow
+def test_stages_after_the_warm_up_compile_nothing(tmp_path, rig):
+    runner = CliRunner()
+    frf, modal = tmp_path / "frf.h5", tmp_path / "modal.h5"
+    study = load_study(PIPELINES / "study.toml")
+    for stage, out in (("import", frf), ("fit", modal)):
+        extra = [] if stage == "import" else [str(frf)]
+        args = [a.replace("sample_data/", f"{SAMPLE_DATA}/") for a in stage_arguments(study, stage)]
+        res = runner.invoke(main, [stage, *args, *extra, "-o", str(out)])
+        assert res.exit_code == 0, res.output
+    warm(rig)
+    before = _signatures()
+    assert any("_static_kernel" in k for k in before), before
+    for stage in ("simulate", "simulate_loop", "simulate_compensated"):
+        args = [a.replace("pipelines/", f"{PIPELINES}/") for a in stage_arguments(study, stage)]
+        res = runner.invoke(main, ["simulate", *_one_case(args), "--controller", str(modal),
+                                   "-o", str(tmp_path / f"{stage}.h5")])
+        assert res.exit_code == 0, res.output
+    args = [a.replace("pipelines/", f"{PIPELINES}/") for a in stage_arguments(study, "synth_stepped")]
+    res = runner.invoke(main, ["synth", *args, "-o", str(tmp_path / "stepped")])
+    assert res.exit_code == 0, res.output
+    after = _signatures()
+    added = {k: after[k] - before.get(k, 0) for k in after if after[k] != before.get(k, 0)}
+    assert not added, f"compiled again after the warm-up: {added}"
