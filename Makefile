@@ -26,7 +26,28 @@ BUNDLED   = $$($(PYTHON) -c "import ensurepip, os; print(os.path.join(os.path.di
 BOOTSTRAP = $(PYTHON) -m pip --python $(BIN)/python install -q --no-compile --no-index --find-links '$(WHEELHOUSE)' \
             --find-links "$(BUNDLED)" pip 'setuptools>=77' wheel
 
+# uv (astral-sh/uv, a Rust installer) where it can be had: it unpacks each wheel once into its own
+# cache (~/.cache/uv) and hard-links the files into every venv — 1.4 s for the 560 MB of this venv,
+# where pip unpacks them again in every clone (8.7 s, the only stage of a fresh `make report` that
+# keeps one core idle). It lives beside the wheelhouse ($(UV_HOME)), installed once from there
+# (its wheel is fetched with the others). UV= (empty), or any failure of it, keeps the pip path.
+UV_HOME ?= $(or $(XDG_CACHE_HOME),$(HOME)/.cache)/recepfl/uv
+UV      ?= $(UV_HOME)/bin/uv
+UV_GET   = $(PYTHON) -m pip install -q --no-compile --target '$(UV_HOME)' --no-index --find-links '$(WHEELHOUSE)' uv
+UV_VENV  = $(UV) venv -q --allow-existing --python "$$($(PYTHON) -c 'import sys; print(sys.executable)')" $(VENV) && \
+           $(UV) pip install -q --python $(BIN)/python --offline --no-index --find-links '$(WHEELHOUSE)' -e '.[test]' pip
+
 $(STAMP): pyproject.toml
+	@if [ -n "$(UV)" ] && [ -n "$(WHEELHOUSE)" ] && { test -x '$(UV)' || $(UV_GET) 2>/dev/null || \
+	    { $(PYTHON) -m pip download -q -d '$(WHEELHOUSE)' uv 2>/dev/null && $(UV_GET) 2>/dev/null; }; } && \
+	    { $(UV_VENV) 2>/dev/null || { echo "make venv: filling $(WHEELHOUSE)" && \
+	      $(PYTHON) -m pip download -q -d '$(WHEELHOUSE)' pip 'setuptools>=77' wheel '.[test]' 2>/dev/null && $(UV_VENV); }; }; \
+	then echo "make venv: installed from $(WHEELHOUSE) by $(UV)"; else $(MAKE) --no-print-directory pip-venv; fi
+	@touch $(STAMP)
+
+# the same venv by pip alone (make UV= venv, or where uv cannot be had)
+.PHONY: pip-venv
+pip-venv:
 	@test -x $(BIN)/python || $(PYTHON) -m venv --without-pip $(VENV)
 	@$(BIN)/python -c "import pip" 2>/dev/null || { [ -n "$(WHEELHOUSE)" ] && $(BOOTSTRAP) 2>/dev/null; } || \
 	  $(BIN)/python -m ensurepip --default-pip >/dev/null
@@ -37,7 +58,7 @@ $(STAMP): pyproject.toml
 	    $(BIN)/python -m pip download -q -d '$(WHEELHOUSE)' pip 'setuptools>=77' wheel '.[test]' 2>/dev/null && $(OFFLINE); }; }; \
 	then echo "make venv: installed from $(WHEELHOUSE)"; \
 	else echo "make venv: not from a wheelhouse; $(PIP_INSTALL) -e '.[test]'" && $(PIP_INSTALL) -e '.[test]'; fi
-	@touch $(STAMP)
+
 
 venv: $(STAMP)
 
