@@ -31,8 +31,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.optimize
-import scipy.special
 
 from .dofs import index_of
 from .errors import DataError
@@ -205,6 +203,8 @@ class FitResult:
 
 
 def _solve(law, X, N, w, p0):
+    import scipy.optimize   # here, not at the top: every stage imports this module (recepfl.api): 0.4 s
+
     scale = np.where(np.abs(p0) > 0, np.abs(p0), 1.0)
 
     def residual(q):
@@ -279,6 +279,8 @@ def fit_law(law: Law | str, X, N, sigma=None, *, bootstrap: int = 200, confidenc
     except np.linalg.LinAlgError:
         covariance = np.full((P, P), np.nan)
     stderr = np.sqrt(np.clip(np.diag(covariance), 0, None))
+    import scipy.special
+
     t = scipy.special.stdtrit(dof, 0.5 + confidence / 2)     # Student t quantile
     model_error = np.zeros(P) if model_error is None else np.asarray(model_error, float)
     ci_jac = np.column_stack([params - t * stderr - model_error, params + t * stderr + model_error])

@@ -26,8 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-from scipy.integrate import solve_ivp
-from scipy.optimize import minimize_scalar
 
 from .errors import DataError, UnstableError
 from .nonlinear import GapDescribingFunction, nonlinear_receptance, sherman_morrison_update, sliding_regions
@@ -146,6 +144,8 @@ class GapRigSine:
         y : (2n,) state at t0 + 2π/ω
         phasor : (n,) complex first harmonic a + i b of x over the period
         """
+        from scipy.integrate import solve_ivp   # here: it imports scipy.optimize (≈ 0.3 s), and the zerodyn stage imports this module
+
         n, d, g = self.n, self.d, self.nl.gap
         T = 2 * np.pi / omega
         t_end = t0 + T
@@ -208,6 +208,8 @@ def df_receptance(M, C, K, nonlinearity: GapDescribingFunction, amplitude, freq)
 
 def df_resonance(M, C, K, nonlinearity: GapDescribingFunction, amplitude, band, samples: int = 2001) -> float:
     """Frequency (Hz) of the peak of |H_nl(X, iω)_dd| in ``band`` (the nonlinear mode at amplitude X)."""
+    from scipy.optimize import minimize_scalar   # here: the zerodyn and sweep stages import this module (≈ 0.2 s)
+
     grid = np.linspace(band[0], band[1], samples)
     mag = np.abs(df_receptance(M, C, K, nonlinearity, amplitude, grid)[:, nonlinearity.dof, nonlinearity.dof])
     k = int(np.argmax(mag))

@@ -18,7 +18,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import scipy.signal
 
 from .. import __version__, control
 from ..errors import DataError, InputFileError, RecepflError
@@ -53,6 +52,8 @@ def filter_sections(loop: control.LoopConfig) -> np.ndarray:
     """The Butterworth of the loop as second-order sections (rows b0 b1 b2 1 a1 a2); (0, 6) for none."""
     if loop.filter == "none":
         return np.zeros((0, 6))
+    import scipy.signal   # here: scipy.signal takes ≈ 1 s of CPU to import (scipy 1.17 parses its docstrings)
+
     return scipy.signal.butter(loop.filter_order, loop.filter_cutoff, btype="low", output="sos", fs=loop.rate)
 
 
