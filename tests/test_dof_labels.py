@@ -90,3 +90,28 @@ def test_zerodyn_actuated_dofs_are_labels(tmp_path, labelled):
     np.testing.assert_array_equal(store.read(out, "zerodyn")["zerodyn/dofs"], dofs[1:])
     bad = _run("zerodyn", sweep, "-o", tmp_path / "z2.h5", "--actuated-dofs", 2)
     assert bad.exit_code == 1 and "actuated DOF 2 is not one of the model's DOFs" in bad.stderr
+
+
+def test_actuated_dofs_not_given_name_the_option(tmp_path, rig):
+    """A model labelled [2, 3, 4]: the actuated DOF 1 that the user never gave (the option's
+    default, or the rig file's [loop] table) is refused in one line that names --actuated-dofs
+    and where the 1 came from; before, the line read as if the user had typed it."""
+    from conftest import PIPELINES
+
+    model = _labelled(rig, (2, 3, 4))
+    path = store.write(tmp_path / "modal.h5", "modal", modal.to_datasets(model, FREQ))
+    sweep = tmp_path / "sweep.h5"
+    assert _run("sweep", path, "-o", sweep, "--nl-dof", 3, "--gap", 3.5e-5, "--k2", 1722.6,
+                "--amplitudes", "1e-5,1e-4").exit_code == 0
+    default = "actuated DOF 1 (the default of --actuated-dofs) is not one of the model's DOFs [2, 3, 4]: give --actuated-dofs"
+    for args in (("zerodyn", sweep, "-o", tmp_path / "z.h5"),
+                 ("export", path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "ctl")):
+        result = _run(*args)
+        assert result.exit_code == 1 and default in result.stderr, result.output
+        assert not (tmp_path / "z.h5").exists() and not (tmp_path / "ctl").exists()
+    rig_file = PIPELINES / "gap_rig.toml"
+    result = _run("simulate", rig_file, "--controller", path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "s.h5")
+    assert result.exit_code == 1, result.output
+    assert "actuated DOF 1 (" in result.stderr and "is not one of the model's DOFs [2, 3, 4]: give --actuated-dofs" in result.stderr
+    given = _run("zerodyn", sweep, "-o", tmp_path / "z.h5", "--actuated-dofs", 1)
+    assert given.exit_code == 1 and "actuated DOF 1 is not one of the model's DOFs [2, 3, 4]: check --actuated-dofs" in given.stderr

@@ -248,6 +248,29 @@ def actuated_dofs_option(help: str = "Actuated (= measured, collocated) DOFs: 1 
                         metavar="D1,D2,...", help=help)
 
 
+def check_actuated_dofs(actuated_dofs, dofs, fallback: str = "") -> None:
+    """The actuated DOFs against the model's DOF labels ``dofs``, before any work: a label that is
+    not one of them is a :class:`~recepfl.errors.ConfigError` that names ``--actuated-dofs``, and
+    says where the DOFs came from when the user did not give them (the option's default, or
+    ``fallback``, e.g. "RIG.toml [loop] actuated_dofs")."""
+    from ..errors import ConfigError
+
+    labels = [int(d) for d in np.atleast_1d(dofs)]
+    missing = [int(d) for d in np.atleast_1d(actuated_dofs) if int(d) not in labels]
+    if not missing:
+        return
+    ctx = click.get_current_context(silent=True)
+    given = ctx is not None and ctx.get_parameter_source("actuated_dofs") not in (
+        None, click.core.ParameterSource.DEFAULT)
+    named = f"actuated DOF{'s' if len(missing) > 1 else ''} {', '.join(str(d) for d in missing)}"
+    if given:
+        raise ConfigError(f"{named} {'are' if len(missing) > 1 else 'is'} not one of the model's DOFs {labels}: "
+                          "check --actuated-dofs (DOFs are numbered as in /frf/out_dofs)")
+    raise ConfigError(f"{named} ({fallback or 'the default of --actuated-dofs'}) {'are' if len(missing) > 1 else 'is'} "
+                      f"not one of the model's DOFs {labels}: give --actuated-dofs, the DOF(s) the actuator drives "
+                      "and the controller measures (numbered as in /frf/out_dofs)")
+
+
 def case_options(zero_damping: bool = False):
     """``--fn HZ --zeta Z`` (one assigned case) or ``--matrix FILE`` (a test matrix): simulate, robust.
 

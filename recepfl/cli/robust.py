@@ -6,7 +6,7 @@ import json
 
 import click
 
-from .options import (StageCommand, actuated_dofs_option, amplitudes_option, band_option, case_options,
+from .options import (StageCommand, actuated_dofs_option, check_actuated_dofs, amplitudes_option, band_option, case_options,
                       check_cases_given, command_line, config_option, dof_map_option, emit_json, input_argument,
                       json_option, max_order_option, modes_option, near_option, output_option, progress, stage, warn)
 
@@ -84,6 +84,7 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     check_output(output, [frf_file, config, matrix_path, *time_records], kind="robust")
     frf = store.read(frf_file, "frf")
     dofs = np.union1d(frf["frf/out_dofs"], frf["frf/in_dofs"]).astype(int)
+    check_actuated_dofs(actuated_dofs, dofs)
     nl = None
     if config:
         nl = nonlinearity_from_settings(read_nonlinearity_table(config), dofs=dofs, where=str(config))

@@ -9,7 +9,7 @@ from ..api import Sweep, zero_dynamics
 from ..limits import check_rfp_modes
 from ..zerodyn import METHODS
 from ..outputs import check_output
-from .options import (StageCommand, actuated_dofs_option, band_option, command_line, emit_json, input_argument,
+from .options import (StageCommand, actuated_dofs_option, check_actuated_dofs, band_option, command_line, emit_json, input_argument,
                       json_option, output_option, progress, stage, warn)
 
 
@@ -29,7 +29,9 @@ def command(sweep_file, output, actuated_dofs, method, rfp_modes, band, fail_uns
     """Zero dynamics of eq (26) over amplitude: FRFs, poles and whether they are stable for all X."""
     check_output(output, [sweep_file], kind="zerodyn")
     check_rfp_modes(rfp_modes)
-    zd = zero_dynamics(Sweep.from_h5(sweep_file), actuated_dofs, method=method, modes=rfp_modes, band=band,
+    sweep = Sweep.from_h5(sweep_file)
+    check_actuated_dofs(actuated_dofs, sweep.dofs)
+    zd = zero_dynamics(sweep, actuated_dofs, method=method, modes=rfp_modes, band=band,
                        progress=progress, warn=warn)
     zd.to_h5(output, inputs=[sweep_file], command=command_line())
     result = zd.result
