@@ -488,3 +488,29 @@ def test_a_stored_identification_that_misses_the_steps_is_not_passed_on(tmp_path
     assert repr(back).endswith("not passed on")
     with pytest.raises(DataError, match="--nl-dof 3"):
         back.nonlinearity
+
+
+def test_cli_headline_of_a_law_not_passed_on(tmp_path, rig, exact):
+    """Steps of a rig with negative friction (eps = -0.2): the law fits, but its table is refused
+    (not dissipative). The headline said "gap law at DOF 3 identified → nl.h5" beside the warning;
+    now it says the law was fitted and not passed on, and --json has passed_on false."""
+    import json
+
+    from click.testing import CliRunner
+
+    from recepfl.cli import main
+
+    modal_path = tmp_path / "modal.h5"
+    store.write(modal_path, "modal", to_datasets(exact, np.linspace(3, 25, 50)))
+    X, f = grid(rig, count=12)
+    write_stepped_csv(tmp_path / "s.csv", df_data(rig, X, f, eps=-0.2))
+    args = ["identify", str(modal_path), str(tmp_path / "s.csv"), "--nl-dof", "3", "--harmonics", "0",
+            "--bootstrap", "0"]
+    result = CliRunner().invoke(main, [*args, "-o", str(tmp_path / "nl.h5")])
+    assert result.exit_code == 0, result.output
+    assert "not dissipative" in result.stderr
+    headline = next(line for line in result.stdout.splitlines() if line.startswith("identify:"))
+    assert "fitted but NOT passed on" in headline and " identified " not in headline, headline
+    assert not (tmp_path / "nl.toml").exists()
+    summary = json.loads(CliRunner().invoke(main, [*args, "-o", str(tmp_path / "nl2.h5"), "--json"]).stdout)
+    assert summary["identified"] and not summary["passed_on"]

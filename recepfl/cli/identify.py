@@ -78,11 +78,12 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
     for line in result.warnings:
         warn(line)
     datasets, attrs = identified.file.datasets, {"nl": dict(identified.attrs)}
-    snippet = None
+    snippet = refused = None
     if result.law in ("gap", "deadzone"):
         try:
             snippet = result.snippet(f"from {', '.join(stepped)} and {modal_file}")
         except DataError as exc:
+            refused = str(exc)
             warn(f"no TOML snippet written: {exc}")
     attrs["nl"]["toml"] = str(snippet_path) if snippet else ""
     store.write(output, "nl", datasets, group_attrs=attrs, inputs=inputs, command=command_line())
@@ -93,7 +94,8 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
         warn(f"{snippet_path}: the [nonlinearity] table of an earlier identify removed (this run writes none)")
     fit = result.fit
     summary = {"output": str(output), "toml": str(snippet_path) if snippet else None, "law": law,
-               "nl_dof": nl_dof, "identified": result.identified, "steps": int(data.freq.size),
+               "nl_dof": nl_dof, "identified": result.identified, "passed_on": result.identified and not refused,
+               "steps": int(data.freq.size),
                "values": result.values, "warnings": result.warnings,
                "amplitude_range": [float(result.points.amplitude.min()), float(result.points.amplitude.max())],
                "prediction_error_max": result.check["max"], "prediction_error_rms": result.check["rms"]}
@@ -103,7 +105,9 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
     if as_json:
         emit_json(summary)
         return
-    state = "identified" if result.identified else "NOT identified"
+    # a law fitted but refused for sweep --config (it misses the steps, eps < 0) is not "identified"
+    state = ("NOT identified" if not result.identified else
+             "fitted but NOT passed on (no [nonlinearity] table: see the warning)" if refused else "identified")
     click.echo(f"identify: {data.freq.size} steps, X {summary['amplitude_range'][0]:.3g}–"
                f"{summary['amplitude_range'][1]:.3g} m; {law} law at DOF {nl_dof} {state} → {output}")
     if fit is not None and result.identified:
