@@ -304,6 +304,17 @@ def test_sweep_warns_on_settings_that_are_valid_but_unmeant(chain, settings, nee
         recepfl.sweep(chain["modal"], nl, amplitudes=[10e-6, 1e-3])
 
 
+@pytest.mark.parametrize("gap", [35.0, 0.35])        # 35 µm or 35 mm written as 35 (or 0.35) m
+def test_sweep_warns_on_a_gap_in_mm_or_um_with_the_default_amplitudes(chain, gap):
+    """The default amplitudes scale with the gap (0.2 … 20 gap), so "no amplitude reaches the gap"
+    never fired for a gap of 35 m: the sweep of 7–700 m amplitudes was written without a word."""
+    import recepfl
+    from recepfl.errors import RecepflWarning
+
+    with pytest.warns(RecepflWarning, match=f"gap {gap:g} m is more than 0.1 m.*mm or µm"):
+        recepfl.sweep(chain["modal"], recepfl.GapFriction(dof=3, gap=gap, k2=1722.6, eps=0.3954))
+
+
 def test_sweep_of_the_rig_settings_warns_nothing(chain):
     import warnings
 

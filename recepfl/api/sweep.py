@@ -182,6 +182,11 @@ class Sweep(StageResult):
 K2_PLAUSIBLE = (1e-3, 1e3)
 
 
+#: m: a larger gap is taken for a unit slip (35 for 35 µm or 35 mm) and warned of; the reference
+#: rig's is 35 µm, and a hammer or shaker test moves a structure by micrometres to millimetres
+GAP_PLAUSIBLE = 0.1
+
+
 def _warn_implausible(modal, nonlinearity: GapFriction, X) -> None:
     """One-line warnings (:func:`warnings.warn`) for settings that give a valid but likely unmeant
     sweep: no amplitude reaching the gap (H_nl = H_L everywhere: a gap in mm given as m?) and a
@@ -190,6 +195,10 @@ def _warn_implausible(modal, nonlinearity: GapFriction, X) -> None:
 
     from ..errors import RecepflWarning
 
+    if nonlinearity.gap > GAP_PLAUSIBLE:   # the default amplitudes scale with the gap: they reach it anyway
+        warnings.warn(f"gap {nonlinearity.gap:.4g} m is more than {GAP_PLAUSIBLE:g} m, a clearance no vibration test "
+                      f"closes (amplitudes {np.min(X):.3g}–{np.max(X):.3g} m): is it in mm or µm? The gap is in metres",
+                      RecepflWarning, stacklevel=3)
     if np.max(X) <= nonlinearity.gap:
         warnings.warn(f"no amplitude reaches the gap (largest X {np.max(X):.3g} m ≤ gap {nonlinearity.gap:.3g} m): "
                       "H_nl is the linear receptance at every amplitude; check the gap and the amplitudes (m)",
