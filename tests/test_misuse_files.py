@@ -146,6 +146,38 @@ def test_a_report_folder_of_files_written_by_the_library_from_another_model_is_w
         report.load_study(tmp_path)
 
 
+def test_a_sim_h5_whose_controller_came_from_another_model_is_warned_of(tmp_path, exact_modal):
+    # sim.h5 recorded nothing of the controller's model: a notebook's simulate of a controller from
+    # one fit, saved beside a refitted modal.h5, was reported as that modal.h5's closed loop
+    import warnings
+
+    import recepfl
+    from conftest import PIPELINES
+    from recepfl import report, store
+    from recepfl.api import ModalFit
+    from recepfl.api.base import in_memory
+    from recepfl.errors import RecepflWarning
+    from recepfl.modal import ModalModel, fit_dynamic_stiffness, to_datasets
+
+    freq = np.linspace(2.0, 30.0, 300)
+
+    def fitted(model):
+        return ModalFit(in_memory("modal", to_datasets(model, freq, fit_dynamic_stiffness(freq, model.receptance(freq)))))
+
+    first = fitted(exact_modal)
+    first.to_h5(tmp_path / "modal.h5")
+    recepfl.simulate(PIPELINES / "gap_rig.toml", recepfl.design(first, fn=16, zeta=0.1), open_loop=False).to_h5(
+        tmp_path / "sim.h5")
+    recorded = store.read(tmp_path / "sim.h5", "sim").group_attrs("sim")["model_fingerprint"]
+    assert recorded == store.model_fingerprint(store.read(tmp_path / "modal.h5", "modal"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        report.load_study(tmp_path)                                  # one model: no word
+    fitted(ModalModel(exact_modal.poles * (1 + 1e-3), exact_modal.residues, exact_modal.dofs)).to_h5(tmp_path / "modal.h5")
+    with pytest.warns(RecepflWarning, match=r"different runs \(sim\.h5 was made with a controller from another modal\.h5\)"):
+        report.load_study(tmp_path)
+
+
 def test_export_warns_when_the_rig_s_nonlinearity_is_at_no_dof_of_the_model(tmp_path, rig, exact_modal):
     # `export modal.h5 --actuated-dofs 101 --config gap_rig.toml` with a model labelled 101/205/309: the
     # rig's [nonlinearity] dof = 3 matched no label, so whether it sits on the actuated DOF went unchecked

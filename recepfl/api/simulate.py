@@ -347,6 +347,10 @@ def _prepared(rig, controller, matrix, workers, open_loop, zerodyn, below_gap, o
     if on_designed is not None:
         on_designed(gains)
     attrs = {"sim": closedloop.loop_attrs(setup)}
+    from .. import store
+
+    # the controller's modal model: the report warns of a sim.h5 beside another modal.h5
+    attrs["sim"]["model_fingerprint"] = store.model_fingerprint(controller.modal.file)
     if zerodyn is not None:
         attrs["sim"]["zerodyn_stable"] = bool(zerodyn.stable)
     return setup, cases, gains, workers, attrs

@@ -111,8 +111,8 @@ def mixed_runs(study: Study) -> list[str]:
 
 
 def _other_models(study: Study) -> list[str]:
-    """'B.h5 was made from another modal.h5' for sweep.h5 (its copy of ``/modal``) and zerodyn.h5 (its
-    ``model_fingerprint``) when they hold another modal model than the folder's modal.h5: the files a
+    """'B.h5 was made from another modal.h5' for sweep.h5 (its copy of ``/modal``), zerodyn.h5 and the
+    sim files (their ``model_fingerprint``: the controller's model) when they hold another modal model than the folder's modal.h5: the files a
     notebook writes (``to_h5``) record no inputs, and a stale zerodyn.h5 names only its sweep.h5."""
     modal = study.files.get("modal")
     if modal is None:
@@ -125,6 +125,11 @@ def _other_models(study: Study) -> list[str]:
     recorded = zerodyn.group_attrs("zerodyn").get("model_fingerprint") if zerodyn is not None else None
     if recorded is not None and recorded != ours:
         out.append("zerodyn.h5 was made from another modal.h5")
+    for name in ("sim", *(n for n, kind in EXTRA_FILES.items() if kind == "sim")):
+        sim = study.files.get(name)          # its controller's model (sim.h5 of recepfl ≥ session 6)
+        recorded = sim.group_attrs("sim").get("model_fingerprint") if sim is not None else None
+        if recorded is not None and recorded != ours:
+            out.append(f"{name}.h5 was made with a controller from another modal.h5")
     return out
 
 
