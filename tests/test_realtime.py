@@ -419,7 +419,7 @@ def test_cli_force_limit_zero_is_none(modal_path, tmp_path):
 
 @pytest.mark.parametrize("extra, message", [
     (["--rate", "20"], "Nyquist"),
-    (["--actuated-dofs", "4"], "--actuated-dofs: DOF 4 is not one of the model's DOFs"),
+    (["--actuated-dofs", "4"], "actuated DOF 4 is not one of the model's DOFs [1, 2, 3]: check --actuated-dofs"),
 ])
 def test_cli_bad_input(modal_path, tmp_path, extra, message):
     res = _export([modal_path, "--fn", 16, "--zeta", 0.1, "-o", tmp_path / "ctl", *extra])
