@@ -24,6 +24,7 @@ __all__ = [
     "residue_rank_defect",
     "RESIDUE_RANK_RTOL",
     "invariant_zeros",
+    "ZeroPencil",
     "real_within_roundoff",
 ]
 
@@ -149,6 +150,90 @@ def state_space(model, rank_rtol: float = RESIDUE_RANK_RTOL):
     return A, B, C, D
 
 
+class ZeroPencil:
+    """The Rosenbrock pencil of :func:`invariant_zeros` for one realisation, set of actuated DOFs
+    and nonlinear DOF, built once: :meth:`zeros` fills in N(s) = k + s c and solves it.
+
+    The zero-dynamics poles over amplitude (:func:`recepfl.zerodyn.exact_zero_dynamics_poles`)
+    solve the same pencil a few hundred times per model with only the column of y_d changing;
+    the parts that do not depend on (k, c) are assembled here once, and QZ is called through
+    LAPACK's zggev directly (scipy.linalg.eig's checks and workspace query done once). The
+    pencil, its column balancing and the QZ call are those of :func:`invariant_zeros` operation
+    for operation: the zeros are the same to the last bit (tests/test_zerodyn.py compares them
+    with scipy.linalg.eig on the pencil assembled entry by entry).
+    """
+
+    def __init__(self, realisation, actuated, nl_dof=None):
+        from scipy.linalg import get_lapack_funcs
+
+        A, B, C, D = realisation
+        N, n = A.shape[0], B.shape[1]
+        actuated = np.asarray(actuated)
+        m = actuated.size
+        Ea = np.eye(n)[:, actuated]
+        d = 0 if nl_dof is None else int(nl_dof)
+        self.linear = nl_dof is None
+        ed = np.eye(n)[:, d]
+        Bd, Dd = B @ ed, D @ ed
+        size = N + m + 1
+        self.size, self.N = size, N
+        M0 = np.zeros((size, size), complex)
+        M1 = np.zeros((size, size), complex)
+        M0[:N, :N] = A
+        M0[:N, N:N + m] = B @ Ea
+        M0[N, :N] = C[d]
+        M0[N, N:N + m] = D[d] @ Ea
+        M0[N + 1:, :N] = C[actuated]
+        M0[N + 1:, N:N + m] = D[actuated] @ Ea
+        M1[:N, :N] = -np.eye(N)
+        self._Bd, self._Ddd, self._Dda = Bd, Dd[d], Dd[actuated]   # the y_d column: times −k and −c
+        self.bound = 1e3 * max(np.abs(np.diag(A)).max(), 1.0)
+        self._ggev, = get_lapack_funcs(("ggev",), (M0, M1))
+        self._lwork = int(self._ggev(M0, M1, lwork=-1)[-2][0].real)    # as scipy.linalg.eig queries it
+        # the balancing of the u_a columns does not depend on (k, c): those columns scaled once
+        column = np.maximum(np.abs(M0[:, N:-1]).max(axis=0, initial=0.0), np.abs(M1[:, N:-1]).max(axis=0, initial=0.0))
+        scale = np.ones(size)
+        scale[N:-1] = np.where(column > 0, 1.0 / np.where(column > 0, column, 1.0), 1.0)
+        self._P0, self._P1 = M0 * scale, -(M1 * scale)
+
+    def matrices(self, stiffness=0.0, damping=0.0):
+        """(P0, P1) of the balanced pencil P0 − s P1 with N(s) = stiffness + s damping at y_d.
+
+        The columns of u_a and y_d are scaled by the inverse of their largest entry in either
+        matrix (balanced against the state columns: the residues are ~1e-3)."""
+        if self.linear:
+            stiffness = damping = 0.0
+        N = self.N
+        v0 = np.empty(self.size, complex)
+        v1 = np.empty(self.size, complex)
+        v0[:N] = -stiffness * self._Bd
+        v0[N] = -stiffness * self._Ddd - 1.0
+        v0[N + 1:] = -stiffness * self._Dda
+        v1[:N] = -damping * self._Bd
+        v1[N] = -damping * self._Ddd
+        v1[N + 1:] = -damping * self._Dda
+        column = max(np.abs(v0).max(), np.abs(v1).max())
+        scale = 1.0 / column if column > 0 else 1.0
+        P0, P1 = self._P0.copy(), self._P1.copy()
+        P0[:, -1] = v0 * scale
+        P1[:, -1] = -(v1 * scale)
+        return P0, P1
+
+    def zeros(self, stiffness=0.0, damping=0.0):
+        """All finite invariant zeros (rad/s) with N(s) = stiffness + s damping fed back
+        (:func:`invariant_zeros`)."""
+        P0, P1 = self.matrices(stiffness, damping)
+        if not (np.isfinite(P0).all() and np.isfinite(P1).all()):
+            raise ValueError("array must not contain infs or NaNs")
+        alpha, beta, _, _, _, info = self._ggev(P0, P1, 0, 0, self._lwork, 0, 0)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"generalized eig algorithm (ggev) did not converge (LAPACK info={info})")
+        finite = np.abs(beta) > 1e-9 * np.hypot(np.abs(alpha), np.abs(beta))
+        zeros = alpha[finite] / beta[finite]
+        zeros = zeros[np.abs(zeros) < self.bound]
+        return real_within_roundoff(zeros, P0, P1)
+
+
 def invariant_zeros(realisation, actuated, nl_dof=None, stiffness=0.0, damping=0.0):
     """Invariant zeros of the actuated channels with N(s) = k + s c fed back at ``nl_dof``.
 
@@ -160,48 +245,15 @@ def invariant_zeros(realisation, actuated, nl_dof=None, stiffness=0.0, damping=0
         C_d ξ + D_d E_a u_a − ((k + s c) D_dd + 1) y_d = 0
         C_a ξ + D_a E_a u_a − (k + s c) D_ad y_d   = 0      (outputs y_a = 0)
 
+    The columns of u_a and y_d are balanced against the state columns, QZ (LAPACK zggev) gives the
+    generalised eigenvalues, and :func:`real_within_roundoff` makes the real ones exactly real.
+    Many (k, c) of one realisation: :class:`ZeroPencil` (the same numbers, built once).
+
     Returns
     -------
     zeros : (Z,) complex, rad/s, all finite zeros (both halves of the plane)
     """
-    A, B, C, D = realisation
-    N, n = A.shape[0], B.shape[1]
-    actuated = np.asarray(actuated)
-    m = actuated.size
-    Ea = np.eye(n)[:, actuated]
-    d = 0 if nl_dof is None else int(nl_dof)
-    if nl_dof is None:
-        stiffness = damping = 0.0
-    ed = np.eye(n)[:, d]
-    Bd, Dd = B @ ed, D @ ed
-    size = N + m + 1
-    M0 = np.zeros((size, size), complex)
-    M1 = np.zeros((size, size), complex)
-    M0[:N, :N] = A
-    M0[:N, N:N + m] = B @ Ea
-    M0[:N, -1] = -stiffness * Bd
-    M0[N, :N] = C[d]
-    M0[N, N:N + m] = D[d] @ Ea
-    M0[N, -1] = -stiffness * Dd[d] - 1.0
-    M0[N + 1:, :N] = C[actuated]
-    M0[N + 1:, N:N + m] = D[actuated] @ Ea
-    M0[N + 1:, -1] = -stiffness * Dd[actuated]
-    M1[:N, :N] = -np.eye(N)
-    M1[:N, -1] = -damping * Bd
-    M1[N, -1] = -damping * Dd[d]
-    M1[N + 1:, -1] = -damping * Dd[actuated]
-    # balance the columns of u_a and y_d against the state columns (residues are ~1e-3)
-    scale = np.ones(size)
-    for j in range(N, size):
-        column = np.abs(np.concatenate([M0[:, j], M1[:, j]])).max()
-        scale[j] = 1.0 / column if column > 0 else 1.0
-    M0, M1 = M0 * scale, M1 * scale
-    alpha, beta = scipy.linalg.eig(M0, -M1, right=False, homogeneous_eigvals=True)
-    finite = np.abs(beta) > 1e-9 * np.hypot(np.abs(alpha), np.abs(beta))
-    zeros = alpha[finite] / beta[finite]
-    bound = 1e3 * max(np.abs(np.diag(A)).max(), 1.0)
-    zeros = zeros[np.abs(zeros) < bound]
-    return real_within_roundoff(zeros, M0, -M1)
+    return ZeroPencil(realisation, actuated, nl_dof).zeros(stiffness, damping)
 
 
 #: backward error of the QZ algorithm, in units of the machine epsilon times the pencil norm
@@ -243,18 +295,80 @@ def real_within_roundoff(zeros, P0, P1):
     zeros = np.array(zeros, dtype=complex)
     if zeros.size == 0:
         return zeros
-    mirrors = np.abs(zeros[:, None] - np.conj(zeros)[None, :])
-    np.fill_diagonal(mirrors, np.inf)
-    n0, n1 = np.linalg.norm(P0, 2), np.linalg.norm(P1, 2)
-    near_axis = np.abs(zeros.imag) <= np.cbrt(np.finfo(float).eps) * (np.abs(zeros) + n0 / max(n1, np.finfo(float).tiny))
-    candidates = (2.0 * np.abs(zeros.imag) < mirrors.min(axis=1)) | near_axis
-    u = np.finfo(float).eps * QZ_BACKWARD_FACTOR * P0.shape[0]
-    for i in np.flatnonzero(candidates & (zeros.imag != 0)):
+    mirrors = np.abs(zeros[:, None] - zeros.conj()[None, :])
+    mirrors.flat[::zeros.size + 1] = np.inf
+    norms = _SpectralNorms(P0, P1)
+    off = np.abs(zeros.imag)
+    candidates = 2.0 * off < mirrors.min(axis=1)
+    undecided = ~candidates & (off != 0)
+    if undecided.any():
+        # near_axis = |Im z| ≤ u^(1/3) (|z| + ‖P0‖/‖P1‖), settled on the bounds of the norms where they can
+        (lo0, lo1), (hi0, hi1) = norms.bounds()
+        size = np.abs(zeros)
+        surely = off <= _CBRT_EPS * (size + lo0 / max(hi1, _TINY))
+        maybe = off <= _CBRT_EPS * (size + hi0 / max(lo1, _TINY))
+        if (undecided & maybe & ~surely).any():
+            n0, n1 = norms.exact()
+            surely = off <= _CBRT_EPS * (size + n0 / max(n1, _TINY))
+        candidates |= surely
+    u = _EPS * QZ_BACKWARD_FACTOR * P0.shape[0]
+    for i in np.flatnonzero(candidates & (off != 0)):
         z = zeros[i]
         U, _, Vh = np.linalg.svd(P0 - z * P1)
         y, x = U[:, -1], Vh[-1].conj()
         gap = abs(y.conj() @ P1 @ x)
-        error = u * (n0 + abs(z) * n1) / gap if gap > 0 else np.inf
-        if abs(z.imag) <= error:
+        if gap > 0:        # |Im z| within u (‖P0‖₂ + |z| ‖P1‖₂) / gap, on the bounds where they settle it
+            (lo0, lo1), (hi0, hi1) = norms.bounds()
+            if abs(z.imag) <= u * (lo0 + abs(z) * lo1) / gap:
+                real = True
+            elif abs(z.imag) > u * (hi0 + abs(z) * hi1) / gap:
+                real = False
+            else:
+                n0, n1 = norms.exact()
+                real = abs(z.imag) <= u * (n0 + abs(z) * n1) / gap
+        else:
+            real = True                   # an infinite bound
+        if real:
             zeros[i] = complex(z.real, 0.0)
     return zeros
+
+
+_EPS, _TINY = float(np.finfo(float).eps), float(np.finfo(float).tiny)
+_CBRT_EPS = float(np.cbrt(_EPS))
+
+
+class _SpectralNorms:
+    """‖P0‖₂, ‖P1‖₂ for :func:`real_within_roundoff`, computed (two SVDs) only when a decision needs
+    them exactly. Bounds first: max |p_ij| ≤ ‖P‖₂ ≤ ‖P‖_F, widened by 10⁻⁹ of themselves for the
+    round-off of both sides. Every test of ``real_within_roundoff`` is monotone in the norms (the
+    floating-point sums and products of non-negative numbers are), so a decision that holds at
+    both ends of the bounds is the decision at the SVD's values: the zeros are the same to the bit
+    as with the norms computed every time (the test compares the two on pencils of robust's
+    samples and on constructed near-ties)."""
+
+    WIDEN = 1e-9
+
+    def __init__(self, P0, P1):
+        self._P = (P0, P1)
+        self._bounds = self._exact = None
+
+    def bounds(self):
+        """(low, high): each a pair (for P0, P1), low ≤ the SVD's ‖P‖₂ ≤ high."""
+        if self._exact is not None:
+            return self._exact, self._exact
+        if self._bounds is None:
+            low, high = [], []
+            for P in self._P:
+                a = np.abs(P)
+                top = float(a.max(initial=0.0))
+                if top != 0 and not 1e-100 < top < 1e100:      # squares that could under/overflow
+                    return self.exact(), self.exact()
+                low.append(top * (1 - self.WIDEN))
+                high.append(float(np.sqrt(np.vdot(a, a))) * (1 + self.WIDEN))
+            self._bounds = (tuple(low), tuple(high))
+        return self._bounds
+
+    def exact(self):
+        if self._exact is None:
+            self._exact = tuple(np.linalg.norm(P, 2) for P in self._P)
+        return self._exact

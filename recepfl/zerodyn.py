@@ -33,7 +33,7 @@ from .errors import DataError, FitError
 from . import normalform
 from .nonlinear import GapDescribingFunction, check_amplitudes
 from .normalform import (  # noqa: F401  (public here too: the zero dynamics' building blocks)
-    RESIDUE_RANK_RTOL, check_actuated, invariant_zeros, normal_form, normal_form_order,
+    RESIDUE_RANK_RTOL, ZeroPencil, check_actuated, invariant_zeros, normal_form, normal_form_order,
     real_within_roundoff, residue_rank_defect, state_space, zero_dynamics_receptance)
 
 __all__ = normalform.__all__ + [
@@ -78,18 +78,20 @@ def exact_zero_dynamics_poles(model, nonlinearity: GapDescribingFunction, amplit
         or its fixed-point iteration did not converge in ``max_iter`` steps
     """
     X = check_amplitudes(amplitudes)
-    realisation = state_space(model)
     order = np.argsort(X, kind="stable")
-    dof = None if nonlinearity is None else nonlinearity.dof
+    pencil = ZeroPencil(state_space(model), actuated, None if nonlinearity is None else nonlinearity.dof)
+    static = {}                        # N_K(X) of eq (11) and h(X) of eq (12) per amplitude, computed once
 
-    def solve(x, omega):
+    def solve(a, omega):
         if nonlinearity is None:
-            return invariant_zeros(realisation, actuated)
-        k = float(nonlinearity.stiffness.describing_function(x))
-        c = float(nonlinearity.friction.equivalent_damping(x, omega)) if omega else 0.0
-        return invariant_zeros(realisation, actuated, dof, k, c)
+            return pencil.zeros()
+        if a not in static:              # h(X) = c_eq(X, ω = 1): c_eq = h(X)/|ω| is then one division
+            static[a] = (float(nonlinearity.stiffness.describing_function(X[a])),
+                         float(nonlinearity.friction.equivalent_damping(X[a], 1.0)))
+        k, h = static[a]
+        return pencil.zeros(k, h / abs(omega) if omega else 0.0)
 
-    start = _upper_zeros(solve(X[order[0]], 0.0))     # none: (A, 0) (the real zeros: real_zeros_in_band)
+    start = _upper_zeros(solve(order[0], 0.0))     # none: (A, 0) (the real zeros: real_zeros_in_band)
     branches = start.copy()
     poles = np.full((X.size, start.size), np.nan + 0j)
     for a in order:
@@ -98,7 +100,7 @@ def exact_zero_dynamics_poles(model, nonlinearity: GapDescribingFunction, amplit
                 continue
             lam = guess
             for _ in range(max_iter):
-                zeros = solve(X[a], abs(lam.imag))
+                zeros = solve(a, abs(lam.imag))
                 zeros = zeros[zeros.imag > 0]
                 if zeros.size == 0:
                     lam = np.nan
@@ -161,14 +163,13 @@ def real_zeros_in_band(model, nonlinearity, amplitudes, actuated, band) -> np.nd
     (A,) float
     """
     X = check_amplitudes(amplitudes)
-    realisation = state_space(model)
+    pencil = ZeroPencil(state_space(model), actuated, None if nonlinearity is None else nonlinearity.dof)
     out = np.full(X.size, -np.inf)
     for a, x in enumerate(X):
         if nonlinearity is None:
-            zeros = invariant_zeros(realisation, actuated)
+            zeros = pencil.zeros()
         else:
-            k = float(nonlinearity.stiffness.describing_function(x))
-            zeros = invariant_zeros(realisation, actuated, nonlinearity.dof, k, 0.0)
+            zeros = pencil.zeros(float(nonlinearity.stiffness.describing_function(x)), 0.0)
         real = zeros[(zeros.imag == 0) & (np.abs(zeros) >= 2 * np.pi * band[0]) & (np.abs(zeros) <= 2 * np.pi * band[1])]
         if real.size:
             out[a] = float(real.real.max())

@@ -237,3 +237,27 @@ def test_assigned_mode_sets_internal_modes_aside():
     # an internal mode not resolved by the fit does not capture the assigned one nearby
     near = poles_from_fn_zeta(16.0, 0.03)
     assert control.assigned_mode_of(np.array([near]), [near], internal[1:])[0] == near
+
+
+def test_predictor_gives_predict_of_every_controller_to_the_bit(rig, exact_dyn):
+    """Predictor (the plant's discretisation and zero dynamics once for many controllers, as
+    robust's test matrix) against each prediction computed from scratch — the closed-loop matrix
+    of closed_loop_matrix, its poles, the rig's clamped poles, assigned_mode_of — for sampled loops
+    with and without the filter and shaker, and the continuous loop."""
+    from recepfl.control.prediction import Predictor
+
+    loops = [control.LoopConfig(), control.LoopConfig(filter="butter", filter_order=1, filter_cutoff=21.0,
+                                                      actuator="shaker", force_limit=3.0),
+             control.LoopConfig(continuous=True)]
+    for loop in loops:
+        predictor = Predictor(rig.M, rig.C, rig.K, loop)
+        for actuated in ([0], [0, 1]):
+            for fn, zeta in ((13.5, 0.025), (16.0, 0.1), (19.0, 0.5)):
+                ctl = control.design_controller(*exact_dyn, actuated, fn, zeta)
+                s, radius, stable = control.poles_of(control.closed_loop_matrix(rig.M, rig.C, rig.K, ctl, loop), loop)
+                nearest = control.assigned_mode_of(s, ctl.poles, control.zero_dynamics_poles(rig.M, rig.C, rig.K, actuated))
+                pred = predictor(ctl)
+                assert pred.poles.tobytes() == s.tobytes() and pred.assigned.tobytes() == nearest.tobytes()
+                assert (pred.spectral_radius, pred.stable) == (radius, stable)
+                fn_ref, zeta_ref = natural_frequency_damping(nearest)
+                assert pred.fn.tobytes() == np.asarray(fn_ref).tobytes() and pred.zeta.tobytes() == np.asarray(zeta_ref).tobytes()

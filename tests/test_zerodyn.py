@@ -19,6 +19,7 @@ from recepfl.zerodyn import (
     normal_form,
     normal_form_order,
     rational_fraction_fit,
+    real_within_roundoff,
     state_space,
     stability_verdict,
     zero_dynamics_receptance,
@@ -373,3 +374,100 @@ def test_real_within_roundoff_snaps_only_imaginary_parts_inside_the_error_bound(
     np.testing.assert_array_equal(out[1:], zeros[1:])           # a genuine (well conditioned) pair stays
     lone = real_within_roundoff(np.array([3.0 + 1e-6j]), np.diag([3.0 + 1e-6j]), np.eye(1, dtype=complex))
     assert lone[0].imag == 1e-6                                 # no mirror, but far outside its bound: kept
+
+
+def _reference_pencil_zeros(realisation, actuated, nl_dof, k, c):
+    """Independent reference of the invariant zeros: the Rosenbrock pencil of the docstring of
+    ``invariant_zeros`` written entry by entry, its u_a and y_d columns balanced, scipy.linalg.eig,
+    and the round-off test with both spectral norms computed (the code before ZeroPencil)."""
+    import scipy.linalg
+
+    A, B, C, D = realisation
+    N, n = A.shape[0], B.shape[1]
+    a = np.asarray(actuated)
+    m, size = a.size, N + a.size + 1
+    Ea, ed = np.eye(n)[:, a], np.eye(n)[:, nl_dof]
+    Bd, Dd = B @ ed, D @ ed
+    M0, M1 = np.zeros((size, size), complex), np.zeros((size, size), complex)
+    M0[:N, :N], M0[:N, N:N + m], M0[:N, -1] = A, B @ Ea, -k * Bd
+    M0[N, :N], M0[N, N:N + m], M0[N, -1] = C[nl_dof], D[nl_dof] @ Ea, -k * Dd[nl_dof] - 1.0
+    M0[N + 1:, :N], M0[N + 1:, N:N + m], M0[N + 1:, -1] = C[a], D[a] @ Ea, -k * Dd[a]
+    M1[:N, :N], M1[:N, -1], M1[N, -1], M1[N + 1:, -1] = -np.eye(N), -c * Bd, -c * Dd[nl_dof], -c * Dd[a]
+    scale = np.ones(size)
+    for j in range(N, size):
+        column = np.abs(np.concatenate([M0[:, j], M1[:, j]])).max()
+        scale[j] = 1.0 / column if column > 0 else 1.0
+    M0, M1 = M0 * scale, M1 * scale
+    alpha, beta = scipy.linalg.eig(M0, -M1, right=False, homogeneous_eigvals=True)
+    finite = np.abs(beta) > 1e-9 * np.hypot(np.abs(alpha), np.abs(beta))
+    zeros = alpha[finite] / beta[finite]
+    zeros = zeros[np.abs(zeros) < 1e3 * max(np.abs(np.diag(A)).max(), 1.0)]
+    return _reference_real_within_roundoff(zeros, M0, -M1)
+
+
+def _reference_real_within_roundoff(zeros, P0, P1):
+    """real_within_roundoff with ‖P0‖₂ and ‖P1‖₂ computed every time (two SVDs)."""
+    zeros = np.array(zeros, dtype=complex)
+    if zeros.size == 0:
+        return zeros
+    eps, tiny = np.finfo(float).eps, np.finfo(float).tiny
+    mirrors = np.abs(zeros[:, None] - np.conj(zeros)[None, :])
+    np.fill_diagonal(mirrors, np.inf)
+    n0, n1 = np.linalg.norm(P0, 2), np.linalg.norm(P1, 2)
+    near_axis = np.abs(zeros.imag) <= np.cbrt(eps) * (np.abs(zeros) + n0 / max(n1, tiny))
+    candidates = (2.0 * np.abs(zeros.imag) < mirrors.min(axis=1)) | near_axis
+    u = eps * 10.0 * P0.shape[0]
+    for i in np.flatnonzero(candidates & (zeros.imag != 0)):
+        z = zeros[i]
+        U, _, Vh = np.linalg.svd(P0 - z * P1)
+        gap = abs(U[:, -1].conj() @ P1 @ Vh[-1].conj())
+        if abs(z.imag) <= (u * (n0 + abs(z) * n1) / gap if gap > 0 else np.inf):
+            zeros[i] = complex(z.real, 0.0)
+    return zeros
+
+
+def test_zero_pencil_gives_the_zeros_of_the_pencil_built_entry_by_entry_to_the_bit(exact_modal, nl):
+    """ZeroPencil (built once, LAPACK zggev called directly, the norms of the round-off test only
+    when a decision needs them) against the pencil written out and solved by scipy.linalg.eig: the
+    same bits, for the exact model, a fitted-like model with the far real artefact zero (a residue
+    phase error) and MIMO, over N_K and c_eq of the gap's range."""
+    from recepfl.normalform import ZeroPencil
+
+    R = exact_modal.residues.copy()
+    R[1] = R[1] * np.exp(-0.01j)
+    artefact = modal.ModalModel(exact_modal.poles, R, exact_modal.dofs)
+    rng = np.random.default_rng(7)
+    grid = [(0.0, 0.0), (1722.6, 0.0)] + [(rng.uniform(0, 1800), rng.uniform(0, 3)) for _ in range(15)]
+    real_zeros = 0
+    for model, actuated in ((exact_modal, [0]), (artefact, [0]), (exact_modal, [0, 1])):
+        realisation = state_space(model)
+        pencil = ZeroPencil(realisation, actuated, nl.dof)
+        for k, c in grid:
+            fast, reference = pencil.zeros(k, c), _reference_pencil_zeros(realisation, actuated, nl.dof, k, c)
+            assert fast.tobytes() == reference.tobytes()
+            assert invariant_zeros(realisation, actuated, nl.dof, k, c).tobytes() == reference.tobytes()
+            real_zeros += int(np.count_nonzero(fast.imag == 0))
+    assert real_zeros >= len(grid)          # the artefact's real zero, made real every time
+
+
+def test_real_within_roundoff_decides_as_with_the_spectral_norms(monkeypatch):
+    """The norm bounds (max |p_ij| ≤ ‖P‖₂ ≤ ‖P‖_F) settle a decision only where both ends agree;
+    random pencils with zeros over 20 decades of |Im z| (many at the thresholds) decide exactly as
+    with both 2-norms computed, and some of them needed the exact norms."""
+    from recepfl.normalform import _SpectralNorms
+
+    exact_calls = []
+    original = _SpectralNorms.exact
+    monkeypatch.setattr(_SpectralNorms, "exact", lambda self: exact_calls.append(1) or original(self))
+    rng = np.random.default_rng(3)
+    snapped = 0
+    for _ in range(3000):
+        size = int(rng.integers(1, 9))
+        z = rng.normal(size=size) * 10 ** rng.uniform(-3, 5) + 1j * rng.choice([-1, 1], size) * 10 ** rng.uniform(-18, 2, size)
+        Q = np.linalg.qr(rng.normal(size=(size, size)) + 1j * rng.normal(size=(size, size)))[0]
+        P1 = np.diag(10 ** rng.uniform(-3, 3, size)) @ (np.eye(size) + 10 ** rng.uniform(-8, 0) * rng.normal(size=(size, size)))
+        P0 = P1 @ Q @ np.diag(z) @ Q.conj().T
+        fast = real_within_roundoff(z, P0, P1.astype(complex))
+        assert fast.tobytes() == _reference_real_within_roundoff(z, P0, P1.astype(complex)).tobytes()
+        snapped += int(np.count_nonzero((fast.imag == 0) & (z.imag != 0)))
+    assert snapped > 1000 and 0 < len(exact_calls) < 1500

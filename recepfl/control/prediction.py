@@ -116,13 +116,43 @@ def predict(M, C, K, controller: Controller, loop: LoopConfig) -> Prediction:
     The plant is the rig's true M, C, K (the controller saw only receptances); for a sampled
     loop it is discretised exactly at the controller rate and closed with the differentiation,
     filter, delay and actuator blocks of :func:`loop_blocks`; the discrete eigenvalues z are
-    mapped to s = ln(z)/dt.
+    mapped to s = ln(z)/dt. Many controllers of one rig and loop: :class:`Predictor`.
     """
-    s, radius, stable = poles_of(closed_loop_matrix(M, C, K, controller, loop), loop)
-    internal = zero_dynamics_poles(M, C, K, controller.actuated)
-    nearest = assigned_mode_of(s, controller.poles, internal)
-    fn, zeta = natural_frequency_damping(nearest)
-    return Prediction(poles=s, assigned=nearest, fn=fn, zeta=zeta, stable=bool(stable), spectral_radius=radius)
+    return Predictor(M, C, K, loop)(controller)
+
+
+class Predictor:
+    """:func:`predict` for many controllers of one rig and loop (the cases of a test matrix).
+
+    What depends on the rig and the loop only — the plant discretised with zero-order hold
+    (:func:`plant_discrete`) and the rig's zero-dynamics poles per set of actuated DOFs
+    (:func:`zero_dynamics_poles`) — is computed once; ``predictor(controller)`` is
+    ``predict(M, C, K, controller, loop)`` operation for operation (the same bits).
+    """
+
+    def __init__(self, M, C, K, loop: LoopConfig):
+        self.M, self.C, self.K, self.loop = M, C, K, loop
+        self._plant = None if loop.continuous else plant_discrete(M, C, K, loop.dt)
+        self._internal = {}
+
+    def closed_loop_matrix(self, controller: Controller) -> np.ndarray:
+        """:func:`closed_loop_matrix` of ``controller`` on this rig and loop."""
+        if self._plant is None:
+            return closed_loop_matrix(self.M, self.C, self.K, controller, self.loop)
+        return sampled_closed_loop(*self._plant, controller.input_matrix(), loop_blocks(controller, self.loop))
+
+    def internal(self, actuated) -> np.ndarray:
+        """:func:`zero_dynamics_poles` of the rig with ``actuated`` clamped."""
+        key = tuple(int(a) for a in np.atleast_1d(actuated))
+        if key not in self._internal:
+            self._internal[key] = zero_dynamics_poles(self.M, self.C, self.K, actuated)
+        return self._internal[key]
+
+    def __call__(self, controller: Controller) -> Prediction:
+        s, radius, stable = poles_of(self.closed_loop_matrix(controller), self.loop)
+        nearest = assigned_mode_of(s, controller.poles, self.internal(controller.actuated))
+        fn, zeta = natural_frequency_damping(nearest)
+        return Prediction(poles=s, assigned=nearest, fn=fn, zeta=zeta, stable=bool(stable), spectral_radius=radius)
 
 
 def zero_dynamics_poles(m, c, k, actuated) -> np.ndarray:

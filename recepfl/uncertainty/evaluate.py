@@ -162,14 +162,17 @@ def _evaluate(problem: Problem, H, out: dict) -> None:
     if not problem.cases:
         return
     from .. import control   # (scipy.signal: ≈ 1 s of import a worker without cases is spared)
+    from ..control.prediction import Predictor
 
     nl_rig = None if problem.setup is None else problem.setup.rig.nonlinearity
+    if problem.setup is not None:      # the plant's discretisation and zero dynamics: once for all cases
+        rig = problem.setup.rig
+        predict = Predictor(rig.M, rig.C, rig.K, problem.setup.loop)
     for ci, (fn, zeta) in enumerate(problem.cases):
         ctrl = control.design_controller(m, c, k, problem.actuated, fn, zeta, nl_rig)  # eqs (22)–(25)
         out["Kx"][ci], out["Kv"][ci] = ctrl.Kx, ctrl.Kv
         if problem.setup is not None:
-            rig = problem.setup.rig
-            pred = control.predict(rig.M, rig.C, rig.K, ctrl, problem.setup.loop)
+            pred = predict(ctrl)
             out["cl_pole"][ci], out["cl_fn"][ci], out["cl_zeta"][ci] = pred.assigned[0], pred.fn[0], pred.zeta[0]
             out["cl_stable"][ci], out["cl_radius"][ci] = pred.stable, pred.spectral_radius
         if problem.simulate:
