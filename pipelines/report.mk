@@ -98,17 +98,25 @@ $(BUILD):
 	mkdir -p $@
 
 # the numba kernels (closed loop and stepped sine, python -m recepfl.closedloop.warmup) compile once
-# into numba's cache, in a job of their own beside import, fit, sweep and zerodyn; the simulate and
-# synth stages wait for it (order-only: a rerun of the warm-up alone reruns no stage), so that
-# nothing is compiled twice at once. A warm-up that fails only costs time: each stage compiles
-# what it runs.
-WARM := $(BUILD)/.numba-warm
-NEED_WARM := $(if $(HAVE_SIM)$(HAVE_SIM_LOOP)$(HAVE_SIM_COMP)$(HAVE_IDENTIFY),$(WARM))
+# into numba's cache, in jobs of their own beside import, fit, sweep and zerodyn: first the plant's
+# step with the stepped sine (≈ 9 s of CPU; then synth can start), then the three closed-loop
+# kernels, which load the plant's step from the cache (≈ 9 s). The simulate and synth stages wait
+# for their part (order-only: a rerun of a warm-up alone reruns no stage), so that nothing is
+# compiled twice at once. A warm-up that fails only costs time: each stage compiles what it runs.
+WARM_STEPPED := $(BUILD)/.numba-warm-stepped
+WARM_LOOP    := $(BUILD)/.numba-warm-loop
+NEED_WARM := $(if $(HAVE_SIM)$(HAVE_SIM_LOOP)$(HAVE_SIM_COMP),$(WARM_LOOP))
+NEED_WARM_STEPPED := $(if $(HAVE_IDENTIFY),$(WARM_STEPPED))
 
-$(WARM): $(RIG) $(STAGE_DEPS) | $(BUILD)
-	@t0=$$(date +%s.%N) && { $(STAGE_ENV) $(BIN)/python -m recepfl.closedloop.warmup $(RIG) >/dev/null 2>&1 || \
-	  echo "make report: the numba warm-up failed (each stage compiles what it runs)"; } && touch $@ && \
-	  $(call elapsed,numba warm-up)
+$(WARM_STEPPED): $(RIG) $(STAGE_DEPS) | $(BUILD)
+	@t0=$$(date +%s.%N) && { $(STAGE_ENV) $(BIN)/python -m recepfl.closedloop.warmup $(RIG) stepped >/dev/null 2>&1 || \
+	  echo "make report: the numba warm-up (stepped sine) failed (each stage compiles what it runs)"; } && touch $@ && \
+	  $(call elapsed,numba warm-up of the stepped sine)
+
+$(WARM_LOOP): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_STEPPED)
+	@t0=$$(date +%s.%N) && { $(STAGE_ENV) $(BIN)/python -m recepfl.closedloop.warmup $(RIG) loop >/dev/null 2>&1 || \
+	  echo "make report: the numba warm-up (closed loop) failed (each stage compiles what it runs)"; } && touch $@ && \
+	  $(call elapsed,numba warm-up of the closed loop)
 
 $(BUILD)/frf.h5: $(SAMPLE) $(STAGE_DEPS) | $(BUILD)
 	$(call run_stage,import,-o $@)
@@ -139,7 +147,7 @@ $(BUILD)/sim_comp.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5
 $(BUILD)/ctl/controller.json: $(BUILD)/modal.h5 $(if $(HAVE_SIM_LOOP),$(BUILD)/sim_loop.h5) $(RIG) $(STAGE_DEPS)
 	$(call run_stage,export,$< $(if $(HAVE_SIM_LOOP),--verify-sim $(BUILD)/sim_loop.h5) -o $(BUILD)/ctl)
 
-$(BUILD)/stepped/stepped.uff: $(RIG) $(STAGE_DEPS) | $(BUILD) $(NEED_WARM)
+$(BUILD)/stepped/stepped.uff: $(RIG) $(STAGE_DEPS) | $(BUILD) $(NEED_WARM_STEPPED)
 	$(call run_stage,synth,-o $(BUILD)/stepped,synth_stepped)
 
 $(BUILD)/nl.h5: $(BUILD)/modal.h5 $(BUILD)/stepped/stepped.uff $(STAGE_DEPS)

@@ -1,6 +1,6 @@
 """Compile the numba kernels into numba's on-disk cache ahead of ``recepfl simulate`` and ``synth``.
 
-``python -m recepfl.closedloop.warmup RIG.toml`` runs a few samples of every kernel the
+``python -m recepfl.closedloop.warmup RIG.toml [stepped|loop]`` runs a few samples of every kernel the
 simulate stage uses on the rig's size, hammer DOF and actuated DOFs (the flat kernel of the ideal loop, the generic kernel
 of a loop with a filter, the continuous kernel of the open loop) and one period of the stepped
 sine of ``recepfl synth --stepped-sine`` (:func:`recepfl.steppedsynth.warm_up`), so that
@@ -17,13 +17,26 @@ import sys
 import numpy as np
 
 
-def warm(rig) -> None:
-    """Run every kernel a few samples on ``rig`` (compiles or loads each once)."""
+#: the parts of the warm-up, each a job of make report: ``stepped`` compiles the plant's step
+#: (recepfl.plantstep, ≈ 6 s of the ≈ 16 s) and the stepped sine, so that ``synth`` can start early;
+#: ``loop`` then loads the plant's step from the cache and compiles the three closed-loop kernels
+PARTS = ("stepped", "loop")
+
+
+def warm(rig, parts=PARTS) -> None:
+    """Run every kernel of ``parts`` (:data:`PARTS`) a few samples on ``rig`` (compiles or loads each once)."""
     from .. import control, steppedsynth
     from ..modal import fit_dynamic_stiffness
     from .config import HammerConfig, SimSetup
     from .hits import prepare, run_open_loop, simulate_hits
 
+    unknown = set(parts) - set(PARTS)
+    if unknown:
+        raise ValueError(f"no warm-up part {sorted(unknown)}: the parts are {', '.join(PARTS)}")
+    if "stepped" in parts:
+        steppedsynth.warm_up(rig)
+    if "loop" not in parts:
+        return
     freq = np.linspace(0.5, 40.0, 200)
     dyn = fit_dynamic_stiffness(freq, rig.receptance(freq))
     # the rig's own hammer and actuated DOFs: the kernels are compiled for the rig's size and
@@ -35,16 +48,15 @@ def warm(rig) -> None:
         setup = prepare(SimSetup(rig, dyn, loop, hammer=hammer, actuated=actuated))
         simulate_hits(setup, setup.controller(16.0, 0.1))
     run_open_loop(prepare(SimSetup(rig, dyn, control.LoopConfig(), hammer=hammer)))
-    steppedsynth.warm_up(rig)
 
 
 def main(argv: list[str]) -> int:
     from ..rig import load_rig
 
-    if len(argv) != 1:
-        print("usage: python -m recepfl.closedloop.warmup RIG.toml", file=sys.stderr)
+    if len(argv) not in (1, 2) or (len(argv) == 2 and argv[1] not in PARTS):
+        print(f"usage: python -m recepfl.closedloop.warmup RIG.toml [{'|'.join(PARTS)}]", file=sys.stderr)
         return 2
-    warm(load_rig(argv[0]))
+    warm(load_rig(argv[0]), argv[1:] or PARTS)
     return 0
 
 
