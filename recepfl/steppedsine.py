@@ -156,11 +156,17 @@ class GapRigSine:
         sign = np.sign(v[d]) or 1.0
         for _ in range(max_segments):
             stiff, damp, push, load = self._system(region, sign)
+            neg_stiff = -stiff
 
-            def rhs(time, s):
+            def rhs(time, s):    # [ẋ, ẍ, x sin ωt, x cos ωt]: ~170 000 calls per check, kept lean
                 xs, vs = s[:n], s[n:2 * n]
-                acc = -stiff @ xs - damp @ vs - push + load * (force * np.sin(omega * time))
-                return np.concatenate([vs, acc, xs * np.sin(omega * time), xs * np.cos(omega * time)])
+                sine = np.sin(omega * time)
+                out = np.empty(4 * n)
+                out[:n] = vs
+                out[n:2 * n] = neg_stiff @ xs - damp @ vs - push + load * (force * sine)
+                out[2 * n:3 * n] = xs * sine
+                out[3 * n:] = xs * np.cos(omega * time)
+                return out
 
             events = []
             if region == _OPEN:

@@ -138,9 +138,11 @@ def series_block(first, second):
     A1, B1, C1, D1 = first
     A2, B2, C2, D2 = second
     n1, n2 = A1.shape[0], A2.shape[0]
-    A = np.block([[A1, np.zeros((n1, n2))], [B2 @ C1, A2]]) if n1 + n2 else np.zeros((0, 0))
-    B = np.vstack([B1, B2 @ D1])
-    C = np.hstack([D2 @ C1, C2])
+    B2C1 = B2 @ C1
+    A = np.zeros((n1 + n2, n1 + n2), np.result_type(A1, B2C1, A2, float))   # [[A1, 0], [B2 C1, A2]]
+    A[:n1, :n1], A[n1:, :n1], A[n1:, n1:] = A1, B2C1, A2
+    B = np.concatenate([B1, B2 @ D1])
+    C = np.concatenate([D2 @ C1, C2], axis=1)
     D = D2 @ D1
     return A, B, C, D
 
