@@ -73,7 +73,7 @@ def main() -> str:
         "",
         "| step | wall s | CPU s | load (1 min) |",
         "| --- | --- | --- | --- |",
-        f"| make venv (pip, from the machine's wheels) | {venv_wall:.1f} | {venv_cpu:.1f} | {load_venv:.1f} |",
+        f"| make venv (uv where it can be had, else pip; from the machine's wheels) | {venv_wall:.1f} | {venv_cpu:.1f} | {load_venv:.1f} |",
         f"| make report (every stage) | {report_wall:.1f} | {report_cpu:.1f} (/ 2 = {report_cpu / 2:.1f}) | {load_report:.1f} |",
         f"| **fresh clone to report/index.html** | **{total:.1f}** ({verdict}) | {venv_cpu + report_cpu:.1f} | |",
         f"| second make report | {rerun_wall:.1f} | | {after[0]:.1f} |",
