@@ -823,3 +823,51 @@ def test_uff_read_without_pyuffs_per_set_parser_gives_the_same_records(name, mon
         assert (a.ref_node, a.ref_dir, a.rsp_node, a.rsp_dir) == (b.ref_node, b.ref_dir, b.rsp_node, b.rsp_dir)
         np.testing.assert_array_equal(a.data, b.data)
         np.testing.assert_array_equal(a.x, b.x)
+
+
+def _sample_with(tmp_path, rsp, ref, change):
+    """sample_data/frf_bin.uff (the reference rig's full 3×3 accelerance) with the record H[rsp, ref]
+    passed through ``change(freq, data)``, written as another UFF58b file."""
+    import pyuff
+
+    sets = []
+    for record in pyuff.UFF(str(SAMPLE_DATA / "frf_bin.uff")).read_sets():
+        record = dict(record)
+        if record["rsp_node"] == rsp and record["ref_node"] == ref and record["func_type"] == 4:
+            record["data"] = change(record["x"], record["data"])
+        sets.append(record)
+    path = tmp_path / "changed.uff"
+    pyuff.UFF(str(path)).write_sets(sets, mode="add")
+    return path
+
+
+def _receptance_as_accelerance(freq, data):
+    w = 2 * np.pi * freq
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(w > 0, data / -(w ** 2), 0)
+
+
+@pytest.mark.parametrize("change, needles", [
+    (_receptance_as_accelerance, ("H12 is a median 4", "× H21", "growing as f^2", "accelerance not converted")),
+    (lambda f, data: data / 9.80665, ("H12 is a median 9.81 × H21", "check the two records' units")),   # in g
+])
+def test_a_reciprocal_pair_that_disagrees_is_warned_of(tmp_path, change, needles):
+    """One record of a full matrix in other units — the receptance exported under an accelerance
+    header, or an acceleration in g read as m/s² — was imported without a word: the fit gave
+    three modes with fit errors of 1e-5 from it. Its measured mirror H[j,i] says otherwise."""
+    code, text = run("import", _sample_with(tmp_path, 2, 1, change), "-o", tmp_path / "frf.h5")
+    assert code == 0, text
+    line = next((row for row in text.splitlines() if "reciprocity" in row), "")
+    assert line.startswith("warning: ") and all(n in line for n in needles), text
+    assert ("growing" in line) == ("growing as f^2" in needles)          # a constant factor names no power
+    code, text = run("import", SAMPLE_DATA / "frf_bin.uff", "-o", tmp_path / "good.h5")
+    assert code == 0 and "reciprocity" not in text, text                 # within noise: no word
+
+
+def test_read_frf_raises_the_import_warnings_in_python(tmp_path):
+    """recepfl.read_frf dropped the lines `recepfl import` prints as warnings (a notebook saw none)."""
+    import recepfl
+    from recepfl.errors import RecepflWarning
+
+    with pytest.warns(RecepflWarning, match="reciprocity: H_ij = H_ji"):
+        recepfl.read_frf(_sample_with(tmp_path, 2, 1, _receptance_as_accelerance))

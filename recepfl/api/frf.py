@@ -142,6 +142,12 @@ def read_frf(path, *more: str | os.PathLike, **options) -> FRFMatrix:
         options["dof_map"] = io.DofMap.parse(options["dof_map"])
     progress = options.pop("progress", None)
     matrix = io.import_files(paths, io.ImportOptions(**options), progress=progress)
+    import warnings
+
+    from ..errors import RecepflWarning
+
+    for line in matrix.warnings:   # what `recepfl import` prints as warning lines (a notebook saw none)
+        warnings.warn(line, RecepflWarning, stacklevel=2)
     frf = from_import(matrix, where=str(paths[0]))
     frf.summary = matrix.summary()
     return frf

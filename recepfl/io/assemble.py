@@ -265,3 +265,45 @@ def check_magnitudes(matrix: FrfMatrix, entries: list[Entry]) -> None:
                         f"{MAX_RECEPTANCE:.0e} m/N: a corrupt value); fix or drop that line")
     raise DataError(f"{source}: implausible magnitude {value:.3g} m/N of {at}, {value / ref:.3g} × the neighbouring "
                     "lines (a corrupt value, not a resonance); fix or drop that line")
+
+
+#: measured H_ij and H_ji whose median magnitude ratio over the lines is beyond this factor are not
+#: the reciprocal pair of one passive linear structure (Maxwell–Betti: H_ij = H_ji); a real test
+#: keeps them within some 10–30 % away from antiresonances, a unit slip puts them 9.81 (g for m/s²),
+#: 1000 (mm for m) or ω, ω² (an accelerance left unconverted: 10³–10⁷ over a band) apart
+RECIPROCITY_FACTOR = 2.0
+
+
+def reciprocity_warnings(matrix: FrfMatrix) -> list[str]:
+    """One warning line per measured pair H_ij, H_ji (i ≠ j, neither filled by ``--reciprocity``)
+    whose median |H_ij| / |H_ji| over the lines is beyond :data:`RECIPROCITY_FACTOR` either way,
+    naming the factor and, when the ratio grows as a power of the frequency (the slope of log|ratio|
+    over log f near 1 or 2), the conversion it points to."""
+    from ..dofs import entry_name
+
+    filled = {tuple(p) for p in matrix.filled}
+    rows = {int(d): k for k, d in enumerate(matrix.out_dofs)}
+    cols = {int(d): k for k, d in enumerate(matrix.in_dofs)}
+    lines = []
+    for i in rows:
+        for j in cols:
+            if not (i < j and j in rows and i in cols) or (i, j) in filled or (j, i) in filled:
+                continue
+            a, b = np.abs(matrix.H[:, rows[i], cols[j]]), np.abs(matrix.H[:, rows[j], cols[i]])
+            ok = (a > 0) & (b > 0) & np.isfinite(a) & np.isfinite(b) & (matrix.freq > 0)
+            if np.count_nonzero(ok) < 3:
+                continue
+            ratio = np.log10(a[ok] / b[ok])
+            median = float(np.median(ratio))
+            if abs(median) <= np.log10(RECIPROCITY_FACTOR):
+                continue
+            slope = float(np.polyfit(np.log10(matrix.freq[ok]), ratio, 1)[0])
+            big, small = (entry_name("H", i, j), entry_name("H", j, i)) if median > 0 else \
+                (entry_name("H", j, i), entry_name("H", i, j))
+            power = round(abs(slope))
+            trend = (f", growing as f^{power} (one of the two an {'accelerance' if power == 2 else 'mobility'} "
+                     "not converted, or its ordinate type wrong?)" if power in (1, 2) and abs(abs(slope) - power) < 0.3
+                     else "")
+            lines.append(f"{big} is a median {10 ** abs(median):.3g} × {small} (reciprocity: H_ij = H_ji for a "
+                         f"passive linear structure){trend}: check the two records' units and quantities")
+    return lines

@@ -11,7 +11,7 @@ import numpy as np
 from .. import uff, units
 from ..errors import DataError, InputFileError
 from ..uff import FORCE, FUNC_COHERENCE, FUNC_FRF, FUNC_TIME, Record
-from .assemble import QUANTITY, Entry, FrfMatrix, assemble, check_magnitudes
+from .assemble import QUANTITY, Entry, FrfMatrix, assemble, check_magnitudes, reciprocity_warnings
 from .csvfile import read_csv
 from .options import ImportOptions, _default_lookup
 from .record import (_check_coherence, _check_frequency_axis, _force_sign, _unit_factor, strict_number,
@@ -167,6 +167,7 @@ def import_files(paths, options: ImportOptions | None = None, progress=None, rea
             raise DataError(f"{where}: --dof-map asks for {names}, which no record holds")
     matrix = assemble(entries, options, warnings)
     check_magnitudes(matrix, entries)
+    matrix.warnings.extend(reciprocity_warnings(matrix))
     matrix.sources = [str(p) for p in paths]
     matrix.input_sha256 = digests
     return matrix
