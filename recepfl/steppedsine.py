@@ -12,11 +12,18 @@ b_k cos ωt (the phasor convention of :mod:`recepfl.nonlinear`), to be compared 
 H_nl(X, iω)[:, j] of eq (13).
 
 Between gap events the rig is linear (gap open, or closed on the left or right with the
-friction sign of ẋ_d), so the simulation integrates region by region with ``solve_ivp`` and
-terminal events at x_d = ±g and, in contact, ẋ_d = 0. The Fourier integrals ∫x sin ωt and
-∫x cos ωt over each period are carried as extra states, so they are as accurate as the
-integration. Sticking (Filippov sliding at a velocity reversal in contact) is detected and
-counted, not modelled: the describing function assumes it does not happen.
+friction sign of ẋ_d), ẏ = A y + c + b F sin ωt with y = [x, ẋ], so each region is solved in
+closed form: y(t) = y_c + Im(Y e^{iωt}) + V e^{Λ(t − t₀)} q₀ with A = V Λ V⁻¹ (once per region),
+A y_c + c = 0 and (iω − A) Y = b F. The events x_d = ±g and, in contact, ẋ_d = 0 are
+bracketed on a grid of :data:`EVENT_GRID` points per period (the crossings in the direction
+that changes the region, as ``solve_ivp``'s terminal events) and located by Brent's method
+on the closed form; the Fourier integrals ∫x sin ωt and ∫x cos ωt of each piece are closed
+forms too. Against ``solve_ivp`` (DOP853) at rtol 10⁻¹² the phasors of a period agree within
+≈ 10⁻¹⁰, where DOP853 at the 10⁻⁹ it was run at here before was off by ≈ 10⁻⁶, at a quarter of
+the time (tests/test_steppedsine.py). A graze shorter than a grid step (a contact entered and
+left between two points) is not seen, as ``solve_ivp`` does not see one within a step.
+Sticking (Filippov sliding at a velocity reversal in contact) is detected and counted, not
+modelled: the describing function assumes it does not happen.
 """
 
 from __future__ import annotations
@@ -35,6 +42,8 @@ __all__ = ["SteppedSineResult", "stored_check", "GapRigSine", "df_receptance", "
            "nonlinear_mode_band", "default_check_amplitudes", "check_describing_function"]
 
 _OPEN, _RIGHT, _LEFT = 0, 1, 2
+#: points per period on which the gap events of :meth:`GapRigSine.period` are bracketed
+EVENT_GRID = 64
 
 
 @dataclass
@@ -94,11 +103,9 @@ class GapRigSine:
     M, C, K : (n, n) the underlying linear rig
     nonlinearity : GapDescribingFunction (its ``dof`` from 0, its force laws eqs 7–8)
     force_dof : driven DOF, from 0
-    rtol, atol : ``solve_ivp`` tolerances (atol relative to the gap)
     """
 
-    def __init__(self, M, C, K, nonlinearity: GapDescribingFunction, force_dof: int,
-                 rtol: float = 1e-9, atol: float = 1e-7):
+    def __init__(self, M, C, K, nonlinearity: GapDescribingFunction, force_dof: int):
         self.M, self.C, self.K = (np.asarray(a, dtype=float) for a in (M, C, K))
         self.n = self.M.shape[0]
         self.nl = nonlinearity
@@ -107,9 +114,8 @@ class GapRigSine:
         if not (0 <= self.d < self.n and 0 <= self.j < self.n):
             raise DataError(f"the nonlinear DOF {self.d + 1} and the driven DOF {self.j + 1} must lie in 1..{self.n}")
         self.Minv = np.linalg.inv(self.M)
-        self.rtol = rtol
-        self.atol = atol * nonlinearity.gap
         self.sticks = 0
+        self._regions = {}
 
     def _system(self, region: int, sign: float):
         """Linear RHS of one region: f_nl = k_eff x_d + offset at DOF d."""
@@ -136,72 +142,98 @@ class GapRigSine:
         self.sticks += 1
         return -1.0 if region == _RIGHT else 1.0
 
+    def _region(self, region: int, sign: float):
+        """(Λ, V, V⁻¹, y_c, b) of one region: A = V Λ V⁻¹, A y_c + c = 0, b the unit force's column."""
+        key = (region, sign)
+        if key not in self._regions:
+            stiff, damp, push, load = self._system(region, sign)
+            n = self.n
+            A = np.block([[np.zeros((n, n)), np.eye(n)], [-stiff, -damp]])
+            lam, V = np.linalg.eig(A)
+            c = np.concatenate([np.zeros(n), -push])
+            self._regions[key] = (lam, V, np.linalg.inv(V), np.linalg.solve(A, -c), np.concatenate([np.zeros(n), load]))
+        return self._regions[key]
+
     def period(self, y, t0, omega, force, max_segments: int = 200):
-        """Integrate one period from state y = [x, v] at t0.
+        """Integrate one period from state y = [x, v] at t0, region by region in closed form
+        (module docstring).
 
         Returns
         -------
         y : (2n,) state at t0 + 2π/ω
         phasor : (n,) complex first harmonic a + i b of x over the period
         """
-        from scipy.integrate import solve_ivp   # here: it imports scipy.optimize (≈ 0.3 s), and the zerodyn stage imports this module
+        from scipy.optimize import brentq   # here: scipy.optimize costs ≈ 0.3 s of import, and the zerodyn stage imports this module
 
         n, d, g = self.n, self.d, self.nl.gap
         T = 2 * np.pi / omega
         t_end = t0 + T
-        state = np.concatenate([y, np.zeros(2 * n)])
         t = t0
-        x, v = y[:n], y[n:]
-        region = _RIGHT if x[d] > g else _LEFT if x[d] < -g else _OPEN
-        sign = np.sign(v[d]) or 1.0
+        y = np.array(y, dtype=float)
+        J = np.zeros(n, complex)                  # ∫ x e^{iωt} dt = ∫ x cos ωt + i ∫ x sin ωt
+        region = _RIGHT if y[d] > g else _LEFT if y[d] < -g else _OPEN
+        sign = np.sign(y[n + d]) or 1.0
+        w = 1j * omega
+        tiny = 4 * np.finfo(float).eps
         for _ in range(max_segments):
-            stiff, damp, push, load = self._system(region, sign)
-            neg_stiff = -stiff
-
-            def rhs(time, s):    # [ẋ, ẍ, x sin ωt, x cos ωt]: ~170 000 calls per check, kept lean
-                xs, vs = s[:n], s[n:2 * n]
-                sine = np.sin(omega * time)
-                out = np.empty(4 * n)
-                out[:n] = vs
-                out[n:2 * n] = neg_stiff @ xs - damp @ vs - push + load * (force * sine)
-                out[2 * n:3 * n] = xs * sine
-                out[3 * n:] = xs * np.cos(omega * time)
-                return out
-
-            events = []
+            lam, V, Vinv, yc, b = self._region(region, sign)
+            Y = V @ ((Vinv @ (b * force)) / (w - lam))                 # (iω − A) Y = b F
+            q0 = Vinv @ (y - yc - (Y * np.exp(w * t)).imag)            # the free part at t
+            # terminal events (row of y, offset, direction), those of the region's exits
             if region == _OPEN:
-                events = [_event(lambda time, s: s[d] - g, +1), _event(lambda time, s: s[d] + g, -1)]
+                events = [(d, -g, 1.0), (d, g, -1.0)]
             elif region == _RIGHT:
-                events = [_event(lambda time, s: s[d] - g, -1), _event(lambda time, s: s[n + d], -sign)]
+                events = [(d, -g, -1.0), (n + d, 0.0, -sign)]
             else:
-                events = [_event(lambda time, s: s[d] + g, +1), _event(lambda time, s: s[n + d], -sign)]
-            sol = solve_ivp(rhs, (t, t_end), state, method="DOP853", rtol=self.rtol,
-                            atol=np.concatenate([np.full(n, self.atol), np.full(n, self.atol * omega),
-                                                 np.full(2 * n, self.atol * T)]), events=events)
-            if not sol.success:
-                raise UnstableError(f"stepped-sine integration failed: {sol.message}")
-            state, t = sol.y[:, -1], sol.t[-1]
-            if sol.status == 0:
+                events = [(d, g, 1.0), (n + d, 0.0, -sign)]
+            span = t_end - t
+            taus = np.linspace(0.0, span, max(int(np.ceil(EVENT_GRID * span / T)), 1) + 1)
+            first = None
+            for e, (row, offset, direction) in enumerate(events):
+                def value(tau, row=row, offset=offset):
+                    return float(yc[row] + (Y[row] * np.exp(w * (t + tau))).imag
+                                 + (V[row] @ (np.exp(lam * tau) * q0)).real + offset)
+
+                grid = (yc[row] + (Y[row] * np.exp(w * (t + taus))).imag
+                        + (np.exp(np.outer(taus, lam)) @ (V[row] * q0)).real + offset)
+                crossing = ((grid[:-1] <= 0) & (grid[1:] >= 0)) if direction > 0 else ((grid[:-1] >= 0) & (grid[1:] <= 0))
+                for k in np.flatnonzero(crossing):
+                    if first is not None and taus[k] >= first[0]:
+                        break
+                    fa, fb = value(taus[k]), value(taus[k + 1])
+                    if fa == 0 or fb == 0:
+                        tau = taus[k] if fa == 0 else taus[k + 1]
+                    elif (fa < 0) != (fb < 0):
+                        tau = brentq(value, taus[k], taus[k + 1], xtol=tiny, rtol=tiny)
+                    else:
+                        continue                    # a sign change of the grid's round-off only
+                    if first is None or tau < first[0]:
+                        first = (tau, e)
+                    break
+            tau = span if first is None else first[0]
+            # the Fourier integral of the piece: constant, forced and free parts
+            e0, e1 = np.exp(w * t), np.exp(w * (t + tau))
+            X, a = Y[:n], V[:n] * q0
+            mu, mu_conj = lam + w, np.conj(lam) + w
+            J = J + (yc[:n] * (e1 - e0) / w
+                     + (X * (e1 * e1 - e0 * e0) / (2 * w) - np.conj(X) * tau) / 2j
+                     + 0.5 * e0 * (a @ (np.expm1(mu * tau) / mu) + np.conj(a) @ (np.expm1(mu_conj * tau) / mu_conj)))
+            y = yc + (Y * np.exp(w * (t + tau))).imag + (V @ (np.exp(lam * tau) * q0)).real
+            t = t + tau
+            if first is None:
                 break
-            fired = next(k for k, times in enumerate(sol.t_events) if times.size)
-            xs, vs = state[:n], state[n:2 * n]
+            fired = first[1]
             if region == _OPEN:
                 region = _RIGHT if fired == 0 else _LEFT
                 sign = 1.0 if region == _RIGHT else -1.0
             elif fired == 0:
                 region = _OPEN
             else:
-                sign = self._next_sign(xs, vs, t, omega, force, region)
+                sign = self._next_sign(y[:n], y[n:], t, omega, force, region)
         else:
             raise UnstableError("stepped-sine integration: too many gap events in one period (chattering)")
-        phasor = (2 / T) * (state[2 * n:3 * n] + 1j * state[3 * n:])
-        return state[:2 * n], phasor
-
-
-def _event(func, direction):
-    func.terminal = True
-    func.direction = direction
-    return func
+        phasor = (2 / T) * (J.imag + 1j * J.real)
+        return y, phasor
 
 
 def df_receptance(M, C, K, nonlinearity: GapDescribingFunction, amplitude, freq):

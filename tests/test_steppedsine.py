@@ -99,3 +99,77 @@ def test_cli_sweep_stores_the_stepped_sine_check(tmp_path, exact_modal):
     assert data["sweep/stepped_sine/H"].shape == (1, 3)
     assert data["sweep/stepped_sine/magnitude_error"][0] < 0.05
     assert 11.5 < data["sweep/stepped_sine/freq"][0] < 12.97
+
+
+def _reference_period(sim, y, t0, omega, force, rtol=1e-12):
+    """Independent reference of one period: the non-smooth ODE (eqs 7–8) integrated by solve_ivp
+    (DOP853, tight tolerances) region by region with terminal events at x_d = ±g and, in contact,
+    ẋ_d = 0; the Fourier integrals ∫x sin ωt, ∫x cos ωt carried as extra states."""
+    from scipy.integrate import solve_ivp
+
+    from recepfl.steppedsine import _LEFT, _OPEN, _RIGHT
+
+    n, d, g = sim.n, sim.d, sim.nl.gap
+    T = 2 * np.pi / omega
+    state, t = np.concatenate([y, np.zeros(2 * n)]), t0
+    region = _RIGHT if y[d] > g else _LEFT if y[d] < -g else _OPEN
+    sign = np.sign(y[n + d]) or 1.0
+
+    def event(func, direction):
+        func.terminal, func.direction = True, direction
+        return func
+
+    for _ in range(200):
+        stiff, damp, push, load = sim._system(region, sign)
+
+        def rhs(time, s):
+            xs, vs = s[:n], s[n:2 * n]
+            acc = -stiff @ xs - damp @ vs - push + load * (force * np.sin(omega * time))
+            return np.concatenate([vs, acc, xs * np.sin(omega * time), xs * np.cos(omega * time)])
+
+        if region == _OPEN:
+            events = [event(lambda _, s: s[d] - g, +1), event(lambda _, s: s[d] + g, -1)]
+        elif region == _RIGHT:
+            events = [event(lambda _, s: s[d] - g, -1), event(lambda _, s: s[n + d], -sign)]
+        else:
+            events = [event(lambda _, s: s[d] + g, +1), event(lambda _, s: s[n + d], -sign)]
+        atol = np.concatenate([np.full(n, 1e-10 * g), np.full(n, 1e-10 * g * omega), np.full(2 * n, 1e-10 * g * T)])
+        sol = solve_ivp(rhs, (t, t0 + T), state, method="DOP853", rtol=rtol, atol=atol, events=events)
+        state, t = sol.y[:, -1], sol.t[-1]
+        if sol.status == 0:
+            break
+        fired = next(k for k, times in enumerate(sol.t_events) if times.size)
+        if region == _OPEN:
+            region = _RIGHT if fired == 0 else _LEFT
+            sign = 1.0 if region == _RIGHT else -1.0
+        elif fired == 0:
+            region = _OPEN
+        else:
+            sign = sim._next_sign(state[:n], state[n:2 * n], t, omega, force, region)
+    return state[:2 * n], (2 / T) * (state[2 * n:3 * n] + 1j * state[3 * n:])
+
+
+@pytest.mark.parametrize("ratio", [1.5, 3.0, 8.0])
+def test_a_period_in_closed_form_equals_the_integrated_one(rig, nl, ratio):
+    """GapRigSine.period (each region in closed form, events by Brent's method on it) against the
+    ODE integrated by DOP853 at rtol 1e-12, over five periods at the check's amplitudes (the gap
+    closes on both sides every period): the states and phasors agree within 1e-8 of their size
+    (DOP853 at rtol 1e-9, what the check used before, is off by ≈ 1e-6)."""
+    from recepfl.steppedsine import default_check_amplitudes, nonlinear_mode_band
+
+    X = default_check_amplitudes(GAP)[[1.5, 3.0, 8.0].index(ratio)]
+    f = df_resonance(rig.M, rig.C, rig.K, nl, X, nonlinear_mode_band(rig.M, rig.K, nl))
+    omega = 2 * np.pi * f
+    column = df_receptance(rig.M, rig.C, rig.K, nl, X, [f])[0, :, 2]
+    force = X / abs(column[2])
+    y = np.concatenate([(column * force).imag, omega * (column * force).real])
+    sim = GapRigSine(rig.M, rig.C, rig.K, nl, force_dof=2)
+    fast, reference, t = y, y, 0.0
+    for _ in range(5):
+        fast, phasor = sim.period(fast, t, omega, force)
+        reference, phasor_ref = _reference_period(sim, reference, t, omega, force)
+        t += 2 * np.pi / omega
+    assert np.max(np.abs(phasor - phasor_ref)) < 1e-8 * np.max(np.abs(phasor_ref))
+    assert np.max(np.abs(fast[:3] - reference[:3])) < 1e-8 * np.max(np.abs(reference[:3]))
+    assert np.max(np.abs(fast[3:] - reference[3:])) < 1e-7 * np.max(np.abs(reference[3:]))
+    assert sim.sticks == 0
