@@ -11,11 +11,13 @@ import numpy as np
 
 from .spec import FigureSpec, Panel
 
-def plot(spec: FigureSpec):
+def plot(spec: FigureSpec, fixed: bool = False):
     """Draw a :class:`FigureSpec`; returns the matplotlib Figure (lines carry ``gid = series.key``).
 
     The Figure is not registered with pyplot (no backend is selected, nothing to close); in
     Jupyter it shows inline as the value of a cell, and ``fig.savefig`` writes it anywhere.
+    ``fixed``: no layout engine (constrained layout otherwise), the colour bar an Axes of its own,
+    for :func:`~recepfl.report.layout.fixed_layout` to place everything before the figure is printed.
     """
     import matplotlib
     from matplotlib import colors
@@ -27,7 +29,7 @@ def plot(spec: FigureSpec):
     ncols = max(1, min(spec.ncols, n))
     nrows = int(np.ceil(n / ncols))
     width = 3.6 * ncols + 0.6 if ncols > 1 else 6.4
-    fig = Figure(figsize=(width, 2.9 * nrows + 0.8 if ncols > 1 else 4.4), layout="constrained")
+    fig = Figure(figsize=(width, 2.9 * nrows + 0.8 if ncols > 1 else 4.4), layout=None if fixed else "constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False)
     for ax, panel in zip(axes.flat, spec.panels):
         draw_panel(ax, panel, cmap)
@@ -36,7 +38,11 @@ def plot(spec: FigureSpec):
     if spec.colorbar:
         cb = spec.colorbar
         norm = (colors.LogNorm if cb.get("log") else colors.Normalize)(vmin=cb["vmin"], vmax=cb["vmax"])
-        fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=axes, label=cb["label"], shrink=0.8)
+        mappable = ScalarMappable(norm=norm, cmap=cmap)
+        if fixed:
+            fig.colorbar(mappable, cax=fig.add_axes((0.9, 0.1, 0.02, 0.8)), label=cb["label"])
+        else:
+            fig.colorbar(mappable, ax=axes, label=cb["label"], shrink=0.8)
     fig.suptitle(f"{spec.title} ({spec.paper})" if spec.paper.startswith("Fig") else spec.title, fontsize=11)
     return fig
 

@@ -11,6 +11,7 @@ from ..limits import available_cores
 from ..outputs import atomic_folder
 from .figures import compute_figures
 from .index import render_index
+from .layout import fixed_layout
 from .plot import freeze_minor_ticks, plot
 from .spec import FigureSpec
 from .study import Study, load_study
@@ -60,19 +61,20 @@ PNG_DPI = 110
 def _draw_one(spec: FigureSpec, folder: Path, pdf: bool) -> str:
     """Draw one figure into ``folder`` (PNG at :data:`PNG_DPI`, and a PDF); returns its name.
 
-    The PNG is printed by the Agg canvas itself, not by ``Figure.savefig``: with a layout engine
-    savefig draws the figure once with drawing disabled (to run the layout) and then again for
-    real, where the canvas runs the constrained layout and draws in one pass — the same pixels
-    for ~27 % less CPU a figure. The minor ticks of the log axes are drawn as one line of marks
-    each (:func:`~recepfl.report.plot.freeze_minor_ticks`; ~20 % less again; docs/report.md,
-    "Drawing time").
-    """
+    The panels are placed by :func:`~recepfl.report.layout.fixed_layout` from the sizes of their
+    tick labels and titles (no layout engine: constrained layout measured every tick label three
+    times a figure; ~40 % less drawing CPU). The PNG is printed by the Agg canvas itself, not by
+    ``Figure.savefig`` (which draws once with drawing disabled, then again). The minor ticks of the
+    log axes are drawn as one line of marks each (:func:`~recepfl.report.plot.freeze_minor_ticks`;
+    docs/report.md, "Drawing time")."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    fig = plot(spec)
+    fig = plot(spec, fixed=True)
     fig.set_dpi(PNG_DPI)
     freeze_minor_ticks(fig)
-    FigureCanvasAgg(fig).print_png(folder / f"{spec.name}.png")
+    canvas = FigureCanvasAgg(fig)
+    fixed_layout(fig, canvas.get_renderer())
+    canvas.print_png(folder / f"{spec.name}.png")
     if pdf:
         fig.savefig(folder / f"{spec.name}.pdf")
     return spec.name   # the figure is dropped, not cleared: Figure.clear() rebuilds every Axes (~5 % of a draw)
@@ -85,11 +87,11 @@ def _draw(specs, folder: Path, pdf: bool, progress) -> None:
         _draw_one(spec, folder, pdf)
 
 
-def drawing_cost(spec: FigureSpec) -> int:
-    """A relative estimate of a figure's drawing time: its panels, a log axis counting twice more
-    (its mathtext major labels, measured by both constrained-layout passes and the draw; its minor
-    ticks are one line of marks, :func:`~recepfl.report.plot.freeze_minor_ticks`)."""
-    return sum(1 + 2 * (p.xscale == "log") + 2 * (p.yscale == "log") for p in spec.panels) or 1
+def drawing_cost(spec: FigureSpec) -> float:
+    """A relative estimate of a figure's drawing time: one for the figure, one per panel (its Axes and
+    Tick artists, laid out by :func:`~recepfl.report.layout.fixed_layout`), and a panel for every 40
+    curves (measured: 0.05–0.07 s of CPU a unit on the sample study, log axes or not)."""
+    return 1 + len(spec.panels) + sum(len(p.series) for p in spec.panels) / 40
 
 
 def _draw_in_parallel(specs, folder: Path, pdf: bool, progress, workers: int) -> None:
