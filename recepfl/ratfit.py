@@ -148,7 +148,7 @@ def _norm(x) -> float:
 
 
 def common_denominators(freq, H, degrees, *, iterations: int = 2, start_weight: str = "data",
-                        tol: float = 0.0) -> tuple[ForsytheBasis, list[np.ndarray]]:
+                        tol: float = 0.0, until=None) -> tuple[ForsytheBasis, list[np.ndarray]]:
     """The common denominator D of the FRFs ``H`` for each (denominator, numerator) degree pair.
 
     Parameters
@@ -162,6 +162,9 @@ def common_denominators(freq, H, degrees, *, iterations: int = 2, start_weight: 
         ≈ 1/|D| up to the slowly varying numerators, one shared weight whose leading blocks
         serve all pairs; "unit": the plain linearised fit (Levy)
     tol : stop re-weighting a pair once its coefficients change by less than ``tol`` (relative)
+    until : optional ``until(k, basis, previous, d) -> bool`` of the pair's index ``k`` in
+        ``degrees`` and the coefficients of two successive solves: True stops re-weighting that
+        pair (a criterion on what the caller wants of the fit, e.g. one pole settled, beside ``tol``)
 
     Returns
     -------
@@ -255,7 +258,7 @@ def common_denominators(freq, H, degrees, *, iterations: int = 2, start_weight: 
         raise ValueError(f"start_weight must be 'data' or 'unit', not {start_weight!r}")
     start = blocks(first_weight, L, L)
     out = []
-    for n, m in degrees:  # loop over degree pairs and re-weightings, each step vectorised over lines
+    for k, (n, m) in enumerate(degrees):  # loop over degree pairs and re-weightings, each vectorised over lines
         d = solve(*start, n, m)
         # each pair starts from the shared weights: those of another order would carry its spurious poles
         for _ in range(int(iterations) - 1):
@@ -264,6 +267,8 @@ def common_denominators(freq, H, degrees, *, iterations: int = 2, start_weight: 
                 break
             previous, d = d, solve(*blocks(weight, n + 1, m + 1), n, m)
             if tol and _norm(d - previous) <= tol * _norm(d):
+                break
+            if until is not None and until(k, basis, previous, d):
                 break
         out.append(d)
     return basis, out

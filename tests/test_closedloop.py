@@ -158,6 +158,40 @@ def test_sampled_loop_agrees_with_prediction(rig, exact_dyn):
         _check_sampled(cl.run_case(setup, fn, zeta))
 
 
+@pytest.mark.parametrize("fn, zeta", [(13.5, 0.025), (16.0, 0.025), (16.0, 0.1), (19.0, 0.035), (19.0, 0.5)])
+def test_leak_aware_fit_stops_when_the_assigned_mode_settles(rig, exact_dyn, monkeypatch, fn, zeta):
+    # reference: the closed-form pole of the sampled loop, gaps open (control.predict: the
+    # discrete closed-loop eigenvalues, held to python-control's by tests/test_control.py).
+    # Hits at 1 % of the force keep the gaps open: the loop is that linear loop, and the
+    # identified pole must be its pole; the gap-closing hits within the thresholds of
+    # _check_sampled. The leak-aware fit never reaches its 1e-10 tolerance on these data: on
+    # the linear hits' H1 it must stop on the settled assigned mode (identify.SETTLED) well
+    # before the 20-solve cap (the gap-closing hits' mode may wander at 1e-5 up to the cap)
+    from recepfl.closedloop import identify
+
+    solves = []
+    real = identify.common_denominators
+
+    def counting(*args, **kwargs):
+        until = kwargs.get("until")
+
+        def counted(k, basis, previous, d):
+            solves[-1] += k == 0
+            return bool(until and until(k, basis, previous, d))
+
+        solves.append(1)
+        return real(*args, **{**kwargs, "until": counted})
+
+    monkeypatch.setattr(identify, "common_denominators", counting)
+    setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(), below_gap=0.01))
+    result = cl.run_case(setup, fn, zeta)
+    assert not result["below_gap_closed"]
+    assert result["fn_below_gap"] == pytest.approx(result["fn_predicted"], rel=2e-5)
+    assert result["zeta_below_gap"] == pytest.approx(result["zeta_predicted"], rel=5e-5)
+    _check_sampled(result)
+    assert len(solves) == 2 and solves[1] < 10 and solves[0] <= 20, solves
+
+
 @pytest.mark.slow
 def test_sampled_matrix_agrees_with_prediction(rig, exact_dyn):
     setup = _setup(rig, exact_dyn)

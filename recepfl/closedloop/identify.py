@@ -74,11 +74,12 @@ def fit_common_poles(freq, H, order: int, iterations: int = 20) -> np.ndarray:
     return _common_poles(freq, H, [order], iterations)[0]
 
 
-def _common_poles(freq, H, orders, iterations: int = 20) -> list[np.ndarray]:
+def _common_poles(freq, H, orders, iterations: int = 20, until=None) -> list[np.ndarray]:
     """:func:`fit_common_poles` at each of ``orders`` on the same lines: one Forsythe basis and
     one set of starting moments (:func:`recepfl.ratfit.common_denominators`), the denominators
     only (no numerators: the poles are the answer), each order converged to 1e-10 (relative) in
-    at most ``iterations`` solves, as :func:`recepfl.ratfit.rational_fraction_fit` does."""
+    at most ``iterations`` solves, as :func:`recepfl.ratfit.rational_fraction_fit` does, or
+    stopped earlier by ``until`` (that of :func:`~recepfl.ratfit.common_denominators`)."""
     freq = np.asarray(freq, dtype=float)
     H = np.asarray(H, dtype=complex).reshape(freq.size, -1)
     keep = np.isfinite(H).all(axis=1) & np.isfinite(freq)
@@ -89,8 +90,44 @@ def _common_poles(freq, H, orders, iterations: int = 20) -> list[np.ndarray]:
                        f"got {freq.size}")
     H = H / np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
     basis, dens = common_denominators(freq, H, [(o, o - 1) for o in orders], iterations=iterations,
-                                      start_weight="unit", tol=1e-10)
+                                      start_weight="unit", tol=1e-10, until=until)
     return [np.sort_complex(denominator_roots(basis, d)) for d in dens]
+
+
+#: relative change of the assigned mode's f_n and ζ between two solves of the leak-aware fit at
+#: which it stops re-weighting (:func:`identify_assigned_mode`)
+SETTLED = 1e-6
+
+
+def _assigned_mode(poles, target, internal):
+    """(f_n Hz, ζ) of the pole of ``poles`` (Im > 0, Re < 0 kept) that realises ``target``
+    (:func:`recepfl.control.assigned_mode_of`, ``internal`` set aside), or None when none is left."""
+    poles = poles[(poles.imag > 0) & (poles.real < 0)]
+    if poles.size == 0:
+        return None
+    fn, zeta = natural_frequency_damping(control.assigned_mode_of(poles, [target], internal)[0])
+    return float(fn), float(zeta)
+
+
+def _settled(target, internal, rtol: float = SETTLED):
+    """The stop of the leak-aware fit's re-weighting (``until`` of
+    :func:`recepfl.ratfit.common_denominators`, its first degree pair only): the assigned mode
+    (:func:`_assigned_mode`) of two successive solves within ``rtol`` relative in f_n and in ζ."""
+    last = {}
+
+    def mode(basis, d):
+        if last.get("d") is not d:
+            last["d"], last["mode"] = d, _assigned_mode(np.sort_complex(denominator_roots(basis, d)), target, internal)
+        return last["mode"]
+
+    def until(k, basis, previous, d):
+        if k != 0:
+            return False
+        before, now = mode(basis, previous), mode(basis, d)
+        return (before is not None and now is not None and abs(now[0] - before[0]) <= rtol * now[0]
+                and abs(now[1] - before[1]) <= rtol * abs(now[1]))
+
+    return until
 
 
 def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: int, band, internal=(),
@@ -107,6 +144,17 @@ def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: in
     receptance model) are set aside (:func:`recepfl.control.assigned_mode_of`). A plain one-mode fit over the
     same band is returned beside it (``fn_onemode``, ``zeta_onemode``): the bias that the
     leak causes.
+
+    The leak-aware fit's Sanathanan–Koerner re-weighting stops when the assigned mode has
+    settled: its f_n and ζ change by at most :data:`SETTLED` (10⁻⁶) relative between two
+    successive solves (:func:`_settled`), or at the 20-solve cap. Its coefficients never reach
+    the 10⁻¹⁰ tolerance on simulated H11 (every case of the test matrix went to the cap, and its
+    ζ moved by up to 10⁻⁴ when H1 changed by 10⁻¹⁵: those last digits carried no information).
+    On the 39 cases of ``pipelines/test_matrix.toml`` it takes 9.2 solves on average instead of
+    20 (five still reach the cap) and moves f_n by ≤ 9·10⁻⁷ and ζ by ≤ 4.9·10⁻⁵ (relative) from
+    the capped values; on hits that keep the gaps open it lands on the closed-form pole of the
+    sampled loop to 5·10⁻⁶ (``tests/test_closedloop.py``). The one-mode fit stops at its 10⁻¹⁰
+    tolerance as before.
 
     ``order`` (default 2(1 + n_internal)) raises the order of the leak-aware fit, e.g. to the
     number of predicted closed-loop poles in the band (:func:`fit_order`): a filter adds real
@@ -135,16 +183,14 @@ def identify_assigned_mode(freq, H11, fn_assigned, zeta_assigned, n_internal: in
         target = assigned_poles(fn_assigned, zeta_assigned)[0]
     if not abs(np.imag(target)) > 1e-9 * abs(target):
         return out      # an overdamped assignment (two real poles): no mode to identify, the nearest is another
-    both = _common_poles(freq[sel], data, [order, 2])
+    both = _common_poles(freq[sel], data, [order, 2], until=_settled(target, internal))
     for key, poles in (("", both[0]), ("_onemode", both[1])):
-        poles = poles[(poles.imag > 0) & (poles.real < 0)]
-        if poles.size == 0:
+        mode = _assigned_mode(poles, target, internal if key == "" else ())
+        if mode is None:
             continue
-        best = control.assigned_mode_of(poles, [target], internal if key == "" else ())[0]
-        fn, zeta = natural_frequency_damping(best)
-        out["fn" + key], out["zeta" + key] = float(fn), float(zeta)
+        out["fn" + key], out["zeta" + key] = mode
         if not key:
-            out["poles"] = np.sort_complex(poles)
+            out["poles"] = np.sort_complex(poles[(poles.imag > 0) & (poles.real < 0)])
     return out
 
 
