@@ -44,7 +44,9 @@ MAX_PHASE_PER_STEP = 0.5      # rad: the fastest mode turns at most this far in 
 #   m = N+6+k       ḣ_k(dt)
 #   m = N+8..2N+7   ẏ = A y + B f + c                (the rate)
 # modal rows 0..N−1: V (eigenvectors as columns), N..2N−1: V⁻¹, 2N: eigenvalues λ,
-#                   2N+1+k: ev_c_k V (the event functions in modal coordinates)
+#                   2N+1+k: ev_c_k V (the event functions in modal coordinates),
+#                   2N+3: φ_j(h), 2N+4: e^{λ_j h}, 2N+5: max(1, e^{Re λ_j h}) (the whole fixed step
+#                   h of a step with an event or a turning point: :func:`fill_step_constants`)
 
 
 @numba.njit(cache=True)
@@ -57,6 +59,22 @@ def _phi(lam, t):
     s = math.sin(0.5 * y)
     em1 = complex(math.expm1(x) * math.cos(y) - 2.0 * s * s, math.exp(x) * math.sin(y))
     return em1 / lam
+
+
+@numba.njit(cache=True)
+def fill_step_constants(modal, h):
+    """Rows 2N+3 … 2N+5 of ``modal`` (layout above): φ_j(h), e^{λ_j h} and the growth bound
+    max(1, e^{Re λ_j h}) of every region, the values :func:`_advance` computes at the start of a
+    whole step — by the same expressions, so the same numbers bit for bit. A flagged step (an event
+    or a turning point, ~0.5 % of the steps of a hit) spent ~1 µs of its ~2 µs on these 18
+    exponentials and 30 other calls of libm for its 6 modes."""
+    N = modal.shape[2]
+    for r in range(modal.shape[0]):
+        for j in range(N):
+            lam = modal[r, 2 * N, j]
+            modal[r, 2 * N + 3, j] = _phi(lam, h)
+            modal[r, 2 * N + 4, j] = np.exp(lam * h)
+            modal[r, 2 * N + 5, j] = max(1.0, math.exp(lam.real * h))
 
 
 @numba.njit(cache=True, inline="always")
@@ -255,9 +273,10 @@ def _advance(p, y, r, f, T):
         k_ev = -1
         have_phi = False
         have_exp = False
+        whole = t_left == p.h       # the constants of a whole step are the plant's (fill_step_constants)
         if p.nonlinear and count < MAX_EVENTS_PER_STEP:
             for j in range(N):
-                phis[j] = _phi(lam[j], t_left)
+                phis[j] = modal[r, 2 * N + 3, j] if whole else _phi(lam[j], t_left)
             have_phi = True
             for k in range(2):
                 h0 = _affine(aff, r, N + k, y, f)
@@ -276,8 +295,12 @@ def _advance(p, y, r, f, T):
                     elif d0 < 0:
                         if not have_exp:
                             for j in range(N):
-                                exps[j] = np.exp(lam[j] * t_left)
-                                grow[j] = max(1.0, math.exp(lam[j].real * t_left))
+                                if whole:
+                                    exps[j] = modal[r, 2 * N + 4, j]
+                                    grow[j] = modal[r, 2 * N + 5, j].real
+                                else:
+                                    exps[j] = np.exp(lam[j] * t_left)
+                                    grow[j] = max(1.0, math.exp(lam[j].real * t_left))
                             have_exp = True
                         d1 = 0.0                       # ḣ(t_left), :func:`_h_analytic` order 1
                         bound = 0.0                    # :func:`_stays_positive`

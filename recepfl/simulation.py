@@ -77,7 +77,7 @@ from .plantstep import (  # noqa: F401  (the step's names, re-exported: recepfl.
     RIGHT_POS, STUCK_LEFT, STUCK_RIGHT, fixed_step, forced_dofs, plant_step, plant_step_called,
     region_of_compiled, size_tokens, stepper_arrays,
 )
-from .plantstep import _region_of
+from .plantstep import _region_of, fill_step_constants
 
 
 Plant = namedtuple("Plant", [
@@ -290,11 +290,12 @@ def build_plant(rig, dt, feedback=None) -> Plant:
     ev_rate = ev @ rate_hom                            # ḣ = ev_c (A y + B f + c)
     rows = np.concatenate([step, ev, ev @ step_hom, ev_rate, ev_rate @ step_hom, rate], axis=1)
     aff = np.ascontiguousarray(rows.transpose(0, 2, 1))
-    modal = np.zeros((N_REGIONS, 2 * N + 3, N), dtype=complex)
+    modal = np.zeros((N_REGIONS, 2 * N + 6, N), dtype=complex)
     modal[:, :N] = V
     modal[:, N:2 * N] = W
     modal[:, 2 * N] = lam
-    modal[:, 2 * N + 1:] = np.einsum("rkj,rji->rki", ev_c.astype(complex), V)
+    modal[:, 2 * N + 1:2 * N + 3] = np.einsum("rkj,rji->rki", ev_c.astype(complex), V)
+    fill_step_constants(modal, h)
     threads = max(int(numba.config.NUMBA_NUM_THREADS), 1)
     work = np.zeros((threads, 2, 2 * N + 8))
     cwork = np.zeros((threads, 4, N), dtype=complex)

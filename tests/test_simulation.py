@@ -209,6 +209,34 @@ def test_substeps_and_fixed_step_agree(rig, plant):
     np.testing.assert_allclose(y_a, y_b, rtol=0, atol=1e-11 * 5 * GAP * 100)
 
 
+def test_whole_step_constants_are_the_closed_forms(rig, plant):
+    # the plant's φ_j(h), e^{λ_j h} and growth bound (plantstep.fill_step_constants, used by a
+    # flagged whole step) against numpy's closed forms, and a run through events whose plant
+    # carries numpy's values instead lands on the same states
+    N = 2 * rig.n
+    lam, h = plant.modal[:, 2 * N], plant.h
+    with np.errstate(invalid="ignore", divide="ignore"):
+        phi = np.where(lam == 0, h, np.expm1(lam * h) / lam)     # a stuck region's λ = 0: φ = t
+    ref = np.stack([phi, np.exp(lam * h), np.maximum(1.0, np.exp(lam.real * h)) + 0j], axis=1)
+    np.testing.assert_allclose(plant.modal[:, 2 * N + 3:], ref, rtol=1e-13, atol=0)
+    modal = plant.modal.copy()
+    modal[:, 2 * N + 3:] = ref
+    other = plant._replace(modal=modal, work=plant.work.copy(), cwork=plant.cwork.copy())
+    y_a = np.zeros(N)
+    y_a[2] = 5 * GAP
+    y_b = y_a.copy()
+    r_a = r_b = sim.region_of(plant, y_a)
+    f = np.zeros(rig.n)
+    switches = 0
+    for _ in range(3000):
+        r_new = sim.plant_step(plant, y_a, r_a, f, DT)
+        switches += r_new != r_a
+        r_a, r_b = r_new, sim.plant_step(other, y_b, r_b, f, DT)
+        assert r_a == r_b
+    assert switches > 10
+    np.testing.assert_allclose(y_a, y_b, rtol=0, atol=1e-12 * 5 * GAP * 100)
+
+
 @pytest.mark.parametrize("actuated", [0, 2])     # DOF 1 (the paper), DOF 3 = the nonlinear DOF
 def test_feedback_folded_into_the_regions(rig, actuated):
     # u = Gx q + Gv q̇ folded in equals a rig whose K and C carry −Gx, −Gv (solve_ivp reference);
