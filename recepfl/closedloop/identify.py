@@ -39,14 +39,22 @@ def h1_estimate(x, f, dt, fmax, force_spectrum=None, channels=None):
     channels = range(x.shape[2]) if channels is None else channels
     freq = np.fft.rfftfreq(T, dt)
     lines = int(np.count_nonzero(freq <= fmax))  # the lines up to fmax: a prefix of freq
-    # one channel at a time: a strided row transformed in place of a copy of the selected channels;
     # scipy.fft's pocketfft: the same values bit for bit as numpy.fft's, in half the time at
-    # T = 10⁵ (benchmarks/bench_simulate.py, the H1 part of the matrix). Each full spectrum is
-    # dropped before the next is made: two alive at once (4 MB each at T = 10⁵) cost fresh pages,
-    # ~1,400 page faults a channel, which made the H1 of a case 2.4× slower (15.6 → 6.4 ms CPU)
-    X = np.empty((x.shape[0], lines, len(channels)), complex)
-    for i, c in enumerate(channels):
-        X[:, :, i] = scipy.fft.rfft(x[:, :, c], axis=1)[:, :lines]
+    # T = 10⁵ (benchmarks/bench_simulate.py, the H1 part of the matrix). Channels evenly spaced
+    # (DOFs 1 and 3 of the matrix) are one call on a strided view of x, not a copy: one
+    # transform's scratch and one output instead of one per channel, 0.36 → 0.32 s CPU for the
+    # H1 of the 39 cases (~15 % fewer page faults; interleaved, load 6), the same bits. Others one
+    # channel at a time, each full spectrum dropped before the next is made: two alive at once
+    # (4 MB each at T = 10⁵) cost fresh pages, ~1,400 page faults a channel, which made the H1 of
+    # a case 2.4× slower (15.6 → 6.4 ms CPU)
+    channels = list(channels)
+    step = channels[1] - channels[0] if len(channels) > 1 else 1
+    if step > 0 and channels == list(range(channels[0], channels[-1] + 1, step)):
+        X = scipy.fft.rfft(x[:, :, channels[0]:channels[-1] + 1:step], axis=1)[:, :lines]
+    else:
+        X = np.empty((x.shape[0], lines, len(channels)), complex)
+        for i, c in enumerate(channels):
+            X[:, :, i] = scipy.fft.rfft(x[:, :, c], axis=1)[:, :lines]
     Fk = scipy.fft.rfft(f, axis=1) if force_spectrum is None else force_spectrum
     Fk, freq = Fk[:, :lines], freq[:lines]
     H, coherence, _ = h1_from_spectra(Fk, X)
