@@ -11,6 +11,7 @@ import numpy as np
 import scipy.fft
 
 from .. import control
+from ..control.prediction import Predictor
 from ..errors import FitError
 from ..simulation import build_plant, forced_dofs, region_of, size_tokens
 from .config import DIVERGENCE_BOUND, SimSetup
@@ -39,12 +40,13 @@ def warm_up(setup: SimSetup, fn: float, zeta: float) -> None:
     record of a few samples of the case (f_n, ζ): called before the matrix forks its workers,
     so that they inherit the compiled code instead of each compiling or loading it again; and
     what every case of ``setup`` shares (the hits' forces and their spectra, t, the internal
-    modes: ``setup.scratch``), so that they inherit it too instead of each making it again."""
+    modes, the discretised plant of the prediction: ``setup.scratch``), so that they inherit it too instead of each making it again."""
     short = replace(setup, hammer=replace(setup.hammer, record=8 * setup.loop.dt), scratch={})
     simulate_hits(short, setup.controller(fn, zeta))
     for scale in {1.0, setup.below_gap} - {0.0}:
         _force_spectrum(setup, _forces(setup, scale), scale)
     _histories(setup)
+    _predictor(setup)
     try:
         _internal_modes(setup)
     except FitError:
@@ -201,7 +203,7 @@ def run_case(setup: SimSetup, fn: float, zeta: float, controller: control.Contro
     ``setup.below_gap`` the pole identified from hits that keep the gaps open).
     """
     controller = controller if controller is not None else setup.controller(fn, zeta)
-    pred = control.predict(setup.rig.M, setup.rig.C, setup.rig.K, controller, setup.loop)
+    pred = _predictor(setup)(controller)
     run = simulate_hits(setup, controller, reuse=True)
     result = _analyse(setup, run, fn, zeta, pred)
     stable_model = controller.stable_predicted
@@ -295,6 +297,17 @@ def _force_spectrum(setup: SimSetup, f_ext, scale: float) -> np.ndarray:
     cached = setup.scratch.get(key)
     if cached is None or cached.shape[0] != f_ext.shape[0] or cached.shape[1] != f_ext.shape[1] // 2 + 1:
         cached = setup.scratch[key] = scipy.fft.rfft(f_ext, axis=1)
+    return cached
+
+
+def _predictor(setup: SimSetup) -> Predictor:
+    """:func:`recepfl.control.predict` on the rig and loop of ``setup`` for every case
+    (:class:`recepfl.control.prediction.Predictor`: the plant discretised once, the same bits):
+    made once per setup and process, in ``setup.scratch``."""
+    cached = setup.scratch.get("predictor")
+    if cached is None or cached.loop is not setup.loop or cached.M is not setup.rig.M:
+        rig = setup.rig
+        cached = setup.scratch["predictor"] = Predictor(rig.M, rig.C, rig.K, setup.loop)
     return cached
 
 
