@@ -610,6 +610,37 @@ def test_flat_kernel_equals_generic_kernel(rig, exact_dyn, monkeypatch, loop, se
     assert flat["saturated"] == ("force_limit" in loop)
 
 
+@pytest.mark.parametrize("loop, sensors", [({}, cl.SensorConfig()), ({"force_limit": 3.0}, cl.SensorConfig(1e-7, 4)),
+                                           ({"filter": "butter", "filter_order": 2, "filter_place": "sensors"},
+                                            cl.SensorConfig())])
+def test_kernel_record_stats_are_those_of_the_records(rig, exact_dyn, monkeypatch, loop, sensors):
+    # the statistics the sampled kernels keep while they run (flat kernel; generic kernel with
+    # a filter, a loop that diverges) against hits.record_stats of the records they wrote
+    hammer = cl.HammerConfig(peak_forces=(12.0, 20.0), record=2.0)
+    setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(**loop), hammer=hammer, sensors=sensors))
+    seen = []
+    for name in ("_static_kernel", "_sampled_kernel"):
+        real = getattr(cl.compiled, name)
+
+        def spy(*args, real=real):
+            out = real(*args)
+            seen.append((args[-1].copy(), args[-7][: out[0]].copy(), args[-6][: out[0]].copy()))   # stats, x, u
+            return out
+
+        monkeypatch.setattr(cl.hits if name == "_static_kernel" else cl.compiled, name, spy)
+    run = cl.simulate_hits(setup, control.design_controller(*exact_dyn, [0], 16.0, 0.1, rig.nonlinearity))
+    assert len(seen) == 2
+    assert run["diverged"] == ("filter" in loop)
+    for stats, x, u in seen:
+        ref = cl.hits.record_stats(x, u, rig.nonlinearity.dof - 1)
+        if x.shape[0] < setup.samples:       # diverged: the tenths of the full record are not all there
+            ref, stats = ref[:4], stats[:4]
+        np.testing.assert_array_equal(stats, ref)
+    assert run["gap_closed"] == bool(np.max(run["x"][:, :, 2]) > rig.nonlinearity.gap_right
+                                     or np.min(run["x"][:, :, 2]) < -rig.nonlinearity.gap_left)
+    assert run["max_abs_u"] == float(np.max(np.abs(run["u"])))
+
+
 def test_skipping_the_zero_force_entries_changes_nothing(rig, exact_dyn, monkeypatch):
     # the kernels step the plant with only the hammer and actuated force entries (forced_dofs):
     # the others are exact zeros, so every DOF forced must give the same numbers bit for bit

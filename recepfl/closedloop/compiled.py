@@ -3,7 +3,9 @@ plant with the feedback folded in (numba; a numpy call per step costs ~10 µs, a
 well under a µs).
 
 The three kernels repeat their tails (the force of a sample from the hammer and the actuators,
-the plant's step, the divergence test) and the flat kernel repeats the generic kernel's
+the plant's step, the divergence test; the two sampled ones also the record's statistics,
+``stats``, held to ``hits.record_stats`` by ``test_kernel_record_stats_are_those_of_the_records``)
+and the flat kernel repeats the generic kernel's
 arithmetic, on purpose: a speed specialisation. The shared tail as an inlined numba function
 (``inline="always"``, taking the plant, the arrays and the force) made the flat kernel 52 →
 159 ns a step (numba reference-counts the array arguments of an inlined function at every
@@ -40,8 +42,14 @@ def _gap_force(x, v, gap_left, gap_right, k2, eps):
 @numba.njit(cache=True)
 def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, law, Aq, Bq, Cq, Dq,
                     As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out, forced, ytok, ftok,
-                    atok):
+                    atok, stats):
     """One hit of the sampled loop; returns (steps done, saturated, max |demand|).
+
+    ``stats`` (4 + 2n,) receives what the caller would otherwise reduce the records to (a pass
+    over 16 MB of records per case at 10 s, ≈ 1.4 ms CPU in numpy, strided): max and min of
+    x at DOF ``nl[0]`` and of u over the samples recorded, then the peak |x_i| of each DOF over
+    the first and over the last tenth of the record (:func:`recepfl.closedloop.hits.record_stats`
+    computes the same from the records).
 
     The state-space steps of the pre, post and actuator blocks are written out in the loop
     (out = C state + D inp, state ← A state + B inp), not called: a numba function taking the
@@ -74,10 +82,31 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
     demand = 0.0
     steps = x_out.shape[0]
     aff, nonlinear, fast, out = stepper_arrays(plant, dt)
+    # the record's statistics (RECORD_STATS): the extremes of x_d and u, the peaks of |x_i| in the
+    # first and the last tenth of the record
+    dn = int(nl[0])
+    tenth = max(steps // 10, 1)
+    late = steps - tenth
+    xmax = -np.inf
+    xmin = np.inf
+    umax = -np.inf
+    umin = np.inf
+    early = np.zeros(n)
+    final = np.zeros(n)
+    done = steps
     for k in range(steps):
         for i in range(n):
             x_out[k, i] = y[i]
             meas[i] = y[i]
+        xd = y[dn]
+        xmax = max(xmax, xd)
+        xmin = min(xmin, xd)
+        if k < tenth:
+            for i in range(n):
+                early[i] = max(early[i], abs(y[i]))
+        if k >= late:
+            for i in range(n):
+                final[i] = max(final[i], abs(y[i]))
         if noisy:
             for i in range(n):
                 meas[i] += noise[k, i]
@@ -158,6 +187,8 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
                     acc += Ds[i, j] * usat[j]
                 fact[i] = acc
         u_out[k] = fact[0]
+        umax = max(umax, fact[0])
+        umin = min(umin, fact[0])
         # only the hammer and actuated entries of the force are ever non-zero
         force[hammer_dof] = f_ext[k]
         for r in range(na):
@@ -169,8 +200,17 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
             region = plant_step_called(plant, y, region, force, dt)
         for i in range(n):
             if not (abs(y[i]) < bound):  # also catches NaN
-                return k + 1, saturated, demand
-    return steps, saturated, demand
+                done = k + 1
+        if done < steps:
+            break
+    stats[0] = xmax
+    stats[1] = xmin
+    stats[2] = umax
+    stats[3] = umin
+    for i in range(n):
+        stats[4 + i] = early[i]
+        stats[4 + n + i] = final[i]
+    return done, saturated, demand
 
 def _is_differentiation(blocks, n: int) -> bool:
     """True when the pre block of :func:`recepfl.control.loop_blocks` is the plain backward
@@ -188,10 +228,10 @@ def _is_differentiation(blocks, n: int) -> bool:
 
 @numba.njit(cache=True)
 def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, Ds, cancel_row, nl,
-                   force_limit, noise, dt, bound, x_out, u_out, forced, ytok, ftok, atok):
+                   force_limit, noise, dt, bound, x_out, u_out, forced, ytok, ftok, atok, stats):
     """:func:`_sampled_kernel` for a loop without filter, delay or actuator dynamics.
 
-    The pre block is the plain backward difference (:func:`_is_differentiation`): x̂ = x_k,
+    ``stats``: as for :func:`_sampled_kernel`. The pre block is the plain backward difference (:func:`_is_differentiation`): x̂ = x_k,
     v̂ = Cp x_{k−1} + Dp x_k on the diagonals; post and actuator are the gains Dq, Ds. The
     same products and sums as the generic kernel minus its exact zeros (bit-identical
     results), written out flat, without helper calls and loops over the block shapes: about
@@ -216,6 +256,18 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
     demand = 0.0
     steps = x_out.shape[0]
     aff, nonlinear, fast, out = stepper_arrays(plant, dt)
+    # the record's statistics (RECORD_STATS): the extremes of x_d and u, the peaks of |x_i| in the
+    # first and the last tenth of the record
+    dn = int(nl[0])
+    tenth = max(steps // 10, 1)
+    late = steps - tenth
+    xmax = -np.inf
+    xmin = np.inf
+    umax = -np.inf
+    umin = np.inf
+    early = np.zeros(n)
+    final = np.zeros(n)
+    done = steps
     for k in range(steps):
         for i in range(n):
             xi = y[i]
@@ -225,6 +277,15 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
             sig[i] = Dp[i, i] * xi
             sig[n + i] = Cp[n + i, i] * prev[i] + Dp[n + i, i] * xi
             prev[i] = xi
+        xd = y[dn]
+        xmax = max(xmax, xd)
+        xmin = min(xmin, xd)
+        if k < tenth:
+            for i in range(n):
+                early[i] = max(early[i], abs(y[i]))
+        if k >= late:
+            for i in range(n):
+                final[i] = max(final[i], abs(y[i]))
         for r in range(na):
             acc = 0.0
             for j in range(2 * n):
@@ -248,6 +309,8 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
                 acc += Ds[r, j] * usat[j]
             fact[r] = acc
         u_out[k] = fact[0]
+        umax = max(umax, fact[0])
+        umin = min(umin, fact[0])
         force[hammer_dof] = f_ext[k]
         for r in range(na):
             if actuated[r] == hammer_dof:
@@ -258,8 +321,17 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
             region = plant_step_called(plant, y, region, force, dt)
         for i in range(n):
             if not (abs(y[i]) < bound):  # also catches NaN
-                return k + 1, saturated, demand
-    return steps, saturated, demand
+                done = k + 1
+        if done < steps:
+            break
+    stats[0] = xmax
+    stats[1] = xmin
+    stats[2] = umax
+    stats[3] = umin
+    for i in range(n):
+        stats[4 + i] = early[i]
+        stats[4 + n + i] = final[i]
+    return done, saturated, demand
 
 
 @numba.njit(cache=True)

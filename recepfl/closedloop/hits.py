@@ -79,18 +79,25 @@ def _pre_without_unused_states(blocks):
     return blocks._replace(**dict(zip(blocks._fields[:4], reduced)))
 
 
-def _grows(x, T) -> bool:
+def record_stats(x, u, dof: int) -> np.ndarray:
+    """What a hit's records are reduced to, (4 + 2n,): max and min of x (T, n) at ``dof``
+    (0-based) and of u (T,), the peak |x_i| of each DOF over the first and over the last tenth
+    of the record. The sampled kernels compute it while they run (their ``stats``); this is it
+    for the other loops' records."""
+    tenth = max(x.shape[0] // 10, 1)
+
+    def peak(part):  # max |x| per DOF, one strided row at a time: numpy's reduction over the
+        # first axis of (T/10, n) took longer
+        return [np.max(np.abs(part[:, i])) for i in range(part.shape[1])]
+
+    return np.array([np.max(x[:, dof]), np.min(x[:, dof]), np.max(u), np.min(u), *peak(x[:tenth]), *peak(x[-tenth:])])
+
+
+def _grows(stats, n: int) -> bool:
     """A response that ends larger than it started: the loop is unstable even if bounded.
-    ``x`` (hits, T, n): any hit and DOF whose largest |x| in the last tenth of the record
-    exceeds that in the first tenth."""
-    tenth = max(T // 10, 1)
-
-    def peak(part):  # max |x| per hit and DOF, one strided row at a time: numpy's reduction over
-        # the middle axis of (hits, T/10, n) took 4 ms a case, 30 times as long
-        return np.array([[np.max(np.abs(part[h, :, i])) for i in range(part.shape[2])]
-                         for h in range(part.shape[0])])
-
-    return bool(np.any(peak(x[:, -tenth:]) > peak(x[:, :tenth])))
+    ``stats`` (hits, 4 + 2n) of :func:`record_stats`: any hit and DOF whose largest |x| in the
+    last tenth of the record exceeds that in the first tenth."""
+    return bool(np.any(stats[:, 4 + n:] > stats[:, 4:4 + n]))
 
 
 def _work_arrays(setup: SimSetup, hits: int, T: int, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -132,6 +139,9 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
     sampled = controller is not None and not loop.continuous
     x, u = _work_arrays(setup, hits, T, n) if reuse and sampled else (np.zeros((hits, T, n)), np.zeros((hits, T)))
     steps = np.zeros(hits, dtype=int)
+    stats = np.zeros((hits, 4 + 2 * n))     # record_stats of each hit
+    nl = setup.rig.nonlinearity
+    dof = nl.dof - 1 if nl is not None else 0
     saturated = False
     demand = 0.0
     if controller is None or loop.continuous:
@@ -156,11 +166,11 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
                     uu[:, gains.cancel_row] += nl.stiffness_force(y[:, d]) + nl.friction_force(y[:, d], y[:, n + d])
                 u[h] = uu[:, 0]
                 demand = max(demand, float(np.max(np.abs(uu))))
+            stats[h] = record_stats(x[h], u[h], dof)
         if gains is not None and loop.force_limit is not None:
             saturated = demand > loop.force_limit   # flagged only: a continuous loop has no saturator
     else:
         blocks = _pre_without_unused_states(control.loop_blocks(controller, loop))
-        nl = setup.rig.nonlinearity
         nl_params = (np.array([nl.dof - 1, nl.gap_left, nl.gap_right, nl.k2, nl.eps], dtype=float)
                      if nl is not None else np.zeros(5))
         limit = loop.force_limit if loop.force_limit is not None else -1.0
@@ -174,7 +184,7 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
             region = _region(setup.plant, np.zeros(2 * n))
             common = (setup.plant, region, kernel_forces[h], setup.hammer.dof, actuated)
             tail = (controller.cancel_row, nl_params, limit, noise, loop.dt, DIVERGENCE_BOUND, x[h], u[h],
-                    forced_dofs(setup.hammer.dof, actuated), *tokens, (0,) * actuated.size)
+                    forced_dofs(setup.hammer.dof, actuated), *tokens, (0,) * actuated.size, stats[h])
             if static:
                 steps[h], sat, dem = _static_kernel(*common, blocks.Cp, blocks.Dp, blocks.law, blocks.Dq,
                                                     blocks.Ds, *tail)
@@ -184,12 +194,13 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
             demand = max(demand, float(dem))
             x[h, steps[h]:] = 0.0  # a diverged hit stops early: the rest as in new arrays
             u[h, steps[h]:] = 0.0
-    diverged = bool(np.any(steps < T)) or _grows(x, T)
-    nl = setup.rig.nonlinearity
-    gap_closed = bool(nl is not None and (np.max(x[:, :, nl.dof - 1]) > nl.gap_right
-                                          or np.min(x[:, :, nl.dof - 1]) < -nl.gap_left))
+    # from each hit's record_stats (the sampled kernels': the samples recorded; a diverged hit's
+    # zero tail changes none of the answers: x starts at 0, and max(max u, −min u) ≥ 0)
+    diverged = bool(np.any(steps < T)) or _grows(stats, n)
+    gap_closed = bool(nl is not None and (np.max(stats[:, 0]) > nl.gap_right or np.min(stats[:, 1]) < -nl.gap_left))
     return {"x": x, "u": u, "f_ext": forces, "saturated": bool(saturated), "gap_closed": gap_closed,
-            "max_abs_u": float(np.maximum(np.max(u), -np.min(u))) if controller is not None else 0.0,
+            "max_abs_u": (float(np.maximum(np.max(stats[:, 2]), -np.min(stats[:, 3]))) if controller is not None
+                          else 0.0),
             "max_demand": demand, "diverged": diverged, "steps": steps, "scale": scale}
 
 
