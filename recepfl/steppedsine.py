@@ -305,6 +305,11 @@ def stepped_sine(M, C, K, nonlinearity: GapDescribingFunction, amplitudes, freqs
             t += 2 * np.pi / omega
             phasors.append(phasor)
         phasors = np.array(phasors)
+        if not np.all(np.isfinite(phasors)) or not np.isfinite(force):
+            # a region driven exactly at its undamped natural frequency has no bounded closed form
+            raise UnstableError(f"stepped-sine check at X = {X:.4g} m, {f:.6g} Hz: the response is not finite "
+                                "(a gap region driven at its undamped resonance?); check the rig's damping or "
+                                "move the check off that frequency")
         mean = phasors.mean(axis=0)
         H[a] = mean / force
         out["force"][a] = force

@@ -173,3 +173,19 @@ def test_a_period_in_closed_form_equals_the_integrated_one(rig, nl, ratio):
     assert np.max(np.abs(fast[:3] - reference[:3])) < 1e-8 * np.max(np.abs(reference[:3]))
     assert np.max(np.abs(fast[3:] - reference[3:])) < 1e-7 * np.max(np.abs(reference[3:]))
     assert sim.sticks == 0
+
+
+def test_a_response_that_is_not_finite_is_refused(rig, nl, monkeypatch):
+    """The closed-form period has no bounded solution for a region driven exactly at its undamped
+    natural frequency (measure zero): NaN phasors went into sweep.h5's check as numbers."""
+    from recepfl.errors import UnstableError
+
+    real_period = GapRigSine.period
+
+    def period(self, y, t0, omega, force, max_segments=200):
+        y, phasor = real_period(self, y, t0, omega, force, max_segments)
+        return y, phasor * np.nan
+
+    monkeypatch.setattr(GapRigSine, "period", period)
+    with pytest.raises(UnstableError, match="not finite"):
+        stepped_sine(rig.M, rig.C, rig.K, nl, [1e-4], [15.0], settle_periods=2, measure_periods=1)
