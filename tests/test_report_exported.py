@@ -44,6 +44,21 @@ def study_dir(tmp_path_factory, rig):
     return folder
 
 
+def test_the_report_reads_and_hashes_the_verified_sim_file_once(study_dir, monkeypatch):
+    """The sim.h5 prediction beside the exported poles comes from the sim_loop.h5 the study read, with
+    one SHA-256 of it: the 120 MB file of make report was hashed twice and read twice more (≈ 1 s)."""
+    from recepfl.report import study as study_module
+
+    reads, hashes = [], []
+    real_read, real_hash = store.read, store.sha256_of
+    monkeypatch.setattr(store, "read", lambda path, *a, **k: reads.append(path.name) or real_read(path, *a, **k))
+    monkeypatch.setattr(store, "sha256_of", lambda path: hashes.append(path.name) or real_hash(path))
+    assert study_module.store is store
+    built = build_report(load_study(study_dir))
+    assert "sim_predicted_fn_Hz" in built.tables["exported_controller_poles"]
+    assert reads.count("sim_loop.h5") == 1 and hashes.count("sim_loop.h5") == 1, (reads, hashes)
+
+
 def test_report_lists_the_exported_controller_and_its_poles(study_dir):
     built = build_report(load_study(study_dir))
     doc = json.loads((study_dir / "ctl" / "controller.json").read_text())

@@ -25,8 +25,11 @@ from .markup import verdict_paragraph
 CONTROLLER_FILE = Path("ctl") / "controller.json"
 
 
-def read_exported(folder: Path) -> dict | None:
-    """The checked controller.json of a study folder (None when there is none)."""
+def read_exported(folder: Path, sims: dict | None = None) -> dict | None:
+    """The checked controller.json of a study folder (None when there is none), with ``sim_poles``: the
+    predicted poles of the case it was verified against, when the folder holds that very sim file
+    (its SHA-256), else None. ``sims``: the sim files of the study already read (name → StoredFile;
+    their ``poles_predicted`` are taken from there, not read again)."""
     from ..realtime import from_document
 
     path = Path(folder) / CONTROLLER_FILE
@@ -37,7 +40,7 @@ def read_exported(folder: Path) -> dict | None:
     except (ValueError, UnicodeDecodeError) as exc:
         raise InputFileError(f"{path}: not valid JSON ({exc})") from None
     from_document(doc, where=str(path))  # refuses a document that contradicts itself
-    return {"path": path, "doc": doc}
+    return {"path": path, "doc": doc, "sim_poles": _sim_poles(Path(folder), doc, sims or {})}
 
 
 def _loop_text(doc: dict) -> str:
@@ -128,7 +131,7 @@ def table_exported_poles(study) -> pd.DataFrame:
     table = pd.DataFrame({"fn_Hz": [q["fn_hz"] for q in p["poles"]], "zeta": [q["zeta"] for q in p["poles"]],
                           "re_rad_s": poles.real, "im_rad_s": poles.imag,
                           "assigned": [bool(np.any(assigned == s)) for s in poles]})
-    sim_poles = _sim_poles(study, doc)
+    sim_poles = study.files["controller"].get("sim_poles")
     if sim_poles is not None:
         nearest = np.array([sim_poles[np.argmin(np.abs(sim_poles - s))] if sim_poles.size else np.nan for s in poles])
         table["sim_predicted_fn_Hz"] = np.abs(nearest) / (2 * np.pi)
@@ -136,16 +139,20 @@ def table_exported_poles(study) -> pd.DataFrame:
     return table
 
 
-def _sim_poles(study, doc):
-    """poles_predicted of the verified sim case (around the rig's M, C, K), when that file is in the study."""
+def _sim_poles(folder: Path, doc: dict, sims: dict):
+    """poles_predicted of the verified sim case (around the rig's M, C, K), when that file is in the
+    folder (the one verified: its SHA-256); from ``sims`` when it was read there, else read here."""
     v = doc.get("verification")
     if v is None:
         return None
-    path = study.folder / Path(v["sim_path"]).name
+    path = folder / Path(v["sim_path"]).name
     if not path.exists() or store.sha256_of(path) != v["sha256"]:
         return None
-    data = store.read(path, "sim", load=[f"sim/cases/{v['case']}/poles_predicted", "sim/summary"])
-    poles = data.get(f"sim/cases/{v['case']}/poles_predicted")
+    key = f"sim/cases/{v['case']}/poles_predicted"
+    data = sims.get(path.stem)
+    if data is None or key not in data:
+        data = store.read(path, "sim", load=[key, "sim/summary"])
+    poles = data.get(key)
     return None if poles is None else np.asarray(poles, complex)
 
 

@@ -73,7 +73,8 @@ def load_study(folder: str | os.PathLike) -> Study:
         study.files[name] = store.read(path, kind, load=load) if path.exists() else None
     from .exported import read_exported  # recepfl export's ctl/controller.json (not an HDF5 stage file)
 
-    study.files["controller"] = read_exported(folder)
+    study.files["controller"] = read_exported(folder, {name: data for name, data in study.files.items()
+                                                       if data is not None and data.kind == "sim"})
     if all(v is None for v in study.files.values()):
         raise InputFileError(f"{folder}: holds none of {', '.join(k + '.h5' for k in KINDS)}")
     mixed = mixed_runs(study)
@@ -152,7 +153,7 @@ def _read_sim(path: Path):
     load = ["sim/summary", "sim/open_loop/freq", "sim/open_loop/H1"]
     for name in names:
         load += [f"sim/cases/{name}/freq", f"sim/cases/{name}/H1", f"sim/cases/{name}/coherence",
-                 f"sim/cases/{name}/poles"]
+                 f"sim/cases/{name}/poles", f"sim/cases/{name}/poles_predicted"]   # the last for the exported controller
     if names:
         cases = _group_cases(names, np.array([attrs[n][0] for n in names]), np.array([attrs[n][1] for n in names]))
         load += [f"sim/cases/{cases.names[i]}/" for i in _time_group(cases)[1]]
