@@ -107,3 +107,18 @@ def test_each_panel_has_the_size_of_the_others_and_most_of_its_cell(printed):
         assert np.allclose(sizes, sizes[0], rtol=1e-9), name
         nrows, ncols = panels[0].get_subplotspec().get_gridspec().get_geometry()
         assert sizes[0][0] * ncols > 0.6 and sizes[0][1] * nrows > 0.55, (name, sizes[0])
+
+
+def test_only_the_ticks_in_the_view_are_made(printed):
+    """The layout pins the major ticks it measured, those in the view: the draw makes no Tick artist for
+    the locations its locator returns outside (a quarter of them, three lines and two texts each)."""
+    for name, fig, _ in printed:
+        for ax in fig.axes:
+            if ax.get_subplotspec() is None or not ax.get_visible():
+                continue   # the colour bar keeps its own locator
+            for axis in (ax.xaxis, ax.yaxis):
+                if axis.get_visible():
+                    low, high = sorted(axis.get_view_interval())
+                    span = high - low
+                    locs = axis.get_majorticklocs()
+                    assert len(locs) and all(low - 1e-9 * span <= v <= high + 1e-9 * span for v in locs), name

@@ -52,8 +52,9 @@ class _Text:
         return self.known[key]
 
 
-def _tick_labels(axis) -> tuple[list[tuple[float, str]], str]:
-    """The (position in axes fraction, string) of every tick label the draw shows, and the offset text.
+def _tick_labels(axis) -> tuple[list[tuple[float, str]], str, np.ndarray]:
+    """The (position in axes fraction, string) of every tick label the draw shows, the offset text and
+    the major tick locations within the view.
 
     The same locators and formatters the draw calls, on the same view interval (major and minor ticks,
     those within the view); a formatter keeps the state of its last call, as after the draw.
@@ -64,18 +65,19 @@ def _tick_labels(axis) -> tuple[list[tuple[float, str]], str]:
     transform = axis.get_transform()
     t_low, t_high = transform.transform([low, high])
     span = t_high - t_low
-    out, offset = [], ""
+    out, offset, major = [], "", np.zeros(0)
     for locator, formatter, locs in ((axis.get_major_locator(), axis.get_major_formatter(), axis.get_majorticklocs),
                                      (axis.get_minor_locator(), axis.get_minor_formatter(), axis.get_minorticklocs)):
         if isinstance(locator, NullLocator):
             continue
         where = np.asarray(locs(), float)
         labels = formatter.format_ticks(where)
-        if formatter is axis.get_major_formatter():
-            offset = formatter.get_offset()
         fraction = (transform.transform(where) - t_low) / span if span else np.zeros_like(where)
-        out += [(float(f), s) for f, s in zip(fraction, labels) if s and -1e-10 <= f <= 1 + 1e-10]
-    return out, offset
+        inside = (fraction >= -1e-10) & (fraction <= 1 + 1e-10)
+        if formatter is axis.get_major_formatter():
+            offset, major = formatter.get_offset(), where[inside]
+        out += [(float(f), s) for f, s, keep in zip(fraction, labels, inside) if s and keep]
+    return out, offset, major
 
 
 def _tick_reach(name: str) -> tuple[float, float]:
@@ -96,6 +98,7 @@ class _Decorations:
         self.ax, self.twins = ax, twins
         self.left = self.right = self.bottom = self.top = 0.0
         self.labels = []   # (axis, side, distance from the axes edge in points)
+        self.pinned = []   # (axis, its major tick locations in the view)
         self.keep_title, self.offset = False, ""   # the offset text of the panel's own y axis
         for a in (ax, *twins):
             for axis, side in ((a.xaxis, a.xaxis.get_label_position()), (a.yaxis, a.yaxis.get_label_position())):
@@ -113,8 +116,12 @@ class _Decorations:
             self.top = max(self.top, title_top)
 
     def _axis(self, axis, side, text: _Text, length: float):
+        from matplotlib.ticker import FixedLocator
+
         tick_out, pad = _tick_reach("x" if side in ("bottom", "top") else "y")
-        labels, offset = _tick_labels(axis)
+        labels, offset, major = _tick_labels(axis)
+        if not isinstance(axis.get_major_locator(), FixedLocator) and not hasattr(axis.axes, "_colorbar"):
+            self.pinned.append((axis, major))
         if axis is self.ax.yaxis:
             self.offset = offset
         reach = tick_out
@@ -162,6 +169,7 @@ def fixed_layout(fig, renderer) -> None:
     the second see the panel sizes of the first (``AutoLocator`` chooses its ticks by the length of
     the axis).
     """
+    from matplotlib.ticker import FixedLocator
     from matplotlib.transforms import ScaledTranslation
 
     panels, twins, bars = {}, {}, []
@@ -186,43 +194,42 @@ def fixed_layout(fig, renderer) -> None:
     if suptitle is not None and suptitle.get_text():   # at the top, like constrained layout puts it
         suptitle.set_y(1 - PAD / height_pt)
         top_band = 2 * PAD + text.size(suptitle.get_text(), suptitle.get_fontproperties())[1]
-    inner_w, inner_h = width_pt / ncols / 2, height_pt / nrows / 2   # a first guess for the tick locators
-    for _ in range(2):
+    inner_w, inner_h = width_pt / ncols / 2, height_pt / nrows / 2   # a first guess, for the end labels
+    for _ in range(2):   # the locators of the second pass see the panels where the first put them
         deco = {key: _Decorations(ax, twins[key], text, inner_w, inner_h) for key, ax in panels.items()}
         left = [max([d.left for (r, c), d in deco.items() if c == col] + [0.0]) for col in range(ncols)]
         right = [max([d.right for (r, c), d in deco.items() if c == col] + [0.0]) for col in range(ncols)]
         top = [max([d.top for (r, c), d in deco.items() if r == row] + [0.0]) for row in range(nrows)]
         bottom = [max([d.bottom for (r, c), d in deco.items() if r == row] + [0.0]) for row in range(nrows)]
         inner_h = (height_pt - top_band - sum(top) - sum(bottom) - 2 * PAD * nrows) / nrows
-        bar_band = 0.0
-        if bars:
-            span = nrows * inner_h + sum(top[1:]) + sum(bottom[:-1]) + 2 * PAD * (nrows - 1)
-            bar_w = COLORBAR_SHRINK * span / COLORBAR_ASPECT
-            bar_deco = [_Decorations(bar, [], text, bar_w, COLORBAR_SHRINK * span) for bar in bars]
-            bar_gap = COLORBAR_PAD * (width_pt - sum(2 * PAD + d.right + d.left + bar_w for d in bar_deco))
-            bar_band = sum(bar_gap + PAD + bar_w + d.right + d.left for d in bar_deco)
-        inner_w = (width_pt - sum(left) - sum(right) - 2 * PAD * ncols - bar_band) / ncols
-    if inner_w <= 0 or inner_h <= 0:
-        return   # decorations larger than the figure: leave matplotlib's default positions
-    x_of = np.cumsum([0.0] + [left[c] + right[c] + 2 * PAD + inner_w for c in range(ncols)])
-    y_of = np.cumsum([0.0] + [top[r] + bottom[r] + 2 * PAD + inner_h for r in range(nrows)])
-    for (row, col), ax in panels.items():
-        x0 = x_of[col] + PAD + left[col]
-        y_top = top_band + y_of[row] + PAD + top[row]
-        ax.set_position([x0 / width_pt, 1 - (y_top + inner_h) / height_pt, inner_w / width_pt, inner_h / height_pt])
-    placed = list(deco.values())
-    if bars:
-        span_top = top_band + PAD + top[0]
         span = nrows * inner_h + sum(top[1:]) + sum(bottom[:-1]) + 2 * PAD * (nrows - 1)
-        x = x_of[-1]
+        bar_w = COLORBAR_SHRINK * span / COLORBAR_ASPECT
+        bar_deco = [_Decorations(bar, [], text, bar_w, COLORBAR_SHRINK * span) for bar in bars]
+        bar_gap = COLORBAR_PAD * (width_pt - sum(2 * PAD + d.right + d.left + bar_w for d in bar_deco))
+        bar_band = sum(bar_gap + PAD + bar_w + d.right + d.left for d in bar_deco)
+        inner_w = (width_pt - sum(left) - sum(right) - 2 * PAD * ncols - bar_band) / ncols
+        if inner_w <= 0 or inner_h <= 0:
+            return   # decorations larger than the figure: leave matplotlib's default positions
+        x_of = np.cumsum([0.0] + [left[c] + right[c] + 2 * PAD + inner_w for c in range(ncols)])
+        y_of = np.cumsum([0.0] + [top[r] + bottom[r] + 2 * PAD + inner_h for r in range(nrows)])
+        for (row, col), ax in panels.items():
+            x0 = x_of[col] + PAD + left[col]
+            y_top = top_band + y_of[row] + PAD + top[row]
+            ax.set_position([x0 / width_pt, 1 - (y_top + inner_h) / height_pt, inner_w / width_pt,
+                             inner_h / height_pt])
+        x, y_top = x_of[-1], top_band + PAD + top[0] + (1 - COLORBAR_SHRINK) / 2 * span
         for bar, d in zip(bars, bar_deco):
             x += bar_gap + d.left
-            y_top = span_top + (1 - COLORBAR_SHRINK) / 2 * span
             bar.set_position([x / width_pt, 1 - (y_top + COLORBAR_SHRINK * span) / height_pt, bar_w / width_pt,
                               COLORBAR_SHRINK * span / height_pt])
             x += bar_w + d.right + PAD
-        placed += bar_deco
-    for d in placed:   # the axis labels where the draw would put them (it measures nothing to do so)
+    placed = [*deco.values(), *bar_deco]
+    for d in placed:
+        # the major ticks the layout measured, those in the view only: the draw makes a Tick artist
+        # (three lines, two texts) for every location its locator returns, a quarter of them outside
+        for axis, locations in d.pinned:
+            axis.set_major_locator(FixedLocator(locations))
+        # the axis labels where the draw would put them (it measures nothing to do so)
         for axis, side, distance in d.labels:
             if not axis.label.get_text():
                 continue
