@@ -641,6 +641,41 @@ def test_kernel_record_stats_are_those_of_the_records(rig, exact_dyn, monkeypatc
     assert run["max_abs_u"] == float(np.max(np.abs(run["u"])))
 
 
+def test_channel_blocks_are_the_pre_block(rig, exact_dyn):
+    # the per-channel matrices of _channel_blocks, stepped channel by channel, give the dense pre
+    # block's outputs (every pre block variant of loop_blocks, with and without the unused states
+    # dropped); a block that mixes channels is not split
+    from recepfl.closedloop.hits import _pre_without_unused_states
+
+    n = rig.n
+    rng = np.random.default_rng(5)
+    ctl = control.design_controller(*exact_dyn, [0], 16.0, 0.1)
+    for loop in ({}, {"filter": "butter"}, {"filter": "butter", "filter_order": 3},
+                 {"filter": "butter", "filter_order": 2, "filter_place": "sensors"}):
+        full = control.loop_blocks(ctl, control.LoopConfig(**loop))
+        for blocks in (full, _pre_without_unused_states(full)):
+            Ap, Bp, Cp, Dp = blocks[:4]
+            pre, m = cl.compiled._channel_blocks(blocks, n)
+            pre = pre.reshape(n, m + 2, m + 1)      # per channel [[C D]; [A B]]
+            p, P = np.zeros(Ap.shape[0]), np.zeros((n, m))
+            for _ in range(6):
+                meas = rng.normal(size=n)
+                dense = Cp @ p + Dp @ meas
+                p = Ap @ p + Bp @ meas
+                z = np.hstack([P, meas[:, None]])
+                split = np.einsum("irk,ik->ir", pre, z)
+                P = split[:, 2:]
+                np.testing.assert_allclose(split[:, :2].T.reshape(-1), dense, rtol=1e-12, atol=1e-12 * np.abs(dense).max())
+    blocks = _pre_without_unused_states(control.loop_blocks(ctl, control.LoopConfig(filter="butter")))
+    assert blocks.Ap.shape[0] == 2 * n       # x_{k−1}, then the filter state, of each DOF
+    mixed = blocks.Cp.copy()
+    mixed[n, n + 1] = 1.0        # v̂ of DOF 1 reads a state of DOF 2
+    assert cl.compiled._channel_blocks(blocks._replace(Cp=mixed), n) is None
+    coupled = blocks.Ap.copy()
+    coupled[n, n + 1] = 0.5      # a filter state of DOF 1 fed by one of DOF 2
+    assert cl.compiled._channel_blocks(blocks._replace(Ap=coupled), n) is None
+
+
 def test_skipping_the_zero_force_entries_changes_nothing(rig, exact_dyn, monkeypatch):
     # the kernels step the plant with only the hammer and actuated force entries (forced_dofs):
     # the others are exact zeros, so every DOF forced must give the same numbers bit for bit
