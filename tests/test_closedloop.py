@@ -610,27 +610,30 @@ def test_flat_kernel_equals_generic_kernel(rig, exact_dyn, monkeypatch, loop, se
     assert flat["saturated"] == ("force_limit" in loop)
 
 
-@pytest.mark.parametrize("loop, sensors", [({}, cl.SensorConfig()), ({"force_limit": 3.0}, cl.SensorConfig(1e-7, 4)),
-                                           ({"filter": "butter", "filter_order": 2, "filter_place": "sensors"},
-                                            cl.SensorConfig())])
-def test_kernel_record_stats_are_those_of_the_records(rig, exact_dyn, monkeypatch, loop, sensors):
-    # the statistics the sampled kernels keep while they run (flat kernel; generic kernel with
-    # a filter, a loop that diverges) against hits.record_stats of the records they wrote
+@pytest.mark.parametrize("loop, sensors, diverges", [
+    ({}, cl.SensorConfig(), False), ({"force_limit": 3.0}, cl.SensorConfig(1e-7, 4), False),
+    ({"filter": "butter", "filter_order": 2, "filter_place": "sensors"}, cl.SensorConfig(), True),
+    ({"delay_samples": 1}, cl.SensorConfig(), False)])
+def test_kernel_record_stats_are_those_of_the_records(rig, exact_dyn, monkeypatch, loop, sensors, diverges):
+    # the statistics the sampled kernels keep while they run (flat kernel; filtered kernel, a
+    # loop that diverges; generic kernel with a delay) against hits.record_stats of the records
     hammer = cl.HammerConfig(peak_forces=(12.0, 20.0), record=2.0)
     setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(**loop), hammer=hammer, sensors=sensors))
     seen = []
-    for name in ("_static_kernel", "_sampled_kernel"):
+    for name in ("_static_kernel", "_filtered_kernel", "_sampled_kernel"):
         real = getattr(cl.compiled, name)
+        stats_at = -2 if name == "_filtered_kernel" else -1   # its last argument is mtok
 
-        def spy(*args, real=real):
+        def spy(*args, real=real, stats_at=stats_at):
             out = real(*args)
-            seen.append((args[-1].copy(), args[-7][: out[0]].copy(), args[-6][: out[0]].copy()))   # stats, x, u
+            x, u = args[stats_at - 6][: out[0]].copy(), args[stats_at - 5][: out[0]].copy()
+            seen.append((args[stats_at].copy(), x, u))
             return out
 
-        monkeypatch.setattr(cl.hits if name == "_static_kernel" else cl.compiled, name, spy)
+        monkeypatch.setattr(cl.compiled if name == "_sampled_kernel" else cl.hits, name, spy)
     run = cl.simulate_hits(setup, control.design_controller(*exact_dyn, [0], 16.0, 0.1, rig.nonlinearity))
     assert len(seen) == 2
-    assert run["diverged"] == ("filter" in loop)
+    assert run["diverged"] == diverges
     for stats, x, u in seen:
         ref = cl.hits.record_stats(x, u, rig.nonlinearity.dof - 1)
         if x.shape[0] < setup.samples:       # diverged: the tenths of the full record are not all there
@@ -639,6 +642,35 @@ def test_kernel_record_stats_are_those_of_the_records(rig, exact_dyn, monkeypatc
     assert run["gap_closed"] == bool(np.max(run["x"][:, :, 2]) > rig.nonlinearity.gap_right
                                      or np.min(run["x"][:, :, 2]) < -rig.nonlinearity.gap_left)
     assert run["max_abs_u"] == float(np.max(np.abs(run["u"])))
+
+
+@pytest.mark.parametrize("loop, sensors, actuated", [
+    ({"filter": "butter", "force_limit": 1.0}, cl.SensorConfig(), [0]),   # make report's loop as built, saturating
+    ({"filter": "butter", "filter_order": 2, "filter_place": "sensors"}, cl.SensorConfig(1e-7, 3), [0]),  # diverges
+    ({"filter": "butter", "filter_order": 2}, cl.SensorConfig(), [0, 2]),  # MIMO, the nonlinearity cancelled at DOF 3
+])
+def test_filtered_kernel_equals_generic_kernel(rig, exact_dyn, monkeypatch, loop, sensors, actuated):
+    # a loop with a filter per sensor channel and static post and actuator blocks runs in
+    # _filtered_kernel (the pre block split per channel); the generic kernel on the same blocks
+    # is the reference: its sums less their exact zero terms, so equal bit for bit
+    hammer = cl.HammerConfig(peak_forces=(12.0, 20.0), record=2.0)
+    setup = cl.prepare(cl.SimSetup(rig, exact_dyn, control.LoopConfig(**loop), hammer=hammer,
+                                   sensors=sensors, actuated=np.array(actuated)))
+    ctl = control.design_controller(*exact_dyn, actuated, 16.0, 0.1, rig.nonlinearity)
+    ran = []
+    real = cl.hits._filtered_kernel
+    monkeypatch.setattr(cl.hits, "_filtered_kernel", lambda *args: ran.append(args[-1]) or real(*args))
+    filtered = cl.simulate_hits(setup, ctl)
+    assert len(ran) == 2
+    monkeypatch.setattr(cl.hits, "_channel_blocks", lambda blocks, n: None)
+    generic = cl.simulate_hits(setup, ctl)
+    assert len(ran) == 2
+    for key in ("x", "u", "steps"):
+        np.testing.assert_array_equal(filtered[key].view(np.int64), generic[key].view(np.int64), err_msg=key)
+    for key in ("saturated", "max_demand", "max_abs_u", "diverged", "gap_closed"):
+        assert filtered[key] == generic[key], key
+    assert filtered["saturated"] == ("force_limit" in loop)
+    assert filtered["diverged"] == (loop.get("filter_place") == "sensors")
 
 
 def test_channel_blocks_are_the_pre_block(rig, exact_dyn):

@@ -16,7 +16,7 @@ from ..errors import FitError
 from ..simulation import build_plant, forced_dofs, region_of, size_tokens
 from .config import DIVERGENCE_BOUND, SimSetup
 from .identify import fit_order, h1_estimate, identification_agrees, identify_assigned_mode, log_decrement_damping
-from .compiled import _is_differentiation, _static_kernel, kernels
+from .compiled import _channel_blocks, _filtered_kernel, _is_differentiation, _static_kernel, kernels
 
 
 def _build_plant(rig, dt, feedback=None):
@@ -177,7 +177,10 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
         rng = np.random.default_rng(setup.sensors.seed)
         actuated = controller.actuated.astype(np.int64)
         # no filter in the pre block, no command filter, delay or shaker: the flat kernel
-        static = _is_differentiation(blocks, n) and blocks.Aq.shape[0] == 0 and blocks.As.shape[0] == 0
+        static_tail = blocks.Aq.shape[0] == 0 and blocks.As.shape[0] == 0
+        static = _is_differentiation(blocks, n) and static_tail
+        # a filter on each sensor channel, static post and actuator blocks: the filtered kernel
+        channels = _channel_blocks(blocks, n) if static_tail and not static else None
         for h in range(hits):
             noise = (rng.normal(0.0, setup.sensors.noise_rms, (T, n)) if setup.sensors.noise_rms > 0
                      else np.zeros((1, n)))
@@ -188,6 +191,9 @@ def simulate_hits(setup: SimSetup, controller: control.Controller | None, scale:
             if static:
                 steps[h], sat, dem = _static_kernel(*common, blocks.Cp, blocks.Dp, blocks.law, blocks.Dq,
                                                     blocks.Ds, *tail)
+            elif channels is not None:
+                steps[h], sat, dem = _filtered_kernel(*common, channels[0], blocks.law, blocks.Dq, blocks.Ds, *tail,
+                                                      (0,) * channels[1])
             else:
                 steps[h], sat, dem = sampled_kernel(*common, *blocks, *tail)
             saturated |= bool(sat)

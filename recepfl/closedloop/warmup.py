@@ -1,8 +1,8 @@
 """Compile the numba kernels into numba's on-disk cache ahead of ``recepfl simulate`` and ``synth``.
 
 ``python -m recepfl.closedloop.warmup RIG.toml [stepped|loop]`` runs a few samples of every kernel the
-simulate stage uses on the rig's size, hammer DOF and actuated DOFs (the flat kernel of the ideal loop, the generic kernel
-of a loop with a filter, the continuous kernel of the open loop) and one period of the stepped
+simulate stage uses on the rig's size, hammer DOF and actuated DOFs (the flat kernel of the ideal loop, the filtered
+kernel of the loop as built, the continuous kernel of the open loop) and one period of the stepped
 sine of ``recepfl synth --stepped-sine`` (:func:`recepfl.steppedsynth.warm_up`), so that
 ``make report`` compiles each of them once, in a job of its own beside the first stages (import,
 fit, sweep): the simulate and synth stages wait for it and load them from the cache. The plant's
@@ -19,7 +19,7 @@ import numpy as np
 
 #: the parts of the warm-up, each a job of make report: ``stepped`` compiles the plant's step
 #: (recepfl.plantstep, ≈ 6 s of the ≈ 16 s) and the stepped sine, so that ``synth`` can start early;
-#: ``loop`` then loads the plant's step from the cache and compiles the three closed-loop kernels
+#: ``loop`` then loads the plant's step from the cache and compiles the closed-loop kernels the stages run
 PARTS = ("stepped", "loop")
 
 
@@ -44,6 +44,9 @@ def warm(rig, parts=PARTS) -> None:
     dof = int(rig.section("hammer").get("dof", 1)) - 1
     actuated = np.atleast_1d(np.asarray(rig.section("loop").get("actuated_dofs", [1]), dtype=int)) - 1
     hammer = HammerConfig(dof=dof, peak_forces=(10.0,), record=1e-3, fmax=50.0, band=(2.0, 40.0))
+    # the ideal loop and the loop as built of pipelines/study.toml (a 1st-order velocity filter, the
+    # LoopConfig defaults): the filtered kernel is compiled for the filter's states per channel
+    # (mtok), so a study with another filter order or place compiles it again in its stage
     for loop in (control.LoopConfig(), control.LoopConfig(filter="butter", force_limit=3.0)):
         setup = prepare(SimSetup(rig, dyn, loop, hammer=hammer, actuated=actuated))
         simulate_hits(setup, setup.controller(16.0, 0.1))
