@@ -17,6 +17,7 @@ path, whose time on this virtual machine swings with the other users' I/O) and p
 from __future__ import annotations
 
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,7 @@ import tempfile, os
 import numpy as np
 from recepfl import api
 from recepfl.api.sweep import write_sweep
-modal = api.ModalFit.from_h5(os.path.join({root!r}, "build", "modal.h5"))
+modal = api.ModalFit.from_h5({modal!r})
 law = api.GapFriction(dof=3, gap=3.5e-5, k2=1722.6, eps=0.3954)
 freq = np.linspace(3.0, 25.0, {lines})
 tmp = tempfile.mkdtemp()
@@ -50,6 +51,16 @@ IN_MEMORY = _SETUP + """
 api.sweep(modal, law, freq=freq).to_h5(os.path.join(tmp, "sweep.h5"), command="bench")
 os.unlink(os.path.join(tmp, "sweep.h5"))
 """
+
+
+def _sample_modal(folder: Path) -> Path:
+    """The sample study's modal.h5 (sample_data/ imported and fitted as pipelines/study.toml does),
+    made here: the benchmark runs in a checkout without build/ (a fresh clone, CI)."""
+    from recepfl import api
+
+    frf = api.read_frf(ROOT / "sample_data" / "frf_bin.uff")
+    api.fit(frf, band=(3.0, 25.0), max_order=12, modes=3).to_h5(folder / "modal.h5")
+    return folder / "modal.h5"
 
 
 def main() -> str:
@@ -85,11 +96,13 @@ def main() -> str:
     tb = best_of(batched, repeat=3)
     tl = best_of(per_line, repeat=1)
     stream_rows = []
+    scratch = tempfile.TemporaryDirectory(prefix="recepfl-bench-sweep-")
+    modal_path = _sample_modal(Path(scratch.name))
     for lines in (5_000, 50_000):
         for label, code in (("streamed to sweep.h5 (`write_sweep`, the command)", STREAM),
                             ("in memory, then written (`sweep` + `to_h5`)", IN_MEMORY)):
             load_now = load()
-            runs = [peak_rss(code.format(lines=lines, root=str(ROOT)), cwd=ROOT)
+            runs = [peak_rss(code.format(lines=lines, modal=str(modal_path)), cwd=ROOT)
                     for _ in range(3 if code is STREAM else 1)]
             wall, mb = min(r[0] for r in runs), max(r[1] for r in runs)
             out_mb = A_COUNT * lines * 9 * 16 / 1e6
