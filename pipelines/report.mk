@@ -91,7 +91,9 @@ report: $(STAMP)
 	$(if $(strip $(SKIPPED)),@echo "$(SKIP_MESSAGE)")
 	$(if $(strip $(STAGE_FILES)),@echo "make report: $(REPORT)/index.html is up to date")
 
-$(REPORT)/index.html: $(STAGE_FILES) $(REPORT_SRC) $(STAMP)
+# nl.h5 first: make starts ready jobs in the order of these prerequisites, and its chain (the
+# stepped sine's warm-up, synth, identify) must run beside the simulate stages, not after them
+$(REPORT)/index.html: $(filter %/nl.h5,$(STAGE_FILES)) $(STAGE_FILES) $(REPORT_SRC) $(STAMP)
 	$(if $(strip $(STAGE_FILES)),@t0=$$(date +%s.%N) && echo "$(RECEPFL) report $(BUILD) -o $(REPORT) $(REPORT_OPTIONS)" && $(STAGE_ENV) $(RECEPFL) report $(BUILD) -o $(REPORT) $(REPORT_OPTIONS) && $(call elapsed,report),@echo "make report: no stage file to report on yet")
 
 $(BUILD):
@@ -99,24 +101,25 @@ $(BUILD):
 
 # the numba kernels (closed loop and stepped sine, python -m recepfl.closedloop.warmup) compile once
 # into numba's cache, in jobs of their own beside import, fit, sweep and zerodyn: first the plant's
-# step with the stepped sine (≈ 9 s of CPU; then synth can start), then the three closed-loop
-# kernels, which load the plant's step from the cache (≈ 9 s). The simulate and synth stages wait
-# for their part (order-only: a rerun of a warm-up alone reruns no stage), so that nothing is
-# compiled twice at once. A warm-up that fails only costs time: each stage compiles what it runs.
-WARM_STEPPED := $(BUILD)/.numba-warm-stepped
+# step with the three closed-loop kernels (the simulate stages, the bulk of the work after it, wait
+# for this one), then the stepped sine, which loads the plant's step from the cache (synth waits for
+# it). The other order kept the simulate stages waiting for both (≈ 24 s on 2 cores). Order-only: a
+# rerun of a warm-up alone reruns no stage; nothing is compiled twice at once. A warm-up that fails
+# only costs time: each stage compiles what it runs.
 WARM_LOOP    := $(BUILD)/.numba-warm-loop
+WARM_STEPPED := $(BUILD)/.numba-warm-stepped
 NEED_WARM := $(if $(HAVE_SIM)$(HAVE_SIM_LOOP)$(HAVE_SIM_COMP),$(WARM_LOOP))
 NEED_WARM_STEPPED := $(if $(HAVE_IDENTIFY),$(WARM_STEPPED))
 
-$(WARM_STEPPED): $(RIG) $(STAGE_DEPS) | $(BUILD)
-	@t0=$$(date +%s.%N) && { $(STAGE_ENV) $(BIN)/python -m recepfl.closedloop.warmup $(RIG) stepped >/dev/null 2>&1 || \
-	  echo "make report: the numba warm-up (stepped sine) failed (each stage compiles what it runs)"; } && touch $@ && \
-	  $(call elapsed,numba warm-up of the stepped sine)
-
-$(WARM_LOOP): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_STEPPED)
+$(WARM_LOOP): $(RIG) $(STAGE_DEPS) | $(BUILD)
 	@t0=$$(date +%s.%N) && { $(STAGE_ENV) $(BIN)/python -m recepfl.closedloop.warmup $(RIG) loop >/dev/null 2>&1 || \
 	  echo "make report: the numba warm-up (closed loop) failed (each stage compiles what it runs)"; } && touch $@ && \
 	  $(call elapsed,numba warm-up of the closed loop)
+
+$(WARM_STEPPED): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_LOOP)
+	@t0=$$(date +%s.%N) && { $(STAGE_ENV) $(BIN)/python -m recepfl.closedloop.warmup $(RIG) stepped >/dev/null 2>&1 || \
+	  echo "make report: the numba warm-up (stepped sine) failed (each stage compiles what it runs)"; } && touch $@ && \
+	  $(call elapsed,numba warm-up of the stepped sine)
 
 $(BUILD)/frf.h5: $(SAMPLE) $(STAGE_DEPS) | $(BUILD)
 	$(call run_stage,import,-o $@)

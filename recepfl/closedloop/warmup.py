@@ -17,10 +17,11 @@ import sys
 import numpy as np
 
 
-#: the parts of the warm-up, each a job of make report: ``stepped`` compiles the plant's step
-#: (recepfl.plantstep, ≈ 6 s of the ≈ 16 s) and the stepped sine, so that ``synth`` can start early;
-#: ``loop`` then loads the plant's step from the cache and compiles the closed-loop kernels the stages run
-PARTS = ("stepped", "loop")
+#: the parts of the warm-up, each a job of make report: ``loop`` compiles the plant's step
+#: (recepfl.plantstep, ≈ 6 s of the ≈ 16 s) and the three closed-loop kernels, so that the
+#: simulate stages can start; ``stepped`` then loads the plant's step from the cache and compiles
+#: the stepped sine (synth waits for it)
+PARTS = ("loop", "stepped")
 
 
 def warm(rig, parts=PARTS) -> None:
