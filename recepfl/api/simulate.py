@@ -111,9 +111,9 @@ def _zero_dynamics(zerodyn):
     return zerodyn
 
 
-def _check_zerodyn(zerodyn, modal, actuated: list[int]) -> None:
-    """Refuse zero dynamics made for other actuated DOFs or from another modal model than the controller's."""
-    from .. import store
+def _check_zerodyn(zerodyn, modal, actuated: list[int], fingerprint: str) -> None:
+    """Refuse zero dynamics made for other actuated DOFs or from another modal model than the
+    controller's (``modal``, whose :func:`recepfl.store.model_fingerprint` is ``fingerprint``)."""
     from ..errors import DataError
 
     attrs = zerodyn.attrs                      # `stable` is checked to be a boolean when the file is read
@@ -122,10 +122,10 @@ def _check_zerodyn(zerodyn, modal, actuated: list[int]) -> None:
     if made_for != actuated:
         raise DataError(f"{path}: made for actuated DOFs {made_for}, the simulation actuates {actuated}; "
                         "run zerodyn with --actuated-dofs " + ",".join(map(str, actuated)))
-    fingerprint = attrs.get("model_fingerprint")
-    if fingerprint is None:
+    recorded = attrs.get("model_fingerprint")
+    if recorded is None:
         raise DataError(f"{path}: records no model fingerprint (made by an older recepfl); re-run zerodyn")
-    if fingerprint != store.model_fingerprint(modal):
+    if recorded != fingerprint:
         raise DataError(f"{path}: made from another modal model than the controller {modal.path}; "
                         "re-run sweep and zerodyn on this modal.h5")
 
@@ -332,9 +332,14 @@ def _prepared(rig, controller, matrix, workers, open_loop, zerodyn, below_gap, o
             raise ConfigError("matrix holds no (f_n, ζ) case")
     else:
         cases = closedloop.load_matrix(matrix)
+    from .. import store
+
+    # the controller's modal model: checked against a zerodyn.h5's, and stored in sim.h5 (the
+    # report warns of a sim.h5 beside another modal.h5)
+    fingerprint = store.model_fingerprint(controller.modal.file)
     if zerodyn is not None:
         zerodyn = _zero_dynamics(zerodyn)
-        _check_zerodyn(zerodyn, controller.modal.file, [int(d) for d in actuated])
+        _check_zerodyn(zerodyn, controller.modal.file, [int(d) for d in actuated], fingerprint)
         _warn_other_nonlinearity(zerodyn, rig)
     workers = workers or closedloop.default_workers()
     _check_size(setup, len(cases), open_loop, in_flight=workers + 1 if streamed else None)
@@ -347,10 +352,7 @@ def _prepared(rig, controller, matrix, workers, open_loop, zerodyn, below_gap, o
     if on_designed is not None:
         on_designed(gains)
     attrs = {"sim": closedloop.loop_attrs(setup)}
-    from .. import store
-
-    # the controller's modal model: the report warns of a sim.h5 beside another modal.h5
-    attrs["sim"]["model_fingerprint"] = store.model_fingerprint(controller.modal.file)
+    attrs["sim"]["model_fingerprint"] = fingerprint
     if zerodyn is not None:
         attrs["sim"]["zerodyn_stable"] = bool(zerodyn.stable)
     return setup, cases, gains, workers, attrs
