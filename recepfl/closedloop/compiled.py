@@ -44,6 +44,20 @@ def _gap_force(x, v, gap_left, gap_right, k2, eps):
     return fk + eps * abs(fk) * sv
 
 @numba.njit(cache=True)
+def _store_stats(stats, xmax, xmin, umax, umin, early, final):
+    """``stats`` of a sampled kernel (layout: :func:`_sampled_kernel`) from what its loop kept:
+    once a hit, after the loop (the per-step updates stay written out in each kernel)."""
+    n = early.shape[0]
+    stats[0] = xmax
+    stats[1] = xmin
+    stats[2] = umax
+    stats[3] = umin
+    for i in range(n):
+        stats[4 + i] = early[i]
+        stats[4 + n + i] = final[i]
+
+
+@numba.njit(cache=True)
 def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, law, Aq, Bq, Cq, Dq,
                     As, Bs, Cs, Ds, cancel_row, nl, force_limit, noise, dt, bound, x_out, u_out, forced, ytok, ftok,
                     atok, stats):
@@ -86,8 +100,8 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
     demand = 0.0
     steps = x_out.shape[0]
     aff, nonlinear, fast, out = stepper_arrays(plant, dt)
-    # the record's statistics (RECORD_STATS): the extremes of x_d and u, the peaks of |x_i| in the
-    # first and the last tenth of the record
+    # the record's statistics (hits.record_stats): the extremes of x_d and u, the peaks of |x_i|
+    # in the first and the last tenth of the record
     dn = int(nl[0])
     tenth = max(steps // 10, 1)
     late = steps - tenth
@@ -207,13 +221,7 @@ def _sampled_kernel(plant, region, f_ext, hammer_dof, actuated, Ap, Bp, Cp, Dp, 
                 done = k + 1
         if done < steps:
             break
-    stats[0] = xmax
-    stats[1] = xmin
-    stats[2] = umax
-    stats[3] = umin
-    for i in range(n):
-        stats[4 + i] = early[i]
-        stats[4 + n + i] = final[i]
+    _store_stats(stats, xmax, xmin, umax, umin, early, final)
     return done, saturated, demand
 
 @numba.njit(cache=True)
@@ -254,8 +262,8 @@ def _filtered_kernel(plant, region, f_ext, hammer_dof, actuated, pre, law, Dq, D
     demand = 0.0
     steps = x_out.shape[0]
     aff, nonlinear, fast, out = stepper_arrays(plant, dt)
-    # the record's statistics (RECORD_STATS): the extremes of x_d and u, the peaks of |x_i| in the
-    # first and the last tenth of the record
+    # the record's statistics (hits.record_stats): the extremes of x_d and u, the peaks of |x_i|
+    # in the first and the last tenth of the record
     dn = int(nl[0])
     tenth = max(steps // 10, 1)
     late = steps - tenth
@@ -333,13 +341,7 @@ def _filtered_kernel(plant, region, f_ext, hammer_dof, actuated, pre, law, Dq, D
                 done = k + 1
         if done < steps:
             break
-    stats[0] = xmax
-    stats[1] = xmin
-    stats[2] = umax
-    stats[3] = umin
-    for i in range(n):
-        stats[4 + i] = early[i]
-        stats[4 + n + i] = final[i]
+    _store_stats(stats, xmax, xmin, umax, umin, early, final)
     return done, saturated, demand
 
 
@@ -426,8 +428,8 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
     demand = 0.0
     steps = x_out.shape[0]
     aff, nonlinear, fast, out = stepper_arrays(plant, dt)
-    # the record's statistics (RECORD_STATS): the extremes of x_d and u, the peaks of |x_i| in the
-    # first and the last tenth of the record
+    # the record's statistics (hits.record_stats): the extremes of x_d and u, the peaks of |x_i|
+    # in the first and the last tenth of the record
     dn = int(nl[0])
     tenth = max(steps // 10, 1)
     late = steps - tenth
@@ -494,13 +496,7 @@ def _static_kernel(plant, region, f_ext, hammer_dof, actuated, Cp, Dp, law, Dq, 
                 done = k + 1
         if done < steps:
             break
-    stats[0] = xmax
-    stats[1] = xmin
-    stats[2] = umax
-    stats[3] = umin
-    for i in range(n):
-        stats[4 + i] = early[i]
-        stats[4 + n + i] = final[i]
+    _store_stats(stats, xmax, xmin, umax, umin, early, final)
     return done, saturated, demand
 
 
