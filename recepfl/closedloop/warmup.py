@@ -1,13 +1,13 @@
 """Compile the numba kernels into numba's on-disk cache ahead of ``recepfl simulate`` and ``synth``.
 
-``python -m recepfl.closedloop.warmup RIG.toml [stepped|loop]`` runs a few samples of every kernel the
+``python -m recepfl.closedloop.warmup RIG.toml [loop|stepped]`` runs a few samples of every kernel the
 simulate stage uses on the rig's size, hammer DOF and actuated DOFs (the flat kernel of the ideal loop, the filtered
 kernel of the loop as built, the continuous kernel of the open loop) and one period of the stepped
 sine of ``recepfl synth --stepped-sine`` (:func:`recepfl.steppedsynth.warm_up`), so that
-``make report`` compiles each of them once, in a job of its own beside the first stages (import,
-fit, sweep): the simulate and synth stages wait for it and load them from the cache. The plant's
-step (``recepfl.plantstep``) is compiled once here for all of them. Nothing is written but
-numba's cache; the result of the short runs is thrown away.
+``make report`` compiles each of them once, in two jobs beside the first stages (import, fit,
+sweep; :data:`PARTS`): the simulate and synth stages wait for their part and load them from the
+cache. The plant's step (``recepfl.plantstep``) is compiled once here for all of them. Nothing
+is written but numba's cache; the result of the short runs is thrown away.
 """
 
 from __future__ import annotations

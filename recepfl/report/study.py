@@ -113,8 +113,9 @@ def mixed_runs(study: Study) -> list[str]:
 
 def _other_models(study: Study) -> list[str]:
     """'B.h5 was made from another modal.h5' for sweep.h5 (its copy of ``/modal``), zerodyn.h5 and the
-    sim files (their ``model_fingerprint``: the controller's model) when they hold another modal model than the folder's modal.h5: the files a
-    notebook writes (``to_h5``) record no inputs, and a stale zerodyn.h5 names only its sweep.h5."""
+    sim files (their ``model_fingerprint``: the controller's model) when they hold another modal
+    model than the folder's modal.h5: the files a notebook writes (``to_h5``) record no inputs, and
+    a stale zerodyn.h5 names only its sweep.h5."""
     modal = study.files.get("modal")
     if modal is None:
         return []
