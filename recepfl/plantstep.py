@@ -43,6 +43,8 @@ MAX_PHASE_PER_STEP = 0.5      # rad: the fastest mode turns at most this far in 
 #   m = N+4+k       ḣ_k(0)
 #   m = N+6+k       ḣ_k(dt)
 #   m = N+8..2N+7   ẏ = A y + B f + c                (the rate)
+#   m = 2N+8+k      b_k, coefficients of [|y|, |f|, 1]: a bound of |h_k(t) − h_k(0)| over the step
+#                   (:func:`recepfl.simulation.far_bounds`, read by :func:`fixed_step`)
 # modal rows 0..N−1: V (eigenvectors as columns), N..2N−1: V⁻¹, 2N: eigenvalues λ,
 #                   2N+1+k: ev_c_k V (the event functions in modal coordinates),
 #                   2N+3: φ_j(h), 2N+4: e^{λ_j h}, 2N+5: max(1, e^{Re λ_j h}) (the whole fixed step
@@ -355,7 +357,8 @@ def _advance(p, y, r, f, T):
 
 @numba.njit(cache=True, inline="always")
 def fixed_step(aff, nonlinear, r, y, force, out, N, n, forced):
-    """One event-free step of the precomputed length ``plant.h``, on the unpacked arrays.
+    """One step of the precomputed length ``plant.h`` on the unpacked arrays, taken when no event
+    function can come near zero inside it (the common step far from the gaps).
 
     For compiled loops that step the plant many times. Before the loop::
 
@@ -367,24 +370,88 @@ def fixed_step(aff, nonlinear, r, y, force, out, N, n, forced):
         if not (fast and fixed_step(aff, nonlinear, region, y, force, out, N, n, forced)):
             region = plant_step_called(plant, y, region, force, dt)
 
+    The step evaluates y(h) and the event values h_k(0) together, and beside them the bound
+    b_k ≥ max over the step of |h_k(t) − h_k(0)| of :func:`recepfl.simulation.far_bounds`
+    (columns 2N+8, 2N+9 of ``aff``: coefficients of |y|, |f| and 1). When h_k(0) > b_k for both
+    events, neither can reach zero inside the step, which is then affine: y ← y(h). Otherwise it
+    returns False without touching y, and :func:`plant_step_called` takes the step with every
+    event value (:func:`checked_step`) and, where that flags it, locates the events. On the
+    3-DOF reference rig ~97 % of a closed-loop hit's steps are far, and such a step evaluates 8
+    of the 14 affine outputs (70 → 56 ns a step for the whole loop, load 1).
+
     ``forced``: the indices of the entries of ``force`` that may be non-zero, in increasing
     order (a tuple from Python, e.g. the hammer and the actuated DOFs; ``range(n)`` for any
     force): the others are exact zeros, whose products add nothing (skipping them leaves every
-    sum as it was; on the reference rig with hammer and shaker at DOF 1, 48 of 56 ns a step).
+    sum as it was).
 
     No :class:`Plant` tuple is bound in the step: numba reference-counts every array of a
     tuple it binds, and of an inlined function's array arguments when the function is more
     than one level deep (~14 atomic operations a step); the sizes as compile-time constants
-    let LLVM unroll the loops. A 10 s closed-loop hit, loaded machine: 100–120 ns a step
-    through :func:`plant_step`, 70–78 ns this way. All outputs of the step are evaluated at
-    once, y(h) and the event values h(0), h(h), ḣ(0), ḣ(h) (``aff`` layout above), the same
-    products in the same order as :func:`plant_step` (bit-identical results).
+    let LLVM unroll the loops. y(h) is the same products in the same order as
+    :func:`checked_step` (the same bits); a step that :func:`checked_step` would hand to the
+    event location for a turning point of an event function that stays positive is now taken
+    here, the same exact solution by another rounding (the modal form, ~1e-16 apart).
+
+    Returns
+    -------
+    True when y was advanced, False when an event function may reach zero in the step (y left
+    as it was).
+    """
+    B = 2 * N + 8  # the bounds b_0, b_1
+    b0 = aff[r, N + n, B]
+    b1 = aff[r, N + n, B + 1]
+    for i in range(N):
+        ay = abs(y[i])
+        b0 += aff[r, i, B] * ay
+        b1 += aff[r, i, B + 1] * ay
+    for i in forced:
+        af = abs(force[i])
+        b0 += aff[r, N + i, B] * af
+        b1 += aff[r, N + i, B + 1] * af
+    # y(h) and h_0(0), h_1(0) (columns 0 … N+1), four columns at a time in local sums: an
+    # ``out[m] +=`` per product is a store numba cannot prove apart from ``aff`` and ``y``, so
+    # the loop form of checked_step reloads and stores every partial sum (58 → 56 ns a step,
+    # the same sums in the same order). The last block may run past column N+1 into h(h): ≤ 2N+8.
+    for c in range(0, N + 2, 4):
+        a0 = aff[r, N + n, c]
+        a1 = aff[r, N + n, c + 1]
+        a2 = aff[r, N + n, c + 2]
+        a3 = aff[r, N + n, c + 3]
+        for i in range(N):
+            yi = y[i]
+            a0 += aff[r, i, c] * yi
+            a1 += aff[r, i, c + 1] * yi
+            a2 += aff[r, i, c + 2] * yi
+            a3 += aff[r, i, c + 3] * yi
+        for i in forced:
+            fi = force[i]
+            a0 += aff[r, N + i, c] * fi
+            a1 += aff[r, N + i, c + 1] * fi
+            a2 += aff[r, N + i, c + 2] * fi
+            a3 += aff[r, N + i, c + 3] * fi
+        out[c] = a0
+        out[c + 1] = a1
+        out[c + 2] = a2
+        out[c + 3] = a3
+    if nonlinear:
+        if not (out[N] > b0 and out[N + 1] > b1):   # also False for a NaN bound
+            return False
+    for i in range(N):
+        y[i] = out[i]
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def checked_step(aff, nonlinear, r, y, force, out, N, n, forced):
+    """One event-free step of the precomputed length ``plant.h`` with every event value: y(h) and
+    h(0), h(h), ḣ(0), ḣ(h) of both event functions (``aff`` layout above) evaluated at once.
+    Arguments as :func:`fixed_step`.
 
     Returns
     -------
     True when y was advanced (no event can happen inside the step), False when the step has a
     crossing, an invalid start or a dip and return of an event function: y is left as it
-    was, for :func:`plant_step` to advance it locating the events.
+    was, for :func:`_advance` to advance it locating the events.
     """
     M = N + 8      # for a linear plant the event columns are constants, computed but not read
     for m in range(M):
@@ -409,9 +476,15 @@ def fixed_step(aff, nonlinear, r, y, force, out, N, n, forced):
 
 @numba.njit(cache=True, inline="always")
 def _fixed_step(p, y, r, force):
-    """One step of the precomputed length p.h (see :func:`plant_step`)."""
+    """One step of the precomputed length p.h (see :func:`plant_step`): :func:`fixed_step`, else
+    :func:`checked_step`, else the events located. The same steps as a compiled loop's
+    ``fixed_step`` + ``plant_step_called`` (the same bits)."""
     n = force.shape[0]
-    if fixed_step(p.aff, p.nonlinear, r, y, force, p.work[numba.get_thread_id(), 0], y.shape[0], n, range(n)):
+    N = y.shape[0]
+    out = p.work[numba.get_thread_id(), 0]
+    if fixed_step(p.aff, p.nonlinear, r, y, force, out, N, n, range(n)):
+        return r
+    if checked_step(p.aff, p.nonlinear, r, y, force, out, N, n, range(n)):
         return r
     return _advance(p, y, r, force, p.h)
 

@@ -91,7 +91,7 @@ Plant = namedtuple("Plant", [
     "gap_right",  # float, g2 (m)
     "k2",         # float, N/m
     "eps",        # float, friction coefficient of eq (7)
-    "aff",        # (R, N + n + 1, 2N + 8) float, affine maps per region, transposed
+    "aff",        # (R, N + n + 1, 2N + 10) float, affine maps per region, transposed
     "modal",      # (R, 2N + 3, N) complex, eigendecomposition per region
     "work",       # (threads, 2, 2N + 8) float scratch, one row per numba thread (no allocation per step)
     "cwork",      # (threads, 4, N) complex scratch
@@ -288,7 +288,8 @@ def build_plant(rig, dt, feedback=None) -> Plant:
     rate_hom = np.zeros((N_REGIONS, width, width))     # z → [ẏ, 0, 0]
     rate_hom[:, :N, :] = rate
     ev_rate = ev @ rate_hom                            # ḣ = ev_c (A y + B f + c)
-    rows = np.concatenate([step, ev, ev @ step_hom, ev_rate, ev_rate @ step_hom, rate], axis=1)
+    far = far_bounds(A, B, c, lam, V, W, ev_c, h) if nonlinear else np.zeros((N_REGIONS, 2, width))
+    rows = np.concatenate([step, ev, ev @ step_hom, ev_rate, ev_rate @ step_hom, rate, far], axis=1)
     aff = np.ascontiguousarray(rows.transpose(0, 2, 1))
     modal = np.zeros((N_REGIONS, 2 * N + 6, N), dtype=complex)
     modal[:, :N] = V
@@ -303,14 +304,52 @@ def build_plant(rig, dt, feedback=None) -> Plant:
                  float(k2), float(eps), aff, modal, work, cwork)
 
 
+FAR_MARGIN = 1.001
+"""Factor on the bounds of :func:`far_bounds`, for the rounding of their evaluation in a step."""
+
+
+def far_bounds(A, B, c, lam, V, W, ev_c, h) -> np.ndarray:
+    """Coefficients (R, 2, N + n + 1) of [|y|, |f|, 1] whose sum bounds |h_k(t) − h_k(0)| over a
+    step t ∈ [0, h] of each region, for :func:`recepfl.plantstep.fixed_step`.
+
+    With the force held, h_k(t) − h_k(0) = c_k (y(t) − y(0)) (c_k = ``ev_c[r, k]``, the event
+    row's state part), and with A = V Λ W (W = V⁻¹)
+
+        y(t) − y(0) = V (e^{Λt} − I) W y(0) + V φ(t) W (B f + c),   φ_j(t) = (e^{λ_j t} − 1)/λ_j,
+
+    where |e^{λt} − 1| ≤ |λ| t max(1, e^{Re λ t}) and |φ_j(t)| ≤ t max(1, e^{Re λ t}) (both
+    from e^z − 1 = z ∫₀¹ e^{sz} ds). So, with g_j = h max(1, e^{Re λ_j h}) and u = c_k V,
+
+        |h_k(t) − h_k(0)| ≤ Σ_i |y_i| Σ_j |u_j W_ji| |λ_j| g_j + Σ_m |f_m| Σ_j |u_j (WB)_jm| g_j
+                            + Σ_j |u_j (Wc)_j| g_j,
+
+    times :data:`FAR_MARGIN`. The stuck regions (their step clamps DOF d instead of following A)
+    and any region with an ill-conditioned V get an infinite bound: never far.
+    """
+    R, N = A.shape[0], A.shape[1]
+    n = B.shape[2]
+    out = np.full((R, 2, N + n + 1), np.inf)
+    for r in range(R):
+        if r in (STUCK_RIGHT, STUCK_LEFT) or not np.linalg.cond(V[r]) < 1e8:
+            continue
+        g = h * np.maximum(1.0, np.exp(lam[r].real * h))
+        u = ev_c[r] @ V[r]                                          # (2, N)
+        out[r, :, :N] = np.einsum("kj,ji,j->ki", np.abs(u), np.abs(W[r]), np.abs(lam[r]) * g)
+        out[r, :, N:N + n] = np.einsum("kj,jm,j->km", np.abs(u), np.abs(W[r] @ B[r]), g)
+        out[r, :, N + n] = np.einsum("kj,j,j->k", np.abs(u), np.abs(W[r] @ c[r]), g)
+    return out * FAR_MARGIN
+
+
 def plant_matrices(plant) -> dict:
     """The packed arrays of a :class:`Plant` by name: ``A, B, c, Phi, GB, Gc`` (R, …), ``lam, V, W``,
-    and the event rows ``ev`` (R, 2, N + n + 1) (coefficients of [y, f, 1])."""
+    the event rows ``ev`` (R, 2, N + n + 1) (coefficients of [y, f, 1]) and their bounds ``far``
+    (R, 2, N + n + 1) (:func:`far_bounds`, coefficients of [|y|, |f|, 1])."""
     n = plant.n
     N = 2 * n
     aff, modal = plant.aff.transpose(0, 2, 1), plant.modal
     return {"Phi": aff[:, :N, :N], "GB": aff[:, :N, N:N + n], "Gc": aff[:, :N, N + n],
-            "A": aff[:, N + 8:, :N], "B": aff[:, N + 8:, N:N + n], "c": aff[:, N + 8:, N + n],
+            "A": aff[:, N + 8:2 * N + 8, :N], "B": aff[:, N + 8:2 * N + 8, N:N + n],
+            "c": aff[:, N + 8:2 * N + 8, N + n], "far": aff[:, 2 * N + 8:],
             "ev": aff[:, N:N + 2], "V": modal[:, :N], "W": modal[:, N:2 * N],
             "lam": modal[:, 2 * N]}
 
