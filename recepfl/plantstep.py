@@ -377,7 +377,8 @@ def fixed_step(aff, nonlinear, r, y, force, out, N, n, forced):
     returns False without touching y, and :func:`plant_step_called` takes the step with every
     event value (:func:`checked_step`) and, where that flags it, locates the events. On the
     3-DOF reference rig ~97 % of a closed-loop hit's steps are far, and such a step evaluates 8
-    of the 14 affine outputs (70 → 56 ns a step for the whole loop, load 1).
+    of the 14 affine outputs (70 → 58 ns a step for the whole loop, load 1; the outputs four at a time in
+    local sums gained ~2 ns a step for ~1 s more compile of a fresh clone: left out).
 
     ``forced``: the indices of the entries of ``force`` that may be non-zero, in increasing
     order (a tuple from Python, e.g. the hammer and the actuated DOFs; ``range(n)`` for any
@@ -408,31 +409,17 @@ def fixed_step(aff, nonlinear, r, y, force, out, N, n, forced):
         af = abs(force[i])
         b0 += aff[r, N + i, B] * af
         b1 += aff[r, N + i, B + 1] * af
-    # y(h) and h_0(0), h_1(0) (columns 0 … N+1), four columns at a time in local sums: an
-    # ``out[m] +=`` per product is a store numba cannot prove apart from ``aff`` and ``y``, so
-    # the loop form of checked_step reloads and stores every partial sum (58 → 56 ns a step,
-    # the same sums in the same order). The last block may run past column N+1 into h(h): ≤ 2N+8.
-    for c in range(0, N + 2, 4):
-        a0 = aff[r, N + n, c]
-        a1 = aff[r, N + n, c + 1]
-        a2 = aff[r, N + n, c + 2]
-        a3 = aff[r, N + n, c + 3]
-        for i in range(N):
-            yi = y[i]
-            a0 += aff[r, i, c] * yi
-            a1 += aff[r, i, c + 1] * yi
-            a2 += aff[r, i, c + 2] * yi
-            a3 += aff[r, i, c + 3] * yi
-        for i in forced:
-            fi = force[i]
-            a0 += aff[r, N + i, c] * fi
-            a1 += aff[r, N + i, c + 1] * fi
-            a2 += aff[r, N + i, c + 2] * fi
-            a3 += aff[r, N + i, c + 3] * fi
-        out[c] = a0
-        out[c + 1] = a1
-        out[c + 2] = a2
-        out[c + 3] = a3
+    M = N + 2      # y(h) and h_0(0), h_1(0)
+    for m in range(M):
+        out[m] = aff[r, N + n, m]
+    for i in range(N):
+        yi = y[i]
+        for m in range(M):
+            out[m] += aff[r, i, m] * yi
+    for i in forced:
+        fi = force[i]
+        for m in range(M):
+            out[m] += aff[r, N + i, m] * fi
     if nonlinear:
         if not (out[N] > b0 and out[N + 1] > b1):   # also False for a NaN bound
             return False
