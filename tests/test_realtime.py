@@ -192,11 +192,26 @@ def test_json_round_trip_is_exact(exported, target, modal_path):
     np.testing.assert_array_equal(again.prediction.poles, target.prediction.poles)
     doc = json.loads((exported / "controller.json").read_text())
     assert doc["source"]["sha256"] == store.sha256_of(modal_path)
-    assert doc["filter"]["sos"] == np.asarray(
-        __import__("scipy.signal").signal.butter(2, 21.0, output="sos", fs=10_000.0)).tolist()
+    scipy_sos = __import__("scipy.signal").signal.butter(2, 21.0, output="sos", fs=10_000.0)
+    np.testing.assert_allclose(doc["filter"]["sos"], scipy_sos, rtol=1e-13, atol=0)
     assert doc["delay_samples"] == 2 and doc["force_limit_n"] == 0.8
     assert doc["measured"][0] == {"dof": 1, "index": 0, "quantity": "displacement", "unit": "m",
                                   "sign": "positive along the DOF"}
+
+
+def test_a_file_with_scipy_butter_sections_still_loads(exported, tmp_path):
+    # controller.json of earlier versions holds scipy.signal.butter's sections, rounded otherwise
+    # than recepfl.control.butterworth's (3e-16 apart): it loads; a section edited by 1e-9 does not
+    doc = json.loads((exported / "controller.json").read_text())
+    doc["filter"]["sos"] = __import__("scipy.signal").signal.butter(2, 21.0, output="sos", fs=10_000.0).tolist()
+    assert doc["filter"]["sos"] != json.loads((exported / "controller.json").read_text())["filter"]["sos"]
+    path = tmp_path / "controller.json"
+    path.write_text(json.dumps(doc))
+    realtime.load(path)
+    doc["filter"]["sos"][0][4] *= 1 + 1e-9
+    path.write_text(json.dumps(doc))
+    with pytest.raises(DataError, match="filter.sos"):
+        realtime.load(path)
 
 
 @pytest.mark.parametrize("edit, message", [

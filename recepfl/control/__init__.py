@@ -48,6 +48,7 @@ prediction  the plant discretised exactly, :func:`closed_loop_matrix`, :func:`pr
 """
 
 from ..errors import UnstableError
+from .butterworth import lowpass_sections, section_state_space
 from .law import Controller, assigned_poles, assigned_reference, design_controller, dynamic_stiffness_from_stored, pole_assignment_gains
 from .loop import (
     ACTUATORS,
@@ -83,5 +84,5 @@ __all__ = [
     "assigned_mode_of", "assigned_reference", "check_rate", "closed_loop_matrix", "poles_of", "zero_dynamics_poles", "continuous_rig", "design_controller",
     "dynamic_stiffness_from_stored", "loop_blocks", "loop_from_table", "nyquist_rate",
     "plant_discrete", "plant_state_space", "pole_assignment_gains", "predict", "sampled_closed_loop",
-    "series_block", "shaker_block",
+    "lowpass_sections", "section_state_space", "series_block", "shaker_block",
 ]

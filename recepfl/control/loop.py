@@ -11,6 +11,7 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import ConfigError
+from .butterworth import lowpass_sections, section_state_space
 from .law import Controller
 
 FILTER_KINDS = ("none", "butter")
@@ -157,15 +158,13 @@ def _diagonal(block, copies: int):
 def butterworth_block(loop: LoopConfig):
     """The discrete Butterworth low-pass (bilinear, at the controller rate) as SISO (A, B, C, D).
 
-    tf2ss of z-domain coefficients gives the discrete state space (z⁻¹ is one sample).
+    The state space of each z-domain section (:mod:`recepfl.control.butterworth`; z⁻¹ is one
+    sample) in cascade.
     """
-    import scipy.signal  # here: its import is ~1 s of CPU, and a loop without filter needs none of it
-
-    sos = scipy.signal.butter(loop.filter_order, loop.filter_cutoff, btype="low", output="sos", fs=loop.rate)
+    sos = lowpass_sections(loop.filter_order, loop.filter_cutoff, loop.rate)
     block = _empty_gain(1)
     for section in sos:  # cascade of second-order sections: well conditioned near z = 1
-        A, B, C, D = scipy.signal.tf2ss(section[:3], section[3:])
-        block = series_block(block, (A, B, C, D))
+        block = series_block(block, section_state_space(section))
     return block
 
 

@@ -5,7 +5,8 @@ values (floats written by ``json`` round-trip exactly); :func:`from_document` re
 controller and the loop from such a document alone and checks it against itself: the discrete
 realisation stored for the target must be exactly what :func:`recepfl.control.loop_blocks`
 builds from the stored gains and loop, the filter's second-order sections what
-``scipy.signal.butter`` gives for its order, cut-off and rate, and the stored poles what
+:func:`recepfl.control.butterworth.lowpass_sections` gives for its order, cut-off and rate (those
+of ``scipy.signal.butter``, to rounding), and the stored poles what
 :func:`recepfl.control.predict` gives around the stored plant model. An edited or truncated
 file is refused with one line naming the field.
 """
@@ -52,9 +53,7 @@ def filter_sections(loop: control.LoopConfig) -> np.ndarray:
     """The Butterworth of the loop as second-order sections (rows b0 b1 b2 1 a1 a2); (0, 6) for none."""
     if loop.filter == "none":
         return np.zeros((0, 6))
-    import scipy.signal   # here: scipy.signal takes ≈ 1 s of CPU to import (scipy 1.17 parses its docstrings)
-
-    return scipy.signal.butter(loop.filter_order, loop.filter_cutoff, btype="low", output="sos", fs=loop.rate)
+    return control.lowpass_sections(loop.filter_order, loop.filter_cutoff, loop.rate)
 
 
 def _finite(value):
@@ -103,7 +102,7 @@ def to_document(target: TargetController, command: str | None = None) -> dict:
         "filter": {"kind": loop.filter, "order": loop.filter_order if loop.filter != "none" else 0,
                    "cutoff_hz": loop.filter_cutoff if loop.filter != "none" else None,
                    "place": loop.filter_place if loop.filter != "none" else None,
-                   "discretisation": "bilinear (scipy.signal.butter, fs = sample rate)" if loop.filter != "none" else None,
+                   "discretisation": "bilinear, cut-off prewarped, fs = sample rate (the sections of scipy.signal.butter)" if loop.filter != "none" else None,
                    "sos": _matrix(sos)},
         "delay_samples": int(loop.delay_samples),
         "force_limit_n": loop.force_limit,
@@ -246,7 +245,9 @@ def _from_document(doc: dict, where: str) -> TargetController:
     except (KeyError, TypeError, ValueError):
         raise DataError(f"{where}: the filter, delay, force limit or actuator fields are incomplete") from None
     sos = _array(filt.get("sos", []), (-1, 6), where, "filter.sos")
-    if sos.shape != filter_sections(loop).shape or not np.array_equal(sos, filter_sections(loop)):
+    # to rounding: files of earlier versions hold scipy.signal.butter's sections (≤ 2e-15 apart)
+    own = filter_sections(loop)
+    if sos.shape != own.shape or not np.allclose(sos, own, rtol=1e-12, atol=1e-15 * np.abs(own).max(initial=0.0)):
         raise DataError(f"{where}: filter.sos is not the {kind} filter of order {filt.get('order')} at "
                         f"{filt.get('cutoff_hz')} Hz and {loop.rate:g} Hz; the file was edited")
     real = _get(doc, "realisation", where, dict)
