@@ -99,27 +99,41 @@ $(REPORT)/index.html: $(filter %/nl.h5,$(STAGE_FILES)) $(STAGE_FILES) $(REPORT_S
 $(BUILD):
 	mkdir -p $@
 
-# the numba kernels (closed loop and stepped sine, python -m recepfl.closedloop.warmup) compile once
-# into numba's cache, in jobs of their own beside import, fit, sweep and zerodyn: first the plant's
-# step with the three closed-loop kernels (the simulate stages, the bulk of the work after it, wait
-# for this one), then the stepped sine, which loads the plant's step from the cache (synth waits for
-# it). The other order kept the simulate stages waiting for both (≈ 24 s on 2 cores). Order-only: a
-# rerun of a warm-up alone reruns no stage; nothing is compiled twice at once. A warm-up that fails
-# only costs time: each stage compiles what it runs.
-WARM_LOOP    := $(BUILD)/.numba-warm-loop
+# the numba kernels (python -m recepfl.closedloop.warmup) compile once into numba's cache, in jobs
+# of their own beside import, fit, sweep and zerodyn: first the plant's step with the open-loop
+# kernel (every simulate stage runs it), then, each loading the plant's step from the cache, the
+# ideal loop's kernel (sim.h5 waits for it), the loop as built's (sim_loop.h5, sim_comp.h5) and
+# the stepped sine (synth): three jobs that can run beside each other and beside the first
+# stages. In one job after the plant the closed-loop kernels kept a core idle after zerodyn and
+# the simulate stages waiting for both. Order-only: a rerun of a warm-up alone reruns no stage;
+# nothing is compiled twice at once. A warm-up that fails only costs time: each stage compiles
+# what it runs.
+WARM_PLANT   := $(BUILD)/.numba-warm-plant
+WARM_IDEAL   := $(BUILD)/.numba-warm-ideal
+WARM_BUILT   := $(BUILD)/.numba-warm-built
 WARM_STEPPED := $(BUILD)/.numba-warm-stepped
-NEED_WARM := $(if $(HAVE_SIM)$(HAVE_SIM_LOOP)$(HAVE_SIM_COMP),$(WARM_LOOP))
+NEED_WARM_IDEAL := $(if $(HAVE_SIM),$(WARM_IDEAL))
+NEED_WARM_BUILT := $(if $(HAVE_SIM_LOOP)$(HAVE_SIM_COMP),$(WARM_BUILT))
 NEED_WARM_STEPPED := $(if $(HAVE_IDENTIFY),$(WARM_STEPPED))
 
-$(WARM_LOOP): $(RIG) $(STAGE_DEPS) | $(BUILD)
-	@t0=$$(date +%s.%N) && { $(STAGE_ENV) $(BIN)/python -m recepfl.closedloop.warmup $(RIG) loop >/dev/null 2>&1 || \
-	  echo "make report: the numba warm-up (closed loop) failed (each stage compiles what it runs)"; } && touch $@ && \
-	  $(call elapsed,numba warm-up of the closed loop)
+# $(call warm_part,part,label)
+define warm_part
+@t0=$$(date +%s.%N) && { $(STAGE_ENV) $(BIN)/python -m recepfl.closedloop.warmup $(RIG) $(1) >/dev/null 2>&1 || \
+  echo "make report: the numba warm-up ($(2)) failed (each stage compiles what it runs)"; } && touch $@ && \
+  $(call elapsed,numba warm-up of $(2))
+endef
 
-$(WARM_STEPPED): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_LOOP)
-	@t0=$$(date +%s.%N) && { $(STAGE_ENV) $(BIN)/python -m recepfl.closedloop.warmup $(RIG) stepped >/dev/null 2>&1 || \
-	  echo "make report: the numba warm-up (stepped sine) failed (each stage compiles what it runs)"; } && touch $@ && \
-	  $(call elapsed,numba warm-up of the stepped sine)
+$(WARM_PLANT): $(RIG) $(STAGE_DEPS) | $(BUILD)
+	$(call warm_part,plant,the plant step)
+
+$(WARM_IDEAL): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT)
+	$(call warm_part,ideal,the ideal loop)
+
+$(WARM_BUILT): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT)
+	$(call warm_part,built,the loop as built)
+
+$(WARM_STEPPED): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT)
+	$(call warm_part,stepped,the stepped sine)
 
 $(BUILD)/frf.h5: $(SAMPLE) $(STAGE_DEPS) | $(BUILD)
 	$(call run_stage,import,-o $@)
@@ -133,17 +147,17 @@ $(BUILD)/sweep.h5: $(BUILD)/modal.h5 $(RIG) $(STAGE_DEPS)
 $(BUILD)/zerodyn.h5: $(BUILD)/sweep.h5 $(STAGE_DEPS)
 	$(call run_stage,zerodyn,$< -o $@)
 
-$(BUILD)/sim.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS) | $(NEED_WARM)
+$(BUILD)/sim.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS) | $(NEED_WARM_IDEAL)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@)
 
-$(BUILD)/sim_loop.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS) | $(NEED_WARM)
+$(BUILD)/sim_loop.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS) | $(NEED_WARM_BUILT)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@,simulate_loop)
 
 # how sure the verdict is (docs/robust.md): a population of plausible tests from frf.h5
 $(BUILD)/robust.h5: $(BUILD)/frf.h5 $(RIG) $(MATRIX) $(STAGE_DEPS)
 	$(call run_stage,robust,$< -o $@)
 
-$(BUILD)/sim_comp.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS) | $(NEED_WARM)
+$(BUILD)/sim_comp.h5: $(BUILD)/modal.h5 $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5) $(RIG) $(MATRIX) $(STAGE_DEPS) | $(NEED_WARM_BUILT)
 	$(call run_stage,simulate,--controller $< $(if $(HAVE_ZERODYN),--zerodyn $(BUILD)/zerodyn.h5) -o $@,simulate_compensated)
 
 # the controller of one case for a real-time target; rerun from its JSON against sim_loop.h5 when there is one
