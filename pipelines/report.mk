@@ -100,11 +100,11 @@ $(BUILD):
 	mkdir -p $@
 
 # the numba kernels (python -m recepfl.closedloop.warmup) compile once into numba's cache, in jobs
-# of their own beside import, fit, sweep and zerodyn: first the plant's step with the open-loop
-# kernel (every simulate stage runs it), then, each loading the plant's step from the cache, the
-# ideal loop's kernel (sim.h5 waits for it), the loop as built's (sim_loop.h5, sim_comp.h5) and
-# the stepped sine (synth): three jobs that can run beside each other and beside the first
-# stages. In one job after the plant the closed-loop kernels kept a core idle after zerodyn and
+# of their own beside import, fit, sweep and zerodyn: first the plant's step, then, each loading
+# it from the cache, the ideal loop's kernel with the open-loop one (every simulate stage runs
+# that: sim.h5 waits for this job), the loop as built's (sim_loop.h5 and sim_comp.h5 wait for
+# both) and the stepped sine (synth): three jobs that can run beside each other and beside the
+# first stages. In one job after the plant the closed-loop kernels kept a core idle after zerodyn and
 # the simulate stages waiting for both. Order-only: a rerun of a warm-up alone reruns no stage;
 # nothing is compiled twice at once. A warm-up that fails only costs time: each stage compiles
 # what it runs.
@@ -113,7 +113,7 @@ WARM_IDEAL   := $(BUILD)/.numba-warm-ideal
 WARM_BUILT   := $(BUILD)/.numba-warm-built
 WARM_STEPPED := $(BUILD)/.numba-warm-stepped
 NEED_WARM_IDEAL := $(if $(HAVE_SIM),$(WARM_IDEAL))
-NEED_WARM_BUILT := $(if $(HAVE_SIM_LOOP)$(HAVE_SIM_COMP),$(WARM_BUILT))
+NEED_WARM_BUILT := $(if $(HAVE_SIM_LOOP)$(HAVE_SIM_COMP),$(WARM_IDEAL) $(WARM_BUILT))
 NEED_WARM_STEPPED := $(if $(HAVE_IDENTIFY),$(WARM_STEPPED))
 
 # $(call warm_part,part,label)
@@ -132,7 +132,9 @@ $(WARM_IDEAL): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT)
 $(WARM_BUILT): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT)
 	$(call warm_part,built,the loop as built)
 
-$(WARM_STEPPED): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT)
+# after the closed-loop parts: the simulate stages are the bulk of the work left, the stepped
+# sine's chain (warm-up, synth, identify) runs beside them
+$(WARM_STEPPED): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT) $(NEED_WARM_IDEAL) $(NEED_WARM_BUILT)
 	$(call warm_part,stepped,the stepped sine)
 
 $(BUILD)/frf.h5: $(SAMPLE) $(STAGE_DEPS) | $(BUILD)

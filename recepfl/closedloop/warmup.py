@@ -18,11 +18,10 @@ import numpy as np
 
 
 #: the parts of the warm-up, each a job of make report. ``plant`` compiles the plant's step
-#: (recepfl.plantstep) and the continuous kernel of the open-loop hits, which every simulate
-#: stage runs; then, each loading the plant's step from the cache, ``ideal`` the kernel of the
-#: ideal sampled loop (sim.h5), ``built`` the filtered kernel of the loop as built (sim_loop.h5,
-#: sim_comp.h5) and ``stepped`` the stepped sine (synth): three jobs that run beside each other
-#: and beside the first stages, so that each stage waits only for its own kernel
+#: (recepfl.plantstep); then, each loading it from the cache, ``ideal`` the kernels of the ideal
+#: sampled loop and of the open-loop hits (every simulate stage runs those), ``built`` the filtered
+#: kernel of the loop as built (sim_loop.h5, sim_comp.h5) and ``stepped`` the stepped sine
+#: (synth): three jobs that run beside each other and beside the first stages
 PARTS = ("plant", "ideal", "built", "stepped")
 #: ``loop``: the plant and both closed-loop parts, in one job
 ALIASES = {"loop": ("plant", "ideal", "built")}
@@ -33,6 +32,7 @@ def warm(rig, parts=PARTS) -> None:
     ``rig`` (compiles or loads each once)."""
     from .. import control, steppedsynth
     from ..modal import fit_dynamic_stiffness
+    from ..simulation import plant_step_called, region_of, stepper_arrays
     from .config import HammerConfig, SimSetup
     from .hits import prepare, run_open_loop, simulate_hits
 
@@ -51,7 +51,12 @@ def warm(rig, parts=PARTS) -> None:
     dof = int(rig.section("hammer").get("dof", 1)) - 1
     actuated = np.atleast_1d(np.asarray(rig.section("loop").get("actuated_dofs", [1]), dtype=int)) - 1
     hammer = HammerConfig(dof=dof, peak_forces=(10.0,), record=1e-3, fmax=50.0, band=(2.0, 40.0))
-    if "plant" in parts:     # the plant's step is compiled for (and by) the open-loop kernel
+    if "plant" in parts:     # the plant's step, called from Python with the types the kernels pass
+        plant = prepare(SimSetup(rig, dyn, control.LoopConfig(), hammer=hammer)).plant
+        y = np.zeros(2 * rig.n)
+        plant_step_called(plant, y, region_of(plant, y), np.zeros(rig.n), plant.dt)
+        stepper_arrays(plant, plant.dt)
+    if "ideal" in parts:     # the open-loop hits of every simulate stage run the continuous kernel
         run_open_loop(prepare(SimSetup(rig, dyn, control.LoopConfig(), hammer=hammer)))
     # the ideal loop and the loop as built of pipelines/study.toml (a 1st-order velocity filter, the
     # LoopConfig defaults): the filtered kernel is compiled for the filter's states per channel
