@@ -132,9 +132,7 @@ $(WARM_IDEAL): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT)
 $(WARM_BUILT): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT)
 	$(call warm_part,built,the loop as built)
 
-# after the closed-loop parts: the simulate stages are the bulk of the work left, the stepped
-# sine's chain (warm-up, synth, identify) runs beside them
-$(WARM_STEPPED): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT) $(NEED_WARM_IDEAL) $(NEED_WARM_BUILT)
+$(WARM_STEPPED): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT)
 	$(call warm_part,stepped,the stepped sine)
 
 $(BUILD)/frf.h5: $(SAMPLE) $(STAGE_DEPS) | $(BUILD)
