@@ -71,3 +71,43 @@ def test_stages_after_the_warm_up_compile_nothing(tmp_path, rig):
     after = _signatures()
     added = {k: after[k] - before.get(k, 0) for k in after if after[k] != before.get(k, 0)}
     assert not added, f"compiled again after the warm-up: {added}"
+
+
+_COMPILED = r"""
+import json, sys
+from numba.core import event
+names = set()
+class Listener(event.Listener):
+    def on_start(self, e):
+        names.add(e.data["dispatcher"].py_func.__qualname__)
+    def on_end(self, e):
+        pass
+event.register("numba:compile", Listener())
+from recepfl.closedloop.warmup import warm
+from recepfl.rig import load_rig
+warm(load_rig(sys.argv[1]), (sys.argv[2],))
+print(json.dumps(sorted(n for n in names if "<locals>" not in n)))
+"""
+
+
+@pytest.mark.slow
+def test_the_parts_in_turn_compile_each_kernel_once(tmp_path):
+    # make report's four warm-up jobs, each a process on a cold cache: the plant's step is
+    # compiled in the plant part alone (the others load it: a type that differed between the
+    # plant part's call from Python and the kernels' calls would compile it again, ≈ 5 s a job)
+    import json
+    import os
+    import subprocess
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    compiled = {}
+    for part in ("plant", "ideal", "built", "stepped"):
+        out = subprocess.run([sys.executable, "-c", _COMPILED, str(PIPELINES / "gap_rig.toml"), part], env=env,
+                             check=True, capture_output=True, text=True).stdout
+        compiled[part] = set(json.loads(out.strip().splitlines()[-1]))
+    assert {"plant_step_called", "_advance", "stepper_arrays"} <= compiled["plant"]
+    assert {"_static_kernel", "_continuous_kernel"} <= compiled["ideal"]
+    assert "_filtered_kernel" in compiled["built"] and "_periods" in compiled["stepped"]
+    for part in ("ideal", "built", "stepped"):
+        assert not compiled[part] & compiled["plant"], (part, compiled[part] & compiled["plant"])
+    assert not compiled["built"] & compiled["ideal"] - {"_store_stats"}
