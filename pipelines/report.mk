@@ -126,10 +126,12 @@ endef
 $(WARM_PLANT): $(RIG) $(STAGE_DEPS) | $(BUILD)
 	$(call warm_part,plant,the plant step)
 
-$(WARM_IDEAL): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT)
+# after zerodyn too (order-only, when the study has it): every simulate stage waits for zerodyn.h5,
+# a 1 s stage that otherwise waited behind these two 5 s jobs
+$(WARM_IDEAL): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT) $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5)
 	$(call warm_part,ideal,the ideal loop)
 
-$(WARM_BUILT): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT)
+$(WARM_BUILT): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT) $(if $(HAVE_ZERODYN),$(BUILD)/zerodyn.h5)
 	$(call warm_part,built,the loop as built)
 
 $(WARM_STEPPED): $(RIG) $(STAGE_DEPS) | $(BUILD) $(WARM_PLANT)
