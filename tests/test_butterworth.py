@@ -4,13 +4,15 @@ the frequency response of the cascade by freqz)."""
 import numpy as np
 import pytest
 import scipy.signal
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from recepfl.control.butterworth import lowpass_sections, section_state_space
 
 
 @settings(max_examples=200, deadline=None)
+@example(order=1, rate=64.5, fraction=0.25)    # a1 zero in exact arithmetic (found by hypothesis)
+@example(order=4, rate=1000.0, fraction=0.25)
 @given(order=st.integers(1, 8), rate=st.sampled_from([64.5, 128.0, 1000.0, 10000.0]),
        fraction=st.floats(0.002, 0.49))
 def test_sections_are_scipy_butter(order, rate, fraction):
@@ -19,8 +21,14 @@ def test_sections_are_scipy_butter(order, rate, fraction):
     got = lowpass_sections(order, cutoff, rate)
     assert got.shape == ref.shape
     # each coefficient to its own size (b of the first section is ~1e-12 at the lowest cut-offs),
-    # the exact zeros of a first-order section's b2, a2 exactly
-    assert np.all(np.abs(got - ref) <= 1e-13 * np.abs(ref)), np.abs(got - ref) / np.abs(ref)
+    # with a floor at rounding of the largest coefficient of its b or a: a coefficient that is
+    # zero in exact arithmetic (a1 at a cut-off of a quarter of the rate, tan(π/4) = 1) is
+    # ~1e-16 in either computation, with no relative agreement to ask of it
+    b_scale = np.abs(ref[:, :3]).max(axis=1, keepdims=True)
+    a_scale = np.abs(ref[:, 3:]).max(axis=1, keepdims=True)
+    floor = 1e-15 * np.hstack([np.repeat(b_scale, 3, axis=1), np.repeat(a_scale, 3, axis=1)])
+    err = np.abs(got - ref)
+    assert np.all(err <= 1e-13 * np.abs(ref) + floor), err
 
 
 @pytest.mark.parametrize("order", range(1, 9))
