@@ -10,7 +10,6 @@ float data of a simulation compress by a few per cent at best (the gzip column s
 
 from __future__ import annotations
 
-import os
 import sys
 import tempfile
 import time

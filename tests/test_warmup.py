@@ -111,3 +111,16 @@ def test_the_parts_in_turn_compile_each_kernel_once(tmp_path):
     for part in ("ideal", "built", "stepped"):
         assert not compiled[part] & compiled["plant"], (part, compiled[part] & compiled["plant"])
     assert not compiled["built"] & compiled["ideal"] - {"_store_stats"}
+
+
+@pytest.mark.parametrize("argv, code, words", [
+    (["nofile.toml"], 1, "error: nofile.toml: no such rig file"),
+    ([str(PIPELINES / "gap_rig.toml"), "bogus"], 2, "error: no warm-up part 'bogus'"),
+    ([], 2, "usage: python -m recepfl.closedloop.warmup RIG.toml [plant|ideal|built|stepped|loop]"),
+])
+def test_the_warm_up_refuses_a_bad_call_in_one_line_before_any_compile(capsys, argv, code, words):
+    from recepfl.closedloop.warmup import main as warmup_main
+
+    assert warmup_main(argv) == code
+    err = capsys.readouterr().err
+    assert err.splitlines()[0] == words and "Traceback" not in err

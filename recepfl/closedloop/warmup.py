@@ -70,10 +70,21 @@ def warm(rig, parts=PARTS) -> None:
 def main(argv: list[str]) -> int:
     from ..rig import load_rig
 
-    if len(argv) not in (1, 2) or (len(argv) == 2 and argv[1] not in PARTS + tuple(ALIASES)):
-        print(f"usage: python -m recepfl.closedloop.warmup RIG.toml [{'|'.join(PARTS + tuple(ALIASES))}]", file=sys.stderr)
+    from ..errors import RecepflError
+
+    usage = f"usage: python -m recepfl.closedloop.warmup RIG.toml [{'|'.join(PARTS + tuple(ALIASES))}]"
+    if len(argv) not in (1, 2):
+        print(usage, file=sys.stderr)
         return 2
-    warm(load_rig(argv[0]), argv[1:] or PARTS)
+    if len(argv) == 2 and argv[1] not in PARTS + tuple(ALIASES):
+        print(f"error: no warm-up part {argv[1]!r}\n{usage}", file=sys.stderr)
+        return 2
+    try:
+        rig = load_rig(argv[0])
+    except RecepflError as exc:   # one line, as the recepfl commands say it
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    warm(rig, argv[1:] or PARTS)
     return 0
 
 
