@@ -181,6 +181,18 @@ def select_band(freq, band, where: str = "") -> np.ndarray:
     return (freq >= fmin) & (freq <= fmax)
 
 
+def _within_data(freq, band, option: str) -> tuple[tuple[float, float], list[str]]:
+    """``band`` cut to the lines the data hold, and a note when it reached more than a line
+    spacing beyond them: a band stored as fitted up to 2500 Hz on data that end at 64 Hz would
+    tell every later stage (sweep's extrapolation warning, the report) that the model holds there."""
+    lo, hi = max(band[0], float(freq[0])), min(band[1], float(freq[-1]))
+    spacing = float(np.median(np.diff(freq))) if freq.size > 1 else 0.0
+    if band[0] >= freq[0] - spacing and band[1] <= freq[-1] + spacing:
+        return (lo, hi), []
+    return (lo, hi), [f"{option} {band[0]:g}–{band[1]:g} Hz reaches beyond the data ({freq[0]:g}–{freq[-1]:g} Hz): "
+                      f"fitted, and stored, as {lo:g}–{hi:g} Hz"]
+
+
 def check_frf(freq, H, out_dofs, in_dofs, where: str = "") -> None:
     """Reject NaN/inf, all-zero FRFs and a non-increasing frequency axis (one :class:`FitError`)."""
     if freq.ndim != 1 or freq.size < 2 or not np.all(np.diff(freq) > 0):
@@ -341,6 +353,7 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
         band = (float(band[0]), float(band[1]))
         residuals = False if residuals is None else residuals
     sel = select_band(freq, band, where)
+    band, beyond = _within_data(freq, band, "--band")
     fb, Hb, factor_b = freq[sel], H[sel], window_factor[sel]
     if not np.isfinite(factor_b).all():
         raise FitError(f"{where}the band holds the 0 Hz line of a windowed {window_quantity} measurement, which has "
@@ -399,7 +412,7 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
             if notes and near is None:
                 raise FitError(f"{exc} [{notes[0].split(' (')[0]}]") from None
             raise exc from None
-    warnings = list(chosen_notes)
+    warnings = beyond + list(chosen_notes)
     if refine:
         poles, rejected = refine_poles(fb, Hk, poles, residuals=residuals, weight=weight)
         for lam in poles[rejected]:
@@ -458,6 +471,10 @@ def _fit(freq, H, out_dofs, in_dofs, *, band, max_order, modes, near, tolerances
                        f"{fn_c[zeta_c <= 0][0]:.4g} Hz with no damping: check the window_decay attribute")
     ds_band = band if dynamic_stiffness_band is None else (float(dynamic_stiffness_band[0]),
                                                            float(dynamic_stiffness_band[1]))
+    if dynamic_stiffness_band is not None and ds_band[0] < ds_band[1]:
+        select_band(freq, ds_band, where)   # a band outside the data: refused
+        ds_band, beyond_ds = _within_data(freq, ds_band, "--dynamic-stiffness-band")
+        warnings.extend(beyond_ds)
     dynamic_stiffness = None
     shapes = None
     if layout.driving_point:

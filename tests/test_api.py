@@ -283,9 +283,12 @@ def test_sweep_refuses_a_fit_without_controller_data():
     # gives modes but no dynamic stiffness; the library refuses as `recepfl sweep` does (it used to
     # return a Sweep built on the unmeasured rows)
     import recepfl
-    from recepfl.errors import DataError
+    from recepfl.errors import DataError, RecepflWarning
 
-    modal = recepfl.fit(recepfl.read_frf(SHARED / "real_frf" / "beam_accelerance.uff"))
+    frf = recepfl.read_frf(SHARED / "real_frf" / "beam_accelerance.uff")
+    # and says so when it fits, as `recepfl fit` does (the library's fit said nothing)
+    with pytest.warns(RecepflWarning, match=r"negative modal mass \(Im H > 0\) at H1,1 at 142\.2"):
+        modal = recepfl.fit(frf)
     with pytest.raises(DataError, match="no controller data"):
         recepfl.sweep(modal, recepfl.GapFriction(dof=3, gap=1e-4, k2=1e4, eps=1e-3), amplitudes=[1e-5])
 

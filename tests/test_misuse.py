@@ -401,3 +401,25 @@ def test_entries_of_multi_digit_labels_are_named_apart():
     sweep.plot(ax=ax, entry=(11, 1))
     assert ax.get_title() == "H11,1"
     plt.close("all")
+
+
+def test_a_band_beyond_the_data_is_stored_as_the_lines_fitted():
+    # `fit --band 3 2500` on data that end at 64 Hz said "3 modes in 3–2500 Hz" and stored that band:
+    # a later sweep up to 2500 Hz then passed as within the fitted band (its extrapolation unwarned)
+    import recepfl
+    from recepfl.errors import RecepflWarning
+
+    from conftest import SAMPLE_DATA
+
+    frf = recepfl.read_frf(SAMPLE_DATA / "frf_bin.uff")
+    top = float(frf.freq[-1])
+    with pytest.warns(RecepflWarning, match=rf"--band 3–2500 Hz reaches beyond the data \(.*–{top:g} Hz\): "
+                                            rf"fitted, and stored, as 3–{top:g} Hz"):
+        modal = recepfl.fit(frf, band=(3, 2500), modes=3)
+    assert modal.band == (3.0, top)
+    nl = recepfl.GapFriction(dof=3, gap=35e-6, k2=1722.6, eps=0.3954)
+    with pytest.warns(RecepflWarning, match=rf"lie outside the fitted band 3–{top:g} Hz"):
+        recepfl.sweep(modal, nl, amplitudes=[1e-4], freq=np.linspace(10.0, 2500.0, 50))
+    with warnings.catch_warnings():   # a band within a line spacing of the data's ends: no word, kept as given
+        warnings.simplefilter("error", RecepflWarning)
+        assert recepfl.fit(frf, band=(3, 25), modes=3).band == (3.0, 25.0)

@@ -141,7 +141,27 @@ def fit(frf, band=None, modes=None, *, near=None, max_order=None, tolerances=Non
     >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
     >>> modal.fn.round(2)
     array([ 7.59, 11.16, 17.73])
+
+    What ``recepfl fit`` prints as warning lines (a resonance left out, a band beyond the data,
+    no controller data and why …) is a :class:`~recepfl.errors.RecepflWarning` each; they are
+    also ``modal.result.warnings``.
     """
+    import warnings
+
+    from ..errors import RecepflWarning
+
+    modal = fit_quietly(frf, band, modes, near=near, max_order=max_order, tolerances=tolerances,
+                        residuals=residuals, dynamic_stiffness_band=dynamic_stiffness_band, refine=refine,
+                        max_error=max_error, progress=progress)
+    for line in modal.result.warnings:   # a notebook saw none of them
+        warnings.warn(line, RecepflWarning, stacklevel=2)
+    return modal
+
+
+def fit_quietly(frf, band=None, modes=None, *, near=None, max_order=None, tolerances=None, residuals=None,
+                dynamic_stiffness_band=None, refine=True, max_error=None, progress=None) -> ModalFit:
+    """:func:`fit` without its warnings (``result.warnings``): for ``recepfl fit``, which prints
+    them itself, alike ones grouped."""
     from ..fit import DEFAULT_MAX_ERROR, fit_frf
     from .frf import FRFMatrix
 
