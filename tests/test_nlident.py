@@ -124,6 +124,23 @@ def test_data_below_the_gap_refuse_k2_and_eps(rig, exact):
         result.snippet()
 
 
+def test_the_library_s_identify_says_its_warnings(rig, exact):
+    # recepfl.identify kept what `recepfl identify` prints in result.warnings only: a notebook saw none
+    import warnings
+
+    import recepfl
+    from recepfl.errors import RecepflWarning
+
+    X, f = grid(rig, lo=0.05, hi=0.9, count=12)
+    data = df_data(rig, X, f, noise=1e-3)
+    with pytest.warns(RecepflWarning, match="never reach the gap"):
+        nlid = recepfl.identify(exact, data, 3, bootstrap=0, harmonics=())
+    assert any("never reach the gap" in w for w in nlid.result.warnings)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RecepflWarning)
+        recepfl.identify(exact, data, 3, bootstrap=0, harmonics=(), warn=False)   # the CLI prints them itself
+
+
 def test_negative_friction_is_flagged(rig, exact):
     X, f = grid(rig, count=12)
     result = nlident.identify(exact, df_data(rig, X, f, eps=-0.2), 3, bootstrap=0, harmonics=())

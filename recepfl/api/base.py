@@ -85,6 +85,20 @@ class StageResult:
         return Study(Path(str(self.file.path)).parent, files)
 
 
+def warn_lines(lines, warn: bool = True) -> None:
+    """Each of a result's warning lines as a :class:`~recepfl.errors.RecepflWarning` (what the
+    command prints as ``warning:`` lines; a notebook saw none of them), unless ``warn`` is False
+    (the CLI, which prints them itself, alike ones grouped)."""
+    if not warn:
+        return
+    import warnings
+
+    from ..errors import RecepflWarning
+
+    for line in lines:
+        warnings.warn(line, RecepflWarning, stacklevel=3)
+
+
 def axes(ax=None):
     """``ax``, or a new Axes of a new pyplot figure (shown inline in Jupyter)."""
     if ax is not None:

@@ -8,7 +8,7 @@ import os
 
 
 from .. import modal as _modal, nlident, steppeddata, store
-from .base import StageResult, draw_spec_panel, in_memory
+from .base import StageResult, draw_spec_panel, in_memory, warn_lines
 
 
 class IdentifiedNonlinearity(StageResult):
@@ -115,7 +115,8 @@ def _reference_attrs(reference, nl_dof: int) -> dict:
     return {**{f"reference_{k}": float(v) for k, v in ref.items()}, "reference": where}
 
 
-def identify(modal, stepped, nl_dof: int, law: str = "gap", *, reference=None, **options) -> IdentifiedNonlinearity:
+def identify(modal, stepped, nl_dof: int, law: str = "gap", *, reference=None, warn: bool = True,
+             **options) -> IdentifiedNonlinearity:
     """Identify the nonlinearity at ``nl_dof`` from stepped-sine tests (docs/nonlinear.md).
 
     Parameters
@@ -131,6 +132,10 @@ def identify(modal, stepped, nl_dof: int, law: str = "gap", *, reference=None, *
     reference : GapFriction or path of a rig TOML, optional
         Values to compare with (its ``[nonlinearity]`` table): stored beside the identified ones
         and drawn by :meth:`IdentifiedNonlinearity.plot`.
+    warn : bool, default True
+        Each of ``result.warnings`` — what ``recepfl identify`` prints as warning lines (the data
+        never reach the gap, k2 and eps poorly determined, a law that misses the steps …) — as a
+        :class:`~recepfl.errors.RecepflWarning`.
     **options
         ``bootstrap``, ``confidence``, ``seed``, ``harmonics`` of :func:`recepfl.nlident.identify`.
 
@@ -167,6 +172,7 @@ def identify(modal, stepped, nl_dof: int, law: str = "gap", *, reference=None, *
     elif not isinstance(stepped, steppeddata.SteppedSineData):
         stepped = steppeddata.read_stepped(stepped)
     result = nlident.identify(modal, stepped, nl_dof, law, **options)
+    warn_lines(result.warnings, warn)
     datasets, attrs = nlident.to_datasets(result)
     if reference is not None:
         attrs["nl"].update(_reference_attrs(reference, nl_dof))

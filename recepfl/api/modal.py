@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..dofs import entry_name
-from .base import StageResult, draw_spec_panel, in_memory, panel_index
+from .base import StageResult, draw_spec_panel, in_memory, panel_index, warn_lines
 
 
 class ModalFit(StageResult):
@@ -112,7 +112,7 @@ class ModalFit(StageResult):
 
 
 def fit(frf, band=None, modes=None, *, near=None, max_order=None, tolerances=None, residuals=None,
-        dynamic_stiffness_band=None, refine=True, max_error=None, progress=None) -> ModalFit:
+        dynamic_stiffness_band=None, refine=True, max_error=None, progress=None, warn=True) -> ModalFit:
     """Modal fit of an :class:`FRFMatrix` (``recepfl fit``): LSCF poles, clustering, LSFD, checks.
 
     The window σ_w and the quantity it acted on come from ``frf`` (they cannot be forgotten); the
@@ -130,6 +130,10 @@ def fit(frf, band=None, modes=None, *, near=None, max_order=None, tolerances=Non
         Pick the stable poles nearest these frequencies (Hz) instead.
     max_order, tolerances, residuals, dynamic_stiffness_band, refine, max_error
         As the options of ``recepfl fit`` (:func:`recepfl.fit.fit_frf`).
+    warn : bool, default True
+        Each of ``result.warnings`` — what ``recepfl fit`` prints as warning lines (a resonance
+        left out, a band beyond the data, no controller data and why …) — as a
+        :class:`~recepfl.errors.RecepflWarning`.
 
     Returns
     -------
@@ -141,27 +145,7 @@ def fit(frf, band=None, modes=None, *, near=None, max_order=None, tolerances=Non
     >>> modal = recepfl.fit(recepfl.read_frf("sample_data/frf_bin.uff"), band=(3, 25), modes=3)
     >>> modal.fn.round(2)
     array([ 7.59, 11.16, 17.73])
-
-    What ``recepfl fit`` prints as warning lines (a resonance left out, a band beyond the data,
-    no controller data and why …) is a :class:`~recepfl.errors.RecepflWarning` each; they are
-    also ``modal.result.warnings``.
     """
-    import warnings
-
-    from ..errors import RecepflWarning
-
-    modal = fit_quietly(frf, band, modes, near=near, max_order=max_order, tolerances=tolerances,
-                        residuals=residuals, dynamic_stiffness_band=dynamic_stiffness_band, refine=refine,
-                        max_error=max_error, progress=progress)
-    for line in modal.result.warnings:   # a notebook saw none of them
-        warnings.warn(line, RecepflWarning, stacklevel=2)
-    return modal
-
-
-def fit_quietly(frf, band=None, modes=None, *, near=None, max_order=None, tolerances=None, residuals=None,
-                dynamic_stiffness_band=None, refine=True, max_error=None, progress=None) -> ModalFit:
-    """:func:`fit` without its warnings (``result.warnings``): for ``recepfl fit``, which prints
-    them itself, alike ones grouped."""
     from ..fit import DEFAULT_MAX_ERROR, fit_frf
     from .frf import FRFMatrix
 
@@ -177,5 +161,6 @@ def fit_quietly(frf, band=None, modes=None, *, near=None, max_order=None, tolera
                      dynamic_stiffness_band=dynamic_stiffness_band, window_decay=frf.window_decay,
                      window_quantity=frf.quantity, refine=refine,
                      max_error=DEFAULT_MAX_ERROR if max_error is None else max_error, where=where)
+    warn_lines(result.warnings, warn)
     datasets, attrs = result.datasets()
     return ModalFit(in_memory("modal", datasets, attrs), frf=frf, result=result)

@@ -11,7 +11,7 @@ import json
 
 import numpy as np
 
-from .base import StageResult, draw_spec_panel, in_memory
+from .base import StageResult, draw_spec_panel, in_memory, warn_lines
 
 
 class Robustness(StageResult):
@@ -68,7 +68,8 @@ class Robustness(StageResult):
         return draw_spec_panel(figure_robust_margin(self._study()), 0, ax)
 
 
-def robust(frf, nonlinearity=None, *, samples: int = 200, actuated=(1,), rig=None, cases=None, **options) -> Robustness:
+def robust(frf, nonlinearity=None, *, samples: int = 200, actuated=(1,), rig=None, cases=None, warn: bool = True,
+           **options) -> Robustness:
     """A population of plausible tests of ``frf``, refitted and analysed (``recepfl robust``).
 
     Parameters
@@ -85,6 +86,10 @@ def robust(frf, nonlinearity=None, *, samples: int = 200, actuated=(1,), rig=Non
         The plant of the closed-loop prediction of ``cases`` (with its ``[loop]``).
     cases : list of (fn, zeta), optional
         Assigned closed-loop cases (Hz, ratio) to predict per sample.
+    warn : bool, default True
+        Each of ``result.warnings`` — what ``recepfl robust`` prints as warning lines (samples that
+        could not be fitted, so probabilities that may be biased …) — as a
+        :class:`~recepfl.errors.RecepflWarning`.
     **options
         Of :func:`recepfl.uncertainty.robust`: ``band``, ``modes``, ``near``, ``max_order``,
         ``refine``, ``amplitudes`` (m), ``method``, ``averages``, ``seed``, ``workers``,
@@ -124,6 +129,7 @@ def robust(frf, nonlinearity=None, *, samples: int = 200, actuated=(1,), rig=Non
         options["amplitudes"] = np.asarray(options["amplitudes"], float)
     result = run_population(data, samples=samples, nonlinearity=nonlinearity, actuated_dofs=list(actuated), rig=rig,
                             cases=list(cases or []), **options)
+    warn_lines(result.warnings, warn)
     datasets, attrs = result.to_datasets()
     if result.info is not None:
         attrs[""] = {"robust_run": json.dumps(result.info.as_dict())}

@@ -43,17 +43,16 @@ def command(path, output, band, max_order, modes, near, tol_freq, tol_damping, t
     The lines are weighed for the measured quantity (accelerance, mobility or receptance, from frf.h5);
     poles are chosen by clustering the stable poles of all orders; driving points must be passive.
     """
-    from ..api import FRFMatrix
-    from ..api.modal import fit_quietly
+    from ..api import FRFMatrix, fit
     from ..stabilisation import Tolerances
 
     check_output(output, [path], kind="modal")
     frf = FRFMatrix.from_h5(path)
     frf.window_decay  # a window decay that is not a number is refused before the fit
-    modal = fit_quietly(frf, band=band, modes=modes, near=near, max_order=max_order,
-                        tolerances=Tolerances(tol_freq, tol_damping, tol_residue, min_stable), residuals=residuals,
-                        dynamic_stiffness_band=dynamic_stiffness_band, refine=refine, max_error=max_error,
-                        progress=progress)
+    modal = fit(frf, band=band, modes=modes, near=near, max_order=max_order,
+                tolerances=Tolerances(tol_freq, tol_damping, tol_residue, min_stable), residuals=residuals,
+                dynamic_stiffness_band=dynamic_stiffness_band, refine=refine, max_error=max_error, progress=progress,
+                warn=False)   # printed below, alike ones grouped
     result = modal.result
     if result.band_note:
         progress(f"fit: {result.band_note}")

@@ -73,7 +73,7 @@ def command(modal_file, stepped, output, nl_dof, law, bootstrap, confidence, har
     progress(f"identify: {data.freq.size} steps driven at DOF {data.force_dof}, measured at DOFs "
              f"{data.dofs.tolist()}; {law} law at DOF {nl_dof}")
     identified = identify(fitted, data, nl_dof, law, reference=reference, bootstrap=bootstrap, confidence=confidence,
-                          seed=seed, harmonics=tuple(range(3, harmonics + 1, 2)))
+                          seed=seed, harmonics=tuple(range(3, harmonics + 1, 2)), warn=False)   # printed below
     result = identified.result
     for line in result.warnings:
         warn(line)

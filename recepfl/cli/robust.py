@@ -98,7 +98,7 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
                         workers=workers, scheduler=scheduler, batch=batch,
                         progress=True, method=method, averages=averages, time_records=time_records or None,
                         dof_map=dof_map, band=band, modes=modes, near=near, max_order=max_order, refine=refine,
-                        amplitudes=X, simulate=simulate, seed=seed)
+                        amplitudes=X, simulate=simulate, seed=seed, warn=False)   # printed below
     result = population.result
     for message in result.warnings:
         warn(message)
