@@ -225,6 +225,42 @@ def test_time_responses_are_the_16_hz_cases_decimated(study, study_dir):
     assert "µm" in lines["z1_3"].axes.get_ylabel()
 
 
+def test_captions_say_the_study_s_own_dofs_and_zero_dynamics(study, study_dir, tmp_path):
+    # the closed-loop captions were written for the reference rig: "H11", "hit at DOF 1", "z2 and z3
+    # are larger than z1 here" (a claim about the data, not read off them) and "15.3 Hz", also for a
+    # study hit and actuated at another DOF
+    import shutil
+
+    from recepfl.report.figures_closedloop import zero_dynamics_hz
+
+    figures = (report.figure_closed_loop_frf, report.figure_closed_loop_assigned, report.figure_closed_loop_phase,
+               report.figure_time_responses, report.figure_internal_dynamics)
+    # the fixture: DOF 1 hit and actuated, zerodyn.h5 of DOF 1 — its poles' frequencies, read here
+    poles = _h5(study_dir / "zerodyn.h5", "zerodyn/poles")
+    f = np.sort(np.abs(poles.imag) / (2 * np.pi), axis=1)
+    words = zero_dynamics_hz(study)
+    assert "zerodyn.h5" in words and f"{f[:, 0].min():.3g}–{f[:, 0].max():.3g} Hz" in words
+    x = np.vstack([_h5(study_dir / "sim.h5", f"sim/cases/{c}/x") for c in ("3", "4", "5")])
+    larger = [f"z{d + 1}" for d in range(1, x.shape[1]) if np.abs(x[:, d]).max() > np.abs(x[:, 0]).max()]
+    caption = report.figure_time_responses(study).caption
+    assert (", ".join(larger) + (" is" if len(larger) == 1 else " are") + " larger than z1 here" in caption
+            if larger else "stay below z1" in caption)
+    # the same files with the loop at DOF 2: every caption says H22 / DOF 2, none the reference rig's DOF 1
+    other = tmp_path / "dof2"
+    shutil.copytree(study_dir, other)
+    with h5py.File(other / "sim.h5", "r+") as h5:
+        h5["sim"].attrs["hammer_dof"] = 2
+        h5["sim"].attrs["actuated_dofs"] = np.array([2])
+    moved = report.load_study(other)
+    for figure in figures:
+        caption = figure(moved).caption
+        assert "H11" not in caption and "DOF 1 " not in caption and "DOF 1," not in caption, (figure.__name__, caption)
+    assert "H22" in report.figure_closed_loop_frf(moved).caption
+    assert "hit at DOF 2" in report.figure_time_responses(moved).caption
+    # zerodyn.h5 is of DOF 1, not of this loop: the reference rig's values, named as such
+    assert zero_dynamics_hz(moved).startswith("on the reference rig")
+
+
 def test_sim_time_histories_are_loaded_only_for_the_drawn_group(study):
     loaded = {k.split("/")[2] for k in study.sim.keys() if k.endswith("/x") and k.startswith("sim/cases/")}
     assert loaded == {"3", "4", "5"}  # the 16 Hz group of the fixture

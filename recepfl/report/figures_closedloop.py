@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .spec import MAX_TIME_POINTS, FigureSpec, Panel, Series, _family_colour
-from .study import ClosedLoop, Study, _case, _summary, _time_group, closed_loop_cases
+from .study import (ClosedLoop, Study, _attr_list, _case, _summary, _time_group, actuated_text,
+                    closed_loop_cases)
 
 def _zeta_position(cases: ClosedLoop, members) -> np.ndarray:
     """Colour positions in [0, 1] of the members' ζ over the whole matrix (one scale for all panels)."""
@@ -75,27 +76,57 @@ def _group_panels(sim, cases: ClosedLoop, quantity, ylabel, yscale, open_loop_ke
     return panels
 
 
+def _loop_dofs(study: Study) -> tuple[int, int]:
+    """(hit DOF, internal DOF) of sim.h5, as the rig file numbers them."""
+    attrs = study.sim.group_attrs("sim")
+    return int(attrs.get("hammer_dof", 1)), int(attrs.get("internal_dof", 3))
+
+
+def zero_dynamics_hz(study: Study) -> str:
+    """Where the zero dynamics lie, in words: from zerodyn.h5 when it is of the loop's actuated DOFs
+    (each pole's range of frequency over the swept amplitudes), else the reference rig's values,
+    named as such."""
+    zd = study.zerodyn
+    if zd is not None and "zerodyn/poles" in zd and study.sim is not None:
+        actuated = _attr_list(zd.group_attrs("zerodyn").get("actuated_dofs")) or [1]
+        loop = _attr_list(study.sim.group_attrs("sim").get("actuated_dofs")) or [1]   # as actuated_text
+        poles = np.asarray(zd["zerodyn/poles"])
+        if actuated == loop and poles.size:
+            f = np.abs(poles.imag) / (2 * np.pi)
+            ranges = sorted((float(np.nanmin(col)), float(np.nanmax(col))) for col in f.T if np.isfinite(col).any())
+            parts = [f"{lo:.3g} Hz" if f"{lo:.3g}" == f"{hi:.3g}" else f"{lo:.3g}–{hi:.3g} Hz" for lo, hi in ranges]
+            text = parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
+            return f"{text} in zerodyn.h5, over the swept amplitudes"
+    return "on the reference rig 10.4–12.1 Hz, moving with the gap state, and 15.3 Hz"
+
+
 def figure_closed_loop_frf(study: Study) -> FigureSpec:
     """Fig 11 analogue: the H1 estimates of H11 from the virtual closed-loop hammer tests."""
     cases = closed_loop_cases(study.sim)
-    hit = int(study.sim.group_attrs("sim").get("hammer_dof", 1))
-    panels = _variant_panels(study, "H11", f"|H{hit}{hit}| (m/N)", "log", open_loop_key="H11")
+    hit, _ = _loop_dofs(study)
+    H = f"H{hit}{hit}"
+    panels = _variant_panels(study, "H11", f"|{H}| (m/N)", "log", open_loop_key="H11")
     return FigureSpec("fig11_closed_loop_frf", "Figure 11", "Closed-loop FRFs of the linearised DOF",
-                      f"What it shows: H1 estimates of the closed-loop receptance H{hit}{hit} from five hammer hits at "
+                      f"What it shows: H1 estimates of the closed-loop receptance {H} from five hammer hits at "
                       f"DOF {hit} of the simulated rig (the hits close the gaps), one column per assigned f_n, the open "
                       "loop dashed. " + _variant_note(study) + " What to look for: one peak at the assigned f_n "
-                      "(vertical line) that widens as ζ rises. A second, sharp peak (near 15.3 Hz on the reference rig) is the internal "
-                      "(zero-dynamics) mode leaking into H11 because the sampled and filtered coupling "
-                      "cancellation lags; with the 21 Hz filter the paper's gains also move the peak itself "
-                      "(f_n up, ζ short), which the compensated design puts back. With the compensated design at high ζ "
-                      "|H11| rises below the assigned f_n: the assigned pair is exact, but the filter's real "
-                      "closed-loop pole (5–17 Hz, predicted) is left where it falls and shows there.",
+                      "(vertical line) that widens as ζ rises. A second, sharp peak at a zero-dynamics frequency "
+                      f"({zero_dynamics_hz(study)}) is the internal mode leaking into {H} because the sampled and "
+                      "filtered coupling cancellation lags; with a filter in the loop the paper's gains also move the "
+                      "peak itself (f_n up, ζ short), which the compensated design puts back. With the compensated "
+                      f"design at high ζ |{H}| rises below the assigned f_n: the assigned pair is exact, but the "
+                      "filter's real closed-loop pole is left where it falls and shows there.",
                       panels, ncols=len(cases.groups), colorbar=_zeta_colorbar(cases))
 
 
-def _mass_m11(study: Study) -> float:
-    if study.modal is not None and "modal/dynamic_stiffness/m" in study.modal:
-        return float(study.modal["modal/dynamic_stiffness/m"][0, 0])
+def _mass_at(study: Study, dof: int) -> float:
+    """m_dd of the dynamic-stiffness fit at DOF ``dof`` (a label of the model); NaN without one."""
+    modal = study.modal
+    if modal is not None and "modal/dynamic_stiffness/m" in modal:
+        dofs = np.asarray(modal["modal/dofs"]).astype(int).tolist() if "modal/dofs" in modal else []
+        i = dofs.index(dof) if dof in dofs else 0 if not dofs else None
+        if i is not None:
+            return float(modal["modal/dynamic_stiffness/m"][i, i])
     return float("nan")
 
 
@@ -103,7 +134,8 @@ def figure_closed_loop_assigned(study: Study) -> FigureSpec:
     """Fig 12 analogue: the receptance the controller assigns, 1/(m (s² + f̄ s + ḡ)) (eqs 23–25)."""
     sim = study.sim
     cases = closed_loop_cases(sim)
-    m = _mass_m11(study)
+    hit, _ = _loop_dofs(study)
+    m = _mass_at(study, hit)
     panels = []
     for fn, members in cases.groups:
         series = []
@@ -117,11 +149,11 @@ def figure_closed_loop_assigned(study: Study) -> FigureSpec:
             target = 1.0 / (m * (s**2 + 2 * cases.zeta[idx] * omega * s + omega**2))
             series.append(Series(f"assigned_{cases.names[idx]}", freq, np.abs(target),
                                  f"ζ = {100 * cases.zeta[idx]:.3g} %", _family_colour(pos)))
-        panels.append(Panel(f"assigned f_n = {fn:g} Hz", "frequency (Hz)", "|H11| (m/N)", series, yscale="log",
-                            vlines=[(fn, "")], legend=len(series) <= 8))
+        panels.append(Panel(f"assigned f_n = {fn:g} Hz", "frequency (Hz)", f"|H{hit}{hit}| (m/N)", series,
+                            yscale="log", vlines=[(fn, "")], legend=len(series) <= 8))
     return FigureSpec("fig12_closed_loop_frf_assigned", "Figure 12", "The assigned target (analytic, not a simulation)",
                       f"What it shows: the single-mode receptance 1/(m(s² + 2ζω_n s + ω_n²)) that eqs (23)–(25) "
-                      f"assign, m = m11 = {m:.4g} kg of the dynamic-stiffness fit (modal.h5) — the target, computed, "
+                      f"assign, m = m{hit}{hit} = {m:.4g} kg of the dynamic-stiffness fit (modal.h5) — the target, computed, "
                       "not the paper's numerical simulation (its Fig. 12; the simulations here are Figure 11). "
                       "What to look for: set Figure 11 beside it; where they differ, the loop missed the target.",
                       panels, ncols=len(panels), colorbar=_zeta_colorbar(cases))
@@ -130,26 +162,27 @@ def figure_closed_loop_assigned(study: Study) -> FigureSpec:
 def figure_closed_loop_phase(study: Study) -> FigureSpec:
     """Fig 14 analogue: phase of the closed-loop H11; the assigned f_n sits near −90°."""
     cases = closed_loop_cases(study.sim)
-    panels = _variant_panels(study, "H11", "phase of H11 (deg)", "linear", open_loop_key="H11", phase=True)
+    hit, _ = _loop_dofs(study)
+    panels = _variant_panels(study, "H11", f"phase of H{hit}{hit} (deg)", "linear", open_loop_key="H11", phase=True)
     return FigureSpec("fig14_closed_loop_phase", "Figure 14", "Closed-loop FRF phases",
-                      "What it shows: the unwrapped phase of the closed-loop H11. " + _variant_note(study) +
+                      f"What it shows: the unwrapped phase of the closed-loop H{hit}{hit}. " + _variant_note(study) +
                       " What to look for: the phase crosses −90° (horizontal line) at the assigned natural "
                       "frequency (vertical line) and its slope there falls as ζ rises; a crossing elsewhere is a "
-                      "missed f_n, a local wiggle near 15.3 Hz the leaked internal mode.",
+                      f"missed f_n, a local wiggle at a zero-dynamics frequency ({zero_dynamics_hz(study)}) the "
+                      "leaked internal mode.",
                       panels, ncols=len(cases.groups), colorbar=_zeta_colorbar(cases))
 
 
 def figure_internal_dynamics(study: Study) -> FigureSpec:
     """Figs 16–17 analogue: closed-loop H13, the internal (un-actuated) dynamics."""
     cases = closed_loop_cases(study.sim)
-    attrs = study.sim.group_attrs("sim")
-    hit, internal = int(attrs.get("hammer_dof", 1)), int(attrs.get("internal_dof", 3))
+    hit, internal = _loop_dofs(study)
     panels = _variant_panels(study, "H13", f"|H{hit}{internal}| (m/N)", "log", open_loop_key="H13")
     return FigureSpec("fig16_internal_dynamics_H13", "Figures 16–17", f"Closed-loop internal dynamics H{hit}{internal}",
                       f"What it shows: the receptance from the hammer at DOF {hit} to DOF {internal} with the controller "
                       "on. " + _variant_note(study) + " What to look for: peaks that stay put whatever the "
-                      f"assignment — the zero-dynamics frequencies (the structure with DOF {hit} held; on the "
-                      "reference rig 10.4–12.1 Hz, moving with the gap state, and 15.3 Hz), not open-loop modes — and one that follows the "
+                      f"assignment — the zero-dynamics frequencies (the structure with DOF {hit} held; "
+                      f"{zero_dynamics_hz(study)}), not open-loop modes — and one that follows the "
                       "assigned f_n. Fixed peaks that grow or sharpen from row to row mean a less damped internal "
                       "mode.", panels, ncols=len(cases.groups), colorbar=_zeta_colorbar(cases))
 
@@ -223,7 +256,8 @@ ZETA_THRESHOLD = 0.03
 
 
 _FIG13_MARKS = ("Dotted: assigned; ×: predicted (the sampled loop as built, gaps open); ●: identified from the "
-                "closed-loop H11 of the gap-closing hits; ◇: identified from hits small enough to keep the gaps "
+                "closed-loop driving-point FRF of the gap-closing hits; ◇: identified from hits small enough "
+                "to keep the gaps "
                 "open (when run); red rings: the actuator saturated; black X (on the assigned value): the case "
                 "diverged. A case predicted unstable has no identified value. Lower panels: the relative errors, "
                 "with the verdict thresholds (f_n ±0.3 %, ζ ±3 %). What to look for: × on the dotted line "
@@ -241,7 +275,8 @@ def figure_compensated(study: Study) -> FigureSpec:
     """Fig 13 analogue for the compensated design in the loop as built (``sim_comp.h5``)."""
     return _assigned_vs_achieved(study.sim_comp, "fig13_compensated", "Assigned against achieved f_n and ζ, "
                                  "the compensated design", f"Loop of sim_comp.h5 ({loop_settings(study.sim_comp)}), "
-                                 "gains on DOF 1 solved from the sampled characteristic equation of that loop. "
+                                 f"gains on DOF {actuated_text(study.sim_comp)} solved from the sampled "
+                                 "characteristic equation of that loop. "
                                  + _FIG13_MARKS)
 
 
@@ -292,8 +327,10 @@ def figure_time_responses(study: Study, near_hz: float = 16.0) -> FigureSpec:
     sim = study.sim
     cases = closed_loop_cases(sim)
     fn, members = _time_group(cases, near_hz)
+    hit, _ = _loop_dofs(study)
     panels = []
     n = 0
+    peak = None   # max |z| of each DOF over the drawn cases: what the caption says of them is read off these
     for row, idx in enumerate(members):
         name = cases.names[idx]
         t, x = _case(sim, name, "t"), _case(sim, name, "x")
@@ -301,17 +338,26 @@ def figure_time_responses(study: Study, near_hz: float = 16.0) -> FigureSpec:
             continue
         step = max(1, int(np.ceil(t.size / MAX_TIME_POINTS)))
         n = x.shape[1]
+        case_peak = np.max(np.abs(x), axis=0)
+        peak = case_peak if peak is None else np.maximum(peak, case_peak)
         for d in range(n):
             series = [Series(f"z{d + 1}_{name}", t[::step], 1e6 * x[::step, d], None,
                              {"color": f"C{d}", "lw": 0.8})]
             panels.append(Panel(f"ζ = {100 * cases.zeta[idx]:.3g} %: z{d + 1}", "time (s)", f"z{d + 1} (µm)",
                                 series, legend=False))
+    larger = ([d + 1 for d in range(n) if d + 1 != hit and peak[d] > peak[hit - 1]]
+              if peak is not None and 0 < hit <= n else [])
+    if larger:
+        names = ", ".join(f"z{d}" for d in larger)
+        others = (f"{names} {'is' if len(larger) == 1 else 'are'} larger than z{hit} here, the opposite of the "
+                  f"paper's Fig. 15: the controller acts at DOF {actuated_text(sim)} only, so z{hit} drives the "
+                  "other DOFs through the rig's own springs into the lightly damped zero dynamics "
+                  f"({zero_dynamics_hz(study)}); they ring longer and larger than the controlled DOF.")
+    else:
+        others = f"The other DOFs stay below z{hit} here, as in the paper's Fig. 15."
     return FigureSpec("fig15_time_responses", "Figure 15", f"Time responses for f_n = {fn:g} Hz",
-                      "What it shows: displacements of DOFs 1–3 (z = x, T = I) after the strongest hammer hit at "
-                      "DOF 1 (ideal loop), for the lowest, a middle and the highest assigned ζ. What to look for: z1 "
-                      "rings at the assigned mode and decays at the assigned ζ. z2 and z3 are larger than z1 here, "
-                      "the opposite of the paper's Fig. 15: the controller acts at DOF 1 only, so z1 drives z2 and "
-                      "z3 through the rig's own springs (k12 = 6000 N/m) into the lightly damped zero dynamics "
-                      "(10.4 and 15.3 Hz, ζ ≈ 0.5–1 % on this assumed rig), close to the assigned 16 Hz; they ring "
-                      "longer and larger than the controlled DOF. Decaying z2, z3 show stable zero dynamics.",
+                      f"What it shows: displacements of DOFs 1–{n} (z = x, T = I) after the strongest hammer hit at "
+                      f"DOF {hit} (ideal loop), for the lowest, a middle and the highest assigned ζ. What to look for: "
+                      f"z{hit} rings at the assigned mode and decays at the assigned ζ. " + others +
+                      " Decaying responses of the other DOFs show stable zero dynamics.",
                       panels, ncols=max(1, n))

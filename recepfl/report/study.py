@@ -183,6 +183,11 @@ def _attr_list_text(value) -> list[str]:
     return [str(v) for v in _attr_values(value)]
 
 
+def actuated_text(sim) -> str:
+    """The actuated DOFs of a sim file ("1", "1, 3"), as the rig file numbers them."""
+    return ", ".join(_attr_list_text(sim.group_attrs("sim").get("actuated_dofs"))) or "1"
+
+
 
 # ---- the cases of a sim file
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from .figures_closedloop import FN_THRESHOLD, ZETA_THRESHOLD, loop_settings
 from .figures_nonlinear import STEPPED_SINE_TOLERANCE, stepped_sine_check
-from .study import Study, _attr_list_text
+from .study import Study, _attr_list_text, actuated_text
 from .tables import compute_tables, synthesis_error, table_loop_as_built
 
 # ---- the loop as built (sim_loop.h5) beside the paper's Figure 13
@@ -223,7 +223,7 @@ def _gap_shift(sim) -> str:
     dz = 100 * (np.asarray(zi)[ok] / np.asarray(zb)[ok] - 1)
     return (f"Closing the gaps shifts the identified pole by {df.min():+.2g} … {df.max():+.2g} % in f_n and "
             f"{dz.min():+.2g} … {dz.max():+.2g} % in ζ (per case in Figure 13 and the table): the filtered coupling "
-            "cancellation is not exact, so DOF 1 feels the gap.")
+            f"cancellation is not exact, so DOF {actuated_text(sim)} feels the gap.")
 
 
 def next_step(study: Study) -> str:
@@ -240,13 +240,13 @@ def next_step(study: Study) -> str:
     if study.sim is not None:
         fe, ze = _errors(study.sim, "fn_predicted", "zeta_predicted")
         if ze.size and np.max(ze) > ZETA_THRESHOLD:
-            words.append(f"The paper's gains miss ζ by up to {100 * np.max(ze):.3g} % once sampled (and far more with "
-                         "the 21 Hz filter): run the loop with recepfl simulate --design compensated.")
+            words.append(f"The paper's gains miss ζ by up to {100 * np.max(ze):.3g} % once sampled (and more with a "
+                         "filter in the loop): run the loop with recepfl simulate --design compensated.")
     if study.sim_comp is not None:
         unstable = _unstable_named(study.sim_comp)
         if unstable:
             words.append(f"The compensated design cannot stabilise {', '.join(unstable)} in that loop (the filtered "
-                         "coupling cancellation destabilises the 15.3 Hz internal mode): assign more damping there, "
+                         "coupling cancellation destabilises an internal mode): assign more damping there, "
                          "or take the filter off the coupling channels.")
         else:
             words.append("Every case of the compensated design is predicted stable.")
