@@ -58,7 +58,7 @@ def wrong_dof_hint(model, data, nl_dof: int, law: str, rms: float) -> str:
     """'' or a hint naming the DOF of the model at which ``law`` (plain describing function, no
     harmonics) reproduces the steps best, when that is ten times better than ``rms`` at ``nl_dof``
     (``math.inf``: no law fitted there) and within the prediction tolerance."""
-    from .nlident import PREDICTION_TOLERANCE, df_points, fit_law, predicted_check
+    from .nlident import DETECTION_SIGMAS, PREDICTION_TOLERANCE, df_points, fit_law, predicted_check
 
     best = (rms, nl_dof)
     for other in (int(d) for d in model.dofs if int(d) != int(nl_dof)):
@@ -67,7 +67,13 @@ def wrong_dof_hint(model, data, nl_dof: int, law: str, rms: float) -> str:
             fit = fit_law(law, points.amplitude, points.N_step, math.sqrt(2.0) * points.sigma_step, bootstrap=0)
         except (DataError, ValueError, np.linalg.LinAlgError):
             continue
-        best = min(best, (predicted_check(points, fit.law, fit.params, data)["rms"], other))
+        # only a DOF where the law shows: a nonlinear force above the noise, on steps beyond its gap
+        # (steps that never reach a gap are linear, and reproduced as well at every DOF)
+        shows = np.any(np.abs(points.N_step) > DETECTION_SIGMAS * fit.point_std)
+        if law in ("gap", "deadzone"):
+            shows = shows and np.count_nonzero(points.amplitude > fit.params[0]) >= len(fit.params)
+        if shows:
+            best = min(best, (predicted_check(points, fit.law, fit.params, data)["rms"], other))
     if best[1] == int(nl_dof) or not best[0] < min(0.1 * rms, PREDICTION_TOLERANCE):
         return ""
     return f"; at DOF {best[1]} it reproduces them within {100 * best[0]:.2g} % rms (--nl-dof {best[1]}?)"

@@ -219,8 +219,16 @@ def _solve(law, X, N, w, p0):
     lo = np.asarray(lo, float) / scale
     hi = np.asarray(hi, float) / scale
     start = np.clip(p0 / scale, lo, hi)
-    sol = scipy.optimize.least_squares(residual, start, jac=jac, bounds=(lo, hi), method="trf",
-                                       xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+    if not (np.all(np.isfinite(start)) and np.all(np.isfinite(residual(start)))):
+        raise DataError("the describing-function points or the start of the fit are not finite")
+    with np.errstate(over="ignore", invalid="ignore"):
+        try:
+            sol = scipy.optimize.least_squares(residual, start, jac=jac, bounds=(lo, hi), method="trf",
+                                               xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+        except ValueError as exc:   # a residual or Jacobian that overflowed along the way ("infs or NaNs")
+            raise DataError(f"the fit of the law did not stay finite ({exc})") from None
+    if not np.all(np.isfinite(sol.x)):
+        raise DataError("the fit of the law did not stay finite")
     return sol.x * scale, sol
 
 
@@ -397,6 +405,10 @@ def identify(model, data, nl_dof: int, law: str = "gap", *, bootstrap: int = 200
         fit = fit_law(law, X, N, sigma, bootstrap=0, confidence=confidence, sigma_x=sigma_x)
         for _ in range(6 if harmonics else 0):      # the correction depends a little on the parameters
             correction = harmonic_correction(LAWS[law], fit.params, X, points.freq, H_dd, harmonics)
+            if not np.all(np.isfinite(correction)):
+                # the fixed point diverged: a law fitted to no nonlinear force (the wrong DOF, say),
+                # whose harmonics grow without bound through H_dd — no fit, as below
+                raise DataError(f"the harmonic correction of the {law} law at DOF {nl_dof} diverged")
             previous = fit.params
             fit = fit_law(law, X, N - correction, sigma, bootstrap=0, confidence=confidence, sigma_x=sigma_x)
             if np.all(np.abs(fit.params - previous) <= 1e-7 * np.maximum(np.abs(previous), 1e-300)):
@@ -427,11 +439,14 @@ def identify(model, data, nl_dof: int, law: str = "gap", *, bootstrap: int = 200
         gap = values["gap"]
         above = X > gap
         if fit is None or not np.any(detected) or np.count_nonzero(above) < len(LAWS[law].params):
+            # nothing nonlinear at this DOF: the law of another DOF of the model may explain the
+            # steps (the nonlinearity put on the wrong DOF, where "test at higher force levels"
+            # would send the user back to the rig for nothing)
+            hint = wrong_dof_hint(model, data, nl_dof, law, math.inf)
+            if hint:
+                raise DataError(f"{data.source}: no {law} law at DOF {nl_dof} explains the steps{hint}")
             mismatch = linear_mismatch(points, data)
             if mismatch:      # "never reach the gap" means N = 0: H_nl = H within the noise
-                hint = wrong_dof_hint(model, data, nl_dof, law, math.inf)
-                if hint:
-                    raise DataError(f"{data.source}: no {law} law at DOF {nl_dof} explains the steps{hint}")
                 raise DataError(f"{mismatch}; fix the data (or --nl-dof, MODAL.h5) and identify again")
             identified = False
             lower = float(np.max(X))
@@ -454,6 +469,14 @@ def identify(model, data, nl_dof: int, law: str = "gap", *, bootstrap: int = 200
         warnings.append(f"the FRFs disagree on N at {np.count_nonzero(bad)} of {np.count_nonzero(detected)} steps "
                         "(more than 10 %): the modal model may not describe the linear structure")
     check = predicted_check(points, LAWS[law], fit.params if identified else None, data)
+    if identified and law in ("gap", "deadzone") and check["rms"] <= PREDICTION_TOLERANCE:
+        # within the tolerance here, but ten times better at another DOF: the law fitted at this DOF
+        # is the other DOF's nonlinearity seen through the structure, and would be handed on (nl.toml)
+        # at the wrong DOF
+        hint = wrong_dof_hint(model, data, nl_dof, law, check["rms"])
+        if hint:
+            raise DataError(f"{data.source}: the {law} law at DOF {nl_dof} reproduces the steps within "
+                            f"{100 * check['rms']:.2g} % rms{hint}: the nonlinearity is at that DOF")
     if identified and law in ("gap", "deadzone") and check["rms"] > PREDICTION_TOLERANCE:
         hint = wrong_dof_hint(model, data, nl_dof, law, check["rms"])
         below = X < values["gap"]       # N = 0 there: the steps' linear part must be the model's

@@ -22,6 +22,7 @@ from recepfl.steppeddata import SteppedSineData, read_stepped, write_stepped_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 RIG2 = ROOT / "tests" / "rigs" / "gap_rig_dof2.toml"
+RIG4 = ROOT / "tests" / "rigs" / "gap_rig_4dof.toml"
 GAP, K2, EPS = 3.5e-5, 1722.6, 0.3954
 
 
@@ -185,6 +186,25 @@ def test_a_gap_law_at_the_wrong_dof_is_not_passed_on(rig, exact):
         result.snippet()
     right = nlident.identify(exact, data, 3, bootstrap=0, harmonics=())
     assert right.check["rms"] < 0.01 and "[nonlinearity]" in right.snippet()
+
+
+@pytest.mark.parametrize("harmonics", [(), (3, 5, 7)])
+@pytest.mark.parametrize("wrong", [1, 3, 4])
+def test_no_nonlinear_force_at_the_given_dof_names_the_dof_that_has_it(wrong, harmonics):
+    """A 4-DOF rig with its gap at DOF 2, identified at DOF 1, 3 or 4: no nonlinear force shows
+    there, and identify said 'the data never reach the gap … test at higher force levels' (exit 0:
+    the user sent back to the rig for nothing), or at DOF 1 passed on a gap law within 6 % rms of the
+    steps (at the wrong DOF, for sweep) or, with the harmonic correction, stopped with an internal
+    error (the correction's fixed point overflowed inside least_squares). Now refused, naming DOF 2."""
+    rig = load_rig(RIG4)
+    model = modal_from_mck(rig.M, rig.C, rig.K, dofs=[1, 2, 3, 4])
+    X = rig.nonlinearity.gap * np.repeat(np.geomspace(0.05, 3.0, 8), 12)
+    f = np.tile(np.linspace(5.3, 8.0, 12), 8)
+    data = df_data(rig, X, f, dofs=(1, 2, 3, 4), noise=1e-3)
+    with pytest.raises(DataError, match=r"gap law at DOF %d .*; at DOF 2 it reproduces them within .*\(--nl-dof 2\?\)"
+                       % wrong):
+        nlident.identify(model, data, wrong, bootstrap=0, harmonics=harmonics)
+    assert nlident.identify(model, data, 2, bootstrap=0, harmonics=harmonics).identified
 
 
 def test_intervals_widen_with_noise(rig, exact):
