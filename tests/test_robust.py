@@ -27,8 +27,8 @@ def synthetic_frf(path, rig, coherence=0.9999, averages=5, seed=1, lines=np.aran
     sigma = h1_standard_deviation(H_true, np.full(H_true.shape, coherence), averages)
     z = np.random.default_rng(seed).standard_normal((2,) + H_true.shape)
     H = H_true + sigma * (z[0] + 1j * z[1])
-    store.write(path, "frf", {"frf/freq": lines, "frf/H": H, "frf/out_dofs": np.arange(1, 4),
-                              "frf/in_dofs": np.arange(1, 4), "frf/coherence": np.full(H.shape, coherence)},
+    store.write(path, "frf", {"frf/freq": lines, "frf/H": H, "frf/out_dofs": np.arange(1, rig.n + 1),
+                              "frf/in_dofs": np.arange(1, rig.n + 1), "frf/coherence": np.full(H.shape, coherence)},
                 group_attrs={"frf": {"averages": averages, "window_decay": 0.0, "quantity_measured": "receptance",
                                      "estimator": "imported", "reciprocity_filled": "[]"}},
                 command="test")
@@ -256,3 +256,26 @@ def test_small_runs_are_computed_in_process_and_say_so(tmp_path, rig):
     assert "in this process in" in result.stdout
     info = json.loads(store.read(tmp_path / "r.h5", "robust").attrs["robust_run"])
     assert info["scheduler"] == "in-process" and info["tasks"] == 1
+
+
+def test_the_actuated_dofs_default_to_the_rig_file_s_loop(tmp_path):
+    """robust --config RIG.toml used DOF 1 beside a rig actuated at DOF 4 ([loop] actuated_dofs) and
+    said nothing of it; the library's recepfl.robust(…, rig=…) the same. Now the rig file's loop
+    (as simulate and export), named in the output; --actuated-dofs still wins."""
+    import recepfl
+    from conftest import ROOT
+    from recepfl.cli import main
+    from recepfl.rig import load_rig
+
+    rig_path = ROOT / "tests" / "rigs" / "gap_rig_4dof.toml"
+    frf = synthetic_frf(tmp_path / "frf.h5", load_rig(rig_path))
+    base = ["robust", str(frf), "--config", str(rig_path), "--samples", "4", "--modes", "4"]
+    result = CliRunner().invoke(main, base + ["-o", str(tmp_path / "r4.h5")])
+    assert result.exit_code == 0, result.output
+    assert store.read(tmp_path / "r4.h5", "robust").group_attrs("robust")["actuated_dofs"].tolist() == [4]
+    assert "zero dynamics (actuated DOF 4)" in result.output
+    result = CliRunner().invoke(main, base + ["--actuated-dofs", "3", "-o", str(tmp_path / "r3.h5")])
+    assert result.exit_code == 0, result.output
+    assert store.read(tmp_path / "r3.h5", "robust").group_attrs("robust")["actuated_dofs"].tolist() == [3]
+    population = recepfl.robust(frf, samples=4, rig=rig_path, cases=[(16.0, 0.1)], modes=4)
+    assert population.attrs["actuated_dofs"].tolist() == [4]

@@ -68,7 +68,7 @@ class Robustness(StageResult):
         return draw_spec_panel(figure_robust_margin(self._study()), 0, ax)
 
 
-def robust(frf, nonlinearity=None, *, samples: int = 200, actuated=(1,), rig=None, cases=None, warn: bool = True,
+def robust(frf, nonlinearity=None, *, samples: int = 200, actuated=None, rig=None, cases=None, warn: bool = True,
            **options) -> Robustness:
     """A population of plausible tests of ``frf``, refitted and analysed (``recepfl robust``).
 
@@ -80,8 +80,8 @@ def robust(frf, nonlinearity=None, *, samples: int = 200, actuated=(1,), rig=Non
         The zero dynamics over amplitude need it; without it only the modal spread is computed.
     samples : int
         Population size.
-    actuated : list of int
-        Actuated (collocated) DOF labels.
+    actuated : list of int, optional
+        Actuated (collocated) DOF labels; default the ``[loop] actuated_dofs`` of ``rig``, else [1].
     rig : str, path or recepfl.rig.Rig, optional
         The plant of the closed-loop prediction of ``cases`` (with its ``[loop]``).
     cases : list of (fn, zeta), optional
@@ -125,6 +125,8 @@ def robust(frf, nonlinearity=None, *, samples: int = 200, actuated=(1,), rig=Non
         nonlinearity = nonlinearity.law(dofs)
     if rig is not None and not isinstance(rig, Rig):
         rig = load_rig(rig)
+    if actuated is None:   # as simulate: the rig's loop, not DOF 1 beside a rig actuated elsewhere
+        actuated = rig.section("loop").get("actuated_dofs", [1]) if rig is not None else [1]
     if "amplitudes" in options and options["amplitudes"] is not None:
         options["amplitudes"] = np.asarray(options["amplitudes"], float)
     result = run_population(data, samples=samples, nonlinearity=nonlinearity, actuated_dofs=list(actuated), rig=rig,

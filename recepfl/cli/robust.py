@@ -40,7 +40,8 @@ def _scheduler(ctx, param, value):
 @click.option("--refine/--no-refine", default=True, show_default=True, help="Nonlinear refinement of the poles.")
 @amplitudes_option("Zero-dynamics amplitudes X1,X2,... or START:STOP:N in m [24 points 0.2 g–20 g, dense above "
                    "the gap].")
-@actuated_dofs_option()
+@actuated_dofs_option("Actuated (= measured, collocated) DOFs: 1 or 1,2 (default [loop] actuated_dofs of --config, "
+                      "else 1).", default=None)
 @case_options(zero_damping=True)
 @click.option("--closed-loop", is_flag=True, help="Sampled-data prediction of every case's closed loop on the "
               "--config rig ([loop] table: rate, filter, actuator).")
@@ -71,6 +72,7 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     from ..rig import load_rig
     from ..api import robust
     from ..limits import available_cores
+    from .. import tomlfile
     from .sweep import read_nonlinearity_table
 
     check_cases_given(fn, zeta, matrix_path, required=False)
@@ -84,7 +86,12 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     check_output(output, [frf_file, config, matrix_path, *time_records], kind="robust")
     frf = store.read(frf_file, "frf")
     dofs = np.union1d(frf["frf/out_dofs"], frf["frf/in_dofs"]).astype(int)
-    check_actuated_dofs(actuated_dofs, dofs)
+    # as simulate and export: the rig file's [loop] actuated_dofs when --actuated-dofs is not given
+    # (robust used DOF 1 beside a rig actuated at DOF 4, and said nothing of it)
+    loop_table = tomlfile.load(config, "config").get("loop", {}) if config else {}
+    from_rig = actuated_dofs is None and isinstance(loop_table, dict) and "actuated_dofs" in loop_table
+    actuated_dofs = actuated_dofs or (list(loop_table["actuated_dofs"]) if from_rig else [1])
+    check_actuated_dofs(actuated_dofs, dofs, f"{config} [loop] actuated_dofs" if from_rig else "")
     nl = None
     if config:
         nl = nonlinearity_from_settings(read_nonlinearity_table(config), dofs=dofs, where=str(config))
@@ -121,11 +128,11 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
         fi, zi = q["robust/summary/fn_interval"][:, j], 100 * q["robust/summary/zeta_interval"][:, j]
         click.echo(f"  mode {j + 1}: f_n = {_span(f0, fi)} Hz, zeta = {_span(100 * result.nominal['zeta'][j], zi)} % "
                    f"({level} % intervals)")
-    click.echo(f"  zero dynamics {'stable' if result.nominal['zd_stable'] else 'UNSTABLE'} for the measured FRF; "
-               f"P(unstable at some amplitude) = {u.text()}")
-    for c, p in zip(cases, result.closed_loop_unstable()):
-        if p.k:
-            click.echo(f"  closed loop {c[0]:g} Hz, zeta {c[1]:g}: P(predicted unstable) = {p.text()}")
+    at = f"actuated DOF{'s' if len(actuated_dofs) > 1 else ''} {', '.join(str(d) for d in actuated_dofs)}"
+    click.echo(f"  zero dynamics ({at}) {'stable' if result.nominal['zd_stable'] else 'UNSTABLE'} for the measured "
+               f"FRF; P(unstable at some amplitude) = {u.text()}")
+    for c, p in zip(cases, result.closed_loop_unstable()):   # every case asked for, P = 0 too
+        click.echo(f"  closed loop {c[0]:g} Hz, zeta {c[1]:g}: P(predicted unstable) = {p.text()}")
 
 
 def _span(value: float, ends) -> str:
