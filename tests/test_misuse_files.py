@@ -269,3 +269,24 @@ def test_export_verify_sim_says_which_recorded_input_differs(tmp_path):
     assert said.startswith(f"it was simulated with another controller file than {modal}") and "rig file" not in said
     said = _which_inputs_differ(sim(other, modal), target, rig)
     assert said == f"it was simulated on another rig file than {rig_file} (its recorded inputs); rerun simulate with them"
+
+
+@pytest.mark.parametrize("command", ["simulate", "export", "robust"])
+def test_actuated_dofs_of_the_rig_file_are_named_when_the_model_lacks_them(tmp_path, command):
+    # one mechanism (cli.options.rig_actuated_dofs) for the three commands that read a rig file's
+    # [loop] actuated_dofs: a DOF 4 the 3-DOF model lacks is refused before any work, naming its source
+    from conftest import ROOT, SAMPLE_DATA
+
+    rig4 = ROOT / "tests" / "rigs" / "gap_rig_4dof.toml"
+    runner = CliRunner()
+    frf, modal = tmp_path / "frf.h5", tmp_path / "modal.h5"
+    assert runner.invoke(main, ["import", str(SAMPLE_DATA / "frf_bin.uff"), "-o", str(frf)]).exit_code == 0
+    assert runner.invoke(main, ["fit", str(frf), "--band", "3", "25", "--modes", "3", "-o", str(modal)]).exit_code == 0
+    argv = {"simulate": ["simulate", str(rig4), "--controller", str(modal), "--fn", "16", "--zeta", "0.1"],
+            "export": ["export", str(modal), "--fn", "16", "--zeta", "0.1", "--config", str(rig4)],
+            "robust": ["robust", str(frf), "--config", str(rig4), "--samples", "4"]}[command]
+    out = tmp_path / "out"
+    result = runner.invoke(main, argv + ["-o", str(out)])
+    assert result.exit_code == 1, result.output
+    assert f"error: actuated DOF 4 ({rig4} [loop] actuated_dofs) is not one of the model's DOFs [1, 2, 3]" in result.output
+    assert not out.exists()

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import click
 
-from .options import (FiniteFloat, StageCommand, actuated_dofs_option, check_actuated_dofs, command_line, config_option, emit_json,
-                      input_argument, json_option, loop_options, stage, warn)
+from .options import (FiniteFloat, StageCommand, actuated_dofs_option, command_line, config_option, emit_json,
+                      input_argument, json_option, loop_options, rig_actuated_dofs, stage, warn)
 
 
 @click.command(name="export", cls=StageCommand)
@@ -45,13 +45,11 @@ def command(modal_path, output, fn, zeta, design, actuated_dofs, config_path, lo
         raise click.UsageError("--verify-sim needs --config RIG.toml (the rig the simulation ran on)")
     rig = load_rig(config_path) if config_path is not None else None
     table = rig.section("loop") if rig is not None else {}
-    from_rig = "actuated_dofs" in table
-    default_dofs = table.pop("actuated_dofs", [1])
-    loop_config = control.loop_from_table(table, where=f"{config_path or 'defaults'} [loop]", **loop)
-    check_actuated_dofs(actuated_dofs or default_dofs, store.read(modal_path, "modal")["modal/dofs"],
-                        f"{config_path} [loop] actuated_dofs" if from_rig and not actuated_dofs else "")
+    loop_config = control.loop_from_table({k: v for k, v in table.items() if k != "actuated_dofs"},
+                                          where=f"{config_path or 'defaults'} [loop]", **loop)
+    actuated = rig_actuated_dofs(actuated_dofs, table, config_path, store.read(modal_path, "modal")["modal/dofs"])
     target = realtime.design_target(modal_path, fn, zeta, loop=loop_config,
-                                    actuated_dofs=actuated_dofs or default_dofs, design=design,
+                                    actuated_dofs=actuated, design=design,
                                     nonlinearity=rig.nonlinearity if rig is not None else None)
     check = None
     if sim_path is not None:

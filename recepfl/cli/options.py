@@ -248,6 +248,16 @@ def actuated_dofs_option(help: str = "Actuated (= measured, collocated) DOFs: 1 
                         metavar="D1,D2,...", help=help)
 
 
+def rig_actuated_dofs(actuated_dofs, loop_table: dict, rig_path, dofs) -> list[int]:
+    """``--actuated-dofs``, else the rig file's ``[loop] actuated_dofs`` (``loop_table``, from
+    ``rig_path``), else DOF 1 — checked against the model's DOF labels ``dofs`` by
+    :func:`check_actuated_dofs`, which names where they came from (simulate, export, robust)."""
+    from_rig = actuated_dofs is None and "actuated_dofs" in loop_table
+    actuated = list(actuated_dofs) if actuated_dofs is not None else list(loop_table.get("actuated_dofs", [1]))
+    check_actuated_dofs(actuated, dofs, f"{rig_path} [loop] actuated_dofs" if from_rig else "")
+    return actuated
+
+
 def check_actuated_dofs(actuated_dofs, dofs, fallback: str = "") -> None:
     """The actuated DOFs against the model's DOF labels ``dofs``, before any work: a label that is
     not one of them is a :class:`~recepfl.errors.ConfigError` that names ``--actuated-dofs``, and

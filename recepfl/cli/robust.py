@@ -6,9 +6,10 @@ import json
 
 import click
 
-from .options import (StageCommand, actuated_dofs_option, check_actuated_dofs, amplitudes_option, band_option, case_options,
+from .options import (StageCommand, actuated_dofs_option, amplitudes_option, band_option, case_options,
                       check_cases_given, command_line, config_option, dof_map_option, emit_json, input_argument,
-                      json_option, max_order_option, modes_option, near_option, output_option, progress, stage, warn)
+                      json_option, max_order_option, modes_option, near_option, output_option, progress,
+                      rig_actuated_dofs, stage, warn)
 
 
 def _scheduler(ctx, param, value):
@@ -88,10 +89,9 @@ def command(frf_file, output, config, samples, seed, method, averages, time_reco
     dofs = np.union1d(frf["frf/out_dofs"], frf["frf/in_dofs"]).astype(int)
     # as simulate and export: the rig file's [loop] actuated_dofs when --actuated-dofs is not given
     # (robust used DOF 1 beside a rig actuated at DOF 4, and said nothing of it)
+    # (a --config of a [nonlinearity] table only is no rig file: read as TOML)
     loop_table = tomlfile.load(config, "config").get("loop", {}) if config else {}
-    from_rig = actuated_dofs is None and isinstance(loop_table, dict) and "actuated_dofs" in loop_table
-    actuated_dofs = actuated_dofs or (list(loop_table["actuated_dofs"]) if from_rig else [1])
-    check_actuated_dofs(actuated_dofs, dofs, f"{config} [loop] actuated_dofs" if from_rig else "")
+    actuated_dofs = rig_actuated_dofs(actuated_dofs, loop_table if isinstance(loop_table, dict) else {}, config, dofs)
     nl = None
     if config:
         nl = nonlinearity_from_settings(read_nonlinearity_table(config), dofs=dofs, where=str(config))

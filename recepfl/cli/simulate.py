@@ -5,8 +5,9 @@ from __future__ import annotations
 import click
 
 from ..outputs import check_output
-from .options import (FiniteFloat, StageCommand, actuated_dofs_option, check_actuated_dofs, case_options, check_cases_given, command_line, emit_json,
-                      input_argument, json_option, loop_options, output_option, progress_bar, stage, warn)
+from .options import (FiniteFloat, StageCommand, actuated_dofs_option, case_options, check_cases_given, command_line, emit_json,
+                      input_argument, json_option, loop_options, output_option, progress_bar, rig_actuated_dofs, stage,
+                      warn)
 
 
 @click.command(name="simulate", cls=StageCommand)
@@ -58,9 +59,7 @@ def command(rig_path, controller_path, output, fn, zeta, matrix_path, continuous
     zd = ZeroDynamics.from_h5(zerodyn_path) if zerodyn_path is not None else None
     zerodyn_stable = None if zd is None else zd.stable
     cases = [(fn, zeta)] if matrix_path is None else closedloop.load_matrix(matrix_path)
-    actuated = actuated_dofs or rig.section("loop").get("actuated_dofs", [1])
-    check_actuated_dofs(actuated, modal.dofs, f"{rig_path} [loop] actuated_dofs"
-                        if actuated_dofs is None and "actuated_dofs" in rig.section("loop") else "")
+    actuated = rig_actuated_dofs(actuated_dofs, rig.section("loop"), rig_path, modal.dofs)
     controller = design(modal, *cases[0], loop={"continuous": continuous or None, **loop}, actuated=actuated,
                         kind=design_kind)
 
