@@ -440,6 +440,9 @@ def checked_step(aff, nonlinear, r, y, force, out, N, n, forced):
     crossing, an invalid start or a dip and return of an event function: y is left as it
     was, for :func:`_advance` to advance it locating the events.
     """
+    # the affine product below is fixed_step's with more outputs, written out again on purpose: as a
+    # shared helper it would be inlined two levels deep into the kernels, where numba reference-counts
+    # its array arguments on every step (see fixed_step)
     M = N + 8      # for a linear plant the event columns are constants, computed but not read
     for m in range(M):
         out[m] = aff[r, N + n, m]

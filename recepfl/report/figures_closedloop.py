@@ -122,12 +122,14 @@ def figure_closed_loop_frf(study: Study) -> FigureSpec:
 def _mass_at(study: Study, dof: int) -> float:
     """m_dd of the dynamic-stiffness fit at DOF ``dof`` (a label of the model); NaN without one."""
     modal = study.modal
-    if modal is not None and "modal/dynamic_stiffness/m" in modal:
-        dofs = np.asarray(modal["modal/dofs"]).astype(int).tolist() if "modal/dofs" in modal else []
-        i = dofs.index(dof) if dof in dofs else 0 if not dofs else None
-        if i is not None:
-            return float(modal["modal/dynamic_stiffness/m"][i, i])
-    return float("nan")
+    if modal is None or "modal/dynamic_stiffness/m" not in modal:
+        return float("nan")
+    # a file without /modal/dofs: its first DOF, as the report took it before
+    dofs = np.asarray(modal["modal/dofs"]).astype(int).tolist() if "modal/dofs" in modal else [dof]
+    if dof not in dofs:
+        return float("nan")
+    i = dofs.index(dof)
+    return float(modal["modal/dynamic_stiffness/m"][i, i])
 
 
 def figure_closed_loop_assigned(study: Study) -> FigureSpec:
